@@ -1,0 +1,1 @@
+//! OptiTrack NatNet: wire format and UDP client.

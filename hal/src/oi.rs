@@ -1,0 +1,1 @@
+//! iRobot Create Open Interface: wire format, stream decoder, serial driver.

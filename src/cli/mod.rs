@@ -1,0 +1,12 @@
+//! The `spfc` subcommands: one module each, holding its clap `Args` and its `run`.
+
+pub mod base;
+pub mod mocap;
+pub mod plan;
+pub mod solve;
+
+/// Print a one-line error naming what was wrong and return exit code 2 (bad usage/input).
+pub fn usage_error(msg: impl std::fmt::Display) -> std::process::ExitCode {
+    eprintln!("error: {msg}");
+    std::process::ExitCode::from(2)
+}

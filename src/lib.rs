@@ -1,0 +1,9 @@
+//! spfc: distributed spatial predictive formation control.
+//!
+//! The control core (`path`, `spatial`, `mpc`) is pure: values in, values out, no clocks,
+//! sockets or threads. The executive, the simulator and the tests all call the same functions.
+
+pub mod cli;
+pub mod mpc;
+pub mod path;
+pub mod spatial;

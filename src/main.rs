@@ -1,0 +1,33 @@
+use clap::{Parser, Subcommand};
+use spfc::cli;
+use std::process::ExitCode;
+
+/// spfc — distributed spatial predictive formation control for iRobot Create teams.
+#[derive(Parser)]
+#[command(name = "spfc", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Plan a Dubins path between two poses and print it.
+    Plan(cli::plan::Args),
+    /// Solve MPC problem instances read as JSON lines on stdin.
+    Solve(cli::solve::Args),
+    /// Talk to one robot over its Open Interface: start-up, drive, print sensors.
+    Base(cli::base::Args),
+    /// Connect to the motion-capture stream and print decoded frames.
+    Mocap(cli::mocap::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Plan(a) => cli::plan::run(a),
+        Command::Solve(a) => cli::solve::run(a),
+        Command::Base(a) => cli::base::run(a),
+        Command::Mocap(a) => cli::mocap::run(a),
+    }
+}

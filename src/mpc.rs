@@ -1,0 +1,1 @@
+//! Spatial model predictive control (see algorithm.md §4–§5).

@@ -1,0 +1,1 @@
+//! Paths: line and arc segments, Dubins planning.

@@ -1,0 +1,73 @@
+//! Ground truth shared by the emulated Creates (who move the robots) and the emulated Motive
+//! (who observes them). A mutex per robot is fine here: the emulator is not the product's
+//! real-time path, and contention is two threads per robot.
+
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// True pose of one robot in the floor frame (x, y in m, θ in rad CCW), and its body velocity.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Truth {
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+    pub v: f64,
+    pub w: f64,
+}
+
+pub struct Robot {
+    /// Name used for the pty symlink and the rigid body: `create1`, `create2`, …
+    pub name: String,
+    /// 1-based id, also the NatNet rigid body id.
+    pub id: i32,
+    pub truth: Mutex<Truth>,
+}
+
+pub struct World {
+    pub robots: Vec<Robot>,
+    /// Emulator start; all scripted fault times are seconds since this instant.
+    pub epoch: Instant,
+}
+
+impl World {
+    pub fn new(starts: &[(f64, f64, f64)]) -> Self {
+        let robots = starts
+            .iter()
+            .enumerate()
+            .map(|(i, &(x, y, theta))| Robot {
+                name: format!("create{}", i + 1),
+                id: i as i32 + 1,
+                truth: Mutex::new(Truth {
+                    x,
+                    y,
+                    theta,
+                    v: 0.0,
+                    w: 0.0,
+                }),
+            })
+            .collect();
+        World {
+            robots,
+            epoch: Instant::now(),
+        }
+    }
+
+    pub fn truth(&self, i: usize) -> Truth {
+        *self.robots[i]
+            .truth
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+    }
+
+    pub fn set_truth(&self, i: usize, t: Truth) {
+        *self.robots[i]
+            .truth
+            .lock()
+            .unwrap_or_else(|e| e.into_inner()) = t;
+    }
+
+    /// Seconds since the emulator started.
+    pub fn now(&self) -> f64 {
+        self.epoch.elapsed().as_secs_f64()
+    }
+}
