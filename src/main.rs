@@ -20,6 +20,8 @@ enum Command {
     Base(cli::base::Args),
     /// Connect to the motion-capture stream and print decoded frames.
     Mocap(cli::mocap::Args),
+    /// Run the emulated lab (Creates on pseudo-terminals + Motive stream), as `lab-emu` does.
+    LabEmu(lab_emu::Args),
 }
 
 fn main() -> ExitCode {
@@ -29,5 +31,6 @@ fn main() -> ExitCode {
         Command::Solve(a) => cli::solve::run(a),
         Command::Base(a) => cli::base::run(a),
         Command::Mocap(a) => cli::mocap::run(a),
+        Command::LabEmu(a) => lab_emu::run(a),
     }
 }

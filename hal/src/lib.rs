@@ -8,3 +8,4 @@ pub mod base;
 pub mod natnet;
 pub mod oi;
 pub mod pose;
+pub mod probe;

@@ -1,0 +1,1 @@
+//! Round-trip latency probe packets (echo request/response).

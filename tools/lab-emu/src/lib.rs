@@ -1,0 +1,80 @@
+//! lab-emu: the emulated lab. N iRobot Creates on pseudo-terminals and an OptiTrack Motive
+//! NatNet stream that observes them, so spfc runs unchanged against it.
+
+pub mod creates;
+pub mod motive;
+pub mod world;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+#[derive(clap::Parser, Debug)]
+#[command(
+    name = "lab-emu",
+    about = "Emulated lab: Creates on ptys + a NatNet stream"
+)]
+struct Args {
+    /// Start pose of each robot as X,Y,HEADING_DEG (floor frame); repeat once per robot.
+    #[arg(long = "start", value_parser = parse_pose, default_value = "0,0,0")]
+    pub starts: Vec<(f64, f64, f64)>,
+    /// Stop after this many seconds (default: run until SIGINT/SIGTERM).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    #[command(flatten)]
+    pub creates: creates::Args,
+    #[command(flatten)]
+    pub motive: motive::Args,
+}
+
+fn parse_pose(s: &str) -> Result<(f64, f64, f64), String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("expected X,Y,HEADING_DEG, got {s:?}: {e}"))?;
+    match v.as_slice() {
+        [x, y, h] if v.iter().all(|f| f.is_finite()) => Ok((*x, *y, h.to_radians())),
+        _ => Err(format!(
+            "expected X,Y,HEADING_DEG (three finite numbers), got {s:?}"
+        )),
+    }
+}
+
+/// Run the emulator until SIGINT/SIGTERM or `--duration`.
+pub fn run(args: Args) -> std::process::ExitCode {
+    let world = Arc::new(world::World::new(&args.starts));
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
+            eprintln!("lab-emu: cannot install signal handler: {e}");
+            return std::process::ExitCode::from(1);
+        }
+    }
+    let creates = match creates::spawn(&args.creates, world.clone(), stop.clone()) {
+        Ok(h) => h,
+        Err(e) => {
+            eprintln!("lab-emu: creates: {e}");
+            return std::process::ExitCode::from(1);
+        }
+    };
+    let motive = match motive::spawn(&args.motive, world.clone(), stop.clone()) {
+        Ok(h) => h,
+        Err(e) => {
+            eprintln!("lab-emu: motive: {e}");
+            stop.store(true, Ordering::SeqCst);
+            return std::process::ExitCode::from(1);
+        }
+    };
+    eprintln!("lab-emu: ready ({} robots)", world.robots.len());
+    while !stop.load(Ordering::SeqCst) {
+        if args.duration.is_some_and(|d| world.now() >= d) {
+            stop.store(true, Ordering::SeqCst);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    for h in creates.into_iter().chain(motive) {
+        let _ = h.join();
+    }
+    std::process::ExitCode::SUCCESS
+}
