@@ -14,7 +14,8 @@ use std::time::Duration;
     name = "lab-emu",
     about = "Emulated lab: Creates on ptys + a NatNet stream"
 )]
-struct Args {
+/// Command line of the emulator; also embedded as `spfc lab-emu` so one binary runs the lab.
+pub struct Args {
     /// Start pose of each robot as X,Y,HEADING_DEG (floor frame); repeat once per robot.
     #[arg(long = "start", value_parser = parse_pose, default_value = "0,0,0")]
     pub starts: Vec<(f64, f64, f64)>,
