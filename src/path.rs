@@ -1,1 +1,0 @@
-//! Paths: line and arc segments, Dubins planning.
