@@ -4,6 +4,9 @@
 //! sockets or threads. The executive, the simulator and the tests all call the same functions.
 
 pub mod cli;
+pub mod config;
+pub mod control;
+pub mod executive;
 pub mod mpc;
 pub mod path;
 pub mod spatial;

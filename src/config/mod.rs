@@ -1,0 +1,629 @@
+//! Per-agent configuration (TOML). Every field has a unit and a default documented in
+//! `config/README.md`; [`load`] validates once and reports errors naming the file, the line,
+//! the key, the bad value and what is allowed.
+
+mod span;
+
+use crate::mpc::MpcParams;
+use serde::Deserialize;
+use std::path::{Path as FsPath, PathBuf};
+
+pub use span::line_of;
+
+/// A configuration problem, fully located.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{file}{}: {key} = {value}: {allowed}", line.map(|l| format!(":{l}")).unwrap_or_default())]
+pub struct ConfigError {
+    pub file: String,
+    pub line: Option<usize>,
+    pub key: String,
+    pub value: String,
+    pub allowed: String,
+}
+
+/// Which mocap rigid body is this robot: by NatNet id or by its name in Motive.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum BodyRef {
+    Id(i32),
+    Name(String),
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentSection {
+    /// Agent id in the formation (≥ 1).
+    pub id: u32,
+    /// Mocap rigid body: NatNet id or name. Default: the agent id.
+    pub rigid_body: Option<BodyRef>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Model {
+    Create1,
+    Create2,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OiModeSetting {
+    Safe,
+    Full,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSection {
+    /// Serial device of the Open Interface, e.g. /dev/ttyUSB0.
+    pub port: String,
+    /// Robot model; sets baud rate and the default wheel base.
+    #[serde(default = "d_model")]
+    pub model: Model,
+    /// Wheel base (m). Default: 0.258 (Create 1) / 0.235 (Create 2).
+    pub wheel_base: Option<f64>,
+    /// OI mode to drive in.
+    #[serde(default = "d_mode")]
+    pub mode: OiModeSetting,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum UpAxis {
+    Y,
+    Z,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MocapSection {
+    /// Motive's command address (host:port), for version discovery and unicast.
+    #[serde(default = "d_server")]
+    pub server: String,
+    /// Multicast group of the data stream; empty string = unicast.
+    #[serde(default = "d_group")]
+    pub multicast: String,
+    /// Local interface address to join the group on.
+    #[serde(default = "d_iface")]
+    pub interface: String,
+    /// Data port (UDP).
+    #[serde(default = "d_data_port")]
+    pub data_port: u16,
+    /// NatNet version override "M.m" (default: discovered from the server).
+    pub natnet_version: Option<String>,
+    /// Motive's up axis.
+    #[serde(default = "d_up")]
+    pub up_axis: UpAxis,
+    /// Largest believable pose jump between frames (m).
+    #[serde(default = "d_jump")]
+    pub max_jump: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSection {
+    /// Control period (s): 0.01 ..= 1.0.
+    #[serde(default = "d_period")]
+    pub period: f64,
+    #[serde(default = "d_np")]
+    pub np: usize,
+    #[serde(default = "d_np")]
+    pub nc: usize,
+    /// Spatial step Δs (m).
+    #[serde(default = "d_ds")]
+    pub ds: f64,
+    #[serde(default = "d_w_ey")]
+    pub w_ey: f64,
+    #[serde(default = "d_w_epsi")]
+    pub w_epsi: f64,
+    #[serde(default = "d_w_sdot")]
+    pub w_sdot: f64,
+    #[serde(default = "d_w_du")]
+    pub w_du: f64,
+    #[serde(default = "d_v_min")]
+    pub v_min: f64,
+    #[serde(default = "d_v_max")]
+    pub v_max: f64,
+    #[serde(default = "d_w_min")]
+    pub w_min: f64,
+    #[serde(default = "d_w_max")]
+    pub w_max: f64,
+    /// Per-wheel speed limit (m/s); none = only the v/w boxes.
+    pub wheel_speed_max: Option<f64>,
+    /// Linear acceleration limit (m/s²) as a rate limit on v; none = off.
+    pub accel_max: Option<f64>,
+    /// Reference path speed ṡ_ref (m/s).
+    #[serde(default = "d_sdot")]
+    pub sdot_ref: f64,
+    /// Lateral reference e_y,ref (m), the agent's lane.
+    #[serde(default)]
+    pub ey_ref: f64,
+    /// Expected delay from command to wheel motion (s), used in latency compensation.
+    #[serde(default = "d_act_delay")]
+    pub actuation_delay: f64,
+    /// Align the control deadline just after mocap frame arrivals (reduces pose age).
+    #[serde(default = "d_true")]
+    pub phase_lock: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SafetySection {
+    /// A pose older than this (s) stops the robot.
+    #[serde(default = "d_pose_timeout")]
+    pub pose_timeout: f64,
+    /// The serial driver stops the wheels if no command came for this long (s).
+    #[serde(default = "d_latch")]
+    pub command_latch: f64,
+    /// Hard caps applied to every command (m/s, rad/s).
+    #[serde(default = "d_v_cap")]
+    pub v_cap: f64,
+    #[serde(default = "d_w_cap")]
+    pub w_cap: f64,
+    /// Consecutive solver failures (each using the shifted previous plan) before stopping.
+    #[serde(default = "d_fallbacks")]
+    pub max_fallback_steps: u32,
+    /// Resume automatically when Passive/wheel drop clears.
+    #[serde(default = "d_true")]
+    pub resume_when_cleared: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PathSection {
+    /// "dubins" (from/to/radius), "file" (a segment file) or "planner" (sent by `spfc plan --send`).
+    #[serde(default = "d_source")]
+    pub source: String,
+    /// Dubins start pose [x m, y m, heading deg].
+    pub from: Option<[f64; 3]>,
+    /// Dubins goal pose [x m, y m, heading deg].
+    pub to: Option<[f64; 3]>,
+    /// Dubins turning radius (m).
+    pub radius: Option<f64>,
+    /// Segment file, relative to this config file.
+    pub file: Option<String>,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct ThreadsSection {
+    /// SCHED_FIFO priority 1..=99 for the real-time threads; none = normal scheduling.
+    pub priority: Option<u8>,
+    /// CPU to pin the control loop to; none = no affinity.
+    pub control_cpu: Option<usize>,
+    /// mlockall(MCL_CURRENT|MCL_FUTURE) at start.
+    #[serde(default)]
+    pub mlockall: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LogSection {
+    /// Log directory (telemetry.csv, latency.hlog), relative to the working directory.
+    #[serde(default = "d_log_dir")]
+    pub dir: String,
+    /// Seconds between one-line latency summaries on stderr.
+    #[serde(default = "d_summary")]
+    pub summary_period: f64,
+}
+
+/// One agent's whole configuration, as read from its TOML file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentConfig {
+    pub agent: AgentSection,
+    pub robot: RobotSection,
+    #[serde(default = "d_mocap")]
+    pub mocap: MocapSection,
+    #[serde(default = "d_controller")]
+    pub controller: ControllerSection,
+    #[serde(default = "d_safety")]
+    pub safety: SafetySection,
+    pub path: PathSection,
+    #[serde(default)]
+    pub threads: ThreadsSection,
+    #[serde(default = "d_log")]
+    pub log: LogSection,
+    /// Folder of the config file (for relative paths); not a TOML key.
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+}
+
+fn d_model() -> Model {
+    Model::Create2
+}
+fn d_mode() -> OiModeSetting {
+    OiModeSetting::Safe
+}
+fn d_server() -> String {
+    "127.0.0.1:1510".into()
+}
+fn d_group() -> String {
+    "239.255.42.99".into()
+}
+fn d_iface() -> String {
+    "127.0.0.1".into()
+}
+fn d_data_port() -> u16 {
+    1511
+}
+fn d_up() -> UpAxis {
+    UpAxis::Y
+}
+fn d_jump() -> f64 {
+    0.5
+}
+fn d_period() -> f64 {
+    0.1
+}
+fn d_np() -> usize {
+    5
+}
+fn d_ds() -> f64 {
+    0.1
+}
+fn d_w_ey() -> f64 {
+    100.0
+}
+fn d_w_epsi() -> f64 {
+    5.0
+}
+fn d_w_sdot() -> f64 {
+    2.0
+}
+fn d_w_du() -> f64 {
+    1.0
+}
+fn d_v_min() -> f64 {
+    0.01
+}
+fn d_v_max() -> f64 {
+    1.0
+}
+fn d_w_min() -> f64 {
+    -0.5
+}
+fn d_w_max() -> f64 {
+    0.5
+}
+fn d_sdot() -> f64 {
+    0.2
+}
+fn d_act_delay() -> f64 {
+    0.03
+}
+fn d_true() -> bool {
+    true
+}
+fn d_pose_timeout() -> f64 {
+    0.3
+}
+fn d_latch() -> f64 {
+    0.2
+}
+fn d_v_cap() -> f64 {
+    0.5
+}
+fn d_w_cap() -> f64 {
+    2.0
+}
+fn d_fallbacks() -> u32 {
+    3
+}
+fn d_source() -> String {
+    "dubins".into()
+}
+fn d_log_dir() -> String {
+    "logs".into()
+}
+fn d_summary() -> f64 {
+    5.0
+}
+fn d_mocap() -> MocapSection {
+    toml::from_str("").expect("mocap defaults")
+}
+fn d_controller() -> ControllerSection {
+    toml::from_str("").expect("controller defaults")
+}
+fn d_safety() -> SafetySection {
+    toml::from_str("").expect("safety defaults")
+}
+fn d_log() -> LogSection {
+    toml::from_str("").expect("log defaults")
+}
+
+impl AgentConfig {
+    /// Wheel base (m): configured, else the model's.
+    pub fn wheel_base(&self) -> f64 {
+        self.robot.wheel_base.unwrap_or(match self.robot.model {
+            Model::Create1 => 0.258,
+            Model::Create2 => 0.235,
+        })
+    }
+
+    /// The MPC parameters this configuration asks for.
+    pub fn mpc_params(&self) -> MpcParams {
+        let c = &self.controller;
+        MpcParams {
+            np: c.np,
+            nc: c.nc,
+            ds: c.ds,
+            w_ey: c.w_ey,
+            w_epsi: c.w_epsi,
+            w_sdot: c.w_sdot,
+            w_du: c.w_du,
+            v_min: c.v_min,
+            v_max: c.v_max,
+            w_min: c.w_min,
+            w_max: c.w_max,
+            wheel_base: self.wheel_base(),
+            wheel_speed_max: c.wheel_speed_max,
+            accel_max: c.accel_max,
+            period: c.period,
+            ..MpcParams::default()
+        }
+    }
+
+    /// Resolve a path relative to the config file's folder.
+    pub fn resolve(&self, p: &str) -> PathBuf {
+        let p = FsPath::new(p);
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            self.base_dir.join(p)
+        }
+    }
+}
+
+/// Read, parse and validate one agent file.
+pub fn load(file: &FsPath) -> Result<AgentConfig, ConfigError> {
+    let name = file.display().to_string();
+    let text = std::fs::read_to_string(file).map_err(|e| ConfigError {
+        file: name.clone(),
+        line: None,
+        key: "(file)".into(),
+        value: String::new(),
+        allowed: format!("a readable TOML file ({e})"),
+    })?;
+    let mut cfg = parse(&name, &text)?;
+    cfg.base_dir = file.parent().map(FsPath::to_path_buf).unwrap_or_default();
+    Ok(cfg)
+}
+
+/// Parse and validate config text; `name` is the file name used in errors.
+pub fn parse(name: &str, text: &str) -> Result<AgentConfig, ConfigError> {
+    let cfg: AgentConfig = toml::from_str(text).map_err(|e| {
+        let line = e
+            .span()
+            .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+        ConfigError {
+            file: name.into(),
+            line,
+            key: "(syntax)".into(),
+            value: String::new(),
+            allowed: e.message().trim().to_string(),
+        }
+    })?;
+    validate(&cfg).map_err(|(path, value, allowed)| ConfigError {
+        file: name.into(),
+        line: line_of(text, &path),
+        key: path.join("."),
+        value,
+        allowed,
+    })?;
+    Ok(cfg)
+}
+
+type Invalid = (Vec<&'static str>, String, String);
+
+fn range(sec: &'static str, key: &'static str, v: f64, lo: f64, hi: f64) -> Result<(), Invalid> {
+    if v.is_finite() && v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err((
+            vec![sec, key],
+            v.to_string(),
+            format!("allowed {lo} ..= {hi}"),
+        ))
+    }
+}
+
+fn validate(c: &AgentConfig) -> Result<(), Invalid> {
+    if c.agent.id == 0 {
+        return Err((
+            vec!["agent", "id"],
+            "0".into(),
+            "allowed 1 ..= 4294967295".into(),
+        ));
+    }
+    if c.robot.port.is_empty() {
+        return Err((
+            vec!["robot", "port"],
+            "\"\"".into(),
+            "a serial device path".into(),
+        ));
+    }
+    if let Some(b) = c.robot.wheel_base {
+        range("robot", "wheel_base", b, 0.05, 1.0)?;
+    }
+    let k = &c.controller;
+    range("controller", "period", k.period, 0.01, 1.0)?;
+    range("controller", "np", k.np as f64, 1.0, 200.0)?;
+    range("controller", "nc", k.nc as f64, 1.0, k.np as f64)?;
+    range("controller", "ds", k.ds, 0.001, 1.0)?;
+    for (key, w) in [
+        ("w_ey", k.w_ey),
+        ("w_epsi", k.w_epsi),
+        ("w_sdot", k.w_sdot),
+        ("w_du", k.w_du),
+    ] {
+        range("controller", key, w, 0.0, 1e6)?;
+    }
+    range("controller", "v_min", k.v_min, 0.0, 2.0)?;
+    range("controller", "v_max", k.v_max, k.v_min.max(0.0) + 1e-6, 2.0)?;
+    range("controller", "w_min", k.w_min, -10.0, 0.0)?;
+    range("controller", "w_max", k.w_max, 0.0, 10.0)?;
+    if let Some(v) = k.wheel_speed_max {
+        range("controller", "wheel_speed_max", v, 0.01, 0.5)?;
+    }
+    if let Some(a) = k.accel_max {
+        range("controller", "accel_max", a, 0.01, 10.0)?;
+    }
+    range("controller", "sdot_ref", k.sdot_ref, 0.0, k.v_max)?;
+    range("controller", "ey_ref", k.ey_ref, -2.0, 2.0)?;
+    range("controller", "actuation_delay", k.actuation_delay, 0.0, 0.5)?;
+    let s = &c.safety;
+    range("safety", "pose_timeout", s.pose_timeout, 0.01, 5.0)?;
+    range("safety", "command_latch", s.command_latch, 0.05, 5.0)?;
+    range("safety", "v_cap", s.v_cap, 0.0, 0.5)?;
+    range("safety", "w_cap", s.w_cap, 0.0, 10.0)?;
+    range("mocap", "max_jump", c.mocap.max_jump, 0.001, 100.0)?;
+    if let Some(v) = &c.mocap.natnet_version {
+        let ok = v
+            .split_once('.')
+            .is_some_and(|(a, b)| a.parse::<u8>().is_ok() && b.parse::<u8>().is_ok());
+        if !ok {
+            return Err((
+                vec!["mocap", "natnet_version"],
+                format!("{v:?}"),
+                "\"M.m\", e.g. \"3.1\" or \"4.1\"".into(),
+            ));
+        }
+    }
+    if let Some(p) = c.threads.priority {
+        range("threads", "priority", p as f64, 1.0, 99.0)?;
+    }
+    range("log", "summary_period", c.log.summary_period, 0.1, 3600.0)?;
+    let p = &c.path;
+    match p.source.as_str() {
+        "dubins" => {
+            for (key, v) in [("from", p.from), ("to", p.to)] {
+                match v {
+                    None => {
+                        return Err((
+                            vec!["path", key],
+                            "(missing)".into(),
+                            "[x m, y m, heading deg] for source = \"dubins\"".into(),
+                        ));
+                    }
+                    Some(a) if a.iter().any(|x| !x.is_finite()) => {
+                        return Err((
+                            vec!["path", key],
+                            format!("{a:?}"),
+                            "three finite numbers".into(),
+                        ));
+                    }
+                    _ => {}
+                }
+            }
+            match p.radius {
+                None => {
+                    return Err((
+                        vec!["path", "radius"],
+                        "(missing)".into(),
+                        "a turning radius > 0 (m) for source = \"dubins\"".into(),
+                    ));
+                }
+                Some(r) => range("path", "radius", r, 1e-3, 1e3)?,
+            }
+        }
+        "file" => {
+            if p.file.is_none() {
+                return Err((
+                    vec!["path", "file"],
+                    "(missing)".into(),
+                    "a segment file for source = \"file\"".into(),
+                ));
+            }
+        }
+        "planner" => {}
+        other => {
+            return Err((
+                vec!["path", "source"],
+                format!("{other:?}"),
+                "\"dubins\", \"file\" or \"planner\"".into(),
+            ));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+[agent]
+id = 1
+
+[robot]
+port = "/tmp/lab/create1"
+
+[controller]
+period = 0.1
+
+[path]
+from = [0.0, 0.0, 0.0]
+to = [4.0, 3.0, 90.0]
+radius = 0.5
+"#;
+
+    #[test]
+    fn minimal_file_takes_thesis_defaults() {
+        let c = parse("a.toml", GOOD).unwrap();
+        assert_eq!(c.controller.np, 5);
+        assert_eq!(c.controller.w_ey, 100.0);
+        assert_eq!(c.robot.model, Model::Create2);
+        assert_eq!(c.wheel_base(), 0.235);
+        assert_eq!(c.mocap.multicast, "239.255.42.99");
+        assert_eq!(c.safety.pose_timeout, 0.3);
+    }
+
+    #[test]
+    fn range_error_names_file_line_key_value_and_range() {
+        let t = GOOD.replace("period = 0.1", "period = 7");
+        let e = parse("agent1.toml", &t).unwrap_err();
+        assert_eq!(e.key, "controller.period");
+        assert_eq!(e.value, "7");
+        assert_eq!(e.line, Some(9));
+        let msg = e.to_string();
+        assert!(
+            msg.starts_with("agent1.toml:9: controller.period = 7: allowed 0.01 ..= 1"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn unknown_key_and_wrong_type_are_syntax_errors_with_line() {
+        let e = parse("a.toml", &GOOD.replace("period = 0.1", "perod = 0.1")).unwrap_err();
+        assert_eq!(e.line, Some(9), "{e}");
+        assert!(e.to_string().contains("perod"), "{e}");
+        let e = parse("a.toml", &GOOD.replace("id = 1", "id = \"one\"")).unwrap_err();
+        assert_eq!(e.line, Some(3), "{e}");
+    }
+
+    #[test]
+    fn missing_dubins_fields_and_bad_source_are_named() {
+        let e = parse("a.toml", &GOOD.replace("radius = 0.5", "")).unwrap_err();
+        assert_eq!(e.key, "path.radius");
+        let e = parse(
+            "a.toml",
+            &GOOD.replace("[path]", "[path]\nsource = \"gps\""),
+        )
+        .unwrap_err();
+        assert_eq!(e.key, "path.source");
+        assert!(e.allowed.contains("planner"));
+        let e = parse(
+            "a.toml",
+            &GOOD.replace("[controller]", "[controller]\nnc = 9"),
+        )
+        .unwrap_err();
+        assert_eq!(e.key, "controller.nc");
+    }
+
+    #[test]
+    fn missing_file_is_an_error_not_a_panic() {
+        let e = load(FsPath::new("/nonexistent/agent.toml")).unwrap_err();
+        assert!(e.to_string().contains("/nonexistent/agent.toml"));
+    }
+}

@@ -1,0 +1,9 @@
+//! The control step: newest pose → latency-compensated pose → spatial coordinates → reference
+//! speed → MPC → command. Pure: time is an argument, nothing here reads a clock, touches a
+//! socket or allocates after construction. The executive, the lockstep simulator and the tests
+//! all drive this same code.
+
+pub mod predict;
+mod step;
+
+pub use step::{Controller, ControllerSettings, PoseObs, Reason, StepInput, StepOutput};

@@ -1,0 +1,423 @@
+//! The executive: one process per robot, fixed-rate threads, lock-free hand-offs.
+//!
+//! | thread | does | rate |
+//! |---|---|---|
+//! | `spfc-mocap` | blocks on the NatNet data socket, validates, publishes the pose | per frame (120 Hz) |
+//! | `spfc-serial` | owns the serial port: writes commands, polls the robot's stream | on command, else 100 Hz |
+//! | `spfc-control` | the control step on absolute deadlines | `controller.period` |
+//! | `spfc-latency` | HdrHistograms, interval log, summaries | 20 Hz, not real time |
+//! | `spfc-log` | telemetry CSV, reason changes | 20 Hz, not real time |
+//!
+//! Hand-offs, and why each is what it is:
+//! - pose (mocap → control): latest-value triple buffer. Only the newest pose matters; the
+//!   control loop must never wait for the mocap thread or see a torn pose.
+//! - robot state (serial → control): latest-value triple buffer, for the same reason.
+//! - commands (control → serial): bounded crossbeam channel of 4, `try_send` on the control
+//!   side (never blocks; a full channel is counted). A channel, not a slot, because the serial
+//!   thread must wake the instant a command exists (it is the end-to-end latency) and no command
+//!   may be lost: a stop must always reach the wheels.
+//! - latency samples (every RT thread → monitor): one lossless SPSC ring per producer
+//!   (ringbuf); full rings count drops instead of blocking.
+//! - telemetry rows (control → logger): lossless SPSC ring, same policy.
+//! - shutdown: an atomic flag set by SIGINT/SIGTERM or a thread's panic; the control loop turns
+//!   it into a stop command, the serial thread then leaves Safe/Full.
+
+pub mod latency;
+pub mod rt;
+pub mod telemetry;
+
+use crate::config::AgentConfig;
+use crate::control::{Controller, ControllerSettings, PoseObs, Reason, StepInput};
+use crate::path::{Path, Pose2};
+use crossbeam_channel::RecvTimeoutError;
+use latency::{Monitor, Sample, Stage, StageSummary};
+use ringbuf::HeapRb;
+use ringbuf::traits::{Producer, Split};
+use spfc_hal::base::{Base, BaseError, BaseState, OiMode};
+use spfc_hal::pose::{PoseError, PoseErrorKind, PoseSample, PoseSource};
+use std::panic::AssertUnwindSafe;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+/// A command on its way to the wheels, with the stamps the latency monitor needs.
+#[derive(Debug, Clone, Copy)]
+struct Command {
+    v: f64,
+    w: f64,
+    step_end: Instant,
+    pose_received: Option<Instant>,
+}
+
+/// How a run ended and what it measured.
+#[derive(Debug, Clone)]
+pub struct RunReport {
+    /// A thread panicked or the robot could not be driven.
+    pub faulted: bool,
+    pub steps: u64,
+    pub overruns: u64,
+    pub telemetry_rows: u64,
+    pub dropped_samples: u64,
+    pub dropped_commands: u64,
+    pub last_reason: Option<Reason>,
+    pub latency: Vec<StageSummary>,
+}
+
+/// Options that are not part of the agent file.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Exit once the end of the path is reached (tests, demo).
+    pub exit_at_end: bool,
+    /// Stop after this many seconds (benchmarks).
+    pub duration: Option<f64>,
+}
+
+fn spawn<T: Send + 'static>(
+    name: &str,
+    fault: &Arc<AtomicBool>,
+    stop: &Arc<AtomicBool>,
+    f: impl FnOnce() -> T + Send + 'static,
+) -> std::thread::JoinHandle<Option<T>> {
+    let (fault, stop) = (fault.clone(), stop.clone());
+    let n = name.to_string();
+    std::thread::Builder::new()
+        .name(name.into())
+        .spawn(
+            move || match std::panic::catch_unwind(AssertUnwindSafe(f)) {
+                Ok(v) => Some(v),
+                Err(_) => {
+                    eprintln!("{n}: thread panicked; stopping the robot");
+                    fault.store(true, Ordering::SeqCst);
+                    stop.store(true, Ordering::SeqCst);
+                    None
+                }
+            },
+        )
+        .expect("spawn thread")
+}
+
+fn base_ready(s: &BaseState) -> bool {
+    s.connected && matches!(s.mode, OiMode::Safe | OiMode::Full) && !s.wheel_drop
+}
+
+/// Run one agent until `stop` (SIGINT/SIGTERM), a panic, or (with `exit_at_end`) the end of
+/// the path. `open_base` runs on the serial thread, which owns the port from then on.
+pub fn run<B, FB, P>(
+    cfg: &AgentConfig,
+    path: Path,
+    mut open_base: FB,
+    mut pose_source: P,
+    stop: Arc<AtomicBool>,
+    opts: RunOptions,
+) -> Result<RunReport, String>
+where
+    B: Base,
+    FB: FnMut() -> Result<B, B::Error> + Send + 'static,
+    P: PoseSource + Send + 'static,
+{
+    let prefix = format!("agent{}", cfg.agent.id);
+    let mut settings = ControllerSettings::new(cfg.mpc_params());
+    settings.ey_ref = cfg.controller.ey_ref;
+    settings.actuation_delay = cfg.controller.actuation_delay;
+    settings.pose_timeout = cfg.safety.pose_timeout;
+    settings.max_fallback_steps = cfg.safety.max_fallback_steps;
+    settings.v_cap = cfg.safety.v_cap;
+    settings.w_cap = cfg.safety.w_cap;
+    let mut controller = Controller::new(settings, path).map_err(|e| format!("controller: {e}"))?;
+
+    let log_dir = std::path::PathBuf::from(&cfg.log.dir);
+    std::fs::create_dir_all(&log_dir).map_err(|e| format!("log.dir {}: {e}", log_dir.display()))?;
+    let telemetry_file = std::fs::File::create(log_dir.join("telemetry.csv"))
+        .map_err(|e| format!("{}: {e}", log_dir.join("telemetry.csv").display()))?;
+    let latency_file = std::fs::File::create(log_dir.join("latency.hlog"))
+        .map_err(|e| format!("{}: {e}", log_dir.join("latency.hlog").display()))?;
+    if cfg.threads.mlockall
+        && let Err(e) = rt::lock_memory()
+    {
+        eprintln!(
+            "{prefix}: warning: mlockall refused ({e}); pages may fault under memory pressure"
+        );
+    }
+
+    let epoch = Instant::now();
+    let fault = Arc::new(AtomicBool::new(false));
+    let dropped_samples = Arc::new(AtomicU64::new(0));
+    let dropped_commands = Arc::new(AtomicU64::new(0));
+    let (mut pose_in, mut pose_out) = triple_buffer::triple_buffer::<Option<PoseSample>>(&None);
+    let (mut state_in, mut state_out) = triple_buffer::triple_buffer(&BaseState::default());
+    let (cmd_tx, cmd_rx) = crossbeam_channel::bounded::<Command>(4);
+    let (mut lat_mocap, c1) = HeapRb::<Sample>::new(4096).split();
+    let (mut lat_ctl, c2) = HeapRb::<Sample>::new(4096).split();
+    let (mut lat_ser, c3) = HeapRb::<Sample>::new(4096).split();
+    let (mut rows_in, rows_out) = HeapRb::<telemetry::Row>::new(4096).split();
+    let rt_prio = cfg.threads.priority;
+
+    // NatNet ingest.
+    let mocap = {
+        let (stop, drops, prefix) = (stop.clone(), dropped_samples.clone(), prefix.clone());
+        spawn("spfc-mocap", &fault, &stop.clone(), move || {
+            if let Some(w) = rt::make_realtime("spfc-mocap", rt_prio, None) {
+                eprintln!("{prefix}: warning: {w}");
+            }
+            let mut last_err = None;
+            while !stop.load(Ordering::Relaxed) {
+                match pose_source.next(Duration::from_millis(100)) {
+                    Ok(s) => {
+                        pose_in.write(Some(s));
+                        if lat_mocap
+                            .try_push(Sample::between(
+                                Stage::DatagramToParsed,
+                                s.received,
+                                s.parsed,
+                            ))
+                            .is_err()
+                        {
+                            drops.fetch_add(1, Ordering::Relaxed);
+                        }
+                        last_err = None;
+                    }
+                    Err(e) if e.kind() == PoseErrorKind::Timeout => {}
+                    Err(e) => {
+                        let msg = e.to_string();
+                        if last_err.as_ref() != Some(&msg) {
+                            eprintln!("{prefix}: mocap: {msg}");
+                            last_err = Some(msg);
+                        }
+                        std::thread::sleep(Duration::from_millis(100));
+                    }
+                }
+            }
+        })
+    };
+
+    // Serial driver: owns the port.
+    let serial = {
+        let (stop2, drops, prefix) = (stop.clone(), dropped_samples.clone(), prefix.clone());
+        spawn("spfc-serial", &fault, &stop, move || {
+            if let Some(w) = rt::make_realtime("spfc-serial", rt_prio, None) {
+                eprintln!("{prefix}: warning: {w}");
+            }
+            let mut backoff = Duration::from_millis(100);
+            let mut base = loop {
+                match open_base() {
+                    Ok(b) => break b,
+                    Err(e) => {
+                        eprintln!(
+                            "{prefix}: robot: {e} (retrying in {:.1} s)",
+                            backoff.as_secs_f64()
+                        );
+                        if stop2.load(Ordering::Relaxed) {
+                            return false;
+                        }
+                        std::thread::sleep(backoff);
+                        backoff = (backoff * 2).min(Duration::from_secs(2));
+                    }
+                }
+            };
+            let mut last_err: Option<String> = None;
+            let r = std::panic::catch_unwind(AssertUnwindSafe(|| {
+                loop {
+                    match cmd_rx.recv_timeout(Duration::from_millis(10)) {
+                        Ok(c) => {
+                            let res = base.drive(c.v, c.w);
+                            let t = Instant::now();
+                            if res.is_ok() {
+                                let mut push = |s| {
+                                    if lat_ser.try_push(s).is_err() {
+                                        drops.fetch_add(1, Ordering::Relaxed);
+                                    }
+                                };
+                                push(Sample::between(Stage::StepToSerial, c.step_end, t));
+                                if let Some(r) = c.pose_received {
+                                    push(Sample::between(Stage::E2e, r, t));
+                                }
+                            } else if let Err(e) = res {
+                                let m = format!("drive: {e} ({:?})", e.kind());
+                                if last_err.as_ref() != Some(&m) {
+                                    eprintln!("{prefix}: robot: {m}");
+                                    last_err = Some(m);
+                                }
+                            }
+                        }
+                        Err(RecvTimeoutError::Timeout) => {}
+                        Err(RecvTimeoutError::Disconnected) => break,
+                    }
+                    match base.poll() {
+                        Ok(s) => state_in.write(s),
+                        Err(e) => {
+                            state_in.write(BaseState {
+                                connected: false,
+                                ..*state_in.input_buffer()
+                            });
+                            let m = format!("poll: {e} ({:?})", e.kind());
+                            if last_err.as_ref() != Some(&m) {
+                                eprintln!("{prefix}: robot: {m}");
+                                last_err = Some(m);
+                            }
+                        }
+                    }
+                }
+            }));
+            // Whatever happened above, leave the robot stopped and out of Safe/Full.
+            if let Err(e) = base.shutdown() {
+                eprintln!("{prefix}: robot: shutdown: {e}");
+            }
+            if r.is_err() {
+                std::panic::resume_unwind(Box::new("serial loop panicked"));
+            }
+            true
+        })
+    };
+
+    // Control loop.
+    let control = {
+        let (stop, drops, dcmd, prefix) = (
+            stop.clone(),
+            dropped_samples.clone(),
+            dropped_commands.clone(),
+            prefix.clone(),
+        );
+        let period = Duration::from_secs_f64(cfg.controller.period);
+        let (sdot_ref, phase_lock, resume) = (
+            cfg.controller.sdot_ref,
+            cfg.controller.phase_lock,
+            cfg.safety.resume_when_cleared,
+        );
+        let cpu = cfg.threads.control_cpu;
+        let exit_at_end = opts.exit_at_end;
+        let deadline = opts.duration.map(|d| epoch + Duration::from_secs_f64(d));
+        spawn("spfc-control", &fault, &stop.clone(), move || {
+            if let Some(w) = rt::make_realtime("spfc-control", rt_prio, cpu) {
+                eprintln!("{prefix}: warning: {w}");
+            }
+            let mut timer =
+                rt::Periodic::new(period, Duration::from_micros(300), Instant::now() + period);
+            let mut steps = 0u64;
+            let mut paused_latch = false;
+            let secs = |t: Instant| t.saturating_duration_since(epoch).as_secs_f64();
+            loop {
+                let tick = timer.wait();
+                let shutdown =
+                    stop.load(Ordering::Relaxed) || deadline.is_some_and(|d| tick.woke >= d);
+                let pose = *pose_out.read();
+                let state = *state_out.read();
+                let ready = base_ready(&state);
+                if !ready && !resume {
+                    paused_latch = true;
+                }
+                let t0 = Instant::now();
+                let input = StepInput {
+                    now: secs(t0),
+                    pose: pose.map(|p| PoseObs {
+                        pose: Pose2::new(p.x, p.y, p.theta),
+                        measured_at: secs(p.received) - p.latency_s,
+                        received_at: secs(p.received),
+                    }),
+                    base_ready: ready && !paused_latch,
+                    sdot_ref,
+                    shutdown,
+                };
+                let out = controller.step(&input);
+                let t1 = Instant::now();
+                let cmd = Command {
+                    v: out.v,
+                    w: out.w,
+                    step_end: t1,
+                    pose_received: pose.map(|p| p.received),
+                };
+                if cmd_tx.try_send(cmd).is_err() {
+                    dcmd.fetch_add(1, Ordering::Relaxed);
+                }
+                let mut push = |s| {
+                    if lat_ctl.try_push(s).is_err() {
+                        drops.fetch_add(1, Ordering::Relaxed);
+                    }
+                };
+                push(Sample::between(Stage::Jitter, tick.deadline, tick.woke));
+                push(Sample::between(Stage::ControlStep, t0, t1));
+                if let Some(p) = pose {
+                    push(Sample::between(Stage::PoseAge, p.received, t0));
+                }
+                let (x, y, theta) = out
+                    .pose
+                    .map_or((f64::NAN, f64::NAN, f64::NAN), |p| (p.x, p.y, p.theta));
+                let sp = out.spatial;
+                let row = telemetry::Row {
+                    t: input.now,
+                    x,
+                    y,
+                    theta,
+                    s: sp.map_or(f64::NAN, |s| s.s),
+                    ey: sp.map_or(f64::NAN, |s| s.ey),
+                    epsi: sp.map_or(f64::NAN, |s| s.epsi),
+                    v: out.v,
+                    w: out.w,
+                    sdot_ref,
+                    solve_us: (t1 - t0).as_secs_f64() * 1e6,
+                    pose_age_ms: out.pose_age * 1e3,
+                    reason: out.reason,
+                    mpc: out.mpc_status,
+                };
+                if rows_in.try_push(row).is_err() {
+                    drops.fetch_add(1, Ordering::Relaxed);
+                }
+                steps += 1;
+                // Phase-lock the deadline to just after mocap frame arrivals, so the pose the
+                // step uses is fresh: move the next deadline earlier by the excess age.
+                if phase_lock && let Some(p) = pose {
+                    let age = t0.saturating_duration_since(p.received).as_secs_f64();
+                    if age > 0.0005 && age < 0.02 {
+                        timer.shift(-(age - 0.0003));
+                    }
+                }
+                if out.reason == Reason::Shutdown
+                    || (exit_at_end && out.reason == Reason::EndOfPath)
+                {
+                    stop.store(true, Ordering::SeqCst);
+                    break;
+                }
+            }
+            (steps, timer.overruns())
+        })
+    };
+
+    let logger_stop = Arc::new(AtomicBool::new(false));
+    let logger = {
+        let (ls, prefix) = (logger_stop.clone(), prefix.clone());
+        spawn("spfc-log", &fault, &stop, move || {
+            telemetry::run_logger(rows_out, Some(telemetry_file), prefix, ls)
+        })
+    };
+    let monitor = {
+        let (ls, prefix) = (logger_stop.clone(), prefix.clone());
+        let period = Duration::from_secs_f64(cfg.log.summary_period);
+        spawn("spfc-latency", &fault, &stop, move || {
+            let log = std::io::BufWriter::new(latency_file);
+            latency::run_monitor(Monitor::new(vec![c1, c2, c3]), log, period, prefix, ls)
+        })
+    };
+
+    let control_result = control.join().ok().flatten();
+    // The control loop has sent its last command (a stop); the serial thread drains the
+    // channel, then shuts the robot down.
+    let serial_ok = serial.join().ok().flatten();
+    stop.store(true, Ordering::SeqCst);
+    let _ = mocap.join();
+    logger_stop.store(true, Ordering::SeqCst);
+    let log_result = logger.join().ok().flatten();
+    let lat = monitor.join().ok().flatten().unwrap_or_default();
+    let (steps, overruns) = control_result.unwrap_or((0, 0));
+    let (rows, last_reason) = log_result.unwrap_or((0, None));
+    Ok(RunReport {
+        faulted: fault.load(Ordering::SeqCst)
+            || control_result.is_none()
+            || serial_ok != Some(true),
+        steps,
+        overruns,
+        telemetry_rows: rows,
+        dropped_samples: dropped_samples.load(Ordering::Relaxed),
+        dropped_commands: dropped_commands.load(Ordering::Relaxed),
+        last_reason,
+        latency: lat,
+    })
+}

@@ -1,0 +1,99 @@
+//! Telemetry at the control rate, written by a non-real-time logger thread: the control loop
+//! pushes fixed-size rows into a lossless SPSC ring (a full ring is counted, never waited on);
+//! the logger drains it into `telemetry.csv` and reports every change of the command's reason.
+
+use crate::control::Reason;
+use crate::mpc::MpcStatus;
+use ringbuf::HeapCons;
+use ringbuf::traits::Consumer;
+use std::io::Write;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+/// One control period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Row {
+    pub t: f64,
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+    pub s: f64,
+    pub ey: f64,
+    pub epsi: f64,
+    pub v: f64,
+    pub w: f64,
+    pub sdot_ref: f64,
+    pub solve_us: f64,
+    pub pose_age_ms: f64,
+    pub reason: Reason,
+    pub mpc: Option<MpcStatus>,
+}
+
+pub const HEADER: &str =
+    "t,x,y,theta,s,ey,epsi,v,w,sdot_ref,solve_us,pose_age_ms,status,mpc_status";
+
+pub fn write_row(out: &mut impl Write, r: &Row) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "{:.4},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.1},{:.2},{},{}",
+        r.t,
+        r.x,
+        r.y,
+        r.theta,
+        r.s,
+        r.ey,
+        r.epsi,
+        r.v,
+        r.w,
+        r.sdot_ref,
+        r.solve_us,
+        r.pose_age_ms,
+        r.reason.as_str(),
+        r.mpc.map_or("", MpcStatus::as_str)
+    )
+}
+
+/// Drain rows into `out` until `stop`, logging reason changes to stderr with `prefix`.
+/// Returns (rows written, final reason).
+pub fn run_logger(
+    mut rows: HeapCons<Row>,
+    out: Option<std::fs::File>,
+    prefix: String,
+    stop: Arc<AtomicBool>,
+) -> (u64, Option<Reason>) {
+    let mut out = out.map(std::io::BufWriter::new);
+    if let Some(o) = out.as_mut() {
+        let _ = writeln!(o, "{HEADER}");
+    }
+    let mut n = 0;
+    let mut last: Option<Reason> = None;
+    loop {
+        let done = stop.load(Ordering::Acquire);
+        while let Some(r) = rows.try_pop() {
+            if last != Some(r.reason) {
+                eprintln!(
+                    "{prefix} t={:.2}s command: {} → {} (v={:.3} w={:.3})",
+                    r.t,
+                    last.map_or("start", Reason::as_str),
+                    r.reason.as_str(),
+                    r.v,
+                    r.w
+                );
+                last = Some(r.reason);
+            }
+            if let Some(o) = out.as_mut() {
+                let _ = write_row(o, &r);
+            }
+            n += 1;
+        }
+        if done {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    if let Some(mut o) = out {
+        let _ = o.flush();
+    }
+    (n, last)
+}
