@@ -1,5 +1,6 @@
-//! latency-hist: reports and plots of spfc's HdrHistogram latency logs (not built yet).
-fn main() {
-    eprintln!("latency-hist: not implemented yet");
-    std::process::exit(1);
+//! latency-hist: reports and plots of spfc's latency logs, and the round-trip probe.
+use clap::Parser;
+
+fn main() -> std::process::ExitCode {
+    latency_hist::cli::run(latency_hist::cli::Cli::parse())
 }
