@@ -376,7 +376,9 @@ mod tests {
         };
         assert_eq!(
             short.emit(&mut buf),
-            Err(Error::BadLength { len: HEADER_LEN - 1 })
+            Err(Error::BadLength {
+                len: HEADER_LEN - 1
+            })
         );
         let big = Repr {
             len: 65,
@@ -398,6 +400,9 @@ mod tests {
         };
         let mut buf = [0xffu8; HEADER_LEN];
         repr.emit(&mut buf).unwrap();
-        assert_eq!(Repr::parse(&Packet::new_checked(&buf[..]).unwrap()), Ok(repr));
+        assert_eq!(
+            Repr::parse(&Packet::new_checked(&buf[..]).unwrap()),
+            Ok(repr)
+        );
     }
 }

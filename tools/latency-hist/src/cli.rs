@@ -69,6 +69,9 @@ pub struct ReportArgs {
     /// Rows of the text histogram, before the overflow row.
     #[arg(long, default_value_t = report::DEFAULT_ROWS as u16, value_parser = clap::value_parser!(u16).range(1..=1000))]
     pub rows: u16,
+    /// Width of a text-histogram row in µs (default: a 1-2-5 width reaching p99).
+    #[arg(long, value_name = "US")]
+    pub width: Option<f64>,
 }
 
 #[derive(Debug, Args)]
@@ -106,6 +109,14 @@ pub struct EchoArgs {
     pub for_secs: Option<f64>,
 }
 
+/// `print!` that ignores a closed stdout (`latency-hist … | head` must not panic).
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout().lock(), $($arg)*);
+    }};
+}
+
 /// Print a one-line error and return exit code 2 (bad usage or input).
 pub fn usage_error(msg: impl std::fmt::Display) -> ExitCode {
     eprintln!("error: {msg}");
@@ -131,7 +142,9 @@ pub fn run_report(args: ReportArgs) -> ExitCode {
         if let Some(v) = v
             && !(v.is_finite() && v >= 0.0)
         {
-            return usage_error(format!("invalid --{key}={v}: expected seconds ≥ 0 into the run"));
+            return usage_error(format!(
+                "invalid --{key}={v}: expected seconds ≥ 0 into the run"
+            ));
         }
     }
     if let (Some(f), Some(t)) = (args.from, args.to)
@@ -139,6 +152,17 @@ pub fn run_report(args: ReportArgs) -> ExitCode {
     {
         return usage_error(format!("--from {f} must be before --to {t}"));
     }
+    let width_ns = match args.width {
+        Some(w) if w.is_finite() && w > 0.0 && w <= 1e9 => {
+            Some(((w * 1000.0).round() as u64).max(1))
+        }
+        Some(w) => return usage_error(format!("invalid --width={w}: expected µs above 0")),
+        None => None,
+    };
+    let rows = report::Rows {
+        rows: args.rows.into(),
+        width_ns,
+    };
     let window = Window {
         from_s: args.from,
         to_s: args.to,
@@ -178,9 +202,9 @@ pub fn run_report(args: ReportArgs) -> ExitCode {
         runs.push(Run { label, stages });
     }
     if args.json {
-        println!("{}", report::render_json(&runs, args.rows.into(), &window));
+        say!("{}", report::render_json(&runs, rows, &window));
     } else {
-        print!("{}", report::render_text(&runs, args.rows.into()));
+        say!("{}", report::render_text(&runs, rows));
     }
     for (path, format) in [(&args.png, Format::Png), (&args.svg, Format::Svg)] {
         if let Some(path) = path {
@@ -189,7 +213,7 @@ pub fn run_report(args: ReportArgs) -> ExitCode {
                 return ExitCode::from(1);
             }
             if !args.json {
-                println!("wrote {}", path.display());
+                say!("wrote {}", path.display());
             }
         }
     }
@@ -234,7 +258,7 @@ pub fn run_ping(args: PingArgs) -> ExitCode {
             return ExitCode::from(1);
         }
     };
-    println!(
+    say!(
         "ping {}: {} in {:.2} s ({} bytes at {} Hz)",
         args.to,
         out.counters(),
@@ -243,7 +267,10 @@ pub fn run_ping(args: PingArgs) -> ExitCode {
         args.rate
     );
     if out.received == 0 {
-        eprintln!("error: no reply from {} (is `latency-hist echo` running there?)", args.to);
+        eprintln!(
+            "error: no reply from {} (is `latency-hist echo` running there?)",
+            args.to
+        );
         return ExitCode::from(1);
     }
     let run = Run {
@@ -253,9 +280,9 @@ pub fn run_ping(args: PingArgs) -> ExitCode {
             (stages::RTT_HALF.to_owned(), out.rtt_half),
         ],
     };
-    print!("{}", report::render_text(&[run], report::DEFAULT_ROWS));
+    say!("{}", report::render_text(&[run], report::Rows::default()));
     if let Some(path) = &args.log {
-        println!("wrote {}", path.display());
+        say!("wrote {}", path.display());
     }
     ExitCode::SUCCESS
 }
@@ -274,7 +301,7 @@ pub fn run_echo(args: EchoArgs) -> ExitCode {
     };
     match socket.local_addr() {
         // Tests and scripts read the port from this first line.
-        Ok(addr) => println!("echo: listening on {addr}"),
+        Ok(addr) => say!("echo: listening on {addr}"),
         Err(e) => {
             eprintln!("error: {e}");
             return ExitCode::from(1);
@@ -282,7 +309,7 @@ pub fn run_echo(args: EchoArgs) -> ExitCode {
     }
     match probe::echo(&socket, until, &stop_flag()) {
         Ok(out) => {
-            println!("echo: answered={} ignored={}", out.answered, out.ignored);
+            say!("echo: answered={} ignored={}", out.answered, out.ignored);
             ExitCode::SUCCESS
         }
         Err(e) => {

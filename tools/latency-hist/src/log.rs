@@ -187,7 +187,9 @@ impl Log {
                 None => absolute,
             });
             intervals.push(Interval {
-                tag: h.tag().map_or_else(|| UNTAGGED.to_owned(), |t| t.to_string()),
+                tag: h
+                    .tag()
+                    .map_or_else(|| UNTAGGED.to_owned(), |t| t.to_string()),
                 start_s: absolute - origin,
                 duration_s: secs(h.duration()),
                 histogram,
@@ -306,8 +308,9 @@ pub struct LogWriter<W: Write> {
 impl LogWriter<BufWriter<File>> {
     /// Create (truncate) `path` and write the headers.
     pub fn create(path: &Path, comment: &str, started: Instant) -> io::Result<Self> {
-        let file = File::create(path)
-            .map_err(|e| io::Error::new(e.kind(), format!("cannot create {}: {e}", path.display())))?;
+        let file = File::create(path).map_err(|e| {
+            io::Error::new(e.kind(), format!("cannot create {}: {e}", path.display()))
+        })?;
         LogWriter::new(BufWriter::new(file), comment, started)
     }
 }
@@ -392,9 +395,15 @@ mod tests {
         let started = Instant::now();
         let mut w = LogWriter::new(Vec::new(), "test run", started).unwrap();
         let second = Duration::from_secs(1);
-        w.write(stages::CONTROL_STEP, &hist(&[100, 200, 300]), started, second)
+        w.write(
+            stages::CONTROL_STEP,
+            &hist(&[100, 200, 300]),
+            started,
+            second,
+        )
+        .unwrap();
+        w.write(stages::JITTER, &hist(&[7]), started, second)
             .unwrap();
-        w.write(stages::JITTER, &hist(&[7]), started, second).unwrap();
         w.write(
             stages::CONTROL_STEP,
             &hist(&[400, 500]),
@@ -451,8 +460,21 @@ mod tests {
         let cut = bytes.len() - 10;
         let err = Log::parse(Path::new("cut.hlog"), &bytes[..cut]).unwrap_err();
         let msg = err.to_string();
-        assert!(matches!(err, LogError::Truncated { line: 7, complete: 2, .. }), "{msg}");
-        assert!(msg.contains("cut.hlog") && msg.contains("truncated"), "{msg}");
+        assert!(
+            matches!(
+                err,
+                LogError::Truncated {
+                    line: 7,
+                    complete: 2,
+                    ..
+                }
+            ),
+            "{msg}"
+        );
+        assert!(
+            msg.contains("cut.hlog") && msg.contains("truncated"),
+            "{msg}"
+        );
     }
 
     #[test]

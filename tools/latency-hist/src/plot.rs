@@ -55,9 +55,10 @@ pub enum Format {
     Svg,
 }
 
-/// Image size for a set of runs: two panels a row, one per stage plus the distribution panel.
+/// Image size for a set of runs: two panels a row, one per stage plus the distribution and
+/// the summary-table panels.
 pub fn size(runs: &[Run]) -> (u32, u32) {
-    let panels = all_tags(runs).len() + 1;
+    let panels = all_tags(runs).len() + 2;
     let rows = panels.div_ceil(2) as u32;
     (PANEL.0 * 2, PANEL.1 * rows + 40)
 }
@@ -100,18 +101,13 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, runs: &[Run]) -> Resu
     root.fill(&WHITE).map_err(e)?;
     let labels: Vec<&str> = runs.iter().map(|r| r.label.as_str()).collect();
     let title = if runs.len() == 2 {
-        format!(
-            "latency: {} (blue) vs {} (red)",
-            labels[0], labels[1]
-        )
+        format!("latency: {} (blue) vs {} (red)", labels[0], labels[1])
     } else {
         format!("latency: {}", labels.join(", "))
     };
-    let body = root
-        .titled(&title, (FAMILY, 18))
-        .map_err(e)?;
+    let body = root.titled(&title, (FAMILY, 18)).map_err(e)?;
     let tags = all_tags(runs);
-    let rows = (tags.len() + 1).div_ceil(2);
+    let rows = (tags.len() + 2).div_ceil(2);
     let panels = body.split_evenly((rows, 2));
     for (tag, area) in tags.iter().zip(&panels) {
         draw_stage(area, tag, runs)?;
@@ -119,7 +115,72 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, runs: &[Run]) -> Resu
     if let Some(area) = panels.get(tags.len()) {
         draw_distribution(area, &tags, runs)?;
     }
+    if let Some(area) = panels.get(tags.len() + 1) {
+        draw_table(area, &tags, runs)?;
+    }
     Ok(())
+}
+
+/// The figures behind the plots, as a monospaced table (µs).
+fn draw_table<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    tags: &[String],
+    runs: &[Run],
+) -> Result<(), String> {
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    let mut lines = vec![format!(
+        "{:<16} {:>7} {:>8} {:>8} {:>8} {:>8}",
+        "stage (µs)", "count", "p50", "p99", "p99.9", "max"
+    )];
+    let mut colors = vec![BLACK];
+    for tag in tags {
+        for (k, run) in runs.iter().enumerate() {
+            let Some(h) = run.stage(tag) else { continue };
+            let s = Summary::of(h);
+            let name: String = if runs.len() > 1 {
+                format!("{tag} {}", ["A", "B"].get(k).copied().unwrap_or("?"))
+            } else {
+                tag.clone()
+            };
+            lines.push(format!(
+                "{:<16} {:>7} {:>8} {:>8} {:>8} {:>8}",
+                name.chars().take(16).collect::<String>(),
+                s.count,
+                crate::report::us(s.p50),
+                crate::report::us(s.p99),
+                crate::report::us(s.p999),
+                crate::report::us(s.max)
+            ));
+            colors.push(if runs.len() > 1 {
+                RUN_COLORS[k % 2]
+            } else {
+                BLACK
+            });
+        }
+    }
+    let (_, h) = area.dim_in_pixel();
+    let line_h = ((h as i32 - 40) / lines.len().max(1) as i32).clamp(8, 18);
+    for (i, (line, color)) in lines.iter().zip(&colors).enumerate() {
+        area.draw(&Text::new(
+            line.clone(),
+            (16, 30 + i as i32 * line_h),
+            (FAMILY, 12).into_font().color(color),
+        ))
+        .map_err(e)?;
+    }
+    Ok(())
+}
+
+/// Axis numbers without needless decimals.
+fn compact(v: f64) -> String {
+    let a = v.abs();
+    if a >= 100.0 || a == 0.0 {
+        format!("{v:.0}")
+    } else if a >= 10.0 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.2}")
+    }
 }
 
 fn us(ns: u64) -> f64 {
@@ -160,7 +221,7 @@ fn draw_stage<DB: DrawingBackend>(
         .caption(caption, (FAMILY, 14))
         .margin(8)
         .x_label_area_size(32)
-        .y_label_area_size(48)
+        .y_label_area_size(58)
         .build_cartesian_2d(x0..x1, (0.8f64..peak as f64 * 3.0).log_scale())
         .map_err(e)?;
     chart
@@ -172,6 +233,7 @@ fn draw_stage<DB: DrawingBackend>(
         .light_line_style(WHITE.mix(0.0))
         .label_style((FAMILY, 11))
         .axis_desc_style((FAMILY, 12))
+        .x_label_formatter(&|v| compact(*v))
         .y_label_formatter(&|v| format_count(*v))
         .draw()
         .map_err(e)?;
@@ -182,10 +244,15 @@ fn draw_stage<DB: DrawingBackend>(
         let color = RUN_COLORS[k % 2];
         // Runs share each bin side by side so neither hides the other.
         let w = us(width) / n_runs;
-        let bars = b.counts.iter().enumerate().filter(|(_, c)| **c > 0).map(|(i, &c)| {
-            let left = us(b.edge(i)) + w * k as f64;
-            Rectangle::new([(left, 0.8), (left + w, c as f64)], color.mix(0.8).filled())
-        });
+        let bars = b
+            .counts
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| **c > 0)
+            .map(|(i, &c)| {
+                let left = us(b.edge(i)) + w * k as f64;
+                Rectangle::new([(left, 0.8), (left + w, c as f64)], color.mix(0.8).filled())
+            });
         chart.draw_series(bars).map_err(e)?;
         if b.overflow > 0 {
             let left = x_end + us(width) * 0.5 + w * k as f64;
@@ -275,7 +342,7 @@ fn draw_distribution<DB: DrawingBackend>(
         .caption("percentile distribution", (FAMILY, 14))
         .margin(8)
         .x_label_area_size(32)
-        .y_label_area_size(48)
+        .y_label_area_size(58)
         .build_cartesian_2d(0f64..max_nines.ceil(), 0f64..(max_y * 1.05).max(1.0))
         .map_err(e)?;
     chart
@@ -287,6 +354,7 @@ fn draw_distribution<DB: DrawingBackend>(
         .label_style((FAMILY, 11))
         .axis_desc_style((FAMILY, 12))
         .x_label_formatter(&|n| nines_label(*n))
+        .y_label_formatter(&|v| compact(*v))
         .draw()
         .map_err(e)?;
     for (k, s, pts) in series {
@@ -301,13 +369,17 @@ fn draw_distribution<DB: DrawingBackend>(
                 .draw_series(LineSeries::new(pts, color.stroke_width(2)))
                 .map_err(e)?
                 .label(name)
-                .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 16, y)], color.stroke_width(2))
+                });
         } else {
             chart
                 .draw_series(DashedLineSeries::new(pts, 5, 3, color.stroke_width(2)))
                 .map_err(e)?
                 .label(name)
-                .legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], color.stroke_width(1)));
+                .legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 16, y)], color.stroke_width(1))
+                });
         }
     }
     chart

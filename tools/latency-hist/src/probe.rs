@@ -78,16 +78,28 @@ impl PingSettings {
             return bad("count", self.count.to_string(), "1 to 10000000 requests");
         }
         if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= MAX_RATE_HZ) {
-            return bad("rate", self.rate_hz.to_string(), "above 0 and at most 100000 Hz");
+            return bad(
+                "rate",
+                self.rate_hz.to_string(),
+                "above 0 and at most 100000 Hz",
+            );
         }
         if !(wire::HEADER_LEN..=wire::MAX_LEN).contains(&self.size) {
-            return bad("size", self.size.to_string(), "24 to 65507 bytes (header to max UDP payload)");
+            return bad(
+                "size",
+                self.size.to_string(),
+                "24 to 65507 bytes (header to max UDP payload)",
+            );
         }
         if self.wait > Duration::from_secs(60) {
             return bad("wait", format!("{:?}", self.wait), "at most 60 s");
         }
         if !(Duration::from_millis(10)..=Duration::from_secs(3600)).contains(&self.interval) {
-            return bad("interval", format!("{:?}", self.interval), "10 ms to 3600 s");
+            return bad(
+                "interval",
+                format!("{:?}", self.interval),
+                "10 ms to 3600 s",
+            );
         }
         Ok(())
     }
@@ -151,7 +163,11 @@ impl IntervalHists {
         }
     }
 
-    fn flush(&mut self, log: &mut Option<(PathBuf, LogWriter<io::BufWriter<std::fs::File>>)>, now: Instant) -> Result<(), ProbeError> {
+    fn flush(
+        &mut self,
+        log: &mut Option<(PathBuf, LogWriter<io::BufWriter<std::fs::File>>)>,
+        now: Instant,
+    ) -> Result<(), ProbeError> {
         if let Some((path, w)) = log.as_mut() {
             let len = now.saturating_duration_since(self.started);
             let e = |source| ProbeError::Log {
@@ -159,8 +175,10 @@ impl IntervalHists {
                 source,
             };
             // Both tags for every interval, even empty ones, so gaps show as zero counts.
-            w.write(stages::RTT, &self.rtt, self.started, len).map_err(e)?;
-            w.write(stages::RTT_HALF, &self.half, self.started, len).map_err(e)?;
+            w.write(stages::RTT, &self.rtt, self.started, len)
+                .map_err(e)?;
+            w.write(stages::RTT_HALF, &self.half, self.started, len)
+                .map_err(e)?;
         }
         *self = IntervalHists::new(now);
         Ok(())
@@ -312,7 +330,9 @@ pub fn ping(settings: &PingSettings, stop: &AtomicBool) -> Result<PingOutcome, P
             Err(e)
                 if matches!(
                     e.kind(),
-                    io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut | io::ErrorKind::Interrupted
+                    io::ErrorKind::WouldBlock
+                        | io::ErrorKind::TimedOut
+                        | io::ErrorKind::Interrupted
                 ) => {}
             Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => out.socket_errors += 1,
             Err(e) => break Err(ProbeError::Io(e)),
@@ -345,7 +365,8 @@ pub fn ping(settings: &PingSettings, stop: &AtomicBool) -> Result<PingOutcome, P
             path: path.clone(),
             source,
         };
-        w.comment(&format!("[probe: {}]", out.counters())).map_err(e)?;
+        w.comment(&format!("[probe: {}]", out.counters()))
+            .map_err(e)?;
         w.flush().map_err(e)?;
     }
     Ok(out)
@@ -448,7 +469,10 @@ mod tests {
     #[test]
     fn ping_without_echo_loses_everything_and_stops_after_the_wait() {
         // Bind and drop a socket to get a port with (almost certainly) nobody listening.
-        let addr = UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap();
+        let addr = UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap();
         let started = Instant::now();
         let out = ping(&settings(addr, 20), &AtomicBool::new(false)).unwrap();
         assert_eq!(out.received, 0);
@@ -508,6 +532,12 @@ mod tests {
             &AtomicBool::new(false),
         )
         .unwrap();
-        assert_eq!(out, EchoOutcome { answered: 0, ignored: 2 });
+        assert_eq!(
+            out,
+            EchoOutcome {
+                answered: 0,
+                ignored: 2
+            }
+        );
     }
 }

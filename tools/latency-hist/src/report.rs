@@ -12,10 +12,51 @@ use serde_json::{Value, json};
 use crate::stages;
 
 /// The percentiles every report shows, as (label, quantile).
-pub const PERCENTILES: [(&str, f64); 4] = [("p50", 0.5), ("p90", 0.9), ("p99", 0.99), ("p99.9", 0.999)];
+pub const PERCENTILES: [(&str, f64); 4] =
+    [("p50", 0.5), ("p90", 0.9), ("p99", 0.99), ("p99.9", 0.999)];
 
 /// Default number of histogram rows in the text report (before the overflow row).
 pub const DEFAULT_ROWS: usize = 20;
+
+/// The quantile the automatic text-histogram rows reach; the tail above is the overflow row.
+pub const AUTO_QUANTILE: f64 = 0.99;
+
+/// How the text and JSON histograms are bucketed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Rows {
+    /// Buckets before the overflow row.
+    pub rows: usize,
+    /// Bucket width in ns; `None` picks a 1-2-5 width reaching [`AUTO_QUANTILE`].
+    pub width_ns: Option<u64>,
+}
+
+impl Default for Rows {
+    fn default() -> Self {
+        Rows {
+            rows: DEFAULT_ROWS,
+            width_ns: None,
+        }
+    }
+}
+
+impl Rows {
+    /// The (start, width) for one stage's histograms.
+    pub fn layout(&self, hists: &[&Histogram<u64>]) -> (u64, u64) {
+        match self.width_ns {
+            Some(w) => {
+                let w = w.max(1);
+                let lo = hists
+                    .iter()
+                    .filter(|h| !h.is_empty())
+                    .map(|h| h.min())
+                    .min()
+                    .unwrap_or(0);
+                (lo / w * w, w)
+            }
+            None => layout(hists, self.rows, AUTO_QUANTILE),
+        }
+    }
+}
 
 /// One stage's distribution in numbers (nanoseconds).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -117,7 +158,12 @@ impl Buckets {
 /// falls inside; the tail above lands in the overflow row.
 pub fn layout(hists: &[&Histogram<u64>], rows: usize, quantile: f64) -> (u64, u64) {
     let rows = rows.max(1) as u64;
-    let lo = hists.iter().filter(|h| !h.is_empty()).map(|h| h.min()).min().unwrap_or(0);
+    let lo = hists
+        .iter()
+        .filter(|h| !h.is_empty())
+        .map(|h| h.min())
+        .min()
+        .unwrap_or(0);
     let hi = hists
         .iter()
         .filter(|h| !h.is_empty())
@@ -192,7 +238,8 @@ fn signed_us(delta_ns: i128) -> String {
 
 /// The text report: per stage a summary table (one row per run, plus B − A when comparing two)
 /// and a histogram with one count column per run and an overflow row.
-pub fn render_text(runs: &[Run], rows: usize) -> String {
+pub fn render_text(runs: &[Run], opts: Rows) -> String {
+    let rows = opts.rows;
     let mut out = String::new();
     let empty = Histogram::<u64>::new(3).expect("valid sigfig");
     let label_w = runs
@@ -244,7 +291,7 @@ pub fn render_text(runs: &[Run], rows: usize) -> String {
             .iter()
             .map(|r| r.stage(&tag).unwrap_or(&empty))
             .collect();
-        let (start, width) = layout(&hists, rows, 0.999);
+        let (start, width) = opts.layout(&hists);
         let buckets: Vec<Buckets> = hists
             .iter()
             .map(|h| Buckets::count(h, start, width, rows))
@@ -287,7 +334,8 @@ pub fn render_text(runs: &[Run], rows: usize) -> String {
 }
 
 /// The machine-readable report: every figure in nanoseconds.
-pub fn render_json(runs: &[Run], rows: usize, window: &crate::log::Window) -> Value {
+pub fn render_json(runs: &[Run], opts: Rows, window: &crate::log::Window) -> Value {
+    let rows = opts.rows;
     let tags = all_tags(runs);
     let empty = Histogram::<u64>::new(3).expect("valid sigfig");
     let mut layouts = Vec::new();
@@ -296,7 +344,7 @@ pub fn render_json(runs: &[Run], rows: usize, window: &crate::log::Window) -> Va
             .iter()
             .map(|r| r.stage(tag).unwrap_or(&empty))
             .collect();
-        layouts.push(layout(&hists, rows, 0.999));
+        layouts.push(opts.layout(&hists));
     }
     let runs_json: Vec<Value> = runs
         .iter()
@@ -382,6 +430,21 @@ mod tests {
     }
 
     #[test]
+    fn explicit_row_width_is_used_as_given() {
+        let h = one_to_thousand();
+        let opts = Rows {
+            rows: 5,
+            width_ns: Some(250),
+        };
+        let (start, width) = opts.layout(&[&h]);
+        assert_eq!((start, width), (0, 250));
+        let b = Buckets::count(&h, start, width, 5);
+        // 1..=249, 250..=499, 500..=749, 750..=999, then 1000 alone; nothing overflows.
+        assert_eq!(b.counts, [249, 250, 250, 250, 1]);
+        assert_eq!(b.overflow, 0);
+    }
+
+    #[test]
     fn microsecond_samples_land_in_their_buckets() {
         // 50 µs × 900, 120 µs × 99, 5 ms × 1: one bin each (resolution 0.1 %), far from edges.
         let mut h = stages::new_histogram();
@@ -416,13 +479,25 @@ mod tests {
             label: "a.hlog".into(),
             stages: vec![("rtt".into(), one_to_thousand())],
         }];
-        let text = render_text(&runs, 10);
+        let text = render_text(
+            &runs,
+            Rows {
+                rows: 10,
+                width_ns: None,
+            },
+        );
         assert!(text.contains("== rtt: probe round trip"), "{text}");
         // p99 = 990 ns = 1.0 µs in the table.
         let row = text.lines().find(|l| l.starts_with("a.hlog")).unwrap();
         let cols: Vec<&str> = row.split_whitespace().collect();
-        assert_eq!(cols, ["a.hlog", "1000", "0.0", "0.5", "0.9", "1.0", "1.0", "1.0", "0.5"]);
-        // layout: spread 999/10 → 100 ns rows from 0; 999 fits in the last row; 1000 overflows.
+        assert_eq!(
+            cols,
+            [
+                "a.hlog", "1000", "0.0", "0.5", "0.9", "1.0", "1.0", "1.0", "0.5"
+            ]
+        );
+        // layout to p99 = 990: spread 989/10 → 100 ns rows from 0; 900..999 fill the last row;
+        // 1000 overflows.
         let hist_rows: Vec<&str> = text
             .lines()
             .skip_while(|l| !l.contains("histogram:"))
@@ -430,7 +505,10 @@ mod tests {
             .take(11)
             .collect();
         assert_eq!(hist_rows.len(), 11);
-        assert!(hist_rows[0].split_whitespace().nth(1) == Some("99"), "{text}");
+        assert!(
+            hist_rows[0].split_whitespace().nth(1) == Some("99"),
+            "{text}"
+        );
         assert!(hist_rows[10].contains("(overflow)"));
         assert_eq!(hist_rows[10].split_whitespace().nth(1), Some("1"));
     }
@@ -451,11 +529,20 @@ mod tests {
                 stages: vec![("jitter".into(), slow)],
             },
         ];
-        let text = render_text(&runs, 10);
+        let text = render_text(
+            &runs,
+            Rows {
+                rows: 10,
+                width_ns: None,
+            },
+        );
         let delta = text.lines().find(|l| l.starts_with("B − A")).unwrap();
         let cols: Vec<&str> = delta.split_whitespace().skip(3).collect();
         // Every percentile moved by exactly 100 ns = 0.1 µs; counts are equal.
-        assert_eq!(cols, ["+0", "+0.1", "+0.1", "+0.1", "+0.1", "+0.1", "+0.1", "+0.1"]);
+        assert_eq!(
+            cols,
+            ["+0", "+0.1", "+0.1", "+0.1", "+0.1", "+0.1", "+0.1", "+0.1"]
+        );
     }
 
     #[test]
@@ -464,7 +551,14 @@ mod tests {
             label: "a".into(),
             stages: vec![("e2e".into(), one_to_thousand())],
         }];
-        let v = render_json(&runs, 9, &crate::log::Window::default());
+        let v = render_json(
+            &runs,
+            Rows {
+                rows: 9,
+                width_ns: None,
+            },
+            &crate::log::Window::default(),
+        );
         let s = &v["runs"][0]["stages"][0];
         assert_eq!(s["tag"], "e2e");
         assert_eq!(s["count"], 1000);
