@@ -177,6 +177,7 @@ pub fn run_report(args: ReportArgs) -> ExitCode {
         }
     };
     let mut runs = Vec::new();
+    let mut all_notes: Vec<Vec<String>> = Vec::new();
     for group in &groups {
         let mut logs = Vec::new();
         for path in group {
@@ -190,6 +191,15 @@ pub fn run_report(args: ReportArgs) -> ExitCode {
             .map(|p| p.display().to_string())
             .collect::<Vec<_>>()
             .join(" + ");
+        let notes: Vec<String> = logs
+            .iter()
+            .flat_map(|l| {
+                l.notes
+                    .iter()
+                    .map(move |n| format!("{}: {n}", l.path.display()))
+            })
+            .collect();
+        all_notes.push(notes);
         let stages = merge_stages(&logs, window);
         if stages.is_empty() {
             return usage_error(format!(
@@ -202,8 +212,17 @@ pub fn run_report(args: ReportArgs) -> ExitCode {
         runs.push(Run { label, stages });
     }
     if args.json {
-        say!("{}", report::render_json(&runs, rows, &window));
+        let mut v = report::render_json(&runs, rows, &window);
+        if let Some(list) = v["runs"].as_array_mut() {
+            for (run, notes) in list.iter_mut().zip(&all_notes) {
+                run["notes"] = serde_json::json!(notes);
+            }
+        }
+        say!("{v}");
     } else {
+        for note in all_notes.iter().flatten() {
+            say!("{note}");
+        }
         say!("{}", report::render_text(&runs, rows));
     }
     for (path, format) in [(&args.png, Format::Png), (&args.svg, Format::Svg)] {

@@ -80,7 +80,13 @@ pub struct Interval {
 pub struct Log {
     pub path: PathBuf,
     pub intervals: Vec<Interval>,
+    /// Counters a histogram cannot hold, from `#[probe: ...]` comment lines (e.g. the ping's
+    /// `sent=… received=… lost=… reordered=…`), without the brackets.
+    pub notes: Vec<String>,
 }
+
+/// The comment prefix of counter lines (see [`Log::notes`]).
+pub const NOTE_PREFIX: &str = "#[probe: ";
 
 /// A time window over a run, in seconds since its start; `None` is unbounded. An interval is in
 /// the window when its start is (so the granularity is the interval length, usually 1 s).
@@ -198,9 +204,17 @@ impl Log {
         if intervals.is_empty() {
             return Err(LogError::NoIntervals { path: path_buf() });
         }
+        // Valid UTF-8 was checked above.
+        let notes = std::str::from_utf8(bytes)
+            .unwrap_or_default()
+            .lines()
+            .filter_map(|l| l.strip_prefix(NOTE_PREFIX))
+            .map(|l| format!("probe: {}", l.trim_end_matches(']')))
+            .collect();
         Ok(Log {
             path: path_buf(),
             intervals,
+            notes,
         })
     }
 
@@ -411,6 +425,7 @@ mod tests {
             second,
         )
         .unwrap();
+        w.comment("[probe: sent=3 lost=0]").unwrap();
         w.into_inner()
     }
 
@@ -432,6 +447,7 @@ mod tests {
         assert_eq!(i.histogram.len(), 2);
         assert_eq!(i.histogram.max(), 500);
         assert!((log.span_s() - 2.0).abs() < 1e-9);
+        assert_eq!(log.notes, ["probe: sent=3 lost=0"]);
 
         let merged = merge_stages([&log], Window::default());
         let tags: Vec<&str> = merged.iter().map(|(t, _)| t.as_str()).collect();
@@ -456,8 +472,9 @@ mod tests {
     #[test]
     fn truncated_log_is_an_error_naming_the_line() {
         let bytes = two_interval_log();
-        // Cut the last line in its base64 payload.
-        let cut = bytes.len() - 10;
+        // Cut the last interval line in its base64 payload (before the trailing comment).
+        let last = bytes.windows(4).rposition(|w| w == b"Tag=").unwrap();
+        let cut = last + 40;
         let err = Log::parse(Path::new("cut.hlog"), &bytes[..cut]).unwrap_err();
         let msg = err.to_string();
         assert!(
@@ -485,7 +502,7 @@ mod tests {
                 Ok(log) => {
                     // Only a cut right after a newline leaves a valid, shorter log.
                     assert_eq!(bytes[cut - 1], b'\n', "cut at {cut}");
-                    assert!(log.intervals.len() < 3);
+                    assert!(log.intervals.len() <= 3);
                 }
                 Err(e) => assert!(e.to_string().contains("cut.hlog")),
             }

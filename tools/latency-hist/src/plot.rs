@@ -208,9 +208,12 @@ fn draw_stage<DB: DrawingBackend>(
         .max()
         .unwrap_or(1)
         .max(1);
-    // One extra bin's width on the right holds the overflow bar.
+    // The axis stops a bin past the largest sample when that comes before the last bin (1-2-5
+    // widths can overshoot); one more bin's width on the right holds the overflow bar.
+    let largest = present.iter().map(|h| h.max()).max().unwrap_or(start);
+    let shown = (largest.saturating_sub(start) / width + 1).min(BINS as u64);
     let x0 = us(start);
-    let x_end = us(start + width * BINS as u64);
+    let x_end = us(start + width * shown);
     let x1 = x_end + us(width) * 2.0;
     let overflow: u64 = buckets.iter().flatten().map(|b| b.overflow).sum();
     let caption = match stages::describe(tag) {
@@ -312,7 +315,9 @@ fn draw_distribution<DB: DrawingBackend>(
     runs: &[Run],
 ) -> Result<(), String> {
     let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
-    let mut series: Vec<(usize, usize, Vec<(f64, f64)>)> = Vec::new();
+    // (run index, stage index, points)
+    type Curve = (usize, usize, Vec<(f64, f64)>);
+    let mut series: Vec<Curve> = Vec::new();
     let mut max_nines: f64 = 1.0;
     let mut max_y: f64 = 0.0;
     for (k, run) in runs.iter().enumerate() {

@@ -337,10 +337,10 @@ pub fn ping(settings: &PingSettings, stop: &AtomicBool) -> Result<PingOutcome, P
             Err(e) if e.kind() == io::ErrorKind::ConnectionRefused => out.socket_errors += 1,
             Err(e) => break Err(ProbeError::Io(e)),
         }
-        if now.saturating_duration_since(interval.started) >= settings.interval {
-            if let Err(e) = interval.flush(&mut log, now) {
-                break Err(e);
-            }
+        if now.saturating_duration_since(interval.started) >= settings.interval
+            && let Err(e) = interval.flush(&mut log, now)
+        {
+            break Err(e);
         }
         if done_at.is_none() && sending_done.load(Ordering::Acquire) {
             done_at = Some(now);
@@ -365,8 +365,9 @@ pub fn ping(settings: &PingSettings, stop: &AtomicBool) -> Result<PingOutcome, P
             path: path.clone(),
             source,
         };
-        w.comment(&format!("[probe: {}]", out.counters()))
-            .map_err(e)?;
+        let note = format!("{}{}]", crate::log::NOTE_PREFIX, out.counters());
+        // NOTE_PREFIX carries the '#' that `comment` adds.
+        w.comment(note.trim_start_matches('#')).map_err(e)?;
         w.flush().map_err(e)?;
     }
     Ok(out)

@@ -143,6 +143,12 @@ fn ping_echo_on_loopback_logs_every_round_trip_and_reports_it() {
     );
     assert!(out.status.success(), "{}", text(&out.stderr));
     let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // The ping's counters come back from the log's comment.
+    let note = json["runs"][0]["notes"][0].as_str().unwrap();
+    assert!(
+        note.contains("probe: sent=300 received=300 lost=0 reordered=0"),
+        "{note}"
+    );
     let stages = json["runs"][0]["stages"].as_array().unwrap();
     let tags: Vec<&str> = stages.iter().map(|s| s["tag"].as_str().unwrap()).collect();
     assert_eq!(tags, ["rtt", "rtt_half"]);
