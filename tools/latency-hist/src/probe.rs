@@ -468,6 +468,43 @@ mod tests {
     }
 
     #[test]
+    fn reordered_duplicated_and_dropped_replies_are_counted() {
+        // A misbehaving echo: collects all 10 requests, then answers 1,0,3,2,5,4,7,6,8 and 0
+        // again, never 9.
+        let bad_echo = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let addr = bad_echo.local_addr().unwrap();
+        let echo_thread = std::thread::spawn(move || {
+            bad_echo
+                .set_read_timeout(Some(Duration::from_secs(5)))
+                .unwrap();
+            let mut got: Vec<(u64, Vec<u8>)> = Vec::new();
+            let mut from = None;
+            let mut buf = [0u8; 256];
+            while got.len() < 10 {
+                let Ok((n, src)) = bad_echo.recv_from(&mut buf) else {
+                    break;
+                };
+                let repr = wire::make_reply_in_place(&mut buf[..n]).unwrap();
+                got.push((repr.sequence, buf[..n].to_vec()));
+                from = Some(src);
+            }
+            got.sort();
+            for seq in [1, 0, 3, 2, 5, 4, 7, 6, 8, 0] {
+                bad_echo.send_to(&got[seq].1, from.unwrap()).unwrap();
+            }
+        });
+        let out = ping(&settings(addr, 10), &AtomicBool::new(false)).unwrap();
+        echo_thread.join().unwrap();
+        assert_eq!(out.sent, 10);
+        assert_eq!(out.received, 9, "{}", out.counters());
+        assert_eq!(out.lost, 1);
+        assert_eq!(out.duplicates, 1);
+        // 0, 2, 4 and 6 each arrive after a higher sequence number.
+        assert_eq!(out.reordered, 4);
+        assert_eq!(out.rtt.len(), 9);
+    }
+
+    #[test]
     fn ping_without_echo_loses_everything_and_stops_after_the_wait() {
         // Bind and drop a socket to get a port with (almost certainly) nobody listening.
         let addr = UdpSocket::bind("127.0.0.1:0")
