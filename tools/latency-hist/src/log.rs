@@ -176,8 +176,9 @@ impl Log {
             base64::engine::general_purpose::STANDARD
                 .decode_vec(encoded, &mut raw)
                 .map_err(|e| malformed(format!("histogram payload is not base64 ({e})")))?;
+            let checked = checked_v2(&raw).map_err(malformed)?;
             let histogram: Histogram<u64> = deserializer
-                .deserialize(&mut &raw[..])
+                .deserialize(&mut &checked[..])
                 .map_err(|e| malformed(format!("histogram payload does not decode ({e})")))?;
 
             let ts = secs(h.start_timestamp());
@@ -261,6 +262,70 @@ pub fn merge_stages<'a>(
             .then_with(|| a.cmp(b))
     });
     stages
+}
+
+/// Cookies of HdrHistogram's V2 encodings (`hdrhistogram/src/serialization/mod.rs`:
+/// `V2_COOKIE_BASE | 0x10` and `V2_COMPRESSED_COOKIE_BASE | 0x10`).
+const V2_COOKIE: u32 = 0x1c84_9313;
+const V2_COMPRESSED_COOKIE: u32 = 0x1c84_9314;
+/// Cookie, payload length, normalizing offset, digits, lowest, highest, ratio.
+const V2_HEADER_LEN: usize = 40;
+/// Largest inflated histogram we accept; a real one is a few kB.
+const MAX_INFLATED: u64 = 16 << 20;
+
+/// Check the length fields of a serialized histogram before handing it to the deserializer,
+/// which trusts them and would allocate whatever a corrupt header claims (up to 4 GiB). A
+/// compressed histogram is inflated here, bounded, and returned as plain V2.
+fn checked_v2(raw: &[u8]) -> Result<std::borrow::Cow<'_, [u8]>, String> {
+    let be_u32 = |b: &[u8], at: usize| -> Option<usize> {
+        let v = b.get(at..at + 4)?;
+        Some(u32::from_be_bytes([v[0], v[1], v[2], v[3]]) as usize)
+    };
+    let short = || format!("histogram payload is cut short ({} bytes)", raw.len());
+    let plain = |b: &[u8]| -> Result<(), String> {
+        let len = be_u32(b, 4).ok_or_else(short)?;
+        if b.len() < V2_HEADER_LEN || len > b.len() - V2_HEADER_LEN {
+            return Err(format!(
+                "histogram header claims {len} payload bytes but only {} follow it",
+                b.len().saturating_sub(V2_HEADER_LEN)
+            ));
+        }
+        Ok(())
+    };
+    match be_u32(raw, 0).ok_or_else(short)? as u32 {
+        V2_COOKIE => {
+            plain(raw)?;
+            Ok(std::borrow::Cow::Borrowed(raw))
+        }
+        V2_COMPRESSED_COOKIE => {
+            use std::io::Read as _;
+            let len = be_u32(raw, 4).ok_or_else(short)?;
+            let body = raw.get(8..8usize.saturating_add(len)).ok_or_else(|| {
+                format!(
+                    "compressed histogram claims {len} bytes, {} present",
+                    raw.len() - 8
+                )
+            })?;
+            let mut inflated = Vec::new();
+            flate2::read::ZlibDecoder::new(body)
+                .take(MAX_INFLATED + 1)
+                .read_to_end(&mut inflated)
+                .map_err(|e| format!("compressed histogram does not inflate ({e})"))?;
+            if inflated.len() as u64 > MAX_INFLATED {
+                return Err(format!(
+                    "compressed histogram inflates past {MAX_INFLATED} bytes"
+                ));
+            }
+            if be_u32(&inflated, 0) != Some(V2_COOKIE as usize) {
+                return Err("compressed histogram does not hold a V2 histogram".into());
+            }
+            plain(&inflated)?;
+            Ok(std::borrow::Cow::Owned(inflated))
+        }
+        other => Err(format!(
+            "histogram payload starts with {other:#010x}, not a V2 histogram cookie"
+        )),
+    }
 }
 
 fn secs(d: Duration) -> f64 {
@@ -561,5 +626,73 @@ mod tests {
         let starts: Vec<f64> = log.intervals.iter().map(|i| i.start_s).collect();
         assert_eq!(starts, [0.0, 1.0, 2.0]);
         assert_eq!(log.intervals[0].tag, UNTAGGED);
+    }
+
+    fn interval_line(raw: &[u8]) -> String {
+        format!(
+            "Tag=rtt,0.000,1.000,1.0,{}\n",
+            base64::engine::general_purpose::STANDARD.encode(raw)
+        )
+    }
+
+    fn serialized(values: &[u64]) -> Vec<u8> {
+        let mut raw = Vec::new();
+        hdrhistogram::serialization::Serializer::serialize(
+            &mut V2Serializer::new(),
+            &hist(values),
+            &mut raw,
+        )
+        .unwrap();
+        raw
+    }
+
+    #[test]
+    fn corrupt_payload_length_is_refused_before_allocating() {
+        let mut raw = serialized(&[1, 50, 1000]);
+        // Bytes 4..8 are the payload length: claim 2 GiB.
+        raw[4] = 0x80;
+        let line = interval_line(&raw);
+        let err = Log::parse(Path::new("f.hlog"), line.as_bytes()).unwrap_err();
+        assert!(
+            matches!(&err, LogError::Malformed { line: 1, why, .. } if why.contains("claims")),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn every_single_byte_corruption_is_an_error_or_a_histogram_never_a_panic() {
+        let raw = serialized(&[1, 50, 1000, 123_456, 9_999_999]);
+        for i in 0..raw.len() {
+            for x in [0x01u8, 0x80, 0xff] {
+                let mut bad = raw.clone();
+                bad[i] ^= x;
+                if let Ok(log) = Log::parse(Path::new("f.hlog"), interval_line(&bad).as_bytes()) {
+                    assert_eq!(log.intervals.len(), 1);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn compressed_histograms_as_java_writes_them_are_read() {
+        let mut out = Vec::new();
+        let mut ser = hdrhistogram::serialization::V2DeflateSerializer::new();
+        let mut w = IntervalLogWriterBuilder::new()
+            .with_base_time(SystemTime::UNIX_EPOCH + Duration::from_secs(1_700_000_000))
+            .begin_log_with(&mut out, &mut ser)
+            .unwrap();
+        w.write_histogram(
+            &hist(&[10, 20, 30]),
+            Duration::from_secs(5),
+            Duration::from_secs(1),
+            Tag::new("e2e"),
+        )
+        .unwrap();
+        let log = Log::parse(Path::new("java.hlog"), &out).unwrap();
+        assert_eq!(log.intervals[0].tag, "e2e");
+        assert_eq!(log.intervals[0].histogram.len(), 3);
+        assert_eq!(log.intervals[0].histogram.max(), 30);
+        // BaseTime without StartTime: the first interval is the origin.
+        assert_eq!(log.intervals[0].start_s, 0.0);
     }
 }
