@@ -506,11 +506,9 @@ mod tests {
 
     #[test]
     fn ping_without_echo_loses_everything_and_stops_after_the_wait() {
-        // Bind and drop a socket to get a port with (almost certainly) nobody listening.
-        let addr = UdpSocket::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap();
+        // A bound socket that never answers, kept open so no parallel test can take its port.
+        let silent = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let addr = silent.local_addr().unwrap();
         let started = Instant::now();
         let out = ping(&settings(addr, 20), &AtomicBool::new(false)).unwrap();
         assert_eq!(out.received, 0);

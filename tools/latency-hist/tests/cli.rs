@@ -196,10 +196,9 @@ fn ping_echo_on_loopback_logs_every_round_trip_and_reports_it() {
 
 #[test]
 fn ping_with_no_echo_fails_with_a_clear_error() {
-    let port = std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap();
+    // A bound socket that never answers; kept open so no parallel test's echo can take its port.
+    let silent = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = silent.local_addr().unwrap();
     let out = run(
         &[
             "ping",
