@@ -203,9 +203,9 @@ pub fn run_report(args: ReportArgs) -> ExitCode {
         let stages = merge_stages(&logs, window);
         if stages.is_empty() {
             return usage_error(format!(
-                "{label} has no samples between {} and {} s (the run spans {:.1} s)",
+                "{label} has no samples in the window from {} s to {} (the run spans {:.1} s)",
                 args.from.unwrap_or(0.0),
-                args.to.map_or("the end".to_string(), |t| t.to_string()),
+                args.to.map_or("the end".to_string(), |t| format!("{t} s")),
                 logs.iter().map(Log::span_s).fold(0.0, f64::max)
             ));
         }
