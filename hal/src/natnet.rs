@@ -1,1 +1,0 @@
-//! OptiTrack NatNet: wire format and UDP client.
