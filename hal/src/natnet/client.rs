@@ -1,1 +1,594 @@
-//! placeholder
+//! The NatNet UDP client: version discovery, multicast or unicast subscription, and
+//! validated poses for the executive ([`crate::pose::PoseSource`]).
+//!
+//! Transport (`shared/reference/natnet.md` §9, after PacketClient.cpp 4.1 and NatNetClient.py
+//! 4.3): a command socket on an ephemeral port of the chosen interface sends NAT_CONNECT to the
+//! server's command port and receives NAT_SERVERINFO and other replies. In multicast, frames
+//! arrive on a second socket bound to the group and data port (SO_REUSEADDR, so `spfc mocap`
+//! can run next to the executive) and joined on the interface. In unicast, the server sends
+//! frames to the socket that sent NAT_CONNECT, which therefore keeps sending NAT_KEEPALIVE.
+//!
+//! Blocking: [`Client::next_frame`] and [`PoseSource::next`] block for at most their timeout.
+//! The receive buffer is allocated once in [`Client::connect`]; the receive path does not
+//! allocate.
+
+use super::axes::{FloorPose, UpAxis};
+use super::command::emit_empty;
+use super::frame::Frame;
+use super::header::{MessageId, Packet};
+use super::modeldef::ModelDef;
+use super::sender::{ConnectRepr, ServerInfoRepr};
+use super::{DEFAULT_COMMAND_PORT, DEFAULT_DATA_PORT, DEFAULT_MULTICAST_GROUP, Version};
+use crate::pose::{PoseError, PoseErrorKind, PoseSample, PoseSource};
+use socket2::{Domain, Protocol, Socket, Type};
+use std::io;
+use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
+use std::time::{Duration, Instant};
+
+/// How frames reach us.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Transport {
+    /// Join `group` on the settings' interface and receive on `data_port`.
+    Multicast { group: Ipv4Addr, data_port: u16 },
+    /// Frames are sent to our command socket; we send NAT_KEEPALIVE.
+    Unicast,
+}
+
+/// Client settings; checked once by [`ClientSettings::validate`] (called by `connect`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClientSettings {
+    /// Server command address. Default 127.0.0.1:1510.
+    pub server: SocketAddrV4,
+    /// Local interface address: the command socket binds it and the multicast group is joined
+    /// on it. Default 127.0.0.1.
+    pub iface: Ipv4Addr,
+    /// Default multicast on 239.255.42.99:1511.
+    pub transport: Transport,
+    /// Parse frames with this version instead of asking the server. Default `None`.
+    pub version: Option<Version>,
+    /// The rigid body whose poses [`PoseSource::next`] returns. Default 1.
+    pub body_id: i32,
+    /// Which Motive axis is up. Default Y.
+    pub up_axis: UpAxis,
+    /// A pose farther than this (m) from the previous accepted one, within `jump_window`, is
+    /// rejected. Default 0.25 m (a Create drives ≤ 0.5 m/s: 4 mm per 8.3 ms frame).
+    pub max_jump_m: f64,
+    /// Jumps are judged against accepted poses younger than this; after it the next valid pose
+    /// is accepted wherever it is (the body may have been hidden while it moved). Default 0.5 s.
+    pub jump_window: Duration,
+    /// How long to wait for NAT_SERVERINFO. Default 2 s.
+    pub connect_timeout: Duration,
+    /// Unicast keep-alive period. Default 1 s (the SDK samples send one at least every 2 s).
+    pub keepalive_interval: Duration,
+}
+
+impl Default for ClientSettings {
+    fn default() -> Self {
+        ClientSettings {
+            server: SocketAddrV4::new(Ipv4Addr::LOCALHOST, DEFAULT_COMMAND_PORT),
+            iface: Ipv4Addr::LOCALHOST,
+            transport: Transport::Multicast { group: DEFAULT_MULTICAST_GROUP, data_port: DEFAULT_DATA_PORT },
+            version: None,
+            body_id: 1,
+            up_axis: UpAxis::Y,
+            max_jump_m: 0.25,
+            jump_window: Duration::from_millis(500),
+            connect_timeout: Duration::from_secs(2),
+            keepalive_interval: Duration::from_secs(1),
+        }
+    }
+}
+
+impl ClientSettings {
+    pub fn validate(&self) -> Result<(), ClientError> {
+        let bad = |key: &str, value: String, allowed: &str| {
+            Err(ClientError::Config(format!("{key} = {value}: {allowed}")))
+        };
+        if let Transport::Multicast { group, data_port } = self.transport {
+            if !group.is_multicast() {
+                // mocap_optitrack #20/#26: a host address where a group belongs.
+                return bad("multicast group", group.to_string(), "must be in 224.0.0.0/4");
+            }
+            if data_port == 0 {
+                return bad("data port", "0".into(), "must be 1..=65535");
+            }
+        }
+        if self.server.port() == 0 {
+            return bad("server", self.server.to_string(), "needs a port");
+        }
+        if !(self.max_jump_m.is_finite() && self.max_jump_m > 0.0) {
+            return bad("max jump", self.max_jump_m.to_string(), "must be a positive number of metres");
+        }
+        if let Some(v) = self.version {
+            if !(2..=4).contains(&v.major) {
+                return bad("natnet version", v.to_string(), "this client decodes 2.x to 4.x");
+            }
+        }
+        if self.connect_timeout.is_zero() || self.keepalive_interval.is_zero() {
+            return bad("timeouts", format!("{:?}", (self.connect_timeout, self.keepalive_interval)), "must be > 0");
+        }
+        Ok(())
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ClientError {
+    #[error("configuration: {0}")]
+    Config(String),
+    #[error("socket: {0}")]
+    Io(#[from] io::Error),
+    #[error("no NAT_SERVERINFO from {0} (is Motive streaming? pass a NatNet version to skip discovery)")]
+    NoServer(SocketAddrV4),
+    #[error("server speaks NatNet {0}, this client decodes 2.x to 4.x")]
+    Unsupported(Version),
+    #[error("nothing received within the timeout")]
+    Timeout,
+}
+
+impl PoseError for ClientError {
+    fn kind(&self) -> PoseErrorKind {
+        match self {
+            ClientError::Timeout => PoseErrorKind::Timeout,
+            ClientError::Io(_) => PoseErrorKind::Io,
+            _ => PoseErrorKind::Other,
+        }
+    }
+}
+
+/// What the client dropped, and why. Monotonic counts since `connect`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counters {
+    /// Datagrams received on the frame socket.
+    pub datagrams: u64,
+    /// Frames decoded and in order.
+    pub frames: u64,
+    /// Datagrams that did not decode.
+    pub malformed: u64,
+    /// Other messages on the frame socket (replies in unicast, etc.).
+    pub other_messages: u64,
+    /// Frames whose number did not increase.
+    pub backwards: u64,
+    /// Frames without the configured body.
+    pub missing_body: u64,
+    /// Frames where the body was streamed but not tracked.
+    pub tracking_lost: u64,
+    /// Poses with NaN or infinite values.
+    pub non_finite: u64,
+    /// Poses that jumped farther than `max_jump_m`.
+    pub jumps: u64,
+    /// Poses returned.
+    pub accepted: u64,
+}
+
+/// What the server said about itself (owned; read once at connect).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServerInfo {
+    pub app_name: String,
+    pub app_version: [u8; 4],
+    pub natnet_version: Version,
+    pub clock_frequency: Option<u64>,
+}
+
+/// A decoded frame and the monotonic time its datagram arrived.
+pub struct Received<'a> {
+    pub frame: Frame<'a>,
+    pub received: Instant,
+    /// Age of the frame at transmit, per the server's stamps (s; 0 if unknown).
+    pub latency_s: f64,
+}
+
+/// Backward frames tolerated in a row before the numbering is taken as restarted (1 s at 120 Hz).
+const RESTART_AFTER: u32 = 120;
+
+pub struct Client {
+    settings: ClientSettings,
+    command: UdpSocket,
+    data: Option<UdpSocket>,
+    version: Version,
+    server: Option<ServerInfo>,
+    buf: Vec<u8>,
+    counters: Counters,
+    last_frame: Option<i32>,
+    backwards_run: u32,
+    last_pose: Option<(FloorPose, Instant)>,
+    last_keepalive: Instant,
+}
+
+fn udp(bind: SocketAddrV4, reuse: bool) -> io::Result<Socket> {
+    let s = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP))?;
+    if reuse {
+        s.set_reuse_address(true)?;
+    }
+    // Frames are at most 64 KiB; keep a few hundred ms of them if the reader stalls.
+    let _ = s.set_recv_buffer_size(1 << 20);
+    s.bind(&SocketAddr::V4(bind).into())?;
+    Ok(s)
+}
+
+impl Client {
+    /// Open the sockets, learn the server's version (unless configured), and subscribe.
+    pub fn connect(settings: ClientSettings) -> Result<Client, ClientError> {
+        settings.validate()?;
+        let command: UdpSocket = udp(SocketAddrV4::new(settings.iface, 0), false)?.into();
+        let data = match settings.transport {
+            Transport::Multicast { group, data_port } => {
+                // Bound to the group address so only this group's datagrams arrive.
+                let s = udp(SocketAddrV4::new(group, data_port), true)?;
+                s.join_multicast_v4(&group, &settings.iface)?;
+                Some(s.into())
+            }
+            Transport::Unicast => None,
+        };
+        let mut c = Client {
+            version: settings.version.unwrap_or(Version::V3_0),
+            settings,
+            command,
+            data,
+            server: None,
+            buf: vec![0; 1 << 16],
+            counters: Counters::default(),
+            last_frame: None,
+            backwards_run: 0,
+            last_pose: None,
+            last_keepalive: Instant::now(),
+        };
+        c.discover()?;
+        Ok(c)
+    }
+
+    fn send(&self, packet: &[u8]) -> io::Result<()> {
+        self.command.send_to(packet, self.settings.server).map(|_| ())
+    }
+
+    /// NAT_CONNECT → NAT_SERVERINFO (resent every 250 ms). With a configured version, the
+    /// connect still goes out (a unicast server needs it) but the reply is not awaited.
+    fn discover(&mut self) -> Result<(), ClientError> {
+        let mut out = [0u8; 8];
+        let n = ConnectRepr::BARE.emit(MessageId::Connect, &mut out).map_err(|e| ClientError::Config(e.to_string()))?;
+        self.send(&out[..n])?;
+        if self.settings.version.is_some() {
+            return Ok(());
+        }
+        let deadline = Instant::now() + self.settings.connect_timeout;
+        let mut resend = Instant::now() + Duration::from_millis(250);
+        loop {
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(ClientError::NoServer(self.settings.server));
+            }
+            if now >= resend {
+                self.send(&out[..n])?;
+                resend = now + Duration::from_millis(250);
+            }
+            self.command.set_read_timeout(Some((resend.min(deadline) - now).max(Duration::from_millis(1))))?;
+            let len = match self.command.recv(&mut self.buf) {
+                Ok(len) => len,
+                Err(e) if is_timeout(&e) => continue,
+                Err(e) => return Err(e.into()),
+            };
+            let Ok(p) = Packet::new_checked(&self.buf[..len]) else { continue };
+            if let Ok(info) = ServerInfoRepr::parse(p) {
+                let v = info.sender.natnet();
+                if !(2..=4).contains(&v.major) {
+                    return Err(ClientError::Unsupported(v));
+                }
+                self.version = v;
+                self.server = Some(ServerInfo {
+                    app_name: String::from_utf8_lossy(info.sender.name).into_owned(),
+                    app_version: info.sender.app_version,
+                    natnet_version: v,
+                    clock_frequency: info.server.map(|s| s.clock_frequency),
+                });
+                return Ok(());
+            }
+        }
+    }
+
+    /// The version frames are decoded with.
+    pub fn version(&self) -> Version {
+        self.version
+    }
+    /// `None` when the version was configured and the server was not asked.
+    pub fn server_info(&self) -> Option<&ServerInfo> {
+        self.server.as_ref()
+    }
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+    pub fn settings(&self) -> &ClientSettings {
+        &self.settings
+    }
+
+    /// Ask for NAT_MODELDEF and return the rigid bodies as `(id, name)` (allocates; call at
+    /// start-up, not in the loop). In unicast, frames arriving meanwhile are dropped.
+    pub fn rigid_body_names(&mut self, timeout: Duration) -> Result<Vec<(i32, String)>, ClientError> {
+        let mut out = [0u8; 4];
+        let n = emit_empty(MessageId::RequestModelDef, &mut out).map_err(|e| ClientError::Config(e.to_string()))?;
+        self.send(&out[..n])?;
+        let deadline = Instant::now() + timeout;
+        loop {
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(ClientError::Timeout);
+            }
+            self.command.set_read_timeout(Some(deadline - now))?;
+            let len = match self.command.recv(&mut self.buf) {
+                Ok(len) => len,
+                Err(e) if is_timeout(&e) => continue,
+                Err(e) => return Err(e.into()),
+            };
+            let Ok(p) = Packet::new_checked(&self.buf[..len]) else { continue };
+            if p.message() != MessageId::ModelDef {
+                continue;
+            }
+            if let Ok(m) = ModelDef::parse(p, self.version) {
+                return Ok(m.rigid_bodies().map(|b| (b.id, String::from_utf8_lossy(b.name).into_owned())).collect());
+            }
+        }
+    }
+
+    /// Block for at most `timeout` until the next in-order frame. Malformed datagrams, other
+    /// messages and frames whose number does not increase are counted and skipped.
+    pub fn next_frame(&mut self, timeout: Duration) -> Result<Received<'_>, ClientError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let now = Instant::now();
+            let unicast = self.data.is_none();
+            if unicast && now.duration_since(self.last_keepalive) >= self.settings.keepalive_interval {
+                self.send(&[10, 0, 0, 0])?; // NAT_KEEPALIVE, exactly 4 bytes as PacketClient 4.1
+                self.last_keepalive = now;
+            }
+            if now >= deadline {
+                return Err(ClientError::Timeout);
+            }
+            let mut wait = deadline - now;
+            if unicast {
+                wait = wait.min(self.settings.keepalive_interval);
+            }
+            let sock = self.data.as_ref().unwrap_or(&self.command);
+            sock.set_read_timeout(Some(wait.max(Duration::from_micros(100))))?;
+            let len = match sock.recv(&mut self.buf) {
+                Ok(len) => len,
+                Err(e) if is_timeout(&e) => continue,
+                Err(e) => return Err(e.into()),
+            };
+            let received = Instant::now();
+            self.counters.datagrams += 1;
+            if self.accept(len) {
+                break self.decoded(len, received);
+            }
+        }
+    }
+
+    /// Classify one datagram in `buf[..len]`: `true` for an in-order frame.
+    fn accept(&mut self, len: usize) -> bool {
+        let Ok(p) = Packet::new_checked(&self.buf[..len]) else {
+            self.counters.malformed += 1;
+            return false;
+        };
+        if p.message() != MessageId::FrameOfData {
+            self.counters.other_messages += 1;
+            return false;
+        }
+        let n = match Frame::parse(p, self.version) {
+            Ok(f) => f.frame_number(),
+            Err(_) => {
+                self.counters.malformed += 1;
+                return false;
+            }
+        };
+        if let Some(last) = self.last_frame {
+            if n <= last && self.backwards_run < RESTART_AFTER {
+                self.backwards_run += 1;
+                self.counters.backwards += 1;
+                return false;
+            }
+        }
+        self.backwards_run = 0;
+        self.last_frame = Some(n);
+        self.counters.frames += 1;
+        true
+    }
+
+    fn decoded(&self, len: usize, received: Instant) -> Result<Received<'_>, ClientError> {
+        let p = Packet::new_checked(&self.buf[..len]).map_err(|e| ClientError::Config(e.to_string()))?;
+        let frame = Frame::parse(p, self.version).map_err(|e| ClientError::Config(e.to_string()))?;
+        let latency_s = latency(&frame, self.server.as_ref().and_then(|s| s.clock_frequency));
+        Ok(Received { frame, received, latency_s })
+    }
+}
+
+/// System latency as SampleClient prints it: (transmit − camera mid-exposure) / clock
+/// frequency for ≥3.0 (natnet.md §7 arithmetic), the frame's own software latency before.
+pub fn latency(frame: &Frame<'_>, clock_frequency: Option<u64>) -> f64 {
+    match (frame.stamps(), clock_frequency) {
+        (Some(s), Some(f)) if f > 0 => s.transmit.saturating_sub(s.camera_mid_exposure) as f64 / f as f64,
+        _ => frame.software_latency().map_or(0.0, |ms| (ms as f64 / 1000.0).max(0.0)),
+    }
+}
+
+fn is_timeout(e: &io::Error) -> bool {
+    matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut | io::ErrorKind::Interrupted)
+}
+
+/// Why a body's pose in a frame is not passed on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Rejection {
+    MissingBody,
+    TrackingLost,
+    NonFinite,
+    Jump,
+}
+
+/// The validation rules of the client, as a pure function (time is an argument): returns the
+/// floor pose, or why it is rejected. `last` is the previous accepted pose and its time.
+pub fn validate_pose(
+    frame: &Frame<'_>,
+    settings: &ClientSettings,
+    last: Option<(FloorPose, Instant)>,
+    now: Instant,
+) -> Result<FloorPose, Rejection> {
+    let b = frame.rigid_body(settings.body_id).ok_or(Rejection::MissingBody)?;
+    if !b.tracking_valid() {
+        return Err(Rejection::TrackingLost);
+    }
+    if !b.position.iter().chain(&b.orientation).all(|c| c.is_finite()) {
+        return Err(Rejection::NonFinite);
+    }
+    let pose = settings.up_axis.to_floor(b.position.map(f64::from), b.orientation.map(f64::from));
+    if !(pose.x.is_finite() && pose.y.is_finite() && pose.theta.is_finite()) {
+        return Err(Rejection::NonFinite);
+    }
+    if let Some((prev, at)) = last {
+        let recent = now.saturating_duration_since(at) <= settings.jump_window;
+        if recent && (pose.x - prev.x).hypot(pose.y - prev.y) > settings.max_jump_m {
+            return Err(Rejection::Jump);
+        }
+    }
+    Ok(pose)
+}
+
+impl PoseSource for Client {
+    type Error = ClientError;
+
+    fn next(&mut self, timeout: Duration) -> Result<PoseSample, ClientError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let last = self.last_pose;
+            let settings = self.settings;
+            let r = self.next_frame(left)?;
+            let (received, latency_s, frame_no) = (r.received, r.latency_s, r.frame.frame_number());
+            let verdict = validate_pose(&r.frame, &settings, last, received);
+            let parsed = Instant::now();
+            match verdict {
+                Ok(pose) => {
+                    self.counters.accepted += 1;
+                    self.last_pose = Some((pose, received));
+                    return Ok(PoseSample {
+                        body_id: settings.body_id,
+                        x: pose.x,
+                        y: pose.y,
+                        theta: pose.theta,
+                        frame: frame_no.max(0) as u64,
+                        latency_s,
+                        received,
+                        parsed,
+                    });
+                }
+                Err(Rejection::MissingBody) => self.counters.missing_body += 1,
+                Err(Rejection::TrackingLost) => self.counters.tracking_lost += 1,
+                Err(Rejection::NonFinite) => self.counters.non_finite += 1,
+                Err(Rejection::Jump) => self.counters.jumps += 1,
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::natnet::frame::{FrameRepr, HiResStamps, RigidBody};
+
+    fn body(id: i32, x: f32, z: f32, params: i16) -> RigidBody {
+        RigidBody { id, position: [x, 0.1, z], orientation: [0.0, 0.0, 0.0, 1.0], mean_error: 0.0, params: Some(params) }
+    }
+
+    fn emit(bodies: &[RigidBody], number: i32, buf: &mut [u8]) -> usize {
+        FrameRepr {
+            frame_number: number,
+            rigid_bodies: bodies,
+            software_latency: 0.0,
+            timecode: 0,
+            timecode_subframe: 0,
+            timestamp: 1.0,
+            stamps: HiResStamps { camera_mid_exposure: 1_000, camera_data_received: 1_040, transmit: 1_050 },
+            precision_timestamp: None,
+            params: 0,
+        }
+        .emit(Version::V3_1, buf)
+        .unwrap()
+    }
+
+    fn verdict(b: RigidBody, last: Option<(FloorPose, Instant)>, now: Instant) -> Result<FloorPose, Rejection> {
+        let mut buf = [0u8; 256];
+        let n = emit(&[b], 1, &mut buf);
+        let f = Frame::parse(Packet::new_checked(&buf[..n]).unwrap(), Version::V3_1).unwrap();
+        validate_pose(&f, &ClientSettings::default(), last, now)
+    }
+
+    #[test]
+    fn poses_are_validated_before_they_are_passed_on() {
+        let now = Instant::now();
+        // Y-up: Motive (1.0, 0.1, −2.0) is floor (1.0, 2.0).
+        let p = verdict(body(1, 1.0, -2.0, 1), None, now).unwrap();
+        assert_eq!((p.x, p.y, p.theta), (1.0, 2.0, 0.0));
+        assert_eq!(verdict(body(2, 1.0, -2.0, 1), None, now), Err(Rejection::MissingBody));
+        assert_eq!(verdict(body(1, 1.0, -2.0, 0), None, now), Err(Rejection::TrackingLost));
+        assert_eq!(verdict(body(1, f32::NAN, -2.0, 1), None, now), Err(Rejection::NonFinite));
+        assert_eq!(verdict(body(1, 1.0, f32::INFINITY, 1), None, now), Err(Rejection::NonFinite));
+        let last = Some((FloorPose { x: 1.0, y: 1.7, theta: 0.0 }, now));
+        // 0.3 m from the last pose within the window: a jump; 0.2 m: fine.
+        assert_eq!(verdict(body(1, 1.0, -2.0, 1), last, now), Err(Rejection::Jump));
+        assert!(verdict(body(1, 1.0, -1.9, 1), last, now).is_ok());
+        // After the jump window the far pose is accepted (the body may have moved while hidden).
+        assert!(verdict(body(1, 1.0, -2.0, 1), last, now + Duration::from_secs(1)).is_ok());
+    }
+
+    #[test]
+    fn settings_are_checked_once() {
+        let ok = ClientSettings::default();
+        assert!(ok.validate().is_ok());
+        let host_as_group = ClientSettings {
+            transport: Transport::Multicast { group: Ipv4Addr::new(192, 168, 0, 5), data_port: 1511 },
+            ..ok
+        };
+        let e = host_as_group.validate().unwrap_err().to_string();
+        assert!(e.contains("multicast group = 192.168.0.5"), "{e}");
+        assert!(ClientSettings { max_jump_m: f64::NAN, ..ok }.validate().is_err());
+        assert!(ClientSettings { version: Some(Version::new(5, 0)), ..ok }.validate().is_err());
+    }
+
+    #[test]
+    fn latency_uses_the_server_clock() {
+        // Motive 2.1 capture frame 162734: (transmit − mid-exposure) = 18204 ticks at
+        // 3312787 ticks/s = 5.50 ms, SampleClient's "System latency".
+        let bytes = crate::natnet::capture("natnet3.0_frameofdata_motive2.1_1rb_6lm.bin");
+        let f = Frame::parse(Packet::new_checked(&bytes[..]).unwrap(), Version::V3_0).unwrap();
+        assert!((latency(&f, Some(3_312_787)) * 1e3 - 5.495).abs() < 1e-3);
+        assert_eq!(latency(&f, None), 0.0);
+    }
+
+    #[test]
+    fn frames_that_go_backwards_are_dropped_and_counted() {
+        // Drive `accept` through a real loopback socket pair: a unicast client against a
+        // server socket that never answers, with the version configured.
+        let server = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let SocketAddr::V4(addr) = server.local_addr().unwrap() else { unreachable!() };
+        let mut c = Client::connect(ClientSettings {
+            server: addr,
+            transport: Transport::Unicast,
+            version: Some(Version::V3_1),
+            ..ClientSettings::default()
+        })
+        .unwrap();
+        server.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+        let mut connect = [0u8; 16];
+        let (n, from) = server.recv_from(&mut connect).unwrap();
+        assert_eq!(&connect[..n], &[0, 0, 0, 0], "bare NAT_CONNECT first");
+        let mut buf = [0u8; 256];
+        for number in [10, 11, 9, 11, 12] {
+            let n = emit(&[body(1, 0.0, 0.0, 1)], number, &mut buf);
+            server.send_to(&buf[..n], from).unwrap();
+        }
+        server.send_to(&[7, 0, 9, 0, 1], from).unwrap(); // truncated frame
+        let mut got = Vec::new();
+        for _ in 0..3 {
+            got.push(c.next(Duration::from_secs(2)).unwrap().frame);
+        }
+        assert_eq!(got, [10, 11, 12]);
+        assert!(matches!(c.next(Duration::from_millis(50)), Err(ClientError::Timeout)));
+        let k = c.counters();
+        assert_eq!((k.datagrams, k.frames, k.backwards, k.malformed, k.accepted), (6, 3, 2, 1, 3));
+    }
+}

@@ -23,8 +23,8 @@ mod reader;
 pub mod sender;
 pub mod version;
 
-//pub use axes::UpAxis;
-//pub use client::{Client, ClientError, ClientSettings, Counters, Transport};
+pub use axes::{FloorPose, UpAxis};
+pub use client::{Client, ClientError, ClientSettings, Counters, Transport};
 pub use frame::{Frame, FrameRepr, RigidBody};
 pub use header::{MessageId, Packet};
 pub use modeldef::ModelDef;
