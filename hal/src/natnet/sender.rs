@@ -64,6 +64,12 @@ impl<'a> SenderRepr<'a> {
         w.bytes(&self.natnet_version)
     }
 
+    /// Emit a packet of id `message` whose payload is this `sSender` (NAT_UNRECOGNIZED_REQUEST
+    /// replies carry one, README C).
+    pub fn emit_as(&self, message: MessageId, buf: &mut [u8]) -> Result<usize, Error> {
+        emit_with(buf, message, |w| self.emit(w))
+    }
+
     pub fn natnet(&self) -> Version {
         Version::from_bytes(self.natnet_version)
     }

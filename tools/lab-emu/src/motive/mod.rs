@@ -1,0 +1,269 @@
+//! The emulated OptiTrack Motive: a NatNet server on loopback that observes the robots of the
+//! shared [`World`] and streams one rigid body per robot (`create1`, … with ids 1, …).
+//!
+//! - [`command`]: the command port — NAT_CONNECT/NAT_DISCOVERY → NAT_SERVERINFO,
+//!   NAT_REQUEST_MODELDEF → NAT_MODELDEF, echo, keep-alive, `FrameRate`, unrecognized requests.
+//! - [`stream`]: NAT_FRAMEOFDATA at a fixed rate on absolute deadlines, to the multicast group
+//!   (sent on the loopback interface) or to every unicast client that connected.
+//! - [`realism`]: what a Flex 13 lab shows — position and orientation noise, latency in the
+//!   timestamps, dropped frames, tracking-lost frames, scripted hidden intervals.
+//!
+//! The robot's floor pose becomes a Motive pose through `spfc_hal::natnet::UpAxis::from_floor`,
+//! the inverse of the mapping the client uses; nothing about axes is re-derived here.
+
+mod command;
+mod realism;
+mod stream;
+
+use crate::world::World;
+use spfc_hal::natnet::{UpAxis, Version};
+use std::io;
+use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::Instant;
+
+pub use realism::Hide;
+
+/// The Motive emulator's flags (flattened into the lab-emu command line).
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// Do not start the Motive emulator.
+    #[arg(long = "mocap-off")]
+    pub off: bool,
+    /// NatNet version streamed (3.1 or 4.1; any 2.6–4.x is emitted by the same code).
+    #[arg(long = "mocap-version", default_value = "4.1")]
+    pub version: Version,
+    /// Frame rate (Hz).
+    #[arg(long = "mocap-rate", default_value_t = 120.0)]
+    pub rate_hz: f64,
+    /// Loopback address the server binds (it never sends elsewhere).
+    #[arg(long = "mocap-bind", default_value = "127.0.0.1")]
+    pub bind: Ipv4Addr,
+    /// Command port (NAT_CONNECT etc.).
+    #[arg(long = "mocap-command-port", default_value_t = 1510)]
+    pub command_port: u16,
+    /// Data port: frames are sent from it, and to it on the multicast group.
+    #[arg(long = "mocap-data-port", default_value_t = 1511)]
+    pub data_port: u16,
+    /// Multicast group.
+    #[arg(long = "mocap-multicast", default_value = "239.255.42.99")]
+    pub group: Ipv4Addr,
+    /// Stream unicast to the clients that sent NAT_CONNECT instead of multicast.
+    #[arg(long = "mocap-unicast")]
+    pub unicast: bool,
+    /// Motive up axis (y: Motive's default, or z).
+    #[arg(long = "mocap-up", default_value = "y")]
+    pub up: UpAxis,
+    /// Height of each rigid body's origin above the floor (m).
+    #[arg(long = "mocap-height", default_value_t = 0.08)]
+    pub height_m: f64,
+    /// Position noise σ per axis (m); a Flex 13 lab shows about 0.5 mm.
+    #[arg(long = "mocap-noise-pos", default_value_t = 0.0005)]
+    pub noise_pos_m: f64,
+    /// Orientation noise σ per axis (degrees).
+    #[arg(long = "mocap-noise-rot", default_value_t = 0.05)]
+    pub noise_rot_deg: f64,
+    /// Mocap latency from mid-exposure to transmit (ms), reflected in the frame timestamps.
+    #[arg(long = "mocap-latency-ms", default_value_t = 5.0)]
+    pub latency_ms: f64,
+    /// Probability that a frame is not sent at all.
+    #[arg(long = "mocap-drop", default_value_t = 0.001)]
+    pub drop_p: f64,
+    /// Probability that a body is streamed as not tracked in a frame.
+    #[arg(long = "mocap-lost", default_value_t = 0.002)]
+    pub lost_p: f64,
+    /// Hide a body for an interval: BODY:T0:T1 (name or id; seconds since start). Repeatable.
+    #[arg(long = "mocap-hide", value_parser = realism::parse_hide)]
+    pub hide: Vec<Hide>,
+    /// Random seed of the noise and faults.
+    #[arg(long = "mocap-seed", default_value_t = 1)]
+    pub seed: u64,
+}
+
+impl Default for Args {
+    fn default() -> Self {
+        use clap::Parser;
+        #[derive(clap::Parser)]
+        struct Only {
+            #[command(flatten)]
+            a: Args,
+        }
+        Only::parse_from(["motive"]).a
+    }
+}
+
+fn invalid(msg: String) -> io::Error {
+    io::Error::new(io::ErrorKind::InvalidInput, msg)
+}
+
+impl Args {
+    /// Check every flag once; the message names the flag, the value and what is allowed.
+    pub fn validate(&self) -> io::Result<()> {
+        let v = self.version;
+        if !(v.at_least(2, 6) && v.major <= 4) {
+            return Err(invalid(format!("--mocap-version {v}: the emulator streams 2.6 … 4.x")));
+        }
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 1000.0) {
+            return Err(invalid(format!("--mocap-rate {}: must be in (0, 1000] Hz", self.rate_hz)));
+        }
+        if !self.bind.is_loopback() {
+            return Err(invalid(format!("--mocap-bind {}: must be a loopback address", self.bind)));
+        }
+        if !self.group.is_multicast() {
+            return Err(invalid(format!("--mocap-multicast {}: must be in 224.0.0.0/4", self.group)));
+        }
+        for (flag, x) in [
+            ("--mocap-noise-pos", self.noise_pos_m),
+            ("--mocap-noise-rot", self.noise_rot_deg),
+            ("--mocap-latency-ms", self.latency_ms),
+            ("--mocap-height", self.height_m),
+        ] {
+            if !(x.is_finite() && x >= 0.0) {
+                return Err(invalid(format!("{flag} {x}: must be a finite number ≥ 0")));
+            }
+        }
+        for (flag, p) in [("--mocap-drop", self.drop_p), ("--mocap-lost", self.lost_p)] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(invalid(format!("{flag} {p}: must be a probability in [0, 1]")));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// High-resolution clock of the emulated server (ticks/s), reported in NAT_SERVERINFO.
+pub const CLOCK_HZ: u64 = 10_000_000;
+
+/// State shared by the command and stream threads.
+pub(crate) struct Shared {
+    pub args: Args,
+    pub world: Arc<World>,
+    /// Clock origin of the high-resolution ticks.
+    pub epoch: Instant,
+    /// Unicast subscribers and when each was last heard from.
+    pub clients: Mutex<Vec<(SocketAddr, Instant)>>,
+}
+
+impl Shared {
+    /// High-resolution tick count at `at`. Like a host clock it has run for a while before
+    /// Motive starts (1000 s here), so "now minus the latency" never goes below zero.
+    pub fn ticks(&self, at: Instant) -> u64 {
+        let d = at.saturating_duration_since(self.epoch);
+        (1000 + d.as_secs()) * CLOCK_HZ + u64::from(d.subsec_nanos()) * CLOCK_HZ / 1_000_000_000
+    }
+}
+
+/// Start the command and stream threads. Stops when `stop` becomes true. If the command port
+/// is taken (another lab-emu on the default ports), the Motive stream is left off with a
+/// warning rather than failing the emulated Creates.
+pub fn spawn(args: &Args, world: Arc<World>, stop: Arc<AtomicBool>) -> io::Result<Vec<JoinHandle<()>>> {
+    if args.off {
+        return Ok(Vec::new());
+    }
+    args.validate()?;
+    for h in &args.hide {
+        if h.resolve(&world).is_none() {
+            return Err(invalid(format!("--mocap-hide {}: no such body", h.body)));
+        }
+    }
+    let command = match UdpSocket::bind(SocketAddrV4::new(args.bind, args.command_port)) {
+        Ok(s) => s,
+        Err(e) if e.kind() == io::ErrorKind::AddrInUse => {
+            eprintln!(
+                "lab-emu: motive: {}:{} is in use; running without the Motive stream (pick free --mocap-command-port/--mocap-data-port)",
+                args.bind, args.command_port
+            );
+            return Ok(Vec::new());
+        }
+        Err(e) => return Err(e),
+    };
+    let data = stream::data_socket(args)?;
+    let shared = Arc::new(Shared { args: args.clone(), world, epoch: Instant::now(), clients: Mutex::new(Vec::new()) });
+    let mut handles = Vec::new();
+    {
+        let (shared, stop) = (shared.clone(), stop.clone());
+        handles.push(std::thread::Builder::new().name("motive-cmd".into()).spawn(move || command::run(command, &shared, &stop))?);
+    }
+    handles.push(std::thread::Builder::new().name("motive-stream".into()).spawn(move || stream::run(data, &shared, &stop))?);
+    Ok(handles)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use spfc_hal::natnet::client::{Client, ClientSettings, Transport};
+    use spfc_hal::pose::PoseSource;
+    use std::sync::atomic::Ordering;
+    use std::time::Duration;
+
+    fn free_port() -> u16 {
+        UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    }
+
+    /// Emulator → hal client over real loopback sockets; poses equal truth within 6 σ.
+    fn round_trip(version: Version, unicast: bool) {
+        let starts = [(1.0, 2.0, 30f64.to_radians()), (-0.5, 0.25, -120f64.to_radians())];
+        let world = Arc::new(World::new(&starts));
+        let (command_port, data_port) = (free_port(), free_port());
+        let args = Args { version, unicast, command_port, data_port, drop_p: 0.0, lost_p: 0.0, ..Args::default() };
+        let stop = Arc::new(AtomicBool::new(false));
+        let handles = spawn(&args, world.clone(), stop.clone()).unwrap();
+        assert_eq!(handles.len(), 2);
+        let transport = if unicast { Transport::Unicast } else { Transport::Multicast { group: args.group, data_port } };
+        for (i, &(x, y, th)) in starts.iter().enumerate() {
+            let mut c = Client::connect(ClientSettings {
+                server: SocketAddrV4::new(Ipv4Addr::LOCALHOST, command_port),
+                transport,
+                body_id: i as i32 + 1,
+                ..ClientSettings::default()
+            })
+            .unwrap();
+            assert_eq!(c.version(), version);
+            let info = c.server_info().unwrap().clone();
+            assert_eq!((info.app_name.as_str(), info.clock_frequency), ("Motive", Some(CLOCK_HZ)));
+            let names = c.rigid_body_names(Duration::from_secs(2)).unwrap();
+            assert_eq!(names, [(1, "create1".to_string()), (2, "create2".to_string())]);
+            for _ in 0..30 {
+                let s = c.next(Duration::from_secs(2)).unwrap();
+                // 6 σ of 0.5 mm; heading σ 0.05° per axis → 6 σ ≈ 0.3°.
+                assert!((s.x - x).abs() < 0.003 && (s.y - y).abs() < 0.003, "{s:?}");
+                let dth = (s.theta - th + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+                assert!(dth.abs() < 0.3f64.to_radians(), "{s:?}");
+                assert!((s.latency_s - 0.005).abs() < 1e-4, "latency {}", s.latency_s);
+            }
+            let k = c.counters();
+            assert_eq!((k.accepted, k.malformed, k.tracking_lost), (30, 0, 0));
+        }
+        stop.store(true, Ordering::SeqCst);
+        for h in handles {
+            h.join().unwrap();
+        }
+    }
+
+    #[test]
+    fn round_trip_natnet31_multicast() {
+        round_trip(Version::V3_1, false);
+    }
+
+    #[test]
+    fn round_trip_natnet41_multicast() {
+        round_trip(Version::V4_1, false);
+    }
+
+    #[test]
+    fn round_trip_natnet41_unicast() {
+        round_trip(Version::V4_1, true);
+    }
+
+    #[test]
+    fn flags_are_validated() {
+        assert!(Args::default().validate().is_ok());
+        let e = Args { bind: Ipv4Addr::new(10, 0, 0, 1), ..Args::default() }.validate().unwrap_err();
+        assert!(e.to_string().contains("--mocap-bind 10.0.0.1"), "{e}");
+        assert!(Args { drop_p: 1.5, ..Args::default() }.validate().is_err());
+        assert!(Args { rate_hz: 0.0, ..Args::default() }.validate().is_err());
+        assert!(Args { version: Version::new(2, 5), ..Args::default() }.validate().is_err());
+    }
+}
