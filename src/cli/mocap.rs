@@ -1,9 +1,397 @@
-//! `spfc mocap` (not built yet).
+//! `spfc mocap`: the lab's "is tracking working?" tool. Connects to a NatNet server the way the
+//! executive does (or replays saved packets) and prints every decoded frame.
+//!
+//! `--json` prints one object per frame:
+//! `{"frame":N,"timestamp":T,"bodies":[{"id":I,"name":"..","x":..,"y":..,"z":..,"qx":..,"qy":..,
+//! "qz":..,"qw":..,"yaw":..,"valid":true}]}` — positions and quaternions in Motive's axes, `yaw`
+//! in radians about the configured up axis (`spfc_hal::natnet::axes`).
+
+use pcap_file::DataLink;
+use serde_json::json;
+use spfc_hal::natnet::client::{Client, ClientSettings, Transport, latency};
+use spfc_hal::natnet::modeldef::ModelDef;
+use spfc_hal::natnet::sender::ServerInfoRepr;
+use spfc_hal::natnet::{
+    DEFAULT_COMMAND_PORT, DEFAULT_DATA_PORT, DEFAULT_MULTICAST_GROUP, Frame, MessageId, Packet, UpAxis, Version,
+};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::net::{Ipv4Addr, SocketAddrV4};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Duration;
 
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// NatNet server command address, ADDR[:PORT] (port 1510 if omitted).
+    #[arg(long, default_value = "127.0.0.1:1510", value_parser = parse_server)]
+    pub server: SocketAddrV4,
+    /// Multicast group to join (ignored with --unicast).
+    #[arg(long, default_value_t = DEFAULT_MULTICAST_GROUP)]
+    pub multicast: Ipv4Addr,
+    /// Data port of the multicast stream.
+    #[arg(long, default_value_t = DEFAULT_DATA_PORT)]
+    pub data_port: u16,
+    /// Local interface address to bind and join the group on.
+    #[arg(long, default_value = "127.0.0.1")]
+    pub iface: Ipv4Addr,
+    /// Receive frames by unicast (connect + keep-alive) instead of multicast.
+    #[arg(long)]
+    pub unicast: bool,
+    /// Decode with this NatNet version (M.m) instead of asking the server.
+    #[arg(long = "natnet-version")]
+    pub natnet_version: Option<Version>,
+    /// Motive's up axis: y (default) or z.
+    #[arg(long, default_value = "y")]
+    pub up: UpAxis,
+    /// Print one JSON object per frame.
+    #[arg(long)]
+    pub json: bool,
+    /// Stop after this many frames.
+    #[arg(long)]
+    pub count: Option<u64>,
+    /// Decode saved packets instead of a socket: a `.bin` (one datagram), `.pcapng` or `.pcap`.
+    #[arg(long)]
+    pub replay: Option<PathBuf>,
+    /// Give up when no frame arrives for this long (s).
+    #[arg(long, default_value_t = 5.0)]
+    pub timeout: f64,
+}
 
-pub fn run(_args: Args) -> std::process::ExitCode {
-    eprintln!("spfc mocap: not implemented yet");
-    std::process::ExitCode::from(1)
+fn parse_server(s: &str) -> Result<SocketAddrV4, String> {
+    if let Ok(a) = s.parse::<SocketAddrV4>() {
+        return Ok(a);
+    }
+    s.parse::<Ipv4Addr>()
+        .map(|ip| SocketAddrV4::new(ip, DEFAULT_COMMAND_PORT))
+        .map_err(|_| format!("expected an IPv4 ADDR[:PORT], got {s:?}"))
+}
+
+/// Prints frames and keeps the name table; shared by the live and the replay paths.
+struct Printer {
+    json: bool,
+    up: UpAxis,
+    names: BTreeMap<i32, String>,
+    out: std::io::BufWriter<std::io::Stdout>,
+}
+
+impl Printer {
+    fn frame(&mut self, f: &Frame<'_>, latency_s: f64) -> std::io::Result<()> {
+        if self.json {
+            let bodies: Vec<_> = f
+                .rigid_bodies()
+                .map(|b| {
+                    let q = b.orientation.map(f64::from);
+                    json!({
+                        "id": b.id,
+                        "name": self.names.get(&b.id).map_or("", String::as_str),
+                        "x": b.position[0], "y": b.position[1], "z": b.position[2],
+                        "qx": b.orientation[0], "qy": b.orientation[1], "qz": b.orientation[2], "qw": b.orientation[3],
+                        "yaw": self.up.yaw(q),
+                        "valid": b.tracking_valid(),
+                    })
+                })
+                .collect();
+            let v = json!({"frame": f.frame_number(), "timestamp": f.timestamp(), "bodies": bodies});
+            writeln!(self.out, "{v}")?;
+        } else {
+            writeln!(
+                self.out,
+                "frame {}  t={:.3}s  latency {:.2} ms  bodies {}",
+                f.frame_number(),
+                f.timestamp().unwrap_or(f64::NAN),
+                latency_s * 1e3,
+                f.rigid_bodies().len()
+            )?;
+            for b in f.rigid_bodies() {
+                let p = b.position;
+                writeln!(
+                    self.out,
+                    "  [{} {}] pos {:.4} {:.4} {:.4}  yaw {:7.2}°  err {:.2} mm  {}",
+                    b.id,
+                    self.names.get(&b.id).map_or("?", String::as_str),
+                    p[0],
+                    p[1],
+                    p[2],
+                    self.up.yaw(b.orientation.map(f64::from)).to_degrees(),
+                    b.mean_error * 1e3,
+                    if b.tracking_valid() { "tracked" } else { "NOT TRACKED" }
+                )?;
+            }
+        }
+        self.out.flush()
+    }
+}
+
+pub fn run(args: Args) -> ExitCode {
+    if !(args.timeout.is_finite() && args.timeout > 0.0) {
+        return super::usage_error(format!("--timeout {}: must be a positive number of seconds", args.timeout));
+    }
+    let printer = Printer {
+        json: args.json,
+        up: args.up,
+        names: BTreeMap::new(),
+        out: std::io::BufWriter::new(std::io::stdout()),
+    };
+    match &args.replay {
+        Some(path) => replay(&args, path, printer),
+        None => live(&args, printer),
+    }
+}
+
+fn live(args: &Args, mut printer: Printer) -> ExitCode {
+    let settings = ClientSettings {
+        server: args.server,
+        iface: args.iface,
+        transport: if args.unicast {
+            Transport::Unicast
+        } else {
+            Transport::Multicast { group: args.multicast, data_port: args.data_port }
+        },
+        version: args.natnet_version,
+        up_axis: args.up,
+        ..ClientSettings::default()
+    };
+    if let Err(e) = settings.validate() {
+        return super::usage_error(e);
+    }
+    let mut client = match Client::connect(settings) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    match client.server_info() {
+        Some(s) => eprintln!(
+            "mocap: {} {}.{} at {}, NatNet {}",
+            s.app_name, s.app_version[0], s.app_version[1], args.server, s.natnet_version
+        ),
+        None => eprintln!("mocap: decoding as NatNet {} (configured)", client.version()),
+    }
+    match client.rigid_body_names(Duration::from_secs(1)) {
+        Ok(names) => printer.names.extend(names),
+        Err(e) => eprintln!("mocap: no model definitions ({e}); names left empty"),
+    }
+    let timeout = Duration::from_secs_f64(args.timeout);
+    let mut n = 0u64;
+    while args.count.is_none_or(|c| n < c) {
+        let r = match client.next_frame(timeout) {
+            Ok(r) => r,
+            Err(e) => {
+                eprintln!("error: {e} ({n} frames decoded)");
+                return ExitCode::from(1);
+            }
+        };
+        let latency_s = r.latency_s;
+        if printer.frame(&r.frame, latency_s).is_err() {
+            return ExitCode::SUCCESS; // stdout closed (e.g. piped into head)
+        }
+        n += 1;
+    }
+    let k = client.counters();
+    eprintln!(
+        "mocap: {} frames, {} malformed, {} out of order, {} other messages",
+        k.frames, k.malformed, k.backwards, k.other_messages
+    );
+    ExitCode::SUCCESS
+}
+
+/// One UDP datagram of a capture.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Datagram {
+    pub src: SocketAddrV4,
+    pub dst: SocketAddrV4,
+    pub payload: Vec<u8>,
+}
+
+/// The UDP datagrams of a saved file, in file order: a `.bin` is one datagram (addresses
+/// unspecified); `.pcapng`/`.pcap` are read with `pcap-file` and their IPv4/UDP packets
+/// unwrapped (Ethernet, raw IPv4, Linux cooked and BSD loopback link types). IP fragments and
+/// non-UDP packets are skipped and counted in the second value.
+pub fn read_datagrams(path: &Path) -> Result<(Vec<Datagram>, usize), String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+    let unspecified = SocketAddrV4::new(Ipv4Addr::UNSPECIFIED, 0);
+    let mut out = Vec::new();
+    let mut skipped = 0;
+    let mut push = |link: DataLink, frame: &[u8]| match udp_payload(link, frame) {
+        Some((src, dst, p)) => out.push(Datagram { src, dst, payload: p.to_vec() }),
+        None => skipped += 1,
+    };
+    let err = |e: pcap_file::PcapError| format!("{}: {e}", path.display());
+    match ext {
+        "pcapng" => {
+            let mut r = pcap_file::pcapng::PcapNgReader::new(&bytes[..]).map_err(err)?;
+            // Link types by interface id, kept here because a block borrows the reader.
+            let mut links: Vec<DataLink> = Vec::new();
+            while let Some(block) = r.next_block() {
+                match block.map_err(err)? {
+                    pcap_file::pcapng::Block::SectionHeader(_) => links.clear(),
+                    pcap_file::pcapng::Block::InterfaceDescription(i) => links.push(i.linktype),
+                    pcap_file::pcapng::Block::EnhancedPacket(p) => {
+                        let link = links.get(p.interface_id as usize).copied().ok_or_else(|| {
+                            format!("{}: packet on undeclared interface {}", path.display(), p.interface_id)
+                        })?;
+                        push(link, &p.data);
+                    }
+                    pcap_file::pcapng::Block::SimplePacket(p) => {
+                        push(links.first().copied().unwrap_or(DataLink::ETHERNET), &p.data);
+                    }
+                    _ => {}
+                }
+            }
+        }
+        "pcap" => {
+            let mut r = pcap_file::pcap::PcapReader::new(&bytes[..]).map_err(err)?;
+            let link = r.header().datalink;
+            while let Some(p) = r.next_packet() {
+                push(link, &p.map_err(err)?.data);
+            }
+        }
+        _ => out.push(Datagram { src: unspecified, dst: unspecified, payload: bytes }),
+    }
+    Ok((out, skipped))
+}
+
+/// Unwrap an IPv4/UDP packet of link type `link`. `None` for anything else or an IP fragment.
+pub fn udp_payload(link: DataLink, frame: &[u8]) -> Option<(SocketAddrV4, SocketAddrV4, &[u8])> {
+    let ip = match link {
+        DataLink::ETHERNET => {
+            let mut at = 12;
+            let mut ty = u16::from_be_bytes([*frame.get(at)?, *frame.get(at + 1)?]);
+            while ty == 0x8100 || ty == 0x88a8 {
+                at += 4; // VLAN tag
+                ty = u16::from_be_bytes([*frame.get(at)?, *frame.get(at + 1)?]);
+            }
+            (ty == 0x0800).then_some(frame.get(at + 2..)?)?
+        }
+        DataLink::RAW | DataLink::IPV4 => frame,
+        DataLink::LINUX_SLL => (frame.get(14..16)? == [8, 0]).then_some(frame.get(16..)?)?,
+        DataLink::NULL => frame.get(4..)?,
+        _ => return None,
+    };
+    let (&vihl, _) = ip.split_first()?;
+    let ihl = usize::from(vihl & 0x0f) * 4;
+    if vihl >> 4 != 4 || ihl < 20 {
+        return None;
+    }
+    let total = usize::from(u16::from_be_bytes([*ip.get(2)?, *ip.get(3)?]));
+    let frag = u16::from_be_bytes([*ip.get(6)?, *ip.get(7)?]);
+    if frag & 0x3fff != 0 || *ip.get(9)? != 17 {
+        return None; // fragment (MF or offset) or not UDP
+    }
+    let ip = ip.get(..total)?;
+    let addr = |at: usize| Some(Ipv4Addr::new(*ip.get(at)?, *ip.get(at + 1)?, *ip.get(at + 2)?, *ip.get(at + 3)?));
+    let udp = ip.get(ihl..)?;
+    let port = |at: usize| Some(u16::from_be_bytes([*udp.get(at)?, *udp.get(at + 1)?]));
+    let len = usize::from(port(4)?);
+    let payload = udp.get(8..len)?;
+    Some((SocketAddrV4::new(addr(12)?, port(0)?), SocketAddrV4::new(addr(16)?, port(2)?), payload))
+}
+
+/// What a replay decoded, by message kind (printed to stderr at the end).
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct ReplaySummary {
+    pub datagrams: usize,
+    pub frames: usize,
+    pub server_info: usize,
+    pub model_defs: usize,
+    pub other: usize,
+    pub malformed: usize,
+    pub skipped_packets: usize,
+}
+
+fn replay(args: &Args, path: &Path, mut printer: Printer) -> ExitCode {
+    let (datagrams, skipped) = match read_datagrams(path) {
+        Ok(d) => d,
+        Err(e) => return super::usage_error(e),
+    };
+    let mut version = args.natnet_version;
+    let mut clock = None;
+    let mut s = ReplaySummary { datagrams: datagrams.len(), skipped_packets: skipped, ..Default::default() };
+    let mut printed = 0u64;
+    for d in &datagrams {
+        if args.count.is_some_and(|c| printed >= c) {
+            break;
+        }
+        let Ok(p) = Packet::new_checked(&d.payload[..]) else {
+            s.malformed += 1;
+            continue;
+        };
+        match p.message() {
+            MessageId::ServerInfo => match ServerInfoRepr::parse(p) {
+                Ok(info) => {
+                    s.server_info += 1;
+                    version = Some(args.natnet_version.unwrap_or(info.sender.natnet()));
+                    clock = info.server.map(|f| f.clock_frequency);
+                }
+                Err(_) => s.malformed += 1,
+            },
+            MessageId::ModelDef => match version.map(|v| ModelDef::parse(p, v)) {
+                Some(Ok(m)) => {
+                    s.model_defs += 1;
+                    for b in m.rigid_bodies() {
+                        printer.names.insert(b.id, String::from_utf8_lossy(b.name).into_owned());
+                    }
+                }
+                _ => s.malformed += 1,
+            },
+            MessageId::FrameOfData => {
+                let Some(v) = version else {
+                    eprintln!("error: {}: a frame before any NAT_SERVERINFO; pass --natnet-version M.m", path.display());
+                    return ExitCode::from(2);
+                };
+                match Frame::parse(p, v) {
+                    Ok(f) => {
+                        s.frames += 1;
+                        if printer.frame(&f, latency(&f, clock)).is_err() {
+                            return ExitCode::SUCCESS;
+                        }
+                        printed += 1;
+                    }
+                    Err(e) => {
+                        eprintln!("mocap: datagram {} does not decode as NatNet {v}: {e}", s.frames + s.other + s.malformed);
+                        s.malformed += 1;
+                    }
+                }
+            }
+            _ => s.other += 1,
+        }
+    }
+    eprintln!(
+        "replay: {} datagrams: {} frames, {} server info, {} model definitions, {} other messages, {} malformed; {} non-UDP packets skipped",
+        s.datagrams, s.frames, s.server_info, s.model_defs, s.other, s.malformed, s.skipped_packets
+    );
+    if s.malformed > 0 { ExitCode::from(1) } else { ExitCode::SUCCESS }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn server_address_defaults_the_port() {
+        assert_eq!(parse_server("10.0.0.2"), Ok(SocketAddrV4::new(Ipv4Addr::new(10, 0, 0, 2), 1510)));
+        assert_eq!(parse_server("127.0.0.1:1600"), Ok(SocketAddrV4::new(Ipv4Addr::LOCALHOST, 1600)));
+        assert!(parse_server("motive.local").is_err());
+    }
+
+    #[test]
+    fn udp_is_unwrapped_from_ethernet() {
+        // Hand-built: Ethernet (14) + IPv4 (20, proto 17, total 32) + UDP (8, len 12) + 4 bytes.
+        let mut f = vec![0u8; 12];
+        f.extend([0x08, 0x00]);
+        f.extend([0x45, 0, 0, 32, 0, 0, 0x40, 0, 64, 17, 0, 0, 192, 168, 0, 106, 239, 255, 42, 99]);
+        f.extend([0x05, 0xe7, 0x05, 0xe7, 0, 12, 0, 0, 7, 0, 0, 0]);
+        let (src, dst, p) = udp_payload(DataLink::ETHERNET, &f).unwrap();
+        assert_eq!(src, "192.168.0.106:1511".parse().unwrap());
+        assert_eq!(dst, "239.255.42.99:1511".parse().unwrap());
+        assert_eq!(p, &[7, 0, 0, 0]);
+        // A fragment (MF set) and a truncated packet are refused, not misread.
+        let mut frag = f.clone();
+        frag[14 + 6] = 0x20;
+        assert!(udp_payload(DataLink::ETHERNET, &frag).is_none());
+        assert!(udp_payload(DataLink::ETHERNET, &f[..30]).is_none());
+    }
 }
