@@ -40,7 +40,8 @@ pub struct SenderRepr<'a> {
 }
 
 impl<'a> SenderRepr<'a> {
-    fn parse(p: &'a [u8]) -> Result<Self, Error> {
+    /// Parse a bare `sSender` payload (at least 264 bytes; extra bytes are not looked at).
+    pub fn parse_payload(p: &'a [u8]) -> Result<Self, Error> {
         let raw = p.get(field::NAME).ok_or(Error::Truncated(p.len()))?;
         let name_len = raw.iter().position(|&b| b == 0).ok_or(Error::Unterminated(0))?;
         let four = |r: std::ops::Range<usize>| -> Result<[u8; 4], Error> {
@@ -97,7 +98,7 @@ impl<'a> ServerInfoRepr<'a> {
     pub fn parse(packet: Packet<&'a [u8]>) -> Result<Self, Error> {
         expect(&packet, MessageId::ServerInfo)?;
         let p = packet.into_payload();
-        let sender = SenderRepr::parse(p)?;
+        let sender = SenderRepr::parse_payload(p)?;
         let server = match p.len() {
             field::SENDER_LEN => None,
             field::SERVER_LEN if sender.natnet().at_least(3, 0) => {
@@ -157,7 +158,7 @@ impl<'a> ConnectRepr<'a> {
             return Ok(ConnectRepr::BARE);
         }
         // PyNNC-4.3 puts "Ping" with no NUL inside the 256-byte field; accept a full field.
-        let sender = match SenderRepr::parse(p) {
+        let sender = match SenderRepr::parse_payload(p) {
             Err(Error::Unterminated(_)) => {
                 let v = p.get(256..264).ok_or(Error::Truncated(p.len()))?;
                 let name = &p[..4];
@@ -288,7 +289,7 @@ mod tests {
         let bytes = capture("natnet3.0_unrecognizedrequest_id100_motive2.1_from_pcap.bin");
         let p = Packet::new_checked(&bytes[..]).unwrap();
         assert_eq!((p.message(), p.payload_len() + 4), (MessageId::UnrecognizedRequest, bytes.len()));
-        let s = SenderRepr::parse(p.payload()).unwrap();
+        let s = SenderRepr::parse_payload(p.payload()).unwrap();
         assert_eq!((s.name, s.natnet()), (&b"NatNetLib"[..], Version::V3_0));
         assert_eq!(p.payload().len(), field::SENDER_LEN);
     }
