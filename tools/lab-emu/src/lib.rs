@@ -15,6 +15,8 @@ use std::time::Duration;
     about = "Emulated lab: Creates on ptys + a NatNet stream"
 )]
 /// Command line of the emulator; also embedded as `spfc lab-emu` so one binary runs the lab.
+// clap names argument groups after the type; `creates::Args` is also `Args`.
+#[group(id = "lab-emu")]
 pub struct Args {
     /// Start pose of each robot as X,Y,HEADING_DEG (floor frame); repeat once per robot.
     #[arg(long = "start", value_parser = parse_pose, default_value = "0,0,0")]

@@ -28,6 +28,8 @@ pub use realism::Hide;
 
 /// The Motive emulator's flags (flattened into the lab-emu command line).
 #[derive(clap::Args, Debug, Clone)]
+// Its own group id: `creates::Args` is also called `Args`, and clap names groups by type.
+#[group(id = "mocap")]
 pub struct Args {
     /// Do not start the Motive emulator.
     #[arg(long = "mocap-off")]
@@ -255,6 +257,17 @@ mod tests {
     #[test]
     fn round_trip_natnet41_unicast() {
         round_trip(Version::V4_1, true);
+    }
+
+    #[test]
+    fn the_lab_emu_command_line_is_well_formed() {
+        use clap::CommandFactory;
+        crate::Args::command().debug_assert();
+        let a = <crate::Args as clap::Parser>::try_parse_from([
+            "lab-emu", "--mocap-version", "3.1", "--mocap-hide", "create1:1:2", "--mocap-up", "z",
+        ])
+        .unwrap();
+        assert_eq!((a.motive.version, a.motive.up, a.motive.hide.len()), (Version::V3_1, UpAxis::Z, 1));
     }
 
     #[test]
