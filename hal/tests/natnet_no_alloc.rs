@@ -5,14 +5,22 @@
 use spfc_hal::natnet::modeldef::ModelDef;
 use spfc_hal::natnet::{Frame, Packet, Version};
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+thread_local! {
+    // Per thread: the test harness's own threads allocate while this test runs.
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn allocs() -> usize {
+    ALLOCS.with(Cell::get)
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
         unsafe { System.alloc(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
@@ -70,10 +78,10 @@ fn decoding_never_allocates() {
     };
     let versions = [Version::V2_5, Version::V2_10, Version::V3_0, Version::V4_0, Version::V4_1];
     // The counter works: one Vec is one allocation.
-    let probe = ALLOCS.load(Ordering::SeqCst);
+    let probe = allocs();
     std::hint::black_box(vec![1u8; 3]);
-    assert_eq!(ALLOCS.load(Ordering::SeqCst) - probe, 1);
-    let before = ALLOCS.load(Ordering::SeqCst);
+    assert_eq!(allocs() - probe, 1);
+    let before = allocs();
     let mut checksum = 0usize;
     for (bytes, v) in &inputs {
         checksum = checksum.wrapping_add(decode(bytes, *v));
@@ -91,6 +99,6 @@ fn decoding_never_allocates() {
         let v = if next() % 3 == 0 { versions[(next() as usize) % versions.len()] } else { *v };
         checksum = checksum.wrapping_add(decode(&work[..len], v));
     }
-    let after = ALLOCS.load(Ordering::SeqCst);
+    let after = allocs();
     assert_eq!(after - before, 0, "allocations while decoding (checksum {checksum})");
 }
