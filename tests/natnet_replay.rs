@@ -14,7 +14,11 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 fn capture(name: &str) -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../shared/captures/natnet")).join(name)
+    PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/captures/natnet"
+    ))
+    .join(name)
 }
 
 const PCAP: &str = "natnet3.0_motive2.1_session_traffic.pcapng";
@@ -27,7 +31,11 @@ fn every_datagram_of_the_session_decodes_to_its_last_byte() {
     let mut frames = Vec::new();
     for (i, d) in datagrams.iter().enumerate() {
         let p = Packet::new_checked(&d.payload[..]).unwrap_or_else(|e| panic!("#{i}: {e}"));
-        assert_eq!((p.payload_len() + 4, p.trailing()), (d.payload.len(), 0), "#{i} length");
+        assert_eq!(
+            (p.payload_len() + 4, p.trailing()),
+            (d.payload.len(), 0),
+            "#{i} length"
+        );
         *by_id.entry(p.message().into()).or_default() += 1;
         let ok = match p.message() {
             MessageId::FrameOfData => {
@@ -43,7 +51,9 @@ fn every_datagram_of_the_session_decodes_to_its_last_byte() {
             }
             MessageId::ServerInfo => {
                 let s = ServerInfoRepr::parse(p).unwrap();
-                s.sender.name == b"Motive" && s.sender.natnet() == Version::V3_0 && s.server.unwrap().clock_frequency == 3_312_787
+                s.sender.name == b"Motive"
+                    && s.sender.natnet() == Version::V3_0
+                    && s.server.unwrap().clock_frequency == 3_312_787
             }
             MessageId::Connect | MessageId::Discovery => {
                 ConnectRepr::parse(p).unwrap().sender.unwrap().natnet() == Version::V3_0
@@ -67,16 +77,33 @@ fn every_datagram_of_the_session_decodes_to_its_last_byte() {
     assert_eq!(frames.len(), 518);
     assert!(frames.windows(2).all(|w| w[1] == w[0] + 1));
     assert_eq!((frames[0], frames[517]), (162_734, 163_251));
-    for (id, n) in [(0, 1), (1, 2), (4, 1), (5, 1), (7, 518), (12, 9), (13, 9), (14, 1), (100, 1)] {
+    for (id, n) in [
+        (0, 1),
+        (1, 2),
+        (4, 1),
+        (5, 1),
+        (7, 518),
+        (12, 9),
+        (13, 9),
+        (14, 1),
+        (100, 1),
+    ] {
         assert_eq!(by_id.get(&id), Some(&n), "message {id}: {by_id:?}");
     }
     assert_eq!(by_id.values().sum::<usize>(), 550);
-    assert!(by_id[&2] >= 4 && by_id[&3] >= 3, "requests and responses: {by_id:?}");
+    assert!(
+        by_id[&2] >= 4 && by_id[&3] >= 3,
+        "requests and responses: {by_id:?}"
+    );
 }
 
 /// Run `cmd` to completion with its output captured, killing it after `limit`.
 fn output_within(mut cmd: Command, limit: Duration) -> std::process::Output {
-    let child = cmd.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let child = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     let pid = child.id();
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || tx.send(child.wait_with_output()));
@@ -91,7 +118,10 @@ fn output_within(mut cmd: Command, limit: Duration) -> std::process::Output {
 
 /// (frame id, timestamp, [x y z qx qy qz qw]) for each frame the SampleClient printed.
 fn sample_client_printout() -> Vec<(i64, f64, [f64; 7])> {
-    let text = std::fs::read_to_string(capture("natnet3.0_motive2.1_session_SampleClient_output.txt")).unwrap();
+    let text = std::fs::read_to_string(capture(
+        "natnet3.0_motive2.1_session_SampleClient_output.txt",
+    ))
+    .unwrap();
     let mut out = Vec::new();
     let (mut frame, mut ts) = (None, None);
     let mut lines = text.lines();
@@ -103,9 +133,21 @@ fn sample_client_printout() -> Vec<(i64, f64, [f64; 7])> {
         } else if l.starts_with("Rigid Body [ID=2") {
             assert!(l.contains("Valid=1"), "{l}");
             let header = lines.next().unwrap();
-            assert_eq!(header.split_whitespace().collect::<Vec<_>>(), ["x", "y", "z", "qx", "qy", "qz", "qw"]);
-            let v: Vec<f64> = lines.next().unwrap().split_whitespace().map(|x| x.parse().unwrap()).collect();
-            out.push((frame.take().unwrap(), ts.take().unwrap(), v.try_into().unwrap()));
+            assert_eq!(
+                header.split_whitespace().collect::<Vec<_>>(),
+                ["x", "y", "z", "qx", "qy", "qz", "qw"]
+            );
+            let v: Vec<f64> = lines
+                .next()
+                .unwrap()
+                .split_whitespace()
+                .map(|x| x.parse().unwrap())
+                .collect();
+            out.push((
+                frame.take().unwrap(),
+                ts.take().unwrap(),
+                v.try_into().unwrap(),
+            ));
         }
     }
     out
@@ -118,7 +160,10 @@ fn replayed_poses_match_the_sample_client_printout() {
     let out = output_within(cmd, Duration::from_secs(20));
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
-    assert!(stderr.contains("550 datagrams: 518 frames") && stderr.contains(" 0 malformed"), "{stderr}");
+    assert!(
+        stderr.contains("550 datagrams: 518 frames") && stderr.contains(" 0 malformed"),
+        "{stderr}"
+    );
     let ours: BTreeMap<i64, serde_json::Value> = String::from_utf8(out.stdout)
         .unwrap()
         .lines()
@@ -129,16 +174,29 @@ fn replayed_poses_match_the_sample_client_printout() {
         .collect();
     assert_eq!(ours.len(), 518);
     let printed = sample_client_printout();
-    assert_eq!(printed.len(), 251, "README: FrameID 162734 … 162984 printed");
+    assert_eq!(
+        printed.len(),
+        251,
+        "README: FrameID 162734 … 162984 printed"
+    );
     for (frame, ts, want) in printed {
         let v = &ours[&frame];
         // Printed with %.2f: equal after rounding, up to float ties.
-        assert!((v["timestamp"].as_f64().unwrap() - ts).abs() <= 0.005 + 1e-9, "frame {frame}");
+        assert!(
+            (v["timestamp"].as_f64().unwrap() - ts).abs() <= 0.005 + 1e-9,
+            "frame {frame}"
+        );
         let b = &v["bodies"][0];
-        assert_eq!((b["id"].as_i64(), b["valid"].as_bool()), (Some(2), Some(true)));
+        assert_eq!(
+            (b["id"].as_i64(), b["valid"].as_bool()),
+            (Some(2), Some(true))
+        );
         for (k, w) in ["x", "y", "z", "qx", "qy", "qz", "qw"].iter().zip(want) {
             let got = b[*k].as_f64().unwrap();
-            assert!((got - w).abs() <= 0.005 + 1e-9, "frame {frame} {k}: {got} vs printed {w}");
+            assert!(
+                (got - w).abs() <= 0.005 + 1e-9,
+                "frame {frame} {k}: {got} vs printed {w}"
+            );
         }
     }
     // After the model definition (datagram #20) the body has its name.

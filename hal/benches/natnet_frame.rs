@@ -34,7 +34,11 @@ fn emulator_frame() -> Vec<u8> {
         timecode: 0,
         timecode_subframe: 0,
         timestamp: 1028.8,
-        stamps: HiResStamps { camera_mid_exposure: 1, camera_data_received: 2, transmit: 3 },
+        stamps: HiResStamps {
+            camera_mid_exposure: 1,
+            camera_data_received: 2,
+            transmit: 3,
+        },
         precision_timestamp: Some((1028, 0x8000_0000)),
         params: 0,
     }
@@ -53,10 +57,14 @@ fn lab_frame() -> Vec<u8> {
     // Marker sets with a byte count.
     let mut ms = Vec::new();
     for set in 0..13 {
-        let (name, n) = if set < 12 { (format!("create{}", set + 1), 4) } else { ("all".to_string(), 48) };
+        let (name, n): (String, i32) = if set < 12 {
+            (format!("create{}", set + 1), 4)
+        } else {
+            ("all".to_string(), 48)
+        };
         ms.extend(name.as_bytes());
         ms.push(0);
-        ms.extend((n as i32).to_le_bytes());
+        ms.extend(n.to_le_bytes());
         for k in 0..n * 3 {
             ms.extend((k as f32 * 0.01).to_le_bytes());
         }

@@ -32,13 +32,19 @@ unsafe impl GlobalAlloc for Counting {
 static A: Counting = Counting;
 
 fn capture(name: &str) -> Vec<u8> {
-    std::fs::read(format!("{}/../../shared/captures/natnet/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap()
+    std::fs::read(format!(
+        "{}/../../shared/captures/natnet/{name}",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap()
 }
 
 /// Everything a consumer may do with a decoded frame or model definition; returns a checksum
 /// so nothing is optimised away.
 fn decode(bytes: &[u8], v: Version) -> usize {
-    let Ok(p) = Packet::new_checked(bytes) else { return 0 };
+    let Ok(p) = Packet::new_checked(bytes) else {
+        return 0;
+    };
     let mut sum = 0;
     if let Ok(f) = Frame::parse(p, v) {
         sum += f.rigid_bodies().map(|b| b.id as u8 as usize).sum::<usize>();
@@ -61,11 +67,20 @@ fn decode(bytes: &[u8], v: Version) -> usize {
 fn decoding_never_allocates() {
     let files = [
         ("natnet3.0_frameofdata_motive2.1_1rb_6lm.bin", Version::V3_0),
-        ("natnet3.0_frameofdata_motive2.1_occluded.bin", Version::V3_0),
-        ("natnet2.10_frameofdata_motive1.10_1rb_1skel.bin", Version::V2_10),
+        (
+            "natnet3.0_frameofdata_motive2.1_occluded.bin",
+            Version::V3_0,
+        ),
+        (
+            "natnet2.10_frameofdata_motive1.10_1rb_1skel.bin",
+            Version::V2_10,
+        ),
         ("natnet3.0_modeldef_motive2.1_racequad.bin", Version::V3_0),
         ("natnet3.0_modeldef_motive2.1.1_skeleton.bin", Version::V3_0),
-        ("natnet2.10_modeldef_motive1.10_skeleton.bin", Version::V2_10),
+        (
+            "natnet2.10_modeldef_motive1.10_skeleton.bin",
+            Version::V2_10,
+        ),
     ];
     let inputs: Vec<(Vec<u8>, Version)> = files.iter().map(|(f, v)| (capture(f), *v)).collect();
     let mut work = vec![0u8; 4096];
@@ -76,7 +91,13 @@ fn decoding_never_allocates() {
         seed ^= seed << 17;
         seed
     };
-    let versions = [Version::V2_5, Version::V2_10, Version::V3_0, Version::V4_0, Version::V4_1];
+    let versions = [
+        Version::V2_5,
+        Version::V2_10,
+        Version::V3_0,
+        Version::V4_0,
+        Version::V4_1,
+    ];
     // The counter works: one Vec is one allocation.
     let probe = allocs();
     std::hint::black_box(vec![1u8; 3]);
@@ -95,10 +116,22 @@ fn decoding_never_allocates() {
             let at = (next() as usize) % n;
             work[at] = next() as u8;
         }
-        let len = if next() % 4 == 0 { (next() as usize) % (n + 1) } else { n };
-        let v = if next() % 3 == 0 { versions[(next() as usize) % versions.len()] } else { *v };
+        let len = if next() % 4 == 0 {
+            (next() as usize) % (n + 1)
+        } else {
+            n
+        };
+        let v = if next() % 3 == 0 {
+            versions[(next() as usize) % versions.len()]
+        } else {
+            *v
+        };
         checksum = checksum.wrapping_add(decode(&work[..len], v));
     }
     let after = allocs();
-    assert_eq!(after - before, 0, "allocations while decoding (checksum {checksum})");
+    assert_eq!(
+        after - before,
+        0,
+        "allocations while decoding (checksum {checksum})"
+    );
 }

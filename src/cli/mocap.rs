@@ -12,7 +12,8 @@ use spfc_hal::natnet::client::{Client, ClientSettings, Transport, latency};
 use spfc_hal::natnet::modeldef::ModelDef;
 use spfc_hal::natnet::sender::ServerInfoRepr;
 use spfc_hal::natnet::{
-    DEFAULT_COMMAND_PORT, DEFAULT_DATA_PORT, DEFAULT_MULTICAST_GROUP, Frame, MessageId, Packet, UpAxis, Version,
+    DEFAULT_COMMAND_PORT, DEFAULT_DATA_PORT, DEFAULT_MULTICAST_GROUP, Frame, MessageId, Packet,
+    UpAxis, Version,
 };
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -92,7 +93,8 @@ impl Printer {
                     })
                 })
                 .collect();
-            let v = json!({"frame": f.frame_number(), "timestamp": f.timestamp(), "bodies": bodies});
+            let v =
+                json!({"frame": f.frame_number(), "timestamp": f.timestamp(), "bodies": bodies});
             writeln!(self.out, "{v}")?;
         } else {
             writeln!(
@@ -115,7 +117,11 @@ impl Printer {
                     p[2],
                     self.up.yaw(b.orientation.map(f64::from)).to_degrees(),
                     b.mean_error * 1e3,
-                    if b.tracking_valid() { "tracked" } else { "NOT TRACKED" }
+                    if b.tracking_valid() {
+                        "tracked"
+                    } else {
+                        "NOT TRACKED"
+                    }
                 )?;
             }
         }
@@ -125,7 +131,10 @@ impl Printer {
 
 pub fn run(args: Args) -> ExitCode {
     if !(args.timeout.is_finite() && args.timeout > 0.0) {
-        return super::usage_error(format!("--timeout {}: must be a positive number of seconds", args.timeout));
+        return super::usage_error(format!(
+            "--timeout {}: must be a positive number of seconds",
+            args.timeout
+        ));
     }
     let printer = Printer {
         json: args.json,
@@ -146,7 +155,10 @@ fn live(args: &Args, mut printer: Printer) -> ExitCode {
         transport: if args.unicast {
             Transport::Unicast
         } else {
-            Transport::Multicast { group: args.multicast, data_port: args.data_port }
+            Transport::Multicast {
+                group: args.multicast,
+                data_port: args.data_port,
+            }
         },
         version: args.natnet_version,
         up_axis: args.up,
@@ -167,7 +179,10 @@ fn live(args: &Args, mut printer: Printer) -> ExitCode {
             "mocap: {} {}.{} at {}, NatNet {}",
             s.app_name, s.app_version[0], s.app_version[1], args.server, s.natnet_version
         ),
-        None => eprintln!("mocap: decoding as NatNet {} (configured)", client.version()),
+        None => eprintln!(
+            "mocap: decoding as NatNet {} (configured)",
+            client.version()
+        ),
     }
     match client.rigid_body_names(Duration::from_secs(1)) {
         Ok(names) => printer.names.extend(names),
@@ -216,7 +231,11 @@ pub fn read_datagrams(path: &Path) -> Result<(Vec<Datagram>, usize), String> {
     let mut out = Vec::new();
     let mut skipped = 0;
     let mut push = |link: DataLink, frame: &[u8]| match udp_payload(link, frame) {
-        Some((src, dst, p)) => out.push(Datagram { src, dst, payload: p.to_vec() }),
+        Some((src, dst, p)) => out.push(Datagram {
+            src,
+            dst,
+            payload: p.to_vec(),
+        }),
         None => skipped += 1,
     };
     let err = |e: pcap_file::PcapError| format!("{}: {e}", path.display());
@@ -230,13 +249,21 @@ pub fn read_datagrams(path: &Path) -> Result<(Vec<Datagram>, usize), String> {
                     pcap_file::pcapng::Block::SectionHeader(_) => links.clear(),
                     pcap_file::pcapng::Block::InterfaceDescription(i) => links.push(i.linktype),
                     pcap_file::pcapng::Block::EnhancedPacket(p) => {
-                        let link = links.get(p.interface_id as usize).copied().ok_or_else(|| {
-                            format!("{}: packet on undeclared interface {}", path.display(), p.interface_id)
-                        })?;
+                        let link =
+                            links.get(p.interface_id as usize).copied().ok_or_else(|| {
+                                format!(
+                                    "{}: packet on undeclared interface {}",
+                                    path.display(),
+                                    p.interface_id
+                                )
+                            })?;
                         push(link, &p.data);
                     }
                     pcap_file::pcapng::Block::SimplePacket(p) => {
-                        push(links.first().copied().unwrap_or(DataLink::ETHERNET), &p.data);
+                        push(
+                            links.first().copied().unwrap_or(DataLink::ETHERNET),
+                            &p.data,
+                        );
                     }
                     _ => {}
                 }
@@ -249,7 +276,11 @@ pub fn read_datagrams(path: &Path) -> Result<(Vec<Datagram>, usize), String> {
                 push(link, &p.map_err(err)?.data);
             }
         }
-        _ => out.push(Datagram { src: unspecified, dst: unspecified, payload: bytes }),
+        _ => out.push(Datagram {
+            src: unspecified,
+            dst: unspecified,
+            payload: bytes,
+        }),
     }
     Ok((out, skipped))
 }
@@ -282,12 +313,23 @@ pub fn udp_payload(link: DataLink, frame: &[u8]) -> Option<(SocketAddrV4, Socket
         return None; // fragment (MF or offset) or not UDP
     }
     let ip = ip.get(..total)?;
-    let addr = |at: usize| Some(Ipv4Addr::new(*ip.get(at)?, *ip.get(at + 1)?, *ip.get(at + 2)?, *ip.get(at + 3)?));
+    let addr = |at: usize| {
+        Some(Ipv4Addr::new(
+            *ip.get(at)?,
+            *ip.get(at + 1)?,
+            *ip.get(at + 2)?,
+            *ip.get(at + 3)?,
+        ))
+    };
     let udp = ip.get(ihl..)?;
     let port = |at: usize| Some(u16::from_be_bytes([*udp.get(at)?, *udp.get(at + 1)?]));
     let len = usize::from(port(4)?);
     let payload = udp.get(8..len)?;
-    Some((SocketAddrV4::new(addr(12)?, port(0)?), SocketAddrV4::new(addr(16)?, port(2)?), payload))
+    Some((
+        SocketAddrV4::new(addr(12)?, port(0)?),
+        SocketAddrV4::new(addr(16)?, port(2)?),
+        payload,
+    ))
 }
 
 /// What a replay decoded, by message kind (printed to stderr at the end).
@@ -309,7 +351,11 @@ fn replay(args: &Args, path: &Path, mut printer: Printer) -> ExitCode {
     };
     let mut version = args.natnet_version;
     let mut clock = None;
-    let mut s = ReplaySummary { datagrams: datagrams.len(), skipped_packets: skipped, ..Default::default() };
+    let mut s = ReplaySummary {
+        datagrams: datagrams.len(),
+        skipped_packets: skipped,
+        ..Default::default()
+    };
     let mut printed = 0u64;
     for d in &datagrams {
         if args.count.is_some_and(|c| printed >= c) {
@@ -332,14 +378,19 @@ fn replay(args: &Args, path: &Path, mut printer: Printer) -> ExitCode {
                 Some(Ok(m)) => {
                     s.model_defs += 1;
                     for b in m.rigid_bodies() {
-                        printer.names.insert(b.id, String::from_utf8_lossy(b.name).into_owned());
+                        printer
+                            .names
+                            .insert(b.id, String::from_utf8_lossy(b.name).into_owned());
                     }
                 }
                 _ => s.malformed += 1,
             },
             MessageId::FrameOfData => {
                 let Some(v) = version else {
-                    eprintln!("error: {}: a frame before any NAT_SERVERINFO; pass --natnet-version M.m", path.display());
+                    eprintln!(
+                        "error: {}: a frame before any NAT_SERVERINFO; pass --natnet-version M.m",
+                        path.display()
+                    );
                     return ExitCode::from(2);
                 };
                 match Frame::parse(p, v) {
@@ -351,7 +402,10 @@ fn replay(args: &Args, path: &Path, mut printer: Printer) -> ExitCode {
                         printed += 1;
                     }
                     Err(e) => {
-                        eprintln!("mocap: datagram {} does not decode as NatNet {v}: {e}", s.frames + s.other + s.malformed);
+                        eprintln!(
+                            "mocap: datagram {} does not decode as NatNet {v}: {e}",
+                            s.frames + s.other + s.malformed
+                        );
                         s.malformed += 1;
                     }
                 }
@@ -363,7 +417,11 @@ fn replay(args: &Args, path: &Path, mut printer: Printer) -> ExitCode {
         "replay: {} datagrams: {} frames, {} server info, {} model definitions, {} other messages, {} malformed; {} non-UDP packets skipped",
         s.datagrams, s.frames, s.server_info, s.model_defs, s.other, s.malformed, s.skipped_packets
     );
-    if s.malformed > 0 { ExitCode::from(1) } else { ExitCode::SUCCESS }
+    if s.malformed > 0 {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    }
 }
 
 #[cfg(test)]
@@ -372,8 +430,14 @@ mod tests {
 
     #[test]
     fn server_address_defaults_the_port() {
-        assert_eq!(parse_server("10.0.0.2"), Ok(SocketAddrV4::new(Ipv4Addr::new(10, 0, 0, 2), 1510)));
-        assert_eq!(parse_server("127.0.0.1:1600"), Ok(SocketAddrV4::new(Ipv4Addr::LOCALHOST, 1600)));
+        assert_eq!(
+            parse_server("10.0.0.2"),
+            Ok(SocketAddrV4::new(Ipv4Addr::new(10, 0, 0, 2), 1510))
+        );
+        assert_eq!(
+            parse_server("127.0.0.1:1600"),
+            Ok(SocketAddrV4::new(Ipv4Addr::LOCALHOST, 1600))
+        );
         assert!(parse_server("motive.local").is_err());
     }
 
@@ -382,7 +446,9 @@ mod tests {
         // Hand-built: Ethernet (14) + IPv4 (20, proto 17, total 32) + UDP (8, len 12) + 4 bytes.
         let mut f = vec![0u8; 12];
         f.extend([0x08, 0x00]);
-        f.extend([0x45, 0, 0, 32, 0, 0, 0x40, 0, 64, 17, 0, 0, 192, 168, 0, 106, 239, 255, 42, 99]);
+        f.extend([
+            0x45, 0, 0, 32, 0, 0, 0x40, 0, 64, 17, 0, 0, 192, 168, 0, 106, 239, 255, 42, 99,
+        ]);
         f.extend([0x05, 0xe7, 0x05, 0xe7, 0, 12, 0, 0, 7, 0, 0, 0]);
         let (src, dst, p) = udp_payload(DataLink::ETHERNET, &f).unwrap();
         assert_eq!(src, "192.168.0.106:1511".parse().unwrap());

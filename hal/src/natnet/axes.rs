@@ -44,10 +44,22 @@ impl UpAxis {
     pub fn to_floor(self, p: [f64; 3], q: [f64; 4]) -> FloorPose {
         let [qx, qy, qz, qw] = q;
         // Body +x axis in Motive axes.
-        let ex = [1.0 - 2.0 * (qy * qy + qz * qz), 2.0 * (qx * qy + qw * qz), 2.0 * (qx * qz - qw * qy)];
+        let ex = [
+            1.0 - 2.0 * (qy * qy + qz * qz),
+            2.0 * (qx * qy + qw * qz),
+            2.0 * (qx * qz - qw * qy),
+        ];
         match self {
-            UpAxis::Y => FloorPose { x: p[0], y: -p[2], theta: (-ex[2]).atan2(ex[0]) },
-            UpAxis::Z => FloorPose { x: p[0], y: p[1], theta: ex[1].atan2(ex[0]) },
+            UpAxis::Y => FloorPose {
+                x: p[0],
+                y: -p[2],
+                theta: (-ex[2]).atan2(ex[0]),
+            },
+            UpAxis::Z => FloorPose {
+                x: p[0],
+                y: p[1],
+                theta: ex[1].atan2(ex[0]),
+            },
         }
     }
 
@@ -95,11 +107,26 @@ mod tests {
     fn y_up_known_poses() {
         let h = FRAC_1_SQRT_2;
         // Identity: body x along Motive +x = floor +x.
-        assert!(near(UpAxis::Y.to_floor([1.0, 0.3, 2.0], [0.0, 0.0, 0.0, 1.0]), 1.0, -2.0, 0.0));
+        assert!(near(
+            UpAxis::Y.to_floor([1.0, 0.3, 2.0], [0.0, 0.0, 0.0, 1.0]),
+            1.0,
+            -2.0,
+            0.0
+        ));
         // +90° about Motive +Y turns body x from +x to Motive −z, which is floor +y: θ = +π/2.
-        assert!(near(UpAxis::Y.to_floor([0.0; 3], [0.0, h, 0.0, h]), 0.0, 0.0, FRAC_PI_2));
+        assert!(near(
+            UpAxis::Y.to_floor([0.0; 3], [0.0, h, 0.0, h]),
+            0.0,
+            0.0,
+            FRAC_PI_2
+        ));
         // −90° about +Y: body x along Motive +z = floor −y.
-        assert!(near(UpAxis::Y.to_floor([0.0; 3], [0.0, -h, 0.0, h]), 0.0, 0.0, -FRAC_PI_2));
+        assert!(near(
+            UpAxis::Y.to_floor([0.0; 3], [0.0, -h, 0.0, h]),
+            0.0,
+            0.0,
+            -FRAC_PI_2
+        ));
         // 180°, and the same rotation written with −q (a quaternion and its negation agree).
         assert!((UpAxis::Y.yaw([0.0, 1.0, 0.0, 0.0]).abs() - PI).abs() < EPS);
         assert!((UpAxis::Y.yaw([0.0, -h, 0.0, -h]) - FRAC_PI_2).abs() < EPS);
@@ -108,7 +135,12 @@ mod tests {
     #[test]
     fn z_up_known_poses() {
         let h = FRAC_1_SQRT_2;
-        assert!(near(UpAxis::Z.to_floor([1.0, 2.0, 0.3], [0.0, 0.0, h, h]), 1.0, 2.0, FRAC_PI_2));
+        assert!(near(
+            UpAxis::Z.to_floor([1.0, 2.0, 0.3], [0.0, 0.0, h, h]),
+            1.0,
+            2.0,
+            FRAC_PI_2
+        ));
         // A rotation about Motive +Y is a tilt when Z is up: heading unchanged.
         assert!(UpAxis::Z.yaw([0.0, 0.1, 0.0, (1.0f64 - 0.01).sqrt()]).abs() < EPS);
     }
@@ -134,19 +166,37 @@ mod tests {
         // Motive 2.1 capture frame 162734, body 2: q = (−0.0546, 0.5099, 0.0437, −0.8574).
         // Hand calculation: ex = (1 − 2(0.2600 + 0.0019), 2(−0.0278 − 0.0375), 2(−0.0024 + 0.4372))
         //                      = (0.4762, −0.1306, 0.8696)  → θ = atan2(−0.8696, 0.4762) ≈ −61.3°.
-        let q = [-0.05459423363208771, 0.509948194026947, 0.04370357096195221, -0.8573576807975769];
-        assert!((UpAxis::Y.yaw(q).to_degrees() - (-61.29)).abs() < 0.05, "{}", UpAxis::Y.yaw(q).to_degrees());
+        let q = [
+            -0.05459423363208771,
+            0.509948194026947,
+            0.04370357096195221,
+            -0.8573576807975769,
+        ];
+        assert!(
+            (UpAxis::Y.yaw(q).to_degrees() - (-61.29)).abs() < 0.05,
+            "{}",
+            UpAxis::Y.yaw(q).to_degrees()
+        );
     }
 
     #[test]
     fn from_floor_is_the_inverse() {
         for up in [UpAxis::Y, UpAxis::Z] {
             for i in -7..=8 {
-                let pose = FloorPose { x: 0.3 * i as f64, y: -1.1 + 0.2 * i as f64, theta: i as f64 * PI / 8.0 };
+                let pose = FloorPose {
+                    x: 0.3 * i as f64,
+                    y: -1.1 + 0.2 * i as f64,
+                    theta: i as f64 * PI / 8.0,
+                };
                 let (p, q) = up.from_floor(pose, 0.12);
                 let back = up.to_floor(p, q);
                 let dth = (back.theta - pose.theta + PI).rem_euclid(2.0 * PI) - PI;
-                assert!((back.x - pose.x).abs() < EPS && (back.y - pose.y).abs() < EPS && dth.abs() < 1e-9, "{up:?} {pose:?} {back:?}");
+                assert!(
+                    (back.x - pose.x).abs() < EPS
+                        && (back.y - pose.y).abs() < EPS
+                        && dth.abs() < 1e-9,
+                    "{up:?} {pose:?} {back:?}"
+                );
             }
         }
     }

@@ -67,7 +67,10 @@ impl Default for ClientSettings {
         ClientSettings {
             server: SocketAddrV4::new(Ipv4Addr::LOCALHOST, DEFAULT_COMMAND_PORT),
             iface: Ipv4Addr::LOCALHOST,
-            transport: Transport::Multicast { group: DEFAULT_MULTICAST_GROUP, data_port: DEFAULT_DATA_PORT },
+            transport: Transport::Multicast {
+                group: DEFAULT_MULTICAST_GROUP,
+                data_port: DEFAULT_DATA_PORT,
+            },
             version: None,
             body_id: 1,
             up_axis: UpAxis::Y,
@@ -87,7 +90,11 @@ impl ClientSettings {
         if let Transport::Multicast { group, data_port } = self.transport {
             if !group.is_multicast() {
                 // mocap_optitrack #20/#26: a host address where a group belongs.
-                return bad("multicast group", group.to_string(), "must be in 224.0.0.0/4");
+                return bad(
+                    "multicast group",
+                    group.to_string(),
+                    "must be in 224.0.0.0/4",
+                );
             }
             if data_port == 0 {
                 return bad("data port", "0".into(), "must be 1..=65535");
@@ -97,15 +104,27 @@ impl ClientSettings {
             return bad("server", self.server.to_string(), "needs a port");
         }
         if !(self.max_jump_m.is_finite() && self.max_jump_m > 0.0) {
-            return bad("max jump", self.max_jump_m.to_string(), "must be a positive number of metres");
+            return bad(
+                "max jump",
+                self.max_jump_m.to_string(),
+                "must be a positive number of metres",
+            );
         }
-        if let Some(v) = self.version {
-            if !(2..=4).contains(&v.major) {
-                return bad("natnet version", v.to_string(), "this client decodes 2.x to 4.x");
-            }
+        if let Some(v) = self.version
+            && !(2..=4).contains(&v.major)
+        {
+            return bad(
+                "natnet version",
+                v.to_string(),
+                "this client decodes 2.x to 4.x",
+            );
         }
         if self.connect_timeout.is_zero() || self.keepalive_interval.is_zero() {
-            return bad("timeouts", format!("{:?}", (self.connect_timeout, self.keepalive_interval)), "must be > 0");
+            return bad(
+                "timeouts",
+                format!("{:?}", (self.connect_timeout, self.keepalive_interval)),
+                "must be > 0",
+            );
         }
         Ok(())
     }
@@ -117,7 +136,9 @@ pub enum ClientError {
     Config(String),
     #[error("socket: {0}")]
     Io(#[from] io::Error),
-    #[error("no NAT_SERVERINFO from {0} (is Motive streaming? pass a NatNet version to skip discovery)")]
+    #[error(
+        "no NAT_SERVERINFO from {0} (is Motive streaming? pass a NatNet version to skip discovery)"
+    )]
     NoServer(SocketAddrV4),
     #[error("server speaks NatNet {0}, this client decodes 2.x to 4.x")]
     Unsupported(Version),
@@ -237,14 +258,18 @@ impl Client {
     }
 
     fn send(&self, packet: &[u8]) -> io::Result<()> {
-        self.command.send_to(packet, self.settings.server).map(|_| ())
+        self.command
+            .send_to(packet, self.settings.server)
+            .map(|_| ())
     }
 
     /// NAT_CONNECT → NAT_SERVERINFO (resent every 250 ms). With a configured version, the
     /// connect still goes out (a unicast server needs it) but the reply is not awaited.
     fn discover(&mut self) -> Result<(), ClientError> {
         let mut out = [0u8; 8];
-        let n = ConnectRepr::BARE.emit(MessageId::Connect, &mut out).map_err(|e| ClientError::Config(e.to_string()))?;
+        let n = ConnectRepr::BARE
+            .emit(MessageId::Connect, &mut out)
+            .map_err(|e| ClientError::Config(e.to_string()))?;
         self.send(&out[..n])?;
         if self.settings.version.is_some() {
             return Ok(());
@@ -260,13 +285,17 @@ impl Client {
                 self.send(&out[..n])?;
                 resend = now + Duration::from_millis(250);
             }
-            self.command.set_read_timeout(Some((resend.min(deadline) - now).max(Duration::from_millis(1))))?;
+            self.command.set_read_timeout(Some(
+                (resend.min(deadline) - now).max(Duration::from_millis(1)),
+            ))?;
             let len = match self.command.recv(&mut self.buf) {
                 Ok(len) => len,
                 Err(e) if is_timeout(&e) => continue,
                 Err(e) => return Err(e.into()),
             };
-            let Ok(p) = Packet::new_checked(&self.buf[..len]) else { continue };
+            let Ok(p) = Packet::new_checked(&self.buf[..len]) else {
+                continue;
+            };
             if let Ok(info) = ServerInfoRepr::parse(p) {
                 let v = info.sender.natnet();
                 if !(2..=4).contains(&v.major) {
@@ -301,9 +330,13 @@ impl Client {
 
     /// Ask for NAT_MODELDEF and return the rigid bodies as `(id, name)` (allocates; call at
     /// start-up, not in the loop). In unicast, frames arriving meanwhile are dropped.
-    pub fn rigid_body_names(&mut self, timeout: Duration) -> Result<Vec<(i32, String)>, ClientError> {
+    pub fn rigid_body_names(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<Vec<(i32, String)>, ClientError> {
         let mut out = [0u8; 4];
-        let n = emit_empty(MessageId::RequestModelDef, &mut out).map_err(|e| ClientError::Config(e.to_string()))?;
+        let n = emit_empty(MessageId::RequestModelDef, &mut out)
+            .map_err(|e| ClientError::Config(e.to_string()))?;
         self.send(&out[..n])?;
         let deadline = Instant::now() + timeout;
         loop {
@@ -317,12 +350,17 @@ impl Client {
                 Err(e) if is_timeout(&e) => continue,
                 Err(e) => return Err(e.into()),
             };
-            let Ok(p) = Packet::new_checked(&self.buf[..len]) else { continue };
+            let Ok(p) = Packet::new_checked(&self.buf[..len]) else {
+                continue;
+            };
             if p.message() != MessageId::ModelDef {
                 continue;
             }
             if let Ok(m) = ModelDef::parse(p, self.version) {
-                return Ok(m.rigid_bodies().map(|b| (b.id, String::from_utf8_lossy(b.name).into_owned())).collect());
+                return Ok(m
+                    .rigid_bodies()
+                    .map(|b| (b.id, String::from_utf8_lossy(b.name).into_owned()))
+                    .collect());
             }
         }
     }
@@ -334,7 +372,9 @@ impl Client {
         loop {
             let now = Instant::now();
             let unicast = self.data.is_none();
-            if unicast && now.duration_since(self.last_keepalive) >= self.settings.keepalive_interval {
+            if unicast
+                && now.duration_since(self.last_keepalive) >= self.settings.keepalive_interval
+            {
                 self.send(&[10, 0, 0, 0])?; // NAT_KEEPALIVE, exactly 4 bytes as PacketClient 4.1
                 self.last_keepalive = now;
             }
@@ -377,12 +417,13 @@ impl Client {
                 return false;
             }
         };
-        if let Some(last) = self.last_frame {
-            if n <= last && self.backwards_run < RESTART_AFTER {
-                self.backwards_run += 1;
-                self.counters.backwards += 1;
-                return false;
-            }
+        if let Some(last) = self.last_frame
+            && n <= last
+            && self.backwards_run < RESTART_AFTER
+        {
+            self.backwards_run += 1;
+            self.counters.backwards += 1;
+            return false;
         }
         self.backwards_run = 0;
         self.last_frame = Some(n);
@@ -391,10 +432,16 @@ impl Client {
     }
 
     fn decoded(&self, len: usize, received: Instant) -> Result<Received<'_>, ClientError> {
-        let p = Packet::new_checked(&self.buf[..len]).map_err(|e| ClientError::Config(e.to_string()))?;
-        let frame = Frame::parse(p, self.version).map_err(|e| ClientError::Config(e.to_string()))?;
+        let p = Packet::new_checked(&self.buf[..len])
+            .map_err(|e| ClientError::Config(e.to_string()))?;
+        let frame =
+            Frame::parse(p, self.version).map_err(|e| ClientError::Config(e.to_string()))?;
         let latency_s = latency(&frame, self.server.as_ref().and_then(|s| s.clock_frequency));
-        Ok(Received { frame, received, latency_s })
+        Ok(Received {
+            frame,
+            received,
+            latency_s,
+        })
     }
 }
 
@@ -402,13 +449,20 @@ impl Client {
 /// frequency for ≥3.0 (natnet.md §7 arithmetic), the frame's own software latency before.
 pub fn latency(frame: &Frame<'_>, clock_frequency: Option<u64>) -> f64 {
     match (frame.stamps(), clock_frequency) {
-        (Some(s), Some(f)) if f > 0 => s.transmit.saturating_sub(s.camera_mid_exposure) as f64 / f as f64,
-        _ => frame.software_latency().map_or(0.0, |ms| (ms as f64 / 1000.0).max(0.0)),
+        (Some(s), Some(f)) if f > 0 => {
+            s.transmit.saturating_sub(s.camera_mid_exposure) as f64 / f as f64
+        }
+        _ => frame
+            .software_latency()
+            .map_or(0.0, |ms| (ms as f64 / 1000.0).max(0.0)),
     }
 }
 
 fn is_timeout(e: &io::Error) -> bool {
-    matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut | io::ErrorKind::Interrupted)
+    matches!(
+        e.kind(),
+        io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut | io::ErrorKind::Interrupted
+    )
 }
 
 /// Why a body's pose in a frame is not passed on.
@@ -428,14 +482,23 @@ pub fn validate_pose(
     last: Option<(FloorPose, Instant)>,
     now: Instant,
 ) -> Result<FloorPose, Rejection> {
-    let b = frame.rigid_body(settings.body_id).ok_or(Rejection::MissingBody)?;
+    let b = frame
+        .rigid_body(settings.body_id)
+        .ok_or(Rejection::MissingBody)?;
     if !b.tracking_valid() {
         return Err(Rejection::TrackingLost);
     }
-    if !b.position.iter().chain(&b.orientation).all(|c| c.is_finite()) {
+    if !b
+        .position
+        .iter()
+        .chain(&b.orientation)
+        .all(|c| c.is_finite())
+    {
         return Err(Rejection::NonFinite);
     }
-    let pose = settings.up_axis.to_floor(b.position.map(f64::from), b.orientation.map(f64::from));
+    let pose = settings
+        .up_axis
+        .to_floor(b.position.map(f64::from), b.orientation.map(f64::from));
     if !(pose.x.is_finite() && pose.y.is_finite() && pose.theta.is_finite()) {
         return Err(Rejection::NonFinite);
     }
@@ -491,7 +554,13 @@ mod tests {
     use crate::natnet::frame::{FrameRepr, HiResStamps, RigidBody};
 
     fn body(id: i32, x: f32, z: f32, params: i16) -> RigidBody {
-        RigidBody { id, position: [x, 0.1, z], orientation: [0.0, 0.0, 0.0, 1.0], mean_error: 0.0, params: Some(params) }
+        RigidBody {
+            id,
+            position: [x, 0.1, z],
+            orientation: [0.0, 0.0, 0.0, 1.0],
+            mean_error: 0.0,
+            params: Some(params),
+        }
     }
 
     fn emit(bodies: &[RigidBody], number: i32, buf: &mut [u8]) -> usize {
@@ -502,7 +571,11 @@ mod tests {
             timecode: 0,
             timecode_subframe: 0,
             timestamp: 1.0,
-            stamps: HiResStamps { camera_mid_exposure: 1_000, camera_data_received: 1_040, transmit: 1_050 },
+            stamps: HiResStamps {
+                camera_mid_exposure: 1_000,
+                camera_data_received: 1_040,
+                transmit: 1_050,
+            },
             precision_timestamp: None,
             params: 0,
         }
@@ -510,7 +583,11 @@ mod tests {
         .unwrap()
     }
 
-    fn verdict(b: RigidBody, last: Option<(FloorPose, Instant)>, now: Instant) -> Result<FloorPose, Rejection> {
+    fn verdict(
+        b: RigidBody,
+        last: Option<(FloorPose, Instant)>,
+        now: Instant,
+    ) -> Result<FloorPose, Rejection> {
         let mut buf = [0u8; 256];
         let n = emit(&[b], 1, &mut buf);
         let f = Frame::parse(Packet::new_checked(&buf[..n]).unwrap(), Version::V3_1).unwrap();
@@ -523,13 +600,35 @@ mod tests {
         // Y-up: Motive (1.0, 0.1, −2.0) is floor (1.0, 2.0).
         let p = verdict(body(1, 1.0, -2.0, 1), None, now).unwrap();
         assert_eq!((p.x, p.y, p.theta), (1.0, 2.0, 0.0));
-        assert_eq!(verdict(body(2, 1.0, -2.0, 1), None, now), Err(Rejection::MissingBody));
-        assert_eq!(verdict(body(1, 1.0, -2.0, 0), None, now), Err(Rejection::TrackingLost));
-        assert_eq!(verdict(body(1, f32::NAN, -2.0, 1), None, now), Err(Rejection::NonFinite));
-        assert_eq!(verdict(body(1, 1.0, f32::INFINITY, 1), None, now), Err(Rejection::NonFinite));
-        let last = Some((FloorPose { x: 1.0, y: 1.7, theta: 0.0 }, now));
+        assert_eq!(
+            verdict(body(2, 1.0, -2.0, 1), None, now),
+            Err(Rejection::MissingBody)
+        );
+        assert_eq!(
+            verdict(body(1, 1.0, -2.0, 0), None, now),
+            Err(Rejection::TrackingLost)
+        );
+        assert_eq!(
+            verdict(body(1, f32::NAN, -2.0, 1), None, now),
+            Err(Rejection::NonFinite)
+        );
+        assert_eq!(
+            verdict(body(1, 1.0, f32::INFINITY, 1), None, now),
+            Err(Rejection::NonFinite)
+        );
+        let last = Some((
+            FloorPose {
+                x: 1.0,
+                y: 1.7,
+                theta: 0.0,
+            },
+            now,
+        ));
         // 0.3 m from the last pose within the window: a jump; 0.2 m: fine.
-        assert_eq!(verdict(body(1, 1.0, -2.0, 1), last, now), Err(Rejection::Jump));
+        assert_eq!(
+            verdict(body(1, 1.0, -2.0, 1), last, now),
+            Err(Rejection::Jump)
+        );
         assert!(verdict(body(1, 1.0, -1.9, 1), last, now).is_ok());
         // After the jump window the far pose is accepted (the body may have moved while hidden).
         assert!(verdict(body(1, 1.0, -2.0, 1), last, now + Duration::from_secs(1)).is_ok());
@@ -540,13 +639,30 @@ mod tests {
         let ok = ClientSettings::default();
         assert!(ok.validate().is_ok());
         let host_as_group = ClientSettings {
-            transport: Transport::Multicast { group: Ipv4Addr::new(192, 168, 0, 5), data_port: 1511 },
+            transport: Transport::Multicast {
+                group: Ipv4Addr::new(192, 168, 0, 5),
+                data_port: 1511,
+            },
             ..ok
         };
         let e = host_as_group.validate().unwrap_err().to_string();
         assert!(e.contains("multicast group = 192.168.0.5"), "{e}");
-        assert!(ClientSettings { max_jump_m: f64::NAN, ..ok }.validate().is_err());
-        assert!(ClientSettings { version: Some(Version::new(5, 0)), ..ok }.validate().is_err());
+        assert!(
+            ClientSettings {
+                max_jump_m: f64::NAN,
+                ..ok
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(
+            ClientSettings {
+                version: Some(Version::new(5, 0)),
+                ..ok
+            }
+            .validate()
+            .is_err()
+        );
     }
 
     #[test]
@@ -564,7 +680,9 @@ mod tests {
         // Drive `accept` through a real loopback socket pair: a unicast client against a
         // server socket that never answers, with the version configured.
         let server = UdpSocket::bind("127.0.0.1:0").unwrap();
-        let SocketAddr::V4(addr) = server.local_addr().unwrap() else { unreachable!() };
+        let SocketAddr::V4(addr) = server.local_addr().unwrap() else {
+            unreachable!()
+        };
         let mut c = Client::connect(ClientSettings {
             server: addr,
             transport: Transport::Unicast,
@@ -572,7 +690,9 @@ mod tests {
             ..ClientSettings::default()
         })
         .unwrap();
-        server.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+        server
+            .set_read_timeout(Some(Duration::from_secs(2)))
+            .unwrap();
         let mut connect = [0u8; 16];
         let (n, from) = server.recv_from(&mut connect).unwrap();
         assert_eq!(&connect[..n], &[0, 0, 0, 0], "bare NAT_CONNECT first");
@@ -587,8 +707,14 @@ mod tests {
             got.push(c.next(Duration::from_secs(2)).unwrap().frame);
         }
         assert_eq!(got, [10, 11, 12]);
-        assert!(matches!(c.next(Duration::from_millis(50)), Err(ClientError::Timeout)));
+        assert!(matches!(
+            c.next(Duration::from_millis(50)),
+            Err(ClientError::Timeout)
+        ));
         let k = c.counters();
-        assert_eq!((k.datagrams, k.frames, k.backwards, k.malformed, k.accepted), (6, 3, 2, 1, 3));
+        assert_eq!(
+            (k.datagrams, k.frames, k.backwards, k.malformed, k.accepted),
+            (6, 3, 2, 1, 3)
+        );
     }
 }

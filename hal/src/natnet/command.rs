@@ -3,10 +3,10 @@
 //! NAT_REQUEST_MODELDEF and NAT_KEEPALIVE (empty), NAT_ECHOREQUEST (u64 client stamp) and
 //! NAT_ECHORESPONSE (u64 echoed stamp, u64 server tick count).
 
+use super::Error;
 use super::header::{MessageId, Packet, emit_with};
 use super::reader::Reader;
 use super::sender::expect;
-use super::Error;
 
 /// A request with an empty payload: NAT_REQUEST_MODELDEF, NAT_KEEPALIVE,
 /// NAT_REQUEST_FRAMEOFDATA or NAT_DISCONNECT. PacketClient 4.1 sends the keep-alive as exactly
@@ -95,7 +95,10 @@ impl EchoResponse {
     pub fn parse(packet: Packet<&[u8]>) -> Result<Self, Error> {
         expect(&packet, MessageId::EchoResponse)?;
         let mut r = Reader::new(packet.into_payload());
-        let e = EchoResponse { request_stamp: r.u64()?, server_ticks: r.u64()? };
+        let e = EchoResponse {
+            request_stamp: r.u64()?,
+            server_ticks: r.u64()?,
+        };
         done(&r)?;
         Ok(e)
     }
@@ -122,7 +125,11 @@ mod tests {
 
     fn packet(b: &[u8]) -> Packet<&[u8]> {
         let p = Packet::new_checked(b).unwrap();
-        assert_eq!((p.payload_len() + 4, p.trailing()), (b.len(), 0), "consumed to the last byte");
+        assert_eq!(
+            (p.payload_len() + 4, p.trailing()),
+            (b.len(), 0),
+            "consumed to the last byte"
+        );
         p
     }
 
@@ -136,7 +143,13 @@ mod tests {
 
         let resp = capture("natnet3.0_echoresponse_motive2.1.bin");
         let e = EchoResponse::parse(packet(&resp)).unwrap();
-        assert_eq!(e, EchoResponse { request_stamp: 278_554_190, server_ticks: 1_416_498_545_924 });
+        assert_eq!(
+            e,
+            EchoResponse {
+                request_stamp: 278_554_190,
+                server_ticks: 1_416_498_545_924
+            }
+        );
         let n = e.emit(&mut buf).unwrap();
         assert_eq!(&buf[..n], &resp[..]);
     }
@@ -145,7 +158,10 @@ mod tests {
     fn request_modeldef_golden() {
         let mut buf = [0xEEu8; 8];
         let n = emit_empty(MessageId::RequestModelDef, &mut buf).unwrap();
-        for f in ["natnet3.0_requestmodeldef.bin", "natnet2.10_requestmodeldef.bin"] {
+        for f in [
+            "natnet3.0_requestmodeldef.bin",
+            "natnet2.10_requestmodeldef.bin",
+        ] {
             let golden = capture(f);
             assert_eq!(packet(&golden).message(), MessageId::RequestModelDef);
             assert_eq!(&buf[..n], &golden[..], "{f}");
@@ -159,11 +175,18 @@ mod tests {
         let mut buf = [0xEEu8; 64];
         for (file, text) in [
             ("natnet3.0_request_FrameRate_from_pcap.bin", "FrameRate"),
-            ("natnet3.0_request_AnalogSamplesPerMocapFrame_from_pcap.bin", "AnalogSamplesPerMocapFrame"),
+            (
+                "natnet3.0_request_AnalogSamplesPerMocapFrame_from_pcap.bin",
+                "AnalogSamplesPerMocapFrame",
+            ),
             ("natnet3.0_request_TestRequest_from_pcap.bin", "TestRequest"),
         ] {
             let golden = capture(file);
-            assert_eq!(parse_request(packet(&golden)), Ok(text.as_bytes()), "{file}");
+            assert_eq!(
+                parse_request(packet(&golden)),
+                Ok(text.as_bytes()),
+                "{file}"
+            );
             let n = emit_request(text, &mut buf).unwrap();
             assert_eq!(&buf[..n], &golden[..], "{file}");
         }

@@ -139,8 +139,18 @@ fn read_rigid_body(r: &mut Reader<'_>, v: Version) -> Result<RigidBody, Error> {
         r.skip(n * (VEC3 + 8))?;
     }
     let mean_error = r.f32()?;
-    let params = if v.at_least(2, 6) { Some(r.i16()?) } else { None };
-    Ok(RigidBody { id, position, orientation, mean_error, params })
+    let params = if v.at_least(2, 6) {
+        Some(r.i16()?)
+    } else {
+        None
+    };
+    Ok(RigidBody {
+        id,
+        position,
+        orientation,
+        mean_error,
+        params,
+    })
 }
 
 fn read_labeled_marker(r: &mut Reader<'_>, v: Version) -> Result<LabeledMarker, Error> {
@@ -148,8 +158,16 @@ fn read_labeled_marker(r: &mut Reader<'_>, v: Version) -> Result<LabeledMarker, 
         id: r.i32()?,
         position: r.vec3()?,
         size: r.f32()?,
-        params: if v.at_least(2, 6) { Some(r.i16()?) } else { None },
-        residual: if v.at_least(3, 0) { Some(r.f32()?) } else { None },
+        params: if v.at_least(2, 6) {
+            Some(r.i16()?)
+        } else {
+            None
+        },
+        residual: if v.at_least(3, 0) {
+            Some(r.f32()?)
+        } else {
+            None
+        },
     })
 }
 
@@ -162,7 +180,11 @@ fn section_size(r: &mut Reader<'_>, v: Version) -> Result<Option<usize>, Error> 
     let n = r.i32()?;
     match usize::try_from(n) {
         Ok(s) if s <= r.remaining() => Ok(Some(s)),
-        _ => Err(Error::SectionSize { declared: n, actual: r.remaining(), at }),
+        _ => Err(Error::SectionSize {
+            declared: n,
+            actual: r.remaining(),
+            at,
+        }),
     }
 }
 
@@ -182,7 +204,11 @@ fn section<'a>(
     let start = r.pos();
     match (size, fixed) {
         (Some(s), Some(e)) if s != count * e => {
-            return Err(Error::SectionSize { declared: s as i32, actual: count * e, at: size_at });
+            return Err(Error::SectionSize {
+                declared: s as i32,
+                actual: count * e,
+                at: size_at,
+            });
         }
         (Some(s), _) if skip_by_size || fixed.is_some() => r.skip(s)?,
         (None, Some(e)) => r.skip(count * e)?,
@@ -193,7 +219,11 @@ fn section<'a>(
             if let Some(s) = size {
                 let walked = r.pos() - start;
                 if walked != s {
-                    return Err(Error::SectionSize { declared: s as i32, actual: walked, at: size_at });
+                    return Err(Error::SectionSize {
+                        declared: s as i32,
+                        actual: walked,
+                        at: size_at,
+                    });
                 }
             }
         }
@@ -232,8 +262,9 @@ impl<'a> Frame<'a> {
         })?;
         let legacy_markers = section(&mut r, v, VEC3, Some(VEC3), true, |r| r.skip(VEC3))?;
         let fixed_rb = v.at_least(3, 0).then_some(RB_3X);
-        let rigid_bodies =
-            section(&mut r, v, rigid_body_min(v), fixed_rb, false, |r| read_rigid_body(r, v).map(|_| ()))?;
+        let rigid_bodies = section(&mut r, v, rigid_body_min(v), fixed_rb, false, |r| {
+            read_rigid_body(r, v).map(|_| ())
+        })?;
         let skeletons = if v.at_least(2, 1) {
             section(&mut r, v, 8, None, true, |r| {
                 r.i32()?;
@@ -258,10 +289,16 @@ impl<'a> Frame<'a> {
         } else {
             Section::default()
         };
-        let force_plates =
-            if v.at_least(2, 9) { section(&mut r, v, 8, None, true, skip_channels)? } else { Section::default() };
-        let devices =
-            if v.at_least(2, 11) { section(&mut r, v, 8, None, true, skip_channels)? } else { Section::default() };
+        let force_plates = if v.at_least(2, 9) {
+            section(&mut r, v, 8, None, true, skip_channels)?
+        } else {
+            Section::default()
+        };
+        let devices = if v.at_least(2, 11) {
+            section(&mut r, v, 8, None, true, skip_channels)?
+        } else {
+            Section::default()
+        };
 
         // Suffix (§7).
         let software_latency = if v.major < 3 { Some(r.f32()?) } else { None };
@@ -273,14 +310,26 @@ impl<'a> Frame<'a> {
             _ => None,
         };
         let stamps = if v.at_least(3, 0) {
-            Some(HiResStamps { camera_mid_exposure: r.u64()?, camera_data_received: r.u64()?, transmit: r.u64()? })
+            Some(HiResStamps {
+                camera_mid_exposure: r.u64()?,
+                camera_data_received: r.u64()?,
+                transmit: r.u64()?,
+            })
         } else {
             None
         };
         // 4.0/4.1 precision timestamp: the sources disagree (§10.1), so the remaining length
         // decides: 8 + 2 + 4 bytes with it, 2 + 4 without.
-        let precision_timestamp = if v.at_least(4, 0) && r.remaining() == 14 { Some((r.u32()?, r.u32()?)) } else { None };
-        let params = if v.at_least(2, 6) { Some(r.i16()?) } else { None };
+        let precision_timestamp = if v.at_least(4, 0) && r.remaining() == 14 {
+            Some((r.u32()?, r.u32()?))
+        } else {
+            None
+        };
+        let params = if v.at_least(2, 6) {
+            Some(r.i16()?)
+        } else {
+            None
+        };
         let end_tag = r.i32()?;
         if r.remaining() != 0 {
             return Err(Error::Trailing(r.remaining()));
@@ -322,7 +371,11 @@ impl<'a> Frame<'a> {
         self.len == 0
     }
     pub fn rigid_bodies(&self) -> RigidBodies<'a> {
-        RigidBodies { r: Reader::new(self.rigid_bodies.bytes), left: self.rigid_bodies.count, version: self.version }
+        RigidBodies {
+            r: Reader::new(self.rigid_bodies.bytes),
+            left: self.rigid_bodies.count,
+            version: self.version,
+        }
     }
     /// The first rigid body with streaming id `id`.
     pub fn rigid_body(&self, id: i32) -> Option<RigidBody> {
@@ -332,13 +385,23 @@ impl<'a> Frame<'a> {
         self.marker_sets.count
     }
     pub fn marker_sets(&self) -> MarkerSets<'a> {
-        MarkerSets { r: Reader::new(self.marker_sets.bytes), left: self.marker_sets.count }
+        MarkerSets {
+            r: Reader::new(self.marker_sets.bytes),
+            left: self.marker_sets.count,
+        }
     }
     pub fn legacy_markers(&self) -> Vec3s<'a> {
-        Vec3s { r: Reader::new(self.legacy_markers.bytes), left: self.legacy_markers.count }
+        Vec3s {
+            r: Reader::new(self.legacy_markers.bytes),
+            left: self.legacy_markers.count,
+        }
     }
     pub fn skeletons(&self) -> Skeletons<'a> {
-        Skeletons { r: Reader::new(self.skeletons.bytes), left: self.skeletons.count, version: self.version }
+        Skeletons {
+            r: Reader::new(self.skeletons.bytes),
+            left: self.skeletons.count,
+            version: self.version,
+        }
     }
     pub fn skeleton_count(&self) -> usize {
         self.skeletons.count
@@ -347,7 +410,11 @@ impl<'a> Frame<'a> {
         self.assets.count
     }
     pub fn labeled_markers(&self) -> LabeledMarkers<'a> {
-        LabeledMarkers { r: Reader::new(self.labeled_markers.bytes), left: self.labeled_markers.count, version: self.version }
+        LabeledMarkers {
+            r: Reader::new(self.labeled_markers.bytes),
+            left: self.labeled_markers.count,
+            version: self.version,
+        }
     }
     pub fn force_plate_count(&self) -> usize {
         self.force_plates.count
@@ -488,7 +555,10 @@ impl<'a> Iterator for MarkerSets<'a> {
         let n = self.r.count(VEC3).ok()?;
         let start = self.r.pos();
         self.r.skip(n * VEC3).ok()?;
-        let markers = Vec3s { r: Reader::new(self.r.since(start)), left: n };
+        let markers = Vec3s {
+            r: Reader::new(self.r.since(start)),
+            left: n,
+        };
         Some(MarkerSet { name, markers })
     }
 }
@@ -519,7 +589,11 @@ impl<'a> Iterator for Skeletons<'a> {
         for _ in 0..n {
             read_rigid_body(&mut self.r, self.version).ok()?;
         }
-        let bones = RigidBodies { r: Reader::new(self.r.since(start)), left: n, version: self.version };
+        let bones = RigidBodies {
+            r: Reader::new(self.r.since(start)),
+            left: n,
+            version: self.version,
+        };
         Some(Skeleton { id, bones })
     }
 }
@@ -647,7 +721,12 @@ mod tests {
         let f = frame(&bytes, Version::V3_0);
         assert_eq!(f.frame_number(), 162_734);
         assert_eq!(
-            (f.marker_set_count(), f.skeleton_count(), f.force_plate_count(), f.device_count()),
+            (
+                f.marker_set_count(),
+                f.skeleton_count(),
+                f.force_plate_count(),
+                f.device_count()
+            ),
             (0, 0, 0, 0)
         );
         let rb: Vec<_> = f.rigid_bodies().collect();
@@ -655,10 +734,19 @@ mod tests {
         let b = rb[0];
         assert_eq!(b.id, 2);
         // Full precision from python_natnet's serializer test (f32 on the wire).
-        assert!(close(&b.position, &[0.17444664239883423, 1.4471313953399658, -0.7343040108680725], 0.0));
+        assert!(close(
+            &b.position,
+            &[0.17444664239883423, 1.4471313953399658, -0.7343040108680725],
+            0.0
+        ));
         assert!(close(
             &b.orientation,
-            &[-0.05459423363208771, 0.509948194026947, 0.04370357096195221, -0.8573576807975769],
+            &[
+                -0.05459423363208771,
+                0.509948194026947,
+                0.04370357096195221,
+                -0.8573576807975769
+            ],
             0.0
         ));
         assert_eq!(b.mean_error as f64, 0.0005152203375473619);
@@ -667,12 +755,58 @@ mod tests {
         let lm: Vec<_> = f.labeled_markers().collect();
         // (model, marker, position, size, params, residual), full precision from the README.
         let expect = [
-            (2, 1, [0.12721621990203857, 1.5050275325775146, -0.8858283758163452], 0.021439820528030396, 10, 0.00020748283714056015),
-            (2, 2, [0.20898520946502686, 1.4832806587219238, -0.7121866345405579], 0.020884789526462555, 10, 0.000539067666977644),
-            (2, 3, [-0.04574164003133774, 1.4310429096221924, -0.8313022255897522], 0.020809074863791466, 10, 0.000689117528963834),
-            (2, 4, [0.18133828043937683, 1.4358338117599487, -0.6535942554473877], 0.019269507378339767, 10, 0.0003837273397948593),
-            (2, 5, [0.32139891386032104, 1.4146512746810913, -0.7529537677764893], 0.021224740892648697, 10, 0.0006357387755997479),
-            (0, 50007, [0.17081165313720703, 1.5076590776443481, -0.840234637260437], 0.0201573446393013, 18, 0.0005593782989308238),
+            (
+                2,
+                1,
+                [0.12721621990203857, 1.5050275325775146, -0.8858283758163452],
+                0.021439820528030396,
+                10,
+                0.00020748283714056015,
+            ),
+            (
+                2,
+                2,
+                [0.20898520946502686, 1.4832806587219238, -0.7121866345405579],
+                0.020884789526462555,
+                10,
+                0.000539067666977644,
+            ),
+            (
+                2,
+                3,
+                [
+                    -0.04574164003133774,
+                    1.4310429096221924,
+                    -0.8313022255897522,
+                ],
+                0.020809074863791466,
+                10,
+                0.000689117528963834,
+            ),
+            (
+                2,
+                4,
+                [0.18133828043937683, 1.4358338117599487, -0.6535942554473877],
+                0.019269507378339767,
+                10,
+                0.0003837273397948593,
+            ),
+            (
+                2,
+                5,
+                [0.32139891386032104, 1.4146512746810913, -0.7529537677764893],
+                0.021224740892648697,
+                10,
+                0.0006357387755997479,
+            ),
+            (
+                0,
+                50007,
+                [0.17081165313720703, 1.5076590776443481, -0.840234637260437],
+                0.0201573446393013,
+                18,
+                0.0005593782989308238,
+            ),
         ];
         assert_eq!(lm.len(), expect.len());
         for (m, (model, marker, pos, size, params, residual)) in lm.iter().zip(expect) {
@@ -710,13 +844,20 @@ mod tests {
         let f = frame(&bytes, Version::V3_0);
         assert_eq!(f.frame_number(), 269_007);
         let sets: Vec<_> = f.marker_sets().collect();
-        assert_eq!(sets.iter().map(|s| s.name).collect::<Vec<_>>(), [&b"FakeTree"[..], b"all"]);
+        assert_eq!(
+            sets.iter().map(|s| s.name).collect::<Vec<_>>(),
+            [&b"FakeTree"[..], b"all"]
+        );
         let expect = [
             [-0.1684834212064743, 0.2831866443157196, 0.4908055067062378],
             [-0.13990189135074615, 0.4736242890357971, 0.4416866898536682],
             [-0.12027807533740997, 0.18182460963726044, 0.462637722492218],
             [-0.24141907691955566, 0.2144920825958252, 0.4675152003765106],
-            [-0.10057533532381058, 0.26159632205963135, 0.49067628383636475],
+            [
+                -0.10057533532381058,
+                0.26159632205963135,
+                0.49067628383636475,
+            ],
         ];
         for s in &sets {
             let m: Vec<_> = s.markers.clone().collect();
@@ -728,16 +869,37 @@ mod tests {
         assert_eq!(f.legacy_markers().count(), 0);
         let b = f.rigid_body(7).unwrap();
         assert_eq!(b.params, Some(1));
-        assert!(close(&b.position, &[-0.15413156151771545, 0.28294479846954346, 0.4706643223762512], 0.0));
+        assert!(close(
+            &b.position,
+            &[
+                -0.15413156151771545,
+                0.28294479846954346,
+                0.4706643223762512
+            ],
+            0.0
+        ));
         assert!(close(
             &b.orientation,
-            &[-0.0003339288814458996, -0.0001482127554481849, 0.005248575937002897, -0.9999861717224121],
+            &[
+                -0.0003339288814458996,
+                -0.0001482127554481849,
+                0.005248575937002897,
+                -0.9999861717224121
+            ],
             0.0
         ));
         assert!((b.mean_error - 6.2088e-9).abs() < 1e-12);
         let lm: Vec<_> = f.labeled_markers().collect();
-        assert_eq!(lm.iter().map(|m| (m.model_id(), m.marker_id())).collect::<Vec<_>>(), [(7, 2), (7, 3), (7, 4), (7, 5)]);
-        assert_eq!(lm.iter().map(|m| m.params.unwrap()).collect::<Vec<_>>(), [11, 10, 10, 10]);
+        assert_eq!(
+            lm.iter()
+                .map(|m| (m.model_id(), m.marker_id()))
+                .collect::<Vec<_>>(),
+            [(7, 2), (7, 3), (7, 4), (7, 5)]
+        );
+        assert_eq!(
+            lm.iter().map(|m| m.params.unwrap()).collect::<Vec<_>>(),
+            [11, 10, 10, 10]
+        );
         for (m, e) in lm.iter().zip(&expect[1..]) {
             assert!(close(&m.position, e, 0.0));
         }
@@ -760,17 +922,33 @@ mod tests {
         assert_eq!(f.frame_number(), 163_251);
         let b = f.rigid_body(2).unwrap();
         assert_eq!(b.params, Some(1));
-        assert!(close(&b.position, &[0.17443732917308807, 1.4471315145492554, -0.7343125939369202], 0.0));
+        assert!(close(
+            &b.position,
+            &[0.17443732917308807, 1.4471315145492554, -0.7343125939369202],
+            0.0
+        ));
         assert!(close(
             &b.orientation,
-            &[-0.05455092340707779, 0.5099740028381348, 0.04369679465889931, -0.8573455214500427],
+            &[
+                -0.05455092340707779,
+                0.5099740028381348,
+                0.04369679465889931,
+                -0.8573455214500427
+            ],
             0.0
         ));
         assert!(close(&[b.mean_error], &[0.0005193784600123763], 0.0));
         let lm: Vec<_> = f.labeled_markers().collect();
         assert_eq!(lm.len(), 6);
-        assert!(lm[..5].iter().enumerate().all(|(i, m)| (m.model_id(), m.marker_id(), m.params) == (2, i as i32 + 1, Some(10))));
-        assert_eq!((lm[5].model_id(), lm[5].marker_id(), lm[5].params), (0, 50007, Some(18)));
+        assert!(
+            lm[..5].iter().enumerate().all(
+                |(i, m)| (m.model_id(), m.marker_id(), m.params) == (2, i as i32 + 1, Some(10))
+            )
+        );
+        assert_eq!(
+            (lm[5].model_id(), lm[5].marker_id(), lm[5].params),
+            (0, 50007, Some(18))
+        );
         assert_eq!(f.legacy_markers().count(), 5);
         assert!((f.timestamp().unwrap() - 1360.425).abs() < 1e-9);
         assert_eq!(
@@ -789,16 +967,29 @@ mod tests {
         let f = frame(&bytes, Version::V2_10);
         assert_eq!(f.frame_number(), 109_238);
         let sets: Vec<_> = f.marker_sets().collect();
-        assert_eq!(sets.iter().map(|s| s.name).collect::<Vec<_>>(), [&b"RigidBody 1"[..], b"Karlie", b"all"]);
-        assert_eq!(sets.iter().map(|s| s.markers.len()).collect::<Vec<_>>(), [3, 37, 40]);
+        assert_eq!(
+            sets.iter().map(|s| s.name).collect::<Vec<_>>(),
+            [&b"RigidBody 1"[..], b"Karlie", b"all"]
+        );
+        assert_eq!(
+            sets.iter().map(|s| s.markers.len()).collect::<Vec<_>>(),
+            [3, 37, 40]
+        );
         let rb: Vec<_> = f.rigid_bodies().collect();
         assert_eq!(rb.len(), 1);
         // Source tolerance 0.005 (python_natnet test_parse_mocapframe_packet_v2).
         assert_eq!(rb[0].id, 1);
         assert!(close(&rb[0].position, &[1.38, 1.21, 1.62], 0.005));
-        assert!(close(&rb[0].orientation, &[-0.74, 0.51, 0.12, -0.42], 0.005));
+        assert!(close(
+            &rb[0].orientation,
+            &[-0.74, 0.51, 0.12, -0.42],
+            0.005
+        ));
         assert_eq!(rb[0].mean_error, 0.0);
-        assert!(!rb[0].tracking_valid(), "an untracked body is still streamed");
+        assert!(
+            !rb[0].tracking_valid(),
+            "an untracked body is still streamed"
+        );
         let sk: Vec<_> = f.skeletons().collect();
         assert_eq!(sk.len(), 1);
         assert_eq!(sk[0].id, 4);
@@ -806,10 +997,18 @@ mod tests {
         assert_eq!(bones.len(), 21);
         assert_eq!(bones[0].id, 262_145); // 4 << 16 | 1
         assert!(close(&bones[0].position, &[0.50, 0.85, 0.43], 0.005));
-        assert!(close(&bones[0].orientation, &[0.02, 0.80, 0.01, 0.60], 0.005));
+        assert!(close(
+            &bones[0].orientation,
+            &[0.02, 0.80, 0.01, 0.60],
+            0.005
+        ));
         assert_eq!(bones[20].id, 262_165);
         assert!(close(&bones[20].position, &[-0.00, -0.06, 0.13], 0.005));
-        assert!(close(&bones[20].orientation, &[-0.00, 0.00, 0.00, -1.00], 0.005));
+        assert!(close(
+            &bones[20].orientation,
+            &[-0.00, 0.00, 0.00, -1.00],
+            0.005
+        ));
         let lm: Vec<_> = f.labeled_markers().collect();
         assert_eq!(lm.len(), 44);
         let flags = |m: &LabeledMarker| {
@@ -840,7 +1039,10 @@ mod tests {
         let p = Packet::new_checked(&bytes[..]).unwrap();
         assert!(Frame::parse(p, Version::V2_10).is_err());
         assert!(Frame::parse(p, Version::V4_1).is_err());
-        assert!(matches!(Frame::parse(p, Version::new(1, 0)), Err(Error::Unsupported(_))));
+        assert!(matches!(
+            Frame::parse(p, Version::new(1, 0)),
+            Err(Error::Unsupported(_))
+        ));
     }
 
     fn sample_bodies(n: usize) -> Vec<RigidBody> {
@@ -863,7 +1065,11 @@ mod tests {
             timecode: 7,
             timecode_subframe: 1,
             timestamp: 12.345,
-            stamps: HiResStamps { camera_mid_exposure: 100, camera_data_received: 150, transmit: 160 },
+            stamps: HiResStamps {
+                camera_mid_exposure: 100,
+                camera_data_received: 150,
+                transmit: 160,
+            },
             precision_timestamp: precision,
             params: 0,
         }
@@ -872,7 +1078,15 @@ mod tests {
     #[test]
     fn emitted_frames_parse_back_in_every_version() {
         let bodies = sample_bodies(3);
-        for v in [Version::V2_5, Version::new(2, 6), Version::V2_10, Version::V3_0, Version::V3_1, Version::V4_0, Version::V4_1] {
+        for v in [
+            Version::V2_5,
+            Version::new(2, 6),
+            Version::V2_10,
+            Version::V3_0,
+            Version::V3_1,
+            Version::V4_0,
+            Version::V4_1,
+        ] {
             for precision in [None, Some((12, 345))] {
                 let r = repr(&bodies, precision);
                 let mut buf = [0xCCu8; 1024];
@@ -906,33 +1120,48 @@ mod tests {
         assert_eq!(&buf[at..at + 4], &(2 * 38i32).to_le_bytes());
         buf[at] += 1;
         let p = Packet::new_checked(&buf[..n]).unwrap();
-        assert!(matches!(Frame::parse(p, Version::V4_1), Err(Error::SectionSize { .. })));
+        assert!(matches!(
+            Frame::parse(p, Version::V4_1),
+            Err(Error::SectionSize { .. })
+        ));
     }
 
     /// The real frames with their versions (all of them, for the mutation property).
     fn real_frames() -> Vec<(Vec<u8>, Version)> {
         vec![
-            (capture("natnet3.0_frameofdata_motive2.1_1rb_6lm.bin"), Version::V3_0),
-            (capture("natnet3.0_frameofdata_motive2.1_occluded.bin"), Version::V3_0),
-            (capture("natnet3.0_frameofdata_motive2.1_last_frame163251_from_pcap.bin"), Version::V3_0),
-            (capture("natnet2.10_frameofdata_motive1.10_1rb_1skel.bin"), Version::V2_10),
+            (
+                capture("natnet3.0_frameofdata_motive2.1_1rb_6lm.bin"),
+                Version::V3_0,
+            ),
+            (
+                capture("natnet3.0_frameofdata_motive2.1_occluded.bin"),
+                Version::V3_0,
+            ),
+            (
+                capture("natnet3.0_frameofdata_motive2.1_last_frame163251_from_pcap.bin"),
+                Version::V3_0,
+            ),
+            (
+                capture("natnet2.10_frameofdata_motive1.10_1rb_1skel.bin"),
+                Version::V2_10,
+            ),
         ]
     }
 
     fn exercise(bytes: &[u8], v: Version) {
-        if let Ok(p) = Packet::new_checked(bytes) {
-            if let Ok(f) = Frame::parse(p, v) {
-                // Accessors must not panic either, and iterate at most `count` items.
-                let _ = f.rigid_bodies().count();
-                let _ = f.labeled_markers().count();
-                for s in f.marker_sets() {
-                    let _ = s.markers.count();
-                }
-                for s in f.skeletons() {
-                    let _ = s.bones.count();
-                }
-                let _ = f.legacy_markers().count();
+        if let Ok(p) = Packet::new_checked(bytes)
+            && let Ok(f) = Frame::parse(p, v)
+        {
+            // Accessors must not panic either, and iterate at most `count` items.
+            let _ = f.rigid_bodies().count();
+            let _ = f.labeled_markers().count();
+            for s in f.marker_sets() {
+                let _ = s.markers.count();
             }
+            for s in f.skeletons() {
+                let _ = s.bones.count();
+            }
+            let _ = f.legacy_markers().count();
         }
     }
 

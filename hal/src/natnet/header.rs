@@ -167,10 +167,16 @@ mod tests {
 
     #[test]
     fn header_length_is_checked_once() {
-        assert!(matches!(Packet::new_checked(&[7u8, 0, 1][..]), Err(Error::Truncated(3))));
+        assert!(matches!(
+            Packet::new_checked(&[7u8, 0, 1][..]),
+            Err(Error::Truncated(3))
+        ));
         assert!(matches!(
             Packet::new_checked(&[7u8, 0, 2, 0, 9][..]),
-            Err(Error::Length { declared: 2, actual: 1 })
+            Err(Error::Length {
+                declared: 2,
+                actual: 1
+            })
         ));
         // The Python sample's 5-byte keep-alive: nDataBytes 0 plus a NUL.
         let p = Packet::new_checked(&[10u8, 0, 0, 0, 0][..]).unwrap();

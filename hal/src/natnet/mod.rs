@@ -53,7 +53,11 @@ pub enum Error {
     Count { count: i32, at: usize },
     /// A 4.1 section byte count disagrees with its elements.
     #[error("section size {declared} at byte {at} disagrees with its contents ({actual})")]
-    SectionSize { declared: i32, actual: usize, at: usize },
+    SectionSize {
+        declared: i32,
+        actual: usize,
+        at: usize,
+    },
     /// A NUL-terminated string has no NUL.
     #[error("unterminated string at byte {0}")]
     Unterminated(usize),
@@ -77,6 +81,9 @@ pub enum Error {
 /// A real capture from `shared/captures/natnet/` (beside the repository), for golden tests.
 #[cfg(test)]
 pub(crate) fn capture(name: &str) -> Vec<u8> {
-    let path = format!("{}/../../shared/captures/natnet/{name}", env!("CARGO_MANIFEST_DIR"));
+    let path = format!(
+        "{}/../../shared/captures/natnet/{name}",
+        env!("CARGO_MANIFEST_DIR")
+    );
     std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"))
 }

@@ -53,12 +53,25 @@ impl<'a> RigidBodyDescription<'a> {
 /// One data description.
 #[derive(Debug, Clone)]
 pub enum Description<'a> {
-    MarkerSet { name: &'a [u8], marker_names: CStrs<'a> },
+    MarkerSet {
+        name: &'a [u8],
+        marker_names: CStrs<'a>,
+    },
     RigidBody(RigidBodyDescription<'a>),
-    Skeleton { name: &'a [u8], id: i32, bones: Bones<'a> },
-    Camera { name: &'a [u8], position: [f32; 3], orientation: [f32; 4] },
+    Skeleton {
+        name: &'a [u8],
+        id: i32,
+        bones: Bones<'a>,
+    },
+    Camera {
+        name: &'a [u8],
+        position: [f32; 3],
+        orientation: [f32; 4],
+    },
     /// A type this decoder does not look into (4.1+, skipped by its size).
-    Other { kind: i32 },
+    Other {
+        kind: i32,
+    },
 }
 
 /// A run of NUL-terminated strings.
@@ -112,7 +125,14 @@ fn read_rigid_body<'a>(r: &mut Reader<'a>, v: Version) -> Result<RigidBodyDescri
     } else {
         (&[][..], 0)
     };
-    Ok(RigidBodyDescription { name, id, parent_id, offset, markers, marker_count })
+    Ok(RigidBodyDescription {
+        name,
+        id,
+        parent_id,
+        offset,
+        markers,
+        marker_count,
+    })
 }
 
 fn read_description<'a>(r: &mut Reader<'a>, v: Version) -> Result<Description<'a>, Error> {
@@ -122,7 +142,13 @@ fn read_description<'a>(r: &mut Reader<'a>, v: Version) -> Result<Description<'a
         let n = r.i32()?;
         match usize::try_from(n) {
             Ok(s) if s <= r.remaining() => Some(s),
-            _ => return Err(Error::SectionSize { declared: n, actual: r.remaining(), at }),
+            _ => {
+                return Err(Error::SectionSize {
+                    declared: n,
+                    actual: r.remaining(),
+                    at,
+                });
+            }
         }
     } else {
         None
@@ -136,7 +162,13 @@ fn read_description<'a>(r: &mut Reader<'a>, v: Version) -> Result<Description<'a
             for _ in 0..n {
                 r.cstr()?;
             }
-            Description::MarkerSet { name, marker_names: CStrs { r: Reader::new(r.since(names_start)), left: n } }
+            Description::MarkerSet {
+                name,
+                marker_names: CStrs {
+                    r: Reader::new(r.since(names_start)),
+                    left: n,
+                },
+            }
         }
         RIGID_BODY => Description::RigidBody(read_rigid_body(r, v)?),
         SKELETON => {
@@ -147,9 +179,21 @@ fn read_description<'a>(r: &mut Reader<'a>, v: Version) -> Result<Description<'a
             for _ in 0..n {
                 read_rigid_body(r, v)?;
             }
-            Description::Skeleton { name, id, bones: Bones { r: Reader::new(r.since(bones_start)), left: n, version: v } }
+            Description::Skeleton {
+                name,
+                id,
+                bones: Bones {
+                    r: Reader::new(r.since(bones_start)),
+                    left: n,
+                    version: v,
+                },
+            }
         }
-        CAMERA => Description::Camera { name: r.cstr()?, position: r.vec3()?, orientation: r.quat()? },
+        CAMERA => Description::Camera {
+            name: r.cstr()?,
+            position: r.vec3()?,
+            orientation: r.quat()?,
+        },
         other => match size {
             Some(s) => {
                 r.skip(s)?;
@@ -161,7 +205,11 @@ fn read_description<'a>(r: &mut Reader<'a>, v: Version) -> Result<Description<'a
     if let Some(s) = size {
         let walked = r.pos() - start;
         if walked != s {
-            return Err(Error::SectionSize { declared: s as i32, actual: walked, at: start - 4 });
+            return Err(Error::SectionSize {
+                declared: s as i32,
+                actual: walked,
+                at: start - 4,
+            });
         }
     }
     Ok(d)
@@ -187,7 +235,11 @@ impl<'a> ModelDef<'a> {
         if r.remaining() != 0 {
             return Err(Error::Trailing(r.remaining()));
         }
-        Ok(ModelDef { version, count, bytes })
+        Ok(ModelDef {
+            version,
+            count,
+            bytes,
+        })
     }
 
     pub fn len(&self) -> usize {
@@ -213,7 +265,9 @@ impl<'a> ModelDef<'a> {
 
     /// The streaming id of the rigid body named `name`.
     pub fn rigid_body_id(&self, name: &str) -> Option<i32> {
-        self.rigid_bodies().find(|b| b.name == name.as_bytes()).map(|b| b.id)
+        self.rigid_bodies()
+            .find(|b| b.name == name.as_bytes())
+            .map(|b| b.id)
     }
 
     /// The name of the rigid body with streaming id `id`.
@@ -224,7 +278,11 @@ impl<'a> ModelDef<'a> {
 
 /// Emit a NAT_MODELDEF holding one rigid-body description (no markers, no parent, zero offset)
 /// per `(name, id)`, as the emulator answers NAT_REQUEST_MODELDEF.
-pub fn emit_rigid_bodies(v: Version, bodies: &[(&str, i32)], buf: &mut [u8]) -> Result<usize, Error> {
+pub fn emit_rigid_bodies(
+    v: Version,
+    bodies: &[(&str, i32)],
+    buf: &mut [u8],
+) -> Result<usize, Error> {
     emit_with(buf, MessageId::ModelDef, |w| {
         w.i32(i32::try_from(bodies.len()).map_err(|_| Error::BufferTooSmall)?)?;
         for (name, id) in bodies {
@@ -268,24 +326,80 @@ mod tests {
 
     fn modeldef(bytes: &[u8], v: Version) -> ModelDef<'_> {
         let p = Packet::new_checked(bytes).unwrap();
-        assert_eq!((p.payload_len() + 4, p.trailing()), (bytes.len(), 0), "consumed to the last byte");
+        assert_eq!(
+            (p.payload_len() + 4, p.trailing()),
+            (bytes.len(), 0),
+            "consumed to the last byte"
+        );
         ModelDef::parse(p, v).unwrap()
     }
 
     fn names(it: CStrs<'_>) -> Vec<String> {
-        it.map(|s| String::from_utf8_lossy(s).into_owned()).collect()
+        it.map(|s| String::from_utf8_lossy(s).into_owned())
+            .collect()
     }
 
     const BONES: [&str; 21] = [
-        "Hip", "Ab", "Chest", "Neck", "Head", "LShoulder", "LUArm", "LFArm", "LHand", "RShoulder", "RUArm", "RFArm",
-        "RHand", "LThigh", "LShin", "LFoot", "RThigh", "RShin", "RFoot", "LToe", "RToe",
+        "Hip",
+        "Ab",
+        "Chest",
+        "Neck",
+        "Head",
+        "LShoulder",
+        "LUArm",
+        "LFArm",
+        "LHand",
+        "RShoulder",
+        "RUArm",
+        "RFArm",
+        "RHand",
+        "LThigh",
+        "LShin",
+        "LFoot",
+        "RThigh",
+        "RShin",
+        "RFoot",
+        "LToe",
+        "RToe",
     ];
     const MARKERS: [&str; 37] = [
-        "WaistLFront", "WaistRFront", "WaistLBack", "WaistRBack", "BackTop", "Chest", "BackLeft", "BackRight",
-        "HeadTop", "HeadFront", "HeadSide", "LShoulderBack", "LShoulderTop", "LElbowOut", "LUArmHigh", "LHandOut",
-        "LWristOut", "LWristIn", "RShoulderBack", "RShoulderTop", "RElbowOut", "RUArmHigh", "RHandOut", "RWristOut",
-        "RWristIn", "LKneeOut", "LThigh", "LAnkleOut", "LShin", "LToeOut", "LToeIn", "RKneeOut", "RThigh",
-        "RAnkleOut", "RShin", "RToeOut", "RToeIn",
+        "WaistLFront",
+        "WaistRFront",
+        "WaistLBack",
+        "WaistRBack",
+        "BackTop",
+        "Chest",
+        "BackLeft",
+        "BackRight",
+        "HeadTop",
+        "HeadFront",
+        "HeadSide",
+        "LShoulderBack",
+        "LShoulderTop",
+        "LElbowOut",
+        "LUArmHigh",
+        "LHandOut",
+        "LWristOut",
+        "LWristIn",
+        "RShoulderBack",
+        "RShoulderTop",
+        "RElbowOut",
+        "RUArmHigh",
+        "RHandOut",
+        "RWristOut",
+        "RWristIn",
+        "LKneeOut",
+        "LThigh",
+        "LAnkleOut",
+        "LShin",
+        "LToeOut",
+        "LToeIn",
+        "RKneeOut",
+        "RThigh",
+        "RAnkleOut",
+        "RShin",
+        "RToeOut",
+        "RToeIn",
     ];
 
     #[test]
@@ -294,14 +408,35 @@ mod tests {
         let m = modeldef(&bytes, Version::V3_0);
         let d: Vec<_> = m.descriptions().collect();
         assert_eq!(d.len(), 3);
-        let Description::RigidBody(b) = &d[0] else { panic!("{:?}", d[0]) };
-        assert_eq!((b.name, b.id, b.parent_id, b.offset), (&b"RaceQuad"[..], 2, -1, [0.0; 3]));
+        let Description::RigidBody(b) = &d[0] else {
+            panic!("{:?}", d[0])
+        };
+        assert_eq!(
+            (b.name, b.id, b.parent_id, b.offset),
+            (&b"RaceQuad"[..], 2, -1, [0.0; 3])
+        );
         let want = [
-            [0.1611589938402176, 0.03505159914493561, -0.03218130022287369],
-            [-0.0308190006762743, 0.03978189826011658, -0.021990099921822548],
+            [
+                0.1611589938402176,
+                0.03505159914493561,
+                -0.03218130022287369,
+            ],
+            [
+                -0.0308190006762743,
+                0.03978189826011658,
+                -0.021990099921822548,
+            ],
             [0.1875309944152832, -0.03338329866528511, 0.1480810046195984],
-            [-0.0748715028166771, 6.686070264549926e-05, 0.03292329981923103],
-            [-0.05803820118308067, -0.03194189816713333, -0.13680699467658997],
+            [
+                -0.0748715028166771,
+                6.686070264549926e-05,
+                0.03292329981923103,
+            ],
+            [
+                -0.05803820118308067,
+                -0.03194189816713333,
+                -0.13680699467658997,
+            ],
         ];
         let got: Vec<_> = b.marker_positions().collect();
         assert_eq!(got.len(), 5);
@@ -309,12 +444,22 @@ mod tests {
             assert_eq!(g.map(f64::from), w);
         }
         assert_eq!(b.required_active_labels().collect::<Vec<_>>(), [0; 5]);
-        let Description::MarkerSet { name, marker_names } = d[1].clone() else { panic!() };
+        let Description::MarkerSet { name, marker_names } = d[1].clone() else {
+            panic!()
+        };
         assert_eq!(name, b"RaceQuad");
-        assert_eq!(names(marker_names), (1..=5).map(|i| format!("Marker{i}")).collect::<Vec<_>>());
-        let Description::MarkerSet { name, marker_names } = d[2].clone() else { panic!() };
+        assert_eq!(
+            names(marker_names),
+            (1..=5).map(|i| format!("Marker{i}")).collect::<Vec<_>>()
+        );
+        let Description::MarkerSet { name, marker_names } = d[2].clone() else {
+            panic!()
+        };
         assert_eq!(name, b"all");
-        assert_eq!(names(marker_names), (1..=5).map(|i| format!("RaceQuad_{i}")).collect::<Vec<_>>());
+        assert_eq!(
+            names(marker_names),
+            (1..=5).map(|i| format!("RaceQuad_{i}")).collect::<Vec<_>>()
+        );
         assert_eq!(m.rigid_body_id("RaceQuad"), Some(2));
         assert_eq!(m.rigid_body_name(2), Some(&b"RaceQuad"[..]));
         assert_eq!(m.rigid_body_id("all"), None);
@@ -326,23 +471,54 @@ mod tests {
         let m = modeldef(&bytes, Version::V3_0);
         let d: Vec<_> = m.descriptions().collect();
         assert_eq!(d.len(), 7);
-        let Description::RigidBody(b) = &d[0] else { panic!() };
-        assert_eq!((b.name, b.id, b.parent_id, b.marker_count()), (&b"crossbow"[..], 54, -1, 7));
-        assert!(matches!(d[1], Description::MarkerSet { name: b"crossbow", .. }));
+        let Description::RigidBody(b) = &d[0] else {
+            panic!()
+        };
+        assert_eq!(
+            (b.name, b.id, b.parent_id, b.marker_count()),
+            (&b"crossbow"[..], 54, -1, 7)
+        );
+        assert!(matches!(
+            d[1],
+            Description::MarkerSet {
+                name: b"crossbow",
+                ..
+            }
+        ));
         assert!(matches!(d[2], Description::MarkerSet { name: b"all", .. }));
         let cams: Vec<_> = d[3..]
             .iter()
             .map(|c| match c {
-                Description::Camera { name, position, orientation } => (*name, *position, *orientation),
+                Description::Camera {
+                    name,
+                    position,
+                    orientation,
+                } => (*name, *position, *orientation),
                 other => panic!("{other:?}"),
             })
             .collect();
         let cam_names: Vec<_> = cams.iter().map(|c| c.0).collect();
-        assert_eq!(cam_names, [&b"Prime 13 #28108"[..], b"Prime 13 #28107", b"Prime 13 #28105", b"Prime 13 #28106"]);
-        assert_eq!(cams[0].1.map(f64::from), [-1.6858006715774536, 2.5821356773376465, -3.4731357097625732]);
+        assert_eq!(
+            cam_names,
+            [
+                &b"Prime 13 #28108"[..],
+                b"Prime 13 #28107",
+                b"Prime 13 #28105",
+                b"Prime 13 #28106"
+            ]
+        );
+        assert_eq!(
+            cams[0].1.map(f64::from),
+            [-1.6858006715774536, 2.5821356773376465, -3.4731357097625732]
+        );
         assert_eq!(
             cams[0].2.map(f64::from),
-            [0.07031159847974777, 0.9203402400016785, 0.22347111999988556, -0.31319448351860046]
+            [
+                0.07031159847974777,
+                0.9203402400016785,
+                0.22347111999988556,
+                -0.31319448351860046
+            ]
         );
         assert_eq!(m.rigid_body_id("crossbow"), Some(54));
     }
@@ -353,18 +529,33 @@ mod tests {
         let m = modeldef(&bytes, Version::V3_0);
         let d: Vec<_> = m.descriptions().collect();
         assert_eq!(d.len(), 3);
-        let Description::Skeleton { name, id, bones } = d[0].clone() else { panic!() };
+        let Description::Skeleton { name, id, bones } = d[0].clone() else {
+            panic!()
+        };
         assert_eq!((name, id), (&b"Skeleton 002"[..], 3));
         let bones: Vec<_> = bones.collect();
-        let bone_names: Vec<_> = bones.iter().map(|b| String::from_utf8_lossy(b.name).into_owned()).collect();
+        let bone_names: Vec<_> = bones
+            .iter()
+            .map(|b| String::from_utf8_lossy(b.name).into_owned())
+            .collect();
         assert_eq!(bone_names, BONES.map(|b| format!("Skeleton 002_{b}")));
         assert!(bones.iter().all(|b| b.marker_count() == 0));
         // README: hip offset (−0.0, 0.8175, 0.0), printed to 4 decimals.
         assert!((bones[0].offset[1] - 0.8175).abs() < 5e-5 && bones[0].offset[0] == 0.0);
-        let Description::MarkerSet { name, marker_names } = d[1].clone() else { panic!() };
-        assert_eq!((name, names(marker_names)), (&b"Skeleton 002"[..], MARKERS.map(String::from).to_vec()));
-        let Description::MarkerSet { name, marker_names } = d[2].clone() else { panic!() };
-        assert_eq!((name, names(marker_names)), (&b"all"[..], MARKERS.map(String::from).to_vec()));
+        let Description::MarkerSet { name, marker_names } = d[1].clone() else {
+            panic!()
+        };
+        assert_eq!(
+            (name, names(marker_names)),
+            (&b"Skeleton 002"[..], MARKERS.map(String::from).to_vec())
+        );
+        let Description::MarkerSet { name, marker_names } = d[2].clone() else {
+            panic!()
+        };
+        assert_eq!(
+            (name, names(marker_names)),
+            (&b"all"[..], MARKERS.map(String::from).to_vec())
+        );
     }
 
     #[test]
@@ -373,18 +564,42 @@ mod tests {
         let m = modeldef(&bytes, Version::V2_10);
         let d: Vec<_> = m.descriptions().collect();
         assert_eq!(d.len(), 5);
-        let Description::RigidBody(b) = &d[0] else { panic!() };
-        assert_eq!((b.name, b.id, b.parent_id, b.offset), (&b"RigidBody 1"[..], 1, -1, [0.0; 3]));
-        let Description::MarkerSet { name, marker_names } = d[1].clone() else { panic!() };
-        assert_eq!((name, names(marker_names)), (&b"RigidBody 1"[..], vec!["Marker1".into(), "Marker2".into(), "Marker3".into()]));
-        let Description::Skeleton { name, id, bones } = d[2].clone() else { panic!() };
+        let Description::RigidBody(b) = &d[0] else {
+            panic!()
+        };
+        assert_eq!(
+            (b.name, b.id, b.parent_id, b.offset),
+            (&b"RigidBody 1"[..], 1, -1, [0.0; 3])
+        );
+        let Description::MarkerSet { name, marker_names } = d[1].clone() else {
+            panic!()
+        };
+        assert_eq!(
+            (name, names(marker_names)),
+            (
+                &b"RigidBody 1"[..],
+                vec!["Marker1".into(), "Marker2".into(), "Marker3".into()]
+            )
+        );
+        let Description::Skeleton { name, id, bones } = d[2].clone() else {
+            panic!()
+        };
         assert_eq!((name, id), (&b"Karlie"[..], 4));
-        let bone_names: Vec<_> = bones.map(|b| String::from_utf8_lossy(b.name).into_owned()).collect();
+        let bone_names: Vec<_> = bones
+            .map(|b| String::from_utf8_lossy(b.name).into_owned())
+            .collect();
         assert_eq!(bone_names, BONES.map(|b| format!("Karlie_{b}")));
         let karlie: Vec<String> = MARKERS.iter().map(|m| format!("Karlie_{m}")).collect();
-        let Description::MarkerSet { name, marker_names } = d[3].clone() else { panic!() };
-        assert_eq!((name, names(marker_names)), (&b"Karlie"[..], karlie.clone()));
-        let Description::MarkerSet { name, marker_names } = d[4].clone() else { panic!() };
+        let Description::MarkerSet { name, marker_names } = d[3].clone() else {
+            panic!()
+        };
+        assert_eq!(
+            (name, names(marker_names)),
+            (&b"Karlie"[..], karlie.clone())
+        );
+        let Description::MarkerSet { name, marker_names } = d[4].clone() else {
+            panic!()
+        };
         let mut all: Vec<String> = (1..=3).map(|i| format!("RigidBody 1_{i}")).collect();
         all.extend(karlie);
         assert_eq!((name, names(marker_names)), (&b"all"[..], all));
@@ -395,12 +610,22 @@ mod tests {
 
     #[test]
     fn emitted_rigid_bodies_round_trip() {
-        for v in [Version::V2_10, Version::V3_1, Version::V4_0, Version::V4_1, Version::new(4, 2)] {
+        for v in [
+            Version::V2_10,
+            Version::V3_1,
+            Version::V4_0,
+            Version::V4_1,
+            Version::new(4, 2),
+        ] {
             let mut buf = [0xBBu8; 512];
             let n = emit_rigid_bodies(v, &[("create1", 1), ("create2", 2)], &mut buf).unwrap();
             let m = modeldef(&buf[..n], v);
             assert_eq!(m.len(), 2);
-            assert_eq!((m.rigid_body_id("create2"), m.rigid_body_name(1)), (Some(2), Some(&b"create1"[..])), "{v}");
+            assert_eq!(
+                (m.rigid_body_id("create2"), m.rigid_body_name(1)),
+                (Some(2), Some(&b"create1"[..])),
+                "{v}"
+            );
         }
     }
 
@@ -416,7 +641,10 @@ mod tests {
         pkt.extend((p.len() as u16).to_le_bytes());
         pkt.extend(p);
         let m = modeldef(&pkt, Version::V4_1);
-        assert!(matches!(m.descriptions().next(), Some(Description::Other { kind: 4 })));
+        assert!(matches!(
+            m.descriptions().next(),
+            Some(Description::Other { kind: 4 })
+        ));
         assert_eq!(m.rigid_body_id("a"), Some(9));
         // Before 4.1 the same type cannot be skipped.
         let p = Packet::new_checked(&pkt[..]).unwrap();
@@ -441,12 +669,12 @@ mod tests {
                 let i = i.index(bytes.len());
                 bytes[i] = b;
             }
-            if let Ok(p) = Packet::new_checked(&bytes[..]) {
-                if let Ok(m) = ModelDef::parse(p, Version::new(v.0, v.1)) {
-                    for d in m.descriptions() {
-                        if let Description::Skeleton { bones, .. } = d {
-                            let _ = bones.count();
-                        }
+            if let Ok(p) = Packet::new_checked(&bytes[..])
+                && let Ok(m) = ModelDef::parse(p, Version::new(v.0, v.1))
+            {
+                for d in m.descriptions() {
+                    if let Description::Skeleton { bones, .. } = d {
+                        let _ = bones.count();
                     }
                 }
             }

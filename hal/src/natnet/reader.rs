@@ -33,7 +33,10 @@ impl<'a> Reader<'a> {
     }
     pub(crate) fn take(&mut self, n: usize) -> Result<&'a [u8], Error> {
         let end = self.pos.checked_add(n).ok_or(Error::Truncated(self.pos))?;
-        let s = self.buf.get(self.pos..end).ok_or(Error::Truncated(self.pos))?;
+        let s = self
+            .buf
+            .get(self.pos..end)
+            .ok_or(Error::Truncated(self.pos))?;
         self.pos = end;
         Ok(s)
     }
@@ -159,7 +162,10 @@ mod tests {
     fn count_rejects_counts_that_cannot_fit() {
         // count 3 of 4-byte elements needs 12 bytes; only 8 follow.
         let b = [3, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0];
-        assert!(matches!(Reader::new(&b).count(4), Err(Error::Count { count: 3, at: 0 })));
+        assert!(matches!(
+            Reader::new(&b).count(4),
+            Err(Error::Count { count: 3, at: 0 })
+        ));
         assert_eq!(Reader::new(&b).count(2), Ok(3));
         let neg = (-1i32).to_le_bytes();
         assert!(Reader::new(&neg).count(0).is_err());

@@ -43,7 +43,10 @@ impl<'a> SenderRepr<'a> {
     /// Parse a bare `sSender` payload (at least 264 bytes; extra bytes are not looked at).
     pub fn parse_payload(p: &'a [u8]) -> Result<Self, Error> {
         let raw = p.get(field::NAME).ok_or(Error::Truncated(p.len()))?;
-        let name_len = raw.iter().position(|&b| b == 0).ok_or(Error::Unterminated(0))?;
+        let name_len = raw
+            .iter()
+            .position(|&b| b == 0)
+            .ok_or(Error::Unterminated(0))?;
         let four = |r: std::ops::Range<usize>| -> Result<[u8; 4], Error> {
             let s = p.get(r).ok_or(Error::Truncated(p.len()))?;
             Ok([s[0], s[1], s[2], s[3]])
@@ -145,7 +148,10 @@ pub struct ConnectRepr<'a> {
 
 impl<'a> ConnectRepr<'a> {
     /// The bare 4-byte connect PacketClient 2.10–3.1 and mocap_optitrack send; every Motive answers it.
-    pub const BARE: ConnectRepr<'static> = ConnectRepr { sender: None, requested: None };
+    pub const BARE: ConnectRepr<'static> = ConnectRepr {
+        sender: None,
+        requested: None,
+    };
 
     /// Accepts id 0 and id 14. Payload lengths other than 0 must hold at least `sSender`.
     pub fn parse(packet: Packet<&'a [u8]>) -> Result<Self, Error> {
@@ -174,7 +180,10 @@ impl<'a> ConnectRepr<'a> {
             Some(o) if o[1] != 0 => Some(Version::new(o[1], o[2])),
             _ => None,
         };
-        Ok(ConnectRepr { sender: Some(sender), requested })
+        Ok(ConnectRepr {
+            sender: Some(sender),
+            requested,
+        })
     }
 
     /// Emit as `message` (Connect or Discovery).
@@ -248,9 +257,21 @@ mod tests {
     #[test]
     fn connect_and_discovery_from_natnetlib_golden() {
         for (file, id, v) in [
-            ("natnet3.0_connect_from_NatNetLib3.0.bin", MessageId::Connect, [3, 0, 0, 0]),
-            ("natnet2.10_connect_from_NatNetLib2.10.bin", MessageId::Connect, [2, 10, 0, 0]),
-            ("natnet3.0_discovery_from_NatNetLib3.0.bin", MessageId::Discovery, [3, 0, 0, 0]),
+            (
+                "natnet3.0_connect_from_NatNetLib3.0.bin",
+                MessageId::Connect,
+                [3, 0, 0, 0],
+            ),
+            (
+                "natnet2.10_connect_from_NatNetLib2.10.bin",
+                MessageId::Connect,
+                [2, 10, 0, 0],
+            ),
+            (
+                "natnet3.0_discovery_from_NatNetLib3.0.bin",
+                MessageId::Discovery,
+                [3, 0, 0, 0],
+            ),
         ] {
             let bytes = capture(file);
             let p = Packet::new_checked(&bytes[..]).unwrap();
@@ -258,7 +279,11 @@ mod tests {
             assert_eq!(p.message(), id);
             let c = ConnectRepr::parse(p).unwrap();
             let s = c.sender.unwrap();
-            assert_eq!((s.name, s.app_version, s.natnet_version), (&b"NatNetLib"[..], v, v), "{file}");
+            assert_eq!(
+                (s.name, s.app_version, s.natnet_version),
+                (&b"NatNetLib"[..], v, v),
+                "{file}"
+            );
             assert_eq!(c.requested, None);
             let mut buf = [0x5Au8; 300];
             let n = c.emit(id, &mut buf).unwrap();
@@ -270,11 +295,17 @@ mod tests {
     #[test]
     fn bare_connect_and_options_round_trip() {
         let mut buf = [0xFFu8; 300];
-        let n = ConnectRepr::BARE.emit(MessageId::Connect, &mut buf).unwrap();
+        let n = ConnectRepr::BARE
+            .emit(MessageId::Connect, &mut buf)
+            .unwrap();
         assert_eq!(&buf[..n], &[0, 0, 0, 0]);
         // libNatNet 4.4's 269-byte connect (AirStack SKILL.md hex), here asking for 4.1.
         let c = ConnectRepr {
-            sender: Some(SenderRepr { name: b"NatNetLib", app_version: [4, 4, 0, 0], natnet_version: [4, 4, 0, 0] }),
+            sender: Some(SenderRepr {
+                name: b"NatNetLib",
+                app_version: [4, 4, 0, 0],
+                natnet_version: [4, 4, 0, 0],
+            }),
             requested: Some(Version::V4_1),
         };
         let n = c.emit(MessageId::Connect, &mut buf).unwrap();
@@ -288,7 +319,10 @@ mod tests {
     fn unrecognized_request_reply_carries_a_sender() {
         let bytes = capture("natnet3.0_unrecognizedrequest_id100_motive2.1_from_pcap.bin");
         let p = Packet::new_checked(&bytes[..]).unwrap();
-        assert_eq!((p.message(), p.payload_len() + 4), (MessageId::UnrecognizedRequest, bytes.len()));
+        assert_eq!(
+            (p.message(), p.payload_len() + 4),
+            (MessageId::UnrecognizedRequest, bytes.len())
+        );
         let s = SenderRepr::parse_payload(p.payload()).unwrap();
         assert_eq!((s.name, s.natnet()), (&b"NatNetLib"[..], Version::V3_0));
         assert_eq!(p.payload().len(), field::SENDER_LEN);

@@ -12,12 +12,25 @@ use std::time::{Duration, Instant};
 fn sender(shared: &Shared) -> SenderRepr<'static> {
     let v = shared.args.version;
     // Motive 3.x speaks NatNet 4.x, Motive 2.x NatNet 3.x (natnet.md §12 and the captures).
-    let app = if v.major >= 4 { [3, 1, 0, 0] } else { [2, 3, 0, 0] };
-    SenderRepr { name: b"Motive", app_version: app, natnet_version: v.to_bytes() }
+    let app = if v.major >= 4 {
+        [3, 1, 0, 0]
+    } else {
+        [2, 3, 0, 0]
+    };
+    SenderRepr {
+        name: b"Motive",
+        app_version: app,
+        natnet_version: v.to_bytes(),
+    }
 }
 
 /// Build the reply to one datagram into `out`; `None` when no reply is due.
-fn reply(shared: &Shared, packet: Packet<&[u8]>, from: SocketAddr, out: &mut [u8]) -> Option<usize> {
+fn reply(
+    shared: &Shared,
+    packet: Packet<&[u8]>,
+    from: SocketAddr,
+    out: &mut [u8],
+) -> Option<usize> {
     let args = &shared.args;
     let touch = |remove: bool| {
         let mut c = shared.clients.lock().unwrap_or_else(|e| e.into_inner());
@@ -51,20 +64,37 @@ fn reply(shared: &Shared, packet: Packet<&[u8]>, from: SocketAddr, out: &mut [u8
             None
         }
         MessageId::RequestModelDef => {
-            let bodies: Vec<(&str, i32)> = shared.world.robots.iter().map(|r| (r.name.as_str(), r.id)).collect();
+            let bodies: Vec<(&str, i32)> = shared
+                .world
+                .robots
+                .iter()
+                .map(|r| (r.name.as_str(), r.id))
+                .collect();
             emit_rigid_bodies(args.version, &bodies, out).ok()
         }
         MessageId::EchoRequest => {
             let stamp = parse_echo_request(packet).ok()?;
-            EchoResponse { request_stamp: stamp, server_ticks: shared.ticks(Instant::now()) }.emit(out).ok()
+            EchoResponse {
+                request_stamp: stamp,
+                server_ticks: shared.ticks(Instant::now()),
+            }
+            .emit(out)
+            .ok()
         }
         MessageId::Request => match parse_request(packet).ok()? {
-            b"FrameRate" => Response::Value((args.rate_hz as f32).to_le_bytes()).emit(out).ok(),
+            b"FrameRate" => Response::Value((args.rate_hz as f32).to_le_bytes())
+                .emit(out)
+                .ok(),
             b"Bitstream" => {
-                let text = format!("Bitstream,{}.{}.0.0", args.version.major, args.version.minor);
+                let text = format!(
+                    "Bitstream,{}.{}.0.0",
+                    args.version.major, args.version.minor
+                );
                 Response::Text(text.as_bytes()).emit(out).ok()
             }
-            _ => sender(shared).emit_as(MessageId::UnrecognizedRequest, out).ok(),
+            _ => sender(shared)
+                .emit_as(MessageId::UnrecognizedRequest, out)
+                .ok(),
         },
         _ => None,
     }
@@ -80,7 +110,14 @@ pub(crate) fn run(sock: UdpSocket, shared: &Shared, stop: &AtomicBool) {
     while !stop.load(Ordering::Relaxed) {
         let (n, from) = match sock.recv_from(&mut buf) {
             Ok(x) => x,
-            Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => continue,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
+            {
+                continue;
+            }
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
             // ICMP port-unreachable from a client that went away shows up here on Linux.
             Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => continue,
@@ -92,7 +129,9 @@ pub(crate) fn run(sock: UdpSocket, shared: &Shared, stop: &AtomicBool) {
         if !from.ip().is_loopback() {
             continue; // loopback only, by design
         }
-        let Ok(packet) = Packet::new_checked(&buf[..n]) else { continue };
+        let Ok(packet) = Packet::new_checked(&buf[..n]) else {
+            continue;
+        };
         if let Some(len) = reply(shared, packet, from, &mut out) {
             let _ = sock.send_to(&out[..len], from);
         }

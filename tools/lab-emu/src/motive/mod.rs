@@ -105,16 +105,27 @@ impl Args {
     pub fn validate(&self) -> io::Result<()> {
         let v = self.version;
         if !(v.at_least(2, 6) && v.major <= 4) {
-            return Err(invalid(format!("--mocap-version {v}: the emulator streams 2.6 … 4.x")));
+            return Err(invalid(format!(
+                "--mocap-version {v}: the emulator streams 2.6 … 4.x"
+            )));
         }
         if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 1000.0) {
-            return Err(invalid(format!("--mocap-rate {}: must be in (0, 1000] Hz", self.rate_hz)));
+            return Err(invalid(format!(
+                "--mocap-rate {}: must be in (0, 1000] Hz",
+                self.rate_hz
+            )));
         }
         if !self.bind.is_loopback() {
-            return Err(invalid(format!("--mocap-bind {}: must be a loopback address", self.bind)));
+            return Err(invalid(format!(
+                "--mocap-bind {}: must be a loopback address",
+                self.bind
+            )));
         }
         if !self.group.is_multicast() {
-            return Err(invalid(format!("--mocap-multicast {}: must be in 224.0.0.0/4", self.group)));
+            return Err(invalid(format!(
+                "--mocap-multicast {}: must be in 224.0.0.0/4",
+                self.group
+            )));
         }
         for (flag, x) in [
             ("--mocap-noise-pos", self.noise_pos_m),
@@ -128,7 +139,9 @@ impl Args {
         }
         for (flag, p) in [("--mocap-drop", self.drop_p), ("--mocap-lost", self.lost_p)] {
             if !(0.0..=1.0).contains(&p) {
-                return Err(invalid(format!("{flag} {p}: must be a probability in [0, 1]")));
+                return Err(invalid(format!(
+                    "{flag} {p}: must be a probability in [0, 1]"
+                )));
             }
         }
         Ok(())
@@ -160,7 +173,11 @@ impl Shared {
 /// Start the command and stream threads. Stops when `stop` becomes true. If the command port
 /// is taken (another lab-emu on the default ports), the Motive stream is left off with a
 /// warning rather than failing the emulated Creates.
-pub fn spawn(args: &Args, world: Arc<World>, stop: Arc<AtomicBool>) -> io::Result<Vec<JoinHandle<()>>> {
+pub fn spawn(
+    args: &Args,
+    world: Arc<World>,
+    stop: Arc<AtomicBool>,
+) -> io::Result<Vec<JoinHandle<()>>> {
     if args.off {
         return Ok(Vec::new());
     }
@@ -182,13 +199,26 @@ pub fn spawn(args: &Args, world: Arc<World>, stop: Arc<AtomicBool>) -> io::Resul
         Err(e) => return Err(e),
     };
     let data = stream::data_socket(args)?;
-    let shared = Arc::new(Shared { args: args.clone(), world, epoch: Instant::now(), clients: Mutex::new(Vec::new()) });
+    let shared = Arc::new(Shared {
+        args: args.clone(),
+        world,
+        epoch: Instant::now(),
+        clients: Mutex::new(Vec::new()),
+    });
     let mut handles = Vec::new();
     {
         let (shared, stop) = (shared.clone(), stop.clone());
-        handles.push(std::thread::Builder::new().name("motive-cmd".into()).spawn(move || command::run(command, &shared, &stop))?);
+        handles.push(
+            std::thread::Builder::new()
+                .name("motive-cmd".into())
+                .spawn(move || command::run(command, &shared, &stop))?,
+        );
     }
-    handles.push(std::thread::Builder::new().name("motive-stream".into()).spawn(move || stream::run(data, &shared, &stop))?);
+    handles.push(
+        std::thread::Builder::new()
+            .name("motive-stream".into())
+            .spawn(move || stream::run(data, &shared, &stop))?,
+    );
     Ok(handles)
 }
 
@@ -201,19 +231,41 @@ mod tests {
     use std::time::Duration;
 
     fn free_port() -> u16 {
-        UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+        UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
     }
 
     /// Emulator → hal client over real loopback sockets; poses equal truth within 6 σ.
     fn round_trip(version: Version, unicast: bool) {
-        let starts = [(1.0, 2.0, 30f64.to_radians()), (-0.5, 0.25, -120f64.to_radians())];
+        let starts = [
+            (1.0, 2.0, 30f64.to_radians()),
+            (-0.5, 0.25, -120f64.to_radians()),
+        ];
         let world = Arc::new(World::new(&starts));
         let (command_port, data_port) = (free_port(), free_port());
-        let args = Args { version, unicast, command_port, data_port, drop_p: 0.0, lost_p: 0.0, ..Args::default() };
+        let args = Args {
+            version,
+            unicast,
+            command_port,
+            data_port,
+            drop_p: 0.0,
+            lost_p: 0.0,
+            ..Args::default()
+        };
         let stop = Arc::new(AtomicBool::new(false));
         let handles = spawn(&args, world.clone(), stop.clone()).unwrap();
         assert_eq!(handles.len(), 2);
-        let transport = if unicast { Transport::Unicast } else { Transport::Multicast { group: args.group, data_port } };
+        let transport = if unicast {
+            Transport::Unicast
+        } else {
+            Transport::Multicast {
+                group: args.group,
+                data_port,
+            }
+        };
         for (i, &(x, y, th)) in starts.iter().enumerate() {
             let mut c = Client::connect(ClientSettings {
                 server: SocketAddrV4::new(Ipv4Addr::LOCALHOST, command_port),
@@ -224,16 +276,27 @@ mod tests {
             .unwrap();
             assert_eq!(c.version(), version);
             let info = c.server_info().unwrap().clone();
-            assert_eq!((info.app_name.as_str(), info.clock_frequency), ("Motive", Some(CLOCK_HZ)));
+            assert_eq!(
+                (info.app_name.as_str(), info.clock_frequency),
+                ("Motive", Some(CLOCK_HZ))
+            );
             let names = c.rigid_body_names(Duration::from_secs(2)).unwrap();
-            assert_eq!(names, [(1, "create1".to_string()), (2, "create2".to_string())]);
+            assert_eq!(
+                names,
+                [(1, "create1".to_string()), (2, "create2".to_string())]
+            );
             for _ in 0..30 {
                 let s = c.next(Duration::from_secs(2)).unwrap();
                 // 6 σ of 0.5 mm; heading σ 0.05° per axis → 6 σ ≈ 0.3°.
                 assert!((s.x - x).abs() < 0.003 && (s.y - y).abs() < 0.003, "{s:?}");
-                let dth = (s.theta - th + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+                let dth = (s.theta - th + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                    - std::f64::consts::PI;
                 assert!(dth.abs() < 0.3f64.to_radians(), "{s:?}");
-                assert!((s.latency_s - 0.005).abs() < 1e-4, "latency {}", s.latency_s);
+                assert!(
+                    (s.latency_s - 0.005).abs() < 1e-4,
+                    "latency {}",
+                    s.latency_s
+                );
             }
             let k = c.counters();
             assert_eq!((k.accepted, k.malformed, k.tracking_lost), (30, 0, 0));
@@ -264,19 +327,54 @@ mod tests {
         use clap::CommandFactory;
         crate::Args::command().debug_assert();
         let a = <crate::Args as clap::Parser>::try_parse_from([
-            "lab-emu", "--mocap-version", "3.1", "--mocap-hide", "create1:1:2", "--mocap-up", "z",
+            "lab-emu",
+            "--mocap-version",
+            "3.1",
+            "--mocap-hide",
+            "create1:1:2",
+            "--mocap-up",
+            "z",
         ])
         .unwrap();
-        assert_eq!((a.motive.version, a.motive.up, a.motive.hide.len()), (Version::V3_1, UpAxis::Z, 1));
+        assert_eq!(
+            (a.motive.version, a.motive.up, a.motive.hide.len()),
+            (Version::V3_1, UpAxis::Z, 1)
+        );
     }
 
     #[test]
     fn flags_are_validated() {
         assert!(Args::default().validate().is_ok());
-        let e = Args { bind: Ipv4Addr::new(10, 0, 0, 1), ..Args::default() }.validate().unwrap_err();
+        let e = Args {
+            bind: Ipv4Addr::new(10, 0, 0, 1),
+            ..Args::default()
+        }
+        .validate()
+        .unwrap_err();
         assert!(e.to_string().contains("--mocap-bind 10.0.0.1"), "{e}");
-        assert!(Args { drop_p: 1.5, ..Args::default() }.validate().is_err());
-        assert!(Args { rate_hz: 0.0, ..Args::default() }.validate().is_err());
-        assert!(Args { version: Version::new(2, 5), ..Args::default() }.validate().is_err());
+        assert!(
+            Args {
+                drop_p: 1.5,
+                ..Args::default()
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(
+            Args {
+                rate_hz: 0.0,
+                ..Args::default()
+            }
+            .validate()
+            .is_err()
+        );
+        assert!(
+            Args {
+                version: Version::new(2, 5),
+                ..Args::default()
+            }
+            .validate()
+            .is_err()
+        );
     }
 }

@@ -19,19 +19,32 @@ pub struct Hide {
 impl Hide {
     /// The robot index this names, if any.
     pub fn resolve(&self, world: &World) -> Option<usize> {
-        world.robots.iter().position(|r| r.name == self.body || r.id.to_string() == self.body)
+        world
+            .robots
+            .iter()
+            .position(|r| r.name == self.body || r.id.to_string() == self.body)
     }
 }
 
 pub fn parse_hide(s: &str) -> Result<Hide, String> {
     let parts: Vec<&str> = s.split(':').collect();
-    let err = || format!("expected BODY:T0:T1 (name or id, seconds from start, T0 ≤ T1), got {s:?}");
-    let [body, a, b] = parts.as_slice() else { return Err(err()) };
-    let (from_s, to_s) = (a.parse::<f64>().map_err(|_| err())?, b.parse::<f64>().map_err(|_| err())?);
+    let err =
+        || format!("expected BODY:T0:T1 (name or id, seconds from start, T0 ≤ T1), got {s:?}");
+    let [body, a, b] = parts.as_slice() else {
+        return Err(err());
+    };
+    let (from_s, to_s) = (
+        a.parse::<f64>().map_err(|_| err())?,
+        b.parse::<f64>().map_err(|_| err())?,
+    );
     if body.is_empty() || !from_s.is_finite() || !to_s.is_finite() || from_s > to_s {
         return Err(err());
     }
-    Ok(Hide { body: body.to_string(), from_s, to_s })
+    Ok(Hide {
+        body: body.to_string(),
+        from_s,
+        to_s,
+    })
 }
 
 pub(crate) struct Realism {
@@ -51,11 +64,17 @@ impl Realism {
         Realism {
             rng: StdRng::seed_from_u64(args.seed),
             // σ were validated finite and ≥ 0.
-            pos: Normal::new(0.0, args.noise_pos_m).unwrap_or(Normal::new(0.0, 0.0).expect("σ 0 is valid")),
-            rot: Normal::new(0.0, args.noise_rot_deg.to_radians()).unwrap_or(Normal::new(0.0, 0.0).expect("σ 0 is valid")),
+            pos: Normal::new(0.0, args.noise_pos_m)
+                .unwrap_or(Normal::new(0.0, 0.0).expect("σ 0 is valid")),
+            rot: Normal::new(0.0, args.noise_rot_deg.to_radians())
+                .unwrap_or(Normal::new(0.0, 0.0).expect("σ 0 is valid")),
             drop_p: args.drop_p,
             lost_p: args.lost_p,
-            hides: args.hide.iter().filter_map(|h| Some((h.resolve(world)?, h.from_s, h.to_s))).collect(),
+            hides: args
+                .hide
+                .iter()
+                .filter_map(|h| Some((h.resolve(world)?, h.from_s, h.to_s)))
+                .collect(),
             last_seen: vec![None; world.robots.len()],
         }
     }
@@ -68,17 +87,35 @@ impl Realism {
     /// What Motive streams for robot `i` whose truth at mid-exposure is `t`, at `now_s` seconds
     /// after start: a noisy pose with params bit 0 set, or the last seen pose with params 0.
     pub fn observe(&mut self, args: &Args, i: usize, id: i32, t: Truth, now_s: f64) -> RigidBody {
-        let hidden = self.hides.iter().any(|&(j, a, b)| j == i && (a..=b).contains(&now_s));
+        let hidden = self
+            .hides
+            .iter()
+            .any(|&(j, a, b)| j == i && (a..=b).contains(&now_s));
         let lost = hidden || (self.lost_p > 0.0 && self.rng.random_bool(self.lost_p));
         if lost {
-            let (position, orientation) = self.last_seen[i].unwrap_or(([0.0; 3], [0.0, 0.0, 0.0, 1.0]));
-            return RigidBody { id, position, orientation, mean_error: 0.0, params: Some(0) };
+            let (position, orientation) =
+                self.last_seen[i].unwrap_or(([0.0; 3], [0.0, 0.0, 0.0, 1.0]));
+            return RigidBody {
+                id,
+                position,
+                orientation,
+                mean_error: 0.0,
+                params: Some(0),
+            };
         }
-        let floor = FloorPose { x: t.x, y: t.y, theta: t.theta };
+        let floor = FloorPose {
+            x: t.x,
+            y: t.y,
+            theta: t.theta,
+        };
         let (p, q) = args.up.from_floor(floor, args.height_m);
         let position = p.map(|c| (c + self.pos.sample(&mut self.rng)) as f32);
         // Small-angle noise: q ⊗ (δ/2, 1), renormalised.
-        let d = [self.rot.sample(&mut self.rng) / 2.0, self.rot.sample(&mut self.rng) / 2.0, self.rot.sample(&mut self.rng) / 2.0];
+        let d = [
+            self.rot.sample(&mut self.rng) / 2.0,
+            self.rot.sample(&mut self.rng) / 2.0,
+            self.rot.sample(&mut self.rng) / 2.0,
+        ];
         let [x, y, z, w] = q;
         let mut n = [
             w * d[0] + x + y * d[2] - z * d[1],
@@ -92,7 +129,13 @@ impl Realism {
         self.last_seen[i] = Some((position, orientation));
         // Mean marker error of a well-calibrated Flex 13 system (≈ 0.3–0.6 mm).
         let mean_error = (0.0004 + self.pos.sample(&mut self.rng).abs() * 0.2) as f32;
-        RigidBody { id, position, orientation, mean_error, params: Some(1) }
+        RigidBody {
+            id,
+            position,
+            orientation,
+            mean_error,
+            params: Some(1),
+        }
     }
 }
 
@@ -102,7 +145,14 @@ mod tests {
 
     #[test]
     fn hide_flags_parse_strictly() {
-        assert_eq!(parse_hide("create2:1.5:3"), Ok(Hide { body: "create2".into(), from_s: 1.5, to_s: 3.0 }));
+        assert_eq!(
+            parse_hide("create2:1.5:3"),
+            Ok(Hide {
+                body: "create2".into(),
+                from_s: 1.5,
+                to_s: 3.0
+            })
+        );
         assert!(parse_hide("create2:3:1").is_err());
         assert!(parse_hide("create2:1").is_err());
         assert!(parse_hide(":1:2").is_err());
@@ -112,13 +162,20 @@ mod tests {
     #[test]
     fn hidden_bodies_are_streamed_untracked_at_their_last_pose() {
         let world = World::new(&[(1.0, 2.0, 0.5)]);
-        let args = Args { hide: vec![parse_hide("1:1:2").unwrap()], lost_p: 0.0, ..Args::default() };
+        let args = Args {
+            hide: vec![parse_hide("1:1:2").unwrap()],
+            lost_p: 0.0,
+            ..Args::default()
+        };
         let mut r = Realism::new(&args, &world);
         let t = world.truth(0);
         let seen = r.observe(&args, 0, 1, t, 0.5);
         assert_eq!(seen.params, Some(1));
         let hidden = r.observe(&args, 0, 1, Truth { x: 5.0, ..t }, 1.5);
-        assert_eq!((hidden.params, hidden.position, hidden.orientation), (Some(0), seen.position, seen.orientation));
+        assert_eq!(
+            (hidden.params, hidden.position, hidden.orientation),
+            (Some(0), seen.position, seen.orientation)
+        );
         assert_eq!(r.observe(&args, 0, 1, t, 2.5).params, Some(1));
     }
 
@@ -126,13 +183,22 @@ mod tests {
     fn noise_has_the_configured_spread() {
         // 4000 samples of σ = 0.5 mm: the sample σ is within 5 % of it (χ² bound, ≈ 4.5 σ_σ).
         let world = World::new(&[(0.0, 0.0, 0.0)]);
-        let args = Args { lost_p: 0.0, ..Args::default() };
+        let args = Args {
+            lost_p: 0.0,
+            ..Args::default()
+        };
         let mut r = Realism::new(&args, &world);
         let t = world.truth(0);
-        let xs: Vec<f64> = (0..4000).map(|_| r.observe(&args, 0, 1, t, 0.0).position[0] as f64).collect();
+        let xs: Vec<f64> = (0..4000)
+            .map(|_| r.observe(&args, 0, 1, t, 0.0).position[0] as f64)
+            .collect();
         let mean = xs.iter().sum::<f64>() / xs.len() as f64;
-        let sd = (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (xs.len() - 1) as f64).sqrt();
+        let sd =
+            (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (xs.len() - 1) as f64).sqrt();
         assert!((sd / 0.0005 - 1.0).abs() < 0.05, "σ = {sd}");
-        assert!(mean.abs() < 5.0 * 0.0005 / (xs.len() as f64).sqrt() + 1e-7, "mean = {mean}");
+        assert!(
+            mean.abs() < 5.0 * 0.0005 / (xs.len() as f64).sqrt() + 1e-7,
+            "mean = {mean}"
+        );
     }
 }

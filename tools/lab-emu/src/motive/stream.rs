@@ -6,8 +6,8 @@ use super::realism::Realism;
 use super::{CLOCK_HZ, Shared};
 use crate::world::Truth;
 use socket2::{Domain, Protocol, Socket, Type};
-use spfc_hal::natnet::frame::{FrameRepr, HiResStamps};
 use spfc_hal::natnet::RigidBody;
+use spfc_hal::natnet::frame::{FrameRepr, HiResStamps};
 use std::io;
 use std::net::{SocketAddr, SocketAddrV4, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -36,7 +36,12 @@ pub(crate) fn data_socket(args: &super::Args) -> io::Result<UdpSocket> {
 /// The truth at `ago` seconds before now, from the body velocity (Truth holds the current pose).
 fn back_propagate(t: Truth, ago: f64) -> Truth {
     let theta = t.theta - t.w * ago;
-    Truth { x: t.x - t.v * t.theta.cos() * ago, y: t.y - t.v * t.theta.sin() * ago, theta, ..t }
+    Truth {
+        x: t.x - t.v * t.theta.cos() * ago,
+        y: t.y - t.v * t.theta.sin() * ago,
+        theta,
+        ..t
+    }
 }
 
 pub(crate) fn run(sock: UdpSocket, shared: &Shared, stop: &AtomicBool) {
