@@ -7,7 +7,6 @@
 //! in radians about the configured up axis (`spfc_hal::natnet::axes`).
 
 use pcap_file::DataLink;
-use serde_json::json;
 use spfc_hal::natnet::client::{Client, ClientSettings, Transport, latency};
 use spfc_hal::natnet::modeldef::ModelDef;
 use spfc_hal::natnet::sender::ServerInfoRepr;
@@ -68,6 +67,29 @@ fn parse_server(s: &str) -> Result<SocketAddrV4, String> {
         .map_err(|_| format!("expected an IPv4 ADDR[:PORT], got {s:?}"))
 }
 
+/// One `--json` line; fields in the documented order.
+#[derive(serde::Serialize)]
+struct FrameJson<'a> {
+    frame: i32,
+    timestamp: Option<f64>,
+    bodies: Vec<BodyJson<'a>>,
+}
+
+#[derive(serde::Serialize)]
+struct BodyJson<'a> {
+    id: i32,
+    name: &'a str,
+    x: f32,
+    y: f32,
+    z: f32,
+    qx: f32,
+    qy: f32,
+    qz: f32,
+    qw: f32,
+    yaw: f64,
+    valid: bool,
+}
+
 /// Prints frames and keeps the name table; shared by the live and the replay paths.
 struct Printer {
     json: bool,
@@ -79,23 +101,28 @@ struct Printer {
 impl Printer {
     fn frame(&mut self, f: &Frame<'_>, latency_s: f64) -> std::io::Result<()> {
         if self.json {
-            let bodies: Vec<_> = f
-                .rigid_bodies()
-                .map(|b| {
-                    let q = b.orientation.map(f64::from);
-                    json!({
-                        "id": b.id,
-                        "name": self.names.get(&b.id).map_or("", String::as_str),
-                        "x": b.position[0], "y": b.position[1], "z": b.position[2],
-                        "qx": b.orientation[0], "qy": b.orientation[1], "qz": b.orientation[2], "qw": b.orientation[3],
-                        "yaw": self.up.yaw(q),
-                        "valid": b.tracking_valid(),
+            let line = FrameJson {
+                frame: f.frame_number(),
+                timestamp: f.timestamp(),
+                bodies: f
+                    .rigid_bodies()
+                    .map(|b| BodyJson {
+                        id: b.id,
+                        name: self.names.get(&b.id).map_or("", String::as_str),
+                        x: b.position[0],
+                        y: b.position[1],
+                        z: b.position[2],
+                        qx: b.orientation[0],
+                        qy: b.orientation[1],
+                        qz: b.orientation[2],
+                        qw: b.orientation[3],
+                        yaw: self.up.yaw(b.orientation.map(f64::from)),
+                        valid: b.tracking_valid(),
                     })
-                })
-                .collect();
-            let v =
-                json!({"frame": f.frame_number(), "timestamp": f.timestamp(), "bodies": bodies});
-            writeln!(self.out, "{v}")?;
+                    .collect(),
+            };
+            serde_json::to_writer(&mut self.out, &line)?;
+            writeln!(self.out)?;
         } else {
             writeln!(
                 self.out,
