@@ -672,6 +672,12 @@ mod tests {
         let bytes = crate::natnet::capture("natnet3.0_frameofdata_motive2.1_1rb_6lm.bin");
         let f = Frame::parse(Packet::new_checked(&bytes[..]).unwrap(), Version::V3_0).unwrap();
         assert!((latency(&f, Some(3_312_787)) * 1e3 - 5.495).abs() < 1e-3);
+        // test_Client.py: transmit time 427584.91 s; SampleClient: software latency 0.88 ms.
+        let st = f.stamps().unwrap();
+        // (427584.9153 s; the source gives it to 2 places.)
+        assert!((st.transmit as f64 / 3_312_787.0 - 427_584.91).abs() < 0.01);
+        let software = (st.transmit - st.camera_data_received) as f64 / 3_312_787.0;
+        assert!((software * 1e3 - 0.88).abs() < 0.005);
         assert_eq!(latency(&f, None), 0.0);
     }
 
