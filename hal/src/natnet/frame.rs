@@ -1111,6 +1111,70 @@ mod tests {
     }
 
     #[test]
+    fn natnet41_emission_matches_the_layout_byte_for_byte() {
+        // No real 4.1 capture exists; these bytes are assembled by hand from natnet.md §5–§7
+        // (PacketClient.cpp 4.1): every section count followed by its byte count, the asset
+        // section after skeletons, the precision timestamp before the params.
+        #[rustfmt::skip]
+        let golden: &[u8] = &[
+            0x07, 0x00, 0xa0, 0x00,                         // NAT_FRAMEOFDATA, 160 payload bytes
+            0x05, 0, 0, 0,                                  // frame 5
+            0, 0, 0, 0,  0, 0, 0, 0,                        // marker sets: 0, 0 bytes
+            0, 0, 0, 0,  0, 0, 0, 0,                        // legacy markers: 0, 0 bytes
+            0x01, 0, 0, 0,  0x26, 0, 0, 0,                  // rigid bodies: 1, 38 bytes
+            0x01, 0, 0, 0,                                  //   id 1
+            0, 0, 0x80, 0x3f,  0, 0, 0, 0,  0, 0, 0, 0xc0,  //   position (1, 0, −2)
+            0, 0, 0, 0,  0, 0, 0, 0,  0, 0, 0, 0,  0, 0, 0x80, 0x3f, // quaternion (0, 0, 0, 1)
+            0, 0, 0, 0,                                     //   mean error 0
+            0x01, 0x00,                                     //   params: tracked
+            0, 0, 0, 0,  0, 0, 0, 0,                        // skeletons
+            0, 0, 0, 0,  0, 0, 0, 0,                        // assets
+            0, 0, 0, 0,  0, 0, 0, 0,                        // labeled markers
+            0, 0, 0, 0,  0, 0, 0, 0,                        // force plates
+            0, 0, 0, 0,  0, 0, 0, 0,                        // devices
+            0, 0, 0, 0,  0, 0, 0, 0,                        // timecode, subframe
+            0, 0, 0, 0, 0, 0, 0x04, 0x40,                   // timestamp 2.5 (f64)
+            0x0a, 0, 0, 0, 0, 0, 0, 0,                      // mid-exposure 10
+            0x14, 0, 0, 0, 0, 0, 0, 0,                      // data received 20
+            0x1e, 0, 0, 0, 0, 0, 0, 0,                      // transmit 30
+            0x07, 0, 0, 0,  0x08, 0, 0, 0,                  // precision timestamp 7 s, 8
+            0x00, 0x00,                                     // frame params
+            0, 0, 0, 0,                                     // end-of-data tag
+        ];
+        let body = RigidBody {
+            id: 1,
+            position: [1.0, 0.0, -2.0],
+            orientation: [0.0, 0.0, 0.0, 1.0],
+            mean_error: 0.0,
+            params: Some(1),
+        };
+        let r = FrameRepr {
+            frame_number: 5,
+            rigid_bodies: &[body],
+            software_latency: 0.0,
+            timecode: 0,
+            timecode_subframe: 0,
+            timestamp: 2.5,
+            stamps: HiResStamps {
+                camera_mid_exposure: 10,
+                camera_data_received: 20,
+                transmit: 30,
+            },
+            precision_timestamp: Some((7, 8)),
+            params: 0,
+        };
+        let mut buf = [0xA5u8; 200];
+        let n = r.emit(Version::V4_1, &mut buf).unwrap();
+        assert_eq!(&buf[..n], golden);
+        assert_eq!(buf[n], 0xA5);
+        let f = frame(golden, Version::V4_1);
+        assert_eq!(
+            (f.rigid_body(1), f.precision_timestamp()),
+            (Some(body), Some((7, 8)))
+        );
+    }
+
+    #[test]
     fn natnet41_byte_counts_are_checked() {
         let bodies = sample_bodies(2);
         let mut buf = [0u8; 512];
