@@ -323,6 +323,41 @@ mod tests {
     }
 
     #[test]
+    fn a_hidden_body_reaches_the_executive_only_after_its_interval() {
+        let world = Arc::new(World::new(&[(0.5, 0.5, 0.0)]));
+        let (command_port, data_port) = (free_port(), free_port());
+        let args = Args {
+            command_port,
+            data_port,
+            drop_p: 0.0,
+            lost_p: 0.0,
+            hide: vec![realism::parse_hide("create1:0:1").unwrap()],
+            ..Args::default()
+        };
+        let stop = Arc::new(AtomicBool::new(false));
+        let handles = spawn(&args, world.clone(), stop.clone()).unwrap();
+        let mut c = Client::connect(ClientSettings {
+            server: SocketAddrV4::new(Ipv4Addr::LOCALHOST, command_port),
+            transport: Transport::Multicast {
+                group: args.group,
+                data_port,
+            },
+            ..ClientSettings::default()
+        })
+        .unwrap();
+        let s = c.next(Duration::from_secs(3)).unwrap();
+        // Frames are stamped at mid-exposure; the first valid one is from after 1 s.
+        assert!(world.now() >= 1.0, "valid pose at {} s", world.now());
+        assert!((s.x - 0.5).abs() < 0.003 && (s.y - 0.5).abs() < 0.003);
+        let k = c.counters();
+        assert!(k.tracking_lost > 0 && k.accepted == 1, "{k:?}");
+        stop.store(true, Ordering::SeqCst);
+        for h in handles {
+            h.join().unwrap();
+        }
+    }
+
+    #[test]
     fn the_lab_emu_command_line_is_well_formed() {
         use clap::CommandFactory;
         crate::Args::command().debug_assert();
