@@ -1,1 +1,0 @@
-//! iRobot Create Open Interface: wire format, stream decoder, serial driver.
