@@ -199,7 +199,42 @@ struct Sensors {
     state: BaseState,
     raw_mode: Option<u8>,
     encoders: Option<(u16, u16)>,
+    /// Direction bookkeeping per wheel (left, right) for the square-wave encoders.
+    coast: [Coast; 2],
     got_frame: bool,
+}
+
+/// Create 2 encoders are square waves, not quadrature: the robot signs the counts by the
+/// *commanded* direction and counts up when the command is 0 (C2 pp.30–31). A wheel still
+/// rolling backwards after a stop command would therefore count forwards. The driver signs a
+/// delta that accrued under a zero command by the wheel's last non-zero commanded direction
+/// (it is coasting to a halt in that direction); otherwise it takes the robot's sign.
+#[derive(Debug, Clone, Copy, Default)]
+struct Coast {
+    /// Requested speed (mm/s) of the previous frame.
+    prev_req: i32,
+    /// Sign of the last non-zero requested speed (+1 if none yet).
+    last_dir: i8,
+}
+
+impl Coast {
+    fn signed(&self, raw: i16) -> f64 {
+        if self.prev_req == 0 {
+            let dir = if self.last_dir < 0 { -1.0 } else { 1.0 };
+            (raw as f64).abs() * dir
+        } else {
+            raw as f64
+        }
+    }
+
+    fn update(&mut self, req: Option<i32>) {
+        if let Some(r) = req {
+            self.prev_req = r;
+            if r != 0 {
+                self.last_dir = r.signum() as i8;
+            }
+        }
+    }
 }
 
 impl Sensors {
@@ -207,6 +242,7 @@ impl Sensors {
         let s = &mut self.state;
         let (mut dist_mm, mut angle_raw, mut enc) = (None, None, (None, None));
         let mut cliffs = false;
+        let mut req: (Option<i32>, Option<i32>) = (None, None);
         for Packet { id: pid, data } in frame.packets(model) {
             let v = Packet { id: pid, data }.value();
             match pid {
@@ -235,8 +271,14 @@ impl Sensors {
                         _ => OiMode::Unknown,
                     };
                 }
-                id::REQUESTED_RIGHT => s.requested_right_mps = v as f64 / 1000.0,
-                id::REQUESTED_LEFT => s.requested_left_mps = v as f64 / 1000.0,
+                id::REQUESTED_RIGHT => {
+                    s.requested_right_mps = v as f64 / 1000.0;
+                    req.1 = Some(v);
+                }
+                id::REQUESTED_LEFT => {
+                    s.requested_left_mps = v as f64 / 1000.0;
+                    req.0 = Some(v);
+                }
                 id::ENCODER_LEFT => enc.0 = Some(v as u16),
                 id::ENCODER_RIGHT => enc.1 = Some(v as u16),
                 _ => {}
@@ -252,8 +294,8 @@ impl Sensors {
                 // Deltas modulo 2¹⁶ (U690 §5.7), not 65535 as libcreate/turtlebot do.
                 Some((pl, pr)) => {
                     let m = model.metres_per_count();
-                    let dl = l.wrapping_sub(pl) as i16 as f64 * m;
-                    let dr = r.wrapping_sub(pr) as i16 as f64 * m;
+                    let dl = self.coast[0].signed(l.wrapping_sub(pl) as i16) * m;
+                    let dr = self.coast[1].signed(r.wrapping_sub(pr) as i16) * m;
                     ((dl + dr) / 2.0, (dr - dl) / model.wheel_base_m())
                 }
                 None => (0.0, 0.0),
@@ -265,6 +307,10 @@ impl Sensors {
                 (angle_raw.unwrap_or(0) as f64).to_radians(),
             )
         };
+        // The counts above accrued under the previous frame's requested speeds; now remember
+        // this frame's for the next one.
+        self.coast[0].update(req.0);
+        self.coast[1].update(req.1);
         // turtlebot_create compute_odom: drop start-up junk (> 1 m or > 1 rad in one frame).
         if dd.abs() <= 1.0 && da.abs() <= 1.0 {
             s.distance_m += dd;
@@ -630,10 +676,26 @@ mod tests {
         let want = 100.0 * m.metres_per_count();
         assert!((s.state.distance_m - want).abs() < 1e-9, "{}", s.state.distance_m);
         assert!(s.state.angle_rad.abs() < 1e-12);
-        // Backwards across zero: 64 → 65500 is −100 counts on both... right only: spin.
+        // Right wheel only: +100 counts is a turn.
         apply(&mut s, m, &frame(m, &[(43, 64), (44, 300)]), 0);
         let dtheta = 100.0 * m.metres_per_count() / m.wheel_base_m();
         assert!((s.state.angle_rad - dtheta).abs() < 1e-9);
+    }
+
+    #[test]
+    fn coasting_wheel_keeps_its_last_commanded_direction() {
+        let m = Model::Create2;
+        let mut s = Sensors::default();
+        // Spinning: right +, left − commanded.
+        apply(&mut s, m, &frame(m, &[(41, 100), (42, -100), (43, 1000), (44, 1000)]), 0);
+        apply(&mut s, m, &frame(m, &[(41, 0), (42, 0), (43, 990), (44, 1010)]), 0);
+        // Stopped: the robot counts both wheels up while they coast to a halt.
+        apply(&mut s, m, &frame(m, &[(41, 0), (42, 0), (43, 995), (44, 1015)]), 0);
+        // Left: −10 then coasting +5 counted up, i.e. really −5; right +10 +5.
+        let per = m.metres_per_count();
+        let want = ((15.0 + 15.0) * per) / m.wheel_base_m();
+        assert!((s.state.angle_rad - want).abs() < 1e-9, "{} vs {want}", s.state.angle_rad);
+        assert!(s.state.distance_m.abs() < 1e-12);
     }
 
     #[test]

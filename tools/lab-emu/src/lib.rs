@@ -14,6 +14,8 @@ use std::time::Duration;
     name = "lab-emu",
     about = "Emulated lab: Creates on ptys + a NatNet stream"
 )]
+// Flattened sections must have distinct group ids; clap defaults to the struct name `Args`.
+#[group(id = "lab-emu")]
 /// Command line of the emulator; also embedded as `spfc lab-emu` so one binary runs the lab.
 pub struct Args {
     /// Start pose of each robot as X,Y,HEADING_DEG (floor frame); repeat once per robot.

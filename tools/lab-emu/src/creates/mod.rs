@@ -30,6 +30,7 @@ pub const TICK_S: f64 = 0.005;
 
 #[derive(clap::Args, Debug, Clone)]
 #[command(after_long_help = FAULT_HELP)]
+#[group(id = "creates")]
 pub struct Args {
     /// Folder for the pty symlinks DIR/create1, DIR/create2, … (created if missing).
     #[arg(long = "pty-dir", value_name = "DIR", default_value = "/tmp/lab-emu")]
