@@ -186,6 +186,11 @@ fn straight_0_2_m_s_for_2_s_matches_model_and_truth() {
     assert!((truth - model_d).abs() <= 0.005 * model_d, "truth {truth} vs motion model {model_d}");
     assert!((odo - truth).abs() <= 0.02 * truth, "odometry {odo} vs truth {truth}");
     assert_eq!(s.bad_checksums, 0);
+    eprintln!(
+        "figure straight: truth {truth:.4} m, motion model {model_d:.4} m ({:+.2} %), odometry {odo:.4} m ({:+.2} %)",
+        (truth / model_d - 1.0) * 100.0,
+        (odo / truth - 1.0) * 100.0
+    );
 }
 
 #[test]
@@ -205,6 +210,13 @@ fn spin_in_place_angle_within_2_degrees() {
     assert!((truth - model_th).abs() < 0.01, "truth {truth} vs motion model {model_th}");
     let r = rows.last().unwrap();
     assert!(r.x.abs() < 1e-6 && r.y.abs() < 1e-6, "spin in place moved {r:?}");
+    eprintln!(
+        "figure spin: truth {:.3}°, motion model {:.3}°, odometry {:.3}° (error {:+.3}°)",
+        truth.to_degrees(),
+        model_th.to_degrees(),
+        odo.to_degrees(),
+        (odo - truth).to_degrees()
+    );
 }
 
 #[test]
@@ -223,6 +235,7 @@ fn wheel_drop_makes_driver_report_passive_and_stop() {
         std::thread::sleep(Duration::from_millis(10));
     }
     assert!(dropped_at.is_some(), "driver never reported the wheel drop");
+    eprintln!("figure wheeldrop: reported {:.3} s after start", dropped_at.unwrap().duration_since(t0).as_secs_f64());
     // The executive keeps asking to drive; the driver keeps the wheels at 0 and leaves the
     // robot in Passive.
     let s = drive_for(&mut c, 0.2, 0.0, 0.5);
@@ -275,6 +288,11 @@ fn unplug_detected_and_driving_again_within_2_s_of_replug() {
     assert!(lost.duration_since(t0) < Duration::from_secs(4));
     let gap = driving.duration_since(replug);
     assert!(gap < Duration::from_secs(2), "driving again {gap:?} after re-plug");
+    eprintln!(
+        "figure unplug: detected {:.3} s after start, driving again {:.3} s after re-plug",
+        lost.duration_since(t0).as_secs_f64(),
+        gap.as_secs_f64()
+    );
     assert_eq!(c.state().reconnects, 1);
     let _ = target;
 }
@@ -368,4 +386,43 @@ fn spfc_base_rejects_missing_port_with_clear_error() {
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
+fn latch_stops_wheels_when_commands_stop() {
+    let emu = Emu::start("latch", &[]);
+    let mut c = open(&emu);
+    drive_for(&mut c, 0.1, 0.0, 0.5);
+    let last_cmd = Instant::now();
+    // No more drive calls, only polls: the driver must send 0, 0 after the 0.2 s latch.
+    let mut stopped = None;
+    while last_cmd.elapsed() < Duration::from_secs(2) {
+        let s = c.poll().unwrap();
+        if s.requested_right_mps == 0.0 && s.requested_left_mps == 0.0 {
+            stopped = Some(last_cmd.elapsed());
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let after = stopped.expect("wheels never stopped");
+    assert!(after >= Duration::from_millis(190), "stopped before the latch: {after:?}");
+    assert!(after < Duration::from_millis(400), "stopped late: {after:?}");
+    assert_eq!(c.poll().unwrap().mode, OiMode::Safe, "latch stop keeps the mode");
+    eprintln!("figure latch: robot reports 0 mm/s {:.0} ms after the last command", after.as_secs_f64() * 1e3);
+}
+
+#[test]
+fn create1_straight_odometry_from_distance_packets() {
+    let emu = Emu::start("create1", &["--model", "create1"]);
+    let mut c = Create::open(Settings::new(emu.port(), Model::Create1)).expect("start-up");
+    let d0 = c.poll().unwrap().distance_m;
+    let r0 = emu.last();
+    drive_for(&mut c, 0.2, 0.0, 1.5);
+    let s = settle(&mut c, &emu);
+    let r1 = emu.last();
+    let truth = ((r1.x - r0.x).powi(2) + (r1.y - r0.y).powi(2)).sqrt();
+    let odo = s.distance_m - d0;
+    assert!(truth > 0.25, "{truth}");
+    assert!((odo - truth).abs() <= 0.02 * truth, "odometry {odo} vs truth {truth}");
+    assert_eq!(s.encoder_left, 0, "Create 1 has no encoders");
 }
