@@ -476,4 +476,26 @@ mod tests {
         assert_eq!(drive_to_wheels(100, -1, 235.0), (-100, 100));
         assert_eq!(drive_to_wheels(100, i16::MIN, 235.0), (100, 100));
     }
+
+    proptest::proptest! {
+        #[test]
+        fn any_host_bytes_never_panic_and_stream_stays_valid(
+            bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..600),
+            c2 in proptest::prelude::any::<bool>(),
+        ) {
+            let model = if c2 { Model::Create2 } else { Model::Create1 };
+            let mut r = Robot::new(model);
+            let mut out = Vec::new();
+            for c in bytes.chunks(7) {
+                r.feed(c, &mut out);
+                r.on_motion([0.1, -0.1], 0.015);
+            }
+            out.clear();
+            r.stream_frame(&mut out);
+            if !out.is_empty() && out.len() <= model.stream_budget_bytes() {
+                proptest::prop_assert!(Frame::new_checked(&out[..]).is_ok());
+            }
+            proptest::prop_assert!(r.cmd.0.abs() <= 500 && r.cmd.1.abs() <= 500);
+        }
+    }
 }
