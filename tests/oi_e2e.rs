@@ -2,8 +2,8 @@
 //! `spfc base` as a process) against the emulated Create of `spfc lab-emu`, with the
 //! emulator's `--truth-csv` as ground truth. Every wait is bounded.
 
-use lab_emu::creates::motion::{self, Wheels};
 use lab_emu::creates::TICK_S;
+use lab_emu::creates::motion::{self, Wheels};
 use spfc_hal::base::{Base, BaseError as _, BaseErrorKind, BaseState, OiMode};
 use spfc_hal::oi::{Create, Model, Settings};
 use std::path::PathBuf;
@@ -32,10 +32,17 @@ impl Emu {
         let dir = std::env::temp_dir().join(format!("spfc-oi-{}-{name}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        let mut args: Vec<String> = ["lab-emu", "--start", "0,0,0", "--duration", "40", "--pty-dir"]
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
+        let mut args: Vec<String> = [
+            "lab-emu",
+            "--start",
+            "0,0,0",
+            "--duration",
+            "40",
+            "--pty-dir",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
         args.push(dir.display().to_string());
         args.push("--truth-csv".into());
         args.push(dir.join("truth.csv").display().to_string());
@@ -49,7 +56,10 @@ impl Emu {
         let emu = Emu { child, dir };
         let t0 = Instant::now();
         while std::fs::read_link(emu.port()).is_err() {
-            assert!(t0.elapsed() < Duration::from_secs(10), "emulator pty did not appear");
+            assert!(
+                t0.elapsed() < Duration::from_secs(10),
+                "emulator pty did not appear"
+            );
             std::thread::sleep(Duration::from_millis(10));
         }
         emu
@@ -64,7 +74,10 @@ impl Emu {
         text.lines()
             .skip(1)
             .filter_map(|l| {
-                let f: Vec<f64> = l.split(',').map(|x| x.parse().ok()).collect::<Option<_>>()?;
+                let f: Vec<f64> = l
+                    .split(',')
+                    .map(|x| x.parse().ok())
+                    .collect::<Option<_>>()?;
                 (f.len() == 14).then(|| Row {
                     t: f[0],
                     x: f[2],
@@ -122,7 +135,11 @@ fn settle(c: &mut Create, emu: &Emu) -> BaseState {
             std::thread::sleep(Duration::from_millis(60));
             return c.poll().unwrap();
         }
-        assert!(t0.elapsed() < Duration::from_secs(3), "robot did not stop: {:?}", rows.last());
+        assert!(
+            t0.elapsed() < Duration::from_secs(3),
+            "robot did not stop: {:?}",
+            rows.last()
+        );
         let _ = s;
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -183,8 +200,14 @@ fn straight_0_2_m_s_for_2_s_matches_model_and_truth() {
     // down gives it back, likewise the lag: ≈ 0.40 m, within the test's command timing jitter.
     assert!((truth - 0.40).abs() < 0.03, "truth {truth}");
     let (model_d, _) = replay(&rows);
-    assert!((truth - model_d).abs() <= 0.005 * model_d, "truth {truth} vs motion model {model_d}");
-    assert!((odo - truth).abs() <= 0.02 * truth, "odometry {odo} vs truth {truth}");
+    assert!(
+        (truth - model_d).abs() <= 0.005 * model_d,
+        "truth {truth} vs motion model {model_d}"
+    );
+    assert!(
+        (odo - truth).abs() <= 0.02 * truth,
+        "odometry {odo} vs truth {truth}"
+    );
     assert_eq!(s.bad_checksums, 0);
     eprintln!(
         "figure straight: truth {truth:.4} m, motion model {model_d:.4} m ({:+.2} %), odometry {odo:.4} m ({:+.2} %)",
@@ -205,11 +228,20 @@ fn spin_in_place_angle_within_2_degrees() {
     let truth = unwrapped_heading_change(&rows[n0 - 1..]);
     let odo = s.angle_rad - a0;
     assert!(truth > 1.6, "spun only {truth} rad");
-    assert!((odo - truth).abs() < 2f64.to_radians(), "odometry {odo} vs truth {truth}");
+    assert!(
+        (odo - truth).abs() < 2f64.to_radians(),
+        "odometry {odo} vs truth {truth}"
+    );
     let (_, model_th) = replay(&rows);
-    assert!((truth - model_th).abs() < 0.01, "truth {truth} vs motion model {model_th}");
+    assert!(
+        (truth - model_th).abs() < 0.01,
+        "truth {truth} vs motion model {model_th}"
+    );
     let r = rows.last().unwrap();
-    assert!(r.x.abs() < 1e-6 && r.y.abs() < 1e-6, "spin in place moved {r:?}");
+    assert!(
+        r.x.abs() < 1e-6 && r.y.abs() < 1e-6,
+        "spin in place moved {r:?}"
+    );
     eprintln!(
         "figure spin: truth {:.3}°, motion model {:.3}°, odometry {:.3}° (error {:+.3}°)",
         truth.to_degrees(),
@@ -235,7 +267,10 @@ fn wheel_drop_makes_driver_report_passive_and_stop() {
         std::thread::sleep(Duration::from_millis(10));
     }
     assert!(dropped_at.is_some(), "driver never reported the wheel drop");
-    eprintln!("figure wheeldrop: reported {:.3} s after start", dropped_at.unwrap().duration_since(t0).as_secs_f64());
+    eprintln!(
+        "figure wheeldrop: reported {:.3} s after start",
+        dropped_at.unwrap().duration_since(t0).as_secs_f64()
+    );
     // The executive keeps asking to drive; the driver keeps the wheels at 0 and leaves the
     // robot in Passive.
     let s = drive_for(&mut c, 0.2, 0.0, 0.5);
@@ -243,8 +278,15 @@ fn wheel_drop_makes_driver_report_passive_and_stop() {
     assert_eq!((s.requested_right_mps, s.requested_left_mps), (0.0, 0.0));
     let rows = emu.rows();
     let after: Vec<_> = rows.iter().rev().take(80).collect();
-    assert!(after.iter().all(|r| r.mode == 1 && r.cmd == [0.0, 0.0]), "{:?}", after[0]);
-    assert!(rows.iter().any(|r| r.cmd[0] > 0.19), "it was driving before the drop");
+    assert!(
+        after.iter().all(|r| r.mode == 1 && r.cmd == [0.0, 0.0]),
+        "{:?}",
+        after[0]
+    );
+    assert!(
+        rows.iter().any(|r| r.cmd[0] > 0.19),
+        "it was driving before the drop"
+    );
 }
 
 #[test]
@@ -272,7 +314,11 @@ fn unplug_detected_and_driving_again_within_2_s_of_replug() {
             }
             Err(e) => panic!("unexpected error {e}"),
             Ok(s) => {
-                if replug.is_some() && s.connected && s.mode == OiMode::Safe && (s.requested_right_mps - 0.1).abs() < 1e-9 {
+                if replug.is_some()
+                    && s.connected
+                    && s.mode == OiMode::Safe
+                    && (s.requested_right_mps - 0.1).abs() < 1e-9
+                {
                     driving = Some(Instant::now());
                 }
             }
@@ -287,7 +333,10 @@ fn unplug_detected_and_driving_again_within_2_s_of_replug() {
     let driving = driving.expect("not driving again after re-plug");
     assert!(lost.duration_since(t0) < Duration::from_secs(4));
     let gap = driving.duration_since(replug);
-    assert!(gap < Duration::from_secs(2), "driving again {gap:?} after re-plug");
+    assert!(
+        gap < Duration::from_secs(2),
+        "driving again {gap:?} after re-plug"
+    );
     eprintln!(
         "figure unplug: detected {:.3} s after start, driving again {:.3} s after re-plug",
         lost.duration_since(t0).as_secs_f64(),
@@ -301,7 +350,14 @@ fn unplug_detected_and_driving_again_within_2_s_of_replug() {
 fn driver_survives_garbage_corrupt_and_dropped_bytes() {
     let emu = Emu::start(
         "noise",
-        &["--fault", "1:garbage:1:3", "--fault", "1:corrupt:1.5:1.8", "--fault", "1:drop:2.2:2.5"],
+        &[
+            "--fault",
+            "1:garbage:1:3",
+            "--fault",
+            "1:corrupt:1.5:1.8",
+            "--fault",
+            "1:drop:2.2:2.5",
+        ],
     );
     let mut c = open(&emu);
     let s = drive_for(&mut c, 0.05, 0.0, 3.5);
@@ -325,10 +381,16 @@ fn sigterm_on_spfc_base_leaves_robot_stopped_and_off() {
         .unwrap();
     let t0 = Instant::now();
     while !emu.rows().iter().any(|r| r.wheel[0] > 0.15) {
-        assert!(t0.elapsed() < Duration::from_secs(8), "spfc base never drove the robot");
+        assert!(
+            t0.elapsed() < Duration::from_secs(8),
+            "spfc base never drove the robot"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
-    let st = Command::new("kill").args(["-TERM", &base.id().to_string()]).status().unwrap();
+    let st = Command::new("kill")
+        .args(["-TERM", &base.id().to_string()])
+        .status()
+        .unwrap();
     assert!(st.success());
     let t1 = Instant::now();
     let status = loop {
@@ -362,13 +424,22 @@ fn spfc_base_json_prints_one_object_per_frame() {
         .unwrap();
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
-    let objs: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let objs: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
     // 0.5 s at one frame per 15 ms ≈ 33 frames.
     assert!(objs.len() > 15, "{} objects", objs.len());
     assert_eq!(objs[0]["mode"], "safe");
     assert!(objs[0]["voltage_v"].as_f64().unwrap() > 13.0);
-    assert!(objs.iter().all(|o| o.get("encoder_left").is_some() && o.get("wheel_drop").is_some()));
-    let frames: Vec<u64> = objs.iter().map(|o| o["frames_good"].as_u64().unwrap()).collect();
+    assert!(
+        objs.iter()
+            .all(|o| o.get("encoder_left").is_some() && o.get("wheel_drop").is_some())
+    );
+    let frames: Vec<u64> = objs
+        .iter()
+        .map(|o| o["frames_good"].as_u64().unwrap())
+        .collect();
     assert!(frames.windows(2).all(|w| w[1] > w[0]));
 }
 
@@ -405,10 +476,23 @@ fn latch_stops_wheels_when_commands_stop() {
         std::thread::sleep(Duration::from_millis(5));
     }
     let after = stopped.expect("wheels never stopped");
-    assert!(after >= Duration::from_millis(190), "stopped before the latch: {after:?}");
-    assert!(after < Duration::from_millis(400), "stopped late: {after:?}");
-    assert_eq!(c.poll().unwrap().mode, OiMode::Safe, "latch stop keeps the mode");
-    eprintln!("figure latch: robot reports 0 mm/s {:.0} ms after the last command", after.as_secs_f64() * 1e3);
+    assert!(
+        after >= Duration::from_millis(190),
+        "stopped before the latch: {after:?}"
+    );
+    assert!(
+        after < Duration::from_millis(400),
+        "stopped late: {after:?}"
+    );
+    assert_eq!(
+        c.poll().unwrap().mode,
+        OiMode::Safe,
+        "latch stop keeps the mode"
+    );
+    eprintln!(
+        "figure latch: robot reports 0 mm/s {:.0} ms after the last command",
+        after.as_secs_f64() * 1e3
+    );
 }
 
 #[test]
@@ -423,6 +507,9 @@ fn create1_straight_odometry_from_distance_packets() {
     let truth = ((r1.x - r0.x).powi(2) + (r1.y - r0.y).powi(2)).sqrt();
     let odo = s.distance_m - d0;
     assert!(truth > 0.25, "{truth}");
-    assert!((odo - truth).abs() <= 0.02 * truth, "odometry {odo} vs truth {truth}");
+    assert!(
+        (odo - truth).abs() <= 0.02 * truth,
+        "odometry {odo} vs truth {truth}"
+    );
     assert_eq!(s.encoder_left, 0, "Create 1 has no encoders");
 }

@@ -78,7 +78,11 @@ fn run(data: &[u8], frames: u64, expecting: bool) {
     // p99 of the per-run rate, slowest side (the 1 % worst run).
     let p99_slow = rates[(runs as f64 * 0.01).floor() as usize];
     let line = 115_200.0 / 10.0;
-    let kind = if expecting { "expected id list" } else { "any known packets" };
+    let kind = if expecting {
+        "expected id list"
+    } else {
+        "any known packets"
+    };
     println!(
         "oi_stream ({kind}): {} bytes, {} frames/run, {}-byte reads, {runs} runs",
         data.len(),

@@ -2,9 +2,9 @@
 //! optionally drives at (V, W) for SECS seconds, prints the decoded sensor state, and always
 //! leaves the robot stopped and out of Safe/Full on exit (also on SIGINT/SIGTERM).
 
-use spfc_hal::base::{Base, BaseErrorKind, BaseState, OiMode};
 use spfc_hal::base::BaseError as _;
-use spfc_hal::oi::{Create, Model, ModeRequest, Settings};
+use spfc_hal::base::{Base, BaseErrorKind, BaseState, OiMode};
+use spfc_hal::oi::{Create, ModeRequest, Model, Settings};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -140,7 +140,12 @@ pub fn run(args: Args) -> ExitCode {
     };
     let first = robot.state();
     if !args.sensors && !args.json {
-        println!("{}: {} answers, mode {}", args.port.display(), args.model, mode_name(first.mode));
+        println!(
+            "{}: {} answers, mode {}",
+            args.port.display(),
+            args.model,
+            mode_name(first.mode)
+        );
     }
     let verbose = args.sensors || args.json;
     let t0 = Instant::now();
@@ -159,7 +164,10 @@ pub fn run(args: Args) -> ExitCode {
                     print_state(&s, args.json);
                 }
             }
-            Err(e) if e.kind() == BaseErrorKind::Disconnected || e.kind() == BaseErrorKind::Timeout => {
+            Err(e)
+                if e.kind() == BaseErrorKind::Disconnected
+                    || e.kind() == BaseErrorKind::Timeout =>
+            {
                 eprintln!("spfc base: {e}; reconnecting");
             }
             Err(e) => {
@@ -190,7 +198,13 @@ pub fn run(args: Args) -> ExitCode {
         let s = robot.state();
         println!(
             "distance {:.4} m, angle {:.4} rad, battery {:.2} V {:.3} Ah, frames {} (bad {}, skipped bytes {})",
-            s.distance_m, s.angle_rad, s.voltage_v, s.charge_ah, s.frames_good, s.bad_checksums, s.skipped_bytes
+            s.distance_m,
+            s.angle_rad,
+            s.voltage_v,
+            s.charge_ah,
+            s.frames_good,
+            s.bad_checksums,
+            s.skipped_bytes
         );
     }
     code

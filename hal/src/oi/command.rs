@@ -60,7 +60,10 @@ impl IdList {
     /// Returns `None` if there are more than 255 ids.
     pub fn new(ids: &[u8]) -> Option<Self> {
         let len = u8::try_from(ids.len()).ok()?;
-        let mut l = IdList { len, ids: [0; MAX_IDS] };
+        let mut l = IdList {
+            len,
+            ids: [0; MAX_IDS],
+        };
         l.ids[..ids.len()].copy_from_slice(ids);
         Some(l)
     }
@@ -87,14 +90,27 @@ pub enum Command {
     /// Create 2: power down (→ Passive).
     Power,
     /// Drive at `velocity` mm/s (−500..500) on `radius` mm (−2000..2000 or a [`radius`] special).
-    Drive { velocity: i16, radius: i16 },
-    Leds { bits: u8, color: u8, intensity: u8 },
+    Drive {
+        velocity: i16,
+        radius: i16,
+    },
+    Leds {
+        bits: u8,
+        color: u8,
+        intensity: u8,
+    },
     /// Ask once for packet `id` (single or group).
     Sensors(u8),
     /// Wheel speeds in mm/s, −500..500; right wheel first on the wire.
-    DriveDirect { right: i16, left: i16 },
+    DriveDirect {
+        right: i16,
+        left: i16,
+    },
     /// Create 2: wheel PWM −255..255; right first.
-    DrivePwm { right: i16, left: i16 },
+    DrivePwm {
+        right: i16,
+        left: i16,
+    },
     /// Stream these packets every 15 ms; an empty list stops the stream.
     Stream(IdList),
     QueryList(IdList),
@@ -105,7 +121,10 @@ pub enum Command {
     /// Create 2: soft reset (→ Off, boot banner).
     Reset,
     /// Any other known opcode; its data bytes are consumed and ignored.
-    Other { opcode: u8, len: usize },
+    Other {
+        opcode: u8,
+        len: usize,
+    },
 }
 
 /// Why bytes did not make a command.
@@ -258,13 +277,23 @@ impl Command {
             op::LEDS => {
                 need(4)?;
                 let (bits, color, intensity) = (bytes[1], bytes[2], bytes[3]);
-                (Command::Leds { bits, color, intensity }, 4)
+                (
+                    Command::Leds {
+                        bits,
+                        color,
+                        intensity,
+                    },
+                    4,
+                )
             }
             op::DRIVE | op::DRIVE_DIRECT => {
                 need(5)?;
                 let (a, b) = (be(bytes, 1), be(bytes, 3));
                 let c = if opcode == op::DRIVE {
-                    Command::Drive { velocity: a, radius: b }
+                    Command::Drive {
+                        velocity: a,
+                        radius: b,
+                    }
                 } else {
                     Command::DriveDirect { right: a, left: b }
                 };
@@ -272,14 +301,23 @@ impl Command {
             }
             op::DRIVE_PWM if c2 => {
                 need(5)?;
-                (Command::DrivePwm { right: be(bytes, 1), left: be(bytes, 3) }, 5)
+                (
+                    Command::DrivePwm {
+                        right: be(bytes, 1),
+                        left: be(bytes, 3),
+                    },
+                    5,
+                )
             }
             op::STREAM | op::QUERY_LIST => {
                 need(2)?;
                 let n = bytes[1] as usize;
                 need(2 + n)?;
                 // Cannot fail: n ≤ 255.
-                let l = IdList::new(&bytes[2..2 + n]).unwrap_or(IdList { len: 0, ids: [0; MAX_IDS] });
+                let l = IdList::new(&bytes[2..2 + n]).unwrap_or(IdList {
+                    len: 0,
+                    ids: [0; MAX_IDS],
+                });
                 let c = if opcode == op::STREAM {
                     Command::Stream(l)
                 } else {
@@ -327,30 +365,57 @@ mod tests {
     #[test]
     fn drive_matches_spec_example() {
         // C1 p.9, C2 p.13: −200 mm/s at radius 500 mm = 137 255 56 1 244.
-        let c = Command::Drive { velocity: -200, radius: 500 };
+        let c = Command::Drive {
+            velocity: -200,
+            radius: 500,
+        };
         assert_eq!(emitted(c), [137, 255, 56, 1, 244]);
-        assert_eq!(Command::parse(&[137, 255, 56, 1, 244], Model::Create2), Ok((c, 5)));
+        assert_eq!(
+            Command::parse(&[137, 255, 56, 1, 244], Model::Create2),
+            Ok((c, 5))
+        );
     }
 
     #[test]
     fn drive_special_radii() {
-        let straight = Command::Drive { velocity: 100, radius: radius::STRAIGHT };
+        let straight = Command::Drive {
+            velocity: 100,
+            radius: radius::STRAIGHT,
+        };
         assert_eq!(emitted(straight), [137, 0, 100, 0x80, 0x00]);
-        let cw = Command::Drive { velocity: 100, radius: radius::SPIN_CW };
+        let cw = Command::Drive {
+            velocity: 100,
+            radius: radius::SPIN_CW,
+        };
         assert_eq!(emitted(cw), [137, 0, 100, 0xff, 0xff]);
-        let ccw = Command::Drive { velocity: 100, radius: radius::SPIN_CCW };
+        let ccw = Command::Drive {
+            velocity: 100,
+            radius: radius::SPIN_CCW,
+        };
         assert_eq!(emitted(ccw), [137, 0, 100, 0x00, 0x01]);
-        let alt = Command::Drive { velocity: 0, radius: radius::STRAIGHT_ALT };
+        let alt = Command::Drive {
+            velocity: 0,
+            radius: radius::STRAIGHT_ALT,
+        };
         assert_eq!(emitted(alt), [137, 0, 0, 0x7f, 0xff]);
     }
 
     #[test]
     fn drive_direct_is_right_wheel_first() {
         // CleanIt drivers/tests/utils.rs: right −200, left 500 = 145 255 56 1 244.
-        let c = Command::DriveDirect { right: -200, left: 500 };
+        let c = Command::DriveDirect {
+            right: -200,
+            left: 500,
+        };
         assert_eq!(emitted(c), [145, 255, 56, 1, 244]);
-        assert_eq!(Command::parse(&[145, 255, 56, 1, 244], Model::Create1), Ok((c, 5)));
-        let p = Command::DrivePwm { right: -255, left: 255 };
+        assert_eq!(
+            Command::parse(&[145, 255, 56, 1, 244], Model::Create1),
+            Ok((c, 5))
+        );
+        let p = Command::DrivePwm {
+            right: -255,
+            left: 255,
+        };
         assert_eq!(emitted(p), [146, 0xff, 0x01, 0x00, 0xff]);
     }
 
@@ -366,7 +431,11 @@ mod tests {
         assert_eq!(emitted(Command::Sensors(100)), [142, 100]);
         assert_eq!(emitted(Command::PauseResume(false)), [150, 0]);
         assert_eq!(emitted(Command::PauseResume(true)), [150, 1]);
-        let leds = Command::Leds { bits: 0x0a, color: 0, intensity: 128 };
+        let leds = Command::Leds {
+            bits: 0x0a,
+            color: 0,
+            intensity: 128,
+        };
         assert_eq!(emitted(leds), [139, 10, 0, 128]);
     }
 
@@ -377,7 +446,10 @@ mod tests {
         assert_eq!(emitted(q), [149, 2, 9, 13]);
         let s = Command::Stream(IdList::new(&[29, 13]).unwrap());
         assert_eq!(emitted(s), [148, 2, 29, 13]);
-        assert_eq!(Command::parse(&[148, 2, 29, 13, 128], Model::Create2), Ok((s, 4)));
+        assert_eq!(
+            Command::parse(&[148, 2, 29, 13, 128], Model::Create2),
+            Ok((s, 4))
+        );
         let stop = Command::Stream(IdList::new(&[]).unwrap());
         assert_eq!(emitted(stop), [148, 0]);
     }
@@ -403,7 +475,10 @@ mod tests {
         // C1 p.8 Demo has one data byte, C2 p.11 Max none.
         assert_eq!(Command::parse(&[136, 1], Model::Create2).unwrap().1, 1);
         assert_eq!(Command::parse(&[136, 1], Model::Create1).unwrap().1, 2);
-        assert_eq!(Command::parse(&[173], Model::Create1), Err(ParseError::UnknownOpcode(173)));
+        assert_eq!(
+            Command::parse(&[173], Model::Create1),
+            Err(ParseError::UnknownOpcode(173))
+        );
     }
 
     #[test]

@@ -13,7 +13,7 @@
 
 use super::command::{Command, IdList};
 use super::model::Model;
-use super::packet::{bumps, id, Packet};
+use super::packet::{Packet, bumps, id};
 use super::stream::{Frame, StreamDecoder};
 use crate::base::{Base, BaseError, BaseErrorKind, BaseState, OiMode};
 use std::io::{ErrorKind, Read, Write};
@@ -93,19 +93,35 @@ impl Settings {
 
     fn validate(&self) -> Result<(), Error> {
         let bad = |key: &'static str, value: String, allowed: &'static str| {
-            Err(Error::Config { key, value, allowed })
+            Err(Error::Config {
+                key,
+                value,
+                allowed,
+            })
         };
         if self.mode_report_offset > 1 {
-            return bad("mode_report_offset", self.mode_report_offset.to_string(), "0 or 1");
+            return bad(
+                "mode_report_offset",
+                self.mode_report_offset.to_string(),
+                "0 or 1",
+            );
         }
         if self.read_timeout > Duration::from_millis(20) || self.read_timeout.is_zero() {
-            return bad("read_timeout", format!("{:?}", self.read_timeout), "1..=20 ms");
+            return bad(
+                "read_timeout",
+                format!("{:?}", self.read_timeout),
+                "1..=20 ms",
+            );
         }
         if self.latch.is_zero() {
             return bad("latch", format!("{:?}", self.latch), "> 0");
         }
         if self.backoff_min.is_zero() || self.backoff_max < self.backoff_min {
-            return bad("backoff_min/backoff_max", format!("{:?}/{:?}", self.backoff_min, self.backoff_max), "0 < min <= max");
+            return bad(
+                "backoff_min/backoff_max",
+                format!("{:?}/{:?}", self.backoff_min, self.backoff_max),
+                "0 < min <= max",
+            );
         }
         if let Some(b) = self.baud
             && ![19_200, 57_600, 115_200].contains(&b)
@@ -129,9 +145,13 @@ pub enum Error {
     Open { port: String, reason: String },
     #[error("serial port {port} vanished: {reason}")]
     Disconnected { port: String, reason: String },
-    #[error("no valid stream frame from {port} within {secs:.1} s (robot powered? baud/model right?)")]
+    #[error(
+        "no valid stream frame from {port} within {secs:.1} s (robot powered? baud/model right?)"
+    )]
     StartupTimeout { port: String, secs: f64 },
-    #[error("robot on {port} reports {got:?} after being asked for {want:?} (wheel drop? charger?)")]
+    #[error(
+        "robot on {port} reports {got:?} after being asked for {want:?} (wheel drop? charger?)"
+    )]
     ModeRefused {
         port: String,
         got: OiMode,
@@ -187,9 +207,17 @@ pub fn stream_ids(model: Model) -> &'static [u8] {
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Phase {
-    Down { retry_at: Instant },
-    Starting { opened: Instant, start_sent: Instant, mode_sent: Option<Instant> },
-    Up { last_frame: Instant },
+    Down {
+        retry_at: Instant,
+    },
+    Starting {
+        opened: Instant,
+        start_sent: Instant,
+        mode_sent: Option<Instant>,
+    },
+    Up {
+        last_frame: Instant,
+    },
     Shut,
 }
 
@@ -251,7 +279,9 @@ impl Sensors {
                     s.bump_right = b & bumps::BUMP_RIGHT != 0;
                     s.bump_left = b & bumps::BUMP_LEFT != 0;
                     s.wheel_drop = b
-                        & (bumps::WHEEL_DROP_LEFT | bumps::WHEEL_DROP_RIGHT | bumps::WHEEL_DROP_CASTER)
+                        & (bumps::WHEEL_DROP_LEFT
+                            | bumps::WHEEL_DROP_RIGHT
+                            | bumps::WHEEL_DROP_CASTER)
                         != 0;
                 }
                 id::CLIFF_LEFT..=id::CLIFF_RIGHT => cliffs |= v != 0,
@@ -290,7 +320,7 @@ impl Sensors {
         let (dd, da) = if let (true, (Some(l), Some(r))) = (model.has_encoders(), enc) {
             s.encoder_left = l;
             s.encoder_right = r;
-            let step = match self.encoders.replace((l, r)) {
+            match self.encoders.replace((l, r)) {
                 // Deltas modulo 2¹⁶ (U690 §5.7), not 65535 as libcreate/turtlebot do.
                 Some((pl, pr)) => {
                     let m = model.metres_per_count();
@@ -299,8 +329,7 @@ impl Sensors {
                     ((dl + dr) / 2.0, (dr - dl) / model.wheel_base_m())
                 }
                 None => (0.0, 0.0),
-            };
-            step
+            }
         } else {
             (
                 dist_mm.unwrap_or(0) as f64 / 1000.0,
@@ -342,13 +371,18 @@ impl Create {
     pub fn new(settings: Settings) -> Result<Self, Error> {
         settings.validate()?;
         let ids = stream_ids(settings.model);
-        let decoder = StreamDecoder::expecting(settings.model, ids)
-            .ok_or(Error::Config { key: "model", value: settings.model.to_string(), allowed: "create1, create2" })?;
+        let decoder = StreamDecoder::expecting(settings.model, ids).ok_or(Error::Config {
+            key: "model",
+            value: settings.model.to_string(),
+            allowed: "create1, create2",
+        })?;
         Ok(Create {
             backoff: settings.backoff_min,
             settings,
             port: None,
-            phase: Phase::Down { retry_at: Instant::now() },
+            phase: Phase::Down {
+                retry_at: Instant::now(),
+            },
             decoder,
             sensors: Sensors::default(),
             wheels: (0, 0),
@@ -374,9 +408,16 @@ impl Create {
             std::thread::sleep(Duration::from_millis(2));
         }
         if let (true, m) = (c.sensors.got_frame, c.sensors.state.mode) {
-            return Err(Error::ModeRefused { port, got: m, want: c.settings.mode });
+            return Err(Error::ModeRefused {
+                port,
+                got: m,
+                want: c.settings.mode,
+            });
         }
-        Err(Error::StartupTimeout { port, secs: c.settings.startup_timeout.as_secs_f64() })
+        Err(Error::StartupTimeout {
+            port,
+            secs: c.settings.startup_timeout.as_secs_f64(),
+        })
     }
 
     pub fn settings(&self) -> &Settings {
@@ -413,7 +454,10 @@ impl Create {
             .flow_control(serialport::FlowControl::None)
             .timeout(self.settings.read_timeout)
             .open()
-            .map_err(|e| Error::Open { port: self.port_name(), reason: e.to_string() })?;
+            .map_err(|e| Error::Open {
+                port: self.port_name(),
+                reason: e.to_string(),
+            })?;
         // Stale bytes (an earlier session's stream) would only be skipped; drop them now.
         let _ = port.clear(serialport::ClearBuffer::All);
         self.port = Some(port);
@@ -422,7 +466,11 @@ impl Create {
         self.sensors.got_frame = false;
         self.wheels = (0, 0);
         self.send(&[Command::Start])?;
-        self.phase = Phase::Starting { opened: now, start_sent: now, mode_sent: None };
+        self.phase = Phase::Starting {
+            opened: now,
+            start_sent: now,
+            mode_sent: None,
+        };
         Ok(())
     }
 
@@ -449,7 +497,9 @@ impl Create {
             n += c.emit(&mut buf[n..]).unwrap_or(0);
         }
         let Some(port) = self.port.as_mut() else {
-            return Err(Error::NotConnected(self.settings.port.display().to_string()));
+            return Err(Error::NotConnected(
+                self.settings.port.display().to_string(),
+            ));
         };
         match port.write_all(&buf[..n]).and_then(|_| port.flush()) {
             Ok(()) => Ok(()),
@@ -461,9 +511,14 @@ impl Create {
     fn lost(&mut self, reason: &str) -> Error {
         self.port = None;
         let now = Instant::now();
-        self.phase = Phase::Down { retry_at: now + self.backoff };
+        self.phase = Phase::Down {
+            retry_at: now + self.backoff,
+        };
         self.backoff = (self.backoff * 2).min(self.settings.backoff_max);
-        Error::Disconnected { port: self.port_name(), reason: reason.to_string() }
+        Error::Disconnected {
+            port: self.port_name(),
+            reason: reason.to_string(),
+        }
     }
 
     /// Read whatever is there (at most one read timeout of waiting) into the decoder.
@@ -471,17 +526,26 @@ impl Create {
         let model = self.settings.model;
         let offset = self.settings.mode_report_offset;
         for _ in 0..16 {
-            let Some(port) = self.port.as_mut() else { return Ok(()) };
+            let Some(port) = self.port.as_mut() else {
+                return Ok(());
+            };
             match port.read(&mut self.rx[..]) {
                 Ok(0) => return Err(self.lost("end of file")),
                 Ok(n) => {
-                    let Create { decoder, sensors, rx, .. } = self;
+                    let Create {
+                        decoder,
+                        sensors,
+                        rx,
+                        ..
+                    } = self;
                     decoder.push(&rx[..n], |f| sensors.apply(f, model, offset));
                     if n < self.rx.len() {
                         return Ok(());
                     }
                 }
-                Err(e) if matches!(e.kind(), ErrorKind::TimedOut | ErrorKind::WouldBlock) => return Ok(()),
+                Err(e) if matches!(e.kind(), ErrorKind::TimedOut | ErrorKind::WouldBlock) => {
+                    return Ok(());
+                }
                 Err(e) if e.kind() == ErrorKind::Interrupted => {}
                 Err(e) => return Err(self.lost(&e.to_string())),
             }
@@ -499,7 +563,9 @@ impl Create {
     fn safety(&mut self, now: Instant) -> Result<(), Error> {
         let s = self.sensors.state;
         let robot_stopped_us = matches!(s.mode, OiMode::Passive | OiMode::Off) || s.wheel_drop;
-        let latched = self.last_drive.is_none_or(|t| now.duration_since(t) > self.settings.latch);
+        let latched = self
+            .last_drive
+            .is_none_or(|t| now.duration_since(t) > self.settings.latch);
         if self.wheels != (0, 0) && (robot_stopped_us || latched) {
             self.send_wheels(0, 0)?;
         }
@@ -524,7 +590,10 @@ impl Base for Create {
             return self.send_wheels(0, 0);
         }
         if matches!(s.mode, OiMode::Passive | OiMode::Off) {
-            if self.last_mode_retry.is_none_or(|t| now.duration_since(t) > Duration::from_millis(500)) {
+            if self
+                .last_mode_retry
+                .is_none_or(|t| now.duration_since(t) > Duration::from_millis(500))
+            {
                 self.last_mode_retry = Some(now);
                 let m = self.mode_command();
                 self.send(&[Command::Start, m])?;
@@ -550,14 +619,21 @@ impl Base for Create {
                 if now >= retry_at
                     && let Err(_e) = self.try_open(now)
                 {
-                    self.phase = Phase::Down { retry_at: now + self.backoff };
+                    self.phase = Phase::Down {
+                        retry_at: now + self.backoff,
+                    };
                     self.backoff = (self.backoff * 2).min(self.settings.backoff_max);
                 }
             }
-            Phase::Starting { opened, start_sent, mode_sent } => {
+            Phase::Starting {
+                opened,
+                start_sent,
+                mode_sent,
+            } => {
                 self.sensors.got_frame = false;
                 self.read_available()?;
-                let in_mode = self.sensors.got_frame && self.sensors.state.mode == self.wanted_mode();
+                let in_mode =
+                    self.sensors.got_frame && self.sensors.state.mode == self.wanted_mode();
                 if mode_sent.is_some() && in_mode {
                     self.phase = Phase::Up { last_frame: now };
                     self.backoff = self.settings.backoff_min;
@@ -574,18 +650,30 @@ impl Base for Create {
                         },
                         e => e,
                     });
-                } else if mode_sent.is_none() && now.duration_since(start_sent) >= self.settings.start_settle {
-                    let ids = IdList::new(stream_ids(self.settings.model)).ok_or(Error::NotConnected(self.port_name()))?;
+                } else if mode_sent.is_none()
+                    && now.duration_since(start_sent) >= self.settings.start_settle
+                {
+                    let ids = IdList::new(stream_ids(self.settings.model))
+                        .ok_or(Error::NotConnected(self.port_name()))?;
                     let m = self.mode_command();
                     self.send(&[m, Command::Stream(ids)])?;
-                    self.phase = Phase::Starting { opened, start_sent, mode_sent: Some(now) };
+                    self.phase = Phase::Starting {
+                        opened,
+                        start_sent,
+                        mode_sent: Some(now),
+                    };
                 } else if let Some(t) = mode_sent
                     && now.duration_since(t) > self.settings.resend_after
                 {
-                    let ids = IdList::new(stream_ids(self.settings.model)).ok_or(Error::NotConnected(self.port_name()))?;
+                    let ids = IdList::new(stream_ids(self.settings.model))
+                        .ok_or(Error::NotConnected(self.port_name()))?;
                     let m = self.mode_command();
                     self.send(&[Command::Start, m, Command::Stream(ids)])?;
-                    self.phase = Phase::Starting { opened, start_sent, mode_sent: Some(now) };
+                    self.phase = Phase::Starting {
+                        opened,
+                        start_sent,
+                        mode_sent: Some(now),
+                    };
                 }
             }
             Phase::Up { last_frame } => {
@@ -596,7 +684,10 @@ impl Base for Create {
                 } else if now.duration_since(last_frame) > self.settings.stall_timeout {
                     let secs = now.duration_since(last_frame).as_secs_f64();
                     let _ = self.lost("stream stalled");
-                    return Err(Error::Stalled { port: self.port_name(), secs });
+                    return Err(Error::Stalled {
+                        port: self.port_name(),
+                        secs,
+                    });
                 }
                 if matches!(self.phase, Phase::Up { .. }) {
                     self.safety(now)?;
@@ -642,7 +733,10 @@ mod tests {
     #[test]
     fn stream_frame_fits_budget() {
         for m in [Model::Create1, Model::Create2] {
-            let n: usize = stream_ids(m).iter().map(|&i| 1 + packet::single_size(i, m).unwrap()).sum();
+            let n: usize = stream_ids(m)
+                .iter()
+                .map(|&i| 1 + packet::single_size(i, m).unwrap())
+                .sum();
             assert!(n + 3 <= m.stream_budget_bytes(), "{m}: {} bytes", n + 3);
         }
         assert_eq!(stream_ids(Model::Create1).len(), 14);
@@ -670,11 +764,20 @@ mod tests {
     fn encoder_odometry_wraps_modulo_2_16() {
         let m = Model::Create2;
         let mut s = Sensors::default();
-        apply(&mut s, m, &frame(m, &[(43, 65_500u16 as i16 as i32), (44, 100)]), 0);
+        apply(
+            &mut s,
+            m,
+            &frame(m, &[(43, 65_500u16 as i16 as i32), (44, 100)]),
+            0,
+        );
         // Left wraps 65500 → 64 (+100 counts), right 100 → 200 (+100): straight 100 counts.
         apply(&mut s, m, &frame(m, &[(43, 64), (44, 200)]), 0);
         let want = 100.0 * m.metres_per_count();
-        assert!((s.state.distance_m - want).abs() < 1e-9, "{}", s.state.distance_m);
+        assert!(
+            (s.state.distance_m - want).abs() < 1e-9,
+            "{}",
+            s.state.distance_m
+        );
         assert!(s.state.angle_rad.abs() < 1e-12);
         // Right wheel only: +100 counts is a turn.
         apply(&mut s, m, &frame(m, &[(43, 64), (44, 300)]), 0);
@@ -687,14 +790,33 @@ mod tests {
         let m = Model::Create2;
         let mut s = Sensors::default();
         // Spinning: right +, left − commanded.
-        apply(&mut s, m, &frame(m, &[(41, 100), (42, -100), (43, 1000), (44, 1000)]), 0);
-        apply(&mut s, m, &frame(m, &[(41, 0), (42, 0), (43, 990), (44, 1010)]), 0);
+        apply(
+            &mut s,
+            m,
+            &frame(m, &[(41, 100), (42, -100), (43, 1000), (44, 1000)]),
+            0,
+        );
+        apply(
+            &mut s,
+            m,
+            &frame(m, &[(41, 0), (42, 0), (43, 990), (44, 1010)]),
+            0,
+        );
         // Stopped: the robot counts both wheels up while they coast to a halt.
-        apply(&mut s, m, &frame(m, &[(41, 0), (42, 0), (43, 995), (44, 1015)]), 0);
+        apply(
+            &mut s,
+            m,
+            &frame(m, &[(41, 0), (42, 0), (43, 995), (44, 1015)]),
+            0,
+        );
         // Left: −10 then coasting +5 counted up, i.e. really −5; right +10 +5.
         let per = m.metres_per_count();
         let want = ((15.0 + 15.0) * per) / m.wheel_base_m();
-        assert!((s.state.angle_rad - want).abs() < 1e-9, "{} vs {want}", s.state.angle_rad);
+        assert!(
+            (s.state.angle_rad - want).abs() < 1e-9,
+            "{} vs {want}",
+            s.state.angle_rad
+        );
         assert!(s.state.distance_m.abs() < 1e-12);
     }
 
@@ -702,7 +824,12 @@ mod tests {
     fn create1_uses_distance_and_angle_and_mode_offset() {
         let m = Model::Create1;
         let mut s = Sensors::default();
-        apply(&mut s, m, &frame(m, &[(19, -12), (20, 45), (35, 3), (7, 0x04)]), 1);
+        apply(
+            &mut s,
+            m,
+            &frame(m, &[(19, -12), (20, 45), (35, 3), (7, 0x04)]),
+            1,
+        );
         assert!((s.state.distance_m + 0.012).abs() < 1e-12);
         assert!((s.state.angle_rad - std::f64::consts::FRAC_PI_4).abs() < 1e-12);
         assert_eq!(s.state.mode, OiMode::Safe, "raw 3 with offset 1 is Safe");

@@ -89,7 +89,10 @@ pub fn group_members(id: u8, model: Model) -> Option<RangeInclusive<u8>> {
 /// Data size in bytes of any packet id (single or group), or `None` if unknown to the model.
 pub fn size(id: u8, model: Model) -> Option<usize> {
     match group_members(id, model) {
-        Some(members) => members.map(|m| single_size(m, model).unwrap_or(0)).sum::<usize>().into(),
+        Some(members) => members
+            .map(|m| single_size(m, model).unwrap_or(0))
+            .sum::<usize>()
+            .into(),
         None => single_size(id, model),
     }
 }
@@ -172,11 +175,20 @@ mod tests {
 
     #[test]
     fn signedness_applies() {
-        let p = Packet { id: id::CURRENT, data: &[0xff, 0x91] };
+        let p = Packet {
+            id: id::CURRENT,
+            data: &[0xff, 0x91],
+        };
         assert_eq!(p.value(), -111);
-        let p = Packet { id: id::VOLTAGE, data: &[0x3c, 0xf8] };
+        let p = Packet {
+            id: id::VOLTAGE,
+            data: &[0x3c, 0xf8],
+        };
         assert_eq!(p.value(), 15608);
-        let p = Packet { id: id::TEMPERATURE, data: &[0xfe] };
+        let p = Packet {
+            id: id::TEMPERATURE,
+            data: &[0xfe],
+        };
         assert_eq!(p.value(), -2);
     }
 
@@ -184,12 +196,16 @@ mod tests {
     /// 100 reply; rebuilding a full reply from them decodes to the values the README lists.
     #[test]
     fn group_100_reply_decodes_capture_d() {
-        let d = include_bytes!("../../../../shared/captures/oi/cleanit_D_query100_misaligned80.bin");
+        let d =
+            include_bytes!("../../../../shared/captures/oi/cleanit_D_query100_misaligned80.bin");
         let mut reply = [0u8; 80];
         reply[..66].copy_from_slice(&d[14..80]);
         reply[66..80].copy_from_slice(&d[..14]);
         let mut got = Vec::new();
-        split_reply(&[100], &reply, Model::Create2, |p| got.push((p.id, p.value()))).unwrap();
+        split_reply(&[100], &reply, Model::Create2, |p| {
+            got.push((p.id, p.value()))
+        })
+        .unwrap();
         let v = |i: u8| got.iter().find(|(id, _)| *id == i).unwrap().1;
         assert_eq!(got.len(), 52);
         assert_eq!(v(22), 15608);

@@ -298,7 +298,10 @@ impl StreamDecoder {
             let frame = Frame::new_unchecked(bytes);
             let ok = frame.check_packets(self.model).is_ok()
                 && self.expected.as_ref().is_none_or(|ids| {
-                    frame.packets(self.model).map(|p| p.id).eq(ids.as_slice().iter().copied())
+                    frame
+                        .packets(self.model)
+                        .map(|p| p.id)
+                        .eq(ids.as_slice().iter().copied())
                 });
             if !ok {
                 self.counters.skipped += 1;
@@ -342,7 +345,10 @@ mod tests {
         assert_eq!(f.payload_len(), 5);
         assert_eq!(f.checksum(), 163);
         assert_eq!(f.check_packets(Model::Create2), Ok(2));
-        let p: Vec<_> = f.packets(Model::Create2).map(|p| (p.id, p.value())).collect();
+        let p: Vec<_> = f
+            .packets(Model::Create2)
+            .map(|p| (p.id, p.value()))
+            .collect();
         assert_eq!(p, [(29, 537), (13, 0)]);
     }
 
@@ -350,7 +356,10 @@ mod tests {
     fn capture_e2_sum_512_is_valid() {
         let e2 = capture!("cleanit_E2_frame_29_13_sum512.bin");
         let f = Frame::new_checked(&e2[..]).unwrap();
-        let p: Vec<_> = f.packets(Model::Create2).map(|p| (p.id, p.value())).collect();
+        let p: Vec<_> = f
+            .packets(Model::Create2)
+            .map(|p| (p.id, p.value()))
+            .collect();
         assert_eq!(p, [(29, 2519), (13, 0)]);
     }
 
@@ -358,7 +367,10 @@ mod tests {
     fn header_excluding_checksum_of_c1_text_is_rejected() {
         // C1 p.14 prints checksum 182 (header excluded); real robots include the header.
         let c1 = [19, 5, 29, 2, 25, 13, 0, 182];
-        assert_eq!(Frame::new_checked(&c1[..]).unwrap_err(), Error::BadChecksum(19));
+        assert_eq!(
+            Frame::new_checked(&c1[..]).unwrap_err(),
+            Error::BadChecksum(19)
+        );
     }
 
     #[test]
@@ -379,7 +391,14 @@ mod tests {
         let f = frames(&mut d, a);
         assert_eq!(f, [capture!("cleanit_E1_frame_29_13_sum256.bin").to_vec()]);
         // 3 bytes of an earlier frame's tail skipped; the truncated 4 bytes kept for later.
-        assert_eq!(d.counters(), Counters { good: 1, bad_checksum: 0, skipped: 3 });
+        assert_eq!(
+            d.counters(),
+            Counters {
+                good: 1,
+                bad_checksum: 0,
+                skipped: 3
+            }
+        );
         // The rest of that next frame arrives: 19 5 29 4 x 13 0 cks.
         let rest = [0x00, 13, 0];
         let cks = 0u8.wrapping_sub(sum(&[19, 5, 29, 4, 0, 13, 0]));
@@ -403,7 +422,10 @@ mod tests {
             let fr = Frame::new_checked(&f[0][..]).unwrap();
             assert_eq!(fr.payload_len(), 39);
             assert_eq!(fr.checksum(), 206);
-            let v: Vec<_> = fr.packets(Model::Create2).map(|p| (p.id, p.value())).collect();
+            let v: Vec<_> = fr
+                .packets(Model::Create2)
+                .map(|p| (p.id, p.value()))
+                .collect();
             assert_eq!(
                 v,
                 [
@@ -425,7 +447,14 @@ mod tests {
                 ]
             );
             // 4 tail bytes skipped; the truncated next frame (38 bytes) is still buffered.
-            assert_eq!(d.counters(), Counters { good: 1, bad_checksum: 0, skipped: 4 });
+            assert_eq!(
+                d.counters(),
+                Counters {
+                    good: 1,
+                    bad_checksum: 0,
+                    skipped: 4
+                }
+            );
             assert_eq!(d.len, 38);
         }
     }

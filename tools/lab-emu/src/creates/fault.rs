@@ -40,12 +40,16 @@ impl Fault {
 pub fn parse(s: &str) -> Result<Fault, String> {
     let parts: Vec<&str> = s.split(':').collect();
     let err = |why: &str| {
-        format!("bad --fault {s:?}: {why}; expected ROBOT:KIND:START[:ARG], KIND one of hold, wheeldrop, cliff, garbage, corrupt, drop, unplug")
+        format!(
+            "bad --fault {s:?}: {why}; expected ROBOT:KIND:START[:ARG], KIND one of hold, wheeldrop, cliff, garbage, corrupt, drop, unplug"
+        )
     };
     if parts.len() < 3 || parts.len() > 4 {
         return Err(err("wrong number of fields"));
     }
-    let robot: usize = parts[0].parse().map_err(|_| err("ROBOT must be a number ≥ 1"))?;
+    let robot: usize = parts[0]
+        .parse()
+        .map_err(|_| err("ROBOT must be a number ≥ 1"))?;
     if robot == 0 {
         return Err(err("ROBOT must be a number ≥ 1"));
     }
@@ -58,19 +62,30 @@ pub fn parse(s: &str) -> Result<Fault, String> {
     let from = num(parts[2])?;
     let arg = parts.get(3).map(|p| num(p)).transpose()?;
     let (kind, until) = match parts[1] {
-        "hold" => (Kind::Hold, arg.ok_or_else(|| err("hold needs an end time"))?),
+        "hold" => (
+            Kind::Hold,
+            arg.ok_or_else(|| err("hold needs an end time"))?,
+        ),
         "wheeldrop" => (Kind::WheelDrop, arg.unwrap_or(f64::INFINITY)),
         "cliff" => (Kind::Cliff, arg.unwrap_or(f64::INFINITY)),
         "garbage" => (Kind::Garbage, arg.unwrap_or(from + 1.0)),
         "corrupt" => (Kind::Corrupt, arg.unwrap_or(from + 1.0)),
         "drop" => (Kind::Drop, arg.unwrap_or(from + 1.0)),
-        "unplug" => (Kind::Unplug, from + arg.ok_or_else(|| err("unplug needs SECS"))?),
+        "unplug" => (
+            Kind::Unplug,
+            from + arg.ok_or_else(|| err("unplug needs SECS"))?,
+        ),
         _ => return Err(err("unknown KIND")),
     };
     if until < from {
         return Err(err("end before start"));
     }
-    Ok(Fault { robot: robot - 1, kind, from, until })
+    Ok(Fault {
+        robot: robot - 1,
+        kind,
+        from,
+        until,
+    })
 }
 
 /// xorshift64*: a tiny deterministic generator for garbage bytes (no need for a crate here).
@@ -98,7 +113,15 @@ mod tests {
 
     #[test]
     fn parses_every_kind() {
-        assert_eq!(parse("3:hold:14:22"), Ok(Fault { robot: 2, kind: Kind::Hold, from: 14.0, until: 22.0 }));
+        assert_eq!(
+            parse("3:hold:14:22"),
+            Ok(Fault {
+                robot: 2,
+                kind: Kind::Hold,
+                from: 14.0,
+                until: 22.0
+            })
+        );
         let w = parse("1:wheeldrop:5").unwrap();
         assert!(w.active(5.0) && w.active(1e9) && !w.active(4.9));
         assert_eq!(parse("2:unplug:4:3").unwrap().until, 7.0);
@@ -110,7 +133,16 @@ mod tests {
 
     #[test]
     fn rejects_bad_specs_with_a_reason() {
-        for bad in ["0:hold:1:2", "1:hold:1", "1:fly:1", "x:drop:1", "1:drop:-1", "1:drop:5:2", "1", "1:unplug:2"] {
+        for bad in [
+            "0:hold:1:2",
+            "1:hold:1",
+            "1:fly:1",
+            "x:drop:1",
+            "1:drop:-1",
+            "1:drop:5:2",
+            "1",
+            "1:unplug:2",
+        ] {
             let e = parse(bad).unwrap_err();
             assert!(e.contains("--fault"), "{bad}: {e}");
         }

@@ -104,19 +104,31 @@ fn parse_pair(s: &str) -> Result<(usize, [f64; 2]), String> {
     let (r, rest) = s.split_once(':').ok_or_else(err)?;
     let (a, b) = rest.split_once(',').ok_or_else(err)?;
     let robot: usize = r.parse().ok().filter(|&r| r >= 1).ok_or_else(err)?;
-    let f = |x: &str| x.parse::<f64>().ok().filter(|v| v.is_finite() && v.abs() < 1.0).ok_or_else(err);
+    let f = |x: &str| {
+        x.parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite() && v.abs() < 1.0)
+            .ok_or_else(err)
+    };
     Ok((robot - 1, [f(a)?, f(b)?]))
 }
 
 type Csv = Arc<Mutex<BufWriter<File>>>;
 
 /// Start one thread per robot. Fails if a pty or the CSV cannot be created.
-pub fn spawn(args: &Args, world: Arc<World>, stop: Arc<AtomicBool>) -> io::Result<Vec<JoinHandle<()>>> {
+pub fn spawn(
+    args: &Args,
+    world: Arc<World>,
+    stop: Arc<AtomicBool>,
+) -> io::Result<Vec<JoinHandle<()>>> {
     std::fs::create_dir_all(&args.pty_dir)?;
     let csv: Option<Csv> = match &args.truth_csv {
         Some(p) => {
             let mut w = BufWriter::new(File::create(p)?);
-            writeln!(w, "t,robot,x,y,theta,v,w,mode,cmd_right,cmd_left,right,left,enc_left,enc_right")?;
+            writeln!(
+                w,
+                "t,robot,x,y,theta,v,w,mode,cmd_right,cmd_left,right,left,enc_left,enc_right"
+            )?;
             w.flush()?;
             Some(Arc::new(Mutex::new(w)))
         }
@@ -131,7 +143,12 @@ pub fn spawn(args: &Args, world: Arc<World>, stop: Arc<AtomicBool>) -> io::Resul
         p.quantum = args.wheel_quantum;
         if args.wheel_spread > 0.0 {
             // Sum of 12 uniforms − 6 ≈ N(0, 1).
-            let mut n = || (0..12).map(|_| (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64).sum::<f64>() - 6.0;
+            let mut n = || {
+                (0..12)
+                    .map(|_| (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
+                    .sum::<f64>()
+                    - 6.0
+            };
             p.bias = [n() * args.wheel_spread, n() * args.wheel_spread];
         }
         if let Some((_, b)) = args.wheel_bias.iter().rev().find(|(r, _)| *r == i) {
@@ -142,7 +159,12 @@ pub fn spawn(args: &Args, world: Arc<World>, stop: Arc<AtomicBool>) -> io::Resul
         }
         let link = args.pty_dir.join(&world.robots[i].name);
         let plug = pty::Plug::new(&link)?;
-        let faults: Vec<Fault> = args.faults.iter().filter(|f| f.robot == i).copied().collect();
+        let faults: Vec<Fault> = args
+            .faults
+            .iter()
+            .filter(|f| f.robot == i)
+            .copied()
+            .collect();
         let emu = Emulated {
             i,
             world: world.clone(),
@@ -229,9 +251,19 @@ impl Emulated {
                 wheel = wheels.step(self.robot.commanded_mps(), h, &self.params, hold);
                 self.robot.on_motion(wheel, h);
                 // A lifted robot (wheel drop) spins its wheels in the air.
-                let (v, w) = if drop { (0.0, 0.0) } else { motion::body_velocity(wheel, &self.params) };
+                let (v, w) = if drop {
+                    (0.0, 0.0)
+                } else {
+                    motion::body_velocity(wheel, &self.params)
+                };
                 let (x, y, th) = motion::integrate((truth.x, truth.y, truth.theta), v, w, h);
-                truth = Truth { x, y, theta: th, v, w };
+                truth = Truth {
+                    x,
+                    y,
+                    theta: th,
+                    v,
+                    w,
+                };
             }
             if steps == 0 || dt == 0.0 {
                 truth.v = 0.0;

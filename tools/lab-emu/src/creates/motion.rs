@@ -88,7 +88,8 @@ pub fn integrate(pose: (f64, f64, f64), v: f64, w: f64, dt: f64) -> (f64, f64, f
     let (x, y, th) = pose;
     let mid = th + w * dt / 2.0;
     let th2 = th + w * dt;
-    let th2 = (th2 + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI;
+    let th2 =
+        (th2 + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI;
     (x + v * dt * mid.cos(), y + v * dt * mid.sin(), th2)
 }
 

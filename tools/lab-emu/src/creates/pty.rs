@@ -2,8 +2,8 @@
 //! (`DIR/createN`) to its slave side. Dropping the [`Plug`] is the unplug: master and slave
 //! close (the host's reads see a hang-up) and the symlink goes away.
 
-use std::fs::File;
 use serialport::SerialPort;
+use std::fs::File;
 use std::io::{self, Read, Write};
 use std::os::fd::{FromRawFd, IntoRawFd};
 use std::path::{Path, PathBuf};
@@ -42,10 +42,8 @@ impl Plug {
 
     /// Bytes the host wrote, without blocking (0 if none).
     pub fn read(&mut self, buf: &mut [u8]) -> usize {
-        match self.master.read(buf) {
-            Ok(n) => n,
-            Err(_) => 0,
-        }
+        // WouldBlock (nothing there) and errors alike mean: nothing to read now.
+        self.master.read(buf).unwrap_or_default()
     }
 
     /// Send to the host without blocking; bytes that do not fit (no host reading) are lost,

@@ -120,7 +120,9 @@ impl Robot {
 
     fn execute(&mut self, c: Command, out: &mut Vec<u8>) {
         let active = matches!(self.mode, Mode::Safe | Mode::Full);
-        if self.mode == Mode::Off && !matches!(c, Command::Start | Command::Reset | Command::Baud(_)) {
+        if self.mode == Mode::Off
+            && !matches!(c, Command::Start | Command::Reset | Command::Baud(_))
+        {
             return;
         }
         match c {
@@ -163,7 +165,10 @@ impl Robot {
             }
             Command::QueryList(ids) => self.reply(ids.as_slice(), out),
             Command::Stream(ids) => {
-                let ok = ids.as_slice().iter().all(|&i| packet::size(i, self.model).is_some());
+                let ok = ids
+                    .as_slice()
+                    .iter()
+                    .all(|&i| packet::size(i, self.model).is_some());
                 if ids.as_slice().is_empty() {
                     self.stream = None;
                 } else if ok {
@@ -178,7 +183,10 @@ impl Robot {
                     self.set_mode(Mode::Passive);
                 }
             }
-            Command::Drive { .. } | Command::DriveDirect { .. } | Command::DrivePwm { .. } | Command::Leds { .. } => {}
+            Command::Drive { .. }
+            | Command::DriveDirect { .. }
+            | Command::DrivePwm { .. }
+            | Command::Leds { .. } => {}
         }
     }
 
@@ -203,13 +211,10 @@ impl Robot {
     fn value(&mut self, pid: u8, out: &mut Vec<u8>) {
         let size = packet::single_size(pid, self.model).unwrap_or(1);
         let v: i32 = match pid {
-            id::BUMPS_WHEEL_DROPS => {
-                if self.wheel_drop {
-                    (bumps::WHEEL_DROP_LEFT | bumps::WHEEL_DROP_RIGHT) as i32
-                } else {
-                    0
-                }
+            id::BUMPS_WHEEL_DROPS if self.wheel_drop => {
+                (bumps::WHEEL_DROP_LEFT | bumps::WHEEL_DROP_RIGHT) as i32
             }
+            id::BUMPS_WHEEL_DROPS => 0,
             id::CLIFF_FRONT_LEFT => self.cliff as i32,
             id::IR_OMNI => match self.model {
                 Model::Create1 => 255,
@@ -335,7 +340,10 @@ fn drive_to_wheels(v: i16, radius: i16, base_mm: f64) -> (i16, i16) {
         1 => (v, -v),
         rad => {
             let rad = rad.clamp(-2000, 2000) as f64;
-            (v * (rad + base_mm / 2.0) / rad, v * (rad - base_mm / 2.0) / rad)
+            (
+                v * (rad + base_mm / 2.0) / rad,
+                v * (rad - base_mm / 2.0) / rad,
+            )
         }
     };
     let c = |x: f64| x.round().clamp(-500.0, 500.0) as i16;
