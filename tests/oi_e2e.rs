@@ -513,3 +513,32 @@ fn create1_straight_odometry_from_distance_packets() {
     );
     assert_eq!(s.encoder_left, 0, "Create 1 has no encoders");
 }
+
+#[test]
+fn mode_plus_one_robot_needs_the_workaround() {
+    let emu = Emu::start("plusone", &["--mode-plus-one"]);
+    // Without the workaround the robot's Safe (reported 3) reads as Full: start-up refuses.
+    let mut s = Settings::new(emu.port(), Model::Create2);
+    s.startup_timeout = Duration::from_millis(1500);
+    let e = Create::open(s.clone())
+        .err()
+        .expect("start-up must not accept mode 3 as Safe");
+    assert!(e.to_string().contains("Full"), "{e}");
+    s.mode_report_offset = 1;
+    let mut c = Create::open(s).expect("start-up with the workaround");
+    assert_eq!(c.poll().unwrap().mode, OiMode::Safe);
+    assert_eq!(c.raw_mode(), Some(3));
+}
+
+#[test]
+fn wrong_model_baud_gives_a_clear_startup_error() {
+    // A Create 2 (115200) opened as a Create 1 (57600) hears only noise.
+    let emu = Emu::start("baud", &[]);
+    let mut s = Settings::new(emu.port(), Model::Create1);
+    s.startup_timeout = Duration::from_millis(1500);
+    let t0 = Instant::now();
+    let e = Create::open(s).err().expect("must fail");
+    assert_eq!(e.kind(), BaseErrorKind::Timeout, "{e}");
+    assert!(e.to_string().contains("baud"), "{e}");
+    assert!(t0.elapsed() < Duration::from_secs(3));
+}

@@ -363,6 +363,8 @@ pub struct Create {
     last_drive: Option<Instant>,
     last_mode_retry: Option<Instant>,
     ever_up: bool,
+    /// Good-frame count when the port was last opened.
+    good_at_open: u64,
     rx: Box<[u8; 1024]>,
 }
 
@@ -389,6 +391,7 @@ impl Create {
             last_drive: None,
             last_mode_retry: None,
             ever_up: false,
+            good_at_open: 0,
             rx: Box::new([0; 1024]),
         })
     }
@@ -396,28 +399,16 @@ impl Create {
     /// Open the port and run the start-up sequence, blocking up to `startup_timeout`.
     pub fn open(settings: Settings) -> Result<Self, Error> {
         let mut c = Create::new(settings)?;
-        let t0 = Instant::now();
-        let port = c.port_name();
-        // The first open failure is reported as is (wrong path is a usage error).
-        c.try_open(t0)?;
-        while t0.elapsed() < c.settings.startup_timeout {
+        // The first open failure is reported as is (a wrong path is a usage error).
+        c.try_open(Instant::now())?;
+        // Polling ends in Up, or in the start-up timeout error of the Starting phase.
+        loop {
             c.poll()?;
             if matches!(c.phase, Phase::Up { .. }) {
                 return Ok(c);
             }
             std::thread::sleep(Duration::from_millis(2));
         }
-        if let (true, m) = (c.sensors.got_frame, c.sensors.state.mode) {
-            return Err(Error::ModeRefused {
-                port,
-                got: m,
-                want: c.settings.mode,
-            });
-        }
-        Err(Error::StartupTimeout {
-            port,
-            secs: c.settings.startup_timeout.as_secs_f64(),
-        })
     }
 
     pub fn settings(&self) -> &Settings {
@@ -462,6 +453,7 @@ impl Create {
         let _ = port.clear(serialport::ClearBuffer::All);
         self.port = Some(port);
         self.decoder.clear();
+        self.good_at_open = self.decoder.counters().good;
         self.sensors.encoders = None;
         self.sensors.got_frame = false;
         self.wheels = (0, 0);
@@ -642,13 +634,21 @@ impl Base for Create {
                     }
                     self.ever_up = true;
                 } else if now.duration_since(opened) > self.settings.startup_timeout {
-                    let e = self.lost("start-up timed out");
-                    return Err(match e {
-                        Error::Disconnected { port, .. } => Error::StartupTimeout {
+                    let answered = self.decoder.counters().good > self.good_at_open;
+                    let got = self.sensors.state.mode;
+                    let port = self.port_name();
+                    let _ = self.lost("start-up timed out");
+                    return Err(if answered {
+                        Error::ModeRefused {
+                            port,
+                            got,
+                            want: self.settings.mode,
+                        }
+                    } else {
+                        Error::StartupTimeout {
                             port,
                             secs: self.settings.startup_timeout.as_secs_f64(),
-                        },
-                        e => e,
+                        }
                     });
                 } else if mode_sent.is_none()
                     && now.duration_since(start_sent) >= self.settings.start_settle

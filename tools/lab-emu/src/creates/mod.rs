@@ -66,6 +66,10 @@ pub struct Args {
     /// two robots are identical; deterministic per --creates-seed.
     #[arg(long = "wheel-spread", default_value_t = 0.0, value_parser = non_negative)]
     pub wheel_spread: f64,
+    /// Report the OI mode one too high (packet 35), as some Roomba 600-series units do
+    /// (create_robot#64); the driver's mode workaround (`spfc base --mode-workaround`) undoes it.
+    #[arg(long = "mode-plus-one")]
+    pub mode_plus_one: bool,
     /// Seed of the garbage bytes and the wheel spread.
     #[arg(long = "creates-seed", default_value_t = 1)]
     pub creates_seed: u64,
@@ -165,11 +169,13 @@ pub fn spawn(
             .filter(|f| f.robot == i)
             .copied()
             .collect();
+        let mut robot = Robot::new(args.model);
+        robot.mode_report_offset = args.mode_plus_one as u8;
         let emu = Emulated {
             i,
             world: world.clone(),
             stop: stop.clone(),
-            robot: Robot::new(args.model),
+            robot,
             params: p,
             faults,
             link,
@@ -226,14 +232,22 @@ impl Emulated {
                 // On failure (e.g. folder removed) try again next tick.
                 self.plug = pty::Plug::new(&self.link).ok();
             }
-            // Host → robot.
+            // Host → robot. A host at the wrong baud rate (the pty's termios speed; a host
+            // that leaves it at 9600 is taken as "unset" and accepted) gets its bytes lost
+            // and hears noise, as with a real baud mismatch.
+            let mut baud_ok = true;
             if let Some(p) = self.plug.as_mut() {
+                baud_ok = p
+                    .host_baud()
+                    .is_none_or(|b| b == 9_600 || b == self.robot.model.baud());
                 loop {
                     let n = p.read(&mut rx);
                     if n == 0 {
                         break;
                     }
-                    self.robot.feed(&rx[..n], &mut out);
+                    if baud_ok {
+                        self.robot.feed(&rx[..n], &mut out);
+                    }
                 }
             }
             // Physics.
@@ -289,6 +303,11 @@ impl Emulated {
                 }
             }
             if !out.is_empty() {
+                if !baud_ok {
+                    for b in out.iter_mut() {
+                        *b = self.rng.next_u64() as u8;
+                    }
+                }
                 if self.active(Kind::Corrupt, t) {
                     let k = self.rng.below(out.len());
                     out[k] ^= 1 << self.rng.below(8);

@@ -40,6 +40,43 @@ impl Plug {
         })
     }
 
+    /// The baud rate the host set on its side (the slave's termios), if it is a standard one.
+    /// A pty carries no real line, but its termios keeps the speed, so a host that opened
+    /// the port at the wrong rate can be told apart.
+    pub fn host_baud(&self) -> Option<u32> {
+        use std::os::fd::AsRawFd;
+        let fd = self._slave.as_raw_fd();
+        // serialport sets arbitrary rates with termios2 (BOTHER), so read termios2 on Linux.
+        #[cfg(target_os = "linux")]
+        {
+            let mut t = std::mem::MaybeUninit::<libc::termios2>::uninit();
+            // SAFETY: TCGETS2 fills a termios2 on success; the fd is owned by `_slave`.
+            if unsafe { libc::ioctl(fd, libc::TCGETS2, t.as_mut_ptr()) } != 0 {
+                return None;
+            }
+            // SAFETY: initialised by the successful ioctl above.
+            let t = unsafe { t.assume_init() };
+            if t.c_cflag & libc::CBAUD == libc::BOTHER {
+                return Some(t.c_ospeed);
+            }
+        }
+        let mut t = std::mem::MaybeUninit::<libc::termios>::uninit();
+        // SAFETY: tcgetattr fills `t` on success.
+        if unsafe { libc::tcgetattr(fd, t.as_mut_ptr()) } != 0 {
+            return None;
+        }
+        // SAFETY: initialised by the successful tcgetattr above; cfgetospeed only reads it.
+        let speed = unsafe { libc::cfgetospeed(&t.assume_init()) };
+        Some(match speed {
+            libc::B9600 => 9_600,
+            libc::B19200 => 19_200,
+            libc::B38400 => 38_400,
+            libc::B57600 => 57_600,
+            libc::B115200 => 115_200,
+            _ => return None,
+        })
+    }
+
     /// Bytes the host wrote, without blocking (0 if none).
     pub fn read(&mut self, buf: &mut [u8]) -> usize {
         // WouldBlock (nothing there) and errors alike mean: nothing to read now.

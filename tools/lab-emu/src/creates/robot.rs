@@ -53,6 +53,8 @@ pub struct Robot {
     pub cliff: bool,
     /// Frames sent, for the over-budget corruption rule.
     frames: u64,
+    /// Added to the reported OI mode (1 emulates the 600-series "+1" quirk).
+    pub mode_report_offset: u8,
 }
 
 impl Robot {
@@ -76,6 +78,7 @@ impl Robot {
             wheel_drop: false,
             cliff: false,
             frames: 0,
+            mode_report_offset: 0,
         }
     }
 
@@ -246,7 +249,7 @@ impl Robot {
                     2400
                 }
             }
-            id::OI_MODE => self.mode as i32,
+            id::OI_MODE => self.mode as i32 + self.mode_report_offset as i32,
             id::STREAM_PACKETS => self.stream.map_or(0, |s| s.as_slice().len() as i32),
             id::REQUESTED_VELOCITY => self.req_velocity as i32,
             id::REQUESTED_RADIUS => self.req_radius as i32,
