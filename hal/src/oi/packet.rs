@@ -148,6 +148,32 @@ pub fn split_reply<'a>(
     Some(())
 }
 
+/// Whether a decoded value lies in its documented range (C1 pp.17–21, C2 pp.23–32). A query
+/// reader uses this to notice a reply read at a shifted offset (capture D: a "cliff signal"
+/// of 63743), flush and re-request, as turtlebot_create and libcreate do. Ids without a
+/// narrower range always pass.
+pub fn in_range(p: Packet<'_>, model: Model) -> bool {
+    let v = p.value();
+    let c2 = model == Model::Create2;
+    match p.id {
+        7 => v <= if c2 { 15 } else { 31 },
+        8..=13 => v <= 1,
+        21 => v <= 6,
+        27 => v <= if c2 { 1023 } else { 4095 },
+        28..=31 | 46..=51 => v <= 4095,
+        32 if c2 => v == 0,
+        33 if c2 => v == 0,
+        33 => v <= 1023,
+        34 => v <= 3,
+        35 => v <= 4,
+        37 => v <= 1,
+        39 | 41 | 42 => (-500..=500).contains(&v),
+        45 => v <= 63,
+        58 => v <= 3,
+        _ => true,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -218,6 +244,28 @@ mod tests {
         assert_eq!((v(43), v(44)), (3, 3));
         assert_eq!((v(46), v(48)), (4, 8));
         assert_eq!((v(50), v(51)), (2, 0));
+    }
+
+    #[test]
+    fn shifted_group_100_reply_fails_range_checks() {
+        let d =
+            include_bytes!("../../../../shared/captures/oi/cleanit_D_query100_misaligned80.bin");
+        let mut bad = 0;
+        split_reply(&[100], d, Model::Create2, |p| {
+            bad += !in_range(p, Model::Create2) as u32
+        })
+        .unwrap();
+        // README: e.g. cliff front-right signal 63743 > 4095 and id 32 = 7.
+        assert!(bad >= 2, "{bad}");
+        let mut reply = [0u8; 80];
+        reply[..66].copy_from_slice(&d[14..80]);
+        reply[66..80].copy_from_slice(&d[..14]);
+        let mut bad = 0;
+        split_reply(&[100], &reply, Model::Create2, |p| {
+            bad += !in_range(p, Model::Create2) as u32
+        })
+        .unwrap();
+        assert_eq!(bad, 0);
     }
 
     #[test]
