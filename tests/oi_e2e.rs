@@ -542,3 +542,28 @@ fn wrong_model_baud_gives_a_clear_startup_error() {
     assert!(e.to_string().contains("baud"), "{e}");
     assert!(t0.elapsed() < Duration::from_secs(3));
 }
+
+#[test]
+fn held_robot_does_not_move_and_odometry_agrees() {
+    let emu = Emu::start("hold", &["--fault", "1:hold:0:3"]);
+    let mut c = open(&emu);
+    let d0 = c.poll().unwrap().distance_m;
+    let r0 = emu.last();
+    assert!(r0.t < 2.4, "test started too late for the hold window");
+    // Commanded forward while held: wheels blocked, no encoder counts, no motion.
+    let s = drive_for(&mut c, 0.2, 0.0, (2.8 - r0.t).max(0.3));
+    let r1 = emu.last();
+    assert!(r1.t < 3.0, "hold ended before the check: {r1:?}");
+    assert!(
+        (r1.x - r0.x).abs() < 1e-9,
+        "held robot moved {r0:?} → {r1:?}"
+    );
+    assert!((s.distance_m - d0).abs() < 1e-3);
+    // Released: it drives, and odometry follows truth.
+    drive_for(&mut c, 0.2, 0.0, 1.0);
+    let s = settle(&mut c, &emu);
+    let r2 = emu.last();
+    let truth = r2.x - r0.x;
+    assert!(truth > 0.1, "{truth}");
+    assert!((s.distance_m - d0 - truth).abs() <= 0.02 * truth);
+}
