@@ -351,6 +351,7 @@ impl Sensors {
 
 /// The serial driver. Construct with [`Create::new`] (non-blocking, connects on `poll`) or
 /// [`Create::open`] (blocks until the robot is in the wanted mode or start-up fails).
+/// Dropping it runs [`Base::shutdown`] (wheels stopped, robot left in Passive/Off).
 pub struct Create {
     settings: Settings,
     port: Option<Box<dyn serialport::SerialPort>>,
