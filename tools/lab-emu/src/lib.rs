@@ -14,6 +14,8 @@ use std::time::Duration;
     name = "lab-emu",
     about = "Emulated lab: Creates on ptys + a NatNet stream"
 )]
+// Flattened sections must have distinct group ids; clap defaults to the struct name `Args`.
+#[group(id = "lab-emu")]
 /// Command line of the emulator; also embedded as `spfc lab-emu` so one binary runs the lab.
 // clap names argument groups after the type; `creates::Args` is also `Args`.
 #[group(id = "lab-emu")]
