@@ -20,6 +20,10 @@ enum Command {
     Base(cli::base::Args),
     /// Connect to the motion-capture stream and print decoded frames.
     Mocap(cli::mocap::Args),
+    /// Run one robot's executive: mocap in, MPC, serial Open Interface out.
+    Run(cli::run::Args),
+    /// Validate agent configuration files.
+    Check(cli::check::Args),
     /// Run the emulated lab (Creates on pseudo-terminals + Motive stream), as `lab-emu` does.
     LabEmu(lab_emu::Args),
 }
@@ -31,6 +35,8 @@ fn main() -> ExitCode {
         Command::Solve(a) => cli::solve::run(a),
         Command::Base(a) => cli::base::run(a),
         Command::Mocap(a) => cli::mocap::run(a),
+        Command::Run(a) => cli::run::run(a),
+        Command::Check(a) => cli::check::run(a),
         Command::LabEmu(a) => lab_emu::run(a),
     }
 }

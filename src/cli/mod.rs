@@ -1,8 +1,10 @@
 //! The `spfc` subcommands: one module each, holding its clap `Args` and its `run`.
 
 pub mod base;
+pub mod check;
 pub mod mocap;
 pub mod plan;
+pub mod run;
 pub mod solve;
 
 /// Print a one-line error naming what was wrong and return exit code 2 (bad usage/input).

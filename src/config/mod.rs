@@ -227,6 +227,9 @@ pub struct AgentConfig {
     /// Folder of the config file (for relative paths); not a TOML key.
     #[serde(skip)]
     pub base_dir: PathBuf,
+    /// The file this was read from, for messages; not a TOML key.
+    #[serde(skip)]
+    pub source_file: String,
 }
 
 fn d_model() -> Model {
@@ -375,6 +378,49 @@ impl AgentConfig {
     }
 }
 
+/// The path this agent follows, if it is known before start (`dubins` or `file`); `None` for
+/// `planner`, whose path arrives over the network.
+pub fn build_path(c: &AgentConfig) -> Result<Option<crate::path::Path>, ConfigError> {
+    let p = &c.path;
+    let err = |key: &str, value: String, allowed: String| ConfigError {
+        file: c.source_file.clone(),
+        line: None,
+        key: format!("path.{key}"),
+        value,
+        allowed,
+    };
+    match p.source.as_str() {
+        "dubins" => {
+            let (Some(f), Some(t), Some(r)) = (p.from, p.to, p.radius) else {
+                return Err(err(
+                    "from/to/radius",
+                    "(missing)".into(),
+                    "all three for source = \"dubins\"".into(),
+                ));
+            };
+            let pose = |a: [f64; 3]| crate::path::Pose2::new(a[0], a[1], a[2].to_radians());
+            crate::path::dubins::shortest(pose(f), pose(t), r)
+                .map(|d| Some(d.path))
+                .map_err(|e| err("radius", r.to_string(), e.to_string()))
+        }
+        "file" => {
+            let name = p.file.clone().unwrap_or_default();
+            let full = c.resolve(&name);
+            let text = std::fs::read_to_string(&full).map_err(|e| {
+                err(
+                    "file",
+                    format!("{name:?}"),
+                    format!("a readable segment file ({}: {e})", full.display()),
+                )
+            })?;
+            crate::path::file::parse(&full.display().to_string(), &text)
+                .map(Some)
+                .map_err(|e| err("file", format!("{name:?}"), e))
+        }
+        _ => Ok(None),
+    }
+}
+
 /// Read, parse and validate one agent file.
 pub fn load(file: &FsPath) -> Result<AgentConfig, ConfigError> {
     let name = file.display().to_string();
@@ -386,6 +432,7 @@ pub fn load(file: &FsPath) -> Result<AgentConfig, ConfigError> {
         allowed: format!("a readable TOML file ({e})"),
     })?;
     let mut cfg = parse(&name, &text)?;
+    cfg.source_file = name.clone();
     cfg.base_dir = file.parent().map(FsPath::to_path_buf).unwrap_or_default();
     Ok(cfg)
 }
@@ -404,6 +451,8 @@ pub fn parse(name: &str, text: &str) -> Result<AgentConfig, ConfigError> {
             allowed: e.message().trim().to_string(),
         }
     })?;
+    let mut cfg = cfg;
+    cfg.source_file = name.into();
     validate(&cfg).map_err(|(path, value, allowed)| ConfigError {
         file: name.into(),
         line: line_of(text, &path),

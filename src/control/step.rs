@@ -22,6 +22,9 @@ pub struct ControllerSettings {
     pub w_cap: f64,
     /// Heading error (rad) above which the robot first turns in place towards the path.
     pub align_threshold: f64,
+    /// Deceleration (m/s²) of the reference speed towards the end of the path, so the robot
+    /// stops on the end point instead of braking past it.
+    pub end_decel: f64,
     pub tracker: TrackerSettings,
 }
 
@@ -36,6 +39,7 @@ impl ControllerSettings {
             v_cap: 0.5,
             w_cap: 2.0,
             align_threshold: 1.2,
+            end_decel: 0.3,
             tracker: TrackerSettings::default(),
         }
     }
@@ -240,7 +244,8 @@ impl Controller {
             return self.stop(now, Reason::WaitingForPose, out);
         };
         out.spatial = Some(sp);
-        if sp.s >= self.path.length() {
+        let to_go = self.path.length() - sp.s;
+        if to_go <= 0.01 {
             self.latched = Some(Reason::EndOfPath);
             return self.stop(now, Reason::EndOfPath, out);
         }
@@ -266,7 +271,9 @@ impl Controller {
             epsi: sp.epsi,
             v_prev,
             w_prev,
-            sdot_ref: input.sdot_ref,
+            sdot_ref: input
+                .sdot_ref
+                .min((2.0 * self.settings.end_decel * to_go).sqrt()),
             ey_ref: self.settings.ey_ref,
         });
         let (v, w, plan, status, iters, cost) =

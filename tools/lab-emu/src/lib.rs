@@ -14,14 +14,12 @@ use std::time::Duration;
     name = "lab-emu",
     about = "Emulated lab: Creates on ptys + a NatNet stream"
 )]
-// Flattened sections must have distinct group ids; clap defaults to the struct name `Args`.
-#[group(id = "lab-emu")]
 /// Command line of the emulator; also embedded as `spfc lab-emu` so one binary runs the lab.
-// clap names argument groups after the type; `creates::Args` is also `Args`.
+// Flattened sections must have distinct group ids; clap defaults to the struct name `Args`.
 #[group(id = "lab-emu")]
 pub struct Args {
     /// Start pose of each robot as X,Y,HEADING_DEG (floor frame); repeat once per robot.
-    #[arg(long = "start", value_parser = parse_pose, default_value = "0,0,0")]
+    #[arg(long = "start", value_parser = parse_pose, default_value = "0,0,0", allow_hyphen_values = true)]
     pub starts: Vec<(f64, f64, f64)>,
     /// Stop after this many seconds (default: run until SIGINT/SIGTERM).
     #[arg(long)]

@@ -1,0 +1,202 @@
+//! `spfc run --config agent.toml`: one robot's executive against real (or emulated) hardware.
+
+use crate::config::{self, AgentConfig, BodyRef, Model, OiModeSetting, UpAxis};
+use crate::executive::{self, RunOptions};
+use spfc_hal::natnet::{self, Client, ClientSettings, Transport};
+use spfc_hal::oi;
+use std::net::{Ipv4Addr, SocketAddrV4};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The agent's configuration file (see config/README.md).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Exit once the end of the path is reached (robot stopped, OI left).
+    #[arg(long)]
+    pub exit_at_end: bool,
+    /// Stop after this many seconds.
+    #[arg(long)]
+    pub duration: Option<f64>,
+}
+
+/// The NatNet client settings an agent file asks for.
+pub fn mocap_settings(cfg: &AgentConfig) -> Result<ClientSettings, String> {
+    let m = &cfg.mocap;
+    let file = &cfg.source_file;
+    let server: SocketAddrV4 = m.server.parse().map_err(|_| {
+        format!(
+            "{file}: mocap.server = {:?}: expected IPv4 host:port, e.g. \"192.168.1.10:1510\"",
+            m.server
+        )
+    })?;
+    let iface: Ipv4Addr = m.interface.parse().map_err(|_| {
+        format!(
+            "{file}: mocap.interface = {:?}: expected an IPv4 address",
+            m.interface
+        )
+    })?;
+    let transport = if m.multicast.is_empty() {
+        Transport::Unicast
+    } else {
+        let group: Ipv4Addr = m.multicast.parse().map_err(|_| {
+            format!(
+                "{file}: mocap.multicast = {:?}: expected an IPv4 multicast group or \"\"",
+                m.multicast
+            )
+        })?;
+        Transport::Multicast {
+            group,
+            data_port: m.data_port,
+        }
+    };
+    let version = match &m.natnet_version {
+        None => None,
+        Some(v) => Some(
+            v.parse::<natnet::Version>()
+                .map_err(|e| format!("{file}: mocap.natnet_version = {v:?}: {}", e.0))?,
+        ),
+    };
+    let s = ClientSettings {
+        server,
+        iface,
+        transport,
+        version,
+        body_id: match cfg.agent.rigid_body {
+            Some(BodyRef::Id(i)) => i,
+            _ => cfg.agent.id as i32,
+        },
+        up_axis: match m.up_axis {
+            UpAxis::Y => natnet::UpAxis::Y,
+            UpAxis::Z => natnet::UpAxis::Z,
+        },
+        max_jump_m: m.max_jump,
+        ..ClientSettings::default()
+    };
+    s.validate().map_err(|e| format!("{file}: mocap: {e}"))?;
+    Ok(s)
+}
+
+/// The serial driver settings an agent file asks for.
+pub fn base_settings(cfg: &AgentConfig) -> oi::Settings {
+    let model = match cfg.robot.model {
+        Model::Create1 => oi::Model::Create1,
+        Model::Create2 => oi::Model::Create2,
+    };
+    let mut s = oi::Settings::new(cfg.resolve(&cfg.robot.port), model);
+    s.mode = match cfg.robot.mode {
+        OiModeSetting::Safe => oi::ModeRequest::Safe,
+        OiModeSetting::Full => oi::ModeRequest::Full,
+    };
+    s.latch = Duration::from_secs_f64(cfg.safety.command_latch);
+    s
+}
+
+/// Connect to the mocap server, resolving a rigid body name to its id.
+pub fn connect_mocap(cfg: &AgentConfig) -> Result<Client, String> {
+    let mut settings = mocap_settings(cfg)?;
+    let mut client = Client::connect(settings).map_err(|e| format!("mocap: {e}"))?;
+    if let Some(BodyRef::Name(name)) = &cfg.agent.rigid_body {
+        let names = client
+            .rigid_body_names(Duration::from_secs(2))
+            .map_err(|e| format!("mocap: model definitions: {e}"))?;
+        let Some((id, _)) = names.iter().find(|(_, n)| n == name) else {
+            let known: Vec<&str> = names.iter().map(|(_, n)| n.as_str()).collect();
+            return Err(format!(
+                "{}: agent.rigid_body = {name:?}: Motive has no such rigid body (it has {known:?})",
+                cfg.source_file
+            ));
+        };
+        settings.body_id = *id;
+        client = Client::connect(settings).map_err(|e| format!("mocap: {e}"))?;
+    }
+    Ok(client)
+}
+
+pub fn run(a: Args) -> ExitCode {
+    let cfg = match config::load(&a.config) {
+        Ok(c) => c,
+        Err(e) => return super::usage_error(e),
+    };
+    let path = match config::build_path(&cfg) {
+        Ok(Some(p)) => p,
+        Ok(None) => {
+            return super::usage_error(format!(
+                "{}: path.source = {:?}: this build drives \"dubins\" or \"file\" paths; the planner source needs the formation layer",
+                cfg.source_file, cfg.path.source
+            ));
+        }
+        Err(e) => return super::usage_error(e),
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
+            eprintln!("spfc run: cannot install signal handler: {e}");
+            return ExitCode::from(1);
+        }
+    }
+    let client = match connect_mocap(&cfg) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("agent{}: {e}", cfg.agent.id);
+            return ExitCode::from(1);
+        }
+    };
+    let bs = base_settings(&cfg);
+    let opts = RunOptions {
+        exit_at_end: a.exit_at_end,
+        duration: a.duration,
+    };
+    eprintln!(
+        "agent{}: running: path {:.2} m, period {} s, robot {}, mocap body {}",
+        cfg.agent.id,
+        path.length(),
+        cfg.controller.period,
+        bs.port.display(),
+        client.settings().body_id
+    );
+    let report = match executive::run(
+        &cfg,
+        path,
+        move || oi::Create::open(bs.clone()),
+        client,
+        stop,
+        opts,
+    ) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("agent{}: {e}", cfg.agent.id);
+            return ExitCode::from(1);
+        }
+    };
+    eprintln!(
+        "agent{}: done: {} steps, {} overruns, {} telemetry rows, {} dropped samples, {} dropped commands, last: {}",
+        cfg.agent.id,
+        report.steps,
+        report.overruns,
+        report.telemetry_rows,
+        report.dropped_samples,
+        report.dropped_commands,
+        report.last_reason.map_or("none", |r| r.as_str())
+    );
+    for s in &report.latency {
+        eprintln!(
+            "agent{}: latency {:<20} n={:<6} p50 {:>8.1} us  p99 {:>8.1} us  max {:>8.1} us",
+            cfg.agent.id,
+            s.stage.tag(),
+            s.count,
+            s.p50_us,
+            s.p99_us,
+            s.max_us
+        );
+    }
+    if report.faulted {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    }
+}

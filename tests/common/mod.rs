@@ -1,0 +1,182 @@
+//! Shared by the end-to-end tests: an emulated lab (`spfc lab-emu`) on free ports with its
+//! ground-truth CSV, agent files pointing at it, and bounded process waits.
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::net::UdpSocket;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+pub const SPFC: &str = env!("CARGO_BIN_EXE_spfc");
+
+pub fn free_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A running emulator; killed and its folder removed on drop.
+pub struct Lab {
+    child: Child,
+    pub dir: PathBuf,
+    pub cmd_port: u16,
+    pub data_port: u16,
+}
+
+/// One row of the emulator's truth CSV.
+#[derive(Debug, Clone, Copy)]
+pub struct Truth {
+    pub t: f64,
+    pub robot: usize,
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+    pub v: f64,
+    pub w: f64,
+    pub mode: u8,
+    pub cmd: [f64; 2],
+}
+
+impl Lab {
+    /// Start `spfc lab-emu` with one robot per start pose and wait (≤ 10 s) for "ready".
+    pub fn start(name: &str, starts: &[&str], extra: &[&str]) -> Lab {
+        let dir = std::env::temp_dir().join(format!("spfc-e2e-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let (cmd_port, data_port) = (free_port(), free_port());
+        let mut args: Vec<String> = vec!["lab-emu".into(), "--duration".into(), "120".into()];
+        for s in starts {
+            args.push(format!("--start={s}"));
+        }
+        for a in [
+            "--pty-dir".to_string(),
+            dir.display().to_string(),
+            "--truth-csv".into(),
+            dir.join("truth.csv").display().to_string(),
+            "--mocap-command-port".into(),
+            cmd_port.to_string(),
+            "--mocap-data-port".into(),
+            data_port.to_string(),
+        ] {
+            args.push(a);
+        }
+        args.extend(extra.iter().map(|s| s.to_string()));
+        let mut child = Command::new(SPFC)
+            .args(&args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let stderr = child.stderr.take().unwrap();
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                let _ = tx.send(line);
+            }
+        });
+        let lab = Lab {
+            child,
+            dir,
+            cmd_port,
+            data_port,
+        };
+        let mut seen = Vec::new();
+        loop {
+            match rx.recv_timeout(Duration::from_secs(10)) {
+                Ok(l) if l.contains("lab-emu: ready") => break,
+                Ok(l) => seen.push(l),
+                Err(e) => panic!("lab-emu not ready ({e}): {seen:?}"),
+            }
+        }
+        lab
+    }
+
+    /// Write an agent file for robot `id` with `body` appended (TOML), return its path.
+    pub fn agent_file(&self, id: u32, path_toml: &str, extra: &str) -> PathBuf {
+        let f = self.dir.join(format!("agent{id}.toml"));
+        let text = format!(
+            "[agent]\nid = {id}\n\n[robot]\nport = \"{}\"\n\n[mocap]\nserver = \"127.0.0.1:{}\"\ndata_port = {}\n\n\
+             [log]\ndir = \"{}\"\nsummary_period = 30\n\n{path_toml}\n{extra}\n",
+            self.dir.join(format!("create{id}")).display(),
+            self.cmd_port,
+            self.data_port,
+            self.dir.join(format!("logs{id}")).display(),
+        );
+        std::fs::write(&f, text).unwrap();
+        f
+    }
+
+    pub fn truth(&self) -> Vec<Truth> {
+        read_truth(&self.dir.join("truth.csv"))
+    }
+}
+
+impl Drop for Lab {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+pub fn read_truth(file: &Path) -> Vec<Truth> {
+    let text = std::fs::read_to_string(file).unwrap_or_default();
+    text.lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<f64> = l
+                .split(',')
+                .map(|x| x.parse().ok())
+                .collect::<Option<_>>()?;
+            (f.len() >= 10).then(|| Truth {
+                t: f[0],
+                robot: f[1] as usize,
+                x: f[2],
+                y: f[3],
+                theta: f[4],
+                v: f[5],
+                w: f[6],
+                mode: f[7] as u8,
+                cmd: [f[8] / 1000.0, f[9] / 1000.0],
+            })
+        })
+        .collect()
+}
+
+/// Wait for `child` at most `limit`; kill it and panic past that.
+pub fn wait_bounded(child: &mut Child, limit: Duration, what: &str) -> ExitStatus {
+    let t0 = Instant::now();
+    loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            return st;
+        }
+        if t0.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{what} did not finish within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Rows of a telemetry CSV as maps from column name to text.
+pub fn telemetry(file: &Path) -> Vec<std::collections::HashMap<String, String>> {
+    let text = std::fs::read_to_string(file).unwrap_or_default();
+    let mut lines = text.lines();
+    let Some(head) = lines.next() else {
+        return Vec::new();
+    };
+    let cols: Vec<&str> = head.split(',').collect();
+    lines
+        .map(|l| {
+            cols.iter()
+                .map(|c| c.to_string())
+                .zip(l.split(',').map(str::to_string))
+                .collect()
+        })
+        .collect()
+}

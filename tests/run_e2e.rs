@@ -1,0 +1,184 @@
+//! `spfc run` end to end: one agent against `spfc lab-emu` (a Create on a real pty and a NatNet
+//! stream on loopback), judged by the emulator's ground truth.
+
+mod common;
+
+use common::*;
+use spfc::path::{Pose2, dubins};
+use spfc::spatial::{Tracker, TrackerSettings};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const PATH: &str = "[path]\nfrom = [0.0, 0.0, 0.0]\nto = [4.0, 3.0, 90.0]\nradius = 0.5\n";
+
+#[test]
+fn single_agent_drives_a_two_arc_dubins_path_and_stops_at_its_end() {
+    let lab = Lab::start("single", &["0,0,0"], &[]);
+    let cfg = lab.agent_file(1, PATH, "[controller]\nwheel_speed_max = 0.5\n");
+    let mut child = Command::new(SPFC)
+        .args(["run", "--config", cfg.to_str().unwrap(), "--exit-at-end"])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let st = wait_bounded(&mut child, Duration::from_secs(60), "spfc run");
+    assert!(st.success(), "{st:?}");
+    std::thread::sleep(Duration::from_millis(1000));
+    let plan = dubins::shortest(
+        Pose2::new(0.0, 0.0, 0.0),
+        Pose2::new(4.0, 3.0, 90f64.to_radians()),
+        0.5,
+    )
+    .unwrap();
+    assert!(
+        plan.length() >= 5.0
+            && plan
+                .path
+                .segments()
+                .iter()
+                .filter(|s| s.kappa != 0.0)
+                .count()
+                == 2
+    );
+    let truth = lab.truth();
+    let moving = truth
+        .iter()
+        .find(|r| r.v.abs() > 1e-3)
+        .expect("robot moved")
+        .t;
+    let mut tr = Tracker::new(TrackerSettings::default());
+    let mut worst: f64 = 0.0;
+    let mut last_s = 0.0;
+    for r in &truth {
+        let sp = tr
+            .update(&plan.path, Pose2::new(r.x, r.y, r.theta))
+            .unwrap();
+        last_s = sp.s;
+        if r.t > moving + 2.0 {
+            worst = worst.max(sp.ey.abs());
+        }
+    }
+    eprintln!(
+        "max |e_y| after the first 2 s (ground truth): {:.2} cm; final s {last_s:.3} of {:.3} m",
+        worst * 100.0,
+        plan.length()
+    );
+    assert!(worst <= 0.02, "max |e_y| {worst} m");
+    let end = truth.last().unwrap();
+    assert!(
+        (last_s - plan.length()).abs() < 0.1,
+        "stopped at s = {last_s}"
+    );
+    assert!(
+        end.v.abs() < 1e-3 && end.cmd == [0.0, 0.0],
+        "stopped: {end:?}"
+    );
+    assert!(end.mode <= 1, "OI left after exit: mode {}", end.mode);
+}
+
+#[test]
+fn stale_pose_stops_the_wheels_within_timeout_plus_one_period() {
+    // Body 1 hidden from t = 4 s to 7 s on the emulator's clock.
+    let lab = Lab::start("stale", &["0,0,0"], &["--mocap-hide", "1:4:7"]);
+    let cfg = lab.agent_file(1, PATH, "");
+    let mut child = Command::new(SPFC)
+        .args(["run", "--config", cfg.to_str().unwrap()])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(9));
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    wait_bounded(&mut child, Duration::from_secs(5), "spfc run");
+    let truth = lab.truth();
+    let driving = truth
+        .iter()
+        .filter(|r| r.t > 3.0 && r.t < 4.0)
+        .all(|r| r.cmd != [0.0, 0.0]);
+    assert!(driving, "was driving before the hide");
+    let stopped = truth
+        .iter()
+        .find(|r| r.t >= 4.0 && r.cmd == [0.0, 0.0])
+        .expect("stopped")
+        .t;
+    // Timeout 0.3 s + one period 0.1 s; plus the mocap latency (5 ms) and serial transit.
+    eprintln!("stopped {:.3} s after the pose went stale", stopped - 4.0);
+    assert!(
+        stopped - 4.0 <= 0.3 + 0.1 + 0.05,
+        "stop came {:.3} s after the hide",
+        stopped - 4.0
+    );
+    let resumed = truth
+        .iter()
+        .any(|r| r.t > 7.5 && r.t < 8.5 && r.cmd != [0.0, 0.0]);
+    assert!(resumed, "drives again once poses return");
+}
+
+#[test]
+fn sigterm_stops_the_robot_leaves_the_oi_and_exits_0_within_1_s() {
+    let lab = Lab::start("sigterm", &["0,0,0"], &[]);
+    let cfg = lab.agent_file(1, PATH, "");
+    let mut child = Command::new(SPFC)
+        .args(["run", "--config", cfg.to_str().unwrap()])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(3));
+    let before = lab.truth();
+    assert!(
+        before.last().unwrap().v > 0.05,
+        "was driving: {:?}",
+        before.last()
+    );
+    let t0 = Instant::now();
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let st = wait_bounded(&mut child, Duration::from_secs(3), "spfc run after SIGTERM");
+    let took = t0.elapsed();
+    assert!(st.success(), "exit status {st:?}");
+    assert!(took <= Duration::from_secs(1), "exit took {took:?}");
+    // The wheels decelerate at the emulator's 0.5 m/s² with a 50 ms lag: 0.2 m/s needs ~0.45 s.
+    std::thread::sleep(Duration::from_millis(1000));
+    let end = *lab.truth().last().unwrap();
+    assert_eq!(end.cmd, [0.0, 0.0], "Drive Direct 0,0 reached the robot");
+    assert!(end.mode <= 1, "robot left Safe/Full: mode {}", end.mode);
+    assert!(end.v.abs() < 1e-3, "robot stopped: {end:?}");
+}
+
+#[test]
+fn check_reports_file_line_key_value_and_allowed() {
+    let dir = std::env::temp_dir().join(format!("spfc-check-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let good = dir.join("good.toml");
+    std::fs::write(
+        &good,
+        format!("[agent]\nid = 1\n[robot]\nport = \"/dev/null\"\n{PATH}"),
+    )
+    .unwrap();
+    let bad = dir.join("bad.toml");
+    std::fs::write(
+        &bad,
+        format!("[agent]\nid = 1\n[robot]\nport = \"/dev/null\"\n[controller]\nperiod = 3\n{PATH}"),
+    )
+    .unwrap();
+    let out = Command::new(SPFC)
+        .args(["check", good.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = Command::new(SPFC)
+        .args(["check", good.to_str().unwrap(), bad.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(&format!(
+            "{}:6: controller.period = 3: allowed 0.01 ..= 1",
+            bad.display()
+        )),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
