@@ -73,6 +73,36 @@ fn single_agent_drives_a_two_arc_dubins_path_and_stops_at_its_end() {
         "stopped: {end:?}"
     );
     assert!(end.mode <= 1, "OI left after exit: mode {}", end.mode);
+    // The latency log round-trips through latency-hist: every stage the executive measures.
+    let log = latency_hist::log::Log::read(&lab.dir.join("logs1/latency.hlog"))
+        .expect("latency log reads");
+    let stages = latency_hist::log::merge_stages([&log], Default::default());
+    let count = |t: &str| {
+        stages
+            .iter()
+            .find(|(n, _)| n == t)
+            .map_or(0, |(_, h)| h.len())
+    };
+    let steps = spfc_telemetry_rows(&lab);
+    for t in [
+        "datagram_to_parsed",
+        "pose_age",
+        "control_step",
+        "step_to_serial",
+        "e2e",
+        "jitter",
+    ] {
+        assert!(count(t) > 0, "stage {t} missing from the log");
+    }
+    assert_eq!(
+        count("control_step"),
+        steps,
+        "one control_step sample per telemetry row"
+    );
+}
+
+fn spfc_telemetry_rows(lab: &Lab) -> u64 {
+    telemetry(&lab.dir.join("logs1/telemetry.csv")).len() as u64
 }
 
 #[test]

@@ -141,9 +141,12 @@ pub struct ControllerSection {
     /// Expected delay from command to wheel motion (s), used in latency compensation.
     #[serde(default = "d_act_delay")]
     pub actuation_delay: f64,
-    /// Align the control deadline just after mocap frame arrivals (reduces pose age).
+    /// Align control deadlines just before mocap frame arrivals (reduces pose age).
     #[serde(default = "d_true")]
     pub phase_lock: bool,
+    /// Longest wait (s) after a deadline for the next mocap frame; 0 = use the newest pose.
+    #[serde(default = "d_pose_wait")]
+    pub pose_wait: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -294,6 +297,9 @@ fn d_sdot() -> f64 {
 }
 fn d_act_delay() -> f64 {
     0.03
+}
+fn d_pose_wait() -> f64 {
+    0.003
 }
 fn d_true() -> bool {
     true
@@ -521,6 +527,7 @@ fn validate(c: &AgentConfig) -> Result<(), Invalid> {
     range("controller", "sdot_ref", k.sdot_ref, 0.0, k.v_max)?;
     range("controller", "ey_ref", k.ey_ref, -2.0, 2.0)?;
     range("controller", "actuation_delay", k.actuation_delay, 0.0, 0.5)?;
+    range("controller", "pose_wait", k.pose_wait, 0.0, k.period / 2.0)?;
     let s = &c.safety;
     range("safety", "pose_timeout", s.pose_timeout, 0.01, 5.0)?;
     range("safety", "command_latch", s.command_latch, 0.05, 5.0)?;

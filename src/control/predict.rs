@@ -55,7 +55,7 @@ impl CommandHistory {
     /// Pose at `to`, starting from `pose` measured at `from`, integrating the unicycle exactly
     /// over the piecewise-constant commands (each acting `delay` s after issue).
     pub fn predict(&self, pose: Pose2, from: f64, to: f64, delay: f64) -> Pose2 {
-        if !(to > from) {
+        if to.partial_cmp(&from) != Some(std::cmp::Ordering::Greater) {
             return pose;
         }
         // Switch instants inside (from, to), oldest first.

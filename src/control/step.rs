@@ -227,7 +227,8 @@ impl Controller {
             return self.stop(now, Reason::WaitingForPose, out);
         };
         out.pose_age = now - obs.received_at;
-        if !(out.pose_age <= self.settings.pose_timeout) {
+        // NaN ages (no valid receive time) count as stale.
+        if out.pose_age.is_nan() || out.pose_age > self.settings.pose_timeout {
             return self.stop(now, Reason::StalePose, out);
         }
         if !input.base_ready {

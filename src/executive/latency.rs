@@ -47,16 +47,18 @@ impl Stage {
         Stage::ConsensusRtt,
     ];
 
+    /// The interval log tag, shared with `latency-hist` so the two cannot drift apart.
     pub fn tag(self) -> &'static str {
+        use latency_hist::stages as t;
         match self {
-            Stage::DatagramToParsed => "datagram_to_parsed",
-            Stage::PoseAge => "pose_age",
-            Stage::ControlStep => "control_step",
-            Stage::StepToSerial => "step_to_serial",
-            Stage::E2e => "e2e",
-            Stage::Jitter => "jitter",
-            Stage::ConsensusOneway => "consensus_oneway",
-            Stage::ConsensusRtt => "consensus_rtt",
+            Stage::DatagramToParsed => t::DATAGRAM_TO_PARSED,
+            Stage::PoseAge => t::POSE_AGE,
+            Stage::ControlStep => t::CONTROL_STEP,
+            Stage::StepToSerial => t::STEP_TO_SERIAL,
+            Stage::E2e => t::E2E,
+            Stage::Jitter => t::JITTER,
+            Stage::ConsensusOneway => t::CONSENSUS_ONEWAY,
+            Stage::ConsensusRtt => t::CONSENSUS_RTT,
         }
     }
 }

@@ -23,6 +23,7 @@
 //!   it into a stop command, the serial thread then leaves Safe/Full.
 
 pub mod latency;
+pub mod phase;
 pub mod rt;
 pub mod telemetry;
 
@@ -129,8 +130,13 @@ where
     std::fs::create_dir_all(&log_dir).map_err(|e| format!("log.dir {}: {e}", log_dir.display()))?;
     let telemetry_file = std::fs::File::create(log_dir.join("telemetry.csv"))
         .map_err(|e| format!("{}: {e}", log_dir.join("telemetry.csv").display()))?;
-    let latency_file = std::fs::File::create(log_dir.join("latency.hlog"))
-        .map_err(|e| format!("{}: {e}", log_dir.join("latency.hlog").display()))?;
+    let latency_file = std::fs::File::create(log_dir.join(latency_hist::stages::LOG_FILE_NAME))
+        .map_err(|e| {
+            format!(
+                "{}: {e}",
+                log_dir.join(latency_hist::stages::LOG_FILE_NAME).display()
+            )
+        })?;
     if cfg.threads.mlockall
         && let Err(e) = rt::lock_memory()
     {
@@ -146,6 +152,8 @@ where
     let (mut pose_in, mut pose_out) = triple_buffer::triple_buffer::<Option<PoseSample>>(&None);
     let (mut state_in, mut state_out) = triple_buffer::triple_buffer(&BaseState::default());
     let (cmd_tx, cmd_rx) = crossbeam_channel::bounded::<Command>(4);
+    // "A new pose is in the slot" tokens, so a step due just before a frame can wait for it.
+    let (fresh_tx, fresh_rx) = crossbeam_channel::bounded::<()>(1);
     let (mut lat_mocap, c1) = HeapRb::<Sample>::new(4096).split();
     let (mut lat_ctl, c2) = HeapRb::<Sample>::new(4096).split();
     let (mut lat_ser, c3) = HeapRb::<Sample>::new(4096).split();
@@ -164,6 +172,8 @@ where
                 match pose_source.next(Duration::from_millis(100)) {
                     Ok(s) => {
                         pose_in.write(Some(s));
+                        // Wake a control step that is waiting for this frame (never blocks).
+                        let _ = fresh_tx.try_send(());
                         if lat_mocap
                             .try_push(Sample::between(
                                 Stage::DatagramToParsed,
@@ -218,7 +228,12 @@ where
             let r = std::panic::catch_unwind(AssertUnwindSafe(|| {
                 loop {
                     match cmd_rx.recv_timeout(Duration::from_millis(10)) {
-                        Ok(c) => {
+                        Ok(mut c) => {
+                            // Only the newest command matters (a queued stop is newest at shutdown);
+                            // older ones queued while the port was opening are stale.
+                            while let Ok(n) = cmd_rx.try_recv() {
+                                c = n;
+                            }
                             let res = base.drive(c.v, c.w);
                             let t = Instant::now();
                             if res.is_ok() {
@@ -278,6 +293,7 @@ where
             prefix.clone(),
         );
         let period = Duration::from_secs_f64(cfg.controller.period);
+        let pose_wait = Duration::from_secs_f64(cfg.controller.pose_wait);
         let (sdot_ref, phase_lock, resume) = (
             cfg.controller.sdot_ref,
             cfg.controller.phase_lock,
@@ -294,9 +310,18 @@ where
                 rt::Periodic::new(period, Duration::from_micros(300), Instant::now() + period);
             let mut steps = 0u64;
             let mut paused_latch = false;
+            // Frames should arrive 0.3 ms after the deadline (age at the deadline −0.3 ms).
+            let mut lock = phase::PhaseLock::new(-0.0003);
             let secs = |t: Instant| t.saturating_duration_since(epoch).as_secs_f64();
             loop {
                 let tick = timer.wait();
+                // Use a pose that arrived after the deadline: wait (bounded, an in-process event,
+                // not I/O) for the frame the phase lock expects right after it.
+                while fresh_rx.try_recv().is_ok() {}
+                let fresh = |p: &Option<PoseSample>| p.is_some_and(|p| p.received >= tick.deadline);
+                if !fresh(pose_out.read()) && !pose_wait.is_zero() {
+                    let _ = fresh_rx.recv_timeout(pose_wait);
+                }
                 let shutdown =
                     stop.load(Ordering::Relaxed) || deadline.is_some_and(|d| tick.woke >= d);
                 let pose = *pose_out.read();
@@ -363,12 +388,9 @@ where
                 }
                 steps += 1;
                 // Phase-lock the deadline to just after mocap frame arrivals, so the pose the
-                // step uses is fresh: move the next deadline earlier by the excess age.
+                // step uses is fresh (see `phase::PhaseLock`).
                 if phase_lock && let Some(p) = pose {
-                    let age = t0.saturating_duration_since(p.received).as_secs_f64();
-                    if age > 0.0005 && age < 0.02 {
-                        timer.shift(-(age - 0.0003));
-                    }
+                    timer.shift(lock.correction(secs(p.received), p.frame, secs(tick.deadline)));
                 }
                 if out.reason == Reason::Shutdown
                     || (exit_at_end && out.reason == Reason::EndOfPath)

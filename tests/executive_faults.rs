@@ -1,0 +1,178 @@
+//! The executive's own fault paths, driven in-process with scripted devices: a thread that
+//! panics must still leave the robot stopped and shut down, and the run must report a fault.
+
+use spfc::config;
+use spfc::executive::{self, RunOptions};
+use spfc_hal::base::{Base, BaseError, BaseErrorKind, BaseState, OiMode};
+use spfc_hal::pose::{PoseError, PoseErrorKind, PoseSample, PoseSource};
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+#[derive(Debug, thiserror::Error)]
+#[error("scripted")]
+struct E;
+impl BaseError for E {
+    fn kind(&self) -> BaseErrorKind {
+        BaseErrorKind::Other
+    }
+}
+impl PoseError for E {
+    fn kind(&self) -> PoseErrorKind {
+        PoseErrorKind::Timeout
+    }
+}
+
+/// Records every call; panics on the `panic_at`-th drive.
+struct ScriptedBase {
+    log: Arc<Mutex<Vec<String>>>,
+    drives: usize,
+    panic_at: Option<usize>,
+}
+
+impl Base for ScriptedBase {
+    type Error = E;
+    fn drive(&mut self, v: f64, w: f64) -> Result<(), E> {
+        self.drives += 1;
+        if Some(self.drives) == self.panic_at {
+            panic!("scripted panic in the serial driver");
+        }
+        self.log
+            .lock()
+            .unwrap()
+            .push(format!("drive {v:.3} {w:.3}"));
+        Ok(())
+    }
+    fn stop(&mut self) -> Result<(), E> {
+        self.log.lock().unwrap().push("stop".into());
+        Ok(())
+    }
+    fn poll(&mut self) -> Result<BaseState, E> {
+        Ok(BaseState {
+            connected: true,
+            mode: OiMode::Safe,
+            ..BaseState::default()
+        })
+    }
+    fn shutdown(&mut self) -> Result<(), E> {
+        self.log.lock().unwrap().push("shutdown".into());
+        Ok(())
+    }
+}
+
+/// A robot standing on the path start, seen at 100 Hz; panics after `panic_after` frames.
+struct StillPose {
+    n: usize,
+    panic_after: Option<usize>,
+}
+
+impl PoseSource for StillPose {
+    type Error = E;
+    fn next(&mut self, _timeout: Duration) -> Result<PoseSample, E> {
+        std::thread::sleep(Duration::from_millis(10));
+        self.n += 1;
+        if Some(self.n) == self.panic_after {
+            panic!("scripted panic in the mocap thread");
+        }
+        let now = Instant::now();
+        Ok(PoseSample {
+            body_id: 1,
+            x: 0.5,
+            y: 0.0,
+            theta: 0.0,
+            frame: self.n as u64,
+            latency_s: 0.0,
+            received: now,
+            parsed: now,
+        })
+    }
+}
+
+fn cfg(name: &str) -> config::AgentConfig {
+    let dir = std::env::temp_dir().join(format!("spfc-exec-{}-{name}", std::process::id()));
+    let text = format!(
+        "[agent]\nid = 1\n[robot]\nport = \"/dev/null\"\n[path]\nfrom = [0.0, 0.0, 0.0]\nto = [5.0, 0.0, 0.0]\nradius = 0.5\n[log]\ndir = \"{}\"\n",
+        dir.display()
+    );
+    config::parse("test.toml", &text).unwrap()
+}
+
+fn run(
+    name: &str,
+    base_panic: Option<usize>,
+    pose_panic: Option<usize>,
+) -> (executive::RunReport, Vec<String>, Duration) {
+    let c = cfg(name);
+    let path = config::build_path(&c).unwrap().unwrap();
+    let log = Arc::new(Mutex::new(Vec::new()));
+    let l2 = log.clone();
+    let stop = Arc::new(AtomicBool::new(false));
+    let t0 = Instant::now();
+    let r = executive::run(
+        &c,
+        path,
+        move || {
+            Ok::<_, E>(ScriptedBase {
+                log: l2.clone(),
+                drives: 0,
+                panic_at: base_panic,
+            })
+        },
+        StillPose {
+            n: 0,
+            panic_after: pose_panic,
+        },
+        stop,
+        RunOptions {
+            exit_at_end: false,
+            duration: Some(3.0),
+        },
+    )
+    .unwrap();
+    let _ = std::fs::remove_dir_all(&c.log.dir);
+    let calls = log.lock().unwrap().clone();
+    (r, calls, t0.elapsed())
+}
+
+#[test]
+fn clean_run_ends_with_a_stop_then_shutdown() {
+    let (r, calls, _) = run("clean", None, None);
+    assert!(!r.faulted, "{r:?}");
+    assert!(r.steps >= 25, "{r:?}");
+    assert_eq!(calls.last().map(String::as_str), Some("shutdown"));
+    assert_eq!(
+        calls[calls.len() - 2],
+        "drive 0.000 0.000",
+        "last command before shutdown is a stop: {calls:?}"
+    );
+    assert!(
+        calls
+            .iter()
+            .any(|c| c.starts_with("drive 0.1") || c.starts_with("drive 0.2")),
+        "it drove: {calls:?}"
+    );
+}
+
+#[test]
+fn serial_thread_panic_still_shuts_the_robot_down_and_faults() {
+    let (r, calls, took) = run("serial-panic", Some(8), None);
+    assert!(r.faulted, "{r:?}");
+    assert_eq!(
+        calls.last().map(String::as_str),
+        Some("shutdown"),
+        "{calls:?}"
+    );
+    assert!(
+        took < Duration::from_secs(2),
+        "stopped early, not at the 3 s limit: {took:?}"
+    );
+}
+
+#[test]
+fn mocap_thread_panic_stops_the_robot_and_faults() {
+    let (r, calls, took) = run("mocap-panic", None, Some(80));
+    assert!(r.faulted, "{r:?}");
+    assert_eq!(calls.last().map(String::as_str), Some("shutdown"));
+    assert_eq!(calls[calls.len() - 2], "drive 0.000 0.000", "{calls:?}");
+    assert!(took < Duration::from_secs(2), "{took:?}");
+}
