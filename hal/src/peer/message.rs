@@ -1,0 +1,423 @@
+//! The consensus state message: one agent's progress along the shared path, sent to every
+//! neighbour after each control step.
+//!
+//! Layout (little-endian; header and tag as in [`super`]):
+//!
+//! ```text
+//!  0      4   5   6     7    8        12         20         28          36   44   52   60    92
+//! +------+---+---+-----+----+--------+----------+----------+-----------+----+----+----+-----+
+//! |"SPFC"| 1 | 1 |flags|rsvd|agent id| sequence | sent (ns)| path hash | s  | ṡ  |e_y | tag |
+//! |      |   |   | u8  | 0  |  u32   |   u64    |   u64    |    u64    |f64 |f64 |f64 | 32  |
+//! +------+---+---+-----+----+--------+----------+----------+-----------+----+----+----+-----+
+//! ```
+//!
+//! `sent` is nanoseconds on the *sender's* monotonic clock; receivers must not assume it is
+//! comparable with their own (see `spfc::formation::consensus` for how it is used). `s` is the
+//! sender's arc length along the path (m), `ṡ` its path speed (m/s), `e_y` its lateral offset
+//! (m). The floats are carried bit for bit: a NaN parses as a NaN, so the receiver's neighbour
+//! table can count it as its own rejection reason.
+
+use super::{Error, KIND_STATE, Key, TAG_LEN, check_frame, emit_header, le_f64, le_u64, seal};
+
+/// Length of every consensus state datagram.
+pub const LEN: usize = field::TAG.end;
+
+mod field {
+    use core::ops::Range;
+
+    pub const FLAGS: usize = 6;
+    pub const RESERVED: usize = 7;
+    pub const AGENT: Range<usize> = 8..12;
+    pub const SEQUENCE: Range<usize> = 12..20;
+    pub const SENT_NS: Range<usize> = 20..28;
+    pub const PATH_HASH: Range<usize> = 28..36;
+    pub const S: Range<usize> = 36..44;
+    pub const SDOT: Range<usize> = 44..52;
+    pub const EY: Range<usize> = 52..60;
+    pub const TAG: Range<usize> = 60..60 + super::TAG_LEN;
+}
+
+/// What an agent is doing, as bits: any combination is representable, though an agent
+/// normally reports one of ready / running / stopped, plus fault when something is wrong.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Status(u8);
+
+impl Status {
+    /// Path present, pose fixed, waiting for the start.
+    pub const READY: Status = Status(0x01);
+    /// Driving the path.
+    pub const RUNNING: Status = Status(0x02);
+    /// Stopped (end of path, shutdown, or paused base).
+    pub const STOPPED: Status = Status(0x04);
+    /// A fault the agent cannot clear by itself (solver stop, lost base, stale pose).
+    pub const FAULT: Status = Status(0x08);
+    const ALL: u8 = 0x0f;
+
+    pub const fn empty() -> Status {
+        Status(0)
+    }
+
+    /// The bits, for the wire.
+    pub const fn bits(self) -> u8 {
+        self.0
+    }
+
+    /// Flags from wire bits; `None` if a bit this version does not define is set.
+    pub const fn from_bits(bits: u8) -> Option<Status> {
+        if bits & !Self::ALL == 0 {
+            Some(Status(bits))
+        } else {
+            None
+        }
+    }
+
+    pub const fn contains(self, other: Status) -> bool {
+        self.0 & other.0 == other.0
+    }
+
+    pub const fn union(self, other: Status) -> Status {
+        Status(self.0 | other.0)
+    }
+}
+
+impl core::ops::BitOr for Status {
+    type Output = Status;
+    fn bitor(self, rhs: Status) -> Status {
+        self.union(rhs)
+    }
+}
+
+/// A zero-copy view over the bytes of one state message.
+#[derive(Debug, Clone)]
+pub struct Message<T: AsRef<[u8]>> {
+    buffer: T,
+}
+
+impl<T: AsRef<[u8]>> Message<T> {
+    /// Wrap bytes without checking them; accessors may panic if the buffer is shorter than
+    /// [`LEN`]. Use [`Message::new_checked`] for anything from outside.
+    pub const fn new_unchecked(buffer: T) -> Message<T> {
+        Message { buffer }
+    }
+
+    /// Wrap bytes, checking once that they are exactly [`LEN`] long, so no accessor can panic.
+    /// Says nothing about magic, version or tag: that is [`Repr::parse`]'s job.
+    pub fn new_checked(buffer: T) -> Result<Message<T>, Error> {
+        let len = buffer.as_ref().len();
+        if len != LEN {
+            return Err(Error::BadLength { len, expected: LEN });
+        }
+        Ok(Message { buffer })
+    }
+
+    pub fn into_inner(self) -> T {
+        self.buffer
+    }
+
+    fn b(&self) -> &[u8] {
+        self.buffer.as_ref()
+    }
+
+    pub fn flags(&self) -> u8 {
+        self.b()[field::FLAGS]
+    }
+
+    pub fn agent(&self) -> u32 {
+        let mut a = [0; 4];
+        a.copy_from_slice(&self.b()[field::AGENT]);
+        u32::from_le_bytes(a)
+    }
+
+    pub fn sequence(&self) -> u64 {
+        le_u64(&self.b()[field::SEQUENCE])
+    }
+
+    pub fn sent_ns(&self) -> u64 {
+        le_u64(&self.b()[field::SENT_NS])
+    }
+
+    pub fn path_hash(&self) -> u64 {
+        le_u64(&self.b()[field::PATH_HASH])
+    }
+
+    pub fn s(&self) -> f64 {
+        le_f64(&self.b()[field::S])
+    }
+
+    pub fn sdot(&self) -> f64 {
+        le_f64(&self.b()[field::SDOT])
+    }
+
+    pub fn ey(&self) -> f64 {
+        le_f64(&self.b()[field::EY])
+    }
+
+    pub fn tag(&self) -> &[u8] {
+        &self.b()[field::TAG]
+    }
+}
+
+/// The meaning of one state message.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Repr {
+    /// Sender's agent id.
+    pub agent: u32,
+    /// Sender's message counter; strictly increasing per sender.
+    pub sequence: u64,
+    /// Send time in nanoseconds on the sender's monotonic clock.
+    pub sent_ns: u64,
+    /// [`super::path_hash`] of the path the sender drives.
+    pub path_hash: u64,
+    /// Arc length along the path (m).
+    pub s: f64,
+    /// Path speed ṡ (m/s).
+    pub sdot: f64,
+    /// Lateral offset e_y (m, + left of the path direction).
+    pub ey: f64,
+    pub status: Status,
+}
+
+impl Repr {
+    /// Authenticate a checked view with `key` and extract its meaning. Never panics, never
+    /// allocates. Floats are returned as sent, non-finite ones included.
+    pub fn parse<T: AsRef<[u8]>>(msg: &Message<T>, key: &Key) -> Result<Repr, Error> {
+        check_frame(msg.b(), KIND_STATE, LEN, key)?;
+        let status =
+            Status::from_bits(msg.flags()).ok_or(Error::UnknownFlags { found: msg.flags() })?;
+        Ok(Repr {
+            agent: msg.agent(),
+            sequence: msg.sequence(),
+            sent_ns: msg.sent_ns(),
+            path_hash: msg.path_hash(),
+            s: msg.s(),
+            sdot: msg.sdot(),
+            ey: msg.ey(),
+            status,
+        })
+    }
+
+    /// Parse a received datagram in one call: length check, then [`Repr::parse`].
+    pub fn parse_bytes(bytes: &[u8], key: &Key) -> Result<Repr, Error> {
+        Repr::parse(&Message::new_checked(bytes)?, key)
+    }
+
+    /// Write the message, tag included, into the first [`LEN`] bytes of `buf` and return
+    /// [`LEN`]. Bytes after it are not touched.
+    pub fn emit(&self, buf: &mut [u8], key: &Key) -> Result<usize, Error> {
+        if buf.len() < LEN {
+            return Err(Error::BufferTooSmall {
+                have: buf.len(),
+                need: LEN,
+            });
+        }
+        let b = &mut buf[..LEN];
+        emit_header(b, KIND_STATE);
+        b[field::FLAGS] = self.status.bits();
+        b[field::RESERVED] = 0;
+        b[field::AGENT].copy_from_slice(&self.agent.to_le_bytes());
+        b[field::SEQUENCE].copy_from_slice(&self.sequence.to_le_bytes());
+        b[field::SENT_NS].copy_from_slice(&self.sent_ns.to_le_bytes());
+        b[field::PATH_HASH].copy_from_slice(&self.path_hash.to_le_bytes());
+        b[field::S].copy_from_slice(&self.s.to_le_bytes());
+        b[field::SDOT].copy_from_slice(&self.sdot.to_le_bytes());
+        b[field::EY].copy_from_slice(&self.ey.to_le_bytes());
+        seal(b, LEN, key);
+        Ok(LEN)
+    }
+}
+
+const _: () = assert!(LEN == 60 + TAG_LEN);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Key of the golden messages: bytes 0x00, 0x01, …, 0x1f.
+    fn golden_key() -> Key {
+        let mut k = [0u8; 32];
+        for (i, b) in k.iter_mut().enumerate() {
+            *b = i as u8;
+        }
+        Key::new(&k)
+    }
+
+    // Agent 2, sequence 0x0102030405060708, sent at 1 234 567 890 123 ns (0x0000_011f_71fb_04cb),
+    // path hash 0x1122334455667788, s = 1.5, ṡ = 0.2, e_y = −0.25, status running.
+    // Body written by hand from the layout; the tag computed independently with Python:
+    // `hmac.new(bytes(range(32)), body, hashlib.sha256).digest()`.
+    static GOLDEN: [u8; LEN] = [
+        b'S', b'P', b'F', b'C', // magic
+        0x01, // version
+        0x01, // kind: state
+        0x02, // flags: running
+        0x00, // reserved
+        0x02, 0x00, 0x00, 0x00, // agent 2
+        0x08, 0x07, 0x06, 0x05, 0x04, 0x03, 0x02, 0x01, // sequence
+        0xcb, 0x04, 0xfb, 0x71, 0x1f, 0x01, 0x00, 0x00, // sent_ns
+        0x88, 0x77, 0x66, 0x55, 0x44, 0x33, 0x22, 0x11, // path hash
+        0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xf8, 0x3f, // s = 1.5
+        0x9a, 0x99, 0x99, 0x99, 0x99, 0x99, 0xc9, 0x3f, // ṡ = 0.2
+        0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xd0, 0xbf, // e_y = −0.25
+        0x07, 0xb6, 0x3a, 0xdf, 0xd0, 0x10, 0xcc, 0x93, // tag
+        0x01, 0x97, 0xc4, 0x29, 0x68, 0x43, 0x35, 0x75, 0xad, 0x6c, 0x66, 0x45, 0xfb, 0x9f, 0x09,
+        0x76, 0xaa, 0x8a, 0xc5, 0xf2, 0x4a, 0xce, 0x64, 0x05,
+    ];
+
+    fn golden_repr() -> Repr {
+        Repr {
+            agent: 2,
+            sequence: 0x0102_0304_0506_0708,
+            sent_ns: 1_234_567_890_123,
+            path_hash: 0x1122_3344_5566_7788,
+            s: 1.5,
+            sdot: 0.2,
+            ey: -0.25,
+            status: Status::RUNNING,
+        }
+    }
+
+    #[test]
+    fn parse_golden_reads_every_field() {
+        let m = Message::new_checked(&GOLDEN[..]).unwrap();
+        assert_eq!(m.flags(), 0x02);
+        assert_eq!(m.agent(), 2);
+        assert_eq!(m.sequence(), 0x0102_0304_0506_0708);
+        assert_eq!(m.sent_ns(), 1_234_567_890_123);
+        assert_eq!(m.path_hash(), 0x1122_3344_5566_7788);
+        assert_eq!((m.s(), m.sdot(), m.ey()), (1.5, 0.2, -0.25));
+        assert_eq!(m.tag(), &GOLDEN[60..]);
+        assert_eq!(Repr::parse(&m, &golden_key()).unwrap(), golden_repr());
+    }
+
+    #[test]
+    fn emit_into_poisoned_buffer_matches_golden_bytes() {
+        let mut buf = [0xa5u8; LEN + 8];
+        assert_eq!(golden_repr().emit(&mut buf, &golden_key()), Ok(LEN));
+        assert_eq!(&buf[..LEN], &GOLDEN[..]);
+        assert!(buf[LEN..].iter().all(|&b| b == 0xa5));
+        assert_eq!(
+            golden_repr().emit(&mut buf[..LEN - 1], &golden_key()),
+            Err(Error::BufferTooSmall {
+                have: LEN - 1,
+                need: LEN
+            })
+        );
+    }
+
+    #[test]
+    fn wrong_key_or_any_altered_byte_is_bad_mac() {
+        let other = Key::new(&[0x55; 32]);
+        assert_eq!(Repr::parse_bytes(&GOLDEN, &other), Err(Error::BadMac));
+        // Every body byte after the header, and every tag byte, is covered by the tag.
+        for i in 6..LEN {
+            let mut b = GOLDEN;
+            b[i] ^= 0x01;
+            assert_eq!(
+                Repr::parse_bytes(&b, &golden_key()),
+                Err(Error::BadMac),
+                "byte {i}"
+            );
+        }
+    }
+
+    #[test]
+    fn framing_errors_are_named_before_the_tag_is_checked() {
+        let k = golden_key();
+        assert_eq!(
+            Repr::parse_bytes(&GOLDEN[..LEN - 1], &k),
+            Err(Error::BadLength {
+                len: LEN - 1,
+                expected: LEN
+            })
+        );
+        let mut b = GOLDEN;
+        b[0] = b'X';
+        assert!(matches!(
+            Repr::parse_bytes(&b, &k),
+            Err(Error::BadMagic { .. })
+        ));
+        let mut b = GOLDEN;
+        b[4] = 2;
+        assert_eq!(
+            Repr::parse_bytes(&b, &k),
+            Err(Error::UnsupportedVersion { found: 2 })
+        );
+        let mut b = GOLDEN;
+        b[5] = 2;
+        assert_eq!(
+            Repr::parse_bytes(&b, &k),
+            Err(Error::WrongKind {
+                found: 2,
+                expected: 1
+            })
+        );
+    }
+
+    #[test]
+    fn undefined_flag_bits_are_refused_even_when_authentic() {
+        let mut buf = [0u8; LEN];
+        golden_repr().emit(&mut buf, &golden_key()).unwrap();
+        buf[6] = 0x12;
+        seal(&mut buf, LEN, &golden_key());
+        assert_eq!(
+            Repr::parse_bytes(&buf, &golden_key()),
+            Err(Error::UnknownFlags { found: 0x12 })
+        );
+    }
+
+    #[test]
+    fn nan_is_carried_for_the_receiver_to_judge() {
+        let r = Repr {
+            s: f64::NAN,
+            ..golden_repr()
+        };
+        let mut buf = [0u8; LEN];
+        r.emit(&mut buf, &golden_key()).unwrap();
+        let p = Repr::parse_bytes(&buf, &golden_key()).unwrap();
+        assert!(p.s.is_nan());
+    }
+
+    #[test]
+    fn status_bits_combine() {
+        let s = Status::RUNNING | Status::FAULT;
+        assert_eq!(s.bits(), 0x0a);
+        assert!(s.contains(Status::FAULT) && !s.contains(Status::READY));
+        assert_eq!(Status::from_bits(0x10), None);
+        assert_eq!(Status::from_bits(0x0f).map(Status::bits), Some(0x0f));
+    }
+
+    proptest! {
+        #[test]
+        fn arbitrary_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..200)) {
+            let _ = Repr::parse_bytes(&bytes, &golden_key());
+        }
+
+        #[test]
+        fn random_body_and_tag_behind_a_valid_header_is_bad_mac(
+            rest in proptest::collection::vec(any::<u8>(), LEN - 6)
+        ) {
+            let mut b = [0u8; LEN];
+            b[..6].copy_from_slice(b"SPFC\x01\x01");
+            b[6..].copy_from_slice(&rest);
+            // A random tag matches with probability 2^-256.
+            prop_assert_eq!(Repr::parse_bytes(&b, &golden_key()), Err(Error::BadMac));
+        }
+
+        #[test]
+        fn round_trip(agent in any::<u32>(), sequence in any::<u64>(), sent_ns in any::<u64>(),
+                      path_hash in any::<u64>(), s in any::<f64>(), sdot in any::<f64>(),
+                      ey in any::<f64>(), bits in 0u8..16) {
+            let r = Repr { agent, sequence, sent_ns, path_hash, s, sdot, ey,
+                           status: Status::from_bits(bits).unwrap() };
+            let mut buf = [0u8; LEN];
+            r.emit(&mut buf, &golden_key()).unwrap();
+            let p = Repr::parse_bytes(&buf, &golden_key()).unwrap();
+            prop_assert_eq!((p.agent, p.sequence, p.sent_ns, p.path_hash, p.status),
+                            (agent, sequence, sent_ns, path_hash, r.status));
+            // Bit for bit, NaNs included.
+            prop_assert_eq!((p.s.to_bits(), p.sdot.to_bits(), p.ey.to_bits()),
+                            (s.to_bits(), sdot.to_bits(), ey.to_bits()));
+        }
+    }
+}
