@@ -7,6 +7,7 @@ pub mod cli;
 pub mod config;
 pub mod control;
 pub mod executive;
+pub mod formation;
 pub mod mpc;
 pub mod path;
 pub mod spatial;
