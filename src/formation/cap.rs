@@ -83,7 +83,7 @@ impl CapLimits {
 /// curvature (1 − κe ≤ 0).
 pub fn lane_speed(kappa: f64, e: f64, limits: &CapLimits) -> f64 {
     let g = 1.0 - kappa * e;
-    if !(g > 0.0) {
+    if g.is_nan() || g <= 0.0 {
         return 0.0;
     }
     let mut top = limits.v_max / g;

@@ -97,6 +97,28 @@ pub fn reference_speed<'a>(
     }
 }
 
+/// The thesis's recommendation (algorithm.md §9.3): instead of holding ṡ_ref constant over the
+/// MPC horizon, evaluate the law at each horizon point. `points[k] = (τ_k, s_k)`: the agent's
+/// own predicted progress s_k at τ_k seconds from `now` (e.g. from its previous plan);
+/// neighbours are extrapolated to `now + τ_k` at their reported ṡ. Writes ṡ_ref,k into
+/// `out[k]` for k < min(points, out); never allocates.
+pub fn reference_profile<'a, I>(
+    settings: &ConsensusSettings,
+    delta_s: f64,
+    now: f64,
+    points: &[(f64, f64)],
+    neighbours: I,
+    out: &mut [f64],
+) where
+    I: IntoIterator<Item = &'a NeighbourState>,
+    I::IntoIter: Clone,
+{
+    let neighbours = neighbours.into_iter();
+    for (o, &(tau, s)) in out.iter_mut().zip(points) {
+        *o = reference_speed(settings, delta_s, s, now + tau.max(0.0), neighbours.clone()).sdot_ref;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -159,6 +181,21 @@ mod tests {
         // Alone: ṡ_form.
         let r = reference_speed(&settings(), 0.0, 0.0, 0.0, &[]);
         assert_eq!((r.sdot_ref, r.neighbours), (0.2, 0));
+    }
+
+    #[test]
+    fn profile_predicts_the_gap_closing_over_the_horizon() {
+        // Agent 2 is 0.1 m behind its slot relative to agent 1 (Δs 0, moving 0.2 m/s); over
+        // the horizon it plans 0.25 m/s, so the gap closes by 0.05 m/s: at τ = 1 s the bracket
+        // is −0.05 and ṡ_ref = 0.2 + 0.3·0.05 = 0.215; at τ = 0 it is 0.2 + 0.3·0.1 = 0.23.
+        let ns = [n(1, 0.0, 2.0, 0.2, 0.0)];
+        let points = [(0.0, 1.3), (1.0, 1.55), (2.0, 1.8)];
+        let mut out = [f64::NAN; 4];
+        reference_profile(&settings(), -0.6, 0.0, &points, &ns, &mut out);
+        assert!((out[0] - 0.23).abs() < 1e-12, "{out:?}");
+        assert!((out[1] - 0.215).abs() < 1e-12, "{out:?}");
+        assert!((out[2] - 0.2).abs() < 1e-12, "{out:?}");
+        assert!(out[3].is_nan(), "only as many as points");
     }
 
     #[test]

@@ -19,7 +19,7 @@ pub mod neighbours;
 pub mod table;
 
 pub use cap::{CapLimits, SpeedCap};
-pub use consensus::{ConsensusSettings, Reference, reference_speed};
+pub use consensus::{ConsensusSettings, Reference, reference_profile, reference_speed};
 pub use neighbours::{Counters, NeighbourState, NeighbourTable, Rejection};
 pub use table::{Formation, FormationSection, Member};
 

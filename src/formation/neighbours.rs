@@ -250,7 +250,7 @@ impl NeighbourTable {
 
     /// Neighbours taking part in the consensus (as of the last [`update`](Self::update) or
     /// accepted message).
-    pub fn active(&self) -> impl Iterator<Item = &NeighbourState> {
+    pub fn active(&self) -> impl Iterator<Item = &NeighbourState> + Clone {
         self.slots
             .iter()
             .filter(|s| s.active)

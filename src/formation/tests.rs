@@ -84,6 +84,7 @@ fn triangle_formation_converges_in_closed_loop_despite_a_spoofer() {
     assert!(first_error > 0.39, "starts out of formation: {first_error}");
     let mut forged = 0u64;
     let mut worst_after = (0.0f64, 0.0f64);
+    let mut formed_at = 0.0;
     let mut buf = [0u8; message::LEN];
     let dt = 0.05;
     let mut t = 0.0;
@@ -160,12 +161,25 @@ fn triangle_formation_converges_in_closed_loop_despite_a_spoofer() {
             a.pose = arc(a.pose, a.cmd.0, a.cmd.1, dt);
         }
         t += dt;
+        let (along, lateral) = formation_error(&agents);
+        if along > 0.03 {
+            formed_at = t;
+        }
         if t > 20.0 {
-            let (along, lateral) = formation_error(&agents);
             worst_after = (worst_after.0.max(along), worst_after.1.max(lateral));
         }
     }
+    eprintln!(
+        "triangle closed loop: initial formation error {first_error:.3} m, within 3 cm from \
+         t = {formed_at:.1} s on; after 20 s to the end (t = {t:.1} s): max formation error \
+         {:.4} m, max |e_y - e_y,ref| {:.4} m; {forged} forged messages",
+        worst_after.0, worst_after.1
+    );
     assert!(t > 25.0, "ran long enough: {t}");
+    assert!(
+        formed_at < 20.0,
+        "formed before the measuring window: {formed_at}"
+    );
     // Formed after 20 s, through the turn and to the end of the path.
     assert!(worst_after.0 <= 0.03, "formation error {}", worst_after.0);
     assert!(worst_after.1 <= 0.02, "lateral error {}", worst_after.1);

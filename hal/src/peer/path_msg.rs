@@ -38,6 +38,8 @@ pub const SEGMENT_LEN: usize = 16;
 pub const MIN_LEN: usize = HEADER_LEN + TAG_LEN;
 /// The largest valid datagram.
 pub const MAX_LEN: usize = len_for(MAX_SEGMENTS);
+// It fits one unfragmented datagram on a 1 500-byte MTU (minus IPv4 and UDP headers).
+const _: () = assert!(MAX_LEN <= 1500 - 20 - 8);
 
 /// Total datagram length for `count` segments.
 pub const fn len_for(count: usize) -> usize {
@@ -465,8 +467,6 @@ mod tests {
             Repr::new(0, 0, [0.0, f64::INFINITY, 0.0], &[]),
             Err(Error::NonFinite { what: "start y" })
         );
-        // The largest message fits one datagram on a 1 500-byte MTU (minus IP and UDP headers).
-        assert!(MAX_LEN <= 1500 - 20 - 8);
         let big = Repr::new(1, 2, [0.0; 3], &[(0.1, 0.5); MAX_SEGMENTS]).unwrap();
         let mut buf = [0u8; MAX_LEN];
         assert_eq!(big.emit(&mut buf, &k), Ok(MAX_LEN));

@@ -1,0 +1,85 @@
+//! Encoding and decoding formation datagrams never allocates: a counting global allocator
+//! watches emit + parse of state and path messages, and parsing 20 000 deterministic mutations
+//! of them (bad tags, lengths, counts).
+
+use spfc_hal::peer::message::{self, Status};
+use spfc_hal::peer::{Key, path_msg};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+struct Counting;
+
+thread_local! {
+    // Per thread: the test harness's own threads allocate while this test runs.
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn allocs() -> usize {
+    ALLOCS.with(Cell::get)
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+}
+
+#[global_allocator]
+static A: Counting = Counting;
+
+#[test]
+fn emit_and_parse_do_not_allocate() {
+    let key = Key::new(&[0x11; 32]);
+    let state = message::Repr {
+        agent: 3,
+        sequence: 42,
+        sent_ns: 123,
+        path_hash: 0xabc,
+        s: 1.0,
+        sdot: 0.2,
+        ey: -0.25,
+        status: Status::RUNNING,
+    };
+    let path = path_msg::Repr::new(
+        1,
+        2,
+        [0.0, 1.0, 0.5],
+        &[(1.0, 0.0), (0.7, 2.0), (2.0, -1.0)],
+    )
+    .unwrap();
+    let mut sbuf = [0u8; message::LEN];
+    let mut pbuf = [0u8; path_msg::MAX_LEN];
+    let before = allocs();
+    let mut ok = 0usize;
+    let sn = state.emit(&mut sbuf, &key).unwrap();
+    let pn = path.emit(&mut pbuf, &key).unwrap();
+    ok += usize::from(message::Repr::parse_bytes(&sbuf[..sn], &key) == Ok(state));
+    ok += usize::from(path_msg::Repr::parse_bytes(&pbuf[..pn], &key) == Ok(path.clone()));
+    // Deterministic mutations: flip a byte, or cut the datagram short.
+    let mut x: u32 = 0x1234_5678;
+    let mut errors = 0usize;
+    for _ in 0..10_000 {
+        x ^= x << 13;
+        x ^= x >> 17;
+        x ^= x << 5;
+        let mut s = sbuf;
+        s[x as usize % sn] ^= (x >> 8) as u8 | 1;
+        errors += usize::from(message::Repr::parse_bytes(&s[..sn], &key).is_err());
+        let mut p = pbuf;
+        p[x as usize % pn] ^= (x >> 8) as u8 | 1;
+        let cut = if x & 0x100 != 0 {
+            pn
+        } else {
+            (x >> 9) as usize % pn
+        };
+        errors += usize::from(path_msg::Repr::parse_bytes(&p[..cut], &key).is_err());
+    }
+    let after = allocs();
+    assert_eq!(ok, 2);
+    assert_eq!(errors, 20_000, "every mutation is refused");
+    assert_eq!(after - before, 0, "allocations while encoding/decoding");
+}

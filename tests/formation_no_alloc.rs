@@ -1,0 +1,91 @@
+//! The formation layer's per-period work never allocates: a counting global allocator watches
+//! a simulated 10 s of the triangle's agent 2 — accepting its neighbours' messages (and
+//! rejecting replays and forgeries), dropping a silent neighbour, the consensus reference speed,
+//! the speed cap and the path hash.
+
+use spfc::formation::{
+    CapLimits, ConsensusSettings, Formation, NeighbourTable, SpeedCap, path_hash, reference_speed,
+};
+use spfc::path::{Path, Pose2};
+use spfc_hal::peer::Key;
+use spfc_hal::peer::message::{Repr, Status};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+struct Counting;
+
+thread_local! {
+    // Per thread: the test harness's own threads allocate while this test runs.
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn allocs() -> usize {
+    ALLOCS.with(Cell::get)
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+}
+
+#[global_allocator]
+static A: Counting = Counting;
+
+#[test]
+fn consensus_period_does_not_allocate() {
+    let file =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/triangle/formation.toml");
+    let f = Formation::load(&file).unwrap();
+    let path = Path::from_pieces(Pose2::default(), &[(3.0, 0.0), (1.5, 1.0), (3.0, 0.0)]).unwrap();
+    let hash = path_hash(&path);
+    let mut table = NeighbourTable::new(&f, 2, hash).unwrap();
+    let cap = SpeedCap::for_formation(&f, CapLimits::default());
+    let settings = ConsensusSettings::new(&f, 0.002);
+    let key = Key::new(&[5; 32]);
+    let mut buf = [0u8; spfc_hal::peer::message::LEN];
+
+    let before = allocs();
+    let mut sum = 0.0;
+    for k in 0..100u64 {
+        let now = k as f64 * 0.1;
+        for id in [1u32, 3] {
+            // Agent 3 is silent from 4 s to 6 s.
+            if id == 3 && (40..60).contains(&k) {
+                continue;
+            }
+            let m = Repr {
+                agent: id,
+                sequence: k + 1,
+                sent_ns: k * 100_000_000,
+                path_hash: hash,
+                s: 0.2 * now + if id == 1 { 0.6 } else { 0.0 },
+                sdot: 0.2,
+                ey: 0.0,
+                status: Status::RUNNING,
+            };
+            m.emit(&mut buf, &key).unwrap();
+            let back = Repr::parse_bytes(&buf, &key).unwrap();
+            table.accept(&back, now + 0.002).unwrap();
+            let _ = table.accept(&back, now + 0.002); // replay
+            if Repr::parse_bytes(&buf, &Key::new(&[6; 32])).is_err() {
+                table.count_bad_mac();
+            }
+        }
+        let live = table.update(now);
+        let s = 0.2 * now;
+        let r = reference_speed(&settings, -0.6, s, now, table.active());
+        sum += r.sdot_ref.min(cap.cap(&path, -0.6, s)) + live.active as f64;
+        sum += (path_hash(&path) & 1) as f64;
+    }
+    let after = allocs();
+    let c = table.counters();
+    assert_eq!(after - before, 0, "allocations in the consensus period");
+    assert!(sum > 0.0);
+    assert_eq!((c.accepted, c.replay, c.bad_mac), (180, 180, 180));
+    assert_eq!((c.timeouts, c.rejoins), (1, 1));
+}
