@@ -19,8 +19,9 @@
 //!
 //! and ṡ ≤ c once d < cT (the agent may enter the stretch at c). With the cap applied every
 //! period, the next period's cap is never below ṡ − aT, so following it never needs harder
-//! braking than the limit (proved by the test `twelve_formation_on_a_dubins_path_stays_inside_
-//! the_limits`, which fails without the braking term).
+//! braking than the limit. The test `twelve_formation_on_a_dubins_path_stays_inside_the_limits`
+//! fails without the braking term (a wheel reaches 0.49 m/s against 0.3) and without the
+//! one-period hold (0.33 m/s).
 
 use crate::mpc::MpcParams;
 use crate::path::Path;
@@ -146,45 +147,59 @@ impl SpeedCap {
     /// The largest formation speed (m/s) for the agent with offset `delta_s` at path position
     /// `s`: every agent j is assumed at s_j = s − Δs + Δs_j on its lane. Never allocates; the
     /// cost is O(agents × segments within the lookahead).
+    ///
+    /// Each lane looks ahead at least as far as braking from v_max needs (one period of hold
+    /// plus v_max²/(2a) at the most conservative lane scaling of this path), whatever the
+    /// configured lookahead, so a short lookahead can never make the cap brake too late.
     pub fn cap(&self, path: &Path, delta_s: f64, s: f64) -> f64 {
         let mut cap = f64::INFINITY;
         let segs = path.segments();
         if segs.is_empty() || !s.is_finite() {
             return 0.0;
         }
+        let reach = match self.limits.accel_max {
+            None => self.lookahead,
+            Some(a) => {
+                let kmax = segs.iter().map(|g| g.kappa.abs()).fold(0.0, f64::max);
+                let emax = self.lanes.iter().map(|l| l.1.abs()).fold(0.0, f64::max);
+                let a_min = a / (1.0 + kmax * emax);
+                let v = self.limits.v_max;
+                self.lookahead
+                    .max(v * self.limits.period + v * v / (2.0 * a_min))
+            }
+        };
         // Braking along a lane changes its ground speed by (1 − κe)·Δṡ: scale a so that no
         // lane brakes or accelerates harder than the limit on any stretch considered.
         let mut g_max: f64 = 1.0;
         for &(dsj, e) in &self.lanes {
-            self.for_stretches(path, s - delta_s + dsj, |_, kappa| {
+            for_stretches(path, s - delta_s + dsj, reach, |_, kappa| {
                 g_max = g_max.max(1.0 - kappa * e);
             });
         }
         let a = self.limits.accel_max.map(|a| a / g_max);
         for &(dsj, e) in &self.lanes {
-            self.for_stretches(path, s - delta_s + dsj, |d, kappa| {
+            for_stretches(path, s - delta_s + dsj, reach, |d, kappa| {
                 let c = lane_speed(kappa, e, &self.limits);
                 cap = cap.min(braking_speed(c, d, a, self.limits.period));
             });
         }
         cap
     }
+}
 
-    /// Call `f(distance ahead, κ)` for every segment that overlaps [sj, sj + lookahead]
-    /// (clamped to the path: before its start the first segment applies, after its end the
-    /// last).
-    fn for_stretches(&self, path: &Path, sj: f64, mut f: impl FnMut(f64, f64)) {
-        let segs = path.segments();
-        let here = sj.clamp(0.0, path.length());
-        let end = sj + self.lookahead;
-        let first = path.segment_index(here).unwrap_or(0);
-        for (i, seg) in segs.iter().enumerate().skip(first) {
-            let start = path.segment_start(i);
-            if i > first && start > end {
-                break;
-            }
-            f((start - sj).max(0.0), seg.kappa);
+/// Call `f(distance ahead, κ)` for every segment that overlaps [sj, sj + reach] (clamped to
+/// the path: before its start the first segment applies, after its end the last).
+fn for_stretches(path: &Path, sj: f64, reach: f64, mut f: impl FnMut(f64, f64)) {
+    let segs = path.segments();
+    let here = sj.clamp(0.0, path.length());
+    let end = sj + reach;
+    let first = path.segment_index(here).unwrap_or(0);
+    for (i, seg) in segs.iter().enumerate().skip(first) {
+        let start = path.segment_start(i);
+        if i > first && start > end {
+            break;
         }
+        f((start - sj).max(0.0), seg.kappa);
     }
 }
 
@@ -261,8 +276,8 @@ mod tests {
             .unwrap()
             .path;
         assert!(path.segments().iter().any(|s| s.kappa != 0.0));
-        let run = |capped: bool| -> (f64, f64, f64) {
-            let cap = SpeedCap::new(limits, 1.0, &lanes);
+        let run = |capped: bool, lookahead: f64| -> (f64, f64, f64) {
+            let cap = SpeedCap::new(limits, lookahead, &lanes);
             let t = limits.period;
             let a_lane = limits.accel_max.unwrap();
             let (mut sigma, mut v, mut worst_wheel, mut worst_w, mut worst_brake) =
@@ -297,13 +312,17 @@ mod tests {
             }
             (worst_wheel, worst_w, worst_brake)
         };
-        let (wheel, w, brake) = run(true);
-        assert!(wheel <= 0.3 + 1e-12, "wheel {wheel}");
-        assert!(w <= 0.5 + 1e-12, "yaw {w}");
-        // Never a harder brake than a·T (0.03 m/s per period) scaled for the widest lane.
-        assert!(brake <= 0.3 * 0.1 + 1e-12, "brake {brake}");
+        // With the configured 1 m lookahead, and with none at all (the cap then looks exactly
+        // as far as braking from v_max needs).
+        for lookahead in [1.0, 0.0] {
+            let (wheel, w, brake) = run(true, lookahead);
+            assert!(wheel <= 0.3 + 1e-12, "wheel {wheel}");
+            assert!(w <= 0.5 + 1e-12, "yaw {w}");
+            // Never a harder brake than a·T (0.03 m/s per period).
+            assert!(brake <= 0.3 * 0.1 + 1e-12, "brake {brake}");
+        }
         // Without the cap the same request saturates both: the test can fail.
-        let (wheel, w, _) = run(false);
+        let (wheel, w, _) = run(false, 1.0);
         assert!(wheel > 0.4 && w > 0.9, "uncapped wheel {wheel} yaw {w}");
     }
 }
