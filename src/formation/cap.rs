@@ -316,6 +316,10 @@ mod tests {
         // as far as braking from v_max needs).
         for lookahead in [1.0, 0.0] {
             let (wheel, w, brake) = run(true, lookahead);
+            eprintln!(
+                "twelve, capped, lookahead {lookahead} m: max wheel {wheel:.4} m/s, max |w| \
+                 {w:.4} rad/s, max brake {brake:.4} m/s per period"
+            );
             assert!(wheel <= 0.3 + 1e-12, "wheel {wheel}");
             assert!(w <= 0.5 + 1e-12, "yaw {w}");
             // Never a harder brake than a·T (0.03 m/s per period).
@@ -323,6 +327,7 @@ mod tests {
         }
         // Without the cap the same request saturates both: the test can fail.
         let (wheel, w, _) = run(false, 1.0);
+        eprintln!("twelve, uncapped: max wheel {wheel:.4} m/s, max |w| {w:.4} rad/s");
         assert!(wheel > 0.4 && w > 0.9, "uncapped wheel {wheel} yaw {w}");
     }
 }

@@ -48,6 +48,11 @@ pub struct FormationSection {
     /// thesis measured ~4 ms per Wi-Fi hop).
     #[serde(default = "d_latency")]
     pub latency: f64,
+    /// Evaluate the consensus along the MPC horizon (`consensus::reference_profile`,
+    /// algorithm.md §9.3) instead of holding ṡ_ref constant over it. Default false (the
+    /// thesis's behaviour); only meaningful once the MPC takes a ṡ_ref profile.
+    #[serde(default)]
+    pub predict_neighbours: bool,
 }
 
 fn d_latency() -> f64 {
@@ -170,7 +175,8 @@ pub struct Formation {
     /// A neighbour silent for longer than this (s) is dropped from the consensus
     /// (0.05 ..= 10). Default 0.5.
     pub neighbour_timeout: f64,
-    /// How far ahead (m) the speed cap looks for curvature (0 ..= 100). Default 1.0.
+    /// How far ahead (m) the speed cap looks for curvature (0 ..= 100); the cap never looks
+    /// less far than braking from v_max needs. Default 1.0.
     pub cap_lookahead: f64,
     /// Members sorted by id.
     members: Vec<Member>,
@@ -683,7 +689,7 @@ neighbours = [3]
     fn section_bind_defaults_to_the_table_address() {
         let f = Formation::parse("tri.toml", TRIANGLE, key()).unwrap();
         let s: FormationSection = toml::from_str("file = \"f.toml\"").unwrap();
-        assert_eq!(s.latency, 0.002);
+        assert_eq!((s.latency, s.predict_neighbours), (0.002, false));
         assert_eq!(
             s.bind_addr("a.toml", &f, 2).unwrap(),
             "127.0.0.1:7102".parse().unwrap()
