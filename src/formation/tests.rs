@@ -250,4 +250,17 @@ fn shipped_formations_are_valid_and_match_the_thesis_tables() {
     assert_eq!(ds[6..], ds6);
     assert_eq!(ey[..6], [-0.08, 0.08, 0.08, -0.08, -0.08, 0.08]);
     assert_eq!(ey[6..], [-0.2, 0.2, -0.2, 0.2, -0.2, 0.2]);
+    // Its lanes are drivable on a Dubins path of R = 0.5 m within the default limits; at
+    // R = 0.24 m the ±0.2 m inner lanes come within 4 cm of the arc centre and are refused.
+    for (radius, ok) in [(0.5, true), (0.24, false)] {
+        let path = crate::path::dubins::shortest(
+            Pose2::new(0.0, 0.0, 0.0),
+            Pose2::new(3.0, 2.0, 0.0),
+            radius,
+        )
+        .unwrap()
+        .path;
+        let r = twelve.check_path(&path, &CapLimits::default());
+        assert_eq!(r.is_ok(), ok, "R = {radius}: {r:?}");
+    }
 }
