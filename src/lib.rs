@@ -11,4 +11,5 @@ pub mod formation;
 pub mod metrics;
 pub mod mpc;
 pub mod path;
+pub mod scenario;
 pub mod spatial;

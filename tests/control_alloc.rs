@@ -66,6 +66,7 @@ fn control_step_allocates_nothing_after_warm_up() {
             base_ready: true,
             sdot_ref: 0.2,
             shutdown: false,
+            hold: false,
         };
         let (out, n) = counted(|| c.step(&input));
         if k >= 20 {

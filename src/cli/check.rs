@@ -14,13 +14,20 @@ pub struct Args {
 pub fn run(a: Args) -> ExitCode {
     let mut bad = 0;
     for f in &a.files {
-        match config::load(f).and_then(|c| config::build_path(&c).map(|p| (c, p))) {
-            Ok((c, p)) => println!(
-                "{}: ok (agent {}, {} path of {:.2} m)",
+        let checked = config::load(f).and_then(|c| {
+            let p = config::build_path(&c)?;
+            let form = config::load_formation(&c, p.as_ref())?;
+            Ok((c, p, form))
+        });
+        match checked {
+            Ok((c, p, form)) => println!(
+                "{}: ok (agent {}, {} path of {:.2} m{})",
                 f.display(),
                 c.agent.id,
                 c.path.source,
-                p.map_or(0.0, |p| p.length())
+                p.map_or(0.0, |p| p.length()),
+                form.map(|f| format!(", formation {:?} of {}", f.name, f.members().len()))
+                    .unwrap_or_default()
             ),
             Err(e) => {
                 eprintln!("{e}");

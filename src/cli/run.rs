@@ -125,14 +125,39 @@ pub fn run(a: Args) -> ExitCode {
         Err(e) => return super::usage_error(e),
     };
     let path = match config::build_path(&cfg) {
-        Ok(Some(p)) => p,
-        Ok(None) => {
-            return super::usage_error(format!(
-                "{}: path.source = {:?}: this build drives \"dubins\" or \"file\" paths; the planner source needs the formation layer",
-                cfg.source_file, cfg.path.source
-            ));
-        }
+        Ok(p) => p,
         Err(e) => return super::usage_error(e),
+    };
+    let formation = match config::load_formation(&cfg, path.as_ref()) {
+        Ok(f) => f,
+        Err(e) => return super::usage_error(e),
+    };
+    if path.is_none() && formation.is_none() {
+        return super::usage_error(format!(
+            "{}: path.source = \"planner\": needs a [formation] (the planner's messages are authenticated with its key)",
+            cfg.source_file
+        ));
+    }
+    let setup = match (&cfg.formation, formation) {
+        (Some(sec), Some(f)) => {
+            let addr = match sec.bind_addr(&cfg.source_file, &f, cfg.agent.id) {
+                Ok(a) => a,
+                Err(e) => return super::usage_error(e),
+            };
+            let socket = match std::net::UdpSocket::bind(addr) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("agent{}: consensus socket {addr}: {e}", cfg.agent.id);
+                    return ExitCode::from(1);
+                }
+            };
+            Some(executive::FormationSetup {
+                formation: f,
+                latency: sec.latency,
+                socket,
+            })
+        }
+        _ => None,
     };
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
@@ -154,9 +179,13 @@ pub fn run(a: Args) -> ExitCode {
         duration: a.duration,
     };
     eprintln!(
-        "agent{}: running: path {:.2} m, period {} s, robot {}, mocap body {}",
+        "agent{}: running: path {}, period {} s, robot {}, mocap body {}",
         cfg.agent.id,
-        path.length(),
+        path.as_ref()
+            .map_or("from the planner".to_string(), |p| format!(
+                "{:.2} m",
+                p.length()
+            )),
         cfg.controller.period,
         bs.port.display(),
         client.settings().body_id
@@ -166,6 +195,7 @@ pub fn run(a: Args) -> ExitCode {
         path,
         move || oi::Create::open(bs.clone()),
         client,
+        setup,
         stop,
         opts,
     ) {
@@ -185,6 +215,25 @@ pub fn run(a: Args) -> ExitCode {
         report.dropped_commands,
         report.last_reason.map_or("none", |r| r.as_str())
     );
+    if let Some(c) = report.consensus {
+        eprintln!(
+            "agent{}: consensus: {} accepted, rejected: {} bad MAC, {} unknown agent, {} not a neighbour, {} replayed, {} other path, {} non-finite; {} timeouts, {} rejoins",
+            cfg.agent.id,
+            c.accepted,
+            c.bad_mac,
+            c.unknown_agent,
+            c.not_neighbour,
+            c.replay,
+            c.other_path,
+            c.non_finite,
+            c.timeouts,
+            c.rejoins
+        );
+    }
+    let summary = std::path::Path::new(&cfg.log.dir).join("summary.json");
+    if let Err(e) = std::fs::write(&summary, report.to_json().to_string()) {
+        eprintln!("agent{}: {}: {e}", cfg.agent.id, summary.display());
+    }
     for s in &report.latency {
         eprintln!(
             "agent{}: latency {:<20} n={:<6} p50 {:>8.1} us  p99 {:>8.1} us  max {:>8.1} us",

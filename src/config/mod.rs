@@ -227,6 +227,9 @@ pub struct AgentConfig {
     pub threads: ThreadsSection,
     #[serde(default = "d_log")]
     pub log: LogSection,
+    /// Membership of a formation (consensus with neighbours); none = drive alone.
+    #[serde(default)]
+    pub formation: Option<crate::formation::FormationSection>,
     /// Folder of the config file (for relative paths); not a TOML key.
     #[serde(skip)]
     pub base_dir: PathBuf,
@@ -425,6 +428,35 @@ pub fn build_path(c: &AgentConfig) -> Result<Option<crate::path::Path>, ConfigEr
         }
         _ => Ok(None),
     }
+}
+
+/// The formation this agent belongs to, validated as a whole and against the agent: the
+/// agent is a member, and (when the path is known) every lane is feasible on it.
+pub fn load_formation(
+    c: &AgentConfig,
+    path: Option<&crate::path::Path>,
+) -> Result<Option<crate::formation::Formation>, ConfigError> {
+    let Some(sec) = &c.formation else {
+        return Ok(None);
+    };
+    let f = crate::formation::Formation::load(&c.resolve(&sec.file))?;
+    if f.member(c.agent.id).is_none() {
+        return Err(ConfigError {
+            file: c.source_file.clone(),
+            line: None,
+            key: "agent.id".into(),
+            value: c.agent.id.to_string(),
+            allowed: format!("an agent of formation {:?} ({})", f.name, f.file),
+        });
+    }
+    sec.bind_addr(&c.source_file, &f, c.agent.id)?;
+    if let Some(p) = path {
+        f.check_path(
+            p,
+            &crate::formation::cap::CapLimits::from_mpc(&c.mpc_params()),
+        )?;
+    }
+    Ok(Some(f))
 }
 
 /// Read, parse and validate one agent file.

@@ -68,6 +68,8 @@ pub struct StepInput {
     pub sdot_ref: f64,
     /// Shutdown requested: stop for good.
     pub shutdown: bool,
+    /// Not started yet (no path, or the formation's synchronised start has not come): stop.
+    pub hold: bool,
 }
 
 /// Why the command is what it is. Every non-`Tracking` reason commands a defined motion
@@ -92,6 +94,8 @@ pub enum Reason {
     EndOfPath,
     /// Shutdown: stop, latched.
     Shutdown,
+    /// Waiting for the path or the synchronised start: stop.
+    WaitingForStart,
 }
 
 impl Reason {
@@ -106,6 +110,7 @@ impl Reason {
             Reason::Aligning => "aligning",
             Reason::EndOfPath => "end_of_path",
             Reason::Shutdown => "shutdown",
+            Reason::WaitingForStart => "waiting_for_start",
         }
     }
 }
@@ -160,6 +165,19 @@ impl Controller {
 
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// Replace the path (a new plan from the planner): forgets the fix, the plan, the
+    /// command history and any end-of-path latch. Shutdown stays latched.
+    pub fn set_path(&mut self, path: Path) {
+        self.path = path;
+        self.tracker.reset();
+        self.mpc.reset();
+        self.history.clear();
+        self.fallbacks = 0;
+        if self.latched != Some(Reason::Shutdown) {
+            self.latched = None;
+        }
     }
 
     pub fn settings(&self) -> &ControllerSettings {
@@ -234,6 +252,13 @@ impl Controller {
         if !input.base_ready {
             self.history.clear();
             return self.stop(now, Reason::BasePaused, out);
+        }
+        if input.hold {
+            // Keep the fix current so the agent can report where it stands before the start.
+            let pose = obs.pose;
+            out.pose = Some(pose);
+            out.spatial = self.tracker.update(&self.path, pose);
+            return self.stop(now, Reason::WaitingForStart, out);
         }
         // Where the robot will be when this command starts to act.
         let delay = self.settings.actuation_delay;
@@ -328,6 +353,7 @@ mod tests {
             base_ready: true,
             sdot_ref: 0.2,
             shutdown: false,
+            hold: false,
         }
     }
 

@@ -23,6 +23,7 @@
 //!   it into a stop command, the serial thread then leaves Safe/Full.
 
 pub mod latency;
+pub mod peers;
 pub mod phase;
 pub mod rt;
 pub mod telemetry;
@@ -62,6 +63,41 @@ pub struct RunReport {
     pub dropped_commands: u64,
     pub last_reason: Option<Reason>,
     pub latency: Vec<StageSummary>,
+    /// Consensus counters (formation runs only).
+    pub consensus: Option<crate::formation::Counters>,
+    /// Datagrams dropped before the neighbour table: (bad MAC, malformed, probes answered).
+    pub wire: Option<(u64, u64, u64)>,
+}
+
+impl RunReport {
+    /// The report as JSON, written to `LOG_DIR/summary.json` at exit for tools and tests.
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "faulted": self.faulted,
+            "steps": self.steps,
+            "overruns": self.overruns,
+            "telemetry_rows": self.telemetry_rows,
+            "dropped_samples": self.dropped_samples,
+            "dropped_commands": self.dropped_commands,
+            "last_reason": self.last_reason.map(|r| r.as_str()),
+            "latency": self.latency.iter().map(|s| serde_json::json!({
+                "stage": s.stage.tag(), "count": s.count, "p50_us": s.p50_us, "p99_us": s.p99_us, "max_us": s.max_us
+            })).collect::<Vec<_>>(),
+            "consensus": self.consensus.map(|c| serde_json::json!({
+                "accepted": c.accepted, "bad_mac": c.bad_mac, "unknown_agent": c.unknown_agent,
+                "not_neighbour": c.not_neighbour, "replay": c.replay, "other_path": c.other_path,
+                "non_finite": c.non_finite, "timeouts": c.timeouts, "rejoins": c.rejoins
+            })),
+            "wire": self.wire.map(|(b, m, p)| serde_json::json!({"bad_mac": b, "malformed": m, "probes": p})),
+        })
+    }
+}
+
+/// What an agent needs to take part in a formation: the validated table and its bound socket.
+pub struct FormationSetup {
+    pub formation: crate::formation::Formation,
+    pub latency: f64,
+    pub socket: std::net::UdpSocket,
 }
 
 /// Options that are not part of the agent file.
@@ -105,9 +141,10 @@ fn base_ready(s: &BaseState) -> bool {
 /// the path. `open_base` runs on the serial thread, which owns the port from then on.
 pub fn run<B, FB, P>(
     cfg: &AgentConfig,
-    path: Path,
+    path: Option<Path>,
     mut open_base: FB,
     mut pose_source: P,
+    formation: Option<FormationSetup>,
     stop: Arc<AtomicBool>,
     opts: RunOptions,
 ) -> Result<RunReport, String>
@@ -118,12 +155,22 @@ where
 {
     let prefix = format!("agent{}", cfg.agent.id);
     let mut settings = ControllerSettings::new(cfg.mpc_params());
-    settings.ey_ref = cfg.controller.ey_ref;
+    settings.ey_ref = match &formation {
+        Some(f) => f
+            .formation
+            .member(cfg.agent.id)
+            .map_or(cfg.controller.ey_ref, |m| m.ey_ref),
+        None => cfg.controller.ey_ref,
+    };
     settings.actuation_delay = cfg.controller.actuation_delay;
     settings.pose_timeout = cfg.safety.pose_timeout;
     settings.max_fallback_steps = cfg.safety.max_fallback_steps;
     settings.v_cap = cfg.safety.v_cap;
     settings.w_cap = cfg.safety.w_cap;
+    let have_path = path.is_some();
+    let path =
+        path.unwrap_or_else(|| Path::from_pieces(Pose2::default(), &[]).expect("empty path"));
+    let mpc_params = settings.mpc.clone();
     let mut controller = Controller::new(settings, path).map_err(|e| format!("controller: {e}"))?;
 
     let log_dir = std::path::PathBuf::from(&cfg.log.dir);
@@ -159,6 +206,50 @@ where
     let (mut lat_ser, c3) = HeapRb::<Sample>::new(4096).split();
     let (mut rows_in, rows_out) = HeapRb::<telemetry::Row>::new(4096).split();
     let rt_prio = cfg.threads.priority;
+    let (lat_peer, c4) = HeapRb::<Sample>::new(4096).split();
+    let wire = Arc::new(peers::WireCounters::default());
+    let mut consensus_thread = None;
+    let mut peers = None;
+    if let Some(f) = formation {
+        let (inbox_tx, inbox_rx) = HeapRb::<peers::Inbound>::new(1024).split();
+        let (path_tx, path_rx) = crossbeam_channel::bounded(4);
+        let rx_sock = f
+            .socket
+            .try_clone()
+            .map_err(|e| format!("consensus socket: {e}"))?;
+        let cap = crate::formation::SpeedCap::for_formation(
+            &f.formation,
+            crate::formation::CapLimits::from_mpc(&mpc_params),
+        );
+        peers = Some(
+            peers::Peers::new(
+                &f.formation,
+                cfg.agent.id,
+                f.latency,
+                have_path.then(|| controller.path()),
+                cap,
+                inbox_rx,
+                path_rx,
+                f.socket,
+                wire.clone(),
+                prefix.clone(),
+            )
+            .ok_or_else(|| {
+                format!(
+                    "agent {} is not in formation {:?}",
+                    cfg.agent.id, f.formation.name
+                )
+            })?,
+        );
+        let key = f.formation.key.clone();
+        let (stop2, wire2) = (stop.clone(), wire.clone());
+        consensus_thread = Some(spawn("spfc-consensus", &fault, &stop, move || {
+            peers::receive(
+                rx_sock, key, inbox_tx, path_tx, lat_peer, wire2, stop2, epoch,
+            )
+        }));
+    }
+    let mut have_path = have_path;
 
     // NatNet ingest.
     let mocap = {
@@ -294,6 +385,7 @@ where
         );
         let period = Duration::from_secs_f64(cfg.controller.period);
         let pose_wait = Duration::from_secs_f64(cfg.controller.pose_wait);
+        let pose_timeout = cfg.safety.pose_timeout;
         let (sdot_ref, phase_lock, resume) = (
             cfg.controller.sdot_ref,
             cfg.controller.phase_lock,
@@ -331,19 +423,42 @@ where
                     paused_latch = true;
                 }
                 let t0 = Instant::now();
+                let now = secs(t0);
+                let moving = controller.last_command() != (0.0, 0.0);
+                if let Some(p) = peers.as_mut()
+                    && let Some(np) = p.take_path(now, moving)
+                {
+                    controller.set_path(np);
+                    have_path = true;
+                }
+                let pose_ok = pose.is_some_and(|p| now - secs(p.received) <= pose_timeout);
+                let own_ready = have_path && pose_ok && ready && !paused_latch;
+                let decision = match peers.as_mut() {
+                    Some(p) => Some(p.before_step(
+                        now,
+                        own_ready,
+                        controller.progress(),
+                        controller.path(),
+                    )),
+                    None => None,
+                };
                 let input = StepInput {
-                    now: secs(t0),
+                    now,
                     pose: pose.map(|p| PoseObs {
                         pose: Pose2::new(p.x, p.y, p.theta),
                         measured_at: secs(p.received) - p.latency_s,
                         received_at: secs(p.received),
                     }),
                     base_ready: ready && !paused_latch,
-                    sdot_ref,
+                    sdot_ref: decision.map_or(sdot_ref, |d| d.sdot_ref),
                     shutdown,
+                    hold: !have_path || decision.is_some_and(|d| d.hold),
                 };
                 let out = controller.step(&input);
                 let t1 = Instant::now();
+                if let Some(p) = peers.as_mut() {
+                    p.after_step(&out, own_ready);
+                }
                 let cmd = Command {
                     v: out.v,
                     w: out.w,
@@ -377,7 +492,10 @@ where
                     epsi: sp.map_or(f64::NAN, |s| s.epsi),
                     v: out.v,
                     w: out.w,
-                    sdot_ref,
+                    sdot_ref: input.sdot_ref,
+                    neighbours: decision.map_or(0, |d| d.active_neighbours as u32),
+                    degraded: decision.is_some_and(|d| d.degraded),
+                    formation_error: decision.map_or(f64::NAN, |d| d.formation_error),
                     solve_us: (t1 - t0).as_secs_f64() * 1e6,
                     pose_age_ms: out.pose_age * 1e3,
                     reason: out.reason,
@@ -399,7 +517,8 @@ where
                     break;
                 }
             }
-            (steps, timer.overruns())
+            let pc = peers.as_ref().map(|p| p.counters());
+            (steps, timer.overruns(), pc)
         })
     };
 
@@ -415,7 +534,7 @@ where
         let period = Duration::from_secs_f64(cfg.log.summary_period);
         spawn("spfc-latency", &fault, &stop, move || {
             let log = std::io::BufWriter::new(latency_file);
-            latency::run_monitor(Monitor::new(vec![c1, c2, c3]), log, period, prefix, ls)
+            latency::run_monitor(Monitor::new(vec![c1, c2, c3, c4]), log, period, prefix, ls)
         })
     };
 
@@ -425,10 +544,13 @@ where
     let serial_ok = serial.join().ok().flatten();
     stop.store(true, Ordering::SeqCst);
     let _ = mocap.join();
+    if let Some(t) = consensus_thread {
+        let _ = t.join();
+    }
     logger_stop.store(true, Ordering::SeqCst);
     let log_result = logger.join().ok().flatten();
     let lat = monitor.join().ok().flatten().unwrap_or_default();
-    let (steps, overruns) = control_result.unwrap_or((0, 0));
+    let (steps, overruns, consensus) = control_result.unwrap_or((0, 0, None));
     let (rows, last_reason) = log_result.unwrap_or((0, None));
     Ok(RunReport {
         faulted: fault.load(Ordering::SeqCst)
@@ -441,5 +563,13 @@ where
         dropped_commands: dropped_commands.load(Ordering::Relaxed),
         last_reason,
         latency: lat,
+        consensus,
+        wire: consensus.map(|_| {
+            (
+                wire.bad_mac.load(Ordering::Relaxed),
+                wire.malformed.load(Ordering::Relaxed),
+                wire.probes.load(Ordering::Relaxed),
+            )
+        }),
     })
 }

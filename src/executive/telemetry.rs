@@ -24,6 +24,10 @@ pub struct Row {
     pub v: f64,
     pub w: f64,
     pub sdot_ref: f64,
+    /// Active neighbours, whether some are missing, and the consensus's largest slot error (m).
+    pub neighbours: u32,
+    pub degraded: bool,
+    pub formation_error: f64,
     pub solve_us: f64,
     pub pose_age_ms: f64,
     pub reason: Reason,
@@ -36,7 +40,7 @@ pub const HEADER: &str =
 pub fn write_row(out: &mut impl Write, r: &Row) -> std::io::Result<()> {
     writeln!(
         out,
-        "{:.4},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.1},{:.2},{},{}",
+        "{:.4},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{},{},{:.4},{:.1},{:.2},{},{}",
         r.t,
         r.x,
         r.y,
@@ -47,6 +51,9 @@ pub fn write_row(out: &mut impl Write, r: &Row) -> std::io::Result<()> {
         r.v,
         r.w,
         r.sdot_ref,
+        r.neighbours,
+        u8::from(r.degraded),
+        r.formation_error,
         r.solve_us,
         r.pose_age_ms,
         r.reason.as_str(),

@@ -106,6 +106,7 @@ fn triangle_formation_converges_in_closed_loop_despite_a_spoofer() {
                     base_ready: true,
                     sdot_ref,
                     shutdown: false,
+                    hold: false,
                 });
                 a.cmd = (out.v, out.w);
                 a.done |= out.reason == Reason::EndOfPath;
