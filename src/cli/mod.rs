@@ -2,6 +2,7 @@
 
 pub mod base;
 pub mod check;
+pub mod demo;
 pub mod mocap;
 pub mod plan;
 pub mod run;

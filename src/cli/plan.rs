@@ -20,6 +20,51 @@ pub struct Args {
     /// Also print samples [s, x, y, ψ, κ] every DS metres.
     #[arg(long, value_name = "DS", allow_hyphen_values = true)]
     pub step: Option<f64>,
+    /// Send the path to every agent named by these agent files (the thesis's central planner),
+    /// authenticated with their formation's key.
+    #[arg(long, value_name = "AGENT.toml", num_args = 1..)]
+    pub send: Vec<std::path::PathBuf>,
+    /// With --send: the common start instant, this many seconds from now.
+    #[arg(long, default_value_t = 3.0)]
+    pub start_in: f64,
+}
+
+/// Send `path` to every agent of `configs` (each resolved to its formation address), three
+/// times against loss; returns (agent id, address) of each destination.
+pub fn send_path(
+    path: &crate::path::Path,
+    configs: &[std::path::PathBuf],
+    start_in: f64,
+) -> Result<Vec<(u32, std::net::SocketAddr)>, String> {
+    let now = crate::executive::peers::unix_ns();
+    let start = now + (start_in.max(0.0) * 1e9) as u64;
+    let msg = crate::formation::path_message(path, now, start).map_err(|e| e.to_string())?;
+    let sock = std::net::UdpSocket::bind("0.0.0.0:0").map_err(|e| format!("socket: {e}"))?;
+    let mut sent = Vec::new();
+    let mut buf = [0u8; spfc_hal::peer::path_msg::MAX_LEN];
+    for f in configs {
+        let c = crate::config::load(f).map_err(|e| e.to_string())?;
+        let Some(form) =
+            crate::config::load_formation(&c, Some(path)).map_err(|e| e.to_string())?
+        else {
+            return Err(format!(
+                "{}: no [formation]: nowhere to send the path",
+                f.display()
+            ));
+        };
+        // The agent's address in the formation table (its bind address may be a wildcard).
+        let addr = form
+            .member(c.agent.id)
+            .map(|m| m.address)
+            .ok_or_else(|| format!("{}: agent {} not in the formation", f.display(), c.agent.id))?;
+        let n = msg.emit(&mut buf, &form.key).map_err(|e| e.to_string())?;
+        for _ in 0..3 {
+            sock.send_to(&buf[..n], addr)
+                .map_err(|e| format!("send to agent {} at {addr}: {e}", c.agent.id))?;
+        }
+        sent.push((c.agent.id, addr));
+    }
+    Ok(sent)
 }
 
 /// Parse "X,Y,HEADING_DEG" into a pose (heading in radians); `arg` names the flag in errors.
@@ -66,6 +111,24 @@ pub fn run(a: Args) -> ExitCode {
         Ok(p) => p,
         Err(e) => return super::usage_error(e),
     };
+    if !a.send.is_empty() {
+        return match send_path(&plan.path, &a.send, a.start_in) {
+            Ok(sent) => {
+                for (id, addr) in sent {
+                    eprintln!(
+                        "sent {} path ({:.3} m) to agent {id} at {addr}",
+                        plan.word.as_str(),
+                        plan.length()
+                    );
+                }
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(1)
+            }
+        };
+    }
     let word = plan.word.as_str();
     if a.json {
         let segments: Vec<serde_json::Value> = word

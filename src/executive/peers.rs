@@ -157,6 +157,7 @@ pub struct Peers {
     pub wire: Arc<WireCounters>,
     was_degraded: bool,
     prefix: String,
+    last_plan: Option<(u64, u64)>,
 }
 
 impl Peers {
@@ -202,6 +203,7 @@ impl Peers {
             wire,
             was_degraded: false,
             prefix,
+            last_plan: None,
         })
     }
 
@@ -213,6 +215,10 @@ impl Peers {
     /// or while this agent is stopped and no neighbour reports running.
     pub fn take_path(&mut self, now: f64, self_moving: bool) -> Option<Path> {
         let msg = self.paths.try_recv().ok()?;
+        // The planner repeats its message against loss: the same plan again changes nothing.
+        if Some((msg.hash(), msg.start_unix_ns)) == self.last_plan {
+            return None;
+        }
         let others_running = self
             .table
             .active()
@@ -225,6 +231,7 @@ impl Peers {
             return None;
         }
         let path = crate::formation::path_from_message(&msg).ok()?;
+        self.last_plan = Some((msg.hash(), msg.start_unix_ns));
         self.hash = path_hash(&path);
         self.table.set_path(self.hash);
         self.started = false;

@@ -34,8 +34,7 @@ pub struct Row {
     pub mpc: Option<MpcStatus>,
 }
 
-pub const HEADER: &str =
-    "t,x,y,theta,s,ey,epsi,v,w,sdot_ref,solve_us,pose_age_ms,status,mpc_status";
+pub const HEADER: &str = "t,x,y,theta,s,ey,epsi,v,w,sdot_ref,neighbours,degraded,formation_error,solve_us,pose_age_ms,status,mpc_status";
 
 pub fn write_row(out: &mut impl Write, r: &Row) -> std::io::Result<()> {
     writeln!(

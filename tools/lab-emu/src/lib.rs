@@ -81,3 +81,26 @@ pub fn run(args: Args) -> std::process::ExitCode {
     }
     std::process::ExitCode::SUCCESS
 }
+
+/// Best effort: run the calling emulator thread under SCHED_FIFO so a loaded machine (builds,
+/// other tests) cannot starve the emulated hardware, which never stalls in the real lab.
+/// Without the privilege it stays a normal thread; the emulator says so once.
+pub fn realtime_thread(priority: u8) {
+    use thread_priority::*;
+    static WARNED: std::sync::Once = std::sync::Once::new();
+    let ok = ThreadPriorityValue::try_from(priority)
+        .ok()
+        .is_some_and(|v| {
+            set_thread_priority_and_policy(
+                thread_native_id(),
+                ThreadPriority::Crossplatform(v),
+                ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+            )
+            .is_ok()
+        });
+    if !ok {
+        WARNED.call_once(|| {
+            eprintln!("lab-emu: note: SCHED_FIFO refused; emulator threads run at normal priority")
+        });
+    }
+}

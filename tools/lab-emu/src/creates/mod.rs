@@ -186,7 +186,10 @@ pub fn spawn(
         handles.push(
             std::thread::Builder::new()
                 .name(format!("create{}", i + 1))
-                .spawn(move || emu.run())?,
+                .spawn(move || {
+                    crate::realtime_thread(45);
+                    emu.run()
+                })?,
         );
     }
     Ok(handles)

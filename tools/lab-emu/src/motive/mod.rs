@@ -217,7 +217,10 @@ pub fn spawn(
     handles.push(
         std::thread::Builder::new()
             .name("motive-stream".into())
-            .spawn(move || stream::run(data, &shared, &stop))?,
+            .spawn(move || {
+                crate::realtime_thread(45);
+                stream::run(data, &shared, &stop)
+            })?,
     );
     Ok(handles)
 }

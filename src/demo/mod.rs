@@ -1,0 +1,384 @@
+//! `spfc demo`: a formation scenario in real time on the emulated lab — one `spfc lab-emu`
+//! (Creates on pseudo-terminals + the NatNet stream) and one `spfc run` per robot, as N
+//! netbooks would run it; the path comes from the central planner (`plan --send`).
+
+pub mod collect;
+pub mod setup;
+
+use crate::metrics::{self, Hold, Metrics};
+use crate::scenario::Scenario;
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Options of one demo run.
+#[derive(Debug, Clone)]
+pub struct DemoOptions {
+    pub out: PathBuf,
+    pub seed: u64,
+    /// Send forged (unauthenticated) state messages to every agent at this rate (Hz).
+    pub spoof_hz: Option<f64>,
+    pub quiet: bool,
+}
+
+struct Procs(Vec<Child>);
+
+impl Procs {
+    fn signal_all(&mut self, sig: i32) {
+        for c in &mut self.0 {
+            // SAFETY: kill(2) on our own child's pid.
+            unsafe { libc::kill(c.id() as i32, sig) };
+        }
+    }
+}
+
+impl Drop for Procs {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn spfc_exe() -> PathBuf {
+    std::env::current_exe().unwrap_or_else(|_| PathBuf::from("spfc"))
+}
+
+/// Wait until `log` (the child's stderr) says "ready".
+fn wait_ready(child: &mut Child, log: &Path, what: &str, limit: Duration) -> Result<(), String> {
+    let t0 = Instant::now();
+    while t0.elapsed() < limit {
+        if std::fs::read_to_string(log).is_ok_and(|t| t.contains("ready")) {
+            return Ok(());
+        }
+        if child.try_wait().ok().flatten().is_some() {
+            return Err(format!(
+                "{what} exited before it was ready (see {})",
+                log.display()
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Err(format!(
+        "{what} not ready within {limit:?} (see {})",
+        log.display()
+    ))
+}
+
+/// Forged state messages: well formed, wrong key, from agent 1's id, to every agent.
+fn spoofer(
+    addrs: Vec<std::net::SocketAddr>,
+    hz: f64,
+    stop: Arc<AtomicBool>,
+) -> std::thread::JoinHandle<u64> {
+    std::thread::spawn(move || {
+        let key = spfc_hal::peer::Key::new(&[0x5a; 32]);
+        let sock = std::net::UdpSocket::bind("127.0.0.1:0").expect("spoof socket");
+        let mut buf = [0u8; spfc_hal::peer::message::LEN];
+        let mut n = 0u64;
+        let period = Duration::from_secs_f64(1.0 / hz.clamp(1.0, 10_000.0));
+        let mut next = Instant::now();
+        while !stop.load(Ordering::Relaxed) {
+            n += 1;
+            let m = spfc_hal::peer::message::Repr {
+                agent: 1,
+                sequence: u64::MAX - 1_000_000 + n,
+                sent_ns: 0,
+                path_hash: 0,
+                s: 100.0,
+                sdot: 0.0,
+                ey: 0.0,
+                status: spfc_hal::peer::message::Status::READY,
+            };
+            if m.emit(&mut buf, &key).is_ok() {
+                for a in &addrs {
+                    let _ = sock.send_to(&buf, a);
+                }
+            }
+            next += period;
+            if let Some(d) = next.checked_duration_since(Instant::now()) {
+                std::thread::sleep(d);
+            }
+        }
+        n
+    })
+}
+
+/// Run the scenario; returns its metrics (also written to `out/metrics.json`).
+pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metrics, String> {
+    let out = &o.out;
+    let _ = std::fs::remove_dir_all(out);
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let n = s.formation.members().len();
+    let ports = setup::Ports::pick(n).map_err(|e| format!("ports: {e}"))?;
+    setup::write_formation(s, &ports, out).map_err(|e| format!("formation: {e}"))?;
+    let agent_files =
+        setup::write_agents(s, &ports, out).map_err(|e| format!("agent files: {e}"))?;
+    // The formation starts ~4 s after the emulator: agents start, connect, get the path.
+    let start_in = 4.0;
+    let emu_t0 = Instant::now();
+    let mut procs = Procs(Vec::new());
+    let emu_log = out.join("lab-emu.log");
+    let mut emu = Command::new(spfc_exe())
+        .args(setup::lab_emu_args(s, &ports, out, start_in, o.seed))
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&emu_log).map_err(|e| e.to_string())?)
+        .spawn()
+        .map_err(|e| format!("lab-emu: {e}"))?;
+    let ready = wait_ready(&mut emu, &emu_log, "lab-emu", Duration::from_secs(10));
+    procs.0.push(emu);
+    ready?;
+    for (m, f) in s.formation.members().iter().zip(&agent_files) {
+        let log = std::fs::File::create(out.join(format!("agent{}.log", m.id)))
+            .map_err(|e| e.to_string())?;
+        let child = Command::new(spfc_exe())
+            .args(["run", "--config"])
+            .arg(f)
+            .current_dir(out)
+            .stdout(Stdio::null())
+            .stderr(log)
+            .spawn()
+            .map_err(|e| format!("spfc run agent {}: {e}", m.id))?;
+        procs.0.push(child);
+    }
+    // Give the agents a moment to bind their sockets and start the robots, then plan.
+    std::thread::sleep(Duration::from_millis(1500));
+    let remaining = start_in - emu_t0.elapsed().as_secs_f64();
+    crate::cli::plan::send_path(&s.path, &agent_files, remaining.max(1.0))?;
+    let start_emu_s = emu_t0.elapsed().as_secs_f64() + remaining.max(1.0);
+    let spoof_stop = Arc::new(AtomicBool::new(false));
+    let spoof = o.spoof_hz.map(|hz| {
+        let addrs = ports
+            .agents
+            .iter()
+            .map(|p| std::net::SocketAddr::from(([127, 0, 0, 1], *p)))
+            .collect();
+        spoofer(addrs, hz, spoof_stop.clone())
+    });
+    // Progress until every agent is stopped at the end, the duration runs out, or Ctrl-C.
+    let tty = std::io::stderr().is_terminal() && !o.quiet;
+    let mut last_print = Instant::now();
+    let deadline = emu_t0 + Duration::from_secs_f64(start_emu_s + s.duration);
+    loop {
+        std::thread::sleep(Duration::from_millis(250));
+        let statuses: Vec<Option<String>> = s
+            .formation
+            .members()
+            .iter()
+            .map(|m| collect::last_status(&out.join(format!("agent{}/telemetry.csv", m.id))))
+            .collect();
+        let done = statuses
+            .iter()
+            .filter(|st| st.as_deref() == Some("end_of_path"))
+            .count();
+        let running = statuses
+            .iter()
+            .filter(|st| matches!(st.as_deref(), Some("tracking" | "fallback" | "aligning")))
+            .count();
+        let alive = procs
+            .0
+            .iter_mut()
+            .skip(1)
+            .map(|c| c.try_wait().ok().flatten().is_none())
+            .filter(|a| *a)
+            .count();
+        let t = emu_t0.elapsed().as_secs_f64() - start_emu_s;
+        if (tty && last_print.elapsed() > Duration::from_millis(500))
+            || (!o.quiet && last_print.elapsed() > Duration::from_secs(10))
+        {
+            let err = progress_error(s, out);
+            let line = format!(
+                "{} t={t:6.1}s  agents running {running}/{n}, at the end {done}/{n}, processes {alive}/{n}  formation error {}",
+                s.name,
+                err.map_or("-".into(), |e| format!("{:.1} cm", e * 100.0))
+            );
+            if tty {
+                eprint!("\r{line}   ");
+            } else {
+                eprintln!("{line}");
+            }
+            let _ = std::io::stderr().flush();
+            last_print = Instant::now();
+        }
+        if done == n || alive < n || Instant::now() > deadline || stop.load(Ordering::Relaxed) {
+            break;
+        }
+    }
+    if tty {
+        eprintln!();
+    }
+    spoof_stop.store(true, Ordering::SeqCst);
+    let spoofed = spoof.and_then(|h| h.join().ok()).unwrap_or(0);
+    // Stop the agents (each stops its robot and leaves the OI), then the emulator.
+    let mut agents = Procs(procs.0.split_off(1));
+    agents.signal_all(libc::SIGTERM);
+    let t0 = Instant::now();
+    for c in &mut agents.0 {
+        while c.try_wait().ok().flatten().is_none() && t0.elapsed() < Duration::from_secs(5) {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    procs.signal_all(libc::SIGTERM);
+    drop(agents);
+    drop(procs);
+    let params = agent_params(&agent_files[0])?;
+    let traces = collect::traces(s, out, &params);
+    let hold = s.faults.iter().find(|f| f.kind == "hold").map(|f| Hold {
+        agent: f.agent,
+        from_s: start_emu_s + f.from,
+        to_s: start_emu_s + f.to,
+    });
+    let mut m = metrics::compute(&s.name, &s.path, &traces, start_emu_s, s.formed_after, hold);
+    if let Some(h) = &mut m.failure
+        && let Some(r) = &mut h.rejoin_s
+    {
+        *r = r.max(0.0);
+    }
+    let json = serde_json::to_value(&m).map_err(|e| e.to_string())?;
+    let mut json = json;
+    json["spoofed_messages"] = serde_json::json!(spoofed);
+    json["consensus"] = serde_json::json!(consensus_counters(s, out));
+    std::fs::write(
+        out.join("metrics.json"),
+        serde_json::to_string_pretty(&json).unwrap_or_default(),
+    )
+    .map_err(|e| format!("metrics.json: {e}"))?;
+    Ok(m)
+}
+
+fn agent_params(file: &Path) -> Result<crate::mpc::MpcParams, String> {
+    crate::config::load(file)
+        .map(|c| c.mpc_params())
+        .map_err(|e| e.to_string())
+}
+
+/// Each agent's consensus counters from its summary.json.
+fn consensus_counters(s: &Scenario, out: &Path) -> Vec<serde_json::Value> {
+    s.formation
+        .members()
+        .iter()
+        .map(|m| {
+            std::fs::read_to_string(out.join(format!("agent{}/summary.json", m.id)))
+                .ok()
+                .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+                .map(|v| serde_json::json!({"id": m.id, "consensus": v["consensus"], "wire": v["wire"], "faulted": v["faulted"]}))
+                .unwrap_or(serde_json::json!({"id": m.id}))
+        })
+        .collect()
+}
+
+/// Current worst formation error along the path, from the tail of the truth CSV.
+fn progress_error(s: &Scenario, out: &Path) -> Option<f64> {
+    let n = s.formation.members().len();
+    let tail = collect::tail(&out.join("truth.csv"), 16384 * n as u64);
+    let mut last: Vec<Option<(f64, f64)>> = vec![None; n];
+    for line in tail.lines() {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() < 5 {
+            continue;
+        }
+        if let (Ok(r), Ok(x), Ok(y)) = (
+            f[1].parse::<usize>(),
+            f[2].parse::<f64>(),
+            f[3].parse::<f64>(),
+        ) && r >= 1
+            && r <= n
+        {
+            last[r - 1] = Some((x, y));
+        }
+    }
+    let sp: Vec<f64> = last
+        .iter()
+        .map(|p| {
+            p.map(|(x, y)| crate::spatial::project(&s.path, crate::path::Pose2::new(x, y, 0.0)).s)
+        })
+        .collect::<Option<_>>()?;
+    let lead = s
+        .formation
+        .members()
+        .iter()
+        .position(|m| m.delta_s == 0.0)?;
+    Some(
+        s.formation
+            .members()
+            .iter()
+            .zip(&sp)
+            .map(|(m, si)| ((si - sp[lead]) - m.delta_s).abs())
+            .fold(0.0, f64::max),
+    )
+}
+
+/// The thesis's figures per scenario (algorithm.md §8), for the table beside ours.
+pub fn thesis_row(name: &str) -> &'static str {
+    match name {
+        "triangle" => "path error 7 cm, formation error 6.48 cm (hardware)",
+        "six" => "position 1.099 cm, heading 5.3°, formation 8 cm (simulation)",
+        "twelve" => "path 14 cm at start, formation 19.9 cm, w saturated on curves",
+        "failure" => "others slow down, agent 3 \"quickly rejoins\"",
+        _ => "-",
+    }
+}
+
+/// The metrics table printed at the end of a run.
+pub fn table(m: &Metrics) -> String {
+    let mut t = String::new();
+    let cm = |x: f64| format!("{:.2} cm", x * 100.0);
+    t.push_str(&format!(
+        "scenario {} ({} agents), formed after {:.0} s, duration {:.1} s\n",
+        m.scenario, m.agents, m.formed_after_s, m.duration_s
+    ));
+    t.push_str(&format!("thesis: {}\n", thesis_row(&m.scenario)));
+    t.push_str(&format!(
+        "{:<26} {:>12} {:>14}\n",
+        "spfc (worst agent)", "after forming", "incl. start-up"
+    ));
+    for (k, a, b) in [
+        (
+            "max |e_y − e_y,ref|",
+            cm(m.worst_formed.ey_max_m),
+            cm(m.worst_all.ey_max_m),
+        ),
+        (
+            "RMS |e_y − e_y,ref|",
+            cm(m.worst_formed.ey_rms_m),
+            cm(m.worst_all.ey_rms_m),
+        ),
+        (
+            "max |e_ψ|",
+            format!("{:.2}°", m.worst_formed.epsi_max_deg),
+            format!("{:.2}°", m.worst_all.epsi_max_deg),
+        ),
+        (
+            "formation error (path)",
+            cm(m.worst_formed.formation_path_max_m),
+            cm(m.worst_all.formation_path_max_m),
+        ),
+        (
+            "formation error (plane)",
+            cm(m.worst_formed.formation_plane_max_m),
+            cm(m.worst_all.formation_plane_max_m),
+        ),
+    ] {
+        t.push_str(&format!("{k:<26} {a:>12} {b:>14}\n"));
+    }
+    t.push_str(&format!(
+        "inputs at a bound: {:.1} % of control steps\n",
+        m.saturated_fraction * 100.0
+    ));
+    if let Some(f) = m.time_to_finish_s {
+        t.push_str(&format!("time to finish: {f:.1} s\n"));
+    }
+    if let Some(f) = &m.failure {
+        t.push_str(&format!(
+            "failure: others' fastest speed during the hold {:.3} m/s; held agent back within 2 cm {}\n",
+            f.hold_max_speed_mps,
+            f.rejoin_s.map_or("never".into(), |r| format!("{r:.1} s after release"))
+        ));
+    }
+    t
+}
