@@ -1,1 +1,0 @@
-//! Spatial model predictive control (see algorithm.md §4–§5).
