@@ -58,7 +58,7 @@ pub fn step(x: &State, v: f64, w: f64, kappa: f64, ds: f64) -> Option<Step> {
         return None;
     }
     let sdot = v * cp / a;
-    if !(sdot > SDOT_FLOOR) {
+    if sdot.is_nan() || sdot <= SDOT_FLOOR {
         return None;
     }
     let next = State::new(x[0] + ds * a * sp / cp, x[1] + ds * (w / sdot - kappa));

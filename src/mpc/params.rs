@@ -148,10 +148,10 @@ impl MpcParams {
             bad("w_max", self.w_max, "finite, >= 0 and > w_min")?;
         }
         pos("wheel_base", self.wheel_base)?;
-        if let Some(vw) = self.wheel_speed_max {
-            if !(vw.is_finite() && vw > self.v_min) {
-                bad("wheel_speed_max", vw, "finite and > v_min")?;
-            }
+        if let Some(vw) = self.wheel_speed_max
+            && !(vw.is_finite() && vw > self.v_min)
+        {
+            bad("wheel_speed_max", vw, "finite and > v_min")?;
         }
         if let Some(a) = self.accel_max {
             pos("accel_max", a)?;

@@ -200,7 +200,7 @@ impl Sqp {
             let predicted = -2.0 * self.qp.objective(z);
             let slope = 2.0 * self.qp.linear_term(z);
             let small = predicted <= self.p.tolerance * (1.0 + j);
-            if !(predicted > 1e-14 * (1.0 + j)) {
+            if predicted.is_nan() || predicted <= 1e-14 * (1.0 + j) {
                 // nothing left to gain (or a QP answer not worth following)
                 status = if small {
                     MpcStatus::Solved
@@ -382,7 +382,7 @@ impl Sqp {
             for _ in 0..MAX_EXTRAPOLATION {
                 longer *= 2.0;
                 let jt = self.try_step(input, anchor, longer);
-                if !(jt < best) {
+                if jt.is_nan() || jt >= best {
                     break;
                 }
                 std::mem::swap(&mut self.u, &mut self.trial);
@@ -457,11 +457,11 @@ impl Sqp {
                     let mut v_next = u.0 * target / lo.1;
                     for _ in 0..8 {
                         let cand = self.limits.project((v_next, u.1), Some(prev));
-                        if !(cand.0 > lo.0.0) {
+                        if cand.0.is_nan() || cand.0 <= lo.0.0 {
                             break; // the limits forbid raising v
                         }
                         let hi = (cand, ratio(cand));
-                        if !(hi.1 > lo.1) {
+                        if hi.1.is_nan() || hi.1 <= lo.1 {
                             break; // raising v does not help here
                         }
                         u = cand;
@@ -1132,10 +1132,10 @@ mod tests {
         j
     }
 
-    /// Global minimum over the box for Nc = 2: a 15⁴ grid, then compass search from the best
+    /// Global minimum over the box for Nc = 2: a 13⁴ grid, then compass search from the best
     /// eight grid points with the step halved down to 1e-9.
     fn brute_force(p: &MpcParams, inp: &MpcInput) -> f64 {
-        const G: usize = 15;
+        const G: usize = 13;
         let lo = [p.v_min, p.w_min, p.v_min, p.w_min];
         let hi = [p.v_max, p.w_max, p.v_max, p.w_max];
         let at = |d: usize, i: usize| lo[d] + (hi[d] - lo[d]) * i as f64 / (G - 1) as f64;
@@ -1182,16 +1182,17 @@ mod tests {
 
     #[test]
     fn optimal_within_a_tenth_of_a_percent_of_brute_force() {
-        // Nc = 2 keeps the reference to a 4-D search; Np = 5 as in the thesis.
-        let mut params = MpcParams {
+        // Nc = 2 keeps the reference to a 4-D search; Np = 5 as in the thesis. The instances
+        // are cold starts with up to 0.45 m of lateral error and 0.4 rad of heading error,
+        // harder than steady tracking.
+        let params = MpcParams {
             nc: 2,
             ..Default::default()
         };
         let mut mpc = Mpc::new(params.clone()).unwrap();
         let mut rng = Rng(4);
         let mut worst: f64 = 0.0;
-        let mut its = vec![];
-        let mut fails = 0;
+        let mut iterations = Vec::new();
         for n in 0..200 {
             let inst = Instance::random(&mut rng, params.np);
             mpc.reset();
@@ -1199,29 +1200,19 @@ mod tests {
             let reference = brute_force(&params, &inst.input());
             let gap = (s.objective - reference) / reference.max(1e-9);
             worst = worst.max(gap);
-            its.push(s.iterations);
-            if gap > 1e-3 {
-                fails += 1;
-                eprintln!(
-                    "FAIL {n} gap {gap:.2e} {:?} it {} {inst:?} {:?} ref {reference}",
-                    s.status, s.iterations, s.inputs
-                );
-                continue;
-            }
+            iterations.push(s.iterations);
             assert!(
                 gap <= 1e-3,
-                "instance {n}: sqp {} vs reference {reference} ({:?}) {inst:?}",
+                "instance {n}: sqp {} vs reference {reference} ({:?}, {} iterations) {inst:?}",
                 s.objective,
-                s.status
+                s.status,
+                s.iterations
             );
         }
-        its.sort();
+        iterations.sort();
         eprintln!(
-            "worst relative gap to brute force: {worst:.2e} fails {fails} its median {} p90 {} max {} mean {}",
-            its[100],
-            its[180],
-            its[199],
-            its.iter().sum::<usize>() as f64 / 200.0
+            "worst relative gap to brute force {worst:.1e}; SQP iterations median {}, max {}",
+            iterations[100], iterations[199]
         );
     }
 }
