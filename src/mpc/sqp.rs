@@ -17,15 +17,23 @@
 //! √W_ey (e_y,k − e_y,ref), √W_eψ e_ψ,k (k = 1..Np), √W_ṡ (ṡ_i − ṡ_ref) (i = 0..Np−1) and
 //! √W_du Δv_k, √W_du Δw_k (k = 0..Nc−1), exactly the thesis's terms.
 //!
-//! A step ū + α δu is accepted when it satisfies the Armijo condition on the true cost and
-//! keeps every predicted ṡ_i above its floor (to 0.1 %), so every accepted step lowers the
-//! exact cost. The iteration stops when the QP predicts a decrease below
-//! `tolerance`·(1 + J), when no step length is accepted, or on the iteration budget.
+//! Every trial point ū + α δu is first made exactly feasible (`make_feasible`: projected onto
+//! the linear limits, v raised where a predicted ṡ would fall below its floor), then accepted
+//! when it satisfies the Armijo condition on the true cost; after a full step the line search
+//! also tries 2δu, 4δu, 8δu while they keep lowering the cost (Gauss–Newton's full steps fall
+//! short by a steady factor in the large-residual regime). Every accepted step therefore
+//! lowers the exact cost and keeps every constraint. The iteration stops when the QP predicts
+//! a decrease below `tolerance`·(1 + J) and the full step achieved at least half of it, when no
+//! step length is accepted (`Stalled`), or on the iteration budget.
 //!
 //! The ṡ guard (algorithm.md §9.8): ṡ_floor,i = min(ṡ_min, ṡ_i of the initial guess). When the
-//! guess already satisfies ṡ ≥ ṡ_min (the normal case) the guard is the hard bound ṡ ≥ ṡ_min;
-//! when it cannot (starting from rest under a rate limit) the guard only forbids braking
+//! guess satisfies ṡ ≥ ṡ_min (the normal case) the guard is the hard bound ṡ ≥ ṡ_min (to
+//! 1 ppm); when it cannot (starting from rest under a rate limit) it only forbids braking
 //! further.
+//!
+//! Warm start: the previous plan advanced by the distance covered since (ṡ_0·period), and by
+//! the whole steps either side, each with w corrected to steer back onto the states that plan
+//! predicted; the best of these, or the cold guess when none satisfies the guard.
 
 use super::cost;
 use super::limits::InputLimits;
