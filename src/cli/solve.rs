@@ -152,11 +152,10 @@ struct Instance {
 
 fn handle(line: &[u8], solver: &mut Option<Mpc>, warm: bool) -> Result<OutLine, LineError> {
     let inst = parse(line)?;
-    if solver.as_ref().is_none_or(|m| *m.params() != inst.params) {
-        *solver = Some(Mpc::new(inst.params.clone()).map_err(param_error)?);
-    }
-    let Some(mpc) = solver.as_mut() else {
-        unreachable!("built above");
+    // one controller per distinct parameter set, rebuilt only when the parameters change
+    let mpc = match solver.take_if(|m| *m.params() == inst.params) {
+        Some(m) => solver.insert(m),
+        None => solver.insert(Mpc::new(inst.params.clone()).map_err(param_error)?),
     };
     if !warm {
         mpc.reset();

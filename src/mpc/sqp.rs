@@ -221,7 +221,6 @@ impl Sqp {
                 Some((j_new, alpha)) => {
                     let achieved = j - j_new;
                     j = j_new;
-
                     // converged: the model predicted little and the full step delivered it
                     if small && alpha >= 1.0 && achieved >= 0.5 * predicted {
                         status = MpcStatus::Solved;
