@@ -237,7 +237,7 @@ impl Sqp {
                 }
             }
         }
-        self.finish(input, status, j, out);
+        self.finish(input, status, out);
     }
 
     /// Puts the initial guess into `u` and its ṡ into `trial_sdot`; returns its objective,
@@ -492,23 +492,27 @@ impl Sqp {
     }
 
     /// Writes the accepted iterate into `out` and remembers it as the plan.
-    fn finish(&mut self, input: &MpcInput, status: MpcStatus, j: f64, out: &mut MpcSolution) {
+    fn finish(&mut self, input: &MpcInput, status: MpcStatus, out: &mut MpcSolution) {
         out.status = status;
         out.plan = Plan::Optimized;
-        out.objective = j;
-        out.cost = cost::thesis_cost(&self.p, input, &self.u);
+        self.report(input, out);
+        self.remember(input, out);
+        self.has_prev = true;
+    }
+
+    /// Writes `u`, its prediction, its thesis cost and its objective into `out`.
+    fn report(&self, input: &MpcInput, out: &mut MpcSolution) {
         out.inputs.copy_from_slice(&self.u);
         (out.v, out.w) = self.u[0];
+        out.cost = cost::thesis_cost(&self.p, input, &self.u);
         let pred = &mut out.predicted;
-        cost::rollout(&self.p, input, &self.u, |i, sdot, x| {
+        out.objective = cost::rollout(&self.p, input, &self.u, |i, sdot, x| {
             pred[i] = PredictedStep {
                 e_y: x[0],
                 e_psi: x[1],
                 sdot,
             }
         });
-        self.remember(input, out);
-        self.has_prev = true;
     }
 
     /// Keeps `u` and its prediction in `out` as the plan the next warm start shifts.
@@ -549,16 +553,7 @@ impl Sqp {
             out.status = status;
             out.inputs.copy_from_slice(&self.u);
             if input_is_valid(&self.p, input) {
-                out.objective = cost::objective(&self.p, input, &self.u);
-                out.cost = cost::thesis_cost(&self.p, input, &self.u);
-                let pred = &mut out.predicted;
-                cost::rollout(&self.p, input, &self.u, |i, sdot, x| {
-                    pred[i] = PredictedStep {
-                        e_y: x[0],
-                        e_psi: x[1],
-                        sdot,
-                    }
-                });
+                self.report(input, out);
             }
             self.remember(input, out);
         } else {
