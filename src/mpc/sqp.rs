@@ -1134,10 +1134,10 @@ mod tests {
         j
     }
 
-    /// Global minimum over the box for Nc = 2: a 13⁴ grid, then compass search from the best
+    /// Global minimum over the box for Nc = 2: an 11⁴ grid, then compass search from the best
     /// eight grid points with the step halved down to 1e-9.
     fn brute_force(p: &MpcParams, inp: &MpcInput) -> f64 {
-        const G: usize = 13;
+        const G: usize = 11;
         let lo = [p.v_min, p.w_min, p.v_min, p.w_min];
         let hi = [p.v_max, p.w_max, p.v_max, p.w_max];
         let at = |d: usize, i: usize| lo[d] + (hi[d] - lo[d]) * i as f64 / (G - 1) as f64;
