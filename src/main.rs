@@ -27,7 +27,7 @@ enum Command {
     /// Run a formation scenario in real time on the emulated lab (default: the triangle).
     Demo(cli::demo::Args),
     /// Run the emulated lab (Creates on pseudo-terminals + Motive stream), as `lab-emu` does.
-    LabEmu(lab_emu::Args),
+    LabEmu(Box<lab_emu::Args>),
 }
 
 fn main() -> ExitCode {
@@ -40,6 +40,6 @@ fn main() -> ExitCode {
         Command::Run(a) => cli::run::run(a),
         Command::Check(a) => cli::check::run(a),
         Command::Demo(a) => cli::demo::run(a),
-        Command::LabEmu(a) => lab_emu::run(a),
+        Command::LabEmu(a) => lab_emu::run(*a),
     }
 }

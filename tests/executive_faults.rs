@@ -110,7 +110,7 @@ fn run(
     let t0 = Instant::now();
     let r = executive::run(
         &c,
-        path,
+        Some(path),
         move || {
             Ok::<_, E>(ScriptedBase {
                 log: l2.clone(),
@@ -122,6 +122,7 @@ fn run(
             n: 0,
             panic_after: pose_panic,
         },
+        None,
         stop,
         RunOptions {
             exit_at_end: false,

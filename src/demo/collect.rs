@@ -31,7 +31,7 @@ pub fn truth(file: &Path, robots: usize, every: usize) -> Vec<Vec<Sample>> {
             continue;
         }
         seen[r - 1] += 1;
-        if seen[r - 1] % every.max(1) == 0 {
+        if seen[r - 1].is_multiple_of(every.max(1)) {
             out[r - 1].push(Sample {
                 t,
                 x,
