@@ -73,7 +73,8 @@ pub struct AgentMetrics {
 pub struct FailureMetrics {
     /// Fastest any other robot moved from 2 s after the hold began until its end (m/s).
     pub hold_max_speed_mps: f64,
-    /// Time from the release until the held robot stays within 2 cm of its slot (s).
+    /// Time from the release until the held robot is within 2 cm of its slot and stays there
+    /// for 2 s (s).
     pub rejoin_s: Option<f64>,
 }
 
@@ -215,24 +216,27 @@ pub fn compute(
         let rejoin = traces.iter().position(|t| t.id == h.agent).and_then(|i| {
             let tr = &traces[i];
             let s = &sp[i];
-            // The last time after the release that the robot was outside 2 cm of its slot.
-            let mut last_out = None;
-            let mut seen = false;
+            // The first time after the release that the robot is within 2 cm of its slot and
+            // stays there for 2 s (or until the leader finishes).
+            let mut inside_since: Option<f64> = None;
+            let mut rejoined = None;
             for p in s.iter().filter(|p| p.0 >= h.to_s) {
                 let Some(s1) = s_at(lead, p.0) else { continue };
                 if lead_end.is_some_and(|te| p.0 >= te) {
+                    rejoined = inside_since.map(|t| t - h.to_s);
                     break;
                 }
-                seen = true;
-                if plane_error(path, s1, tr.ds, tr.ey_ref, p.4, p.5) > 0.02 {
-                    last_out = Some(p.0);
+                if plane_error(path, s1, tr.ds, tr.ey_ref, p.4, p.5) <= 0.02 {
+                    let since = *inside_since.get_or_insert(p.0);
+                    if p.0 - since >= 2.0 {
+                        rejoined = Some(since - h.to_s);
+                        break;
+                    }
+                } else {
+                    inside_since = None;
                 }
             }
-            match (seen, last_out) {
-                (false, _) => None,
-                (true, None) => Some(0.0),
-                (true, Some(t)) => Some(t - h.to_s),
-            }
+            rejoined
         });
         FailureMetrics {
             hold_max_speed_mps: vmax,
@@ -343,7 +347,8 @@ mod tests {
         );
         let f = m.failure.unwrap();
         assert!((f.hold_max_speed_mps - 0.2).abs() < 1e-12);
+        // Outside until t = 11.9 s, inside from 12.0 s on: 2.0 s after the release at 10 s.
         let r = f.rejoin_s.unwrap();
-        assert!((r - 1.9).abs() < 0.11, "{r}");
+        assert!((r - 2.0).abs() < 1e-9, "{r}");
     }
 }

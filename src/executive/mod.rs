@@ -404,6 +404,7 @@ where
             let mut paused_latch = false;
             // Frames should arrive 0.3 ms after the deadline (age at the deadline −0.3 ms).
             let mut lock = phase::PhaseLock::new(-0.0003);
+            let mut own: Option<(f64, f64, f64)> = None;
             let secs = |t: Instant| t.saturating_duration_since(epoch).as_secs_f64();
             loop {
                 let tick = timer.wait();
@@ -433,9 +434,14 @@ where
                 }
                 let pose_ok = pose.is_some_and(|p| now - secs(p.received) <= pose_timeout);
                 let own_ready = have_path && pose_ok && ready && !paused_latch;
-                let decision = peers.as_mut().map(|p| {
-                    p.before_step(now, own_ready, controller.progress(), controller.path())
-                });
+                // Own progress carried to now, like the neighbours' (their s is extrapolated to
+                // now too); the tracker's s is one period old, which biased the consensus.
+                let own_s = own
+                    .map(|(t, s, sdot)| s + sdot * (now - t))
+                    .or(controller.progress());
+                let decision = peers
+                    .as_mut()
+                    .map(|p| p.before_step(now, own_ready, own_s, controller.path()));
                 let input = StepInput {
                     now,
                     pose: pose.map(|p| PoseObs {
@@ -453,6 +459,9 @@ where
                 if let Some(p) = peers.as_mut() {
                     p.after_step(&out, own_ready);
                 }
+                own = out
+                    .spatial
+                    .map(|sp| (now, sp.s, peers::path_speed(out.v, &sp)));
                 let cmd = Command {
                     v: out.v,
                     w: out.w,

@@ -20,8 +20,8 @@ use spfc_hal::oi::model::Model;
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -117,7 +117,9 @@ fn parse_pair(s: &str) -> Result<(usize, [f64; 2]), String> {
     Ok((robot - 1, [f(a)?, f(b)?]))
 }
 
-type Csv = Arc<Mutex<BufWriter<File>>>;
+/// Truth rows go to a writer thread: file I/O in a robot's 200 Hz loop stalled it for up to
+/// 0.7 s on a loaded machine, which the driver rightly took for a lost robot.
+type Csv = std::sync::mpsc::Sender<String>;
 
 /// Start one thread per robot. Fails if a pty or the CSV cannot be created.
 pub fn spawn(
@@ -126,6 +128,7 @@ pub fn spawn(
     stop: Arc<AtomicBool>,
 ) -> io::Result<Vec<JoinHandle<()>>> {
     std::fs::create_dir_all(&args.pty_dir)?;
+    let mut writer = None;
     let csv: Option<Csv> = match &args.truth_csv {
         Some(p) => {
             let mut w = BufWriter::new(File::create(p)?);
@@ -134,7 +137,19 @@ pub fn spawn(
                 "t,robot,x,y,theta,v,w,mode,cmd_right,cmd_left,right,left,enc_left,enc_right"
             )?;
             w.flush()?;
-            Some(Arc::new(Mutex::new(w)))
+            let (tx, rx) = std::sync::mpsc::channel::<String>();
+            writer = Some(
+                std::thread::Builder::new()
+                    .name("lab-emu-truth".into())
+                    .spawn(move || {
+                        // Ends when every robot thread has dropped its sender.
+                        for rows in rx {
+                            let _ = w.write_all(rows.as_bytes());
+                            let _ = w.flush();
+                        }
+                    })?,
+            );
+            Some(tx)
         }
         None => None,
     };
@@ -192,6 +207,9 @@ pub fn spawn(
                 })?,
         );
     }
+    // Joined last: it ends once every robot thread has dropped its sender, after the last row.
+    drop(csv);
+    handles.extend(writer);
     Ok(handles)
 }
 
@@ -364,9 +382,7 @@ impl Emulated {
 
     fn flush_rows(&self, rows: &mut String) {
         if let Some(c) = &self.csv {
-            let mut w = c.lock().unwrap_or_else(|e| e.into_inner());
-            let _ = w.write_all(rows.as_bytes());
-            let _ = w.flush();
+            let _ = c.send(std::mem::take(rows));
         }
         rows.clear();
     }

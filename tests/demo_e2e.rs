@@ -1,0 +1,110 @@
+//! `spfc demo` end to end in real time: `spfc lab-emu` plus one `spfc run` process per robot,
+//! the path sent by the planner, metrics from the emulator's ground truth. Goals from the
+//! formation and demo issues (algorithm.md §8 for the thesis's figures).
+
+mod common;
+
+use common::{SPFC, wait_bounded};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+/// One demo at a time: each is a whole lab (an emulator and three executives in real time);
+/// running them side by side on a 2-core CI machine would measure the machine, not spfc.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn demo(name: &str, scenario: &str, extra: &[&str]) -> serde_json::Value {
+    let _one_at_a_time = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let out = std::env::temp_dir().join(format!("spfc-demo-{}-{name}", std::process::id()));
+    let mut child = Command::new(SPFC)
+        .args([
+            "demo",
+            "--quiet",
+            "--scenario",
+            scenario,
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let st = wait_bounded(&mut child, Duration::from_secs(150), "spfc demo");
+    let mut table = String::new();
+    if let Some(mut o) = child.stdout.take() {
+        use std::io::Read;
+        let _ = o.read_to_string(&mut table);
+    }
+    eprintln!("{table}");
+    assert!(st.success(), "demo {scenario}: {st:?}");
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let _ = std::fs::remove_dir_all(&out);
+    m
+}
+
+fn f(v: &serde_json::Value, k: &str) -> f64 {
+    v[k].as_f64()
+        .unwrap_or_else(|| panic!("{k} missing in {v}"))
+}
+
+#[test]
+fn triangle_meets_its_goals_after_forming() {
+    let m = demo("triangle", "triangle", &[]);
+    let w = &m["worst_formed"];
+    assert!(f(w, "ey_max_m") <= 0.02, "path error {w}");
+    assert!(
+        f(w, "formation_path_max_m") <= 0.02,
+        "formation error along the path {w}"
+    );
+    assert!(
+        f(w, "formation_plane_max_m") <= 0.02,
+        "formation error in the plane {w}"
+    );
+    assert!(
+        m["time_to_finish_s"].as_f64().is_some(),
+        "every agent reached the end: {m}"
+    );
+    for a in m["consensus"].as_array().unwrap() {
+        assert!(
+            a["consensus"]["accepted"].as_u64().unwrap() > 100,
+            "consensus ran: {a}"
+        );
+        assert_eq!(a["faulted"], false, "{a}");
+    }
+}
+
+#[test]
+fn failure_others_wait_and_agent_3_rejoins_quickly() {
+    let m = demo("failure", "failure", &[]);
+    let fl = &m["failure"];
+    assert!(
+        f(fl, "hold_max_speed_mps") <= 0.05,
+        "others kept driving during the hold: {fl}"
+    );
+    let r = fl["rejoin_s"].as_f64().expect("agent 3 rejoined");
+    assert!(r <= 5.0, "rejoin took {r} s");
+}
+
+#[test]
+fn forged_messages_at_1_khz_change_nothing_and_are_all_counted() {
+    let m = demo("spoof", "triangle", &["--spoof", "1000"]);
+    let w = &m["worst_formed"];
+    assert!(
+        f(w, "ey_max_m") <= 0.02 && f(w, "formation_plane_max_m") <= 0.02,
+        "{w}"
+    );
+    let spoofed = m["spoofed_messages"].as_u64().unwrap();
+    assert!(spoofed > 20_000, "the forger ran: {spoofed}");
+    for a in m["consensus"].as_array().unwrap() {
+        let bad = a["consensus"]["bad_mac"].as_u64().unwrap();
+        // Every forged datagram reaches every agent on loopback; each is counted, none accepted
+        // as a neighbour's state (the forger claims agent 1's id).
+        assert!(
+            bad as f64 >= 0.99 * spoofed as f64,
+            "agent {}: {bad} of {spoofed} counted",
+            a["id"]
+        );
+        assert_eq!(a["consensus"]["replay"], 0, "{a}");
+    }
+}
