@@ -218,6 +218,28 @@ impl Path {
         }
     }
 
+    /// Mean curvature over each step: out[k] = (ψ(s0 + (k+1)Δs) − ψ(s0 + kΔs)) / Δs, clamping
+    /// past either end (ψ is continuous, so this is exact). The MPC's problem then moves
+    /// continuously with s instead of jumping when a point sample crosses a change of curvature.
+    pub fn mean_curvature_profile(&self, s0: f64, ds: f64, out: &mut [f64]) {
+        if self.segments.is_empty() || ds.is_nan() || ds <= 0.0 {
+            out.fill(0.0);
+            return;
+        }
+        let mut prev = self.pose(s0).theta;
+        for (k, o) in out.iter_mut().enumerate() {
+            let s = s0 + (k + 1) as f64 * ds;
+            let th = self.pose(s).theta;
+            let (a, b) = (
+                (s0 + k as f64 * ds).clamp(0.0, self.length),
+                s.clamp(0.0, self.length),
+            );
+            // Past the end the path is extended straight: only the part on the path turns.
+            *o = if b > a { (th - prev) / ds } else { 0.0 };
+            prev = th;
+        }
+    }
+
     /// Samples (s, pose, κ) every `ds` metres from 0, plus the end point.
     pub fn sample(&self, ds: f64) -> Vec<(f64, Pose2, f64)> {
         let mut out = Vec::new();
@@ -283,6 +305,23 @@ mod tests {
         assert_eq!(out, [0.0, 2.0, 2.0, -2.0, -2.0, -2.0, -2.0, -2.0]);
         p.curvature_profile(-1.0, 0.5, &mut out[..3]);
         assert_eq!(&out[..3], &[0.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn mean_curvature_averages_across_a_join() {
+        // 1 m line then a left arc of κ = 2: the step [0.95, 1.05] is half line, half arc.
+        let p = Path::from_pieces(Pose2::default(), &[(1.0, 0.0), (1.0, 2.0)]).unwrap();
+        let mut out = [0.0; 3];
+        p.mean_curvature_profile(0.95, 0.1, &mut out);
+        assert!(
+            (out[0] - 1.0).abs() < 1e-9 && (out[1] - 2.0).abs() < 1e-9,
+            "{out:?}"
+        );
+        p.mean_curvature_profile(1.95, 0.1, &mut out);
+        assert!(
+            (out[0] - 1.0).abs() < 1e-9 && out[1] == 0.0,
+            "past the end: {out:?}"
+        );
     }
 
     #[test]
