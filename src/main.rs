@@ -26,6 +26,8 @@ enum Command {
     Check(cli::check::Args),
     /// Run a formation scenario in real time on the emulated lab (default: the triangle).
     Demo(cli::demo::Args),
+    /// The thesis-vs-spfc table from demo/sim output folders.
+    Results(cli::results::Args),
     /// Run the emulated lab (Creates on pseudo-terminals + Motive stream), as `lab-emu` does.
     LabEmu(Box<lab_emu::Args>),
 }
@@ -40,6 +42,7 @@ fn main() -> ExitCode {
         Command::Run(a) => cli::run::run(a),
         Command::Check(a) => cli::check::run(a),
         Command::Demo(a) => cli::demo::run(a),
+        Command::Results(a) => cli::results::run(a),
         Command::LabEmu(a) => lab_emu::run(*a),
     }
 }

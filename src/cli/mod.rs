@@ -5,6 +5,7 @@ pub mod check;
 pub mod demo;
 pub mod mocap;
 pub mod plan;
+pub mod results;
 pub mod run;
 pub mod solve;
 
