@@ -100,12 +100,27 @@ impl Default for Realism {
     }
 }
 
+pub const FAULT_KINDS: [&str; 9] = [
+    "hold",
+    "hide",
+    "wheeldrop",
+    "unplug",
+    "garbage",
+    "corrupt",
+    "kill",
+    "wrong_path",
+    "mocap_off",
+];
+
 /// A scripted fault.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Fault {
     pub agent: u32,
-    /// "hold" (wheels blocked), "hide" (rigid body not tracked), "wheeldrop", "unplug".
+    /// "hold" (wheels blocked), "hide" (rigid body not tracked), "wheeldrop", "unplug" (pty
+    /// gone for the interval), "garbage" / "corrupt" (bytes on the serial stream), "kill"
+    /// (SIGKILL to the agent's process at `from`), "wrong_path" (the agent is configured with
+    /// another path instead of taking the planner's), "mocap_off" (every body untracked).
     pub kind: String,
     /// Seconds after the formation's start.
     pub from: f64,
