@@ -11,5 +11,7 @@ pub mod formation;
 pub mod metrics;
 pub mod mpc;
 pub mod path;
+pub mod plots;
 pub mod scenario;
+pub mod sim;
 pub mod spatial;

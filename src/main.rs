@@ -24,6 +24,8 @@ enum Command {
     Run(cli::run::Args),
     /// Validate agent configuration files.
     Check(cli::check::Args),
+    /// Run a formation scenario lockstep on a virtual clock (faster than real time).
+    Sim(cli::sim::Args),
     /// Run the emulated lab (Creates on pseudo-terminals + Motive stream), as `lab-emu` does.
     LabEmu(lab_emu::Args),
 }
@@ -37,6 +39,7 @@ fn main() -> ExitCode {
         Command::Mocap(a) => cli::mocap::run(a),
         Command::Run(a) => cli::run::run(a),
         Command::Check(a) => cli::check::run(a),
+        Command::Sim(a) => cli::sim::run(a),
         Command::LabEmu(a) => lab_emu::run(a),
     }
 }

@@ -5,6 +5,7 @@ pub mod check;
 pub mod mocap;
 pub mod plan;
 pub mod run;
+pub mod sim;
 pub mod solve;
 
 /// Print a one-line error naming what was wrong and return exit code 2 (bad usage/input).

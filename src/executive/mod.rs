@@ -137,6 +137,24 @@ fn base_ready(s: &BaseState) -> bool {
     s.connected && matches!(s.mode, OiMode::Safe | OiMode::Full) && !s.wheel_drop
 }
 
+/// The control step's settings from an agent file (and its formation's lane, if any); the
+/// lockstep simulator builds its controllers with this too.
+pub fn controller_settings(
+    cfg: &AgentConfig,
+    formation: Option<&crate::formation::Formation>,
+) -> ControllerSettings {
+    let mut settings = ControllerSettings::new(cfg.mpc_params());
+    settings.ey_ref = formation
+        .and_then(|f| f.member(cfg.agent.id))
+        .map_or(cfg.controller.ey_ref, |m| m.ey_ref);
+    settings.actuation_delay = cfg.controller.actuation_delay;
+    settings.pose_timeout = cfg.safety.pose_timeout;
+    settings.max_fallback_steps = cfg.safety.max_fallback_steps;
+    settings.v_cap = cfg.safety.v_cap;
+    settings.w_cap = cfg.safety.w_cap;
+    settings
+}
+
 /// Run one agent until `stop` (SIGINT/SIGTERM), a panic, or (with `exit_at_end`) the end of
 /// the path. `open_base` runs on the serial thread, which owns the port from then on.
 pub fn run<B, FB, P>(
@@ -154,19 +172,7 @@ where
     P: PoseSource + Send + 'static,
 {
     let prefix = format!("agent{}", cfg.agent.id);
-    let mut settings = ControllerSettings::new(cfg.mpc_params());
-    settings.ey_ref = match &formation {
-        Some(f) => f
-            .formation
-            .member(cfg.agent.id)
-            .map_or(cfg.controller.ey_ref, |m| m.ey_ref),
-        None => cfg.controller.ey_ref,
-    };
-    settings.actuation_delay = cfg.controller.actuation_delay;
-    settings.pose_timeout = cfg.safety.pose_timeout;
-    settings.max_fallback_steps = cfg.safety.max_fallback_steps;
-    settings.v_cap = cfg.safety.v_cap;
-    settings.w_cap = cfg.safety.w_cap;
+    let settings = controller_settings(cfg, formation.as_ref().map(|f| &f.formation));
     let have_path = path.is_some();
     let path =
         path.unwrap_or_else(|| Path::from_pieces(Pose2::default(), &[]).expect("empty path"));

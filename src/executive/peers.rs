@@ -10,6 +10,7 @@
 
 use super::latency::{Sample, Stage};
 use crate::control::{Reason, StepOutput};
+use crate::formation::neighbours::Liveness;
 use crate::formation::{
     ConsensusSettings, Counters, Formation, NeighbourTable, SpeedCap, path_hash,
 };
@@ -244,13 +245,23 @@ impl Peers {
         while let Some(m) = self.inbox.try_pop() {
             let _ = self.table.accept(&m.msg, m.received_at);
         }
-        let live = self.table.update(now);
-        let degraded = live.degraded();
-        if degraded != self.was_degraded {
+        let may_start = ready && self.start_at.is_none_or(|t| now >= t);
+        let (d, live, started_now) = decide(
+            &mut self.table,
+            &self.consensus,
+            &self.cap,
+            self.delta_s,
+            &mut self.started,
+            may_start,
+            now,
+            s,
+            path,
+        );
+        if d.degraded != self.was_degraded {
             eprintln!(
                 "{}: t={now:.2}s consensus {} ({} of {} neighbours active)",
                 self.prefix,
-                if degraded {
+                if d.degraded {
                     "degraded"
                 } else {
                     "complete again"
@@ -258,87 +269,32 @@ impl Peers {
                 live.active,
                 live.total
             );
-            self.was_degraded = degraded;
+            self.was_degraded = d.degraded;
         }
-        if !self.started
-            && ready
-            && self.table.all_report(Status::READY)
-            && self.start_at.is_none_or(|t| now >= t)
-        {
-            self.started = true;
+        if started_now {
             eprintln!(
                 "{}: t={now:.2}s synchronised start: all {} neighbours ready",
                 self.prefix, live.total
             );
         }
-        let Some(s) = s else {
-            return Decision {
-                sdot_ref: 0.0,
-                hold: true,
-                active_neighbours: live.active,
-                degraded,
-                formation_error: f64::NAN,
-            };
-        };
-        let r = crate::formation::reference_speed(
-            &self.consensus,
-            self.delta_s,
-            s,
-            now,
-            self.table.active(),
-        );
-        let cap = self.cap.cap(path, self.delta_s, s);
-        Decision {
-            sdot_ref: r.sdot_ref.min(cap),
-            hold: !self.started,
-            active_neighbours: live.active,
-            degraded,
-            formation_error: r.formation_error,
-        }
+        d
     }
 
     /// Send this agent's state to every neighbour (non-blocking; errors are counted).
     pub fn after_step(&mut self, out: &StepOutput, ready: bool) {
-        let mut status = if ready {
-            Status::READY
-        } else {
-            Status::empty()
-        };
-        match out.reason {
-            Reason::Tracking | Reason::Fallback | Reason::Aligning => {
-                status = status | Status::RUNNING
-            }
-            Reason::StalePose | Reason::SolverStop => {
-                status = status | Status::STOPPED | Status::FAULT
-            }
-            Reason::WaitingForStart | Reason::WaitingForPose => {}
-            _ => status = status | Status::STOPPED,
-        }
-        let (s, ey, sdot) = match out.spatial {
-            Some(sp) => {
-                let k = 1.0 - sp.kappa * sp.ey;
-                let sdot = if k > 0.05 {
-                    out.v * sp.epsi.cos() / k
-                } else {
-                    0.0
-                };
-                (sp.s, sp.ey, sdot)
-            }
-            None => (f64::NAN, f64::NAN, 0.0),
-        };
-        if !s.is_finite() {
+        let Some(r) = report(out, ready) else {
             return;
-        }
+        };
         self.seq += 1;
         let repr = message::Repr {
             agent: self.me,
             sequence: self.seq,
             sent_ns: mono_ns(),
             path_hash: self.hash,
-            s,
-            sdot,
-            ey,
-            status,
+            s: r.s,
+            sdot: r.sdot,
+            ey: r.ey,
+            status: r.status,
         };
         if repr.emit(&mut self.buf, &self.key).is_err() {
             self.send_errors += 1;
@@ -356,4 +312,95 @@ impl Peers {
         c.bad_mac += self.wire.bad_mac.load(Ordering::Relaxed);
         c
     }
+}
+
+/// The pure part of [`Peers::before_step`], shared with the lockstep simulator (`crate::sim`):
+/// age out silent neighbours, decide the synchronised start (`may_start`: this agent is ready
+/// and the planner's start instant, if any, has come; all neighbours must report READY), and
+/// compute ṡ_ref = min(consensus law, curvature cap). Returns the decision, the neighbours'
+/// liveness, and whether the start happened in this call. Never allocates.
+#[allow(clippy::too_many_arguments)]
+pub fn decide(
+    table: &mut NeighbourTable,
+    consensus: &ConsensusSettings,
+    cap: &SpeedCap,
+    delta_s: f64,
+    started: &mut bool,
+    may_start: bool,
+    now: f64,
+    s: Option<f64>,
+    path: &Path,
+) -> (Decision, Liveness, bool) {
+    let live = table.update(now);
+    let degraded = live.degraded();
+    let mut started_now = false;
+    if !*started && may_start && table.all_report(Status::READY) {
+        *started = true;
+        started_now = true;
+    }
+    let Some(s) = s else {
+        return (
+            Decision {
+                sdot_ref: 0.0,
+                hold: true,
+                active_neighbours: live.active,
+                degraded,
+                formation_error: f64::NAN,
+            },
+            live,
+            started_now,
+        );
+    };
+    let r = crate::formation::reference_speed(consensus, delta_s, s, now, table.active());
+    let c = cap.cap(path, delta_s, s);
+    (
+        Decision {
+            sdot_ref: r.sdot_ref.min(c),
+            hold: !*started,
+            active_neighbours: live.active,
+            degraded,
+            formation_error: r.formation_error,
+        },
+        live,
+        started_now,
+    )
+}
+
+/// What an agent tells its neighbours after a step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Report {
+    pub status: Status,
+    pub s: f64,
+    pub ey: f64,
+    pub sdot: f64,
+}
+
+/// The state message content after step output `out` (`ready`: this agent could start), or
+/// `None` when the step had no fix on the path (nothing is sent then). Shared with the
+/// simulator.
+pub fn report(out: &StepOutput, ready: bool) -> Option<Report> {
+    let mut status = if ready {
+        Status::READY
+    } else {
+        Status::empty()
+    };
+    match out.reason {
+        Reason::Tracking | Reason::Fallback | Reason::Aligning => status = status | Status::RUNNING,
+        Reason::StalePose | Reason::SolverStop => status = status | Status::STOPPED | Status::FAULT,
+        Reason::WaitingForStart | Reason::WaitingForPose => {}
+        _ => status = status | Status::STOPPED,
+    }
+    let sp = out.spatial?;
+    let k = 1.0 - sp.kappa * sp.ey;
+    let sdot = if k > 0.05 {
+        out.v * sp.epsi.cos() / k
+    } else {
+        0.0
+    };
+    sp.s.is_finite().then_some(Report {
+        status,
+        s: sp.s,
+        ey: sp.ey,
+        sdot,
+    })
 }

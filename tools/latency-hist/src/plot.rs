@@ -17,8 +17,10 @@ use thiserror::Error;
 use crate::report::{Buckets, Run, Summary, all_tags, layout};
 use crate::stages;
 
-static FONT: &[u8] = include_bytes!("../assets/DejaVuSansMono.ttf");
-const FAMILY: &str = "sans-serif";
+/// The embedded DejaVu Sans Mono font (spfc's scenario plots draw with it too).
+pub static FONT: &[u8] = include_bytes!("../assets/DejaVuSansMono.ttf");
+/// The family name [`register_font`] registers [`FONT`] under.
+pub const FAMILY: &str = "sans-serif";
 
 /// Histogram bins per panel (before the overflow bar).
 const BINS: usize = 60;
@@ -88,7 +90,8 @@ pub fn write(path: &Path, format: Format, runs: &[Run]) -> Result<(), PlotError>
     }
 }
 
-fn register_font() {
+/// Register [`FONT`] with plotters as [`FAMILY`] (once per process).
+pub fn register_font() {
     static ONCE: Once = Once::new();
     ONCE.call_once(|| {
         // The embedded font is a valid TTF (a test draws with it), so this cannot fail.

@@ -1,0 +1,377 @@
+//! The scenario figure set (PNG), the same for `spfc sim` and `spfc demo`: the x–y plane with
+//! the path, every robot's trace and formation snapshots; e_y − e_y,ref and e_ψ against time;
+//! v and w against time; the formation error against time; and for scale runs the step
+//! (solve) time and formation error against the number of agents.
+//!
+//! Drawn with plotters' pure-Rust backends; text uses the DejaVu font embedded in
+//! `latency_hist` (no system font libraries needed).
+
+use crate::metrics::Trace;
+use crate::scenario::Scenario;
+use latency_hist::plot::{FAMILY, register_font};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::{Path as FsPath, PathBuf};
+use thiserror::Error;
+
+/// One control step of one agent, as the executive's telemetry has it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Point {
+    /// Time (s), on the same clock as the traces.
+    pub t: f64,
+    /// e_y − e_y,ref (m).
+    pub ey: f64,
+    /// e_ψ (rad).
+    pub epsi: f64,
+    /// Commanded v (m/s) and w (rad/s).
+    pub v: f64,
+    pub w: f64,
+    /// Formation error from the consensus law (m): max |(Δs_j − Δs_i) − (s_j − s_i)|.
+    pub formation_error: f64,
+}
+
+/// One agent's time series.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Series {
+    pub id: u32,
+    pub points: Vec<Point>,
+}
+
+/// One point of a scale run.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct ScalePoint {
+    pub agents: usize,
+    pub step_p50_us: f64,
+    pub step_p99_us: f64,
+    pub formation_max_m: f64,
+    pub realtime_ratio: f64,
+}
+
+#[derive(Debug, Error)]
+pub enum PlotError {
+    #[error("cannot draw {path}: {why}")]
+    Draw { path: PathBuf, why: String },
+    #[error("nothing to plot: {0}")]
+    Empty(&'static str),
+}
+
+const SIZE: (u32, u32) = (1000, 700);
+const PALETTE: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+/// Legends only up to this many agents (beyond, colours repeat and a legend is clutter).
+const MAX_LEGEND: usize = 12;
+
+fn colour(i: usize) -> RGBColor {
+    PALETTE[i % PALETTE.len()]
+}
+
+fn bounds(vals: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = vals
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+            (a.min(v), b.max(v))
+        });
+    if !lo.is_finite() {
+        return (-1.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-6);
+    (lo - pad, hi + pad)
+}
+
+type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+
+fn draw_file(
+    path: &FsPath,
+    f: impl FnOnce(&Area) -> Result<(), Box<dyn std::error::Error>>,
+) -> Result<PathBuf, PlotError> {
+    register_font();
+    let err = |why: String| PlotError::Draw {
+        path: path.to_path_buf(),
+        why,
+    };
+    {
+        let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        f(&root).map_err(|e| err(e.to_string()))?;
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    Ok(path.to_path_buf())
+}
+
+/// A time-series panel: one line per agent of `get(point)`.
+fn panel(
+    area: &Area,
+    title: &str,
+    ylabel: &str,
+    series: &[Series],
+    get: impl Fn(&Point) -> f64,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let (t0, t1) = bounds(series.iter().flat_map(|s| s.points.iter().map(|p| p.t)));
+    let (y0, y1) = bounds(series.iter().flat_map(|s| s.points.iter().map(&get)));
+    let mut c = ChartBuilder::on(area)
+        .caption(title, (FAMILY, 20))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(70)
+        .build_cartesian_2d(t0..t1, y0..y1)?;
+    c.configure_mesh()
+        .x_desc("t (s)")
+        .y_desc(ylabel)
+        .label_style((FAMILY, 13))
+        .draw()?;
+    for (i, s) in series.iter().enumerate() {
+        let col = colour(i);
+        let l = c.draw_series(LineSeries::new(
+            s.points
+                .iter()
+                .map(|p| (p.t, get(p)))
+                .filter(|p| p.1.is_finite()),
+            col.stroke_width(1),
+        ))?;
+        if series.len() <= MAX_LEGEND {
+            l.label(format!("agent {}", s.id))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], col));
+        }
+    }
+    if series.len() <= MAX_LEGEND {
+        c.configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font((FAMILY, 12))
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()?;
+    }
+    Ok(())
+}
+
+/// The x–y plane: path (grey), each robot's trace, and formation snapshots (black rings with
+/// the robots joined) at a few instants.
+fn xy(
+    area: &Area,
+    scenario: &Scenario,
+    traces: &[Trace],
+) -> Result<(), Box<dyn std::error::Error>> {
+    let path = &scenario.path;
+    let n = 400;
+    let line: Vec<(f64, f64)> = (0..=n)
+        .map(|k| {
+            let p = path.pose(path.length() * k as f64 / n as f64);
+            (p.x, p.y)
+        })
+        .collect();
+    let all = || {
+        line.iter().copied().chain(
+            traces
+                .iter()
+                .flat_map(|t| t.samples.iter().map(|s| (s.x, s.y))),
+        )
+    };
+    let (mut x0, mut x1) = bounds(all().map(|p| p.0));
+    let (mut y0, mut y1) = bounds(all().map(|p| p.1));
+    // Equal scales on both axes.
+    let (w, h) = area.dim_in_pixel();
+    let (sx, sy) = ((x1 - x0) / f64::from(w - 90), (y1 - y0) / f64::from(h - 80));
+    if sx > sy {
+        let c = (y0 + y1) / 2.0;
+        let half = sx * f64::from(h - 80) / 2.0;
+        (y0, y1) = (c - half, c + half);
+    } else {
+        let c = (x0 + x1) / 2.0;
+        let half = sy * f64::from(w - 90) / 2.0;
+        (x0, x1) = (c - half, c + half);
+    }
+    let mut c = ChartBuilder::on(area)
+        .caption(
+            format!("{}: path, traces and formation snapshots", scenario.name),
+            (FAMILY, 20),
+        )
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(55)
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    c.configure_mesh()
+        .x_desc("x (m)")
+        .y_desc("y (m)")
+        .label_style((FAMILY, 13))
+        .draw()?;
+    c.draw_series(LineSeries::new(
+        line.iter().copied(),
+        RGBColor(170, 170, 170).stroke_width(6),
+    ))?
+    .label("path")
+    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RGBColor(170, 170, 170)));
+    for (i, t) in traces.iter().enumerate() {
+        let col = colour(i);
+        let l = c.draw_series(LineSeries::new(
+            t.samples.iter().map(|s| (s.x, s.y)),
+            col.stroke_width(1),
+        ))?;
+        if traces.len() <= MAX_LEGEND {
+            l.label(format!("agent {}", t.id))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], col));
+        }
+    }
+    // Snapshots at 5 instants spread over the run.
+    let t_end = traces
+        .iter()
+        .filter_map(|t| t.samples.last().map(|s| s.t))
+        .fold(0.0, f64::max);
+    for k in 0..5 {
+        let at = t_end * (0.05 + 0.9 * k as f64 / 4.0);
+        let pts: Vec<(f64, f64)> = traces
+            .iter()
+            .filter_map(|t| {
+                let i = t.samples.partition_point(|s| s.t < at);
+                t.samples.get(i.min(t.samples.len().saturating_sub(1)))
+            })
+            .map(|s| (s.x, s.y))
+            .collect();
+        c.draw_series(
+            pts.iter()
+                .map(|&p| Circle::new(p, 4, BLACK.stroke_width(1))),
+        )?;
+        // Join each robot to the front agent of the snapshot.
+        if let Some(&lead) = pts.first() {
+            c.draw_series(
+                pts.iter()
+                    .skip(1)
+                    .map(|&p| PathElement::new(vec![lead, p], BLACK.mix(0.4))),
+            )?;
+        }
+    }
+    c.configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font((FAMILY, 12))
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()?;
+    Ok(())
+}
+
+/// Write the figure set into `dir`: `xy.png`, `errors.png` (e_y − e_y,ref and e_ψ),
+/// `speeds.png` (v and w) and `formation.png`. Returns the files written.
+pub fn write_all(
+    dir: &FsPath,
+    scenario: &Scenario,
+    traces: &[Trace],
+    series: &[Series],
+) -> Result<Vec<PathBuf>, PlotError> {
+    if traces.iter().all(|t| t.samples.is_empty()) {
+        return Err(PlotError::Empty("no trace has samples"));
+    }
+    let mut out = Vec::new();
+    out.push(draw_file(&dir.join("xy.png"), |root| {
+        xy(root, scenario, traces)?;
+        Ok(())
+    })?);
+    out.push(draw_file(&dir.join("errors.png"), |root| {
+        let p = root.split_evenly((2, 1));
+        panel(&p[0], "lateral error e_y − e_y,ref", "cm", series, |q| {
+            q.ey * 100.0
+        })?;
+        panel(&p[1], "heading error e_ψ", "deg", series, |q| {
+            q.epsi.to_degrees()
+        })?;
+        Ok(())
+    })?);
+    out.push(draw_file(&dir.join("speeds.png"), |root| {
+        let p = root.split_evenly((2, 1));
+        panel(&p[0], "linear speed v", "m/s", series, |q| q.v)?;
+        panel(&p[1], "angular speed w", "rad/s", series, |q| q.w)?;
+        Ok(())
+    })?);
+    out.push(draw_file(&dir.join("formation.png"), |root| {
+        panel(
+            root,
+            "formation error (consensus: max over neighbours)",
+            "cm",
+            series,
+            |q| q.formation_error * 100.0,
+        )?;
+        Ok(())
+    })?);
+    Ok(out)
+}
+
+/// `scale.png`: step (solve) time p50/p99 and the worst formation error against N.
+pub fn write_scale(dir: &FsPath, points: &[ScalePoint]) -> Result<PathBuf, PlotError> {
+    if points.is_empty() {
+        return Err(PlotError::Empty("no scale points"));
+    }
+    draw_file(&dir.join("scale.png"), |root| {
+        let p = root.split_evenly((2, 1));
+        let (n0, n1) = bounds(points.iter().map(|q| q.agents as f64));
+        let (_, t1) = bounds(points.iter().map(|q| q.step_p99_us));
+        let mut c = ChartBuilder::on(&p[0])
+            .caption("control step (solve) time per agent", (FAMILY, 20))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(70)
+            .build_cartesian_2d(n0..n1, 0.0..t1)?;
+        c.configure_mesh()
+            .x_desc("agents")
+            .y_desc("µs")
+            .label_style((FAMILY, 13))
+            .draw()?;
+        for (name, col, get) in [
+            (
+                "p50",
+                colour(0),
+                (|q: &ScalePoint| q.step_p50_us) as fn(&ScalePoint) -> f64,
+            ),
+            ("p99", colour(3), |q: &ScalePoint| q.step_p99_us),
+        ] {
+            c.draw_series(LineSeries::new(
+                points.iter().map(|q| (q.agents as f64, get(q))),
+                col.stroke_width(2),
+            ))?
+            .label(name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], col));
+            c.draw_series(
+                points
+                    .iter()
+                    .map(|q| Circle::new((q.agents as f64, get(q)), 4, col.filled())),
+            )?;
+        }
+        c.configure_series_labels()
+            .border_style(BLACK)
+            .label_font((FAMILY, 12))
+            .draw()?;
+        let (_, f1) = bounds(points.iter().map(|q| q.formation_max_m * 100.0));
+        let mut c = ChartBuilder::on(&p[1])
+            .caption("worst formation error after forming", (FAMILY, 20))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(70)
+            .build_cartesian_2d(n0..n1, 0.0..f1)?;
+        c.configure_mesh()
+            .x_desc("agents")
+            .y_desc("cm")
+            .label_style((FAMILY, 13))
+            .draw()?;
+        c.draw_series(LineSeries::new(
+            points
+                .iter()
+                .map(|q| (q.agents as f64, q.formation_max_m * 100.0)),
+            colour(2).stroke_width(2),
+        ))?;
+        c.draw_series(points.iter().map(|q| {
+            Circle::new(
+                (q.agents as f64, q.formation_max_m * 100.0),
+                4,
+                colour(2).filled(),
+            )
+        }))?;
+        Ok(())
+    })
+}
