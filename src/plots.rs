@@ -240,8 +240,10 @@ fn xy(
             pts.iter()
                 .map(|&p| Circle::new(p, 4, BLACK.stroke_width(1))),
         )?;
-        // Join each robot to the front agent of the snapshot.
-        if let Some(&lead) = pts.first() {
+        // Join each robot to the front agent of the snapshot (small formations only).
+        if traces.len() <= MAX_LEGEND
+            && let Some(&lead) = pts.first()
+        {
             c.draw_series(
                 pts.iter()
                     .skip(1)

@@ -439,15 +439,9 @@ where
                 }
                 let pose_ok = pose.is_some_and(|p| now - secs(p.received) <= pose_timeout);
                 let own_ready = have_path && pose_ok && ready && !paused_latch;
-                let decision = match peers.as_mut() {
-                    Some(p) => Some(p.before_step(
-                        now,
-                        own_ready,
-                        controller.progress(),
-                        controller.path(),
-                    )),
-                    None => None,
-                };
+                let decision = peers.as_mut().map(|p| {
+                    p.before_step(now, own_ready, controller.progress(), controller.path())
+                });
                 let input = StepInput {
                     now,
                     pose: pose.map(|p| PoseObs {

@@ -46,7 +46,7 @@ pub fn run(sc: &Scenario, agents: &mut [Agent], net: &mut Network, clk: &Clocked
     let mut outbox = Vec::new();
     while t_ms <= duration_ms {
         let now = t_ms as f64 / 1000.0;
-        if t_ms % TRUTH_MS == 0 {
+        if t_ms.is_multiple_of(TRUTH_MS) {
             for a in agents.iter_mut() {
                 a.record_truth(now);
             }
@@ -67,7 +67,7 @@ pub fn run(sc: &Scenario, agents: &mut [Agent], net: &mut Network, clk: &Clocked
             }
         });
         for (i, a) in agents.iter_mut().enumerate() {
-            if (t_ms + clk.period_ms - clk.phase_ms[i]) % clk.period_ms != 0 {
+            if !(t_ms + clk.period_ms - clk.phase_ms[i]).is_multiple_of(clk.period_ms) {
                 continue;
             }
             a.receive_frames(now);
@@ -84,7 +84,7 @@ pub fn run(sc: &Scenario, agents: &mut [Agent], net: &mut Network, clk: &Clocked
             let to = agents[i].neighbours.clone();
             net.send(t_ms, &to, m);
         }
-        if t_ms % PHYSICS_MS == 0 {
+        if t_ms.is_multiple_of(PHYSICS_MS) {
             for a in agents.iter_mut() {
                 let blocked = fault_active(sc, a.id, "hold", start_s, now);
                 a.robot.tick(blocked);
