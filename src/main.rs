@@ -28,6 +28,8 @@ enum Command {
     Demo(cli::demo::Args),
     /// The thesis-vs-spfc table from demo/sim output folders.
     Results(cli::results::Args),
+    /// Run a formation scenario lockstep on a virtual clock (faster than real time).
+    Sim(cli::sim::Args),
     /// Run the emulated lab (Creates on pseudo-terminals + Motive stream), as `lab-emu` does.
     LabEmu(Box<lab_emu::Args>),
 }
@@ -44,5 +46,6 @@ fn main() -> ExitCode {
         Command::Demo(a) => cli::demo::run(a),
         Command::Results(a) => cli::results::run(a),
         Command::LabEmu(a) => lab_emu::run(*a),
+        Command::Sim(a) => cli::sim::run(a),
     }
 }

@@ -7,6 +7,7 @@ pub mod mocap;
 pub mod plan;
 pub mod results;
 pub mod run;
+pub mod sim;
 pub mod solve;
 
 /// Print a one-line error naming what was wrong and return exit code 2 (bad usage/input).
