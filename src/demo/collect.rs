@@ -113,3 +113,43 @@ pub fn traces(s: &Scenario, out: &Path, params: &MpcParams) -> Vec<Trace> {
         })
         .collect()
 }
+
+/// Per-agent time series for the plots from each agent's telemetry (control rate; time on the
+/// agent's own clock, shifted so the synchronised start is 0).
+pub fn series(s: &Scenario, out: &Path) -> Vec<crate::plots::Series> {
+    s.formation
+        .members()
+        .iter()
+        .map(|m| {
+            let text = std::fs::read_to_string(out.join(format!("agent{}/telemetry.csv", m.id)))
+                .unwrap_or_default();
+            let rows: Vec<Vec<&str>> = text
+                .lines()
+                .skip(1)
+                .map(|l| l.split(',').collect())
+                .filter(|f: &Vec<&str>| f.len() >= 17)
+                .collect();
+            let t0 = rows
+                .iter()
+                .find(|f| matches!(f[15], "tracking" | "fallback" | "aligning"))
+                .and_then(|f| f[0].parse::<f64>().ok())
+                .unwrap_or(0.0);
+            let points = rows
+                .iter()
+                .filter(|f| f[15] != "waiting_for_start" && f[15] != "waiting_for_pose")
+                .filter_map(|f| {
+                    let p = |i: usize| f[i].parse::<f64>().ok().filter(|x| x.is_finite());
+                    Some(crate::plots::Point {
+                        t: p(0)? - t0,
+                        ey: p(5)? - m.ey_ref,
+                        epsi: p(6)?,
+                        v: p(7)?,
+                        w: p(8)?,
+                        formation_error: p(12).unwrap_or(f64::NAN),
+                    })
+                })
+                .collect();
+            crate::plots::Series { id: m.id, points }
+        })
+        .collect()
+}

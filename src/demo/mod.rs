@@ -163,8 +163,25 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
     let tty = std::io::stderr().is_terminal() && !o.quiet;
     let mut last_print = Instant::now();
     let deadline = emu_t0 + Duration::from_secs_f64(start_emu_s + s.duration);
+    let mut killed: Vec<u32> = Vec::new();
     loop {
         std::thread::sleep(Duration::from_millis(250));
+        // Scripted SIGKILLs: a netbook that dies without a word.
+        let t_emu = emu_t0.elapsed().as_secs_f64();
+        for f in s.faults.iter().filter(|f| f.kind == "kill") {
+            if t_emu >= start_emu_s + f.from
+                && !killed.contains(&f.agent)
+                && let Some(i) = s.formation.index_of(f.agent)
+            {
+                let _ = procs.0[1 + i].kill();
+                killed.push(f.agent);
+                eprintln!(
+                    "spfc demo: t={:.1}s SIGKILL to agent {}",
+                    t_emu - start_emu_s,
+                    f.agent
+                );
+            }
+        }
         let statuses: Vec<Option<String>> = s
             .formation
             .members()
@@ -204,7 +221,11 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
             let _ = std::io::stderr().flush();
             last_print = Instant::now();
         }
-        if done == n || alive < n || Instant::now() > deadline || stop.load(Ordering::Relaxed) {
+        if done == n
+            || alive < n - killed.len()
+            || Instant::now() > deadline
+            || stop.load(Ordering::Relaxed)
+        {
             break;
         }
     }
@@ -239,9 +260,14 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
     {
         *r = r.max(0.0);
     }
+    if let Err(e) = crate::plots::write_all(out, s, &traces, &collect::series(s, out)) {
+        eprintln!("spfc demo: plots: {e}");
+    }
     let json = serde_json::to_value(&m).map_err(|e| e.to_string())?;
     let mut json = json;
     json["spoofed_messages"] = serde_json::json!(spoofed);
+    json["start_emu_s"] = serde_json::json!(start_emu_s);
+    json["killed"] = serde_json::json!(killed);
     json["consensus"] = serde_json::json!(consensus_counters(s, out));
     std::fs::write(
         out.join("metrics.json"),

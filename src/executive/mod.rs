@@ -63,6 +63,8 @@ pub struct RunReport {
     pub dropped_commands: u64,
     pub last_reason: Option<Reason>,
     pub latency: Vec<StageSummary>,
+    /// The robot's last reported state (decoder counters, reconnects, battery).
+    pub base: Option<BaseState>,
     /// Consensus counters (formation runs only).
     pub consensus: Option<crate::formation::Counters>,
     /// Datagrams dropped before the neighbour table: (bad MAC, malformed, probes answered).
@@ -89,6 +91,11 @@ impl RunReport {
                 "non_finite": c.non_finite, "timeouts": c.timeouts, "rejoins": c.rejoins
             })),
             "wire": self.wire.map(|(b, m, p)| serde_json::json!({"bad_mac": b, "malformed": m, "probes": p})),
+            "base": self.base.map(|b| serde_json::json!({
+                "frames_good": b.frames_good, "bad_checksums": b.bad_checksums,
+                "skipped_bytes": b.skipped_bytes, "reconnects": b.reconnects,
+                "voltage_v": b.voltage_v, "charge_ah": b.charge_ah
+            })),
         })
     }
 }
@@ -314,7 +321,7 @@ where
                             backoff.as_secs_f64()
                         );
                         if stop2.load(Ordering::Relaxed) {
-                            return false;
+                            return None;
                         }
                         std::thread::sleep(backoff);
                         backoff = (backoff * 2).min(Duration::from_secs(2));
@@ -322,6 +329,7 @@ where
                 }
             };
             let mut last_err: Option<String> = None;
+            let mut last_state = BaseState::default();
             let r = std::panic::catch_unwind(AssertUnwindSafe(|| {
                 loop {
                     match cmd_rx.recv_timeout(Duration::from_millis(10)) {
@@ -355,7 +363,10 @@ where
                         Err(RecvTimeoutError::Disconnected) => break,
                     }
                     match base.poll() {
-                        Ok(s) => state_in.write(s),
+                        Ok(s) => {
+                            last_state = s;
+                            state_in.write(s)
+                        }
                         Err(e) => {
                             state_in.write(BaseState {
                                 connected: false,
@@ -377,7 +388,7 @@ where
             if r.is_err() {
                 std::panic::resume_unwind(Box::new("serial loop panicked"));
             }
-            true
+            Some(last_state)
         })
     };
 
@@ -560,7 +571,7 @@ where
     Ok(RunReport {
         faulted: fault.load(Ordering::SeqCst)
             || control_result.is_none()
-            || serial_ok != Some(true),
+            || !matches!(serial_ok, Some(Some(_))),
         steps,
         overruns,
         telemetry_rows: rows,
@@ -568,6 +579,7 @@ where
         dropped_commands: dropped_commands.load(Ordering::Relaxed),
         last_reason,
         latency: lat,
+        base: serial_ok.flatten(),
         consensus,
         wire: consensus.map(|_| {
             (

@@ -177,6 +177,8 @@ pub struct Peers {
     was_degraded: bool,
     prefix: String,
     last_plan: Option<(u64, u64)>,
+    /// Neighbours already reported as driving another path (capacity fixed at start).
+    other_path_seen: Vec<u32>,
 }
 
 impl Peers {
@@ -223,6 +225,7 @@ impl Peers {
             was_degraded: false,
             prefix,
             last_plan: None,
+            other_path_seen: Vec::with_capacity(formation.members().len()),
         })
     }
 
@@ -268,7 +271,18 @@ impl Peers {
     /// Drain received messages, age out silent neighbours, decide start and ṡ_ref.
     pub fn before_step(&mut self, now: f64, ready: bool, s: Option<f64>, path: &Path) -> Decision {
         while let Some(m) = self.inbox.try_pop() {
-            let _ = self.table.accept(&m.msg, m.received_at);
+            if self.table.accept(&m.msg, m.received_at)
+                == Err(crate::formation::Rejection::OtherPath)
+                && !self.other_path_seen.contains(&m.msg.agent)
+                && self.other_path_seen.len() < self.other_path_seen.capacity()
+            {
+                self.other_path_seen.push(m.msg.agent);
+                eprintln!(
+                    "{}: t={now:.2}s neighbour {} drives another path (hash {:#018x}, ours {:#018x}): \
+                     not starting until every neighbour has the same path",
+                    self.prefix, m.msg.agent, m.msg.path_hash, self.hash
+                );
+            }
         }
         let may_start = ready && self.start_at.is_none_or(|t| now >= t);
         let (d, live, started_now) = decide(
