@@ -230,12 +230,12 @@ impl Scenario {
                     "an agent of the formation",
                 ));
             }
-            if !["hold", "hide", "wheeldrop", "unplug"].contains(&ft.kind.as_str()) {
+            if !FAULT_KINDS.contains(&ft.kind.as_str()) {
                 return Err(err(
                     file,
                     &format!("fault[{i}].kind"),
                     format!("{:?}", ft.kind),
-                    "\"hold\", \"hide\", \"wheeldrop\", \"unplug\"",
+                    &format!("one of {FAULT_KINDS:?}"),
                 ));
             }
             if !(ft.from.is_finite() && ft.to.is_finite() && ft.from >= 0.0 && ft.to > ft.from) {

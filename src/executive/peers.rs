@@ -177,6 +177,11 @@ pub struct Peers {
     was_degraded: bool,
     prefix: String,
     last_plan: Option<(u64, u64)>,
+    /// Last known (s, e_y), reported while the robot has no fix.
+    last_position: Option<(f64, f64)>,
+    /// Only agents with `path.source = "planner"` take the planner's paths.
+    takes_planner_paths: bool,
+    told_planner: bool,
     /// Neighbours already reported as driving another path (capacity fixed at start).
     other_path_seen: Vec<u32>,
 }
@@ -225,6 +230,9 @@ impl Peers {
             was_degraded: false,
             prefix,
             last_plan: None,
+            last_position: None,
+            takes_planner_paths: path.is_none(),
+            told_planner: false,
             other_path_seen: Vec::with_capacity(formation.members().len()),
         })
     }
@@ -237,6 +245,16 @@ impl Peers {
     /// or while this agent is stopped and no neighbour reports running.
     pub fn take_path(&mut self, now: f64, self_moving: bool) -> Option<Path> {
         let msg = self.paths.try_recv().ok()?;
+        if !self.takes_planner_paths {
+            if !self.told_planner {
+                eprintln!(
+                    "{}: ignoring the planner's path: this agent's path.source is not \"planner\"",
+                    self.prefix
+                );
+                self.told_planner = true;
+            }
+            return None;
+        }
         // The planner repeats its message against loss: the same plan again changes nothing.
         if Some((msg.hash(), msg.start_unix_ns)) == self.last_plan {
             return None;
@@ -321,7 +339,7 @@ impl Peers {
 
     /// Send this agent's state to every neighbour (non-blocking; errors are counted).
     pub fn after_step(&mut self, out: &StepOutput, ready: bool) {
-        let Some(r) = report(out, ready) else {
+        let Some(r) = report(out, ready, &mut self.last_position) else {
             return;
         };
         self.seq += 1;
@@ -417,7 +435,11 @@ pub struct Report {
 /// The state message content after step output `out` (`ready`: this agent could start), or
 /// `None` when the step had no fix on the path (nothing is sent then). Shared with the
 /// simulator.
-pub fn report(out: &StepOutput, ready: bool) -> Option<Report> {
+///
+/// A step without a fix (stale pose, paused base) still reports the last known position with
+/// ṡ = 0 and its stopped/fault status, so the neighbours wait for this robot instead of timing
+/// it out and driving on; `last` carries that position between steps.
+pub fn report(out: &StepOutput, ready: bool, last: &mut Option<(f64, f64)>) -> Option<Report> {
     let mut status = if ready {
         Status::READY
     } else {
@@ -429,17 +451,23 @@ pub fn report(out: &StepOutput, ready: bool) -> Option<Report> {
         Reason::WaitingForStart | Reason::WaitingForPose => {}
         _ => status = status | Status::STOPPED,
     }
-    let sp = out.spatial?;
-    let k = 1.0 - sp.kappa * sp.ey;
-    let sdot = if k > 0.05 {
-        out.v * sp.epsi.cos() / k
-    } else {
-        0.0
+    let Some(sp) = out
+        .spatial
+        .filter(|sp| sp.s.is_finite() && sp.ey.is_finite())
+    else {
+        let (s, ey) = (*last)?;
+        return Some(Report {
+            status,
+            s,
+            ey,
+            sdot: 0.0,
+        });
     };
-    sp.s.is_finite().then_some(Report {
+    *last = Some((sp.s, sp.ey));
+    Some(Report {
         status,
         s: sp.s,
         ey: sp.ey,
-        sdot,
+        sdot: path_speed(out.v, &sp),
     })
 }

@@ -20,6 +20,8 @@ const AT_BOUND: f64 = 1e-4;
 pub struct Agent {
     /// (t, s, ṡ) of the last step, to carry its progress to the next one.
     own: Option<(f64, f64, f64)>,
+    /// Last known (s, e_y), reported while the robot has no fix.
+    last_position: Option<(f64, f64)>,
     pub id: u32,
     pub delta_s: f64,
     pub ey_ref: f64,
@@ -63,6 +65,7 @@ impl Agent {
         let pose_timeout = controller.settings().pose_timeout;
         Agent {
             own: None,
+            last_position: None,
             id,
             delta_s,
             ey_ref,
@@ -165,7 +168,7 @@ impl Agent {
         self.own = out
             .spatial
             .map(|sp| (now, sp.s, peers::path_speed(out.v, &sp)));
-        let report = peers::report(&out, own_ready);
+        let report = peers::report(&out, own_ready, &mut self.last_position);
         self.step_us.push(t0.elapsed().as_secs_f64() * 1e6);
         self.robot.drive(out.v, out.w);
         self.account(now, &out, &decision);
