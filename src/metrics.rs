@@ -65,7 +65,8 @@ pub struct AgentMetrics {
     pub formed: Errors,
     pub all: Errors,
     pub saturated_fraction: f64,
-    /// First time the robot was within 2 cm of the path end (s), if it got there.
+    /// First time the robot was within 2 cm of its stopping point (the path end plus its slot
+    /// offset Δs ≤ 0), if it got there.
     pub finished_s: Option<f64>,
 }
 
@@ -197,9 +198,10 @@ pub fn compute(
             } else {
                 0.0
             },
+            // Within 2 cm of where this robot stops: the path end, less its slot offset.
             finished_s: s
                 .iter()
-                .find(|p| p.1 >= path.length() - 0.02)
+                .find(|p| p.1 >= path.length() + tr.ds.min(0.0) - 0.02)
                 .map(|p| p.0 - start_s),
         });
     }

@@ -25,6 +25,9 @@ pub struct ControllerSettings {
     /// Deceleration (m/s²) of the reference speed towards the end of the path, so the robot
     /// stops on the end point instead of braking past it.
     pub end_decel: f64,
+    /// Where this robot stops, relative to the path's end (m, ≤ 0): a formation's followers
+    /// stop in their slots (Δs) when the front agent stops on the end point.
+    pub end_offset: f64,
     pub tracker: TrackerSettings,
 }
 
@@ -40,6 +43,7 @@ impl ControllerSettings {
             w_cap: 2.0,
             align_threshold: 1.2,
             end_decel: 0.3,
+            end_offset: 0.0,
             tracker: TrackerSettings::default(),
         }
     }
@@ -270,7 +274,7 @@ impl Controller {
             return self.stop(now, Reason::WaitingForPose, out);
         };
         out.spatial = Some(sp);
-        let to_go = self.path.length() - sp.s;
+        let to_go = (self.path.length() + self.settings.end_offset).max(0.0) - sp.s;
         if to_go <= 0.01 {
             self.latched = Some(Reason::EndOfPath);
             return self.stop(now, Reason::EndOfPath, out);

@@ -151,9 +151,10 @@ pub fn controller_settings(
     formation: Option<&crate::formation::Formation>,
 ) -> ControllerSettings {
     let mut settings = ControllerSettings::new(cfg.mpc_params());
-    settings.ey_ref = formation
-        .and_then(|f| f.member(cfg.agent.id))
-        .map_or(cfg.controller.ey_ref, |m| m.ey_ref);
+    let member = formation.and_then(|f| f.member(cfg.agent.id));
+    settings.ey_ref = member.map_or(cfg.controller.ey_ref, |m| m.ey_ref);
+    // A follower stops in its slot when the front agent stops at the end of the path.
+    settings.end_offset = member.map_or(0.0, |m| m.delta_s.min(0.0));
     settings.actuation_delay = cfg.controller.actuation_delay;
     settings.pose_timeout = cfg.safety.pose_timeout;
     settings.max_fallback_steps = cfg.safety.max_fallback_steps;
