@@ -257,7 +257,11 @@ where
         );
         let key = f.formation.key.clone();
         let (stop2, wire2) = (stop.clone(), wire.clone());
+        let prefix2 = prefix.clone();
         consensus_thread = Some(spawn("spfc-consensus", &fault, &stop, move || {
+            if let Some(w) = rt::make_realtime("spfc-consensus", rt_prio, None) {
+                eprintln!("{prefix2}: warning: {w}");
+            }
             peers::receive(
                 rx_sock, key, inbox_tx, path_tx, lat_peer, wire2, stop2, epoch,
             )
