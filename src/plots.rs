@@ -56,18 +56,8 @@ pub enum PlotError {
 }
 
 const SIZE: (u32, u32) = (1000, 700);
-const PALETTE: [RGBColor; 10] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-    RGBColor(188, 189, 34),
-    RGBColor(23, 190, 207),
-];
+/// matplotlib's tab10, shared with latency-hist's plots.
+const PALETTE: [RGBColor; 10] = latency_hist::plot::STAGE_COLORS;
 /// Legends only up to this many agents (beyond, colours repeat and a legend is clutter).
 const MAX_LEGEND: usize = 12;
 

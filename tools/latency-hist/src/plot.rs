@@ -28,8 +28,9 @@ const BINS: usize = 60;
 const PANEL: (u32, u32) = (560, 300);
 /// Colours of the first and second run (matplotlib's tab10 blue and red).
 const RUN_COLORS: [RGBColor; 2] = [RGBColor(31, 119, 180), RGBColor(214, 39, 40)];
-/// Stage colours in the distribution panel.
-const STAGE_COLORS: [RGBColor; 10] = [
+/// Stage colours in the distribution panel (matplotlib's tab10); spfc's formation plots use
+/// the same palette.
+pub const STAGE_COLORS: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
