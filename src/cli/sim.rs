@@ -33,6 +33,84 @@ pub struct Args {
     /// Skip the plots (metrics only).
     #[arg(long)]
     pub no_plots: bool,
+    /// Soak: run the scenario N times (seeds S, S+1, …) in this process and report memory,
+    /// open files and the worst metrics per run; fails if RSS or descriptors keep growing.
+    #[arg(long, value_name = "N", conflicts_with = "scale")]
+    pub repeat: Option<usize>,
+}
+
+/// (RSS kB, open file descriptors) of this process.
+fn rss_and_fds() -> (u64, usize) {
+    let rss = std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmRSS:"))?
+                .split_whitespace()
+                .nth(1)?
+                .parse()
+                .ok()
+        })
+        .unwrap_or(0);
+    let fds = std::fs::read_dir("/proc/self/fd")
+        .map(|d| d.count())
+        .unwrap_or(0);
+    (rss, fds)
+}
+
+/// The soak: `n` lockstep runs back to back; memory and descriptors must stay flat after the
+/// first run (allocator warm-up), within 10 % and ±2.
+fn soak(sc: &Scenario, n: usize, seed: u64) -> ExitCode {
+    let mut first: Option<(u64, usize)> = None;
+    let mut worst = (0u64, 0usize);
+    let t0 = std::time::Instant::now();
+    let mut simulated = 0.0;
+    println!(
+        "{:>4} {:>6} {:>10} {:>6} {:>12} {:>12}",
+        "run", "seed", "RSS kB", "fds", "path cm", "formation cm"
+    );
+    for k in 0..n {
+        let r = match sim::run(
+            sc,
+            &SimOptions {
+                seed: seed + k as u64,
+            },
+        ) {
+            Ok(r) => r,
+            Err(e) => {
+                eprintln!("spfc sim: run {k}: {e}");
+                return ExitCode::from(1);
+            }
+        };
+        simulated += r.metrics.duration_s;
+        let (rss, fds) = rss_and_fds();
+        println!(
+            "{:>4} {:>6} {rss:>10} {fds:>6} {:>12.2} {:>12.2}",
+            k + 1,
+            seed + k as u64,
+            r.metrics.worst_formed.ey_max_m * 100.0,
+            r.metrics.worst_formed.formation_plane_max_m * 100.0
+        );
+        if k == 0 {
+            first = Some((rss, fds));
+        } else {
+            worst = (worst.0.max(rss), worst.1.max(fds));
+        }
+    }
+    let Some((r1, f1)) = first else {
+        return ExitCode::SUCCESS;
+    };
+    println!(
+        "soak: {n} runs, {simulated:.0} s simulated in {:.1} s; RSS after run 1 {r1} kB, max later {} kB; fds {f1} → max {}",
+        t0.elapsed().as_secs_f64(),
+        worst.0,
+        worst.1
+    );
+    if n > 1 && (worst.0 as f64 > r1 as f64 * 1.10 || worst.1 > f1 + 2) {
+        eprintln!("spfc sim: soak: memory or descriptors grew");
+        return ExitCode::from(1);
+    }
+    ExitCode::SUCCESS
 }
 
 fn write_run(dir: &Path, sc: &Scenario, r: &SimResult, plots_too: bool) -> Result<(), String> {
@@ -75,6 +153,12 @@ pub fn run(args: Args) -> ExitCode {
     let opts = SimOptions { seed: args.seed };
     if !args.scale.is_empty() {
         return scale(&base, &args.scale, &out, opts, !args.no_plots);
+    }
+    if let Some(n) = args.repeat {
+        if n == 0 {
+            return crate::cli::usage_error("--repeat 0: allowed N ≥ 1");
+        }
+        return soak(&base, n, args.seed);
     }
     let sc = match args.agents {
         Some(n) => match sim::generate::scale(&base, n) {
