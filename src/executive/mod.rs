@@ -227,10 +227,16 @@ where
     if let Some(f) = formation {
         let (inbox_tx, inbox_rx) = HeapRb::<peers::Inbound>::new(1024).split();
         let (path_tx, path_rx) = crossbeam_channel::bounded(4);
-        let rx_sock = f
-            .socket
-            .try_clone()
-            .map_err(|e| format!("consensus socket: {e}"))?;
+        // Two sockets, not a clone: O_NONBLOCK belongs to the open file, so a non-blocking
+        // clone for sending would turn the receiver's blocking recv into a busy loop (which,
+        // under SCHED_FIFO, starved the whole machine).
+        let rx_sock = f.socket;
+        let local_ip = rx_sock
+            .local_addr()
+            .map_err(|e| format!("consensus socket: {e}"))?
+            .ip();
+        let tx_sock = std::net::UdpSocket::bind((local_ip, 0))
+            .map_err(|e| format!("consensus send socket: {e}"))?;
         let cap = crate::formation::SpeedCap::for_formation(
             &f.formation,
             crate::formation::CapLimits::from_mpc(&mpc_params),
@@ -244,7 +250,7 @@ where
                 cap,
                 inbox_rx,
                 path_rx,
-                f.socket,
+                tx_sock,
                 wire.clone(),
                 prefix.clone(),
             )

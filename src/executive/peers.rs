@@ -71,6 +71,8 @@ pub fn receive(
     stop: Arc<AtomicBool>,
     epoch: Instant,
 ) {
+    // Blocking with a timeout: this thread sleeps in recv, it must never spin.
+    let _ = sock.set_nonblocking(false);
     let _ = sock.set_read_timeout(Some(Duration::from_millis(100)));
     let mut buf = [0u8; 2048];
     while !stop.load(Ordering::Relaxed) {
