@@ -184,6 +184,13 @@ impl Repr {
         check_frame(msg.b(), KIND_STATE, LEN, key)?;
         let status =
             Status::from_bits(msg.flags()).ok_or(Error::UnknownFlags { found: msg.flags() })?;
+        // Version 1 defines the byte as 0; refusing anything else keeps parse and emit inverse
+        // (found by the `peer_sealed` fuzz target: an authentic message with reserved 1 was
+        // accepted and re-emitted as a different datagram).
+        let reserved = msg.b()[field::RESERVED];
+        if reserved != 0 {
+            return Err(Error::Reserved { found: reserved });
+        }
         Ok(Repr {
             agent: msg.agent(),
             sequence: msg.sequence(),

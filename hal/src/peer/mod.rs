@@ -70,6 +70,8 @@ pub enum Error {
     BadMac,
     #[error("status flags {found:#04x} carry bits this version does not define")]
     UnknownFlags { found: u8 },
+    #[error("reserved byte is {found:#04x}, this version requires 0")]
+    Reserved { found: u8 },
     #[error("path message with {count} segments, at most {max} allowed")]
     TooManySegments { count: usize, max: usize },
     #[error("path message: {what} is not finite")]

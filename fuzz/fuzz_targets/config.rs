@@ -1,0 +1,18 @@
+//! Agent config files: `spfc::config::parse` on arbitrary UTF-8 (non-UTF-8 input is what
+//! `config::load` refuses before parsing). Must return a value or a `ConfigError`, never panic;
+//! an error's line, when given, lies inside the text.
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    let Ok(text) = std::str::from_utf8(data) else {
+        return;
+    };
+    if let Err(e) = spfc::config::parse("fuzz.toml", text) {
+        if let Some(line) = e.line {
+            assert!(line >= 1 && line <= text.lines().count().max(1) + 1, "line {line}");
+        }
+        let _ = e.to_string();
+    }
+});

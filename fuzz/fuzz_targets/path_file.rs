@@ -1,0 +1,12 @@
+//! Path segment files: `spfc::path::file::parse` on arbitrary UTF-8. Must return a path or an
+//! error string, never panic.
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    let Ok(text) = std::str::from_utf8(data) else {
+        return;
+    };
+    let _ = spfc::path::file::parse("path.toml", text);
+});
