@@ -21,7 +21,7 @@ nice_level="${FUZZ_NICE:-19}"
 rss="${FUZZ_RSS_MB:-2048}"
 
 ALL_TARGETS=(natnet_frame natnet_modeldef natnet_sender oi_stream oi_command
-  peer_message peer_path peer_sealed probe config formation path_file)
+  peer_message peer_path peer_sealed probe config formation path_file scenario)
 if [ "$#" -gt 0 ]; then targets=("$@"); else targets=("${ALL_TARGETS[@]}"); fi
 
 if ! cargo +nightly fuzz --version >/dev/null 2>&1; then
@@ -73,14 +73,21 @@ printf '\x00\x80\x83\x89\x00\xc8\x80\x00\x8e\x06' | seed oi_command create1-sess
 { printf '\x03\x01\x00'; head -c 40 /dev/zero; printf '\x00\x00\x00\x00\x00\x00\x00\x40'; head -c 8 /dev/zero; } | seed peer_sealed path
 { printf 'SPFC\x01\x01'; head -c 86 /dev/zero; } | seed peer_message zero-state
 { printf 'SPFC\x01\x02'; head -c 82 /dev/zero; } | seed peer_path zero-path
-for f in "$repo"/config/*.toml "$repo"/config/*/agent*.toml "$repo"/config/scenarios/*.toml; do
+for f in "$repo"/config/*.toml "$repo"/config/*/agent*.toml; do
   [ -f "$f" ] && seed config "$(basename "$(dirname "$f")")-$(basename "$f")" <"$f"
+done
+for f in "$repo"/config/scenarios/*.toml; do
+  [ -f "$f" ] && seed scenario "$(basename "$f")" <"$f"
 done
 for f in "$repo"/config/*/formation.toml; do
   [ -f "$f" ] && seed formation "$(basename "$(dirname "$f")")" <"$f"
 done
 printf 'start = [0.0, 0.0, 90.0]\n[[segment]]\nkind = "line"\nlength = 2.0\n[[segment]]\nkind = "left"\nlength = 1.5708\nradius = 0.5\n[[segment]]\nkind = "right"\nlength = 0.5\nradius = 1e-3\n' \
   | seed path_file doc-example
+
+# The scenario target writes each input to a file; keep those under fuzz/target and remove them.
+export SPFC_FUZZ_TMP="$repo/fuzz/target/fuzz-tmp"
+trap 'rm -rf "$SPFC_FUZZ_TMP"' EXIT
 
 cd "$repo/fuzz"
 for t in "${targets[@]}"; do

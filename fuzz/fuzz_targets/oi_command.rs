@@ -23,7 +23,11 @@ fuzz_target!(|data: &[u8]| {
     while !rest.is_empty() {
         match Command::parse(rest, model) {
             Ok((cmd, used)) => {
-                assert!((1..=rest.len()).contains(&used), "used {used} of {}", rest.len());
+                assert!(
+                    (1..=rest.len()).contains(&used),
+                    "used {used} of {}",
+                    rest.len()
+                );
                 let (bytes, tail) = rest.split_at(used);
                 match cmd.emit(&mut buf) {
                     Ok(n) => {

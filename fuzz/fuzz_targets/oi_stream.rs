@@ -69,7 +69,10 @@ fuzz_target!(|data: &[u8]| {
         let fed = stream.len() as u64;
         let accounted = good_bytes + c.skipped;
         assert!(accounted <= fed, "accounted {accounted} > fed {fed}");
-        assert!(fed - accounted < MAX_FRAME as u64, "more than a frame unaccounted");
+        assert!(
+            fed - accounted < MAX_FRAME as u64,
+            "more than a frame unaccounted"
+        );
         assert_eq!(c.good as usize, frames_chunked.len());
         assert!(c.bad_checksum <= c.skipped);
     }
@@ -77,5 +80,9 @@ fuzz_target!(|data: &[u8]| {
     let mut frames_whole: Vec<Vec<u8>> = Vec::new();
     whole.push(&stream, |f| frames_whole.push(f.as_bytes().to_vec()));
     assert_eq!(frames_whole, frames_chunked, "chunking changes the frames");
-    assert_eq!(whole.counters(), chunked.counters(), "chunking changes the counters");
+    assert_eq!(
+        whole.counters(),
+        chunked.counters(),
+        "chunking changes the counters"
+    );
 });

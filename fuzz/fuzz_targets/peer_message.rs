@@ -10,7 +10,13 @@ use spfc_hal::peer::message::{LEN, Message, Repr};
 fuzz_target!(|data: &[u8]| {
     let key = key();
     if let Ok(m) = Message::new_checked(data) {
-        let _ = (m.flags(), m.agent(), m.sequence(), m.sent_ns(), m.path_hash());
+        let _ = (
+            m.flags(),
+            m.agent(),
+            m.sequence(),
+            m.sent_ns(),
+            m.path_hash(),
+        );
         let _ = (m.s(), m.sdot(), m.ey(), m.tag().len());
     }
     if let Ok(r) = Repr::parse_bytes(data, &key) {

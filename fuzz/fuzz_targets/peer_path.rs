@@ -9,7 +9,13 @@ use spfc_hal::peer::path_msg::{MAX_LEN, Packet, Repr};
 fuzz_target!(|data: &[u8]| {
     let key = key();
     if let Ok(p) = Packet::new_checked(data) {
-        let _ = (p.count(), p.sequence(), p.path_hash(), p.start_unix_ns(), p.start());
+        let _ = (
+            p.count(),
+            p.sequence(),
+            p.path_hash(),
+            p.start_unix_ns(),
+            p.start(),
+        );
         for i in 0..=p.count() {
             assert_eq!(p.segment(i).is_some(), i < p.count());
         }

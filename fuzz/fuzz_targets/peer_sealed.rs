@@ -11,7 +11,9 @@
 
 use libfuzzer_sys::fuzz_target;
 use spfc_fuzz::key;
-use spfc_hal::peer::{self, Error, KIND_PATH, KIND_STATE, MAGIC, TAG_LEN, VERSION, message, path_msg};
+use spfc_hal::peer::{
+    self, Error, KIND_PATH, KIND_STATE, MAGIC, TAG_LEN, VERSION, message, path_msg,
+};
 
 fn header(buf: &mut [u8], kind: u8) {
     buf[..4].copy_from_slice(&MAGIC);
@@ -52,7 +54,8 @@ fuzz_target!(|data: &[u8]| {
         let n = body.len().min(room);
         buf[6..6 + n].copy_from_slice(&body[..n]);
         // A count the length can hold; bytes past the input stay zero.
-        let count = usize::from(u16::from_le_bytes([buf[6], buf[7]])) % (path_msg::MAX_SEGMENTS + 1);
+        let count =
+            usize::from(u16::from_le_bytes([buf[6], buf[7]])) % (path_msg::MAX_SEGMENTS + 1);
         buf[6..8].copy_from_slice(&(count as u16).to_le_bytes());
         let len = path_msg::len_for(count);
         header(&mut buf, KIND_PATH);

@@ -9,7 +9,14 @@ use spfc_hal::probe::{HEADER_LEN, Kind, Packet, Repr, make_reply_in_place};
 
 fuzz_target!(|data: &[u8]| {
     if let Ok(p) = Packet::new_checked(data) {
-        let _ = (p.magic(), p.version(), p.kind_byte(), p.reserved(), p.sequence(), p.sent_ns());
+        let _ = (
+            p.magic(),
+            p.version(),
+            p.kind_byte(),
+            p.reserved(),
+            p.sequence(),
+            p.sent_ns(),
+        );
         assert_eq!(p.len(), data.len());
         if let Ok(r) = Repr::parse(&p) {
             assert_eq!(r.len, data.len());
