@@ -29,7 +29,7 @@ fuzz_target!(|data: &[u8]| {
                 let m = b.marker_count();
                 assert_eq!(b.marker_positions().count(), m, "marker positions");
                 let _ = b.required_active_labels().count();
-                assert_eq!(def.rigid_body_name(b.id).is_some(), true);
+                assert!(def.rigid_body_name(b.id).is_some());
                 if let Ok(name) = std::str::from_utf8(b.name) {
                     assert!(def.rigid_body_id(name).is_some());
                 }
