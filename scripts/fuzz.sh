@@ -21,7 +21,7 @@ nice_level="${FUZZ_NICE:-19}"
 rss="${FUZZ_RSS_MB:-2048}"
 
 ALL_TARGETS=(natnet_frame natnet_modeldef natnet_sender oi_stream oi_command
-  peer_message peer_path peer_sealed probe config formation path_file scenario)
+  peer_message peer_path peer_sealed probe config formation path_file scenario latency_log)
 if [ "$#" -gt 0 ]; then targets=("$@"); else targets=("${ALL_TARGETS[@]}"); fi
 
 if ! cargo +nightly fuzz --version >/dev/null 2>&1; then
@@ -84,6 +84,12 @@ for f in "$repo"/config/*/formation.toml; do
 done
 printf 'start = [0.0, 0.0, 90.0]\n[[segment]]\nkind = "line"\nlength = 2.0\n[[segment]]\nkind = "left"\nlength = 1.5708\nradius = 0.5\n[[segment]]\nkind = "right"\nlength = 0.5\nradius = 1e-3\n' \
   | seed path_file doc-example
+
+# Latency logs: the committed loopback log, and its first intervals (a small, fast seed).
+if [ -f "$repo/docs/latency-loopback.hlog" ]; then
+  seed latency_log loopback <"$repo/docs/latency-loopback.hlog"
+  head -n 12 "$repo/docs/latency-loopback.hlog" | seed latency_log loopback-head
+fi
 
 # The scenario target writes each input to a file; keep those under fuzz/target and remove them.
 export SPFC_FUZZ_TMP="$repo/fuzz/target/fuzz-tmp"
