@@ -205,15 +205,7 @@ impl Scenario {
                 &format!("a readable scenario file ({e})"),
             )
         })?;
-        let f: File = toml::from_str(&text).map_err(|e| ConfigError {
-            file: file.display().to_string(),
-            line: e
-                .span()
-                .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1),
-            key: "(syntax)".into(),
-            value: String::new(),
-            allowed: e.message().trim().to_string(),
-        })?;
+        let f: File = crate::config::from_toml(&file.display().to_string(), &text)?;
         let dir = file.parent().unwrap_or(FsPath::new("."));
         let formation_file = dir.join(&f.formation);
         let formation = Formation::load(&formation_file)?;

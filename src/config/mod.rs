@@ -475,20 +475,23 @@ pub fn load(file: &FsPath) -> Result<AgentConfig, ConfigError> {
     Ok(cfg)
 }
 
+/// Deserialize TOML `text` of file `name`, turning a parse error into a located
+/// [`ConfigError`] (its line from the error's span). Shared by every TOML file spfc reads.
+pub fn from_toml<T: serde::de::DeserializeOwned>(name: &str, text: &str) -> Result<T, ConfigError> {
+    toml::from_str(text).map_err(|e| ConfigError {
+        file: name.into(),
+        line: e
+            .span()
+            .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1),
+        key: "(syntax)".into(),
+        value: String::new(),
+        allowed: e.message().trim().to_string(),
+    })
+}
+
 /// Parse and validate config text; `name` is the file name used in errors.
 pub fn parse(name: &str, text: &str) -> Result<AgentConfig, ConfigError> {
-    let cfg: AgentConfig = toml::from_str(text).map_err(|e| {
-        let line = e
-            .span()
-            .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
-        ConfigError {
-            file: name.into(),
-            line,
-            key: "(syntax)".into(),
-            value: String::new(),
-            allowed: e.message().trim().to_string(),
-        }
-    })?;
+    let cfg: AgentConfig = from_toml(name, text)?;
     let mut cfg = cfg;
     cfg.source_file = name.into();
     validate(&cfg).map_err(|(path, value, allowed)| ConfigError {

@@ -299,18 +299,7 @@ fn read(name: &str, file: &FsPath) -> Result<String, ConfigError> {
 }
 
 fn parse_table(name: &str, text: &str) -> Result<FormationToml, ConfigError> {
-    toml::from_str(text).map_err(|e| {
-        let line = e
-            .span()
-            .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
-        ConfigError {
-            file: name.into(),
-            line,
-            key: "(syntax)".into(),
-            value: String::new(),
-            allowed: e.message().trim().to_string(),
-        }
-    })
+    crate::config::from_toml(name, text)
 }
 
 /// (key path, value, allowed) of the first problem.
