@@ -160,6 +160,11 @@ fn starts() -> Vec<String> {
 fn run(version: &str, unicast: bool, z_up: bool, faults: bool) -> usize {
     let (cmd, data) = (free_port(), free_port());
     let mut emu_args = starts();
+    // Each run its own pty folder: parallel emulators sharing the default one race on the
+    // `createN` symlinks.
+    let pty_dir =
+        std::env::temp_dir().join(format!("spfc-natnet-e2e-{}-{cmd}", std::process::id()));
+    emu_args.extend(["--pty-dir".to_string(), pty_dir.display().to_string()]);
     emu_args.extend(s(&[
         "--mocap-version",
         version,
