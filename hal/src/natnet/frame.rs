@@ -4,9 +4,11 @@
 //! [`Frame::parse`] walks the payload once, checks every count against the bytes that are left
 //! and that the end-of-data tag is the last field, and keeps the section slices; the accessors
 //! then decode lazily from those slices and cannot fail on data that passed. Nothing allocates.
-//! In 4.1+ the sections the executive does not use (marker sets, legacy markers, skeletons,
-//! assets, force plates, devices) are skipped with their byte counts without looking inside;
-//! the rigid-body and labeled-marker byte counts must equal `count × element size`.
+//! In 4.1+ the sections without an iterator here (assets, force plates, devices) are skipped
+//! with their byte counts without looking inside; marker sets and skeletons are still walked,
+//! and must end exactly at their byte counts, so their iterators yield exactly their counts
+//! (the `natnet_frame` fuzz target found a 4.1 skeleton section whose bytes did not parse);
+//! the rigid-body, legacy- and labeled-marker byte counts must equal `count × element size`.
 //!
 //! Section order (§5): frame number, marker sets, legacy markers, rigid bodies, skeletons
 //! (≥2.1), assets (≥4.1), labeled markers (≥2.3), force plates (≥2.9), devices (≥2.11),
@@ -255,7 +257,7 @@ impl<'a> Frame<'a> {
         check_version(v)?;
         let mut r = Reader::new(payload);
         let frame_number = r.i32()?;
-        let marker_sets = section(&mut r, v, 5, None, true, |r| {
+        let marker_sets = section(&mut r, v, 5, None, false, |r| {
             r.cstr()?;
             let n = r.count(VEC3)?;
             r.skip(n * VEC3)
@@ -266,7 +268,7 @@ impl<'a> Frame<'a> {
             read_rigid_body(r, v).map(|_| ())
         })?;
         let skeletons = if v.at_least(2, 1) {
-            section(&mut r, v, 8, None, true, |r| {
+            section(&mut r, v, 8, None, false, |r| {
                 r.i32()?;
                 let bones = r.count(rigid_body_min(v))?;
                 for _ in 0..bones {
