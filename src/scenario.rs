@@ -262,6 +262,39 @@ impl Scenario {
         })
     }
 
+    /// The same scenario driven `n` times out and back along one path (out: the scenario's
+    /// Dubins path; back: the Dubins path from its end to its start), for soak runs: the
+    /// processes run on without a restart. At most `path_msg::MAX_SEGMENTS` segments, so the
+    /// planner can still send it.
+    pub fn round_trips(mut self, n: usize) -> Result<Scenario, String> {
+        let p = &self.path_spec;
+        let pose = |a: [f64; 3]| Pose2::new(a[0], a[1], a[2].to_radians());
+        let back = dubins::shortest(pose(p.to), pose(p.from), p.radius)
+            .map_err(|e| format!("the way back of {}: {e}", self.name))?
+            .path;
+        let lap: Vec<(f64, f64)> = self
+            .path
+            .segments()
+            .iter()
+            .chain(back.segments())
+            .map(|g| (g.length, g.kappa))
+            .collect();
+        let max = spfc_hal::peer::path_msg::MAX_SEGMENTS;
+        if n == 0 || n * lap.len() > max {
+            return Err(format!(
+                "--round-trips {n}: allowed 1…{} for {} ({} segments a round trip, {max} in a path message)",
+                max / lap.len().max(1),
+                self.name,
+                lap.len()
+            ));
+        }
+        let pieces: Vec<(f64, f64)> = (0..n).flat_map(|_| lap.iter().copied()).collect();
+        self.path =
+            Path::from_pieces(self.path.start_pose(), &pieces).map_err(|e| e.to_string())?;
+        self.duration *= 2.0 * n as f64;
+        Ok(self)
+    }
+
     /// Arc length of the front agent's slot at the start: everyone starts on the path (s ≥ 0).
     pub fn s0(&self) -> f64 {
         self.formation

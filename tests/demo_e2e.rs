@@ -4,48 +4,10 @@
 
 mod common;
 
-use common::{SPFC, wait_bounded};
-use std::process::{Command, Stdio};
-use std::time::Duration;
-
-/// One demo at a time: each is a whole lab (an emulator and three executives in real time);
-/// running them side by side on a 2-core CI machine would measure the machine, not spfc.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+use common::f;
 
 fn demo(name: &str, scenario: &str, extra: &[&str]) -> serde_json::Value {
-    let _one_at_a_time = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let out = std::env::temp_dir().join(format!("spfc-demo-{}-{name}", std::process::id()));
-    let mut child = Command::new(SPFC)
-        .args([
-            "demo",
-            "--quiet",
-            "--scenario",
-            scenario,
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let st = wait_bounded(&mut child, Duration::from_secs(150), "spfc demo");
-    let mut table = String::new();
-    if let Some(mut o) = child.stdout.take() {
-        use std::io::Read;
-        let _ = o.read_to_string(&mut table);
-    }
-    eprintln!("{table}");
-    assert!(st.success(), "demo {scenario}: {st:?}");
-    let m: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
-    let _ = std::fs::remove_dir_all(&out);
-    m
-}
-
-fn f(v: &serde_json::Value, k: &str) -> f64 {
-    v[k].as_f64()
-        .unwrap_or_else(|| panic!("{k} missing in {v}"))
+    common::demo(name, scenario, extra).0
 }
 
 #[test]

@@ -25,6 +25,22 @@ pub struct Args {
     /// No progress line.
     #[arg(long)]
     pub quiet: bool,
+    /// Drive the scenario's path out and back N times in one run (a soak: the same processes
+    /// for the whole time; memory, descriptors and latency per minute in metrics.json).
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub round_trips: usize,
+    /// Each process on a host of its own: the emulator and every robot in a network
+    /// namespace, robots on impaired links through one bridge (root only).
+    #[arg(long)]
+    pub netns: bool,
+    /// Each robot's outgoing link with --netns: DELAY_MS,JITTER_MS,LOSS_PERCENT, or none.
+    #[arg(long, value_name = "D,J,LOSS", default_value = "4,2,2", requires = "netns",
+          value_parser = lab_emu::net::Impairment::parse)]
+    pub netem: lab_emu::net::Impairment,
+    /// Each robot's incoming link with --netns, same form (default none).
+    #[arg(long, value_name = "D,J,LOSS", default_value = "none", requires = "netns",
+          value_parser = lab_emu::net::Impairment::parse)]
+    pub netem_in: lab_emu::net::Impairment,
 }
 
 pub fn run(a: Args) -> ExitCode {
@@ -32,6 +48,13 @@ pub fn run(a: Args) -> ExitCode {
     let s = match Scenario::load(&file) {
         Ok(s) => s,
         Err(e) => return super::usage_error(e),
+    };
+    let s = match a.round_trips {
+        1 => s,
+        n => match s.round_trips(n) {
+            Ok(s) => s,
+            Err(e) => return super::usage_error(e),
+        },
     };
     if let Some(hz) = a.spoof
         && !(hz.is_finite() && hz > 0.0 && hz <= 10_000.0)
@@ -52,6 +75,12 @@ pub fn run(a: Args) -> ExitCode {
         s.path.length(),
         out.display()
     );
+    if a.netns {
+        eprintln!(
+            "spfc demo: one network namespace per host; robot links: out {}, in {}",
+            a.netem, a.netem_in
+        );
+    }
     match demo::run(
         &s,
         &DemoOptions {
@@ -59,6 +88,10 @@ pub fn run(a: Args) -> ExitCode {
             seed: a.seed,
             spoof_hz: a.spoof,
             quiet: a.quiet,
+            netns: a.netns.then_some(demo::netns::NetnsOptions {
+                egress: a.netem,
+                ingress: a.netem_in,
+            }),
         },
         stop,
     ) {

@@ -41,6 +41,7 @@ pub fn send_path(
     let msg = crate::formation::path_message(path, now, start).map_err(|e| e.to_string())?;
     let sock = std::net::UdpSocket::bind("0.0.0.0:0").map_err(|e| format!("socket: {e}"))?;
     let mut sent = Vec::new();
+    let mut datagrams = Vec::new();
     let mut buf = [0u8; spfc_hal::peer::path_msg::MAX_LEN];
     for f in configs {
         let c = crate::config::load(f).map_err(|e| e.to_string())?;
@@ -58,11 +59,19 @@ pub fn send_path(
             .map(|m| m.address)
             .ok_or_else(|| format!("{}: agent {} not in the formation", f.display(), c.agent.id))?;
         let n = msg.emit(&mut buf, &form.key).map_err(|e| e.to_string())?;
-        for _ in 0..3 {
-            sock.send_to(&buf[..n], addr)
-                .map_err(|e| format!("send to agent {} at {addr}: {e}", c.agent.id))?;
-        }
+        datagrams.push((c.agent.id, addr, buf[..n].to_vec()));
         sent.push((c.agent.id, addr));
+    }
+    // Five copies 5 ms apart: on a link losing 20 %, all five are lost with p = 3e-4. The
+    // agents take the same path (same hash) once.
+    for copy in 0..5 {
+        if copy > 0 {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        for (id, addr, d) in &datagrams {
+            sock.send_to(d, addr)
+                .map_err(|e| format!("send to agent {id} at {addr}: {e}"))?;
+        }
     }
     Ok(sent)
 }

@@ -75,6 +75,7 @@ pub fn mocap_settings(cfg: &AgentConfig) -> Result<ClientSettings, String> {
             UpAxis::Z => natnet::UpAxis::Z,
         },
         max_jump_m: m.max_jump,
+        connect_timeout: std::time::Duration::from_secs_f64(m.connect_timeout),
         ..ClientSettings::default()
     };
     s.validate().map_err(|e| format!("{file}: mocap: {e}"))?;

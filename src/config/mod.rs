@@ -97,6 +97,10 @@ pub struct MocapSection {
     /// Largest believable pose jump between frames (m).
     #[serde(default = "d_jump")]
     pub max_jump: f64,
+    /// How long to wait for Motive's NAT_SERVERINFO at start (s): long enough for Motive
+    /// starting late or a lossy Wi-Fi link (ARP alone retries once a second).
+    #[serde(default = "d_connect_timeout")]
+    pub connect_timeout: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -261,6 +265,9 @@ fn d_up() -> UpAxis {
 }
 fn d_jump() -> f64 {
     0.5
+}
+fn d_connect_timeout() -> f64 {
+    10.0
 }
 fn d_period() -> f64 {
     0.1
@@ -569,6 +576,13 @@ fn validate(c: &AgentConfig) -> Result<(), Invalid> {
     range("safety", "v_cap", s.v_cap, 0.0, 0.5)?;
     range("safety", "w_cap", s.w_cap, 0.0, 10.0)?;
     range("mocap", "max_jump", c.mocap.max_jump, 0.001, 100.0)?;
+    range(
+        "mocap",
+        "connect_timeout",
+        c.mocap.connect_timeout,
+        0.1,
+        600.0,
+    )?;
     if let Some(v) = &c.mocap.natnet_version {
         let ok = v
             .split_once('.')

@@ -3,7 +3,9 @@
 //! netbooks would run it; the path comes from the central planner (`plan --send`).
 
 pub mod collect;
+pub mod netns;
 pub mod setup;
+pub mod soak;
 
 use crate::metrics::{self, Hold, Metrics};
 use crate::scenario::Scenario;
@@ -22,6 +24,8 @@ pub struct DemoOptions {
     /// Send forged (unauthenticated) state messages to every agent at this rate (Hz).
     pub spoof_hz: Option<f64>,
     pub quiet: bool,
+    /// Every process in a network namespace of its own, robots behind impaired links.
+    pub netns: Option<netns::NetnsOptions>,
 }
 
 struct Procs(Vec<Child>);
@@ -70,14 +74,25 @@ fn wait_ready(child: &mut Child, log: &Path, what: &str, limit: Duration) -> Res
 }
 
 /// Forged state messages: well formed, wrong key, from agent 1's id, to every agent.
+/// With `--netns` it sends from the emulator's host (`ns`), as another machine on the network.
 fn spoofer(
     addrs: Vec<std::net::SocketAddr>,
     hz: f64,
+    ns: Option<std::fs::File>,
     stop: Arc<AtomicBool>,
 ) -> std::thread::JoinHandle<u64> {
     std::thread::spawn(move || {
         let key = spfc_hal::peer::Key::new(&[0x5a; 32]);
-        let sock = std::net::UdpSocket::bind("127.0.0.1:0").expect("spoof socket");
+        if let Some(ns) = &ns
+            && let Err(e) = lab_emu::net::ns::enter(ns)
+        {
+            eprintln!("spfc demo: spoofer: {e}");
+            return 0;
+        }
+        let Ok(sock) = std::net::UdpSocket::bind("0.0.0.0:0") else {
+            eprintln!("spfc demo: spoofer: no socket");
+            return 0;
+        };
         let mut buf = [0u8; spfc_hal::peer::message::LEN];
         let mut n = 0u64;
         let period = Duration::from_secs_f64(1.0 / hz.clamp(1.0, 10_000.0));
@@ -114,7 +129,12 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
     let _ = std::fs::remove_dir_all(out);
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
     let n = s.formation.members().len();
-    let ports = setup::Ports::pick(n).map_err(|e| format!("ports: {e}"))?;
+    let mut ports = setup::Ports::pick(n).map_err(|e| format!("ports: {e}"))?;
+    // Declared before the processes, so it is dropped (namespaces deleted) after them.
+    let mut lab = match &o.netns {
+        Some(no) => Some(netns::create(n, no, o.seed, &mut ports.hosts)?),
+        None => None,
+    };
     setup::write_formation(s, &ports, out).map_err(|e| format!("formation: {e}"))?;
     let agent_files =
         setup::write_agents(s, &ports, out).map_err(|e| format!("agent files: {e}"))?;
@@ -123,24 +143,31 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
     let emu_t0 = Instant::now();
     let mut procs = Procs(Vec::new());
     let emu_log = out.join("lab-emu.log");
-    let mut emu = Command::new(spfc_exe())
+    let mut emu_cmd = Command::new(spfc_exe());
+    emu_cmd
         .args(setup::lab_emu_args(s, &ports, out, start_in, o.seed))
         .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&emu_log).map_err(|e| e.to_string())?)
-        .spawn()
-        .map_err(|e| format!("lab-emu: {e}"))?;
+        .stderr(std::fs::File::create(&emu_log).map_err(|e| e.to_string())?);
+    if let Some(l) = &lab {
+        netns::enter_on_spawn(&mut emu_cmd, netns::open(&l.emu)?);
+    }
+    let mut emu = emu_cmd.spawn().map_err(|e| format!("lab-emu: {e}"))?;
     let ready = wait_ready(&mut emu, &emu_log, "lab-emu", Duration::from_secs(10));
     procs.0.push(emu);
     ready?;
-    for (m, f) in s.formation.members().iter().zip(&agent_files) {
+    for (i, (m, f)) in s.formation.members().iter().zip(&agent_files).enumerate() {
         let log = std::fs::File::create(out.join(format!("agent{}.log", m.id)))
             .map_err(|e| e.to_string())?;
-        let child = Command::new(spfc_exe())
-            .args(["run", "--config"])
+        let mut cmd = Command::new(spfc_exe());
+        cmd.args(["run", "--config"])
             .arg(f)
             .current_dir(out)
             .stdout(Stdio::null())
-            .stderr(log)
+            .stderr(log);
+        if let Some(l) = &lab {
+            netns::enter_on_spawn(&mut cmd, netns::open(&l.agents[i])?);
+        }
+        let child = cmd
             .spawn()
             .map_err(|e| format!("spfc run agent {}: {e}", m.id))?;
         procs.0.push(child);
@@ -148,24 +175,50 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
     // Give the agents a moment to bind their sockets and start the robots, then plan.
     std::thread::sleep(Duration::from_millis(1500));
     let remaining = start_in - emu_t0.elapsed().as_secs_f64();
-    crate::cli::plan::send_path(&s.path, &agent_files, remaining.max(1.0))?;
+    match &lab {
+        // The planner is a machine on the lab network too: it sends from the emulator's host.
+        Some(l) => {
+            let (path, files) = (s.path.clone(), agent_files.clone());
+            lab_emu::net::ns::within(&l.emu.ns, move || {
+                crate::cli::plan::send_path(&path, &files, remaining.max(1.0))
+                    .map_err(std::io::Error::other)
+            })
+            .map_err(|e| e.to_string())?;
+        }
+        None => {
+            crate::cli::plan::send_path(&s.path, &agent_files, remaining.max(1.0))?;
+        }
+    }
     let start_emu_s = emu_t0.elapsed().as_secs_f64() + remaining.max(1.0);
     let spoof_stop = Arc::new(AtomicBool::new(false));
     let spoof = o.spoof_hz.map(|hz| {
         let addrs = ports
             .agents
             .iter()
-            .map(|p| std::net::SocketAddr::from(([127, 0, 0, 1], *p)))
+            .zip(&ports.hosts.agents)
+            .map(|(p, h)| std::net::SocketAddr::from((*h, *p)))
             .collect();
-        spoofer(addrs, hz, spoof_stop.clone())
+        let ns = lab.as_ref().and_then(|l| netns::open(&l.emu).ok());
+        spoofer(addrs, hz, ns, spoof_stop.clone())
     });
     // Progress until every agent is stopped at the end, the duration runs out, or Ctrl-C.
     let tty = std::io::stderr().is_terminal() && !o.quiet;
     let mut last_print = Instant::now();
     let deadline = emu_t0 + Duration::from_secs_f64(start_emu_s + s.duration);
     let mut killed: Vec<u32> = Vec::new();
+    let mut monitor = soak::Monitor::create(out, emu_t0).map_err(|e| format!("soak.csv: {e}"))?;
+    let names: Vec<(String, u32)> = std::iter::once("lab-emu".to_string())
+        .chain(
+            s.formation
+                .members()
+                .iter()
+                .map(|m| format!("agent{}", m.id)),
+        )
+        .zip(procs.0.iter().map(|c| c.id()))
+        .collect();
     loop {
         std::thread::sleep(Duration::from_millis(250));
+        monitor.tick(&names);
         // Scripted SIGKILLs: a netbook that dies without a word.
         let t_emu = emu_t0.elapsed().as_secs_f64();
         for f in s.faults.iter().filter(|f| f.kind == "kill") {
@@ -247,6 +300,8 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
     procs.signal_all(libc::SIGTERM);
     drop(agents);
     drop(procs);
+    let links = lab.as_mut().map(|l| l.finish());
+    drop(lab);
     let params = agent_params(&agent_files[0])?;
     let traces = collect::traces(s, out, &params);
     let hold = s.faults.iter().find(|f| f.kind == "hold").map(|f| Hold {
@@ -269,6 +324,21 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
     json["start_emu_s"] = serde_json::json!(start_emu_s);
     json["killed"] = serde_json::json!(killed);
     json["consensus"] = serde_json::json!(consensus_counters(s, out));
+    // Memory and descriptors from 30 s on (start-up allocations done); latency per minute.
+    json["processes"] = monitor.report(start_emu_s + 30.0);
+    json["latency_e2e_by_minute"] = serde_json::json!(
+        s.formation
+            .members()
+            .iter()
+            .map(|m| serde_json::json!({
+                "id": m.id,
+                "minutes": soak::latency_by_minute(&out.join(format!("agent{}/latency.hlog", m.id))),
+            }))
+            .collect::<Vec<_>>()
+    );
+    if let (Some(no), Some(links)) = (&o.netns, &links) {
+        json["network"] = netns::report(no, links);
+    }
     std::fs::write(
         out.join("metrics.json"),
         serde_json::to_string_pretty(&json).unwrap_or_default(),

@@ -180,3 +180,41 @@ pub fn telemetry(file: &Path) -> Vec<std::collections::HashMap<String, String>> 
         })
         .collect()
 }
+
+/// One demo at a time in a test binary: each is a whole lab (an emulator and N executives in
+/// real time); side by side on a 2-core CI machine they would measure the machine, not spfc.
+static DEMO_SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Run `spfc demo --quiet --scenario SCENARIO EXTRA…` (bounded to 150 s); returns its
+/// metrics.json and the demo's pid. The output folder is removed afterwards.
+pub fn demo(name: &str, scenario: &str, extra: &[&str]) -> (serde_json::Value, u32) {
+    let _one_at_a_time = DEMO_SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let out = std::env::temp_dir().join(format!("spfc-demo-{}-{name}", std::process::id()));
+    let mut child = Command::new(SPFC)
+        .args(["demo", "--quiet", "--scenario", scenario, "--out"])
+        .arg(&out)
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let st = wait_bounded(&mut child, Duration::from_secs(150), "spfc demo");
+    let mut table = String::new();
+    if let Some(mut o) = child.stdout.take() {
+        use std::io::Read;
+        let _ = o.read_to_string(&mut table);
+    }
+    eprintln!("{table}");
+    assert!(st.success(), "demo {scenario}: {st:?}");
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let _ = std::fs::remove_dir_all(&out);
+    (m, pid)
+}
+
+/// A number from a metrics object, or a panic naming the key.
+pub fn f(v: &serde_json::Value, k: &str) -> f64 {
+    v[k].as_f64()
+        .unwrap_or_else(|| panic!("{k} missing in {v}"))
+}

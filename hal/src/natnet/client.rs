@@ -339,12 +339,20 @@ impl Client {
             .map_err(|e| ClientError::Config(e.to_string()))?;
         self.send(&out[..n])?;
         let deadline = Instant::now() + timeout;
+        // Resent every 250 ms, as NAT_CONNECT is: one lost datagram on Wi-Fi is not an error.
+        let mut resend = Instant::now() + Duration::from_millis(250);
         loop {
             let now = Instant::now();
             if now >= deadline {
                 return Err(ClientError::Timeout);
             }
-            self.command.set_read_timeout(Some(deadline - now))?;
+            if now >= resend {
+                self.send(&out[..n])?;
+                resend = now + Duration::from_millis(250);
+            }
+            self.command.set_read_timeout(Some(
+                (resend.min(deadline) - now).max(Duration::from_millis(1)),
+            ))?;
             let len = match self.command.recv(&mut self.buf) {
                 Ok(len) => len,
                 Err(e) if is_timeout(&e) => continue,

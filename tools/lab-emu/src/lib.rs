@@ -3,6 +3,7 @@
 
 pub mod creates;
 pub mod motive;
+pub mod net;
 pub mod world;
 
 use std::sync::Arc;

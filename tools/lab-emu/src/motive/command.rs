@@ -126,8 +126,13 @@ pub(crate) fn run(sock: UdpSocket, shared: &Shared, stop: &AtomicBool) {
                 return;
             }
         };
-        if !from.ip().is_loopback() {
-            continue; // loopback only, by design
+        // Only this host or the emulated lab's private network, by design.
+        let near = match from.ip() {
+            std::net::IpAddr::V4(a) => a.is_loopback() || a.is_private(),
+            std::net::IpAddr::V6(a) => a.is_loopback(),
+        };
+        if !near {
+            continue;
         }
         let Ok(packet) = Packet::new_checked(&buf[..n]) else {
             continue;

@@ -1,10 +1,10 @@
-//! The emulated OptiTrack Motive: a NatNet server on loopback that observes the robots of the
+//! The emulated OptiTrack Motive: a NatNet server (on loopback by default) that observes the robots of the
 //! shared [`World`] and streams one rigid body per robot (`create1`, … with ids 1, …).
 //!
 //! - [`command`]: the command port — NAT_CONNECT/NAT_DISCOVERY → NAT_SERVERINFO,
 //!   NAT_REQUEST_MODELDEF → NAT_MODELDEF, echo, keep-alive, `FrameRate`, unrecognized requests.
 //! - [`stream`]: NAT_FRAMEOFDATA at a fixed rate on absolute deadlines, to the multicast group
-//!   (sent on the loopback interface) or to every unicast client that connected.
+//!   (sent on the bound interface) or to every unicast client that connected.
 //! - [`realism`]: what a Flex 13 lab shows — position and orientation noise, latency in the
 //!   timestamps, dropped frames, tracking-lost frames, scripted hidden intervals.
 //!
@@ -40,7 +40,8 @@ pub struct Args {
     /// Frame rate (Hz).
     #[arg(long = "mocap-rate", default_value_t = 120.0)]
     pub rate_hz: f64,
-    /// Loopback address the server binds (it never sends elsewhere).
+    /// Address the server binds: loopback (the default), or its address on an emulated lab
+    /// network (`spfc demo --netns`).
     #[arg(long = "mocap-bind", default_value = "127.0.0.1")]
     pub bind: Ipv4Addr,
     /// Command port (NAT_CONNECT etc.).
@@ -115,9 +116,11 @@ impl Args {
                 self.rate_hz
             )));
         }
-        if !self.bind.is_loopback() {
+        // An emulator must not stream onto a real network: loopback, or a private address
+        // (the emulated lab network of `spfc demo --netns` is 10.77.0.0/24).
+        if !(self.bind.is_loopback() || self.bind.is_private()) {
             return Err(invalid(format!(
-                "--mocap-bind {}: must be a loopback address",
+                "--mocap-bind {}: allowed a loopback or private (RFC 1918) address",
                 self.bind
             )));
         }

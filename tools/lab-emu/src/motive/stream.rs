@@ -17,8 +17,8 @@ use std::time::{Duration, Instant};
 const CLIENT_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// The data socket: bound to the data port (frames come *from* it, natnet.md §9); for
-/// multicast, sending on the loopback interface with loop-back on and TTL 0, so nothing
-/// leaves the host.
+/// multicast, sending on the bound interface with loop-back on. On loopback the TTL is 0, so
+/// nothing leaves the host; on a lab network (`spfc demo --netns`) it is 1: one subnet.
 pub(crate) fn data_socket(args: &super::Args) -> io::Result<UdpSocket> {
     let s = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP))?;
     // A client on the same host binds the group:port with SO_REUSEADDR; so do we.
@@ -27,7 +27,7 @@ pub(crate) fn data_socket(args: &super::Args) -> io::Result<UdpSocket> {
     if !args.unicast {
         s.set_multicast_if_v4(&args.bind)?;
         s.set_multicast_loop_v4(true)?;
-        s.set_multicast_ttl_v4(0)?;
+        s.set_multicast_ttl_v4(u32::from(!args.bind.is_loopback()))?;
     }
     let _ = s.set_send_buffer_size(1 << 20);
     Ok(s.into())
