@@ -206,6 +206,9 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
     let mut last_print = Instant::now();
     let deadline = emu_t0 + Duration::from_secs_f64(start_emu_s + s.duration);
     let mut killed: Vec<u32> = Vec::new();
+    let mut trackers: Vec<crate::spatial::Tracker> = (0..n)
+        .map(|_| crate::spatial::Tracker::new(Default::default()))
+        .collect();
     let mut monitor = soak::Monitor::create(out, emu_t0).map_err(|e| format!("soak.csv: {e}"))?;
     let names: Vec<(String, u32)> = std::iter::once("lab-emu".to_string())
         .chain(
@@ -260,7 +263,7 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
         if (tty && last_print.elapsed() > Duration::from_millis(500))
             || (!o.quiet && last_print.elapsed() > Duration::from_secs(10))
         {
-            let err = progress_error(s, out);
+            let err = progress_error(s, out, &mut trackers);
             let line = format!(
                 "{} t={t:6.1}s  agents running {running}/{n}, at the end {done}/{n}, processes {alive}/{n}  formation error {}",
                 s.name,
@@ -368,8 +371,13 @@ fn consensus_counters(s: &Scenario, out: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
-/// Current worst formation error along the path, from the tail of the truth CSV.
-fn progress_error(s: &Scenario, out: &Path) -> Option<f64> {
+/// Current worst formation error along the path, from the tail of the truth CSV. One tracker
+/// per robot, so a path that passes the same place twice (`--round-trips`) is not ambiguous.
+fn progress_error(
+    s: &Scenario,
+    out: &Path,
+    trackers: &mut [crate::spatial::Tracker],
+) -> Option<f64> {
     let n = s.formation.members().len();
     let tail = collect::tail(&out.join("truth.csv"), 16384 * n as u64);
     let mut last: Vec<Option<(f64, f64)>> = vec![None; n];
@@ -390,8 +398,11 @@ fn progress_error(s: &Scenario, out: &Path) -> Option<f64> {
     }
     let sp: Vec<f64> = last
         .iter()
-        .map(|p| {
-            p.map(|(x, y)| crate::spatial::project(&s.path, crate::path::Pose2::new(x, y, 0.0)).s)
+        .zip(trackers.iter_mut())
+        .map(|(p, t)| {
+            let (x, y) = (*p)?;
+            t.update(&s.path, crate::path::Pose2::new(x, y, 0.0))
+                .map(|sp| sp.s)
         })
         .collect::<Option<_>>()?;
     let lead = s
