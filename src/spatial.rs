@@ -115,23 +115,20 @@ fn finish(path: &Path, pose: Pose2, b: &Best) -> Spatial {
     }
 }
 
-/// Search the segments overlapping arc lengths [lo, hi] (and the end rays if the window
-/// reaches past either end). `hint` is a segment index near `lo` to start the walk from.
-fn search(path: &Path, pose: Pose2, lo: f64, hi: f64, hint: usize) -> (Spatial, usize) {
-    let p = (pose.x, pose.y);
+/// Offer every candidate foot point of the segments overlapping arc lengths [lo, hi] (and
+/// the end rays if the window reaches past either end) to `offer`, in increasing s: start
+/// ray, segments, end ray. `hint` is a segment index near `lo` to start the walk from.
+fn candidates(
+    path: &Path,
+    p: (f64, f64),
+    lo: f64,
+    hi: f64,
+    hint: usize,
+    mut offer: impl FnMut((f64, f64, f64), Option<usize>),
+) {
     let segs = path.segments();
-    let mut best = Best {
-        dist2: f64::INFINITY,
-        s: 0.0,
-        ey: 0.0,
-        seg: None,
-    };
     if lo <= 0.0 {
-        best.offer(project_ray(path.start_pose(), p, true), None);
-    }
-    if hi >= path.length() {
-        let (d2, d, ey) = project_ray(path.end_pose(), p, false);
-        best.offer((d2, path.length() + d, ey), None);
+        offer(project_ray(path.start_pose(), p, true), None);
     }
     if !segs.is_empty() {
         // Walk back from the hint to the first segment overlapping lo.
@@ -148,21 +145,78 @@ fn search(path: &Path, pose: Pose2, lo: f64, hi: f64, hint: usize) -> (Spatial, 
             let (a, b) = ((lo - st).max(0.0), (hi - st).min(seg.length));
             if a <= b {
                 let (d2, d, ey) = project_segment(seg, p, a, b);
-                best.offer((d2, st + d, ey), Some(i));
+                offer((d2, st + d, ey), Some(i));
             }
             i += 1;
         }
     }
+    if hi >= path.length() {
+        let (d2, d, ey) = project_ray(path.end_pose(), p, false);
+        offer((d2, path.length() + d, ey), None);
+    }
+}
+
+fn empty_best() -> Best {
+    Best {
+        dist2: f64::INFINITY,
+        s: 0.0,
+        ey: 0.0,
+        seg: None,
+    }
+}
+
+fn to_spatial(path: &Path, pose: Pose2, best: &Best) -> (Spatial, usize) {
     let seg = best.seg.unwrap_or(if best.s <= 0.0 {
         0
     } else {
-        segs.len().saturating_sub(1)
+        path.segments().len().saturating_sub(1)
     });
-    let mut out = finish(path, pose, &best);
+    let mut out = finish(path, pose, best);
     if best.seg.is_none() {
         out.kappa = 0.0; // on an extension ray
     }
     (out, seg)
+}
+
+/// The closest candidate in the window [lo, hi].
+fn search(path: &Path, pose: Pose2, lo: f64, hi: f64, hint: usize) -> (Spatial, usize) {
+    let mut best = empty_best();
+    candidates(path, (pose.x, pose.y), lo, hi, hint, |c, seg| {
+        best.offer(c, seg)
+    });
+    to_spatial(path, pose, &best)
+}
+
+/// Two foot points this close in distance (m) are the same place passed twice…
+const SAME_PLACE: f64 = 1e-3;
+/// …if they are this far apart along the path (m); closer ones are one pass (a join).
+const ONE_PASS: f64 = 0.5;
+
+/// A first fix: the closest point over the whole path, except that where the path passes
+/// the same place more than once (a lap repeated) the earliest pass wins, so a robot at the
+/// start is at the start and not on the last lap.
+fn first_fix(path: &Path, pose: Pose2) -> (Spatial, usize) {
+    let p = (pose.x, pose.y);
+    let all = |f: &mut dyn FnMut((f64, f64, f64), Option<usize>)| {
+        candidates(path, p, f64::NEG_INFINITY, f64::INFINITY, 0, f)
+    };
+    let mut nearest = f64::INFINITY;
+    all(&mut |(d2, ..), _| nearest = nearest.min(d2.sqrt()));
+    // The earliest pass within SAME_PLACE of the nearest (candidates come in increasing s)…
+    let mut pass = f64::NAN;
+    all(&mut |(d2, s, _), _| {
+        if pass.is_nan() && d2.sqrt() <= nearest + SAME_PLACE {
+            pass = s;
+        }
+    });
+    // …and the closest point of that pass.
+    let mut best = empty_best();
+    all(&mut |c, seg| {
+        if (c.1 - pass).abs() < ONE_PASS {
+            best.offer(c, seg);
+        }
+    });
+    to_spatial(path, pose, &best)
 }
 
 /// Global projection: the closest point over the whole path (the first fix).
@@ -214,14 +268,15 @@ impl Tracker {
         self.last.map(|l| l.0)
     }
 
-    /// Project `pose`; the first call (or after `reset`) is global. Non-finite poses return
+    /// Project `pose`; the first call (or after `reset`) is global, the earliest pass where
+    /// the path passes the same place twice (see `first_fix`). Non-finite poses return
     /// `None` and leave the tracker unchanged.
     pub fn update(&mut self, path: &Path, pose: Pose2) -> Option<Spatial> {
         if !pose.is_finite() {
             return None;
         }
         let (sp, seg) = match self.last {
-            None => search(path, pose, f64::NEG_INFINITY, f64::INFINITY, 0),
+            None => first_fix(path, pose),
             Some((s, hint)) => search(
                 path,
                 pose,
@@ -238,6 +293,35 @@ impl Tracker {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn first_fix_on_a_repeated_lap_is_on_the_first_lap() {
+        // A closed loop (line, half circle, line back, half circle) driven three times.
+        let r = 1.0;
+        let lap = [(4.0, 0.0), (PI * r, 1.0 / r), (4.0, 0.0), (PI * r, 1.0 / r)];
+        let pieces: Vec<(f64, f64)> = (0..3).flat_map(|_| lap).collect();
+        let path = Path::from_pieces(Pose2::new(0.0, 0.0, 0.0), &pieces).unwrap();
+        let lap_len = 8.0 + 2.0 * PI * r;
+        for (x, y) in [(0.5, 0.02), (2.0, -0.01), (3.9, 0.0)] {
+            let mut t = Tracker::new(TrackerSettings::default());
+            let sp = t.update(&path, Pose2::new(x, y, 0.0)).unwrap();
+            assert!(
+                (sp.s - x).abs() < 1e-9,
+                "at x = {x}: s = {} (lap {:.0})",
+                sp.s,
+                sp.s / lap_len
+            );
+            assert!((sp.ey - y).abs() < 1e-9);
+            // Driving on, the tracker follows into the next laps.
+            let mut s = sp.s;
+            for k in 1..=40 {
+                let q = path.pose(sp.s + k as f64 * 0.5);
+                s = t.update(&path, q).unwrap().s;
+            }
+            assert!((s - (sp.s + 20.0)).abs() < 1e-6, "tracked to {s}");
+        }
+    }
+
     use crate::path::dubins;
     use proptest::prelude::*;
     use std::f64::consts::PI;

@@ -49,17 +49,24 @@ fn failure_others_wait_and_agent_3_rejoins_quickly() {
 }
 
 #[test]
-fn forged_messages_at_1_khz_change_nothing_and_are_all_counted() {
-    let m = demo("spoof", "triangle", &["--spoof", "1000"]);
+fn forged_and_replayed_messages_at_1_khz_change_nothing_and_are_all_counted() {
+    let m = demo(
+        "spoof",
+        "triangle",
+        &["--spoof", "1000", "--replay", "1000"],
+    );
     let w = &m["worst_formed"];
     assert!(
         f(w, "ey_max_m") <= 0.02 && f(w, "formation_plane_max_m") <= 0.02,
         "{w}"
     );
     let spoofed = m["spoofed_messages"].as_u64().unwrap();
+    let replayed = m["replayed_messages"].as_u64().unwrap();
     assert!(spoofed > 20_000, "the forger ran: {spoofed}");
+    assert!(replayed > 20_000, "the replayer ran: {replayed}");
     for a in m["consensus"].as_array().unwrap() {
-        let bad = a["consensus"]["bad_mac"].as_u64().unwrap();
+        let c = &a["consensus"];
+        let bad = c["bad_mac"].as_u64().unwrap();
         // Every forged datagram reaches every agent on loopback; each is counted, none accepted
         // as a neighbour's state (the forger claims agent 1's id).
         assert!(
@@ -67,6 +74,17 @@ fn forged_messages_at_1_khz_change_nothing_and_are_all_counted() {
             "agent {}: {bad} of {spoofed} counted",
             a["id"]
         );
-        assert_eq!(a["consensus"]["replay"], 0, "{a}");
+        // Agent 1's old authentic message, played back to agents 2 and 3: refused as a replay.
+        let rep = c["replay"].as_u64().unwrap();
+        if a["id"] == 1 {
+            assert_eq!(rep, 0, "{a}");
+        } else {
+            assert!(
+                rep as f64 >= 0.99 * replayed as f64,
+                "agent {}: {rep} of {replayed} replays counted",
+                a["id"]
+            );
+        }
+        assert!(c["accepted"].as_u64().unwrap() > 100, "{a}");
     }
 }

@@ -22,6 +22,9 @@ pub struct Args {
     /// Also send forged (unauthenticated) consensus messages to every agent at HZ.
     #[arg(long, value_name = "HZ")]
     pub spoof: Option<f64>,
+    /// Also replay an old authentic state message of agent 1 to the other agents at HZ.
+    #[arg(long, value_name = "HZ")]
+    pub replay: Option<f64>,
     /// No progress line.
     #[arg(long)]
     pub quiet: bool,
@@ -56,10 +59,12 @@ pub fn run(a: Args) -> ExitCode {
             Err(e) => return super::usage_error(e),
         },
     };
-    if let Some(hz) = a.spoof
-        && !(hz.is_finite() && hz > 0.0 && hz <= 10_000.0)
-    {
-        return super::usage_error(format!("--spoof {hz}: allowed 0 < HZ ≤ 10000"));
+    for (flag, hz) in [("--spoof", a.spoof), ("--replay", a.replay)] {
+        if let Some(hz) = hz
+            && !(hz.is_finite() && hz > 0.0 && hz <= 10_000.0)
+        {
+            return super::usage_error(format!("{flag} {hz}: allowed 0 < HZ ≤ 10000"));
+        }
     }
     let out = a
         .out
@@ -87,6 +92,7 @@ pub fn run(a: Args) -> ExitCode {
             out: out.clone(),
             seed: a.seed,
             spoof_hz: a.spoof,
+            replay_hz: a.replay,
             quiet: a.quiet,
             netns: a.netns.then_some(demo::netns::NetnsOptions {
                 egress: a.netem,

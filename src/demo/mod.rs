@@ -3,6 +3,7 @@
 //! netbooks would run it; the path comes from the central planner (`plan --send`).
 
 pub mod collect;
+pub mod forge;
 pub mod netns;
 pub mod setup;
 pub mod soak;
@@ -23,6 +24,8 @@ pub struct DemoOptions {
     pub seed: u64,
     /// Send forged (unauthenticated) state messages to every agent at this rate (Hz).
     pub spoof_hz: Option<f64>,
+    /// Replay an old authentic state message of agent 1 to the others at this rate (Hz).
+    pub replay_hz: Option<f64>,
     pub quiet: bool,
     /// Every process in a network namespace of its own, robots behind impaired links.
     pub netns: Option<netns::NetnsOptions>,
@@ -71,56 +74,6 @@ fn wait_ready(child: &mut Child, log: &Path, what: &str, limit: Duration) -> Res
         "{what} not ready within {limit:?} (see {})",
         log.display()
     ))
-}
-
-/// Forged state messages: well formed, wrong key, from agent 1's id, to every agent.
-/// With `--netns` it sends from the emulator's host (`ns`), as another machine on the network.
-fn spoofer(
-    addrs: Vec<std::net::SocketAddr>,
-    hz: f64,
-    ns: Option<std::fs::File>,
-    stop: Arc<AtomicBool>,
-) -> std::thread::JoinHandle<u64> {
-    std::thread::spawn(move || {
-        let key = spfc_hal::peer::Key::new(&[0x5a; 32]);
-        if let Some(ns) = &ns
-            && let Err(e) = lab_emu::net::ns::enter(ns)
-        {
-            eprintln!("spfc demo: spoofer: {e}");
-            return 0;
-        }
-        let Ok(sock) = std::net::UdpSocket::bind("0.0.0.0:0") else {
-            eprintln!("spfc demo: spoofer: no socket");
-            return 0;
-        };
-        let mut buf = [0u8; spfc_hal::peer::message::LEN];
-        let mut n = 0u64;
-        let period = Duration::from_secs_f64(1.0 / hz.clamp(1.0, 10_000.0));
-        let mut next = Instant::now();
-        while !stop.load(Ordering::Relaxed) {
-            n += 1;
-            let m = spfc_hal::peer::message::Repr {
-                agent: 1,
-                sequence: u64::MAX - 1_000_000 + n,
-                sent_ns: 0,
-                path_hash: 0,
-                s: 100.0,
-                sdot: 0.0,
-                ey: 0.0,
-                status: spfc_hal::peer::message::Status::READY,
-            };
-            if m.emit(&mut buf, &key).is_ok() {
-                for a in &addrs {
-                    let _ = sock.send_to(&buf, a);
-                }
-            }
-            next += period;
-            if let Some(d) = next.checked_duration_since(Instant::now()) {
-                std::thread::sleep(d);
-            }
-        }
-        n
-    })
 }
 
 /// Run the scenario; returns its metrics (also written to `out/metrics.json`).
@@ -191,15 +144,34 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
     }
     let start_emu_s = emu_t0.elapsed().as_secs_f64() + remaining.max(1.0);
     let spoof_stop = Arc::new(AtomicBool::new(false));
+    let addrs: Vec<std::net::SocketAddr> = ports
+        .agents
+        .iter()
+        .zip(&ports.hosts.agents)
+        .map(|(p, h)| std::net::SocketAddr::from((*h, *p)))
+        .collect();
+    let forger_ns = || lab.as_ref().and_then(|l| netns::open(&l.emu).ok());
     let spoof = o.spoof_hz.map(|hz| {
-        let addrs = ports
-            .agents
-            .iter()
-            .zip(&ports.hosts.agents)
-            .map(|(p, h)| std::net::SocketAddr::from((*h, *p)))
-            .collect();
-        let ns = lab.as_ref().and_then(|l| netns::open(&l.emu).ok());
-        spoofer(addrs, hz, ns, spoof_stop.clone())
+        forge::spawn(
+            forge::Kind::WrongKey,
+            addrs.clone(),
+            hz,
+            forger_ns(),
+            spoof_stop.clone(),
+        )
+    });
+    let replay = o.replay_hz.map(|hz| {
+        // Agent 1's message from before it started (so older than anything it sends), sent
+        // from one second after the start on, when every neighbour has its newer ones.
+        let kind = forge::Kind::Replay {
+            key: s.formation.key.clone(),
+            sequence: crate::executive::peers::unix_ns(),
+            path_hash: crate::formation::path_hash(&s.path),
+            from: emu_t0 + Duration::from_secs_f64(start_emu_s + 1.0),
+        };
+        let others = s.formation.members().iter().zip(&addrs);
+        let to = others.filter(|(m, _)| m.id != 1).map(|(_, a)| *a).collect();
+        forge::spawn(kind, to, hz, forger_ns(), spoof_stop.clone())
     });
     // Progress until every agent is stopped at the end, the duration runs out, or Ctrl-C.
     let tty = std::io::stderr().is_terminal() && !o.quiet;
@@ -290,6 +262,7 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
     }
     spoof_stop.store(true, Ordering::SeqCst);
     let spoofed = spoof.and_then(|h| h.join().ok()).unwrap_or(0);
+    let replayed = replay.and_then(|h| h.join().ok()).unwrap_or(0);
     // Stop the agents (each stops its robot and leaves the OI), then the emulator.
     let mut agents = Procs(procs.0.split_off(1));
     agents.signal_all(libc::SIGTERM);
@@ -324,6 +297,7 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
     let json = serde_json::to_value(&m).map_err(|e| e.to_string())?;
     let mut json = json;
     json["spoofed_messages"] = serde_json::json!(spoofed);
+    json["replayed_messages"] = serde_json::json!(replayed);
     json["start_emu_s"] = serde_json::json!(start_emu_s);
     json["killed"] = serde_json::json!(killed);
     json["consensus"] = serde_json::json!(consensus_counters(s, out));
