@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::f;
+use common::{assert_failure_goals, f};
 
 fn demo(name: &str, scenario: &str, extra: &[&str]) -> serde_json::Value {
     common::demo(name, scenario, extra).0
@@ -39,13 +39,7 @@ fn triangle_meets_its_goals_after_forming() {
 #[test]
 fn failure_others_wait_and_agent_3_rejoins_quickly() {
     let m = demo("failure", "failure", &[]);
-    let fl = &m["failure"];
-    assert!(
-        f(fl, "hold_max_speed_mps") <= 0.05,
-        "others kept driving during the hold: {fl}"
-    );
-    let r = fl["rejoin_s"].as_f64().expect("agent 3 rejoined");
-    assert!(r <= 5.0, "rejoin took {r} s");
+    assert_failure_goals(&m);
 }
 
 #[test]

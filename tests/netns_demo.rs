@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{SPFC, demo, f, wait_bounded};
+use common::{SPFC, assert_failure_goals, demo, f, wait_bounded};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
@@ -78,13 +78,7 @@ fn failure_on_wifi_links_others_wait_and_agent_3_rejoins() {
     }
     let (m, pid) = demo("netns-failure", "failure", &["--netns"]);
     assert!(namespaces_of(pid).is_empty(), "{:?}", namespaces_of(pid));
-    let fl = &m["failure"];
-    assert!(
-        f(fl, "hold_max_speed_mps") <= 0.05,
-        "others kept driving during the hold: {fl}"
-    );
-    let r = fl["rejoin_s"].as_f64().expect("agent 3 rejoined");
-    assert!(r <= 5.0, "rejoin took {r} s");
+    assert_failure_goals(&m);
 }
 
 #[test]

@@ -218,3 +218,15 @@ pub fn f(v: &serde_json::Value, k: &str) -> f64 {
     v[k].as_f64()
         .unwrap_or_else(|| panic!("{k} missing in {v}"))
 }
+
+/// The failure scenario's goals: the others wait during agent 3's hold (≤ 0.05 m/s) and it
+/// is back within 2 cm of its slot at most 5 s after the release.
+pub fn assert_failure_goals(m: &serde_json::Value) {
+    let fl = &m["failure"];
+    assert!(
+        f(fl, "hold_max_speed_mps") <= 0.05,
+        "others kept driving during the hold: {fl}"
+    );
+    let r = fl["rejoin_s"].as_f64().expect("agent 3 rejoined");
+    assert!(r <= 5.0, "rejoin took {r} s");
+}

@@ -263,26 +263,25 @@ impl Client {
             .map(|_| ())
     }
 
-    /// NAT_CONNECT → NAT_SERVERINFO (resent every 250 ms). With a configured version, the
-    /// connect still goes out (a unicast server needs it) but the reply is not awaited.
-    fn discover(&mut self) -> Result<(), ClientError> {
-        let mut out = [0u8; 8];
-        let n = ConnectRepr::BARE
-            .emit(MessageId::Connect, &mut out)
-            .map_err(|e| ClientError::Config(e.to_string()))?;
-        self.send(&out[..n])?;
-        if self.settings.version.is_some() {
-            return Ok(());
-        }
-        let deadline = Instant::now() + self.settings.connect_timeout;
+    /// Send `request` on the command socket, resent every 250 ms (one lost datagram on Wi-Fi
+    /// is not an error), until `answer` takes a reply or `timeout` passes (`expired`).
+    fn request<T>(
+        &mut self,
+        request: &[u8],
+        timeout: Duration,
+        expired: ClientError,
+        mut answer: impl FnMut(Packet<&[u8]>, Version) -> Option<Result<T, ClientError>>,
+    ) -> Result<T, ClientError> {
+        self.send(request)?;
+        let deadline = Instant::now() + timeout;
         let mut resend = Instant::now() + Duration::from_millis(250);
         loop {
             let now = Instant::now();
             if now >= deadline {
-                return Err(ClientError::NoServer(self.settings.server));
+                return Err(expired);
             }
             if now >= resend {
-                self.send(&out[..n])?;
+                self.send(request)?;
                 resend = now + Duration::from_millis(250);
             }
             self.command.set_read_timeout(Some(
@@ -296,21 +295,40 @@ impl Client {
             let Ok(p) = Packet::new_checked(&self.buf[..len]) else {
                 continue;
             };
-            if let Ok(info) = ServerInfoRepr::parse(p) {
-                let v = info.sender.natnet();
-                if !(2..=4).contains(&v.major) {
-                    return Err(ClientError::Unsupported(v));
-                }
-                self.version = v;
-                self.server = Some(ServerInfo {
-                    app_name: String::from_utf8_lossy(info.sender.name).into_owned(),
-                    app_version: info.sender.app_version,
-                    natnet_version: v,
-                    clock_frequency: info.server.map(|s| s.clock_frequency),
-                });
-                return Ok(());
+            if let Some(r) = answer(p, self.version) {
+                return r;
             }
         }
+    }
+
+    /// NAT_CONNECT → NAT_SERVERINFO (resent every 250 ms). With a configured version, the
+    /// connect still goes out (a unicast server needs it) but the reply is not awaited.
+    fn discover(&mut self) -> Result<(), ClientError> {
+        let mut out = [0u8; 8];
+        let n = ConnectRepr::BARE
+            .emit(MessageId::Connect, &mut out)
+            .map_err(|e| ClientError::Config(e.to_string()))?;
+        if self.settings.version.is_some() {
+            self.send(&out[..n])?;
+            return Ok(());
+        }
+        let (timeout, server) = (self.settings.connect_timeout, self.settings.server);
+        let info = self.request(&out[..n], timeout, ClientError::NoServer(server), |p, _| {
+            let info = ServerInfoRepr::parse(p).ok()?;
+            let v = info.sender.natnet();
+            if !(2..=4).contains(&v.major) {
+                return Some(Err(ClientError::Unsupported(v)));
+            }
+            Some(Ok(ServerInfo {
+                app_name: String::from_utf8_lossy(info.sender.name).into_owned(),
+                app_version: info.sender.app_version,
+                natnet_version: v,
+                clock_frequency: info.server.map(|s| s.clock_frequency),
+            }))
+        })?;
+        self.version = info.natnet_version;
+        self.server = Some(info);
+        Ok(())
     }
 
     /// The version frames are decoded with.
@@ -337,40 +355,16 @@ impl Client {
         let mut out = [0u8; 4];
         let n = emit_empty(MessageId::RequestModelDef, &mut out)
             .map_err(|e| ClientError::Config(e.to_string()))?;
-        self.send(&out[..n])?;
-        let deadline = Instant::now() + timeout;
-        // Resent every 250 ms, as NAT_CONNECT is: one lost datagram on Wi-Fi is not an error.
-        let mut resend = Instant::now() + Duration::from_millis(250);
-        loop {
-            let now = Instant::now();
-            if now >= deadline {
-                return Err(ClientError::Timeout);
-            }
-            if now >= resend {
-                self.send(&out[..n])?;
-                resend = now + Duration::from_millis(250);
-            }
-            self.command.set_read_timeout(Some(
-                (resend.min(deadline) - now).max(Duration::from_millis(1)),
-            ))?;
-            let len = match self.command.recv(&mut self.buf) {
-                Ok(len) => len,
-                Err(e) if is_timeout(&e) => continue,
-                Err(e) => return Err(e.into()),
-            };
-            let Ok(p) = Packet::new_checked(&self.buf[..len]) else {
-                continue;
-            };
+        self.request(&out[..n], timeout, ClientError::Timeout, |p, v| {
             if p.message() != MessageId::ModelDef {
-                continue;
+                return None;
             }
-            if let Ok(m) = ModelDef::parse(p, self.version) {
-                return Ok(m
-                    .rigid_bodies()
-                    .map(|b| (b.id, String::from_utf8_lossy(b.name).into_owned()))
-                    .collect());
-            }
-        }
+            let m = ModelDef::parse(p, v).ok()?;
+            Some(Ok(m
+                .rigid_bodies()
+                .map(|b| (b.id, String::from_utf8_lossy(b.name).into_owned()))
+                .collect()))
+        })
     }
 
     /// Block for at most `timeout` until the next in-order frame. Malformed datagrams, other
