@@ -1,6 +1,8 @@
-//! What a long run must show: each process's memory and open descriptors sampled every 10 s
-//! (`soak.csv`), and each agent's end-to-end latency percentiles per minute from its own
-//! `latency.hlog`, so growth or drift over time is visible in `metrics.json`.
+//! What a long run must show: each process's memory, open descriptors and UDP socket queues
+//! sampled every 10 s (`soak.csv`), and each agent's end-to-end latency percentiles per
+//! minute from its own `latency.hlog`, so growth or drift over time is visible in
+//! `metrics.json`. (The in-process hand-offs are bounded rings and channels that count what
+//! they drop; the kernel's socket queues are the ones that could grow unseen.)
 
 use std::io::Write;
 use std::path::Path;
@@ -9,10 +11,22 @@ use std::time::{Duration, Instant};
 /// Samples are taken this often.
 pub const EVERY: Duration = Duration::from_secs(10);
 
-/// Resident memory (kB) and open descriptors of a live process, from /proc.
-pub fn sample(pid: u32) -> Option<(u64, usize)> {
+/// One process at one instant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ProcSample {
+    pub rss_kb: u64,
+    pub fds: usize,
+    /// Bytes waiting in the receive queues of its UDP sockets.
+    pub udp_rx_queue: u64,
+    /// Datagrams its UDP sockets dropped (receive buffer full), since they were opened.
+    pub udp_drops: u64,
+}
+
+/// Sample a live process from /proc: VmRSS, its descriptors, and its UDP sockets (matched by
+/// inode in /proc/PID/net/udp, which shows the process's own network namespace).
+pub fn sample(pid: u32) -> Option<ProcSample> {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let rss = status
+    let rss_kb = status
         .lines()
         .find_map(|l| l.strip_prefix("VmRSS:"))?
         .trim()
@@ -20,12 +34,37 @@ pub fn sample(pid: u32) -> Option<(u64, usize)> {
         .trim()
         .parse()
         .ok()?;
-    let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).ok()?.count();
-    Some((rss, fds))
+    let mut inodes = Vec::new();
+    let mut fds = 0;
+    for e in std::fs::read_dir(format!("/proc/{pid}/fd")).ok()?.flatten() {
+        fds += 1;
+        if let Ok(t) = std::fs::read_link(e.path())
+            && let Some(i) = t.to_str().and_then(|t| t.strip_prefix("socket:["))
+        {
+            inodes.push(i.trim_end_matches(']').to_string());
+        }
+    }
+    let (mut udp_rx_queue, mut udp_drops) = (0, 0);
+    let udp = std::fs::read_to_string(format!("/proc/{pid}/net/udp")).unwrap_or_default();
+    for line in udp.lines().skip(1) {
+        // sl local rem st tx_queue:rx_queue tr tm->when retrnsmt uid timeout inode ref ptr drops
+        let f: Vec<&str> = line.split_whitespace().collect();
+        if f.len() >= 13 && inodes.iter().any(|i| i == f[9]) {
+            let rx = f[4].split(':').nth(1).unwrap_or("0");
+            udp_rx_queue += u64::from_str_radix(rx, 16).unwrap_or(0);
+            udp_drops += f[12].parse::<u64>().unwrap_or(0);
+        }
+    }
+    Some(ProcSample {
+        rss_kb,
+        fds,
+        udp_rx_queue,
+        udp_drops,
+    })
 }
 
-/// One sample: time (s since the emulator started), RSS (kB), open descriptors.
-type Sample = (f64, u64, usize);
+/// One sample and its time (s since the emulator started).
+type Sample = (f64, ProcSample);
 
 /// Appends one row per process every [`EVERY`] to `soak.csv`.
 pub struct Monitor {
@@ -39,7 +78,7 @@ pub struct Monitor {
 impl Monitor {
     pub fn create(out: &Path, t0: Instant) -> std::io::Result<Monitor> {
         let mut file = std::fs::File::create(out.join("soak.csv"))?;
-        writeln!(file, "t_s,process,rss_kb,fds")?;
+        writeln!(file, "t_s,process,rss_kb,fds,udp_rx_queue_bytes,udp_drops")?;
         Ok(Monitor {
             file,
             t0,
@@ -56,13 +95,17 @@ impl Monitor {
         self.last = Some(Instant::now());
         let t = self.t0.elapsed().as_secs_f64();
         for (name, pid) in procs {
-            let Some((rss, fds)) = sample(*pid) else {
+            let Some(p) = sample(*pid) else {
                 continue;
             };
-            let _ = writeln!(self.file, "{t:.1},{name},{rss},{fds}");
+            let _ = writeln!(
+                self.file,
+                "{t:.1},{name},{},{},{},{}",
+                p.rss_kb, p.fds, p.udp_rx_queue, p.udp_drops
+            );
             match self.rows.iter_mut().find(|(n, _)| n == name) {
-                Some((_, r)) => r.push((t, rss, fds)),
-                None => self.rows.push((name.clone(), vec![(t, rss, fds)])),
+                Some((_, r)) => r.push((t, p)),
+                None => self.rows.push((name.clone(), vec![(t, p)])),
             }
         }
     }
@@ -73,14 +116,23 @@ impl Monitor {
             .rows
             .iter()
             .filter_map(|(name, r)| {
-                let steady: Vec<_> = r.iter().filter(|(t, ..)| *t >= warm_s).collect();
-                let first = steady.first()?;
-                let last = steady.last()?;
+                let steady: Vec<&ProcSample> = r
+                    .iter()
+                    .filter(|(t, _)| *t >= warm_s)
+                    .map(|(_, p)| p)
+                    .collect();
+                let (first, last) = (steady.first()?, steady.last()?);
+                let span = |f: fn(&ProcSample) -> u64| {
+                    let max = steady.iter().map(|p| f(p)).max();
+                    serde_json::json!({"first": f(first), "max": max, "last": f(last)})
+                };
                 Some(serde_json::json!({
                     "process": name,
                     "samples": steady.len(),
-                    "rss_kb": {"first": first.1, "max": steady.iter().map(|s| s.1).max(), "last": last.1},
-                    "fds": {"first": first.2, "max": steady.iter().map(|s| s.2).max(), "last": last.2},
+                    "rss_kb": span(|p| p.rss_kb),
+                    "fds": span(|p| p.fds as u64),
+                    "udp_rx_queue_bytes": span(|p| p.udp_rx_queue),
+                    "udp_drops": span(|p| p.udp_drops),
                 }))
             })
             .collect();
@@ -114,4 +166,22 @@ pub fn latency_by_minute(hlog: &Path) -> serde_json::Value {
         })
         .collect();
     serde_json::json!(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn samples_this_process_and_its_udp_socket() {
+        let me = std::process::id();
+        let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let to = s.local_addr().unwrap();
+        let tx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        tx.send_to(&[7u8; 100], to).unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        let after = super::sample(me).unwrap();
+        assert!(after.rss_kb > 0);
+        assert!(after.fds >= 2, "{after:?}");
+        // One unread datagram waits in the queue (its size plus kernel overhead).
+        assert!(after.udp_rx_queue >= 100, "{after:?}");
+    }
 }
