@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# CI fuzz smoke: every fuzz target for a few seconds (default 10 s each, ~2.5 min in all plus
-# the build). Installs cargo-fuzz when a nightly toolchain is present but cargo-fuzz is not
+# CI fuzz smoke (.ci/run calls it with 5 s): every fuzz target for a few seconds (default
+# 10 s each, ~2.5 min in all plus the build). Installs cargo-fuzz when a nightly toolchain is present but cargo-fuzz is not
 # (bounded by FUZZ_INSTALL_TIMEOUT, default 900 s); without nightly, scripts/fuzz.sh prints
 # "skipped" and this exits 0. Any crash fails the job, with the reproducer in fuzz/artifacts/.
 #
