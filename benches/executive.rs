@@ -3,7 +3,8 @@
 //! CPU % and RSS of the `spfc run` process.
 //!
 //! Run: `cargo bench --bench executive` (SPFC_BENCH_SECS, default 30; needs `cyclictest` from
-//! Debian's rt-tests for the comparison column).
+//! Debian's rt-tests for the comparison column). SPFC_BENCH_READ_TIMEOUT_MS sets the agent's
+//! `robot.read_timeout_ms` (default: the config default).
 
 use latency_hist::log::{Log, Window, merge_stages};
 use latency_hist::report::Summary;
@@ -132,10 +133,13 @@ fn main() {
     let cfg = dir.join("agent.toml");
     // A straight path long enough to drive for the whole run at 0.2 m/s.
     let len = 0.2 * secs + 2.0;
+    let read_timeout = std::env::var("SPFC_BENCH_READ_TIMEOUT_MS")
+        .map(|v| format!("read_timeout_ms = {v}\n"))
+        .unwrap_or_default();
     std::fs::write(
         &cfg,
         format!(
-            "[agent]\nid = 1\n[robot]\nport = \"{}/create1\"\n[mocap]\nserver = \"127.0.0.1:{cp}\"\ndata_port = {dp}\n\
+            "[agent]\nid = 1\n[robot]\nport = \"{}/create1\"\n{read_timeout}[mocap]\nserver = \"127.0.0.1:{cp}\"\ndata_port = {dp}\n\
              [path]\nfrom = [0.0, 0.0, 0.0]\nto = [{len}, 0.0, 0.0]\nradius = 0.5\n[log]\ndir = \"{}/logs\"\nsummary_period = 3600\n",
             dir.display(),
             dir.display()

@@ -94,8 +94,9 @@ pub fn base_settings(cfg: &AgentConfig) -> oi::Settings {
         OiModeSetting::Full => oi::ModeRequest::Full,
     };
     s.latch = Duration::from_secs_f64(cfg.safety.command_latch);
-    // The serial thread polls between commands; a short read keeps a new command's wait short.
-    s.read_timeout = Duration::from_millis(1);
+    // The serial thread polls between commands; a short read keeps a new command's wait
+    // short: a command that arrives while it reads waits at most this (ppoll: ns precision).
+    s.read_timeout = Duration::from_secs_f64(cfg.robot.read_timeout_ms / 1000.0);
     s
 }
 

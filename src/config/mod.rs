@@ -65,6 +65,9 @@ pub struct RobotSection {
     /// OI mode to drive in.
     #[serde(default = "d_mode")]
     pub mode: OiModeSetting,
+    /// Longest serial read between commands (ms): a command arriving meanwhile waits this.
+    #[serde(default = "d_read_timeout_ms")]
+    pub read_timeout_ms: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -265,6 +268,9 @@ fn d_up() -> UpAxis {
 }
 fn d_jump() -> f64 {
     0.5
+}
+fn d_read_timeout_ms() -> f64 {
+    0.1
 }
 fn d_connect_timeout() -> f64 {
     10.0
