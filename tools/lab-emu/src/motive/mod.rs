@@ -386,13 +386,19 @@ mod tests {
     #[test]
     fn flags_are_validated() {
         assert!(Args::default().validate().is_ok());
+        // Loopback or a private (emulated lab) network; never a public address.
         let e = Args {
-            bind: Ipv4Addr::new(10, 0, 0, 1),
+            bind: Ipv4Addr::new(8, 8, 8, 8),
             ..Args::default()
         }
         .validate()
         .unwrap_err();
-        assert!(e.to_string().contains("--mocap-bind 10.0.0.1"), "{e}");
+        assert!(e.to_string().contains("--mocap-bind 8.8.8.8"), "{e}");
+        let lab = Args {
+            bind: Ipv4Addr::new(10, 77, 0, 2),
+            ..Args::default()
+        };
+        assert!(lab.validate().is_ok());
         assert!(
             Args {
                 drop_p: 1.5,
