@@ -15,6 +15,8 @@ pub const EVERY: Duration = Duration::from_secs(10);
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ProcSample {
     pub rss_kb: u64,
+    /// The anonymous part of RSS (heap, stacks): what a leak would grow, unlike file pages.
+    pub rss_anon_kb: u64,
     pub fds: usize,
     /// Bytes waiting in the receive queues of its UDP sockets.
     pub udp_rx_queue: u64,
@@ -26,14 +28,17 @@ pub struct ProcSample {
 /// inode in /proc/PID/net/udp, which shows the process's own network namespace).
 pub fn sample(pid: u32) -> Option<ProcSample> {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let rss_kb = status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))?
-        .trim()
-        .trim_end_matches("kB")
-        .trim()
-        .parse()
-        .ok()?;
+    let kb = |key: &str| -> Option<u64> {
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix(key))?
+            .trim()
+            .trim_end_matches("kB")
+            .trim()
+            .parse()
+            .ok()
+    };
+    let (rss_kb, rss_anon_kb) = (kb("VmRSS:")?, kb("RssAnon:").unwrap_or(0));
     let mut inodes = Vec::new();
     let mut fds = 0;
     for e in std::fs::read_dir(format!("/proc/{pid}/fd")).ok()?.flatten() {
@@ -57,6 +62,7 @@ pub fn sample(pid: u32) -> Option<ProcSample> {
     }
     Some(ProcSample {
         rss_kb,
+        rss_anon_kb,
         fds,
         udp_rx_queue,
         udp_drops,
@@ -78,7 +84,10 @@ pub struct Monitor {
 impl Monitor {
     pub fn create(out: &Path, t0: Instant) -> std::io::Result<Monitor> {
         let mut file = std::fs::File::create(out.join("soak.csv"))?;
-        writeln!(file, "t_s,process,rss_kb,fds,udp_rx_queue_bytes,udp_drops")?;
+        writeln!(
+            file,
+            "t_s,process,rss_kb,rss_anon_kb,fds,udp_rx_queue_bytes,udp_drops"
+        )?;
         Ok(Monitor {
             file,
             t0,
@@ -100,8 +109,8 @@ impl Monitor {
             };
             let _ = writeln!(
                 self.file,
-                "{t:.1},{name},{},{},{},{}",
-                p.rss_kb, p.fds, p.udp_rx_queue, p.udp_drops
+                "{t:.1},{name},{},{},{},{},{}",
+                p.rss_kb, p.rss_anon_kb, p.fds, p.udp_rx_queue, p.udp_drops
             );
             match self.rows.iter_mut().find(|(n, _)| n == name) {
                 Some((_, r)) => r.push((t, p)),
@@ -130,6 +139,7 @@ impl Monitor {
                     "process": name,
                     "samples": steady.len(),
                     "rss_kb": span(|p| p.rss_kb),
+                    "rss_anon_kb": span(|p| p.rss_anon_kb),
                     "fds": span(|p| p.fds as u64),
                     "udp_rx_queue_bytes": span(|p| p.udp_rx_queue),
                     "udp_drops": span(|p| p.udp_drops),
@@ -179,7 +189,7 @@ mod tests {
         tx.send_to(&[7u8; 100], to).unwrap();
         std::thread::sleep(std::time::Duration::from_millis(20));
         let after = super::sample(me).unwrap();
-        assert!(after.rss_kb > 0);
+        assert!(after.rss_kb > 0 && after.rss_anon_kb > 0 && after.rss_anon_kb <= after.rss_kb);
         assert!(after.fds >= 2, "{after:?}");
         // One unread datagram waits in the queue (its size plus kernel overhead).
         assert!(after.udp_rx_queue >= 100, "{after:?}");
