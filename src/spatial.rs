@@ -202,16 +202,14 @@ fn first_fix(path: &Path, pose: Pose2) -> (Spatial, usize) {
     };
     let mut nearest = f64::INFINITY;
     all(&mut |(d2, ..), _| nearest = nearest.min(d2.sqrt()));
-    // The earliest pass within SAME_PLACE of the nearest (candidates come in increasing s)…
-    let mut pass = f64::NAN;
-    all(&mut |(d2, s, _), _| {
-        if pass.is_nan() && d2.sqrt() <= nearest + SAME_PLACE {
-            pass = s;
-        }
-    });
-    // …and the closest point of that pass.
-    let mut best = empty_best();
+    // The earliest pass within SAME_PLACE of the nearest (candidates come in increasing s),
+    // and the closest point of that pass. Candidates before it are all farther than it, so
+    // only those after it can still win.
+    let (mut pass, mut best) = (f64::NAN, empty_best());
     all(&mut |c, seg| {
+        if pass.is_nan() && c.0.sqrt() <= nearest + SAME_PLACE {
+            pass = c.1;
+        }
         if (c.1 - pass).abs() < ONE_PASS {
             best.offer(c, seg);
         }

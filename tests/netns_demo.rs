@@ -21,13 +21,10 @@ fn root() -> bool {
 
 /// Namespaces a lab of process `pid` made (named `spfc<pid>x<k>-…`).
 fn namespaces_of(pid: u32) -> Vec<String> {
-    std::fs::read_dir("/run/netns")
-        .map(|d| {
-            d.filter_map(|e| e.ok()?.file_name().into_string().ok())
-                .filter(|n| n.starts_with(&format!("spfc{pid}x")))
-                .collect()
-        })
-        .unwrap_or_default()
+    lab_emu::net::ns::list()
+        .into_iter()
+        .filter(|n| lab_emu::net::ns::owner_pid(n) == Some(pid))
+        .collect()
 }
 
 /// Every robot's link carried traffic and lost about `loss` of its outgoing frames.

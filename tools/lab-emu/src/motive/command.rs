@@ -128,7 +128,7 @@ pub(crate) fn run(sock: UdpSocket, shared: &Shared, stop: &AtomicBool) {
         };
         // Only this host or the emulated lab's private network, by design.
         let near = match from.ip() {
-            std::net::IpAddr::V4(a) => a.is_loopback() || a.is_private(),
+            std::net::IpAddr::V4(a) => super::lab_address(a),
             std::net::IpAddr::V6(a) => a.is_loopback(),
         };
         if !near {

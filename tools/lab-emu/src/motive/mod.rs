@@ -116,9 +116,7 @@ impl Args {
                 self.rate_hz
             )));
         }
-        // An emulator must not stream onto a real network: loopback, or a private address
-        // (the emulated lab network of `spfc demo --netns` is 10.77.0.0/24).
-        if !(self.bind.is_loopback() || self.bind.is_private()) {
+        if !lab_address(self.bind) {
             return Err(invalid(format!(
                 "--mocap-bind {}: allowed a loopback or private (RFC 1918) address",
                 self.bind
@@ -171,6 +169,12 @@ impl Shared {
         let d = at.saturating_duration_since(self.epoch);
         (1000 + d.as_secs()) * CLOCK_HZ + u64::from(d.subsec_nanos()) * CLOCK_HZ / 1_000_000_000
     }
+}
+
+/// An emulator must not stream onto, or answer, a real network: only loopback or a private
+/// address (the emulated lab network of `spfc demo --netns` is 10.77.0.0/24).
+pub(crate) fn lab_address(a: Ipv4Addr) -> bool {
+    a.is_loopback() || a.is_private()
 }
 
 /// Start the command and stream threads. Stops when `stop` becomes true. If the command port

@@ -57,7 +57,7 @@ pub fn within<T: Send + 'static>(
     .map_err(|_| io::Error::other("namespace thread panicked"))?
 }
 
-/// Names of the existing namespaces (`ip netns list` prints `NAME` or `NAME (id: N)`).
+/// Names of the existing namespaces: the files `ip netns add` makes in /run/netns.
 pub fn list() -> Vec<String> {
     std::fs::read_dir("/run/netns")
         .map(|d| {
