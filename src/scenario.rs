@@ -280,7 +280,7 @@ impl Scenario {
             .map(|g| (g.length, g.kappa))
             .collect();
         let max = spfc_hal::peer::path_msg::MAX_SEGMENTS;
-        if n == 0 || n * lap.len() > max {
+        if n == 0 || n.checked_mul(lap.len()).is_none_or(|k| k > max) {
             return Err(format!(
                 "--round-trips {n}: allowed 1…{} for {} ({} segments a round trip, {max} in a path message)",
                 max / lap.len().max(1),
@@ -316,5 +316,40 @@ impl Scenario {
                 (m.id, Pose2::new(x, y, self.path.pose(s).theta))
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::path::wrap_angle;
+
+    fn triangle() -> Scenario {
+        let f = FsPath::new(env!("CARGO_MANIFEST_DIR")).join("config/scenarios/triangle.toml");
+        Scenario::load(&f).unwrap()
+    }
+
+    #[test]
+    fn round_trips_chain_out_and_back_and_refuse_what_a_path_message_cannot_hold() {
+        let one = triangle();
+        let (len, segs) = (one.path.length(), one.path.segments().len());
+        let three = triangle().round_trips(3).unwrap();
+        assert_eq!(three.path.segments().len() % 3, 0);
+        assert!(
+            three.path.length() > 6.0 * len * 0.99,
+            "{}",
+            three.path.length()
+        );
+        // Each round trip ends where the path started, heading as it started.
+        let (a, b) = (three.path.start_pose(), three.path.end_pose());
+        assert!((a.x - b.x).hypot(a.y - b.y) < 1e-6 && wrap_angle(a.theta - b.theta).abs() < 1e-6);
+        assert!(
+            three.path.segments().len() >= 6 * segs - 3,
+            "out, back, three times"
+        );
+        for n in [0, 11, usize::MAX] {
+            let e = triangle().round_trips(n).unwrap_err();
+            assert!(e.contains("--round-trips"), "{n}: {e}");
+        }
     }
 }
