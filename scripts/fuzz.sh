@@ -4,7 +4,7 @@
 #   scripts/fuzz.sh [SECONDS_PER_TARGET] [TARGET...]     (default 30 s, all targets)
 #
 # Seeds each corpus in fuzz/corpus/<target>/ from the real captures in $SPFC_CAPTURES
-# (default: ../shared/captures beside the repository) and from the repository's config/
+# (default: hal/tests/data, the captures the repository carries) and from the repository's config/
 # files; the seeds are copied at run time, never committed. A crash stops the script with
 # libFuzzer's exit status; the input is in fuzz/artifacts/<target>/.
 #
@@ -16,7 +16,7 @@ set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 secs="${1:-30}"
 shift || true
-captures="${SPFC_CAPTURES:-$repo/../shared/captures}"
+captures="${SPFC_CAPTURES:-$repo/hal/tests/data}"
 nice_level="${FUZZ_NICE:-19}"
 rss="${FUZZ_RSS_MB:-2048}"
 

@@ -1,4 +1,4 @@
-//! The 550-datagram Motive 2.1 session (shared/captures/natnet/…session_traffic.pcapng):
+//! The 550-datagram Motive 2.1 session (hal/tests/data/natnet/…session_traffic.pcapng):
 //! every datagram decodes completely with the parser its message id calls for, and the rigid
 //! body poses `spfc mocap --replay` prints match the NatNet SDK SampleClient's printout of the
 //! same session to its printed precision (2 decimals).
@@ -16,7 +16,7 @@ use std::time::Duration;
 fn capture(name: &str) -> PathBuf {
     PathBuf::from(concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../shared/captures/natnet"
+        "/hal/tests/data/natnet"
     ))
     .join(name)
 }

@@ -33,7 +33,7 @@ static A: Counting = Counting;
 
 fn capture(name: &str) -> Vec<u8> {
     std::fs::read(format!(
-        "{}/../../shared/captures/natnet/{name}",
+        "{}/tests/data/natnet/{name}",
         env!("CARGO_MANIFEST_DIR")
     ))
     .unwrap()

@@ -1,34 +1,132 @@
-//! `spfc check FILE…`: validate agent files; one line per file, non-zero exit on any error.
+//! `spfc check FILE…`: validate agent, formation and scenario files (the kind is detected from
+//! the file's top-level keys); one line per file, non-zero exit on any error.
 
-use crate::config;
-use std::path::PathBuf;
+use crate::config::{self, ConfigError};
+use crate::formation::Formation;
+use crate::scenario::Scenario;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Agent configuration files to validate.
+    /// Agent, formation or scenario files to validate.
     #[arg(required = true)]
     pub files: Vec<PathBuf>,
+}
+
+/// What a TOML file is, from its top-level keys.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    /// `[agent]`: one robot's configuration.
+    Agent,
+    /// `[agents.N]`: a formation.
+    Formation,
+    /// `formation = "…"` with `[path]`: a demo/sim scenario.
+    Scenario,
+}
+
+/// Detect the kind of file `f` (its text `text`), or say what was expected.
+pub fn kind(f: &Path, text: &str) -> Result<Kind, ConfigError> {
+    let table: toml::Table = config::from_toml(&f.display().to_string(), text)?;
+    if table.contains_key("agent") {
+        Ok(Kind::Agent)
+    } else if table.contains_key("agents") {
+        Ok(Kind::Formation)
+    } else if table.contains_key("formation") && table.contains_key("path") {
+        Ok(Kind::Scenario)
+    } else {
+        Err(ConfigError {
+            file: f.display().to_string(),
+            line: None,
+            key: "(file)".into(),
+            value: String::new(),
+            allowed: "an agent file ([agent]), a formation file ([agents.N]) or a scenario file \
+                      (formation = \"…\" and [path])"
+                .into(),
+        })
+    }
+}
+
+fn check_agent(f: &Path) -> Result<(String, Vec<String>), String> {
+    let c = config::load(f).map_err(|e| e.to_string())?;
+    let p = config::build_path(&c).map_err(|e| e.to_string())?;
+    let form = config::load_formation(&c, p.as_ref()).map_err(|e| e.to_string())?;
+    // The mocap addresses, exactly as `spfc run` reads them.
+    let mocap = super::run::mocap_settings(&c)?;
+    let mut warnings = Vec::new();
+    if let Err(e) = std::net::UdpSocket::bind((mocap.iface, 0)) {
+        warnings.push(format!(
+            "{}: mocap.interface = \"{}\": not usable on this machine now ({e})",
+            c.source_file, mocap.iface
+        ));
+    }
+    let port = c.resolve(&c.robot.port);
+    if !port.exists() {
+        warnings.push(format!(
+            "{}: robot.port = {:?}: {} does not exist now (robot unplugged or off?)",
+            c.source_file,
+            c.robot.port,
+            port.display()
+        ));
+    }
+    Ok((
+        format!(
+            "ok (agent {}, {} path of {:.2} m{})",
+            c.agent.id,
+            c.path.source,
+            p.map_or(0.0, |p| p.length()),
+            form.map(|f| format!(", formation {:?} of {}", f.name, f.members().len()))
+                .unwrap_or_default()
+        ),
+        warnings,
+    ))
+}
+
+fn check(f: &Path) -> Result<(String, Vec<String>), String> {
+    let text = std::fs::read_to_string(f).map_err(|e| {
+        format!(
+            "{}: (file) = : a readable agent, formation or scenario file ({e})",
+            f.display()
+        )
+    })?;
+    match kind(f, &text).map_err(|e| e.to_string())? {
+        Kind::Agent => check_agent(f),
+        Kind::Formation => {
+            let fm = Formation::load(f).map_err(|e| e.to_string())?;
+            Ok((
+                format!(
+                    "ok (formation {:?} of {} agents)",
+                    fm.name,
+                    fm.members().len()
+                ),
+                Vec::new(),
+            ))
+        }
+        Kind::Scenario => {
+            let s = Scenario::load(f).map_err(|e| e.to_string())?;
+            Ok((
+                format!(
+                    "ok (scenario {:?}: {} robots, {:.2} m path)",
+                    s.name,
+                    s.formation.members().len(),
+                    s.path.length()
+                ),
+                Vec::new(),
+            ))
+        }
+    }
 }
 
 pub fn run(a: Args) -> ExitCode {
     let mut bad = 0;
     for f in &a.files {
-        let checked = config::load(f).and_then(|c| {
-            let p = config::build_path(&c)?;
-            let form = config::load_formation(&c, p.as_ref())?;
-            Ok((c, p, form))
-        });
-        match checked {
-            Ok((c, p, form)) => println!(
-                "{}: ok (agent {}, {} path of {:.2} m{})",
-                f.display(),
-                c.agent.id,
-                c.path.source,
-                p.map_or(0.0, |p| p.length()),
-                form.map(|f| format!(", formation {:?} of {}", f.name, f.members().len()))
-                    .unwrap_or_default()
-            ),
+        match check(f) {
+            Ok((line, warnings)) => {
+                for w in warnings {
+                    eprintln!("warning: {w}");
+                }
+                println!("{}: {line}", f.display());
+            }
             Err(e) => {
                 eprintln!("{e}");
                 bad += 1;

@@ -101,10 +101,21 @@ pub fn run(a: Args) -> ExitCode {
         },
         stop,
     ) {
-        Ok(m) => {
-            print!("{}", demo::table(&m));
-            println!("metrics: {}", out.join("metrics.json").display());
+        Ok(o) if o.complete() => {
+            print!("{}", demo::table(&o.metrics));
+            println!("metrics: {}", o.out.join("metrics.json").display());
             ExitCode::SUCCESS
+        }
+        Ok(o) => {
+            // No table: its numbers would describe a run that did not happen.
+            for why in &o.incomplete {
+                eprintln!("spfc demo: incomplete: {why}");
+            }
+            eprintln!(
+                "spfc demo: the run is incomplete; logs and metrics.json (\"complete\": false) in {}",
+                o.out.display()
+            );
+            ExitCode::from(if o.interrupted { 130 } else { 1 })
         }
         Err(e) => {
             eprintln!("spfc demo: {e}");

@@ -35,6 +35,15 @@ pub fn run(a: Args) -> ExitCode {
                 continue;
             }
         };
+        if m["complete"] == serde_json::json!(false) {
+            eprintln!(
+                "{}: an incomplete run ({}), not a result",
+                f.display(),
+                m["incomplete"]
+            );
+            bad = true;
+            continue;
+        }
         let name = m["scenario"].as_str().unwrap_or("?");
         let (wf, wa) = (&m["worst_formed"], &m["worst_all"]);
         let other = match m.get("failure") {

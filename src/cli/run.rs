@@ -103,7 +103,17 @@ pub fn base_settings(cfg: &AgentConfig) -> oi::Settings {
 /// Connect to the mocap server, resolving a rigid body name to its id.
 pub fn connect_mocap(cfg: &AgentConfig) -> Result<Client, String> {
     let mut settings = mocap_settings(cfg)?;
-    let mut client = Client::connect(settings).map_err(|e| format!("mocap: {e}"))?;
+    // Socket errors say which addresses were asked for (os error 99 alone names none).
+    let place = format!(
+        "mocap (server {}, interface {}{})",
+        settings.server,
+        settings.iface,
+        match settings.transport {
+            Transport::Multicast { group, data_port } => format!(", group {group}:{data_port}"),
+            Transport::Unicast => ", unicast".into(),
+        }
+    );
+    let mut client = Client::connect(settings).map_err(|e| format!("{place}: {e}"))?;
     if let Some(BodyRef::Name(name)) = &cfg.agent.rigid_body {
         let names = client
             .rigid_body_names(Duration::from_secs(2))
@@ -116,9 +126,36 @@ pub fn connect_mocap(cfg: &AgentConfig) -> Result<Client, String> {
             ));
         };
         settings.body_id = *id;
-        client = Client::connect(settings).map_err(|e| format!("mocap: {e}"))?;
+        client = Client::connect(settings).map_err(|e| format!("{place}: {e}"))?;
     }
     Ok(client)
+}
+
+/// Run `work` (a blocking start-up step) on a thread of its own and return its result, or
+/// `None` as soon as `stop` is set (Ctrl-C), polled every 20 ms: nothing the robot needs is
+/// open yet, so the step is abandoned with the process.
+fn until_stopped<T: Send + 'static>(
+    stop: &AtomicBool,
+    work: impl FnOnce() -> T + Send + 'static,
+) -> Option<T> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::Builder::new()
+        .name("start-up".into())
+        .spawn(move || {
+            let _ = tx.send(work());
+        })
+        .ok()?;
+    loop {
+        match rx.recv_timeout(Duration::from_millis(20)) {
+            Ok(v) => return Some(v),
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
+                if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    return None;
+                }
+            }
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return None,
+        }
+    }
 }
 
 pub fn run(a: Args) -> ExitCode {
@@ -168,9 +205,17 @@ pub fn run(a: Args) -> ExitCode {
             return ExitCode::from(1);
         }
     }
-    let client = match connect_mocap(&cfg) {
-        Ok(c) => c,
-        Err(e) => {
+    let connecting = cfg.clone();
+    let client = match until_stopped(&stop, move || connect_mocap(&connecting)) {
+        None => {
+            eprintln!(
+                "agent{}: stopped while waiting for Motive at {}; the robot was not started",
+                cfg.agent.id, cfg.mocap.server
+            );
+            return ExitCode::SUCCESS;
+        }
+        Some(Ok(c)) => c,
+        Some(Err(e)) => {
             eprintln!("agent{}: {e}", cfg.agent.id);
             return ExitCode::from(1);
         }
@@ -232,7 +277,7 @@ pub fn run(a: Args) -> ExitCode {
             c.rejoins
         );
     }
-    let summary = std::path::Path::new(&cfg.log.dir).join("summary.json");
+    let summary = cfg.resolve(&cfg.log.dir).join("summary.json");
     if let Err(e) = std::fs::write(&summary, report.to_json().to_string()) {
         eprintln!("agent{}: {}: {e}", cfg.agent.id, summary.display());
     }

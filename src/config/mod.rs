@@ -209,7 +209,7 @@ pub struct ThreadsSection {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LogSection {
-    /// Log directory (telemetry.csv, latency.hlog), relative to the working directory.
+    /// Log directory (telemetry.csv, latency.hlog), relative to this config file's folder.
     #[serde(default = "d_log_dir")]
     pub dir: String,
     /// Seconds between one-line latency summaries on stderr.
@@ -489,16 +489,39 @@ pub fn load(file: &FsPath) -> Result<AgentConfig, ConfigError> {
 }
 
 /// Deserialize TOML `text` of file `name`, turning a parse error into a located
-/// [`ConfigError`] (its line from the error's span). Shared by every TOML file spfc reads.
+/// [`ConfigError`]: its line and full dotted key from the error's span, the value as written
+/// and what is allowed in words. Shared by every TOML file spfc reads.
 pub fn from_toml<T: serde::de::DeserializeOwned>(name: &str, text: &str) -> Result<T, ConfigError> {
-    toml::from_str(text).map_err(|e| ConfigError {
-        file: name.into(),
-        line: e
-            .span()
-            .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1),
-        key: "(syntax)".into(),
-        value: String::new(),
-        allowed: e.message().trim().to_string(),
+    toml::from_str(text).map_err(|e| {
+        let span = e.span();
+        let message = e.message().trim().to_string();
+        let line = span
+            .as_ref()
+            .map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+        let key = span.as_ref().and_then(|s| span::key_at(text, s.start));
+        let written = span
+            .as_ref()
+            .and_then(|s| text.get(s.clone()))
+            .map(|w| w.trim().to_string())
+            .unwrap_or_default();
+        let (key, value, allowed) = match (key, message.strip_prefix("invalid type: ")) {
+            (Some(k), Some(rest)) => {
+                let expected = rest.rsplit_once(", expected ").map_or(rest, |(_, x)| x);
+                (k, written, format!("expected {}", span::expected_in_words(expected)))
+            }
+            (Some(k), None) if message.starts_with("unknown field") => {
+                (k, "(unknown key)".to_string(), message)
+            }
+            (Some(k), None) => (k, written, message),
+            (None, _) => ("(syntax)".to_string(), String::new(), message),
+        };
+        ConfigError {
+            file: name.into(),
+            line,
+            key,
+            value,
+            allowed,
+        }
     })
 }
 
@@ -711,6 +734,12 @@ radius = 0.5
         assert!(e.to_string().contains("perod"), "{e}");
         let e = parse("a.toml", &GOOD.replace("id = 1", "id = \"one\"")).unwrap_err();
         assert_eq!(e.line, Some(3), "{e}");
+        assert_eq!(e.key, "agent.id", "{e}");
+        let e = parse("agent1.toml", &GOOD.replace("period = 0.1", "period = \"fast\"")).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "agent1.toml:9: controller.period = \"fast\": expected a number"
+        );
     }
 
     #[test]

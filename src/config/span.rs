@@ -20,6 +20,55 @@ pub fn line_of(text: &str, path: &[&str]) -> Option<usize> {
     span.map(|s| text[..s.start.min(text.len())].matches('\n').count() + 1)
 }
 
+/// The dotted key whose key or value holds byte `offset` of `text` (the innermost one), e.g.
+/// `controller.period` for an offset inside `period = "fast"` under `[controller]`.
+pub fn key_at(text: &str, offset: usize) -> Option<String> {
+    let doc = DeTable::parse(text).ok()?;
+    find(doc.get_ref(), offset).map(|p| p.join("."))
+}
+
+/// Depth-first: a table's span in the document may be just its header, so every table is
+/// searched; a key whose own key or value span holds the offset answers.
+fn find(table: &toml::de::DeTable<'_>, offset: usize) -> Option<Vec<String>> {
+    let inside = |s: std::ops::Range<usize>| s.start <= offset && offset < s.end.max(s.start + 1);
+    for (k, v) in table.iter() {
+        let name = k.get_ref().to_string();
+        let here = inside(k.span()) || inside(v.span());
+        let nested = match v.get_ref() {
+            DeValue::Table(t) => find(t, offset),
+            DeValue::Array(items) => items.iter().find_map(|it| match it.get_ref() {
+                DeValue::Table(t) => find(t, offset),
+                _ => None,
+            }),
+            _ => None,
+        };
+        match nested {
+            Some(mut inner) => {
+                inner.insert(0, name);
+                return Some(inner);
+            }
+            None if here => return Some(vec![name]),
+            None => {}
+        }
+    }
+    None
+}
+
+/// A serde expectation ("f64", "u32", "a boolean", …) in the words of a config file's reader.
+pub fn expected_in_words(expected: &str) -> String {
+    let e = expected.trim();
+    let words = match e {
+        "f64" | "f32" => "a number",
+        "u8" | "u16" | "u32" | "u64" | "usize" => "a whole number ≥ 0",
+        "i8" | "i16" | "i32" | "i64" | "isize" => "a whole number",
+        "a boolean" | "bool" => "true or false",
+        "a string" => "a quoted string",
+        "a sequence" => "an array [..]",
+        _ => return e.to_string(),
+    };
+    words.to_string()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -32,5 +81,15 @@ mod tests {
         assert_eq!(line_of(t, &["robot", "port"]), Some(7));
         assert_eq!(line_of(t, &["robot", "nope"]), None);
         assert_eq!(line_of("not toml [", &["a"]), None);
+    }
+
+    #[test]
+    fn key_at_names_the_innermost_key() {
+        let t = "a = 1\n[controller]\nperiod = \"fast\"\n[robot]\nport = \"x\"\n";
+        let at = |s: &str| t.find(s).unwrap();
+        assert_eq!(key_at(t, at("\"fast")).as_deref(), Some("controller.period"));
+        assert_eq!(key_at(t, at("period")).as_deref(), Some("controller.period"));
+        assert_eq!(key_at(t, at("1")).as_deref(), Some("a"));
+        assert_eq!(key_at(t, at("\"x")).as_deref(), Some("robot.port"));
     }
 }

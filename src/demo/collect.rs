@@ -63,6 +63,13 @@ pub fn last_status(telemetry: &Path) -> Option<String> {
     line.split(',').nth(15).map(str::to_string)
 }
 
+/// Data rows (header excluded) of a telemetry CSV; 0 when it is missing.
+pub fn rows(telemetry: &Path) -> usize {
+    std::fs::read_to_string(telemetry)
+        .map(|t| t.lines().skip(1).filter(|l| !l.is_empty()).count())
+        .unwrap_or(0)
+}
+
 /// (control steps, steps with any input at a bound) from an agent's telemetry.
 pub fn saturation(telemetry: &Path, p: &MpcParams) -> (u64, u64) {
     let text = std::fs::read_to_string(telemetry).unwrap_or_default();

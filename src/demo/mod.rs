@@ -5,6 +5,7 @@
 pub mod collect;
 pub mod forge;
 pub mod netns;
+pub mod out_dir;
 pub mod report;
 pub mod setup;
 pub mod soak;
@@ -79,11 +80,28 @@ fn wait_ready(child: &mut Child, log: &Path, what: &str, limit: Duration) -> Res
     ))
 }
 
-/// Run the scenario; returns its metrics (also written to `out/metrics.json`).
-pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metrics, String> {
-    let out = &o.out;
-    let _ = std::fs::remove_dir_all(out);
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+/// What a demo run produced: its metrics and whether the run really happened as planned.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    pub metrics: Metrics,
+    /// Why the run is not a whole one (an agent died or never drove, Ctrl-C); empty = complete.
+    pub incomplete: Vec<String>,
+    /// Stopped by SIGINT/SIGTERM before the end.
+    pub interrupted: bool,
+    /// The output folder, absolute.
+    pub out: PathBuf,
+}
+
+impl Outcome {
+    pub fn complete(&self) -> bool {
+        self.incomplete.is_empty()
+    }
+}
+
+/// Run the scenario; returns its metrics (also written to `out/metrics.json`, with
+/// `"complete"` and the reasons when it is not).
+pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outcome, String> {
+    let out = &out_dir::prepare(&o.out)?;
     let n = s.formation.members().len();
     let mut ports = setup::Ports::pick(n).map_err(|e| format!("ports: {e}"))?;
     // Declared before the processes, so it is dropped (namespaces deleted) after them.
@@ -110,7 +128,9 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
     let mut emu = emu_cmd.spawn().map_err(|e| format!("lab-emu: {e}"))?;
     let ready = wait_ready(&mut emu, &emu_log, "lab-emu", Duration::from_secs(10));
     procs.0.push(emu);
-    ready?;
+    if let Err(e) = ready {
+        return Err(format!("{e}\n{}", log_tail(&emu_log, 10)));
+    }
     for (i, (m, f)) in s.formation.members().iter().zip(&agent_files).enumerate() {
         let log = std::fs::File::create(out.join(format!("agent{}.log", m.id)))
             .map_err(|e| e.to_string())?;
@@ -179,6 +199,8 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
     // Progress until every agent is stopped at the end, the duration runs out, or Ctrl-C.
     let tty = std::io::stderr().is_terminal() && !o.quiet;
     let mut last_print = Instant::now();
+    let mut died: Vec<(u32, std::process::ExitStatus)> = Vec::new();
+    let mut emu_died = false;
     let deadline = emu_t0 + Duration::from_secs_f64(start_emu_s + s.duration);
     let mut killed: Vec<u32> = Vec::new();
     let mut trackers: Vec<crate::spatial::Tracker> = (0..n)
@@ -227,13 +249,22 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
             .iter()
             .filter(|st| matches!(st.as_deref(), Some("tracking" | "fallback" | "aligning")))
             .count();
-        let alive = procs
-            .0
-            .iter_mut()
-            .skip(1)
-            .map(|c| c.try_wait().ok().flatten().is_none())
-            .filter(|a| *a)
-            .count();
+        let mut alive = 0;
+        for (i, c) in procs.0.iter_mut().skip(1).enumerate() {
+            match c.try_wait() {
+                Ok(None) => alive += 1,
+                Ok(Some(st)) => {
+                    let id = s.formation.members()[i].id;
+                    if !killed.contains(&id) && !died.iter().any(|(d, _)| *d == id) {
+                        died.push((id, st));
+                    }
+                }
+                Err(_) => {}
+            }
+        }
+        if !emu_died && procs.0[0].try_wait().ok().flatten().is_some() {
+            emu_died = true;
+        }
         let t = emu_t0.elapsed().as_secs_f64() - start_emu_s;
         if (tty && last_print.elapsed() > Duration::from_millis(500))
             || (!o.quiet && last_print.elapsed() > Duration::from_secs(10))
@@ -253,6 +284,8 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
             last_print = Instant::now();
         }
         if done == n
+            || !died.is_empty()
+            || emu_died
             || alive < n - killed.len()
             || Instant::now() > deadline
             || stop.load(Ordering::Relaxed)
@@ -262,6 +295,36 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
     }
     if tty {
         eprintln!();
+    }
+    // A run that did not happen as planned says so, with the evidence, before anything else.
+    let mut incomplete = Vec::new();
+    let interrupted = stop.load(Ordering::Relaxed);
+    // On Ctrl-C the terminal signals the agents too: their clean exits are not news.
+    for (id, st) in died.iter().filter(|(_, st)| !(interrupted && st.success())) {
+        let log = out.join(format!("agent{id}.log"));
+        incomplete.push(format!("agent {id} exited ({st}) before the end"));
+        eprintln!(
+            "spfc demo: agent {id} exited ({st}); the last lines of {}:\n{}",
+            log.display(),
+            log_tail(&log, 8)
+        );
+    }
+    if emu_died {
+        incomplete.push("lab-emu exited before the end".to_string());
+        eprintln!(
+            "spfc demo: lab-emu exited; the last lines of {}:\n{}",
+            emu_log.display(),
+            log_tail(&emu_log, 8)
+        );
+    }
+    if interrupted {
+        incomplete.push("interrupted (SIGINT/SIGTERM) before the end".to_string());
+    }
+    for m in s.formation.members() {
+        let rows = collect::rows(&out.join(format!("agent{}/telemetry.csv", m.id)));
+        if rows == 0 && !killed.contains(&m.id) && !died.iter().any(|(d, _)| *d == m.id) {
+            incomplete.push(format!("agent {} wrote no telemetry", m.id));
+        }
     }
     spoof_stop.store(true, Ordering::SeqCst);
     let spoofed = spoof.and_then(|h| h.join().ok()).unwrap_or(0);
@@ -303,6 +366,8 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
     json["replayed_messages"] = serde_json::json!(replayed);
     json["start_emu_s"] = serde_json::json!(start_emu_s);
     json["killed"] = serde_json::json!(killed);
+    json["complete"] = serde_json::json!(incomplete.is_empty());
+    json["incomplete"] = serde_json::json!(incomplete);
     json["consensus"] = serde_json::json!(consensus_counters(s, out));
     // Memory and descriptors from 30 s on (start-up allocations done); latency per minute.
     json["processes"] = monitor.report(start_emu_s + 30.0);
@@ -324,7 +389,31 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
         serde_json::to_string_pretty(&json).unwrap_or_default(),
     )
     .map_err(|e| format!("metrics.json: {e}"))?;
-    Ok(m)
+    Ok(Outcome {
+        metrics: m,
+        incomplete,
+        interrupted,
+        out: out.clone(),
+    })
+}
+
+/// The last `n` lines of a log file (or why it cannot be read), indented for stderr.
+pub fn log_tail(file: &Path, n: usize) -> String {
+    match std::fs::read_to_string(file) {
+        Ok(t) => {
+            let lines: Vec<&str> = t.lines().collect();
+            let tail = &lines[lines.len().saturating_sub(n)..];
+            if tail.is_empty() {
+                "    (empty)".to_string()
+            } else {
+                tail.iter()
+                    .map(|l| format!("    {l}"))
+                    .collect::<Vec<_>>()
+                    .join("\n")
+            }
+        }
+        Err(e) => format!("    ({e})"),
+    }
 }
 
 fn agent_params(file: &Path) -> Result<crate::mpc::MpcParams, String> {

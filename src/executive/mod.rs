@@ -187,7 +187,7 @@ where
     let mpc_params = settings.mpc.clone();
     let mut controller = Controller::new(settings, path).map_err(|e| format!("controller: {e}"))?;
 
-    let log_dir = std::path::PathBuf::from(&cfg.log.dir);
+    let log_dir = cfg.resolve(&cfg.log.dir);
     std::fs::create_dir_all(&log_dir).map_err(|e| format!("log.dir {}: {e}", log_dir.display()))?;
     let telemetry_file = std::fs::File::create(log_dir.join("telemetry.csv"))
         .map_err(|e| format!("{}: {e}", log_dir.join("telemetry.csv").display()))?;

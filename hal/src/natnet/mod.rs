@@ -78,11 +78,11 @@ pub enum Error {
     BufferTooSmall,
 }
 
-/// A real capture from `shared/captures/natnet/` (beside the repository), for golden tests.
+/// A real capture from `hal/tests/data/natnet/` (provenance in its README), for golden tests.
 #[cfg(test)]
 pub(crate) fn capture(name: &str) -> Vec<u8> {
     let path = format!(
-        "{}/../../shared/captures/natnet/{name}",
+        "{}/tests/data/natnet/{name}",
         env!("CARGO_MANIFEST_DIR")
     );
     std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"))

@@ -324,7 +324,7 @@ mod tests {
 
     macro_rules! capture {
         ($f:literal) => {
-            include_bytes!(concat!("../../../../shared/captures/oi/", $f))
+            include_bytes!(concat!("../../tests/data/oi/", $f))
         };
     }
 
