@@ -1,11 +1,35 @@
 #!/usr/bin/env bash
-# Regenerate the README's results table: every scenario in real time on the emulated lab
-# (one after another: each is a whole lab), then the table from their metrics.json.
+# Regenerate every results table from real runs and write them into README.md and
+# docs/sim.md (between their <!-- results:… --> markers):
+#   - README "demo": every scenario in real time on the emulated lab, one after another
+#     (each is a whole lab), then `spfc results`;
+#   - README "sim": the same scenarios lockstep, seed 1;
+#   - docs/sim.md "sim-seeds": every scenario lockstep for seeds 1..SEEDS (default 10).
+# Usage: scripts/results.sh [OUT_DIR]   (default results/; SCENARIOS, SEEDS, SKIP_DEMO=1)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -q
 out=${1:-results}
-for s in ${SCENARIOS:-triangle failure six twelve}; do
-  ./target/release/spfc demo --quiet --scenario "$s" --out "$out/$s" >/dev/null
+scenarios=${SCENARIOS:-triangle failure six twelve}
+seeds=${SEEDS:-10}
+spfc=./target/release/spfc
+mkdir -p "$out"
+if [ -z "${SKIP_DEMO:-}" ]; then
+  for s in $scenarios; do
+    echo "results: demo $s" >&2
+    $spfc demo --quiet --scenario "$s" --out "$out/demo/$s" >/dev/null
+  done
+  $spfc results $(for s in $scenarios; do echo "$out/demo/$s"; done) >"$out/demo.md"
+  scripts/tables.py splice README.md results:demo "$out/demo.md"
+fi
+for s in $scenarios; do
+  for seed in $(seq 1 "$seeds"); do
+    echo "results: sim $s seed $seed" >&2
+    $spfc sim --no-plots --scenario "$s" --seed "$seed" --out "$out/sim/$s/seed$seed" >/dev/null
+  done
 done
-./target/release/spfc results $(for s in ${SCENARIOS:-triangle failure six twelve}; do echo "$out/$s"; done)
+$spfc results $(for s in $scenarios; do echo "$out/sim/$s/seed1"; done) >"$out/sim.md"
+scripts/tables.py splice README.md results:sim "$out/sim.md"
+scripts/tables.py sim-sweep "$out/sim" >"$out/sim-seeds.md"
+scripts/tables.py splice docs/sim.md results:sim-seeds "$out/sim-seeds.md"
+echo "results: README.md and docs/sim.md rewritten from $out/" >&2

@@ -10,9 +10,14 @@ fn demo(name: &str, scenario: &str, extra: &[&str]) -> serde_json::Value {
     common::demo(name, scenario, extra).0
 }
 
+/// The README's own command (no arguments, from the repository root, default output folder):
+/// a whole run that meets the triangle's goals, reported as complete with a table of real
+/// numbers.
 #[test]
-fn triangle_meets_its_goals_after_forming() {
-    let m = demo("triangle", "triangle", &[]);
+fn readme_demo_drives_the_triangle_within_its_goals() {
+    let (m, table) = common::readme_demo();
+    assert_eq!(m["complete"], true, "{m}");
+    assert!(table.contains("triangle"), "{table}");
     let w = &m["worst_formed"];
     assert!(f(w, "ey_max_m") <= 0.02, "path error {w}");
     assert!(
@@ -81,4 +86,45 @@ fn forged_and_replayed_messages_at_1_khz_change_nothing_and_are_all_counted() {
         }
         assert!(c["accepted"].as_u64().unwrap() > 100, "{a}");
     }
+}
+
+/// An agent process that dies during the run (here SIGKILLed from outside, as the OOM killer
+/// would) is named with its log, the others are stopped, and the demo exits 1 with
+/// metrics.json saying the run is incomplete.
+#[test]
+fn an_agent_that_dies_is_named_and_the_demo_fails() {
+    let _one = common::one_demo_at_a_time();
+    let dir = std::env::temp_dir().join(format!("spfc-demo-{}-dies", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("out");
+    let mut child = std::process::Command::new(common::SPFC)
+        .args(["demo", "--quiet", "--scenario", "triangle", "--out"])
+        .arg(&out)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::fs::File::create(dir.join("stderr")).unwrap())
+        .spawn()
+        .unwrap();
+    let agent2 = out.join("agent2.toml").display().to_string();
+    let t0 = std::time::Instant::now();
+    let pid = loop {
+        if let Some(p) = common::pid_with_args(&["run", &agent2]) {
+            break p;
+        }
+        assert!(t0.elapsed().as_secs() < 20, "agent 2 never started");
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    };
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    // SAFETY: kill(2) on a pid this test found running its own demo's agent.
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    let st = common::wait_bounded(&mut child, std::time::Duration::from_secs(60), "spfc demo");
+    let stderr = std::fs::read_to_string(dir.join("stderr")).unwrap();
+    assert_eq!(st.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("agent 2 exited"), "{stderr}");
+    assert!(stderr.contains("SIGKILL"), "{stderr}");
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    assert_eq!(m["complete"], false, "{m}");
+    assert!(m["incomplete"].to_string().contains("agent 2 exited"), "{m}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

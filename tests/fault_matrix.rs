@@ -16,6 +16,9 @@ static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 struct Run {
     dir: PathBuf,
     m: serde_json::Value,
+    /// The demo's exit status and what it printed on stderr.
+    status: std::process::ExitStatus,
+    stderr: String,
 }
 
 impl Drop for Run {
@@ -63,8 +66,16 @@ impl Run {
     }
 }
 
-/// Run the short triangle with `faults` (TOML `[[fault]]` tables, times after the start).
+/// Run the short triangle with `faults` (TOML `[[fault]]` tables, times after the start); the
+/// demo must exit 0 (a complete run).
 fn run(name: &str, faults: &str, duration: f64) -> Run {
+    let r = run_any(name, faults, duration);
+    assert!(r.status.success(), "{name}: demo {:?}: {}", r.status, r.stderr);
+    r
+}
+
+/// The same, whatever the demo's exit status.
+fn run_any(name: &str, faults: &str, duration: f64) -> Run {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = std::env::temp_dir().join(format!("spfc-faults-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -91,18 +102,23 @@ fn run(name: &str, faults: &str, duration: f64) -> Run {
             out.to_str().unwrap(),
         ])
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stderr(std::fs::File::create(dir.join("demo.stderr")).unwrap())
         .spawn()
         .unwrap();
-    let st = wait_bounded(
+    let status = wait_bounded(
         &mut child,
         Duration::from_secs(duration as u64 + 60),
         "spfc demo",
     );
-    assert!(st.success(), "{name}: demo {st:?}");
+    let stderr = std::fs::read_to_string(dir.join("demo.stderr")).unwrap_or_default();
     let m =
         serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
-    Run { dir, m }
+    Run {
+        dir,
+        m,
+        status,
+        stderr,
+    }
 }
 
 /// First emulator time ≥ `from` at which robot `r`'s wheel commands are zero.
@@ -261,7 +277,7 @@ fn a_killed_neighbour_is_dropped_and_the_others_finish_degraded() {
 
 #[test]
 fn an_agent_with_another_path_refuses_to_start_and_says_why() {
-    let r = run(
+    let r = run_any(
         "wrongpath",
         "[[fault]]\nagent = 3\nkind = \"wrong_path\"\nfrom = 0.0\nto = 1.0\n",
         12.0,
@@ -276,4 +292,14 @@ fn an_agent_with_another_path_refuses_to_start_and_says_why() {
     }
     let said = (1..=3).any(|id| r.log(id).contains("drives another path"));
     assert!(said, "a log says why: {}", r.log(1));
+    // The demo does not pass this off as a run: it names the agent, shows its log's last
+    // lines, exits non-zero and records the run as incomplete.
+    assert_eq!(r.status.code(), Some(1), "{}", r.stderr);
+    for id in 1..=3 {
+        let said = format!("agent {id} never started driving");
+        assert!(r.stderr.contains(&said), "{}", r.stderr);
+        assert!(r.m["incomplete"].to_string().contains(&said), "{}", r.m);
+    }
+    assert!(r.stderr.contains("drives another path"), "{}", r.stderr);
+    assert_eq!(r.m["complete"], false, "{}", r.m);
 }

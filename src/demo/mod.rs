@@ -201,6 +201,8 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
     let mut last_print = Instant::now();
     let mut died: Vec<(u32, std::process::ExitStatus)> = Vec::new();
     let mut emu_died = false;
+    // Which agents were ever seen driving (a formation that never starts is no run).
+    let mut ever_drove = vec![false; n];
     let deadline = emu_t0 + Duration::from_secs_f64(start_emu_s + s.duration);
     let mut killed: Vec<u32> = Vec::new();
     let mut trackers: Vec<crate::spatial::Tracker> = (0..n)
@@ -241,6 +243,12 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
             .iter()
             .map(|m| collect::last_status(&out.join(format!("agent{}/telemetry.csv", m.id))))
             .collect();
+        for (seen, st) in ever_drove.iter_mut().zip(&statuses) {
+            *seen |= matches!(
+                st.as_deref(),
+                Some("tracking" | "fallback" | "aligning" | "end_of_path")
+            );
+        }
         let done = statuses
             .iter()
             .filter(|st| st.as_deref() == Some("end_of_path"))
@@ -320,10 +328,19 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
     if interrupted {
         incomplete.push("interrupted (SIGINT/SIGTERM) before the end".to_string());
     }
-    for m in s.formation.members() {
-        let rows = collect::rows(&out.join(format!("agent{}/telemetry.csv", m.id)));
-        if rows == 0 && !killed.contains(&m.id) && !died.iter().any(|(d, _)| *d == m.id) {
-            incomplete.push(format!("agent {} wrote no telemetry", m.id));
+    for (m, drove) in s.formation.members().iter().zip(&ever_drove) {
+        if *drove || killed.contains(&m.id) || died.iter().any(|(d, _)| *d == m.id) {
+            continue;
+        }
+        let log = out.join(format!("agent{}.log", m.id));
+        incomplete.push(format!("agent {} never started driving", m.id));
+        if !interrupted {
+            eprintln!(
+                "spfc demo: agent {} never started driving; the last lines of {}:\n{}",
+                m.id,
+                log.display(),
+                log_tail(&log, 8)
+            );
         }
     }
     spoof_stop.store(true, Ordering::SeqCst);

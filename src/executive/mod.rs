@@ -236,7 +236,7 @@ where
             .map_err(|e| format!("consensus socket: {e}"))?
             .ip();
         let tx_sock = std::net::UdpSocket::bind((local_ip, 0))
-            .map_err(|e| format!("consensus send socket: {e}"))?;
+            .map_err(|e| format!("consensus send socket {local_ip}:0: {e}"))?;
         let cap = crate::formation::SpeedCap::for_formation(
             &f.formation,
             crate::formation::CapLimits::from_mpc(&mpc_params),

@@ -213,6 +213,49 @@ pub fn demo(name: &str, scenario: &str, extra: &[&str]) -> (serde_json::Value, u
     (m, pid)
 }
 
+/// Hold this while a test runs a whole demo lab of its own.
+pub fn one_demo_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    DEMO_SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// The pid of the running process whose command line holds every one of `words`.
+pub fn pid_with_args(words: &[&str]) -> Option<i32> {
+    std::fs::read_dir("/proc").ok()?.flatten().find_map(|e| {
+        let pid: i32 = e.file_name().to_str()?.parse().ok()?;
+        let cmd = std::fs::read(e.path().join("cmdline")).ok()?;
+        let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
+        words.iter().all(|w| cmd.contains(w)).then_some(pid)
+    })
+}
+
+/// The README's first set-up command as a new user types it: `spfc demo` with no arguments,
+/// from the repository root, so the default (relative) output folder `demo-out/triangle` is
+/// used. Returns its metrics.json and what it printed on stdout (the table).
+pub fn readme_demo() -> (serde_json::Value, String) {
+    let _one_at_a_time = DEMO_SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut child = Command::new(SPFC)
+        .arg("demo")
+        .current_dir(root)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let st = wait_bounded(&mut child, Duration::from_secs(150), "spfc demo");
+    let mut table = String::new();
+    if let Some(mut o) = child.stdout.take() {
+        use std::io::Read;
+        let _ = o.read_to_string(&mut table);
+    }
+    eprintln!("{table}");
+    assert!(st.success(), "spfc demo from the repository root: {st:?}");
+    let m: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(root.join("demo-out/triangle/metrics.json")).unwrap(),
+    )
+    .unwrap();
+    (m, table)
+}
+
 /// A number from a metrics object, or a panic naming the key.
 pub fn f(v: &serde_json::Value, k: &str) -> f64 {
     v[k].as_f64()
