@@ -212,3 +212,83 @@ fn check_reports_file_line_key_value_and_allowed() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Ctrl-C (SIGINT) ends `spfc run` within 1 s with status 0 in every phase where it waits:
+/// for Motive, for the robot, for the planner's path, for its neighbours.
+#[test]
+fn ctrl_c_exits_0_within_1_s_while_waiting_in_every_phase() {
+    let lab = Lab::start("ctrlc", &["0,0,0"], &[]);
+    let key = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/triangle/formation.key");
+    std::fs::copy(key, lab.dir.join("formation.key")).unwrap();
+    // Two agents; agent 2 never runs, so agent 1 waits for it (or for the planner's path).
+    let (p1, p2) = (free_port(), free_port());
+    std::fs::write(
+        lab.dir.join("formation.toml"),
+        format!(
+            "name = \"pair\"\nkey_file = \"formation.key\"\n\
+             [agents.1]\ndelta_s = 0.0\ney_ref = 0.0\naddress = \"127.0.0.1:{p1}\"\nneighbours = [2]\n\
+             [agents.2]\ndelta_s = -0.6\ney_ref = 0.0\naddress = \"127.0.0.1:{p2}\"\nneighbours = [1]\n"
+        ),
+    )
+    .unwrap();
+    let member = "[formation]\nfile = \"formation.toml\"\n";
+    let silent_motive = format!("[mocap]\nserver = \"127.0.0.1:{}\"\n", free_port());
+    let phases: [(&str, String); 4] = [
+        (
+            "Motive",
+            lab.agent_file(1, PATH, "")
+                .to_str()
+                .map(|f| {
+                    // The same agent, pointed at a port where no Motive answers.
+                    let t = std::fs::read_to_string(f).unwrap();
+                    let t = t.replace(
+                        &format!("server = \"127.0.0.1:{}\"", lab.cmd_port),
+                        silent_motive.trim_start_matches("[mocap]\n").trim(),
+                    );
+                    std::fs::write(f, t).unwrap();
+                    f.to_string()
+                })
+                .unwrap(),
+        ),
+        ("the robot", {
+            let f = lab.agent_file(1, PATH, "");
+            let t = std::fs::read_to_string(&f).unwrap();
+            let port = lab.dir.join("create1").display().to_string();
+            std::fs::write(&f, t.replace(&port, &format!("{port}-unplugged"))).unwrap();
+            f.display().to_string()
+        }),
+        (
+            "the path",
+            lab.agent_file(1, "[path]\nsource = \"planner\"\n", member)
+                .display()
+                .to_string(),
+        ),
+        (
+            "the neighbours",
+            lab.agent_file(1, PATH, member).display().to_string(),
+        ),
+    ];
+    for (phase, cfg) in phases {
+        let mut child = Command::new(SPFC)
+            .args(["run", "--config", &cfg])
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(2500));
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "{phase}: spfc run was still waiting"
+        );
+        let t0 = Instant::now();
+        unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+        let st = wait_bounded(&mut child, Duration::from_secs(5), "spfc run after SIGINT");
+        let took = t0.elapsed();
+        assert!(st.success(), "waiting for {phase}: exit status {st:?}");
+        assert!(
+            took <= Duration::from_secs(1),
+            "waiting for {phase}: exit took {took:?}"
+        );
+    }
+    // Nothing ever drove.
+    assert!(lab.truth().iter().all(|r| r.v.abs() < 1e-3));
+}

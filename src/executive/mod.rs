@@ -331,10 +331,16 @@ where
                             "{prefix}: robot: {e} (retrying in {:.1} s)",
                             backoff.as_secs_f64()
                         );
-                        if stop2.load(Ordering::Relaxed) {
-                            return None;
+                        // Asked to stop before the robot ever answered: nothing was driven,
+                        // so this is no fault (Ctrl-C while waiting for the robot exits 0).
+                        let until = Instant::now() + backoff;
+                        while Instant::now() < until && !stop2.load(Ordering::Relaxed) {
+                            std::thread::sleep(Duration::from_millis(20));
                         }
-                        std::thread::sleep(backoff);
+                        if stop2.load(Ordering::Relaxed) {
+                            eprintln!("{prefix}: robot: stopped before it answered; nothing was driven");
+                            return Some(BaseState::default());
+                        }
                         backoff = (backoff * 2).min(Duration::from_secs(2));
                     }
                 }
