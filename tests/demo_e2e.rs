@@ -125,6 +125,9 @@ fn an_agent_that_dies_is_named_and_the_demo_fails() {
     let m: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
     assert_eq!(m["complete"], false, "{m}");
-    assert!(m["incomplete"].to_string().contains("agent 2 exited"), "{m}");
+    assert!(
+        m["incomplete"].to_string().contains("agent 2 exited"),
+        "{m}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -70,7 +70,12 @@ impl Run {
 /// demo must exit 0 (a complete run).
 fn run(name: &str, faults: &str, duration: f64) -> Run {
     let r = run_any(name, faults, duration);
-    assert!(r.status.success(), "{name}: demo {:?}: {}", r.status, r.stderr);
+    assert!(
+        r.status.success(),
+        "{name}: demo {:?}: {}",
+        r.status,
+        r.stderr
+    );
     r
 }
 

@@ -218,7 +218,8 @@ fn check_reports_file_line_key_value_and_allowed() {
 #[test]
 fn ctrl_c_exits_0_within_1_s_while_waiting_in_every_phase() {
     let lab = Lab::start("ctrlc", &["0,0,0"], &[]);
-    let key = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/triangle/formation.key");
+    let key =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/triangle/formation.key");
     std::fs::copy(key, lab.dir.join("formation.key")).unwrap();
     // Two agents; agent 2 never runs, so agent 1 waits for it (or for the planner's path).
     let (p1, p2) = (free_port(), free_port());

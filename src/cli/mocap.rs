@@ -23,7 +23,7 @@ use std::time::Duration;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// NatNet server command address, ADDR[:PORT] (port 1510 if omitted).
+    /// NatNet server command address, ADDR or ADDR:PORT (port 1510 if omitted).
     #[arg(long, default_value = "127.0.0.1:1510", value_parser = parse_server)]
     pub server: SocketAddrV4,
     /// Multicast group to join (ignored with --unicast).

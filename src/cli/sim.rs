@@ -18,7 +18,7 @@ pub struct Args {
     /// Seed of every random draw (wheel bias, start error, mocap noise, losses).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Output folder (metrics.json and the PNGs). Default: sim-out/<scenario>.
+    /// Output folder (metrics.json and the PNGs). Default: sim-out/SCENARIO.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Scale run: one generated formation per N (comma-separated, e.g. 3,6,12,24,50);

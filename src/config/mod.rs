@@ -507,7 +507,11 @@ pub fn from_toml<T: serde::de::DeserializeOwned>(name: &str, text: &str) -> Resu
         let (key, value, allowed) = match (key, message.strip_prefix("invalid type: ")) {
             (Some(k), Some(rest)) => {
                 let expected = rest.rsplit_once(", expected ").map_or(rest, |(_, x)| x);
-                (k, written, format!("expected {}", span::expected_in_words(expected)))
+                (
+                    k,
+                    written,
+                    format!("expected {}", span::expected_in_words(expected)),
+                )
             }
             (Some(k), None) if message.starts_with("unknown field") => {
                 (k, "(unknown key)".to_string(), message)
@@ -735,7 +739,11 @@ radius = 0.5
         let e = parse("a.toml", &GOOD.replace("id = 1", "id = \"one\"")).unwrap_err();
         assert_eq!(e.line, Some(3), "{e}");
         assert_eq!(e.key, "agent.id", "{e}");
-        let e = parse("agent1.toml", &GOOD.replace("period = 0.1", "period = \"fast\"")).unwrap_err();
+        let e = parse(
+            "agent1.toml",
+            &GOOD.replace("period = 0.1", "period = \"fast\""),
+        )
+        .unwrap_err();
         assert_eq!(
             e.to_string(),
             "agent1.toml:9: controller.period = \"fast\": expected a number"

@@ -87,8 +87,14 @@ mod tests {
     fn key_at_names_the_innermost_key() {
         let t = "a = 1\n[controller]\nperiod = \"fast\"\n[robot]\nport = \"x\"\n";
         let at = |s: &str| t.find(s).unwrap();
-        assert_eq!(key_at(t, at("\"fast")).as_deref(), Some("controller.period"));
-        assert_eq!(key_at(t, at("period")).as_deref(), Some("controller.period"));
+        assert_eq!(
+            key_at(t, at("\"fast")).as_deref(),
+            Some("controller.period")
+        );
+        assert_eq!(
+            key_at(t, at("period")).as_deref(),
+            Some("controller.period")
+        );
         assert_eq!(key_at(t, at("1")).as_deref(), Some("a"));
         assert_eq!(key_at(t, at("\"x")).as_deref(), Some("robot.port"));
     }

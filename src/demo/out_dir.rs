@@ -55,7 +55,10 @@ mod tests {
         std::fs::write(d.join("thesis.tex"), "mine").unwrap();
         let e = prepare(&d).unwrap_err();
         assert!(e.contains("was not made by spfc demo"), "{e}");
-        assert_eq!(std::fs::read_to_string(d.join("thesis.tex")).unwrap(), "mine");
+        assert_eq!(
+            std::fs::read_to_string(d.join("thesis.tex")).unwrap(),
+            "mine"
+        );
         let _ = std::fs::remove_dir_all(&d);
     }
 
@@ -76,7 +79,11 @@ mod tests {
     fn a_relative_folder_becomes_absolute() {
         let rel = PathBuf::from(format!("target/spfc-outdir-rel-{}", std::process::id()));
         let abs = prepare(&rel).unwrap();
-        assert!(abs.is_absolute() && abs.ends_with(&rel), "{}", abs.display());
+        assert!(
+            abs.is_absolute() && abs.ends_with(&rel),
+            "{}",
+            abs.display()
+        );
         let _ = std::fs::remove_dir_all(&abs);
     }
 }

@@ -338,7 +338,9 @@ where
                             std::thread::sleep(Duration::from_millis(20));
                         }
                         if stop2.load(Ordering::Relaxed) {
-                            eprintln!("{prefix}: robot: stopped before it answered; nothing was driven");
+                            eprintln!(
+                                "{prefix}: robot: stopped before it answered; nothing was driven"
+                            );
                             return Some(BaseState::default());
                         }
                         backoff = (backoff * 2).min(Duration::from_secs(2));

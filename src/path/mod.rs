@@ -1,5 +1,5 @@
 //! Paths the formation follows: chains of line and arc segments with exact pose and curvature
-//! at any arc length. Dubins planning ([`dubins`]) and segment files ([`file`]) both produce
+//! at any arc length. Dubins planning ([`dubins`]) and segment files ([`file`](mod@file)) both produce
 //! this one type, so everything downstream (projection, MPC curvature profile) is shared.
 
 pub mod dubins;
@@ -218,7 +218,7 @@ impl Path {
         }
     }
 
-    /// Mean curvature over each step: out[k] = (ψ(s0 + (k+1)Δs) − ψ(s0 + kΔs)) / Δs, clamping
+    /// Mean curvature over each step: `out[k] = (ψ(s0 + (k+1)Δs) − ψ(s0 + kΔs)) / Δs`, clamping
     /// past either end (ψ is continuous, so this is exact). The MPC's problem then moves
     /// continuously with s instead of jumping when a point sample crosses a change of curvature.
     pub fn mean_curvature_profile(&self, s0: f64, ds: f64, out: &mut [f64]) {

@@ -81,9 +81,6 @@ pub enum Error {
 /// A real capture from `hal/tests/data/natnet/` (provenance in its README), for golden tests.
 #[cfg(test)]
 pub(crate) fn capture(name: &str) -> Vec<u8> {
-    let path = format!(
-        "{}/tests/data/natnet/{name}",
-        env!("CARGO_MANIFEST_DIR")
-    );
+    let path = format!("{}/tests/data/natnet/{name}", env!("CARGO_MANIFEST_DIR"));
     std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"))
 }

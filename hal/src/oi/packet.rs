@@ -222,8 +222,7 @@ mod tests {
     /// 100 reply; rebuilding a full reply from them decodes to the values the README lists.
     #[test]
     fn group_100_reply_decodes_capture_d() {
-        let d =
-            include_bytes!("../../tests/data/oi/cleanit_D_query100_misaligned80.bin");
+        let d = include_bytes!("../../tests/data/oi/cleanit_D_query100_misaligned80.bin");
         let mut reply = [0u8; 80];
         reply[..66].copy_from_slice(&d[14..80]);
         reply[66..80].copy_from_slice(&d[..14]);
@@ -248,8 +247,7 @@ mod tests {
 
     #[test]
     fn shifted_group_100_reply_fails_range_checks() {
-        let d =
-            include_bytes!("../../tests/data/oi/cleanit_D_query100_misaligned80.bin");
+        let d = include_bytes!("../../tests/data/oi/cleanit_D_query100_misaligned80.bin");
         let mut bad = 0;
         split_reply(&[100], d, Model::Create2, |p| {
             bad += !in_range(p, Model::Create2) as u32

@@ -42,8 +42,8 @@ pub struct Args {
     /// right,left,enc_left,enc_right) to this CSV file.
     #[arg(long = "truth-csv", value_name = "FILE")]
     pub truth_csv: Option<PathBuf>,
-    /// Scripted fault ROBOT:KIND:START[:ARG] (repeatable): hold:T0:T1, wheeldrop:T0[:T1],
-    /// cliff:T0[:T1], garbage:T0[:T1], corrupt:T0[:T1], drop:T0[:T1], unplug:T0:SECS.
+    /// Scripted fault ROBOT:KIND:START or ROBOT:KIND:START:ARG (repeatable): hold:T0:T1,
+    /// wheeldrop, cliff, garbage, corrupt and drop as KIND:T0 or KIND:T0:T1, unplug:T0:SECS.
     /// Times in seconds since start; e.g. --fault 3:hold:14:22 --fault 2:unplug:4:3.
     #[arg(long = "fault", value_name = "SPEC", value_parser = fault::parse)]
     pub faults: Vec<Fault>,

@@ -1,11 +1,11 @@
 //! The emulated OptiTrack Motive: a NatNet server (on loopback by default) that observes the robots of the
 //! shared [`World`] and streams one rigid body per robot (`create1`, … with ids 1, …).
 //!
-//! - [`command`]: the command port — NAT_CONNECT/NAT_DISCOVERY → NAT_SERVERINFO,
+//! - `command`: the command port — NAT_CONNECT/NAT_DISCOVERY → NAT_SERVERINFO,
 //!   NAT_REQUEST_MODELDEF → NAT_MODELDEF, echo, keep-alive, `FrameRate`, unrecognized requests.
-//! - [`stream`]: NAT_FRAMEOFDATA at a fixed rate on absolute deadlines, to the multicast group
+//! - `stream`: NAT_FRAMEOFDATA at a fixed rate on absolute deadlines, to the multicast group
 //!   (sent on the bound interface) or to every unicast client that connected.
-//! - [`realism`]: what a Flex 13 lab shows — position and orientation noise, latency in the
+//! - `realism`: what a Flex 13 lab shows — position and orientation noise, latency in the
 //!   timestamps, dropped frames, tracking-lost frames, scripted hidden intervals.
 //!
 //! The robot's floor pose becomes a Motive pose through `spfc_hal::natnet::UpAxis::from_floor`,
