@@ -30,6 +30,9 @@ enum Command {
     Results(cli::results::Args),
     /// Run a formation scenario lockstep on a virtual clock (faster than real time).
     Sim(cli::sim::Args),
+    /// Started by `spfc run`: stops the robot if the executive dies without a word.
+    #[command(hide = true)]
+    Guard(cli::guard::Args),
     /// Run the emulated lab (Creates on pseudo-terminals + Motive stream), as `lab-emu` does.
     LabEmu(Box<lab_emu::Args>),
 }
@@ -47,5 +50,6 @@ fn main() -> ExitCode {
         Command::Results(a) => cli::results::run(a),
         Command::LabEmu(a) => lab_emu::run(*a),
         Command::Sim(a) => cli::sim::run(a),
+        Command::Guard(a) => cli::guard::run(a),
     }
 }

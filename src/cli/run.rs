@@ -131,6 +131,44 @@ pub fn connect_mocap(cfg: &AgentConfig) -> Result<Client, String> {
     Ok(client)
 }
 
+/// The guardian process (`spfc guard`) watching this one; see `cli/guard.rs`.
+struct Guardian {
+    child: std::process::Child,
+}
+
+impl Guardian {
+    /// This process shut the robot down itself: tell the guardian, which then exits quietly.
+    fn dismiss(mut self) {
+        use std::io::Write;
+        if let Some(mut w) = self.child.stdin.take() {
+            let _ = w.write_all(super::guard::CLEAN);
+        }
+        let _ = self.child.wait();
+    }
+}
+
+fn start_guardian(cfg: &AgentConfig) -> std::io::Result<Guardian> {
+    let exe = std::env::current_exe()?;
+    let model = match cfg.robot.model {
+        Model::Create1 => "create1",
+        Model::Create2 => "create2",
+    };
+    let child = std::process::Command::new(exe)
+        .arg("guard")
+        .arg("--port")
+        .arg(cfg.resolve(&cfg.robot.port))
+        .args([
+            "--model",
+            model,
+            "--name",
+            &format!("agent{}", cfg.agent.id),
+        ])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::null())
+        .spawn()?;
+    Ok(Guardian { child })
+}
+
 /// Run `work` (a blocking start-up step) on a thread of its own and return its result, or
 /// `None` as soon as `stop` is set (Ctrl-C), polled every 20 ms: nothing the robot needs is
 /// open yet, so the step is abandoned with the process.
@@ -186,7 +224,7 @@ pub fn run(a: Args) -> ExitCode {
             let socket = match std::net::UdpSocket::bind(addr) {
                 Ok(s) => s,
                 Err(e) => {
-                    eprintln!("agent{}: consensus socket {addr}: {e}", cfg.agent.id);
+                    crate::say!("agent{}: consensus socket {addr}: {e}", cfg.agent.id);
                     return ExitCode::from(1);
                 }
             };
@@ -199,24 +237,50 @@ pub fn run(a: Args) -> ExitCode {
         _ => None,
     };
     let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+    // A dropped ssh session (SIGHUP) or Ctrl-\\ (SIGQUIT) ends the run like SIGTERM: robot
+    // stopped, OI left, logs and summary.json written. SIGPIPE is already ignored by Rust's
+    // runtime, and nothing here writes to stderr except through `say!`.
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGQUIT, SIGTERM};
+    for sig in [SIGINT, SIGTERM, SIGHUP, SIGQUIT] {
         if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
-            eprintln!("spfc run: cannot install signal handler: {e}");
+            crate::say!("spfc run: cannot install signal handler: {e}");
             return ExitCode::from(1);
         }
     }
+    // A panic anywhere stops the robot before anything is reported: the flag first (the control
+    // loop turns it into a stop command within a period), then the message.
+    {
+        let stop = stop.clone();
+        std::panic::set_hook(Box::new(move |info| {
+            stop.store(true, std::sync::atomic::Ordering::SeqCst);
+            crate::say!("spfc run: {info}; stopping the robot");
+        }));
+    }
+    let guardian = match start_guardian(&cfg) {
+        Ok(g) => g,
+        Err(e) => {
+            crate::say!("agent{}: cannot start the guardian: {e}", cfg.agent.id);
+            crate::executive::say::flush(Duration::from_secs(1));
+            return ExitCode::from(1);
+        }
+    };
     let connecting = cfg.clone();
     let client = match until_stopped(&stop, move || connect_mocap(&connecting)) {
         None => {
-            eprintln!(
+            guardian.dismiss();
+            crate::say!(
                 "agent{}: stopped while waiting for Motive at {}; the robot was not started",
-                cfg.agent.id, cfg.mocap.server
+                cfg.agent.id,
+                cfg.mocap.server
             );
+            crate::executive::say::flush(Duration::from_secs(1));
             return ExitCode::SUCCESS;
         }
         Some(Ok(c)) => c,
         Some(Err(e)) => {
-            eprintln!("agent{}: {e}", cfg.agent.id);
+            guardian.dismiss();
+            crate::say!("agent{}: {e}", cfg.agent.id);
+            crate::executive::say::flush(Duration::from_secs(1));
             return ExitCode::from(1);
         }
     };
@@ -225,7 +289,7 @@ pub fn run(a: Args) -> ExitCode {
         exit_at_end: a.exit_at_end,
         duration: a.duration,
     };
-    eprintln!(
+    crate::say!(
         "agent{}: running: path {}, period {} s, robot {}, mocap body {}",
         cfg.agent.id,
         path.as_ref()
@@ -237,7 +301,7 @@ pub fn run(a: Args) -> ExitCode {
         bs.port.display(),
         client.settings().body_id
     );
-    let report = match executive::run(
+    let report = executive::run(
         &cfg,
         path,
         move || oi::Create::open(bs.clone()),
@@ -245,14 +309,19 @@ pub fn run(a: Args) -> ExitCode {
         setup,
         stop,
         opts,
-    ) {
+    );
+    // executive::run returned: its serial thread has shut the robot down (or never opened it),
+    // so the guardian may go without touching the port.
+    guardian.dismiss();
+    let report = match report {
         Ok(r) => r,
         Err(e) => {
-            eprintln!("agent{}: {e}", cfg.agent.id);
+            crate::say!("agent{}: {e}", cfg.agent.id);
+            crate::executive::say::flush(Duration::from_secs(1));
             return ExitCode::from(1);
         }
     };
-    eprintln!(
+    crate::say!(
         "agent{}: done: {} steps, {} overruns, {} telemetry rows, {} dropped samples, {} dropped commands, last: {}",
         cfg.agent.id,
         report.steps,
@@ -263,7 +332,7 @@ pub fn run(a: Args) -> ExitCode {
         report.last_reason.map_or("none", |r| r.as_str())
     );
     if let Some(c) = report.consensus {
-        eprintln!(
+        crate::say!(
             "agent{}: consensus: {} accepted, rejected: {} bad MAC, {} unknown agent, {} not a neighbour, {} replayed, {} other path, {} non-finite; {} timeouts, {} rejoins",
             cfg.agent.id,
             c.accepted,
@@ -279,10 +348,10 @@ pub fn run(a: Args) -> ExitCode {
     }
     let summary = cfg.resolve(&cfg.log.dir).join("summary.json");
     if let Err(e) = std::fs::write(&summary, report.to_json().to_string()) {
-        eprintln!("agent{}: {}: {e}", cfg.agent.id, summary.display());
+        crate::say!("agent{}: {}: {e}", cfg.agent.id, summary.display());
     }
     for s in &report.latency {
-        eprintln!(
+        crate::say!(
             "agent{}: latency {:<20} n={:<6} p50 {:>8.1} us  p99 {:>8.1} us  max {:>8.1} us",
             cfg.agent.id,
             s.stage.tag(),
@@ -292,6 +361,7 @@ pub fn run(a: Args) -> ExitCode {
             s.max_us
         );
     }
+    crate::executive::say::flush(Duration::from_secs(1));
     if report.faulted {
         ExitCode::from(1)
     } else {

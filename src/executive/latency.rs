@@ -213,7 +213,7 @@ pub fn run_monitor<W: Write>(
             last_summary = Instant::now();
             let line = m.summary_line();
             if !line.is_empty() {
-                eprintln!("{prefix} latency {line}");
+                crate::say!("{prefix} latency {line}");
             }
         }
         if done {

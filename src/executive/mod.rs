@@ -26,6 +26,7 @@ pub mod latency;
 pub mod peers;
 pub mod phase;
 pub mod rt;
+pub mod say;
 pub mod telemetry;
 
 use crate::config::AgentConfig;
@@ -59,6 +60,10 @@ pub struct RunReport {
     pub steps: u64,
     pub overruns: u64,
     pub telemetry_rows: u64,
+    /// Telemetry rows or flushes that failed to reach the file (full disk, I/O error).
+    pub telemetry_write_errors: u64,
+    /// Operator messages dropped because stderr could not take them (blocked pipe).
+    pub messages_dropped: u64,
     pub dropped_samples: u64,
     pub dropped_commands: u64,
     pub last_reason: Option<Reason>,
@@ -79,6 +84,8 @@ impl RunReport {
             "steps": self.steps,
             "overruns": self.overruns,
             "telemetry_rows": self.telemetry_rows,
+            "telemetry_write_errors": self.telemetry_write_errors,
+            "messages_dropped": self.messages_dropped,
             "dropped_samples": self.dropped_samples,
             "dropped_commands": self.dropped_commands,
             "last_reason": self.last_reason.map(|r| r.as_str()),
@@ -130,9 +137,10 @@ fn spawn<T: Send + 'static>(
             move || match std::panic::catch_unwind(AssertUnwindSafe(f)) {
                 Ok(v) => Some(v),
                 Err(_) => {
-                    eprintln!("{n}: thread panicked; stopping the robot");
+                    // Stop first: reporting can fail (stderr gone), stopping must not wait.
                     fault.store(true, Ordering::SeqCst);
                     stop.store(true, Ordering::SeqCst);
+                    crate::say!("{n}: thread panicked; stopping the robot");
                     None
                 }
             },
@@ -201,7 +209,7 @@ where
     if cfg.threads.mlockall
         && let Err(e) = rt::lock_memory()
     {
-        eprintln!(
+        crate::say!(
             "{prefix}: warning: mlockall refused ({e}); pages may fault under memory pressure"
         );
     }
@@ -266,7 +274,7 @@ where
         let prefix2 = prefix.clone();
         consensus_thread = Some(spawn("spfc-consensus", &fault, &stop, move || {
             if let Some(w) = rt::make_realtime("spfc-consensus", rt_prio, None) {
-                eprintln!("{prefix2}: warning: {w}");
+                crate::say!("{prefix2}: warning: {w}");
             }
             peers::receive(
                 rx_sock, key, inbox_tx, path_tx, lat_peer, wire2, stop2, epoch,
@@ -280,7 +288,7 @@ where
         let (stop, drops, prefix) = (stop.clone(), dropped_samples.clone(), prefix.clone());
         spawn("spfc-mocap", &fault, &stop.clone(), move || {
             if let Some(w) = rt::make_realtime("spfc-mocap", rt_prio, None) {
-                eprintln!("{prefix}: warning: {w}");
+                crate::say!("{prefix}: warning: {w}");
             }
             let mut last_err = None;
             while !stop.load(Ordering::Relaxed) {
@@ -305,7 +313,7 @@ where
                     Err(e) => {
                         let msg = e.to_string();
                         if last_err.as_ref() != Some(&msg) {
-                            eprintln!("{prefix}: mocap: {msg}");
+                            crate::say!("{prefix}: mocap: {msg}");
                             last_err = Some(msg);
                         }
                         std::thread::sleep(Duration::from_millis(100));
@@ -320,14 +328,14 @@ where
         let (stop2, drops, prefix) = (stop.clone(), dropped_samples.clone(), prefix.clone());
         spawn("spfc-serial", &fault, &stop, move || {
             if let Some(w) = rt::make_realtime("spfc-serial", rt_prio, None) {
-                eprintln!("{prefix}: warning: {w}");
+                crate::say!("{prefix}: warning: {w}");
             }
             let mut backoff = Duration::from_millis(100);
             let mut base = loop {
                 match open_base() {
                     Ok(b) => break b,
                     Err(e) => {
-                        eprintln!(
+                        crate::say!(
                             "{prefix}: robot: {e} (retrying in {:.1} s)",
                             backoff.as_secs_f64()
                         );
@@ -338,7 +346,7 @@ where
                             std::thread::sleep(Duration::from_millis(20));
                         }
                         if stop2.load(Ordering::Relaxed) {
-                            eprintln!(
+                            crate::say!(
                                 "{prefix}: robot: stopped before it answered; nothing was driven"
                             );
                             return Some(BaseState::default());
@@ -373,7 +381,7 @@ where
                             } else if let Err(e) = res {
                                 let m = format!("drive: {e} ({:?})", e.kind());
                                 if last_err.as_ref() != Some(&m) {
-                                    eprintln!("{prefix}: robot: {m}");
+                                    crate::say!("{prefix}: robot: {m}");
                                     last_err = Some(m);
                                 }
                             }
@@ -393,7 +401,7 @@ where
                             });
                             let m = format!("poll: {e} ({:?})", e.kind());
                             if last_err.as_ref() != Some(&m) {
-                                eprintln!("{prefix}: robot: {m}");
+                                crate::say!("{prefix}: robot: {m}");
                                 last_err = Some(m);
                             }
                         }
@@ -402,7 +410,7 @@ where
             }));
             // Whatever happened above, leave the robot stopped and out of Safe/Full.
             if let Err(e) = base.shutdown() {
-                eprintln!("{prefix}: robot: shutdown: {e}");
+                crate::say!("{prefix}: robot: shutdown: {e}");
             }
             if r.is_err() {
                 std::panic::resume_unwind(Box::new("serial loop panicked"));
@@ -432,7 +440,7 @@ where
         let deadline = opts.duration.map(|d| epoch + Duration::from_secs_f64(d));
         spawn("spfc-control", &fault, &stop.clone(), move || {
             if let Some(w) = rt::make_realtime("spfc-control", rt_prio, cpu) {
-                eprintln!("{prefix}: warning: {w}");
+                crate::say!("{prefix}: warning: {w}");
             }
             let mut timer =
                 rt::Periodic::new(period, Duration::from_micros(300), Instant::now() + period);
@@ -586,7 +594,8 @@ where
     let log_result = logger.join().ok().flatten();
     let lat = monitor.join().ok().flatten().unwrap_or_default();
     let (steps, overruns, consensus) = control_result.unwrap_or((0, 0, None));
-    let (rows, last_reason) = log_result.unwrap_or((0, None));
+    let log = log_result.unwrap_or_default();
+    let (rows, last_reason) = (log.rows, log.last);
     Ok(RunReport {
         faulted: fault.load(Ordering::SeqCst)
             || control_result.is_none()
@@ -594,6 +603,8 @@ where
         steps,
         overruns,
         telemetry_rows: rows,
+        telemetry_write_errors: log.write_errors,
+        messages_dropped: say::dropped(),
         dropped_samples: dropped_samples.load(Ordering::Relaxed),
         dropped_commands: dropped_commands.load(Ordering::Relaxed),
         last_reason,

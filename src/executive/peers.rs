@@ -249,7 +249,7 @@ impl Peers {
         let msg = self.paths.try_recv().ok()?;
         if !self.takes_planner_paths {
             if !self.told_planner {
-                eprintln!(
+                crate::say!(
                     "{}: ignoring the planner's path: this agent's path.source is not \"planner\"",
                     self.prefix
                 );
@@ -266,7 +266,7 @@ impl Peers {
             .active()
             .any(|n| n.status.contains(Status::RUNNING));
         if self.started && (self_moving || others_running) {
-            eprintln!(
+            crate::say!(
                 "{}: new path refused: the formation is running",
                 self.prefix
             );
@@ -279,7 +279,7 @@ impl Peers {
         self.started = false;
         let dt = (msg.start_unix_ns as f64 - unix_ns() as f64) / 1e9;
         self.start_at = Some(now + dt.max(0.0));
-        eprintln!(
+        crate::say!(
             "{}: new path from the planner: {:.2} m, start in {:.2} s",
             self.prefix,
             path.length(),
@@ -297,10 +297,13 @@ impl Peers {
                 && self.other_path_seen.len() < self.other_path_seen.capacity()
             {
                 self.other_path_seen.push(m.msg.agent);
-                eprintln!(
+                crate::say!(
                     "{}: t={now:.2}s neighbour {} drives another path (hash {:#018x}, ours {:#018x}): \
                      not starting until every neighbour has the same path",
-                    self.prefix, m.msg.agent, m.msg.path_hash, self.hash
+                    self.prefix,
+                    m.msg.agent,
+                    m.msg.path_hash,
+                    self.hash
                 );
             }
         }
@@ -317,7 +320,7 @@ impl Peers {
             path,
         );
         if d.degraded != self.was_degraded {
-            eprintln!(
+            crate::say!(
                 "{}: t={now:.2}s consensus {} ({} of {} neighbours active)",
                 self.prefix,
                 if d.degraded {
@@ -331,9 +334,10 @@ impl Peers {
             self.was_degraded = d.degraded;
         }
         if started_now {
-            eprintln!(
+            crate::say!(
                 "{}: t={now:.2}s synchronised start: all {} neighbours ready",
-                self.prefix, live.total
+                self.prefix,
+                live.total
             );
         }
         d

@@ -60,46 +60,72 @@ pub fn write_row(out: &mut impl Write, r: &Row) -> std::io::Result<()> {
     )
 }
 
-/// Drain rows into `out` until `stop`, logging reason changes to stderr with `prefix`.
-/// Returns (rows written, final reason).
+/// What the logger wrote.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LogOutcome {
+    /// Rows taken from the ring (each written, or counted in `write_errors`).
+    pub rows: u64,
+    pub last: Option<Reason>,
+    /// Rows or flushes that failed (full disk, I/O error): the file lacks them.
+    pub write_errors: u64,
+}
+
+/// Drain rows into `out` until `stop`, logging reason changes to stderr with `prefix`. The
+/// file is flushed at least once a second, so a process killed outright loses at most the last
+/// second; every failed write is counted (and said once), never ignored.
 pub fn run_logger(
     mut rows: HeapCons<Row>,
     out: Option<std::fs::File>,
     prefix: String,
     stop: Arc<AtomicBool>,
-) -> (u64, Option<Reason>) {
+) -> LogOutcome {
     let mut out = out.map(std::io::BufWriter::new);
-    if let Some(o) = out.as_mut() {
-        let _ = writeln!(o, "{HEADER}");
+    let mut o = LogOutcome::default();
+    let failed = |o: &mut LogOutcome, e: std::io::Error| {
+        if o.write_errors == 0 {
+            crate::say!("{prefix}: telemetry.csv: write failed: {e} (counted in summary.json)");
+        }
+        o.write_errors += 1;
+    };
+    if let Some(w) = out.as_mut()
+        && let Err(e) = writeln!(w, "{HEADER}")
+    {
+        failed(&mut o, e);
     }
-    let mut n = 0;
-    let mut last: Option<Reason> = None;
+    let mut last_flush = std::time::Instant::now();
     loop {
         let done = stop.load(Ordering::Acquire);
         while let Some(r) = rows.try_pop() {
-            if last != Some(r.reason) {
-                eprintln!(
+            if o.last != Some(r.reason) {
+                crate::say!(
                     "{prefix} t={:.2}s command: {} → {} (v={:.3} w={:.3})",
                     r.t,
-                    last.map_or("start", Reason::as_str),
+                    o.last.map_or("start", Reason::as_str),
                     r.reason.as_str(),
                     r.v,
                     r.w
                 );
-                last = Some(r.reason);
+                o.last = Some(r.reason);
             }
-            if let Some(o) = out.as_mut() {
-                let _ = write_row(o, &r);
+            if let Some(w) = out.as_mut()
+                && let Err(e) = write_row(w, &r)
+            {
+                failed(&mut o, e);
             }
-            n += 1;
+            o.rows += 1;
+        }
+        if done || last_flush.elapsed() >= Duration::from_millis(500) {
+            if let Some(w) = out.as_mut()
+                && let Err(e) = w.flush()
+            {
+                failed(&mut o, e);
+            }
+            last_flush = std::time::Instant::now();
         }
         if done {
             break;
         }
         std::thread::sleep(Duration::from_millis(50));
     }
-    if let Some(mut o) = out {
-        let _ = o.flush();
-    }
-    (n, last)
+    o
 }

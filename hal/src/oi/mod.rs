@@ -5,9 +5,11 @@
 //! - [`packet`]: sensor packet ids, sizes, signedness, groups.
 //! - [`stream`]: the stream frame view and the resynchronising decoder.
 //! - [`driver`]: [`Create`], the serial driver implementing [`crate::base::Base`].
+//! - [`halt`]: stop a robot over its port without the driver (the guardian's last word).
 
 pub mod command;
 pub mod driver;
+pub mod halt;
 pub mod model;
 pub mod packet;
 pub mod stream;

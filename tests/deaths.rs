@@ -1,0 +1,165 @@
+//! Every way `spfc run` can go away ends with the robot stopped (safety issue): deaths that
+//! no handler sees (SIGKILL: the guardian process writes the stop), session and terminal signals
+//! (SIGHUP, SIGQUIT: handled like SIGTERM), and a terminal or disk that fails under a running
+//! robot (control goes on). Judged from the emulator's ground truth on a real pty.
+
+mod common;
+
+use common::*;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// A straight 20 m path: many trials on one lab each drive a short stretch of it.
+const LONG: &str = "[path]\nfrom = [0.0, 0.0, 0.0]\nto = [20.0, 0.0, 0.0]\nradius = 1.0\n";
+
+/// Wait (≤ 10 s) until robot 1 drives faster than 0.1 m/s; the last truth time seen.
+fn wait_driving(lab: &Lab, child: &mut std::process::Child) -> f64 {
+    let t0 = Instant::now();
+    loop {
+        if let Some(r) = lab.truth().last()
+            && r.v > 0.1
+        {
+            return r.t;
+        }
+        assert!(child.try_wait().unwrap().is_none(), "spfc run exited early");
+        assert!(t0.elapsed() < Duration::from_secs(10), "never drove");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// `trials` runs, each killed by `sig` at a different moment while driving: both wheel commands
+/// at 0 within 0.3 s of the signal and at most 10 cm driven after it, every time.
+fn deaths(name: &str, sig: i32, trials: u32) {
+    let lab = Lab::start(name, &["0,0,0"], &[]);
+    let cfg = lab.agent_file(1, LONG, "[controller]\nwheel_speed_max = 0.5\n");
+    let mut worst = (0.0f64, 0.0f64);
+    for k in 0..trials {
+        let mut child = Command::new(SPFC)
+            .args(["run", "--config", cfg.to_str().unwrap()])
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        wait_driving(&lab, &mut child);
+        // A different phase of the control period each trial (0..300 ms in 15.8 ms steps).
+        std::thread::sleep(Duration::from_micros(300 + 15_800 * k as u64));
+        let before = *lab.truth().last().unwrap();
+        // SAFETY: kill(2) on our own child.
+        unsafe { libc::kill(child.id() as i32, sig) };
+        let _ = wait_bounded(
+            &mut child,
+            Duration::from_secs(5),
+            "spfc run after the signal",
+        );
+        std::thread::sleep(Duration::from_millis(800));
+        let after: Vec<Truth> = lab
+            .truth()
+            .into_iter()
+            .filter(|r| r.robot == 1 && r.t >= before.t)
+            .collect();
+        let stopped = after
+            .iter()
+            .find(|r| r.cmd == [0.0, 0.0])
+            .unwrap_or_else(|| panic!("trial {k}: wheels never commanded to 0"));
+        let end = after.last().unwrap();
+        let took = stopped.t - before.t;
+        let drove = (end.x - before.x).hypot(end.y - before.y);
+        assert!(
+            took <= 0.3,
+            "trial {k}: wheels at 0 {took:.3} s after the signal"
+        );
+        assert!(
+            drove <= 0.10,
+            "trial {k}: drove {drove:.3} m after the signal"
+        );
+        assert!(end.v.abs() < 1e-3, "trial {k}: still moving {end:?}");
+        worst = (worst.0.max(took), worst.1.max(drove));
+    }
+    eprintln!(
+        "{name}: {trials}/{trials} trials stopped; worst {:.0} ms to wheels at 0, {:.1} cm driven after",
+        worst.0 * 1e3,
+        worst.1 * 100.0
+    );
+}
+
+#[test]
+fn sigkill_20_of_20_the_guardian_stops_the_robot() {
+    deaths("sigkill", libc::SIGKILL, 20);
+}
+
+#[test]
+fn sighup_20_of_20_stops_the_robot_like_sigterm() {
+    deaths("sighup", libc::SIGHUP, 20);
+}
+
+#[test]
+fn sigquit_20_of_20_stops_the_robot_like_sigterm() {
+    deaths("sigquit", libc::SIGQUIT, 20);
+}
+
+/// A run for `secs` seconds with stderr set up by `stderr`, then SIGINT; returns the exit
+/// status, summary.json and the truth.
+fn drive_then_sigint(
+    lab: &Lab,
+    cfg: &std::path::Path,
+    stderr: Stdio,
+    secs: f64,
+) -> (std::process::ExitStatus, serde_json::Value) {
+    let mut child = Command::new(SPFC)
+        .args(["run", "--config", cfg.to_str().unwrap()])
+        .stderr(stderr)
+        .spawn()
+        .unwrap();
+    wait_driving(lab, &mut child);
+    std::thread::sleep(Duration::from_secs_f64(secs));
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let st = wait_bounded(&mut child, Duration::from_secs(5), "spfc run after SIGINT");
+    let summary =
+        std::fs::read_to_string(lab.dir.join("logs1/summary.json")).expect("summary.json written");
+    (st, serde_json::from_str(&summary).unwrap())
+}
+
+/// stderr a closed pipe (`spfc run … | head -1` after head exits, `| tee` over a dropped ssh):
+/// the robot is still steered every period and SIGINT still ends the run cleanly.
+#[test]
+fn a_closed_stderr_costs_messages_not_control() {
+    let lab = Lab::start("stderr-closed", &["0,0,0"], &[]);
+    let cfg = lab.agent_file(1, LONG, "[controller]\nwheel_speed_max = 0.5\n");
+    let (r, w) = std::io::pipe().unwrap();
+    drop(r);
+    let (st, summary) = drive_then_sigint(&lab, &cfg, Stdio::from(w), 3.0);
+    assert!(st.success(), "exit {st:?}");
+    assert_eq!(summary["faulted"], false, "{summary}");
+    // Every period has its telemetry row (0.1 s period, ≥ 3 s of driving).
+    let steps = summary["steps"].as_u64().unwrap();
+    assert!(steps >= 30, "{summary}");
+    assert_eq!(summary["telemetry_rows"].as_u64(), Some(steps), "{summary}");
+    // Steered throughout: the commands kept changing while it drove.
+    let truth = lab.truth();
+    let cmds: std::collections::BTreeSet<(i64, i64)> = truth
+        .iter()
+        .filter(|r| r.v > 0.05)
+        .map(|r| ((r.cmd[0] * 1e3) as i64, (r.cmd[1] * 1e3) as i64))
+        .collect();
+    assert!(cmds.len() > 3, "commands changed while driving: {cmds:?}");
+    assert_eq!(truth.last().unwrap().cmd, [0.0, 0.0], "stopped at the end");
+}
+
+/// The telemetry file on a full disk (`/dev/full`): every failed write is counted in
+/// summary.json instead of a claim of rows on disk, and the robot is driven throughout.
+#[test]
+fn a_full_disk_is_counted_not_hidden() {
+    let lab = Lab::start("devfull", &["0,0,0"], &[]);
+    let cfg = lab.agent_file(1, LONG, "[controller]\nwheel_speed_max = 0.5\n");
+    let logs = lab.dir.join("logs1");
+    std::fs::create_dir_all(&logs).unwrap();
+    std::os::unix::fs::symlink("/dev/full", logs.join("telemetry.csv")).unwrap();
+    let (st, summary) = drive_then_sigint(&lab, &cfg, Stdio::null(), 2.0);
+    assert!(st.success(), "exit {st:?}");
+    assert!(
+        summary["telemetry_write_errors"].as_u64().unwrap() > 0,
+        "{summary}"
+    );
+    assert!(summary["steps"].as_u64().unwrap() >= 20, "{summary}");
+    assert_eq!(lab.truth().last().unwrap().cmd, [0.0, 0.0]);
+}
