@@ -24,6 +24,8 @@ enum Command {
     Run(cli::run::Args),
     /// Validate agent configuration files.
     Check(cli::check::Args),
+    /// Is this computer ready to run this agent? One line per check, with the fix.
+    Doctor(cli::doctor::Args),
     /// Run a formation scenario in real time on the emulated lab (default: the triangle).
     Demo(cli::demo::Args),
     /// The thesis-vs-spfc table from demo/sim output folders.
@@ -43,6 +45,7 @@ fn main() -> ExitCode {
         Command::Mocap(a) => cli::mocap::run(a),
         Command::Run(a) => cli::run::run(a),
         Command::Check(a) => cli::check::run(a),
+        Command::Doctor(a) => cli::doctor::run(a),
         Command::Demo(a) => cli::demo::run(a),
         Command::Results(a) => cli::results::run(a),
         Command::LabEmu(a) => lab_emu::run(*a),

@@ -1,6 +1,9 @@
 //! `spfc base`: the lab's "does this robot answer?" tool. Runs the driver's start-up sequence,
 //! optionally drives at (V, W) for SECS seconds, prints the decoded sensor state, and always
 //! leaves the robot stopped and out of Safe/Full on exit (also on SIGINT/SIGTERM).
+//! `--stop` only sends the stop sequence (see [`stop`]), for the service's `ExecStopPost=`.
+
+pub mod stop;
 
 use spfc_hal::base::BaseError as _;
 use spfc_hal::base::{Base, BaseErrorKind, BaseState, OiMode};
@@ -14,11 +17,18 @@ use std::time::{Duration, Instant};
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Serial device of the robot (e.g. /dev/ttyUSB0 or an emulator's DIR/create1).
+    #[arg(long, required_unless_present = "config", conflicts_with = "config")]
+    pub port: Option<PathBuf>,
+    /// Take the port and model from this agent file (`[robot] port`, `model`).
     #[arg(long)]
-    pub port: PathBuf,
+    pub config: Option<PathBuf>,
     /// Robot model: create1 (57600 baud) or create2 (115200 baud).
-    #[arg(long, default_value = "create2")]
+    #[arg(long, default_value = "create2", conflicts_with = "config")]
     pub model: Model,
+    /// Only stop: send Drive Direct 0,0, Start and (Create 2) Stop over the port, even while
+    /// another process holds it (as root), and exit. No start-up, no reading.
+    #[arg(long, conflicts_with_all = ["drive", "for_secs", "sensors", "json"])]
+    pub stop: bool,
     /// Mode to run in: safe or full.
     #[arg(long, default_value = "safe")]
     pub mode: ModeRequest,
@@ -117,7 +127,38 @@ fn print_state(s: &BaseState, json: bool) {
     }
 }
 
-pub fn run(args: Args) -> ExitCode {
+/// The port and model asked for: from `--config`, else `--port`/`--model`.
+fn port_and_model(args: &Args) -> Result<(PathBuf, Model), ExitCode> {
+    let Some(file) = &args.config else {
+        let port = args.port.clone().unwrap_or_default();
+        return Ok((port, args.model));
+    };
+    let cfg = crate::config::load(file).map_err(super::usage_error)?;
+    let model = match cfg.robot.model {
+        crate::config::Model::Create1 => Model::Create1,
+        crate::config::Model::Create2 => Model::Create2,
+    };
+    Ok((cfg.resolve(&cfg.robot.port), model))
+}
+
+pub fn run(mut args: Args) -> ExitCode {
+    let (port, model) = match port_and_model(&args) {
+        Ok(pm) => pm,
+        Err(code) => return code,
+    };
+    if args.stop {
+        return match stop::stop_over_port(&port, model) {
+            Ok(bytes) => {
+                println!("{}: sent stop {bytes:?}", port.display());
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("spfc base --stop: {e}");
+                ExitCode::from(1)
+            }
+        };
+    }
+    args.model = model;
     if args.drive.is_some() && args.for_secs.is_none() {
         return super::usage_error("--drive needs --for SECS (the robot must not drive unbounded)");
     }
@@ -128,7 +169,7 @@ pub fn run(args: Args) -> ExitCode {
             return ExitCode::from(1);
         }
     }
-    let mut settings = Settings::new(&args.port, args.model);
+    let mut settings = Settings::new(&port, args.model);
     settings.mode = args.mode;
     settings.mode_report_offset = args.mode_workaround as u8;
     let mut robot = match Create::open(settings) {
@@ -142,7 +183,7 @@ pub fn run(args: Args) -> ExitCode {
     if !args.sensors && !args.json {
         println!(
             "{}: {} answers, mode {}",
-            args.port.display(),
+            port.display(),
             args.model,
             mode_name(first.mode)
         );

@@ -3,6 +3,7 @@
 pub mod base;
 pub mod check;
 pub mod demo;
+pub mod doctor;
 pub mod mocap;
 pub mod plan;
 pub mod results;
