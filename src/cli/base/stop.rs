@@ -149,10 +149,11 @@ pub fn holders(port: &Path) -> Vec<(u32, String)> {
     out
 }
 
-/// "pid 123 (spfc), pid 456 (screen)", or "another process" when /proc does not say.
+/// "pid 123 (spfc), pid 456 (screen)", or "another process" when /proc does not say (another
+/// user's processes: `sudo fuser -v PORT` names them).
 pub fn describe(holders: &[(u32, String)]) -> String {
     if holders.is_empty() {
-        return "another process".into();
+        return "another process (`sudo fuser -v PORT` names it)".into();
     }
     holders
         .iter()

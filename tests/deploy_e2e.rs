@@ -1,0 +1,321 @@
+//! The robot computer's install path: `scripts/install.sh` into a scratch root, the installed
+//! unit through `systemd-analyze verify`, the udev rule through udev's own rule parser, the
+//! installed `spfc doctor` against the emulated lab, and the unit's `ExecStopPost=`
+//! (`spfc base --stop`) halting a robot whose executive hangs holding the port.
+
+mod common;
+
+use common::*;
+use std::os::unix::fs::PermissionsExt;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+const PATH: &str = "[path]\nfrom = [0.0, 0.0, 0.0]\nto = [4.0, 3.0, 90.0]\nradius = 0.5\n";
+
+fn is_root() -> bool {
+    // SAFETY: geteuid has no preconditions.
+    unsafe { libc::geteuid() == 0 }
+}
+
+fn have(tool: &str) -> bool {
+    Command::new("sh")
+        .args(["-c", &format!("command -v {tool}")])
+        .stdout(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+/// `scripts/install.sh --root ROOT --bin SPFC ARGS…`: its exit code and stderr.
+fn install(root: &Path, args: &[&str]) -> (i32, String) {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/install.sh");
+    let out = Command::new("bash")
+        .arg(script)
+        .arg("--root")
+        .arg(root)
+        .args(["--bin", SPFC])
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("spfc-deploy-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn mode(p: &Path) -> u32 {
+    std::fs::metadata(p).unwrap().permissions().mode() & 0o7777
+}
+
+#[test]
+fn install_into_a_scratch_root_then_the_installed_doctor_passes() {
+    let root = scratch("root");
+    let (code, err) = install(&root, &["--cable-serial", "DN02ABCD"]);
+    assert_eq!(code, 0, "{err}");
+    for (f, m) in [
+        ("usr/local/bin/spfc", 0o755),
+        ("etc/systemd/system/spfc@.service", 0o644),
+        ("etc/udev/rules.d/70-spfc-create.rules", 0o644),
+        ("etc/security/limits.d/spfc.conf", 0o644),
+        ("etc/spfc", 0o750),
+        ("etc/spfc/robot.toml.example", 0o640),
+        ("usr/local/share/doc/spfc/README.md", 0o644),
+    ] {
+        assert_eq!(mode(&root.join(f)), m, "{f}");
+    }
+    let rule = std::fs::read_to_string(root.join("etc/udev/rules.d/70-spfc-create.rules")).unwrap();
+    let line = rule.lines().find(|l| !l.starts_with('#')).unwrap();
+    assert!(
+        line.contains(r#"ATTRS{idVendor}=="0403", ATTRS{idProduct}=="6015", ATTRS{serial}=="DN02ABCD", SYMLINK+="create""#),
+        "{line}"
+    );
+    // Re-running updates in place; a serial that could inject udev syntax is refused.
+    assert_eq!(install(&root, &["--cable-serial", "DN02ABCD"]).0, 0);
+    let (code, err) = install(&root, &["--cable-serial", "x\", RUN+=\"/bin/sh"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--cable-serial"), "{err}");
+    // The example agent file is a valid config (its path source needs the formation file,
+    // which a lab writes; `spfc check` reads the agent file alone).
+    let ex = root.join("etc/spfc/robot.toml.example");
+    let out = Command::new(root.join("usr/local/bin/spfc"))
+        .arg("check")
+        .arg(&ex)
+        .output()
+        .unwrap();
+    let said =
+        String::from_utf8_lossy(&out.stderr).to_string() + &String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success() || said.contains("formation.toml"),
+        "example agent file: {said}"
+    );
+    // The installed binary's doctor, against the emulated lab.
+    let lab = Lab::start("deploy-doc", &["0,0,0"], &[]);
+    let cfg = lab.agent_file(1, PATH, "[threads]\npriority = 10\n");
+    let mut child = Command::new(root.join("usr/local/bin/spfc"))
+        .args(["doctor", "--wait", "1.5", "--config"])
+        .arg(&cfg)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let st = wait_bounded(&mut child, Duration::from_secs(20), "installed spfc doctor");
+    let mut text = String::new();
+    use std::io::Read;
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut text)
+        .unwrap();
+    eprintln!("{text}");
+    assert!(st.success(), "{text}");
+    assert!(text.lines().last().unwrap().starts_with("ready"), "{text}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn systemd_analyze_verify_accepts_the_installed_unit_and_rejects_a_broken_one() {
+    if !have("systemd-analyze") {
+        eprintln!("SKIPPED: systemd-analyze not installed (apt-get install systemd; .ci/run does)");
+        return;
+    }
+    let root = scratch("verify");
+    assert_eq!(install(&root, &[]).0, 0);
+    // The unit's dependencies (network-online.target, sysinit.target, …) come from the host's
+    // systemd; the ExecStart= binaries are checked inside the scratch root.
+    std::fs::create_dir_all(root.join("usr/lib/systemd")).unwrap();
+    let st = Command::new("cp")
+        .args(["-r", "/usr/lib/systemd/system"])
+        .arg(root.join("usr/lib/systemd"))
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let verify = || {
+        let out = Command::new("systemd-analyze")
+            .args(["verify", "--man=no", "--root"])
+            .arg(&root)
+            .arg("spfc@robot1.service")
+            .output()
+            .unwrap();
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (ok, err) = verify();
+    // Unknown keys and bad values are only warnings (exit 0): none may appear.
+    assert!(ok && err.trim().is_empty(), "systemd-analyze verify: {err}");
+    // A check that can fail: one bad value and one misspelt key are reported.
+    let unit = root.join("etc/systemd/system/spfc@.service");
+    let text = std::fs::read_to_string(&unit).unwrap();
+    std::fs::write(
+        &unit,
+        text.replace("Restart=on-failure", "Restart=sometimes\nLimitRTPRO=90"),
+    )
+    .unwrap();
+    let (_, err) = verify();
+    assert!(
+        err.contains("sometimes") && err.contains("LimitRTPRO"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// udev's complaints about the rule file `rule` (empty: none), or `None` when no udev parser
+/// can run here.
+fn udev_complaints(rule: &Path) -> Option<String> {
+    let help = Command::new("udevadm")
+        .args(["verify", "--help"])
+        .output()
+        .ok()?;
+    if help.status.success() {
+        // systemd ≥ 254.
+        let out = Command::new("udevadm")
+            .arg("verify")
+            .arg(rule)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        return Some(if out.status.success() {
+            String::new()
+        } else {
+            err + " (exit != 0)"
+        });
+    }
+    // Debian 12's udev 252 has no `verify`: load the rule with `udevadm test` (udev's own rule
+    // parser, which reports file:line for every bad rule) in a private mount namespace where
+    // /etc/udev/rules.d holds only our file, so the host is not touched.
+    if !is_root() || !have("unshare") {
+        return None;
+    }
+    let script = format!(
+        "mount -t tmpfs none /etc/udev/rules.d && cp {} /etc/udev/rules.d/70-spfc-create.rules \
+         && udevadm test /sys/class/tty/tty0",
+        rule.display()
+    );
+    let out = Command::new("unshare")
+        .args(["-m", "sh", "-c", &script])
+        .output()
+        .unwrap();
+    let text =
+        String::from_utf8_lossy(&out.stderr).into_owned() + &String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("Reading rules file: /etc/udev/rules.d/70-spfc-create.rules"),
+        "the rule was not read: {text}"
+    );
+    Some(
+        text.lines()
+            .filter(|l| l.contains("70-spfc-create.rules:"))
+            .collect::<Vec<_>>()
+            .join("\n"),
+    )
+}
+
+#[test]
+fn udev_parses_the_installed_rule_without_complaint() {
+    if !have("udevadm") {
+        eprintln!("SKIPPED: udevadm not installed (apt-get install udev; .ci/run does)");
+        return;
+    }
+    let root = scratch("udev");
+    assert_eq!(install(&root, &["--cable-serial", "DN02ABCD"]).0, 0);
+    let rule = root.join("etc/udev/rules.d/70-spfc-create.rules");
+    let Some(complaints) = udev_complaints(&rule) else {
+        eprintln!(
+            "SKIPPED: udev 252 has no `udevadm verify`; the `udevadm test` fallback needs root and unshare"
+        );
+        return;
+    };
+    assert!(complaints.trim().is_empty(), "udev complains: {complaints}");
+    // A check that can fail: an assignment where a match belongs is reported.
+    let text = std::fs::read_to_string(&rule).unwrap();
+    std::fs::write(&rule, text.replace("ATTRS{serial}==", "ATTRS{serial}=")).unwrap();
+    let complaints = udev_complaints(&rule).unwrap();
+    assert!(
+        complaints.contains("Invalid operator for ATTRS"),
+        "{complaints:?}"
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn base_stop_halts_a_robot_whose_executive_hangs_holding_the_port() {
+    let lab = Lab::start("deploy-stop", &["0,0,0"], &[]);
+    let cfg = lab.agent_file(1, PATH, "");
+    let mut exec = Command::new(SPFC)
+        .args(["run", "--config", cfg.to_str().unwrap()])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(3));
+    // Frozen, not dead: it still holds the port (opened with TIOCEXCL) and the robot keeps the
+    // last Drive Direct, as a real Create does.
+    unsafe { libc::kill(exec.id() as i32, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(500));
+    let before = *lab.truth().last().unwrap();
+    let result = std::panic::catch_unwind(|| {
+        assert!(
+            before.cmd != [0.0, 0.0] && before.v > 0.05,
+            "still driving: {before:?}"
+        );
+        let pts = std::fs::canonicalize(lab.dir.join("create1")).unwrap();
+        if is_root() {
+            // An ordinary user (the service's) cannot open the held port: the error names the
+            // holder. Root, as the unit's ExecStopPost=+ runs it, can.
+            std::fs::set_permissions(&pts, std::fs::Permissions::from_mode(0o666)).unwrap();
+            let mut cmd = Command::new(SPFC);
+            cmd.args(["base", "--stop", "--config"]).arg(&cfg);
+            // SAFETY: set*id only, in the forked child.
+            unsafe {
+                cmd.pre_exec(|| {
+                    if libc::setgroups(0, std::ptr::null()) != 0
+                        || libc::setgid(65534) != 0
+                        || libc::setuid(65534) != 0
+                    {
+                        return Err(std::io::Error::last_os_error());
+                    }
+                    Ok(())
+                })
+            };
+            let out = cmd.output().unwrap();
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(1), "{err}");
+            // nobody may not read root's /proc/PID/fd, so the holder is not named here.
+            assert!(
+                err.contains("create1 is held exclusively by another process"),
+                "{err}"
+            );
+        } else {
+            eprintln!("not root: the held-port refusal for other users is not exercised");
+        }
+        let out = Command::new(SPFC)
+            .args(["base", "--stop", "--config"])
+            .arg(&cfg)
+            .output()
+            .unwrap();
+        let said = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{said} {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(said.contains("[145, 0, 0, 0, 0, 128, 173]"), "{said}");
+        // The emulator applies commands as they arrive; its wheels lag 50 ms.
+        std::thread::sleep(Duration::from_millis(300));
+        let end = *lab.truth().last().unwrap();
+        assert_eq!(end.cmd, [0.0, 0.0], "Drive Direct 0,0 reached the robot");
+        assert_eq!(end.mode, 0, "Stop (173) left the robot in Off: {end:?}");
+    });
+    let _ = exec.kill();
+    let _ = exec.wait();
+    if let Err(e) = result {
+        std::panic::resume_unwind(e);
+    }
+}
