@@ -326,3 +326,95 @@ fn no_rtprio_fails_the_priority_check_and_names_the_limit() {
     );
     assert_eq!(check(&r, "real-time priority")["status"], "ok");
 }
+
+/// A two-agent formation beside the lab's agent file: agent 1 (us) and agent 2 at `peer`.
+fn write_formation(dir: &Path, me: u16, peer: u16, key_mode: u32) {
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::write(
+        dir.join("formation.toml"),
+        format!(
+            "name = \"pair\"\nkey_file = \"formation.key\"\n\n[agents.1]\ndelta_s = 0.0\n\
+             ey_ref = 0.0\naddress = \"127.0.0.1:{me}\"\nneighbours = [2]\n\n[agents.2]\n\
+             delta_s = -0.6\ney_ref = 0.0\naddress = \"127.0.0.1:{peer}\"\nneighbours = [1]\n"
+        ),
+    )
+    .unwrap();
+    let key = dir.join("formation.key");
+    std::fs::write(&key, format!("{}\n", "5a".repeat(32))).unwrap();
+    std::fs::set_permissions(&key, std::fs::Permissions::from_mode(key_mode)).unwrap();
+}
+
+/// Answer probe requests on `sock` as an agent's consensus socket does, until `stop`.
+fn echo(sock: std::net::UdpSocket, stop: std::sync::Arc<std::sync::atomic::AtomicBool>) {
+    sock.set_read_timeout(Some(Duration::from_millis(50)))
+        .unwrap();
+    let mut buf = [0u8; 2048];
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        if let Ok((n, from)) = sock.recv_from(&mut buf)
+            && spfc_hal::probe::make_reply_in_place(&mut buf[..n]).is_ok()
+        {
+            let _ = sock.send_to(&buf[..n], from);
+        }
+    }
+}
+
+#[test]
+fn key_file_permissions_and_neighbour_probes_are_checked() {
+    let lab = Lab::start("doc-form", &["0,0,0"], &[]);
+    let (me, peer) = (free_port(), free_port());
+    write_formation(&lab.dir, me, peer, 0o644);
+    let cfg = lab.agent_file(1, PATH, "[formation]\nfile = \"formation.toml\"\n");
+    // A world-readable key: anyone on the computer could forge consensus messages.
+    let (code, r) = doctor(&cfg, None);
+    fails_only_on(code, &r, "key file", "mode 644");
+    // The neighbour is not running: advice, not a failure.
+    let n = check(&r, "neighbours");
+    assert_eq!(n["status"], "warn", "{n}");
+    assert_eq!(n["required"], false);
+    assert!(n["detail"].as_str().unwrap().contains("agent 2"), "{n}");
+    // Key 0600 and the neighbour answering probes: ready, with its round trip measured.
+    write_formation(&lab.dir, me, peer, 0o600);
+    let sock = std::net::UdpSocket::bind(("127.0.0.1", peer)).unwrap();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let t = {
+        let stop = stop.clone();
+        std::thread::spawn(move || echo(sock, stop))
+    };
+    let (code, r) = doctor(&cfg, None);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    t.join().unwrap();
+    assert_eq!(code, 0, "{r}");
+    assert_eq!(check(&r, "key file")["status"], "ok");
+    let n = check(&r, "neighbours");
+    assert_eq!(n["status"], "ok", "{n}");
+    assert!(
+        n["detail"].as_str().unwrap().contains("20/20 answered"),
+        "{n}"
+    );
+}
+
+#[test]
+fn a_running_agent_is_named_and_its_robot_left_alone() {
+    let lab = Lab::start("doc-busy", &["0,0,0"], &[]);
+    let cfg = lab.agent_file(1, PATH, "");
+    let mut exec = Command::new(SPFC)
+        .args(["run", "--config", cfg.to_str().unwrap()])
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(2));
+    let (code, r) = doctor(&cfg, None);
+    std::thread::sleep(Duration::from_millis(300));
+    let end = *lab.truth().last().unwrap();
+    let _ = exec.kill();
+    let _ = exec.wait();
+    // The emulator (also `spfc`) keeps its end of the pty open too, so both are listed.
+    fails_only_on(code, &r, "robot", "is in use by pid");
+    let detail = check(&r, "robot")["detail"].as_str().unwrap().to_string();
+    assert!(
+        detail.contains(&format!("pid {} (spfc)", exec.id())),
+        "{detail}"
+    );
+    // Root could have opened the port; the doctor did not, so the agent still drives.
+    assert!(end.cmd != [0.0, 0.0] && end.mode == 2, "{end:?}");
+}

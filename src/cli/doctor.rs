@@ -284,6 +284,15 @@ fn robot(cfg: &AgentConfig, wait: Duration) -> Check {
     let baud = s.baud.unwrap_or(s.model.baud());
     let model = s.model;
     let port = s.port.clone();
+    // Root may open a port another process holds exclusively: never start a robot under a
+    // running agent's feet.
+    if let Some(who) = super::base::stop::exclusive_holder(&port) {
+        return Check::fail(
+            C,
+            format!("{} is in use by {who}", port.display()),
+            "stop it first (a running agent: systemctl stop spfc@NAME), then run the doctor again",
+        );
+    }
     match spfc_hal::oi::Create::open(s) {
         Ok(mut robot) => {
             let st = robot.state();
@@ -297,16 +306,7 @@ fn robot(cfg: &AgentConfig, wait: Duration) -> Check {
             )
         }
         Err(e) => {
-            let holders = match &e {
-                spfc_hal::oi::Error::Open { .. } => super::base::stop::holders(&port),
-                _ => Vec::new(),
-            };
-            let fix = if !holders.is_empty() {
-                format!(
-                    "the port is in use by {}: stop it first (a running agent: systemctl stop spfc@NAME)",
-                    super::base::stop::describe(&holders)
-                )
-            } else if e.kind() == spfc_hal::base::BaseErrorKind::Protocol {
+            let fix = if e.kind() == spfc_hal::base::BaseErrorKind::Protocol {
                 "lift the robot off the charger and check the wheels are on the floor (wheel drop)"
                     .to_string()
             } else {

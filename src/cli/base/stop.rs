@@ -122,7 +122,28 @@ pub fn stop_over_port(port: &Path, model: Model) -> Result<Vec<u8>, StopError> {
     Ok(bytes)
 }
 
-/// Processes with `port` open, as (pid, command name), found through /proc/*/fd.
+/// `Some(who)` when some process holds `port` in exclusive mode (TIOCEXCL, as the driver
+/// opens it): a running agent or `spfc base`. Asked with TIOCGEXCL where this user may open
+/// the port (root may even while it is exclusive); an EBUSY open says the same.
+pub fn exclusive_holder(port: &Path) -> Option<String> {
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .custom_flags(libc::O_NOCTTY | libc::O_NONBLOCK)
+        .open(port);
+    let held = match file {
+        Err(e) => e.raw_os_error() == Some(libc::EBUSY),
+        Ok(f) => {
+            let mut excl: libc::c_int = 0;
+            // SAFETY: TIOCGEXCL writes one int (Linux ≥ 3.8).
+            let r = unsafe { libc::ioctl(f.as_raw_fd(), libc::TIOCGEXCL, &mut excl) };
+            r == 0 && excl != 0
+        }
+    };
+    held.then(|| describe(&holders(port)))
+}
+
+/// Processes other than this one with `port` open, as (pid, command name), from /proc/*/fd.
 pub fn holders(port: &Path) -> Vec<(u32, String)> {
     let Ok(target) = std::fs::canonicalize(port) else {
         return Vec::new();
@@ -135,6 +156,9 @@ pub fn holders(port: &Path) -> Vec<(u32, String)> {
         let Some(pid) = p.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
             continue;
         };
+        if pid == std::process::id() {
+            continue;
+        }
         let Ok(fds) = std::fs::read_dir(p.path().join("fd")) else {
             continue;
         };
