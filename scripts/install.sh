@@ -6,10 +6,10 @@
 #
 # Puts the binary in /usr/local/bin, spfc@.service in /etc/systemd/system, the cable's udev
 # rule in /etc/udev/rules.d, the rtprio/memlock limits in /etc/security/limits.d, an example
-# agent file in /etc/spfc/, this README in /usr/local/share/doc/spfc. On the real system
-# (no --root) it also creates the `spfc` system user (groups: dialout) and reloads systemd
-# and udev. With --root DIR only the files are written under DIR (nothing else is touched):
-# that is how tests/doctor_e2e.rs checks it. Re-running it updates in place (idempotent);
+# agent file in /etc/spfc/, this README in /usr/local/share/doc/spfc, and /var/log/spfc. On
+# the real system (no --root) it also creates the `spfc` system user (groups: dialout) and
+# reloads systemd and udev. With --root DIR only the files are written under DIR (nothing else is touched):
+# that is how tests/deploy_e2e.rs checks it. Re-running it updates in place (idempotent);
 # existing agent files in /etc/spfc are never overwritten.
 set -euo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"
@@ -25,7 +25,7 @@ while [ $# -gt 0 ]; do
     --vendor) vendor="$2"; shift 2 ;;
     --product) product="$2"; shift 2 ;;
     --cable-serial) serial="$2"; shift 2 ;;
-    -h|--help) sed -n '2,14p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,13p' "$0"; exit 0 ;;
     *) echo "install.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -72,11 +72,22 @@ fi
 # /etc/spfc: readable by the agent only (key files live here).
 install -d -m 0750 "$root/etc/spfc"
 install -m 0640 "$pk/robot.toml.example" "$root/etc/spfc/robot.toml.example"
+# The service's log folders (LogsDirectory=spfc/%i) go here; owned by spfc so that
+# `sudo -u spfc spfc doctor` finds it writable before the first start.
+install -d -m 0755 "$root/var/log/spfc"
 if [ -z "$root" ]; then
   chgrp -R spfc /etc/spfc
-  systemctl daemon-reload
-  udevadm control --reload
-  udevadm trigger --subsystem-match=tty --action=add
+  chown spfc:spfc /var/log/spfc
+  if [ -d /run/systemd/system ]; then
+    systemctl daemon-reload
+  else
+    echo "install.sh: systemd is not running here: no daemon-reload" >&2
+  fi
+  if udevadm control --reload 2>/dev/null; then
+    udevadm trigger --subsystem-match=tty --action=add
+  else
+    echo "install.sh: udevd is not running: the rule applies from the next boot" >&2
+  fi
   echo "installed $(/usr/local/bin/spfc --version); next: /etc/spfc/NAME.toml, spfc doctor, systemctl enable --now spfc@NAME"
 else
   echo "installed into $root (files only: no user, no systemctl, no udevadm)"

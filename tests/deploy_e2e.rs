@@ -68,6 +68,7 @@ fn install_into_a_scratch_root_then_the_installed_doctor_passes() {
         ("etc/spfc", 0o750),
         ("etc/spfc/robot.toml.example", 0o640),
         ("usr/local/share/doc/spfc/README.md", 0o644),
+        ("var/log/spfc", 0o755),
     ] {
         assert_eq!(mode(&root.join(f)), m, "{f}");
     }
