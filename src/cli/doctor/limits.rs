@@ -1,0 +1,144 @@
+//! Real-time limits (SCHED_FIFO priority, memory locking) and the CPU governor.
+
+use super::Check;
+
+pub(super) fn rlimit(res: libc::__rlimit_resource_t) -> (u64, u64) {
+    let mut r = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes the struct we pass.
+    unsafe { libc::getrlimit(res, &mut r) };
+    (r.rlim_cur, r.rlim_max)
+}
+
+pub(super) fn show_limit(v: u64) -> String {
+    if v == libc::RLIM_INFINITY {
+        "unlimited".into()
+    } else {
+        v.to_string()
+    }
+}
+
+/// Whether the kernel grants SCHED_FIFO `priority` to a new thread of this process: the thread
+/// asks for it and exits, so the doctor itself never runs real time.
+pub(super) fn fifo_allowed(priority: u8) -> Result<(), String> {
+    std::thread::spawn(move || {
+        let p = libc::sched_param {
+            sched_priority: priority as i32,
+        };
+        // SAFETY: sets this scratch thread's own policy.
+        let r = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &p) };
+        if r == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::from_raw_os_error(r).to_string())
+        }
+    })
+    .join()
+    .unwrap_or_else(|_| Err("scratch thread panicked".into()))
+}
+
+pub(super) fn realtime(priority: Option<u8>) -> Check {
+    const C: &str = "real-time priority";
+    let (soft, hard) = rlimit(libc::RLIMIT_RTPRIO);
+    let limits = format!("RLIMIT_RTPRIO {}/{}", show_limit(soft), show_limit(hard));
+    let Some(p) = priority else {
+        return Check::ok(
+            C,
+            format!(
+                "[threads] priority not set: the executive runs at normal priority ({limits}); \
+                 set priority (≤ 90, the unit's LimitRTPRIO) for SCHED_FIFO"
+            ),
+        );
+    };
+    match fifo_allowed(p) {
+        Ok(()) => {
+            let how = if soft >= p as u64 {
+                ""
+            } else {
+                ", CAP_SYS_NICE"
+            };
+            Check::ok(C, format!("SCHED_FIFO {p} allowed ({limits}{how})"))
+        }
+        Err(e) => Check::fail(
+            C,
+            format!("SCHED_FIFO {p} refused: {e} ({limits})"),
+            format!(
+                "run under spfc@.service (LimitRTPRIO=90), or for a shell add \
+                 /etc/security/limits.d/spfc.conf (scripts/install.sh does) and log in again; \
+                 or lower [threads] priority to ≤ {soft}"
+            ),
+        ),
+    }
+}
+
+/// Whether this process has capability `cap` in its effective set (/proc/self/status CapEff).
+pub(super) fn has_capability(cap: u32) -> bool {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find_map(|l| l.strip_prefix("CapEff:"))
+                .and_then(|h| u64::from_str_radix(h.trim(), 16).ok())
+        })
+        .is_some_and(|bits| bits & (1 << cap) != 0)
+}
+
+pub(super) fn memlock(mlockall: bool) -> Check {
+    const C: &str = "memory lock";
+    const CAP_IPC_LOCK: u32 = 14;
+    let (soft, _) = rlimit(libc::RLIMIT_MEMLOCK);
+    let limit = format!("RLIMIT_MEMLOCK {}", show_limit(soft));
+    if !mlockall {
+        return Check::ok(C, format!("[threads] mlockall off ({limit})"));
+    }
+    // MCL_FUTURE under a finite limit makes later allocations fail; the executive needs all.
+    if soft == libc::RLIM_INFINITY || has_capability(CAP_IPC_LOCK) {
+        Check::ok(
+            C,
+            format!(
+                "mlockall allowed ({limit}{})",
+                if soft == libc::RLIM_INFINITY {
+                    ""
+                } else {
+                    ", CAP_IPC_LOCK"
+                }
+            ),
+        )
+    } else {
+        Check::fail(
+            C,
+            format!("mlockall needs an unlimited memlock limit ({limit})"),
+            "run under spfc@.service (LimitMEMLOCK=infinity) or add the limits.d file \
+             (scripts/install.sh), or set [threads] mlockall = false",
+        )
+    }
+}
+
+pub(super) fn cpu_governor() -> Check {
+    const C: &str = "cpu governor";
+    let mut govs = std::collections::BTreeSet::new();
+    if let Ok(rd) = std::fs::read_dir("/sys/devices/system/cpu") {
+        for e in rd.flatten() {
+            let p = e.path().join("cpufreq/scaling_governor");
+            if let Ok(g) = std::fs::read_to_string(p) {
+                govs.insert(g.trim().to_string());
+            }
+        }
+    }
+    if govs.is_empty() {
+        return Check::ok(C, "no cpufreq scaling (fixed clock or a VM)");
+    }
+    let list = govs.iter().cloned().collect::<Vec<_>>().join(", ");
+    if govs.iter().all(|g| g == "performance") {
+        Check::ok(C, list)
+    } else {
+        Check::fail(
+            C,
+            format!("{list} (clock ramps add latency to the first steps after idle)"),
+            "echo performance | sudo tee /sys/devices/system/cpu/cpu*/cpufreq/scaling_governor \
+             (keep it: cpufrequtils GOVERNOR=performance)",
+        )
+    }
+}
