@@ -418,3 +418,19 @@ fn a_running_agent_is_named_and_its_robot_left_alone() {
     // Root could have opened the port; the doctor did not, so the agent still drives.
     assert!(end.cmd != [0.0, 0.0] && end.mode == 2, "{end:?}");
 }
+
+#[test]
+fn an_invalid_agent_file_is_the_one_failure_reported() {
+    let dir = std::env::temp_dir().join(format!("spfc-doc-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("agent.toml");
+    std::fs::write(
+        &cfg,
+        format!("[agent]\nid = 1\n[robot]\nport = \"/dev/null\"\n[controller]\nperiod = 7\n{PATH}"),
+    )
+    .unwrap();
+    let (code, r) = doctor(&cfg, None);
+    let _ = std::fs::remove_dir_all(&dir);
+    fails_only_on(code, &r, "config", "agent.toml:6: controller.period = 7");
+    assert_eq!(r["checks"].as_array().unwrap().len(), 1, "{r}");
+}

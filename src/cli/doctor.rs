@@ -194,6 +194,13 @@ pub fn diagnose(file: &Path, wait: Duration) -> Vec<Check> {
 fn load(file: &Path) -> Result<AgentConfig, String> {
     let cfg = config::load(file).map_err(|e| e.to_string())?;
     let path = config::build_path(&cfg).map_err(|e| e.to_string())?;
-    config::load_formation(&cfg, path.as_ref()).map_err(|e| e.to_string())?;
+    let formation = config::load_formation(&cfg, path.as_ref()).map_err(|e| e.to_string())?;
+    if path.is_none() && formation.is_none() {
+        // As `spfc run` refuses it: the planner's path messages are authenticated with the key.
+        return Err(format!(
+            "{}: path.source = \"planner\" needs a [formation]",
+            cfg.source_file
+        ));
+    }
     Ok(cfg)
 }

@@ -6,8 +6,9 @@ use crate::config::AgentConfig;
 use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
 
-/// Free space the log folder needs (bytes). A telemetry row is ~400 bytes at 10 Hz and the
-/// latency log ~1 KiB per 10 s: ~15 MiB for an 8-hour lab day; 100 MiB leaves a week.
+/// Free space the log folder needs (bytes). Measured: a 10 s `spfc run` (period 0.1 s) wrote
+/// 11.4 kB of telemetry.csv and 10.2 kB of latency.hlog, 2.2 kB/s or ~62 MB in an 8-hour lab
+/// day; 100 MiB is about 13 hours of running.
 const MIN_LOG_FREE: u64 = 100 << 20;
 
 pub(super) fn log_disk(cfg: &AgentConfig) -> Check {

@@ -136,7 +136,9 @@ pub(super) fn cpu_governor() -> Check {
     } else {
         Check::fail(
             C,
-            format!("{list} (clock ramps add latency to the first steps after idle)"),
+            format!(
+                "{list} (a CPU ramping up its clock can delay the first control steps after idle)"
+            ),
             "echo performance | sudo tee /sys/devices/system/cpu/cpu*/cpufreq/scaling_governor \
              (keep it: cpufrequtils GOVERNOR=performance)",
         )

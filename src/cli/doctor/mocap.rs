@@ -168,7 +168,9 @@ pub(super) fn wifi_power_save(iface: Option<&str>) -> Check {
             } else {
                 Check::fail(
                     C,
-                    format!("{name}: power save on (frames arrive in bursts, 100 ms late)"),
+                    format!(
+                        "{name}: power save on (the radio dozes between beacons, ~100 ms apart: mocap frames arrive late and in bursts)"
+                    ),
                     format!(
                         "sudo iw dev {name} set power_save off; to keep it: NetworkManager \
                          wifi.powersave = 2 in /etc/NetworkManager/conf.d/"
