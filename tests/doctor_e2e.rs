@@ -434,3 +434,40 @@ fn an_invalid_agent_file_is_the_one_failure_reported() {
     fails_only_on(code, &r, "config", "agent.toml:6: controller.period = 7");
     assert_eq!(r["checks"].as_array().unwrap().len(), 1, "{r}");
 }
+
+#[test]
+fn a_full_log_disk_fails_the_log_folder_check() {
+    if !is_root() {
+        eprintln!("SKIPPED: a small tmpfs for the log folder needs root (mount namespace)");
+        return;
+    }
+    let lab = Lab::start("doc-disk", &["0,0,0"], &[]);
+    let logs = lab.dir.join("small");
+    std::fs::create_dir_all(&logs).unwrap();
+    let cfg = lab.agent_file(1, PATH, "");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    let log_line = text.lines().find(|l| l.starts_with("dir = ")).unwrap();
+    std::fs::write(
+        &cfg,
+        text.replace(log_line, &format!("dir = \"{}\"", logs.display())),
+    )
+    .unwrap();
+    // A 16 MiB file system at the log folder, in a mount namespace of the doctor's own.
+    let script = format!(
+        "mount -t tmpfs -o size=16m none {} && exec {SPFC} doctor --json --wait 1.5 --config {}",
+        logs.display(),
+        cfg.display()
+    );
+    let out = Command::new("unshare")
+        .args(["-m", "sh", "-c", &script])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    let r: Value = serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}: {text:?}"));
+    fails_only_on(
+        out.status.code().unwrap_or(-1),
+        &r,
+        "log folder",
+        "16 MiB free, needs 100 MiB",
+    );
+}
