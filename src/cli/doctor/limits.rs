@@ -61,15 +61,22 @@ pub(super) fn realtime(priority: Option<u8>) -> Check {
             };
             Check::ok(C, format!("SCHED_FIFO {p} allowed ({limits}{how})"))
         }
-        Err(e) => Check::fail(
-            C,
-            format!("SCHED_FIFO {p} refused: {e} ({limits})"),
-            format!(
-                "run under spfc@.service (LimitRTPRIO=90), or for a shell add \
-                 /etc/security/limits.d/spfc.conf (scripts/install.sh does) and log in again; \
-                 or lower [threads] priority to ≤ {soft}"
-            ),
-        ),
+        Err(e) => {
+            let lower = if soft > 0 && soft != libc::RLIM_INFINITY {
+                format!("lower [threads] priority to ≤ {soft}")
+            } else {
+                "remove [threads] priority (normal scheduling)".into()
+            };
+            Check::fail(
+                C,
+                format!("SCHED_FIFO {p} refused: {e} ({limits})"),
+                format!(
+                    "run under spfc@.service (LimitRTPRIO=90), or for a shell add \
+                     /etc/security/limits.d/spfc.conf (scripts/install.sh does) and log in \
+                     again; or {lower}"
+                ),
+            )
+        }
     }
 }
 
