@@ -14,11 +14,6 @@ use std::time::Duration;
 
 const PATH: &str = "[path]\nfrom = [0.0, 0.0, 0.0]\nto = [4.0, 3.0, 90.0]\nradius = 0.5\n";
 
-fn is_root() -> bool {
-    // SAFETY: geteuid has no preconditions.
-    unsafe { libc::geteuid() == 0 }
-}
-
 fn have(tool: &str) -> bool {
     Command::new("sh")
         .args(["-c", &format!("command -v {tool}")])
@@ -273,18 +268,8 @@ fn base_stop_halts_a_robot_whose_executive_hangs_holding_the_port() {
             std::fs::set_permissions(&pts, std::fs::Permissions::from_mode(0o666)).unwrap();
             let mut cmd = Command::new(SPFC);
             cmd.args(["base", "--stop", "--config"]).arg(&cfg);
-            // SAFETY: set*id only, in the forked child.
-            unsafe {
-                cmd.pre_exec(|| {
-                    if libc::setgroups(0, std::ptr::null()) != 0
-                        || libc::setgid(65534) != 0
-                        || libc::setuid(65534) != 0
-                    {
-                        return Err(std::io::Error::last_os_error());
-                    }
-                    Ok(())
-                })
-            };
+            // SAFETY: become_nobody makes only set*id calls.
+            unsafe { cmd.pre_exec(become_nobody) };
             let out = cmd.output().unwrap();
             let err = String::from_utf8_lossy(&out.stderr);
             assert_eq!(out.status.code(), Some(1), "{err}");

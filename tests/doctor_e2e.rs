@@ -15,11 +15,6 @@ use std::time::{Duration, Instant};
 
 const PATH: &str = "[path]\nfrom = [0.0, 0.0, 0.0]\nto = [4.0, 3.0, 90.0]\nradius = 0.5\n";
 
-fn is_root() -> bool {
-    // SAFETY: geteuid has no preconditions.
-    unsafe { libc::geteuid() == 0 }
-}
-
 /// Run `spfc doctor --json --wait 1.5 --config CFG`, with `pre` run in the child before exec.
 /// Returns the exit code and the report; bounded to 20 s.
 fn doctor(cfg: &Path, pre: Option<fn() -> std::io::Result<()>>) -> (i32, Value) {
@@ -138,20 +133,6 @@ fn missing_port_fails_naming_the_device() {
         "create9: No such file or directory",
     );
     assert_eq!(check(&r, "robot")["status"], "skip");
-}
-
-/// As root: become `nobody`; the pty (mode 0620, owner root) is then not writable.
-fn become_nobody() -> std::io::Result<()> {
-    // SAFETY: plain system calls in the forked child.
-    unsafe {
-        if libc::setgroups(0, std::ptr::null()) != 0
-            || libc::setgid(65534) != 0
-            || libc::setuid(65534) != 0
-        {
-            return Err(std::io::Error::last_os_error());
-        }
-    }
-    Ok(())
 }
 
 #[test]

@@ -230,3 +230,24 @@ pub fn assert_failure_goals(m: &serde_json::Value) {
     let r = fl["rejoin_s"].as_f64().expect("agent 3 rejoined");
     assert!(r <= 5.0, "rejoin took {r} s");
 }
+
+/// Whether the tests run as root (CI does): some faults are made by dropping privileges.
+pub fn is_root() -> bool {
+    // SAFETY: geteuid has no preconditions.
+    unsafe { libc::geteuid() == 0 }
+}
+
+/// For `CommandExt::pre_exec` as root: become `nobody` (uid/gid 65534, no supplementary
+/// groups), the ordinary user a port or a file is then closed to.
+pub fn become_nobody() -> std::io::Result<()> {
+    // SAFETY: plain system calls in the forked child.
+    unsafe {
+        if libc::setgroups(0, std::ptr::null()) != 0
+            || libc::setgid(65534) != 0
+            || libc::setuid(65534) != 0
+        {
+            return Err(std::io::Error::last_os_error());
+        }
+    }
+    Ok(())
+}
