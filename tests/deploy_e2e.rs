@@ -305,3 +305,87 @@ fn base_stop_halts_a_robot_whose_executive_hangs_holding_the_port() {
         std::panic::resume_unwind(e);
     }
 }
+
+/// The real install (no --root: the `spfc` user, its groups, ownerships), in a mount namespace
+/// where /etc is a copy and /usr/local, /var/log, /var/lib, /var/mail are empty tmpfs, so the
+/// host is untouched; then the installed doctor as the `spfc` user against the emulated lab,
+/// whose pty is given to group dialout as the udev rule does for the cable.
+#[test]
+fn real_install_in_a_private_namespace_lets_the_spfc_user_pass_the_doctor() {
+    if !is_root() || !have("unshare") || !have("setpriv") || !have("useradd") {
+        eprintln!("SKIPPED: the namespaced real install needs root, unshare, setpriv and useradd");
+        return;
+    }
+    let lab = Lab::start("deploy-real", &["0,0,0"], &[]);
+    let cfg = lab.agent_file(1, PATH, "");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    let log_line = text.lines().find(|l| l.starts_with("dir = ")).unwrap();
+    std::fs::write(
+        &cfg,
+        text.replace(log_line, "dir = \"/var/log/spfc/robot1\""),
+    )
+    .unwrap();
+    let pts = std::fs::canonicalize(lab.dir.join("create1")).unwrap();
+    let scratch = scratch("real");
+    let script = format!(
+        r#"set -e
+cp -a /etc {s}/etc && mount --bind {s}/etc /etc
+for d in /usr/local /var/log /var/lib /var/mail; do mount -t tmpfs none $d; done
+bash {repo}/scripts/install.sh --bin {spfc} --cable-serial DN02ABCD
+echo "groups: $(id -nG spfc)"
+echo "etc: $(stat -c '%U:%G %a' /etc/spfc)"
+echo "logs: $(stat -c '%U:%G %a' /var/log/spfc)"
+chgrp dialout {pts} && chmod 660 {pts}
+install -m 640 -g spfc {cfg} /etc/spfc/robot1.toml
+setpriv --reuid=spfc --regid=spfc --init-groups /usr/local/bin/spfc doctor --json --wait 1.5 --config /etc/spfc/robot1.toml
+"#,
+        s = scratch.display(),
+        repo = env!("CARGO_MANIFEST_DIR"),
+        spfc = SPFC,
+        pts = pts.display(),
+        cfg = cfg.display(),
+    );
+    let mut child = Command::new("unshare")
+        .args(["-m", "sh", "-c", &script])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let st = wait_bounded(&mut child, Duration::from_secs(60), "namespaced install");
+    let (mut out, mut err) = (String::new(), String::new());
+    use std::io::Read;
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut out)
+        .unwrap();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    let _ = std::fs::remove_dir_all(&scratch);
+    eprintln!("{out}\n{err}");
+    assert!(st.success(), "{out}\n{err}");
+    assert!(out.contains("groups: spfc dialout"), "{out}");
+    assert!(out.contains("etc: root:spfc 750"), "{out}");
+    assert!(out.contains("logs: spfc:spfc 755"), "{out}");
+    let json = out.lines().last().unwrap();
+    let r: serde_json::Value = serde_json::from_str(json).unwrap();
+    assert_eq!(r["ok"], true, "{r}");
+    let serial = r["checks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["check"] == "serial port")
+        .unwrap();
+    assert!(
+        serial["detail"]
+            .as_str()
+            .unwrap()
+            .contains("read/write for spfc (group dialout, mode 660)"),
+        "{serial}"
+    );
+}
