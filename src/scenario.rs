@@ -100,10 +100,12 @@ impl Default for Realism {
     }
 }
 
-pub const FAULT_KINDS: [&str; 9] = [
+pub const FAULT_KINDS: [&str; 11] = [
     "hold",
     "hide",
     "wheeldrop",
+    "bump",
+    "cliff",
     "unplug",
     "garbage",
     "corrupt",

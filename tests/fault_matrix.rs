@@ -229,6 +229,29 @@ fn wheel_drop_pauses_that_robot_and_the_neighbours_wait() {
     assert!(r.finished(), "{}", r.m);
 }
 
+/// A bumper pressed for 2 s (the Create itself ignores it in Safe mode): spfc stops that
+/// robot within a period and the sensor's report, its neighbours wait, and it drives on once
+/// the bumper is released.
+#[test]
+fn bump_stops_that_robot_and_the_neighbours_wait() {
+    let r = run(
+        "bump",
+        "[[fault]]\nagent = 2\nkind = \"bump\"\nfrom = 8.0\nto = 10.0\n",
+        70.0,
+    );
+    let t0 = r.start() + 8.0;
+    let s = stopped_at(&r, 2, t0).expect("robot 2 commanded to 0");
+    assert!(s - t0 <= 0.3, "robot 2 at 0 {:.3} s after the bump", s - t0);
+    let during = r.truth(2, s + 0.5, t0 + 2.0);
+    assert!(during.iter().all(|t| t.cmd == [0.0, 0.0]), "held at 0");
+    for robot in [1, 3] {
+        let v = mean_speed(&r, robot, t0 + 1.0, t0 + 2.0);
+        assert!(v < 0.1, "robot {robot} kept driving at {v:.3} m/s");
+    }
+    assert!(mean_speed(&r, 2, t0 + 4.0, t0 + 6.0) > 0.05, "drives on");
+    assert!(r.finished(), "{}", r.m);
+}
+
 #[test]
 fn garbage_on_the_serial_stream_gives_no_wrong_command_and_counters_rise() {
     let r = run(

@@ -62,9 +62,13 @@ pub struct RobotSection {
     pub model: Model,
     /// Wheel base (m). Default: 0.258 (Create 1) / 0.235 (Create 2).
     pub wheel_base: Option<f64>,
-    /// OI mode to drive in.
+    /// OI mode to drive in. Full turns off the robot's own cliff, wheel-drop and charger
+    /// safety, so it needs `allow_full = true` as well.
     #[serde(default = "d_mode")]
     pub mode: OiModeSetting,
+    /// Consent to `mode = "full"` (default false).
+    #[serde(default)]
+    pub allow_full: bool,
     /// Longest serial read between commands (ms): a command arriving meanwhile waits this.
     #[serde(default = "d_read_timeout_ms")]
     pub read_timeout_ms: f64,
@@ -97,6 +101,10 @@ pub struct MocapSection {
     /// Motive's up axis.
     #[serde(default = "d_up")]
     pub up_axis: UpAxis,
+    /// Largest mocap latency (s) believed for the pose prediction: a frame stamp that claims
+    /// more (a bad clock, a stalled Motive) is clamped to this instead of shifting the pose.
+    #[serde(default = "d_max_latency")]
+    pub max_latency: f64,
     /// Largest believable pose jump between frames (m).
     #[serde(default = "d_jump")]
     pub max_jump: f64,
@@ -176,6 +184,15 @@ pub struct SafetySection {
     /// Resume automatically when Passive/wheel drop clears.
     #[serde(default = "d_true")]
     pub resume_when_cleared: bool,
+    /// A pressed bumper stops the robot (until released).
+    #[serde(default = "d_true")]
+    pub stop_on_bump: bool,
+    /// A cliff sensor that sees no floor stops the robot (until it sees floor again).
+    #[serde(default = "d_true")]
+    pub stop_on_cliff: bool,
+    /// A dropped wheel stops the robot (until it is down again).
+    #[serde(default = "d_true")]
+    pub stop_on_wheel_drop: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -265,6 +282,9 @@ fn d_data_port() -> u16 {
 }
 fn d_up() -> UpAxis {
     UpAxis::Y
+}
+fn d_max_latency() -> f64 {
+    0.1
 }
 fn d_jump() -> f64 {
     0.5
@@ -604,8 +624,27 @@ fn validate(c: &AgentConfig) -> Result<(), Invalid> {
     range("controller", "actuation_delay", k.actuation_delay, 0.0, 0.5)?;
     range("controller", "pose_wait", k.pose_wait, 0.0, k.period / 2.0)?;
     let s = &c.safety;
-    range("safety", "pose_timeout", s.pose_timeout, 0.01, 5.0)?;
-    range("safety", "command_latch", s.command_latch, 0.05, 5.0)?;
+    // Bounds a robot stays safe within: a pose a second old, a command latched a second, or
+    // twenty shifted plans in a row already mean metres driven blind at full speed.
+    range("safety", "pose_timeout", s.pose_timeout, 0.01, 1.0)?;
+    range("safety", "command_latch", s.command_latch, 0.05, 1.0)?;
+    range(
+        "safety",
+        "max_fallback_steps",
+        s.max_fallback_steps as f64,
+        0.0,
+        20.0,
+    )?;
+    if c.robot.mode == OiModeSetting::Full && !c.robot.allow_full {
+        return Err((
+            vec!["robot", "mode"],
+            "\"full\"".into(),
+            "\"safe\", or \"full\" together with robot.allow_full = true (Full mode turns off \
+             the robot's own cliff and wheel-drop stops)"
+                .into(),
+        ));
+    }
+    range("mocap", "max_latency", c.mocap.max_latency, 0.0, 1.0)?;
     range("safety", "v_cap", s.v_cap, 0.0, 0.5)?;
     range("safety", "w_cap", s.w_cap, 0.0, 10.0)?;
     range("mocap", "max_jump", c.mocap.max_jump, 0.001, 100.0)?;
@@ -767,6 +806,23 @@ radius = 0.5
         )
         .unwrap_err();
         assert_eq!(e.key, "controller.nc");
+    }
+
+    #[test]
+    fn unsafe_bounds_and_full_mode_without_consent_are_refused() {
+        let e = parse(
+            "a.toml",
+            &format!("{GOOD}[safety]\nmax_fallback_steps = 4294967295\n"),
+        )
+        .unwrap_err();
+        assert_eq!(e.key, "safety.max_fallback_steps", "{e}");
+        let e = parse("a.toml", &format!("{GOOD}[safety]\ncommand_latch = 5\n")).unwrap_err();
+        assert_eq!(e.key, "safety.command_latch", "{e}");
+        let full = GOOD.replace("[robot]", "[robot]\nmode = \"full\"");
+        let e = parse("a.toml", &full).unwrap_err();
+        assert_eq!(e.key, "robot.mode", "{e}");
+        let ok = full.replace("[robot]", "[robot]\nallow_full = true");
+        assert!(parse("a.toml", &ok).is_ok());
     }
 
     #[test]

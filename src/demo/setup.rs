@@ -197,7 +197,7 @@ pub fn lab_emu_args(
         let i = s.formation.index_of(f.agent).unwrap_or(0) + 1;
         let (t0, t1) = (fault_offset + f.from, fault_offset + f.to);
         let spec = match f.kind.as_str() {
-            k @ ("hold" | "wheeldrop" | "garbage" | "corrupt") => {
+            k @ ("hold" | "wheeldrop" | "bump" | "cliff" | "garbage" | "corrupt") => {
                 format!("{i}:{k}:{t0:.3}:{t1:.3}")
             }
             "unplug" => format!("{i}:unplug:{t0:.3}:{:.3}", t1 - t0),

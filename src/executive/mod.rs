@@ -148,8 +148,14 @@ fn spawn<T: Send + 'static>(
         .expect("spawn thread")
 }
 
-fn base_ready(s: &BaseState) -> bool {
-    s.connected && matches!(s.mode, OiMode::Safe | OiMode::Full) && !s.wheel_drop
+/// May the robot drive: connected, in Safe/Full, and no sensor the agent file makes a stop
+/// condition (bumper, cliff, wheel drop) triggered.
+fn base_ready(s: &BaseState, safety: &crate::config::SafetySection) -> bool {
+    s.connected
+        && matches!(s.mode, OiMode::Safe | OiMode::Full)
+        && !(safety.stop_on_wheel_drop && s.wheel_drop)
+        && !(safety.stop_on_bump && (s.bump_left || s.bump_right))
+        && !(safety.stop_on_cliff && s.cliff)
 }
 
 /// The control step's settings from an agent file (and its formation's lane, if any); the
@@ -429,6 +435,8 @@ where
         );
         let period = Duration::from_secs_f64(cfg.controller.period);
         let pose_wait = Duration::from_secs_f64(cfg.controller.pose_wait);
+        let cfg_safety = cfg.safety.clone();
+        let max_latency = cfg.mocap.max_latency;
         let pose_timeout = cfg.safety.pose_timeout;
         let (sdot_ref, phase_lock, resume) = (
             cfg.controller.sdot_ref,
@@ -463,7 +471,7 @@ where
                     stop.load(Ordering::Relaxed) || deadline.is_some_and(|d| tick.woke >= d);
                 let pose = *pose_out.read();
                 let state = *state_out.read();
-                let ready = base_ready(&state);
+                let ready = base_ready(&state, &cfg_safety);
                 if !ready && !resume {
                     paused_latch = true;
                 }
@@ -486,7 +494,8 @@ where
                     now,
                     pose: pose.map(|p| PoseObs {
                         pose: Pose2::new(p.x, p.y, p.theta),
-                        measured_at: secs(p.received) - p.latency_s,
+                        // A bad frame stamp must not move the predicted pose by metres.
+                        measured_at: secs(p.received) - p.latency_s.clamp(0.0, max_latency),
                         received_at: secs(p.received),
                     }),
                     base_ready: ready && !paused_latch,

@@ -71,7 +71,9 @@ pub fn run(sc: &Scenario, agents: &mut [Agent], net: &mut Network, clk: &Clocked
                 continue;
             }
             a.receive_frames(now);
-            let base_ready = !fault_active(sc, a.id, "wheeldrop", start_s, now)
+            let base_ready = !["wheeldrop", "bump", "cliff"]
+                .iter()
+                .any(|k| fault_active(sc, a.id, k, start_s, now))
                 && !fault_active(sc, a.id, "unplug", start_s, now);
             if let Some(m) = a.step(now, base_ready, &sc.path) {
                 outbox.push((i, m));

@@ -11,27 +11,18 @@
 //! and in Passive/Off the motors are already off), Start `[128]` (→ Passive from any mode,
 //! C1 p.7, C2 p.8), and on Create 2 Stop `[173]` (→ Off, stream ends; Create 2 only, C2 p.8).
 
-use spfc_hal::oi::{Command, Model};
+use spfc_hal::oi::Model;
 use std::io::Write;
 use std::os::fd::AsRawFd;
 use std::os::unix::fs::OpenOptionsExt;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-/// The bytes `--stop` sends for `model`, in order.
+/// The bytes `--stop` sends for `model`, in order: the driver's and the guardian's shutdown
+/// sequence (`spfc_hal::oi::halt::stop_bytes`).
 pub fn stop_bytes(model: Model) -> Vec<u8> {
-    let mut cmds = vec![Command::DriveDirect { right: 0, left: 0 }, Command::Start];
-    if model == Model::Create2 {
-        cmds.push(Command::Stop);
-    }
-    let mut out = vec![0u8; 16];
-    let mut n = 0;
-    for c in &cmds {
-        // Five bytes at most each; the buffer holds all three.
-        n += c.emit(&mut out[n..]).unwrap_or(0);
-    }
-    out.truncate(n);
-    out
+    let (b, n) = spfc_hal::oi::halt::stop_bytes(model);
+    b[..n].to_vec()
 }
 
 /// Why the stop could not be sent.

@@ -5,6 +5,7 @@
 //! | `R:hold:T0:T1` | wheels blocked (robot held still) from T0 to T1 |
 //! | `R:wheeldrop:T0[:T1]` | both wheel drops from T0 (to T1, default forever) |
 //! | `R:cliff:T0[:T1]` | front-left cliff from T0 (to T1, default forever) |
+//! | `R:bump:T0[:T1]` | both bumpers pressed from T0 (to T1, default forever); Safe mode ignores it |
 //! | `R:garbage:T0[:T1]` | random bytes and a `bat:` line between frames, T0..T1 (default 1 s) |
 //! | `R:corrupt:T0[:T1]` | one byte flipped in every write to the host, T0..T1 (default 1 s) |
 //! | `R:drop:T0[:T1]` | one byte dropped from every write to the host, T0..T1 (default 1 s) |
@@ -15,6 +16,7 @@ pub enum Kind {
     Hold,
     WheelDrop,
     Cliff,
+    Bump,
     Garbage,
     Corrupt,
     Drop,
@@ -41,7 +43,7 @@ pub fn parse(s: &str) -> Result<Fault, String> {
     let parts: Vec<&str> = s.split(':').collect();
     let err = |why: &str| {
         format!(
-            "bad --fault {s:?}: {why}; expected ROBOT:KIND:START[:ARG], KIND one of hold, wheeldrop, cliff, garbage, corrupt, drop, unplug"
+            "bad --fault {s:?}: {why}; expected ROBOT:KIND:START[:ARG], KIND one of hold, wheeldrop, cliff, bump, garbage, corrupt, drop, unplug"
         )
     };
     if parts.len() < 3 || parts.len() > 4 {
@@ -68,6 +70,7 @@ pub fn parse(s: &str) -> Result<Fault, String> {
         ),
         "wheeldrop" => (Kind::WheelDrop, arg.unwrap_or(f64::INFINITY)),
         "cliff" => (Kind::Cliff, arg.unwrap_or(f64::INFINITY)),
+        "bump" => (Kind::Bump, arg.unwrap_or(f64::INFINITY)),
         "garbage" => (Kind::Garbage, arg.unwrap_or(from + 1.0)),
         "corrupt" => (Kind::Corrupt, arg.unwrap_or(from + 1.0)),
         "drop" => (Kind::Drop, arg.unwrap_or(from + 1.0)),

@@ -80,6 +80,7 @@ Faults (--fault ROBOT:KIND:START[:ARG], times in s since the emulator started, R
   R:hold:T0:T1        wheels blocked (robot held still) from T0 to T1
   R:wheeldrop:T0[:T1] both wheel drops set from T0 (to T1); Safe -> Passive, motors stop
   R:cliff:T0[:T1]     front-left cliff; Safe -> Passive if moving forward
+  R:bump:T0[:T1]      both bumpers pressed (the OI reports it; Safe mode does not stop)
   R:garbage:T0[:T1]   random bytes and a 'bat:' text line between frames (default 1 s)
   R:corrupt:T0[:T1]   one byte flipped in every write to the host (default 1 s)
   R:drop:T0[:T1]      one byte dropped from every write to the host (default 1 s)
@@ -276,6 +277,7 @@ impl Emulated {
             let drop = self.active(Kind::WheelDrop, t);
             let cliff = self.active(Kind::Cliff, t);
             self.robot.set_hazards(drop, cliff);
+            self.robot.bump = self.active(Kind::Bump, t);
             let dt = (t - last_t).clamp(0.0, 0.1);
             last_t = t;
             let steps = (dt / TICK_S).ceil().max(1.0) as usize;

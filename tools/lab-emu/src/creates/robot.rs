@@ -51,6 +51,8 @@ pub struct Robot {
     current_ma: f64,
     pub wheel_drop: bool,
     pub cliff: bool,
+    /// Both bumpers pressed (reported in packet 7; no mode reacts to it).
+    pub bump: bool,
     /// Frames sent, for the over-budget corruption rule.
     frames: u64,
     /// Added to the reported OI mode (1 emulates the 600-series "+1" quirk).
@@ -77,6 +79,7 @@ impl Robot {
             current_ma: -180.0,
             wheel_drop: false,
             cliff: false,
+            bump: false,
             frames: 0,
             mode_report_offset: 0,
         }
@@ -214,10 +217,16 @@ impl Robot {
     fn value(&mut self, pid: u8, out: &mut Vec<u8>) {
         let size = packet::single_size(pid, self.model).unwrap_or(1);
         let v: i32 = match pid {
-            id::BUMPS_WHEEL_DROPS if self.wheel_drop => {
-                (bumps::WHEEL_DROP_LEFT | bumps::WHEEL_DROP_RIGHT) as i32
+            id::BUMPS_WHEEL_DROPS => {
+                let mut b = 0;
+                if self.wheel_drop {
+                    b |= bumps::WHEEL_DROP_LEFT | bumps::WHEEL_DROP_RIGHT;
+                }
+                if self.bump {
+                    b |= bumps::BUMP_LEFT | bumps::BUMP_RIGHT;
+                }
+                b as i32
             }
-            id::BUMPS_WHEEL_DROPS => 0,
             id::CLIFF_FRONT_LEFT => self.cliff as i32,
             id::IR_OMNI => match self.model {
                 Model::Create1 => 255,
