@@ -25,6 +25,7 @@
 pub mod latency;
 pub mod peers;
 pub mod phase;
+pub mod rotate;
 pub mod rt;
 pub mod say;
 pub mod telemetry;
@@ -203,6 +204,19 @@ where
 
     let log_dir = cfg.resolve(&cfg.log.dir);
     std::fs::create_dir_all(&log_dir).map_err(|e| format!("log.dir {}: {e}", log_dir.display()))?;
+    match rotate::previous_run(&log_dir) {
+        Ok(Some(kept)) => crate::say!(
+            "{prefix}: the previous run's logs are in {}",
+            kept.display()
+        ),
+        Ok(None) => {}
+        Err(e) => {
+            return Err(format!(
+                "log.dir {}: keeping the previous run's logs: {e}",
+                log_dir.display()
+            ));
+        }
+    }
     let telemetry_file = std::fs::File::create(log_dir.join("telemetry.csv"))
         .map_err(|e| format!("{}: {e}", log_dir.join("telemetry.csv").display()))?;
     let latency_file = std::fs::File::create(log_dir.join(latency_hist::stages::LOG_FILE_NAME))
