@@ -44,22 +44,25 @@ pub fn previous_run(dir: &Path) -> std::io::Result<Option<PathBuf>> {
     Ok(Some(to))
 }
 
-/// Delete the oldest `run-*` folders beyond [`KEEP`] (names sort by time).
+/// Delete the oldest `run-*` folders beyond [`KEEP`].
 fn prune(previous: &Path) {
     let Ok(entries) = std::fs::read_dir(previous) else {
         return;
     };
-    let mut runs: Vec<(u64, PathBuf)> = entries
+    // (seconds, same-second counter): "run-S-11" is newer than "run-S-2".
+    let mut runs: Vec<(u64, u64, PathBuf)> = entries
         .flatten()
         .filter_map(|e| {
             let name = e.file_name().to_string_lossy().into_owned();
-            let secs = name.strip_prefix("run-")?.split('-').next()?.parse().ok()?;
-            Some((secs, e.path()))
+            let mut parts = name.strip_prefix("run-")?.split('-');
+            let secs = parts.next()?.parse().ok()?;
+            let k = parts.next().map_or(Some(0), |k| k.parse().ok())?;
+            Some((secs, k, e.path()))
         })
         .collect();
     runs.sort();
     let extra = runs.len().saturating_sub(KEEP);
-    for (_, p) in runs.into_iter().take(extra) {
+    for (_, _, p) in runs.into_iter().take(extra) {
         let _ = std::fs::remove_dir_all(p);
     }
 }
