@@ -28,12 +28,17 @@ pub fn previous_run(dir: &Path) -> std::io::Result<Option<PathBuf>> {
         .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
         .map_or(0, |d| d.as_secs());
     let previous = dir.join("previous");
-    let mut to = previous.join(format!("run-{stamp}"));
-    let mut k = 1;
-    while to.exists() {
-        to = previous.join(format!("run-{stamp}-{k}"));
-        k += 1;
-    }
+    // Runs within one second get a counter above every one already there (pruning may have
+    // freed a lower one, which would then sort as the oldest and be deleted first).
+    let same_second: Vec<u64> = runs(&previous)
+        .into_iter()
+        .filter(|(s, _, _)| *s == stamp)
+        .map(|(_, k, _)| k)
+        .collect();
+    let to = match same_second.iter().max() {
+        None => previous.join(format!("run-{stamp}")),
+        Some(k) => previous.join(format!("run-{stamp}-{}", k + 1)),
+    };
     std::fs::create_dir_all(&to)?;
     for f in &found {
         if let Some(name) = f.file_name() {
@@ -44,13 +49,12 @@ pub fn previous_run(dir: &Path) -> std::io::Result<Option<PathBuf>> {
     Ok(Some(to))
 }
 
-/// Delete the oldest `run-*` folders beyond [`KEEP`].
-fn prune(previous: &Path) {
+/// The `run-*` folders as (seconds, same-second counter, path).
+fn runs(previous: &Path) -> Vec<(u64, u64, PathBuf)> {
     let Ok(entries) = std::fs::read_dir(previous) else {
-        return;
+        return Vec::new();
     };
-    // (seconds, same-second counter): "run-S-11" is newer than "run-S-2".
-    let mut runs: Vec<(u64, u64, PathBuf)> = entries
+    entries
         .flatten()
         .filter_map(|e| {
             let name = e.file_name().to_string_lossy().into_owned();
@@ -59,10 +63,15 @@ fn prune(previous: &Path) {
             let k = parts.next().map_or(Some(0), |k| k.parse().ok())?;
             Some((secs, k, e.path()))
         })
-        .collect();
-    runs.sort();
-    let extra = runs.len().saturating_sub(KEEP);
-    for (_, _, p) in runs.into_iter().take(extra) {
+        .collect()
+}
+
+/// Delete the oldest `run-*` folders beyond [`KEEP`].
+fn prune(previous: &Path) {
+    let mut all = runs(previous);
+    all.sort();
+    let extra = all.len().saturating_sub(KEEP);
+    for (_, _, p) in all.into_iter().take(extra) {
         let _ = std::fs::remove_dir_all(p);
     }
 }
