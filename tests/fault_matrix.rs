@@ -229,6 +229,29 @@ fn wheel_drop_pauses_that_robot_and_the_neighbours_wait() {
     assert!(r.finished(), "{}", r.m);
 }
 
+/// A robot held by hand for 3 s while commanded to drive: after 0.5 s without motion it is
+/// `stalled` (logged), its wheel commands go to 0, its neighbours wait, and it drives on after
+/// the release.
+#[test]
+fn a_held_robot_is_reported_stalled_and_the_neighbours_wait() {
+    let r = run(
+        "held",
+        "[[fault]]\nagent = 2\nkind = \"hold\"\nfrom = 8.0\nto = 11.0\n",
+        70.0,
+    );
+    let t0 = r.start() + 8.0;
+    assert!(r.log(2).contains("stalled"), "{}", r.log(2));
+    // Stall after 0.5 s without motion, plus a period and the command's way to the wheels.
+    let s = stopped_at(&r, 2, t0).expect("robot 2 commanded to 0");
+    assert!(s - t0 <= 0.9, "robot 2 at 0 {:.3} s after the hold", s - t0);
+    for robot in [1, 3] {
+        let v = mean_speed(&r, robot, t0 + 1.5, t0 + 3.0);
+        assert!(v < 0.1, "robot {robot} kept driving at {v:.3} m/s");
+    }
+    assert!(mean_speed(&r, 2, t0 + 5.0, t0 + 7.0) > 0.05, "drives on");
+    assert!(r.finished(), "{}", r.m);
+}
+
 /// A bumper pressed for 2 s (the Create itself ignores it in Safe mode): spfc stops that
 /// robot within a period and the sensor's report, its neighbours wait, and it drives on once
 /// the bumper is released.

@@ -190,6 +190,10 @@ pub struct SafetySection {
     /// A cliff sensor that sees no floor stops the robot (until it sees floor again).
     #[serde(default = "d_true")]
     pub stop_on_cliff: bool,
+    /// Commanded motion the robot does not show for this long (s) is a stall (held robot):
+    /// command 0, neighbours told, retried after a second; 0 = never.
+    #[serde(default = "d_stall_after")]
+    pub stall_after: f64,
     /// A dropped wheel stops the robot (until it is down again).
     #[serde(default = "d_true")]
     pub stop_on_wheel_drop: bool,
@@ -282,6 +286,9 @@ fn d_data_port() -> u16 {
 }
 fn d_up() -> UpAxis {
     UpAxis::Y
+}
+fn d_stall_after() -> f64 {
+    0.5
 }
 fn d_max_latency() -> f64 {
     0.1
@@ -645,6 +652,7 @@ fn validate(c: &AgentConfig) -> Result<(), Invalid> {
         ));
     }
     range("mocap", "max_latency", c.mocap.max_latency, 0.0, 1.0)?;
+    range("safety", "stall_after", s.stall_after, 0.0, 10.0)?;
     range("safety", "v_cap", s.v_cap, 0.0, 0.5)?;
     range("safety", "w_cap", s.w_cap, 0.0, 10.0)?;
     range("mocap", "max_jump", c.mocap.max_jump, 0.001, 100.0)?;

@@ -4,6 +4,7 @@
 //! all drive this same code.
 
 pub mod predict;
+pub mod stall;
 mod step;
 
 pub use step::{Controller, ControllerSettings, PoseObs, Reason, StepInput, StepOutput};

@@ -1,6 +1,7 @@
 //! One control period of one agent.
 
 use super::predict::CommandHistory;
+use super::stall::{StallSettings, StallWatch};
 use crate::mpc::{Mpc, MpcError, MpcInput, MpcParams, MpcStatus, Plan};
 use crate::path::{Path, Pose2};
 use crate::spatial::{Spatial, Tracker, TrackerSettings};
@@ -28,6 +29,8 @@ pub struct ControllerSettings {
     /// Where this robot stops, relative to the path's end (m, ≤ 0): a formation's followers
     /// stop in their slots (Δs) when the front agent stops on the end point.
     pub end_offset: f64,
+    /// When commanded motion that does not happen counts as a stall (held robot).
+    pub stall: StallSettings,
     pub tracker: TrackerSettings,
 }
 
@@ -44,6 +47,7 @@ impl ControllerSettings {
             align_threshold: 1.2,
             end_decel: 0.3,
             end_offset: 0.0,
+            stall: StallSettings::default(),
             tracker: TrackerSettings::default(),
         }
     }
@@ -100,6 +104,9 @@ pub enum Reason {
     Shutdown,
     /// Waiting for the path or the synchronised start: stop.
     WaitingForStart,
+    /// Commanded to move, yet the robot has not moved for a while (held, blocked): stop,
+    /// retried after a rest.
+    Stalled,
 }
 
 impl Reason {
@@ -115,6 +122,7 @@ impl Reason {
             Reason::EndOfPath => "end_of_path",
             Reason::Shutdown => "shutdown",
             Reason::WaitingForStart => "waiting_for_start",
+            Reason::Stalled => "stalled",
         }
     }
 }
@@ -135,6 +143,9 @@ pub struct StepOutput {
     pub cost: f64,
     /// Age of the pose at this step (s), NaN without one.
     pub pose_age: f64,
+    /// Stalled and not yet seen moving again (also while a retry drives): the robot's real
+    /// progress is nil, whatever is commanded, so that is what the neighbours are told.
+    pub stalled: bool,
 }
 
 /// One agent's controller: tracker, MPC and the command history, built once.
@@ -148,6 +159,7 @@ pub struct Controller {
     last: (f64, f64),
     fallbacks: u32,
     latched: Option<Reason>,
+    stall: StallWatch,
 }
 
 impl Controller {
@@ -164,6 +176,7 @@ impl Controller {
             last: (0.0, 0.0),
             fallbacks: 0,
             latched: None,
+            stall: StallWatch::default(),
         })
     }
 
@@ -235,6 +248,7 @@ impl Controller {
             iterations: 0,
             cost: f64::NAN,
             pose_age: f64::NAN,
+            stalled: false,
         };
         if input.shutdown {
             self.latched = Some(Reason::Shutdown);
@@ -255,9 +269,11 @@ impl Controller {
         }
         if !input.base_ready {
             self.history.clear();
+            self.stall.reset();
             return self.stop(now, Reason::BasePaused, out);
         }
         if input.hold {
+            self.stall.reset();
             // Keep the fix current so the agent can report where it stands before the start.
             let pose = obs.pose;
             out.pose = Some(pose);
@@ -274,6 +290,14 @@ impl Controller {
             return self.stop(now, Reason::WaitingForPose, out);
         };
         out.spatial = Some(sp);
+        // Judged on the measured pose: the predicted one moves with the commands.
+        let rest = self
+            .stall
+            .update(&self.settings.stall, now, obs.pose, self.last.0);
+        out.stalled = self.stall.stalled();
+        if rest {
+            return self.stop(now, Reason::Stalled, out);
+        }
         let to_go = (self.path.length() + self.settings.end_offset).max(0.0) - sp.s;
         if to_go <= 0.01 {
             self.latched = Some(Reason::EndOfPath);

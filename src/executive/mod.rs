@@ -175,6 +175,10 @@ pub fn controller_settings(
     settings.max_fallback_steps = cfg.safety.max_fallback_steps;
     settings.v_cap = cfg.safety.v_cap;
     settings.w_cap = cfg.safety.w_cap;
+    settings.stall.after = match cfg.safety.stall_after {
+        a if a > 0.0 => a,
+        _ => f64::INFINITY,
+    };
     settings
 }
 

@@ -474,6 +474,11 @@ pub fn report(out: &StepOutput, ready: bool, last: &mut Option<(f64, f64)>) -> O
         status,
         s: sp.s,
         ey: sp.ey,
-        sdot: path_speed(out.v, &sp),
+        // A stalled robot makes no progress whatever it is commanded (a retry included).
+        sdot: if out.stalled {
+            0.0
+        } else {
+            path_speed(out.v, &sp)
+        },
     })
 }

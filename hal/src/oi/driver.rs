@@ -500,8 +500,17 @@ impl Create {
         }
     }
 
-    /// Close the port, schedule a reconnect, and return the error to report.
+    /// Close the port, schedule a reconnect, and return the error to report. Before letting
+    /// go, one best-effort Drive Direct 0,0: a stalled stream or a failed read often leaves the
+    /// write side working, and a Create keeps driving its last command until told otherwise.
     fn lost(&mut self, reason: &str) -> Error {
+        if let Some(port) = self.port.as_mut() {
+            let mut stop = [0u8; 5];
+            if let Ok(n) = (Command::DriveDirect { right: 0, left: 0 }).emit(&mut stop) {
+                let _ = port.write_all(&stop[..n]).and_then(|_| port.flush());
+            }
+        }
+        self.wheels = (0, 0);
         self.port = None;
         let now = Instant::now();
         self.phase = Phase::Down {
