@@ -131,6 +131,18 @@ pub fn connect_mocap(cfg: &AgentConfig) -> Result<Client, String> {
     Ok(client)
 }
 
+/// Write `LOG_DIR/summary.json` (every exit path has one, so a tool never mistakes a failed
+/// start for a run that is still going or one that left no trace).
+fn write_summary(cfg: &AgentConfig, json: &serde_json::Value) {
+    let dir = cfg.resolve(&cfg.log.dir);
+    let file = dir.join("summary.json");
+    let written =
+        std::fs::create_dir_all(&dir).and_then(|_| std::fs::write(&file, json.to_string()));
+    if let Err(e) = written {
+        crate::say!("agent{}: {}: {e}", cfg.agent.id, file.display());
+    }
+}
+
 /// The guardian process (`spfc guard`) watching this one; see `cli/guard.rs`.
 struct Guardian {
     child: std::process::Child,
@@ -268,6 +280,10 @@ pub fn run(a: Args) -> ExitCode {
     let client = match until_stopped(&stop, move || connect_mocap(&connecting)) {
         None => {
             guardian.dismiss();
+            write_summary(
+                &cfg,
+                &serde_json::json!({"faulted": false, "steps": 0, "ended": "stopped while waiting for Motive"}),
+            );
             crate::say!(
                 "agent{}: stopped while waiting for Motive at {}; the robot was not started",
                 cfg.agent.id,
@@ -279,6 +295,10 @@ pub fn run(a: Args) -> ExitCode {
         Some(Ok(c)) => c,
         Some(Err(e)) => {
             guardian.dismiss();
+            write_summary(
+                &cfg,
+                &serde_json::json!({"faulted": true, "steps": 0, "error": e}),
+            );
             crate::say!("agent{}: {e}", cfg.agent.id);
             crate::executive::say::flush(Duration::from_secs(1));
             return ExitCode::from(1);
@@ -316,6 +336,10 @@ pub fn run(a: Args) -> ExitCode {
     let report = match report {
         Ok(r) => r,
         Err(e) => {
+            write_summary(
+                &cfg,
+                &serde_json::json!({"faulted": true, "steps": 0, "error": e}),
+            );
             crate::say!("agent{}: {e}", cfg.agent.id);
             crate::executive::say::flush(Duration::from_secs(1));
             return ExitCode::from(1);

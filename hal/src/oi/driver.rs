@@ -458,7 +458,9 @@ impl Create {
         self.sensors.encoders = None;
         self.sensors.got_frame = false;
         self.wheels = (0, 0);
-        self.send(&[Command::Start])?;
+        // A robot that kept its Safe mode across the glitch would still drive its last
+        // command: wheels to 0 first (ignored in Off/Passive), then Start (→ Passive).
+        self.send(&[Command::DriveDirect { right: 0, left: 0 }, Command::Start])?;
         self.phase = Phase::Starting {
             opened: now,
             start_sent: now,
