@@ -184,6 +184,11 @@ impl Controller {
         }
     }
 
+    /// The MPC, to read what it last solved (recording instances).
+    pub fn mpc(&self) -> &Mpc {
+        &self.mpc
+    }
+
     pub fn settings(&self) -> &ControllerSettings {
         &self.settings
     }

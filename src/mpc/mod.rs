@@ -18,7 +18,12 @@
 //! `docs/mpc.md` explains the choices (no wrap in the prediction, the ṡ guard, the rate-limit
 //! conservatism) and how to tune the weights with `spfc solve`.
 
+mod active_set;
+mod condensed;
 mod cost;
+#[cfg(test)]
+mod hard;
+mod instance;
 mod limits;
 mod model;
 mod params;
@@ -26,9 +31,11 @@ mod qp;
 mod sqp;
 
 pub use cost::{objective, thesis_cost, wrap_angle};
-pub use params::{MAX_HORIZON, MpcError, MpcParams};
+pub use instance::{Episode, HARD_INSTANCES, Instance, parse_episodes};
+pub use params::{MAX_HORIZON, MpcError, MpcParams, QpSolver};
 #[doc(hidden)]
 pub use qp::inside_clarabel;
+pub use sqp::ACTIVE_SET_MAX_VARS;
 
 /// One instance of the control problem.
 #[derive(Clone, Copy, Debug)]
@@ -126,8 +133,11 @@ pub struct MpcSolution {
     pub plan: Plan,
     /// QPs solved (SQP iterations).
     pub iterations: usize,
-    /// Clarabel interior-point iterations, summed over the QPs.
+    /// QP solver iterations summed over the QPs: active-set changes, or Clarabel's
+    /// interior-point iterations (both when Clarabel took over a QP).
     pub qp_iterations: u32,
+    /// QPs the active set failed on and Clarabel solved instead.
+    pub qp_fallbacks: u32,
     /// [`thesis_cost`] of `inputs` (wrap included), NaN for a stop.
     pub cost: f64,
     /// The optimizer's [`objective`] of `inputs` (no wrap).
@@ -149,6 +159,7 @@ impl MpcSolution {
             plan: Plan::Stop,
             iterations: 0,
             qp_iterations: 0,
+            qp_fallbacks: 0,
             cost: f64::NAN,
             objective: f64::NAN,
             guess_cost: f64::NAN,
@@ -161,15 +172,29 @@ impl MpcSolution {
 pub struct Mpc {
     sqp: sqp::Sqp,
     solution: MpcSolution,
+    /// The last input solved and whether it was warm-started (for recording instances).
+    last: Instance,
+    last_warm: bool,
 }
 
 impl Mpc {
     /// Validates `params` and builds the QP structure.
     pub fn new(params: MpcParams) -> Result<Self, MpcError> {
         let solution = MpcSolution::new(&params);
+        let last = Instance {
+            kappa: vec![0.0; params.np],
+            ey: 0.0,
+            epsi: 0.0,
+            v_prev: 0.0,
+            w_prev: 0.0,
+            sdot_ref: 0.0,
+            ey_ref: 0.0,
+        };
         Ok(Mpc {
             sqp: sqp::Sqp::new(params)?,
             solution,
+            last,
+            last_warm: false,
         })
     }
 
@@ -182,8 +207,16 @@ impl Mpc {
     /// starts from ṡ_ref with w following κ; later calls start from the previous plan
     /// advanced by ṡ_0·period. Never panics; failures are statuses.
     pub fn solve(&mut self, input: &MpcInput) -> &MpcSolution {
+        self.last.copy_from(input);
+        self.last_warm = self.sqp.has_prev();
         self.sqp.solve(input, &mut self.solution);
         &self.solution
+    }
+
+    /// The input of the last [`Mpc::solve`] (κ as far as it was given) and whether that solve
+    /// started from a previous plan; lets a simulation record the instances it meets.
+    pub fn last_input(&self) -> (&Instance, bool) {
+        (&self.last, self.last_warm)
     }
 
     /// Forgets the previous plan, so that the next solve is independent of earlier ones.

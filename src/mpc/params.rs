@@ -2,7 +2,9 @@
 
 /// Settings of the spatial MPC. Defaults are the thesis's values (algorithm.md §7) where the
 /// thesis has one; the options it did not have (wheel, rate limits) are off by default.
-#[derive(Clone, Debug, PartialEq)]
+/// (De)serialises field by field, absent fields taking their default (the hard-instance file).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct MpcParams {
     /// Prediction horizon Np, in spatial steps (≥ 1). Default 5.
     pub np: usize,
@@ -53,6 +55,20 @@ pub struct MpcParams {
     /// it. Default 1e-5 (the optimality test finds the result within 3e-5 of a brute-force
     /// optimum with it).
     pub tolerance: f64,
+    /// Which solver takes the SQP's quadratic programs. Default [`QpSolver::ActiveSet`].
+    pub qp_solver: QpSolver,
+}
+
+/// The SQP's QP solver.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QpSolver {
+    /// The condensed QP in the 2·Nc input deviations, by a dense dual active-set method
+    /// (Goldfarb–Idnani, `active_set.rs`); Clarabel takes over any QP it fails on.
+    #[default]
+    ActiveSet,
+    /// The sparse QP in inputs and states, by Clarabel's interior point: the reference.
+    Clarabel,
 }
 
 impl Default for MpcParams {
@@ -77,6 +93,7 @@ impl Default for MpcParams {
             sdot_min: 0.02,
             max_iterations: 30,
             tolerance: 1e-5,
+            qp_solver: QpSolver::ActiveSet,
         }
     }
 }

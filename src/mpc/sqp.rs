@@ -35,11 +35,13 @@
 //! the whole steps either side, each with w corrected to steer back onto the states that plan
 //! predicted; the best of these, or the cold guess when none satisfies the guard.
 
+use super::active_set::AsOutcome;
+use super::condensed::Condensed;
 use super::cost;
 use super::limits::InputLimits;
 use super::model::{self, State, StepJacobian};
 use super::qp::{PatternRecorder, Qp, QpOutcome, QpSettings, QpSink};
-use super::{MpcError, MpcInput, MpcParams, MpcSolution, MpcStatus, Plan, PredictedStep};
+use super::{MpcError, MpcInput, MpcParams, MpcSolution, MpcStatus, Plan, PredictedStep, QpSolver};
 
 /// Armijo sufficient-decrease constant.
 const ARMIJO: f64 = 1e-4;
@@ -61,13 +63,21 @@ const QP_SETTINGS: QpSettings = QpSettings {
 };
 /// Damping added to the input block of the Gauss–Newton Hessian, so that it stays positive
 /// definite with W_du = 0.
-const INPUT_DAMPING: f64 = 1e-9;
+pub(super) const INPUT_DAMPING: f64 = 1e-9;
+/// The condensed QP's Hessian is dense in 2·Nc variables (O(Nc²) memory, O(Nc³) to factor);
+/// beyond this many, Clarabel's banded form is the better one.
+pub const ACTIVE_SET_MAX_VARS: usize = 200;
 
 /// The optimizer: its QP, its iterate and every buffer, sized once.
 pub(crate) struct Sqp {
     p: MpcParams,
     limits: InputLimits,
+    /// Clarabel on the sparse QP: the reference, and the fallback of the active set.
     qp: Qp,
+    /// The condensed QP for the active set (`None`: Clarabel takes every QP).
+    dense: Option<Condensed>,
+    /// The QP's step in the inputs, δu_0..δu_{Nc−1} as (δv, δw) pairs flattened.
+    dz: Vec<f64>,
     /// The iterate ū, the line search's base point and its trial point.
     u: Vec<(f64, f64)>,
     base: Vec<(f64, f64)>,
@@ -86,16 +96,23 @@ pub(crate) struct Sqp {
     has_prev: bool,
 }
 
-/// What the QP is built from; `Default` gives the all-zero data of the pattern pass.
-struct Data<'a> {
-    p: &'a MpcParams,
-    limits: &'a InputLimits,
-    input: Option<&'a MpcInput<'a>>,
-    u: &'a [(f64, f64)],
-    lin: &'a [StepJacobian],
-    xs: &'a [State],
-    floor: &'a [f64],
-    anchor: (f64, f64),
+/// What the QP is built from (`input: None`: the all-zero data of the pattern pass).
+pub(super) struct Data<'a> {
+    pub(super) p: &'a MpcParams,
+    pub(super) limits: &'a InputLimits,
+    pub(super) input: Option<&'a MpcInput<'a>>,
+    pub(super) u: &'a [(f64, f64)],
+    pub(super) lin: &'a [StepJacobian],
+    pub(super) xs: &'a [State],
+    pub(super) floor: &'a [f64],
+    pub(super) anchor: (f64, f64),
+}
+
+/// One QP's answer as the SQP uses it.
+struct QpStep {
+    /// The model's predicted decrease of J and J's slope along the step.
+    predicted: f64,
+    slope: f64,
 }
 
 impl Sqp {
@@ -121,7 +138,18 @@ impl Sqp {
         let n_ineq = assemble(&data, &mut rec) - 2 * np;
         let qp =
             Qp::new(2 * nc + 2 * np, 2 * np, n_ineq, rec, QP_SETTINGS).map_err(MpcError::Solver)?;
+        let dense =
+            (p.qp_solver == QpSolver::ActiveSet && 2 * nc <= ACTIVE_SET_MAX_VARS).then(|| {
+                let mut planes = [super::limits::HalfPlane {
+                    a: [0.0; 2],
+                    c: 0.0,
+                }; super::limits::MAX_PLANES];
+                let per_input = limits.planes(Some((p.v_min, 0.0)), &mut planes) - 4;
+                Condensed::new(np, nc, per_input)
+            });
         Ok(Sqp {
+            dense,
+            dz: vec![0.0; 2 * nc],
             trial: u.clone(),
             base: u.clone(),
             prev: u.clone(),
@@ -143,6 +171,11 @@ impl Sqp {
         &self.p
     }
 
+    /// Whether the next solve starts from a previous plan.
+    pub(crate) fn has_prev(&self) -> bool {
+        self.has_prev
+    }
+
     /// Forgets the previous plan: the next solve starts cold.
     pub(crate) fn reset(&mut self) {
         self.has_prev = false;
@@ -153,6 +186,7 @@ impl Sqp {
     pub(crate) fn solve(&mut self, input: &MpcInput, out: &mut MpcSolution) {
         out.iterations = 0;
         out.qp_iterations = 0;
+        out.qp_fallbacks = 0;
         out.guess_cost = f64::NAN;
         out.guess_objective = f64::NAN;
         if !input_is_valid(&self.p, input) {
@@ -179,34 +213,10 @@ impl Sqp {
                 // cannot happen for an accepted iterate (its cost was finite)
                 return self.fallback(input, Some(anchor), MpcStatus::SolverFailedShifted, out);
             }
-            let data = Data {
-                p: &self.p,
-                limits: &self.limits,
-                input: Some(input),
-                u: &self.u,
-                lin: &self.lin,
-                xs: &self.xs,
-                floor: &self.floor,
-                anchor,
-            };
-            let mut w = self.qp.writer();
-            assemble(&data, &mut w);
-            let written = w.finish();
-            let outcome = if written {
-                self.qp.solve()
-            } else {
-                QpOutcome::Failed
-            };
             out.iterations += 1;
-            out.qp_iterations += self.qp.iterations();
-            if outcome == QpOutcome::Failed {
+            let Some(QpStep { predicted, slope }) = self.solve_qp(input, anchor, out) else {
                 return self.fallback(input, Some(anchor), MpcStatus::SolverFailedShifted, out);
-            }
-            let z = self.qp.x();
-            // ½zᵀPz + qᵀz = ½(‖r̄ + Rz‖² − ‖r̄‖²): the model's decrease of J = ‖r‖² is
-            // −2·objective, and J's slope along z is 2·qᵀz = 2·(objective − ½zᵀPz).
-            let predicted = -2.0 * self.qp.objective(z);
-            let slope = 2.0 * self.qp.linear_term(z);
+            };
             let small = predicted <= self.p.tolerance * (1.0 + j);
             if predicted.is_nan() || predicted <= 1e-14 * (1.0 + j) {
                 // nothing left to gain (or a QP answer not worth following)
@@ -238,6 +248,56 @@ impl Sqp {
             }
         }
         self.finish(input, status, out);
+    }
+
+    /// Solves the QP along the current linearisation into `dz`: the active set on the
+    /// condensed form when it is on, Clarabel when it is off or fails. `None` when no solver
+    /// has an answer.
+    fn solve_qp(
+        &mut self,
+        input: &MpcInput,
+        anchor: (f64, f64),
+        out: &mut MpcSolution,
+    ) -> Option<QpStep> {
+        let data = Data {
+            p: &self.p,
+            limits: &self.limits,
+            input: Some(input),
+            u: &self.u,
+            lin: &self.lin,
+            xs: &self.xs,
+            floor: &self.floor,
+            anchor,
+        };
+        // ½zᵀPz + qᵀz = ½(‖r̄ + Rz‖² − ‖r̄‖²): the model's decrease of J = ‖r‖² is
+        // −2·objective, and J's slope along z is 2·qᵀz = 2·(objective − ½zᵀPz).
+        if let Some(c) = &mut self.dense {
+            c.build(&data);
+            let outcome = c.qp.solve();
+            out.qp_iterations += c.qp.iterations();
+            if outcome == AsOutcome::Solved {
+                let z = c.qp.x();
+                self.dz.copy_from_slice(z);
+                return Some(QpStep {
+                    predicted: -2.0 * c.qp.objective(z),
+                    slope: 2.0 * c.qp.linear_term(z),
+                });
+            }
+            out.qp_fallbacks += 1;
+        }
+        let mut w = self.qp.writer();
+        assemble(&data, &mut w);
+        if !w.finish() || self.qp.solve() == QpOutcome::Failed {
+            out.qp_iterations += self.qp.iterations();
+            return None;
+        }
+        out.qp_iterations += self.qp.iterations();
+        let z = self.qp.x();
+        self.dz.copy_from_slice(&z[..2 * self.p.nc]);
+        Some(QpStep {
+            predicted: -2.0 * self.qp.objective(z),
+            slope: 2.0 * self.qp.linear_term(z),
+        })
     }
 
     /// Puts the initial guess into `u` and its ṡ into `trial_sdot`; returns its objective,
@@ -403,7 +463,7 @@ impl Sqp {
     /// domain or breaks the ṡ guard.
     fn try_step(&mut self, input: &MpcInput, anchor: (f64, f64), alpha: f64) -> f64 {
         {
-            let z = self.qp.x();
+            let z = &self.dz;
             for (k, t) in self.trial.iter_mut().enumerate() {
                 let (v, w) = self.base[k];
                 *t = (v + alpha * z[2 * k], w + alpha * z[2 * k + 1]);

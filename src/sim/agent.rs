@@ -17,7 +17,21 @@ use std::time::Instant;
 /// Tolerance for "an input at its bound".
 const AT_BOUND: f64 = 1e-4;
 
+/// One MPC solve as the agent met it (recorded by [`super::run_recording`]).
+#[derive(Debug, Clone)]
+pub struct MpcRecord {
+    pub agent: u32,
+    /// Sim clock (s).
+    pub t: f64,
+    /// The solve started from the previous plan (false: the MPC had just been reset).
+    pub warm: bool,
+    pub iterations: usize,
+    pub instance: crate::mpc::Instance,
+}
+
 pub struct Agent {
+    /// Every MPC solve, when recording.
+    pub mpc_log: Option<Vec<MpcRecord>>,
     /// (t, s, ṡ) of the last step, to carry its progress to the next one.
     own: Option<(f64, f64, f64)>,
     /// Last known (s, e_y), reported while the robot has no fix.
@@ -64,6 +78,7 @@ impl Agent {
         let limits = controller.settings().mpc.clone();
         let pose_timeout = controller.settings().pose_timeout;
         Agent {
+            mpc_log: None,
             own: None,
             last_position: None,
             id,
@@ -165,6 +180,18 @@ impl Agent {
             hold: decision.hold,
         };
         let out = self.controller.step(&input);
+        if let Some(log) = &mut self.mpc_log
+            && out.mpc_status.is_some()
+        {
+            let (inst, warm) = self.controller.mpc().last_input();
+            log.push(MpcRecord {
+                agent: self.id,
+                t: now,
+                warm,
+                iterations: out.iterations,
+                instance: inst.clone(),
+            });
+        }
         self.own = out
             .spatial
             .map(|sp| (now, sp.s, peers::path_speed(out.v, &sp)));

@@ -102,6 +102,23 @@ pub fn agent_config(sc: &Scenario, id: u32) -> Result<config::AgentConfig, Confi
 
 /// Run `sc` lockstep to its end (every agent at the end of the path) or its duration.
 pub fn run(sc: &Scenario, opts: &SimOptions) -> Result<SimResult, SimError> {
+    run_inner(sc, opts, false).map(|(r, _)| r)
+}
+
+/// [`run`], also returning every MPC solve every agent made, in order per agent (the
+/// benchmark's hard instances are drawn from these).
+pub fn run_recording(
+    sc: &Scenario,
+    opts: &SimOptions,
+) -> Result<(SimResult, Vec<agent::MpcRecord>), SimError> {
+    run_inner(sc, opts, true)
+}
+
+fn run_inner(
+    sc: &Scenario,
+    opts: &SimOptions,
+    record: bool,
+) -> Result<(SimResult, Vec<agent::MpcRecord>), SimError> {
     let wall = Instant::now();
     let mut rng = StdRng::seed_from_u64(opts.seed);
     let r = &sc.realism;
@@ -141,6 +158,9 @@ pub fn run(sc: &Scenario, opts: &SimOptions) -> Result<SimResult, SimError> {
         let mut a = Agent::new(
             id, m.delta_s, m.ey_ref, controller, table, consensus, cap, robot, hash,
         );
+        if record {
+            a.mpc_log = Some(Vec::new());
+        }
         a.neighbours = m
             .neighbours
             .iter()
@@ -168,13 +188,15 @@ pub fn run(sc: &Scenario, opts: &SimOptions) -> Result<SimResult, SimError> {
     let mut traces = Vec::with_capacity(agents.len());
     let mut series = Vec::with_capacity(agents.len());
     let mut step_us = Vec::new();
+    let mut log = Vec::new();
     for a in agents {
+        log.extend(a.mpc_log.unwrap_or_default());
         traces.push(a.trace);
         series.push(a.series);
         step_us.extend(a.step_us);
     }
     let metrics = metrics::compute(&sc.name, &sc.path, &traces, start_s, sc.formed_after, hold);
-    Ok(SimResult {
+    let result = SimResult {
         metrics,
         traces,
         series,
@@ -184,7 +206,8 @@ pub fn run(sc: &Scenario, opts: &SimOptions) -> Result<SimResult, SimError> {
         step_us,
         messages_sent: net.sent,
         messages_lost: net.lost,
-    })
+    };
+    Ok((result, log))
 }
 
 /// The `q`-quantile (0..=1) of `v` (sorted in place); NaN when empty.
