@@ -1,4 +1,5 @@
-//! MPC solve-time benchmark: `cargo bench --bench mpc` (add `-- 5` to run only Np = 5).
+//! MPC solve-time benchmark: `cargo bench --bench mpc` (add `-- 5` to run only Np = 5), with
+//! the default active-set QP solver and with every QP on Clarabel.
 //!
 //! Instances come from closed-loop runs along a Dubins-like path (left arc π/2, straight 1 m,
 //! right arc π, straight 2 m; R = 0.5 m, κ = ±2): three agents in lanes e_y,ref = 0, +0.25,
@@ -11,7 +12,7 @@
 //! "best" figures take, per instance, the fastest of its passes first: the same work, with
 //! preemption by other processes on a shared machine filtered out.
 
-use spfc::mpc::{Mpc, MpcInput, MpcParams};
+use spfc::mpc::{Mpc, MpcInput, MpcParams, QpSolver};
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
 use std::time::Instant;
@@ -104,10 +105,11 @@ fn quantiles(t: &mut [f64]) -> (f64, f64, f64) {
     (t[n / 2], t[(n * 99) / 100], t[n - 1])
 }
 
-fn run(np: usize, runs: &[Vec<Sample>], cold: bool) -> Figures {
+fn run(np: usize, runs: &[Vec<Sample>], cold: bool, qp_solver: QpSolver) -> Figures {
     let p = MpcParams {
         np,
         nc: np,
+        qp_solver,
         ..Default::default()
     };
     let mut mpc = Mpc::new(p.clone()).unwrap();
@@ -166,11 +168,11 @@ fn main() {
          over their instances; times in µs"
     );
     println!(
-        "{:>4} {:>5} | {:>8} {:>8} {:>8} | {:>8} {:>8} {:>8} | {:>8} {:>7}  statuses",
-        "Np", "start", "median", "p99", "max", "median", "p99", "max", "SQP it", "IPM/QP"
+        "{:>4} {:>5} {:>10} | {:>8} {:>8} {:>8} | {:>8} {:>8} {:>8} | {:>8} {:>7}  statuses",
+        "Np", "start", "QP", "median", "p99", "max", "median", "p99", "max", "SQP it", "it/QP"
     );
     println!(
-        "{:>11} | {:^26} | {:^26} |",
+        "{:>22} | {:^26} | {:^26} |",
         "", "all solves", "best of passes"
     );
     let only: Option<usize> = std::env::args().skip(1).find_map(|a| a.parse().ok());
@@ -183,11 +185,18 @@ fn main() {
             record(np, 0.25, 0.0, 0.0),
             record(np, -0.25, 0.05, -0.1),
         ];
-        for cold in [false, true] {
-            let f = run(np, &runs, cold);
+        for (cold, solver) in [false, true]
+            .into_iter()
+            .flat_map(|c| [(c, QpSolver::ActiveSet), (c, QpSolver::Clarabel)])
+        {
+            let f = run(np, &runs, cold, solver);
             println!(
-                "{np:>4} {:>5} | {:>8.1} {:>8.1} {:>8.1} | {:>8.1} {:>8.1} {:>8.1} | {:>8.2} {:>7.2}  {:?}",
+                "{np:>4} {:>5} {:>10} | {:>8.1} {:>8.1} {:>8.1} | {:>8.1} {:>8.1} {:>8.1} | {:>8.2} {:>7.2}  {:?}",
                 if cold { "cold" } else { "warm" },
+                match solver {
+                    QpSolver::ActiveSet => "active set",
+                    QpSolver::Clarabel => "Clarabel",
+                },
                 f.all.0,
                 f.all.1,
                 f.all.2,

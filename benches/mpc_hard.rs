@@ -83,8 +83,17 @@ fn run(episodes: &[Episode], solver: QpSolver, max_iterations: Option<usize>, co
     row
 }
 
-/// SLSQP's figures per episode (µs of each repeat, objective, feasible), or why not.
-fn slsqp(n: usize) -> Result<Vec<(Vec<f64>, f64, bool, u32)>, String> {
+/// SLSQP on one episode.
+struct Slsqp {
+    /// Wall time of each repeat, µs.
+    us: Vec<f64>,
+    objective: f64,
+    feasible: bool,
+    nit: u32,
+}
+
+/// SLSQP's figures per episode, or why there are none.
+fn slsqp(n: usize) -> Result<Vec<Slsqp>, String> {
     let root = env!("CARGO_MANIFEST_DIR");
     let venv = format!("{root}/target/slsqp-venv/bin/python");
     let python = std::env::var("SPFC_PYTHON").unwrap_or_else(|_| {
@@ -117,12 +126,12 @@ fn slsqp(n: usize) -> Result<Vec<(Vec<f64>, f64, bool, u32)>, String> {
                 .as_array()
                 .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
                 .unwrap_or_default();
-            Ok((
+            Ok(Slsqp {
                 us,
-                v["objective"].as_f64().unwrap_or(f64::NAN),
-                v["feasible"].as_bool().unwrap_or(false),
-                v["nit"].as_u64().unwrap_or(0) as u32,
-            ))
+                objective: v["objective"].as_f64().unwrap_or(f64::NAN),
+                feasible: v["feasible"].as_bool().unwrap_or(false),
+                nit: v["nit"].as_u64().unwrap_or(0) as u32,
+            })
         })
         .collect::<Result<_, String>>()?;
     if rows.len() != n {
@@ -191,20 +200,20 @@ fn main() {
         Ok(rows) => {
             let mut best: Vec<f64> = rows
                 .iter()
-                .map(|r| r.0.iter().copied().fold(f64::INFINITY, f64::min))
+                .map(|r| r.us.iter().copied().fold(f64::INFINITY, f64::min))
                 .collect();
-            let mut all: Vec<f64> = rows.iter().flat_map(|r| r.0.iter().copied()).collect();
+            let mut all: Vec<f64> = rows.iter().flat_map(|r| r.us.iter().copied()).collect();
             let b = quantiles(&mut best.clone());
             let a = quantiles(&mut all);
-            let infeasible = rows.iter().filter(|r| !r.2).count();
+            let infeasible = rows.iter().filter(|r| !r.feasible).count();
             let gaps: Vec<f64> = rows
                 .iter()
                 .zip(&episodes)
-                .filter(|(r, _)| r.2)
-                .map(|(r, e)| (r.1 - e.best_objective) / e.best_objective.max(1e-9))
+                .filter(|(r, _)| r.feasible)
+                .map(|(r, e)| (r.objective - e.best_objective) / e.best_objective.max(1e-9))
                 .collect();
             let worst = gaps.iter().fold(f64::NEG_INFINITY, |m, &g| m.max(g));
-            let mean_nit = rows.iter().map(|r| r.3 as f64).sum::<f64>() / n as f64;
+            let mean_nit = rows.iter().map(|r| r.nit as f64).sum::<f64>() / n as f64;
             println!(
                 "{:<22} {:>5} | {:>7.0} {:>7.0} {:>7.0} | {:>7.0} {:>7.0} {:>7.0} | {:>5.1} {:>4} | {:>6} {:>5} | {:>4} | {:>9.1e}  ({infeasible} infeasible)",
                 "SciPy SLSQP",
@@ -216,7 +225,7 @@ fn main() {
                 a.1,
                 a.2,
                 mean_nit,
-                rows.iter().map(|r| r.3).max().unwrap_or(0),
+                rows.iter().map(|r| r.nit).max().unwrap_or(0),
                 "-",
                 "-",
                 "-",

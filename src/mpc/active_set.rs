@@ -322,7 +322,7 @@ impl ActiveSetQp {
                 let s: f64 = (0..k).map(|c| l[i * n + c] * l[k * n + c]).sum();
                 if i == k {
                     let dd = h[i * n + i] - s;
-                    if !(dd > 0.0) || !dd.is_finite() {
+                    if !(dd.is_finite() && dd > 0.0) {
                         return false;
                     }
                     l[i * n + i] = dd.sqrt();

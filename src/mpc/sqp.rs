@@ -65,8 +65,9 @@ const QP_SETTINGS: QpSettings = QpSettings {
 /// definite with W_du = 0.
 pub(super) const INPUT_DAMPING: f64 = 1e-9;
 /// The condensed QP's Hessian is dense in 2·Nc variables (O(Nc²) memory, O(Nc³) to factor);
-/// beyond this many, Clarabel's banded form is the better one.
-pub const ACTIVE_SET_MAX_VARS: usize = 200;
+/// beyond this many Clarabel's banded form takes the QPs (`cargo bench --bench mpc`: at
+/// 2·Nc = 40 the active set is 3× faster than Clarabel, at 100 it is 1.1–1.3× slower).
+pub const ACTIVE_SET_MAX_VARS: usize = 64;
 
 /// The optimizer: its QP, its iterate and every buffer, sized once.
 pub(crate) struct Sqp {
