@@ -1,10 +1,11 @@
-//! The spatial model predictive controller (algorithm.md §4–§5), solved by SQP on Clarabel.
+//! The spatial model predictive controller (algorithm.md §4–§5), solved by SQP whose QPs go to
+//! a dense dual active set on the condensed problem (Clarabel as reference and fallback).
 //!
 //! Per control period the executive gives the curvature ahead κ_0..κ_{Np−1}, the agent's
 //! spatial error (e_y, e_ψ), the input it applied last period and its references (ṡ_ref,
 //! e_y,ref); [`Mpc::solve`] returns the input to apply now, the whole plan and its prediction.
 //! Pure: no I/O, no clock, no threads; after [`Mpc::new`] it allocates nothing outside
-//! Clarabel's own internals.
+//! Clarabel's own internals (and Clarabel only runs when chosen or as a fallback).
 //!
 //! | file | concept |
 //! |---|---|
@@ -13,7 +14,11 @@
 //! | `cost.rs` | [`thesis_cost`] (exact, heading wrapped) and the optimizer's [`objective`] |
 //! | `limits.rs` | boxes, wheel-speed polytope, rate limits; 2-D projection onto them |
 //! | `qp.rs` | a parametric QP on Clarabel; knows nothing about robots |
+//! | `active_set.rs` | a dense strictly convex QP by Goldfarb–Idnani; knows nothing about robots |
+//! | `condensed.rs` | the SQP's QP with the states eliminated, for the active set |
 //! | `sqp.rs` | the SQP iteration, its line search, warm start and fallbacks |
+//! | `instance.rs` | recorded instances and the shipped hard set's episodes |
+//! | `hard.rs` | (tests) drawing the hard set from `spfc sim`, and the optimality test on it |
 //!
 //! `docs/mpc.md` explains the choices (no wrap in the prediction, the ṡ guard, the rate-limit
 //! conservatism) and how to tune the weights with `spfc solve`.

@@ -2,8 +2,7 @@
 //! line search on the exact (unwrapped) nonlinear cost.
 //!
 //! Each iteration linearises the model of `model.rs` along the current input sequence ū and
-//! solves, with Clarabel, the Gauss–Newton QP in the deviations z = (δu_0..δu_{Nc−1},
-//! δx_1..δx_Np):
+//! solves the Gauss–Newton QP in the deviations z = (δu_0..δu_{Nc−1}, δx_1..δx_Np):
 //!
 //! ```text
 //! minimise   ½ ‖r̄ + R z‖²                     (R: Jacobian of the least-squares residuals)
@@ -12,8 +11,10 @@
 //!            ṡ̄_i + ∇ṡ_i · z ≥ min(ṡ_floor,i, ṡ̄_i)                (the ṡ guard, linearised)
 //! ```
 //!
-//! with j(k) = min(k, Nc−1). Keeping the states as variables makes every matrix banded, so a
-//! Clarabel iteration costs O(Np) rather than the O(Nc³) of a condensed QP. The residuals are
+//! with j(k) = min(k, Nc−1). By default (`QpSolver::ActiveSet`, 2·Nc ≤ 64) the states are
+//! eliminated (`condensed.rs`) and the dense QP in δu goes to the dual active set of
+//! `active_set.rs`; Clarabel takes this banded form (an iteration O(Np)) when chosen, for long
+//! control horizons, and for any QP the active set fails on. The residuals are
 //! √W_ey (e_y,k − e_y,ref), √W_eψ e_ψ,k (k = 1..Np), √W_ṡ (ṡ_i − ṡ_ref) (i = 0..Np−1) and
 //! √W_du Δv_k, √W_du Δw_k (k = 0..Nc−1), exactly the thesis's terms.
 //!
