@@ -63,6 +63,8 @@ pub struct ActiveSetQp {
     is_active: Vec<bool>,
     q: usize,
     iterations: u32,
+    /// A cap on iterations below the built-in bound (tests use it to force a failure).
+    max_iterations: u32,
 }
 
 impl ActiveSetQp {
@@ -87,6 +89,7 @@ impl ActiveSetQp {
             is_active: vec![false; m_max],
             q: 0,
             iterations: 0,
+            max_iterations: u32::MAX,
         }
     }
 
@@ -158,6 +161,11 @@ impl ActiveSetQp {
         true
     }
 
+    /// Caps the iterations of every later solve (beyond it: [`AsOutcome::IterationLimit`]).
+    pub fn set_max_iterations(&mut self, n: u32) {
+        self.max_iterations = n;
+    }
+
     /// The solution of the last successful solve.
     pub fn x(&self) -> &[f64] {
         &self.x
@@ -202,7 +210,7 @@ impl ActiveSetQp {
         }
         let mut r_norm: f64 = 1.0;
         // each constraint enters at most a few times; far beyond any real run
-        let limit = 10 * (n + self.m) as u32 + 10;
+        let limit = (10 * (n + self.m) as u32 + 10).min(self.max_iterations);
         loop {
             // step 1: the most violated constraint
             let mut worst = -FEAS_TOL;

@@ -1167,6 +1167,27 @@ mod tests {
         assert!(spin_wrapped.is_finite());
     }
 
+    #[test]
+    fn clarabel_takes_over_the_qps_the_active_set_fails_on() {
+        // an active set allowed no iteration fails every QP with a violated constraint; the
+        // hard set's plans must then come from Clarabel, as good as Clarabel's own
+        let episodes = super::super::parse_episodes(super::super::HARD_INSTANCES).unwrap();
+        let mut fallbacks = 0;
+        for e in episodes.iter().step_by(5) {
+            let mut mpc = Mpc::new(e.params.clone()).unwrap();
+            mpc.sqp.dense.as_mut().unwrap().qp.set_max_iterations(0);
+            mpc.reset();
+            for s in &e.steps {
+                let sol = mpc.solve(&s.input());
+                assert_eq!(sol.plan, Plan::Optimized, "{}: {:?}", e.name, sol.status);
+                fallbacks += sol.qp_fallbacks;
+            }
+            let gap = (mpc.solution.objective - e.best_objective) / e.best_objective;
+            assert!(gap <= 1e-2, "{}: gap {gap}", e.name);
+        }
+        assert!(fallbacks > 10, "only {fallbacks} QPs fell back");
+    }
+
     // ---- brute-force reference for the optimality test (test code only) ----
 
     /// The optimizer's problem restated independently in plain f64: the unwrapped cost, or
