@@ -162,6 +162,7 @@ impl ActiveSetQp {
     }
 
     /// Caps the iterations of every later solve (beyond it: [`AsOutcome::IterationLimit`]).
+    #[cfg(test)]
     pub fn set_max_iterations(&mut self, n: u32) {
         self.max_iterations = n;
     }
