@@ -10,7 +10,8 @@
 //! ```
 //!
 //! `params` also takes `wheel_base`, `wheel_speed_max`, `accel_max`, `yaw_accel_max` (number or
-//! null), `period`, `sdot_min`, `max_iterations` and `tolerance`. `kappa` must hold exactly
+//! null), `period`, `sdot_min`, `max_iterations`, `tolerance` and `qp_solver` (`"active_set"`,
+//! the default, or `"clarabel"`). `kappa` must hold exactly
 //! `np` values.
 //!
 //! Out, in input order:
@@ -323,6 +324,18 @@ fn parse_params(p: &Map<String, Value>) -> Result<MpcParams, LineError> {
             "sdot_min" => out.sdot_min = f()?,
             "max_iterations" => out.max_iterations = int()?,
             "tolerance" => out.tolerance = f()?,
+            "qp_solver" => {
+                out.qp_solver = match value.as_str() {
+                    Some("active_set") => crate::mpc::QpSolver::ActiveSet,
+                    Some("clarabel") => crate::mpc::QpSolver::Clarabel,
+                    _ => {
+                        return Err(LineError::field(
+                            &name,
+                            format!("expected \"active_set\" or \"clarabel\", got {value}"),
+                        ));
+                    }
+                }
+            }
             _ => return Err(LineError::field(&name, "unknown parameter")),
         }
     }
@@ -424,5 +437,29 @@ mod tests {
         assert_eq!(out[0]["id"], "a7");
         assert_eq!(out[0]["u"].as_array().unwrap().len(), 1);
         assert!((out[0]["v"].as_f64().unwrap() - 0.3).abs() < 1e-6);
+    }
+
+    #[test]
+    fn either_qp_solver_can_be_chosen_and_they_agree() {
+        let with = |solver: &str| {
+            GOOD.replace(
+                r#""ey_ref":0}"#,
+                &format!(r#""ey_ref":0,"params":{{"qp_solver":{solver}}}}}"#),
+            )
+        };
+        let input = [
+            with(r#""active_set""#),
+            with(r#""clarabel""#),
+            with(r#""simplex""#),
+        ]
+        .join("\n");
+        let (out, errors) = run_lines(&input);
+        assert_eq!(errors, 1);
+        assert_eq!(out[2]["field"], "params.qp_solver");
+        let (a, b) = (
+            out[0]["objective"].as_f64().unwrap(),
+            out[1]["objective"].as_f64().unwrap(),
+        );
+        assert!((a - b).abs() <= 1e-6 * a.abs().max(1e-9), "{a} vs {b}");
     }
 }
