@@ -24,12 +24,17 @@ enum Command {
     Run(cli::run::Args),
     /// Validate agent configuration files.
     Check(cli::check::Args),
+    /// Is this computer ready to run this agent? One line per check, with the fix.
+    Doctor(cli::doctor::Args),
     /// Run a formation scenario in real time on the emulated lab (default: the triangle).
     Demo(cli::demo::Args),
     /// The thesis-vs-spfc table from demo/sim output folders.
     Results(cli::results::Args),
     /// Run a formation scenario lockstep on a virtual clock (faster than real time).
     Sim(cli::sim::Args),
+    /// Started by `spfc run`: stops the robot if the executive dies without a word.
+    #[command(hide = true)]
+    Guard(cli::guard::Args),
     /// Run the emulated lab (Creates on pseudo-terminals + Motive stream), as `lab-emu` does.
     LabEmu(Box<lab_emu::Args>),
 }
@@ -43,9 +48,11 @@ fn main() -> ExitCode {
         Command::Mocap(a) => cli::mocap::run(a),
         Command::Run(a) => cli::run::run(a),
         Command::Check(a) => cli::check::run(a),
+        Command::Doctor(a) => cli::doctor::run(a),
         Command::Demo(a) => cli::demo::run(a),
         Command::Results(a) => cli::results::run(a),
         Command::LabEmu(a) => lab_emu::run(*a),
         Command::Sim(a) => cli::sim::run(a),
+        Command::Guard(a) => cli::guard::run(a),
     }
 }
