@@ -47,6 +47,8 @@ pub struct ActiveSetQp {
     normals: Vec<f64>,
     rhs: Vec<f64>,
     m: usize,
+    /// A constraint did not fit in `m_max`: the staged problem is incomplete, so no answer.
+    overflow: bool,
     // -- work
     /// The Cholesky factor L, then J (both n×n row-major).
     l: Vec<f64>,
@@ -77,6 +79,7 @@ impl ActiveSetQp {
             normals: vec![0.0; m_max * n],
             rhs: vec![0.0; m_max],
             m: 0,
+            overflow: false,
             l: vec![0.0; n * n],
             j: vec![0.0; n * n],
             r: vec![0.0; n * n],
@@ -98,6 +101,7 @@ impl ActiveSetQp {
         self.h.fill(0.0);
         self.g.fill(0.0);
         self.m = 0;
+        self.overflow = false;
     }
 
     /// H[i][j] += v and H[j][i] += v (once for i = j).
@@ -131,11 +135,12 @@ impl ActiveSetQp {
         self.g[i] += v;
     }
 
-    /// Adds a·x ≤ c for a given as (index, coefficient) pairs; false (and nothing added) when
-    /// `m_max` constraints are already there.
-    pub fn push_le(&mut self, a: &[(usize, f64)], c: f64) -> bool {
+    /// Adds a·x ≤ c for a given as (index, coefficient) pairs. Beyond `m_max` constraints
+    /// nothing is added and the next [`ActiveSetQp::solve`] fails (`Infeasible`).
+    pub fn push_le(&mut self, a: &[(usize, f64)], c: f64) {
         if self.m == self.m_max {
-            return false;
+            self.overflow = true;
+            return;
         }
         let row = &mut self.normals[self.m * self.n..(self.m + 1) * self.n];
         row.fill(0.0);
@@ -144,13 +149,13 @@ impl ActiveSetQp {
         }
         self.rhs[self.m] = -c;
         self.m += 1;
-        true
     }
 
-    /// Adds a·x ≤ c for a dense a (length n); false when full.
-    pub fn push_le_dense(&mut self, a: &[f64], c: f64) -> bool {
+    /// Adds a·x ≤ c for a dense a (length n); as [`ActiveSetQp::push_le`] beyond `m_max`.
+    pub fn push_le_dense(&mut self, a: &[f64], c: f64) {
         if self.m == self.m_max {
-            return false;
+            self.overflow = true;
+            return;
         }
         let row = &mut self.normals[self.m * self.n..(self.m + 1) * self.n];
         for (o, &v) in row.iter_mut().zip(a) {
@@ -158,7 +163,6 @@ impl ActiveSetQp {
         }
         self.rhs[self.m] = -c;
         self.m += 1;
-        true
     }
 
     /// Caps the iterations of every later solve (beyond it: [`AsOutcome::IterationLimit`]).
@@ -199,6 +203,9 @@ impl ActiveSetQp {
         self.iterations = 0;
         self.q = 0;
         self.is_active[..self.m].fill(false);
+        if self.overflow {
+            return AsOutcome::Infeasible;
+        }
         if !self.factor() {
             return AsOutcome::NotConvex;
         }
@@ -478,6 +485,17 @@ mod tests {
         qp.add_h(0, 0, 1.0);
         qp.add_h(1, 1, -1.0);
         assert_eq!(qp.solve(), AsOutcome::NotConvex);
+        // four loose constraints fit; a fifth does not, and gives no answer rather than the
+        // answer without it
+        qp.clear();
+        qp.add_h(0, 0, 1.0);
+        qp.add_h(1, 1, 1.0);
+        for _ in 0..4 {
+            qp.push_le(&[(1, 1.0)], 5.0);
+        }
+        assert_eq!(qp.solve(), AsOutcome::Solved);
+        qp.push_le(&[(1, 1.0)], 5.0);
+        assert_eq!(qp.solve(), AsOutcome::Infeasible);
     }
 
     /// splitmix64
