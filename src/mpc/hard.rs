@@ -65,19 +65,12 @@ fn polish(p: &MpcParams, input: &MpcInput, u: &mut [(f64, f64)]) -> f64 {
 
 /// Replays an episode from a reset with `mpc` and returns the hard instance's plan and its
 /// objective.
-fn replay(mpc: &mut Mpc, e: &Episode) -> (Vec<(f64, f64)>, f64, usize, u32) {
+fn replay(mpc: &mut Mpc, e: &Episode) -> (Vec<(f64, f64)>, f64) {
     mpc.reset();
-    let mut last = None;
     for s in &e.steps {
-        let sol = mpc.solve(&s.input());
-        last = Some((
-            sol.inputs.clone(),
-            sol.objective,
-            sol.iterations,
-            sol.qp_iterations,
-        ));
+        mpc.solve(&s.input());
     }
-    last.expect("an episode has a step")
+    (mpc.solution.inputs.clone(), mpc.solution.objective)
 }
 
 #[test]
@@ -103,7 +96,7 @@ fn hard_instances_are_solved_within_a_tenth_of_a_percent() {
                 ..e.params.clone()
             };
             let mut mpc = Mpc::new(params.clone()).unwrap();
-            let (u, j, _, _) = replay(&mut mpc, e);
+            let (u, j) = replay(&mut mpc, e);
             fallbacks += mpc.solution.qp_fallbacks;
             // the plan keeps every limit (the guard may be relaxed below ṡ_min only when the
             // guess could not reach it; then its cost can only be lower)
@@ -301,7 +294,7 @@ fn record_hard_instances() {
                     p.max_iterations = 300;
                 }
                 let mut mpc = Mpc::new(p).unwrap();
-                let (mut u, _, _, _) = replay(&mut mpc, &e);
+                let (mut u, _) = replay(&mut mpc, &e);
                 let j = polish(params, &hard.input(), &mut u);
                 if j < best.0 {
                     best = (j, u);

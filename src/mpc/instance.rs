@@ -22,19 +22,6 @@ pub struct Instance {
 }
 
 impl Instance {
-    /// A copy of `input` (κ truncated to `np` values when longer).
-    pub fn from_input(input: &MpcInput, np: usize) -> Self {
-        Instance {
-            kappa: input.kappa[..np.min(input.kappa.len())].to_vec(),
-            ey: input.ey,
-            epsi: input.epsi,
-            v_prev: input.v_prev,
-            w_prev: input.w_prev,
-            sdot_ref: input.sdot_ref,
-            ey_ref: input.ey_ref,
-        }
-    }
-
     /// Overwrites `self` with `input` without allocating (κ copied into the existing buffer,
     /// as much as fits).
     pub fn copy_from(&mut self, input: &MpcInput) {
