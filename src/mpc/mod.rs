@@ -1,10 +1,11 @@
-//! The spatial model predictive controller (algorithm.md §4–§5), solved by SQP on Clarabel.
+//! The spatial model predictive controller (algorithm.md §4–§5), solved by SQP whose QPs go to
+//! a dense dual active set on the condensed problem (Clarabel as reference and fallback).
 //!
 //! Per control period the executive gives the curvature ahead κ_0..κ_{Np−1}, the agent's
 //! spatial error (e_y, e_ψ), the input it applied last period and its references (ṡ_ref,
 //! e_y,ref); [`Mpc::solve`] returns the input to apply now, the whole plan and its prediction.
 //! Pure: no I/O, no clock, no threads; after [`Mpc::new`] it allocates nothing outside
-//! Clarabel's own internals.
+//! Clarabel's own internals (and Clarabel only runs when chosen or as a fallback).
 //!
 //! | file | concept |
 //! |---|---|
@@ -13,12 +14,21 @@
 //! | `cost.rs` | [`thesis_cost`] (exact, heading wrapped) and the optimizer's [`objective`] |
 //! | `limits.rs` | boxes, wheel-speed polytope, rate limits; 2-D projection onto them |
 //! | `qp.rs` | a parametric QP on Clarabel; knows nothing about robots |
+//! | `active_set.rs` | a dense strictly convex QP by Goldfarb–Idnani; knows nothing about robots |
+//! | `condensed.rs` | the SQP's QP with the states eliminated, for the active set |
 //! | `sqp.rs` | the SQP iteration, its line search, warm start and fallbacks |
+//! | `instance.rs` | recorded instances and the shipped hard set's episodes |
+//! | `hard.rs` | (tests) drawing the hard set from `spfc sim`, and the optimality test on it |
 //!
 //! `docs/mpc.md` explains the choices (no wrap in the prediction, the ṡ guard, the rate-limit
 //! conservatism) and how to tune the weights with `spfc solve`.
 
+mod active_set;
+mod condensed;
 mod cost;
+#[cfg(test)]
+mod hard;
+mod instance;
 mod limits;
 mod model;
 mod params;
@@ -26,9 +36,11 @@ mod qp;
 mod sqp;
 
 pub use cost::{objective, thesis_cost, wrap_angle};
-pub use params::{MAX_HORIZON, MpcError, MpcParams};
+pub use instance::{Episode, HARD_INSTANCES, Instance, parse_episodes};
+pub use params::{MAX_HORIZON, MpcError, MpcParams, QpSolver};
 #[doc(hidden)]
 pub use qp::inside_clarabel;
+pub use sqp::ACTIVE_SET_MAX_VARS;
 
 /// One instance of the control problem.
 #[derive(Clone, Copy, Debug)]
@@ -126,8 +138,11 @@ pub struct MpcSolution {
     pub plan: Plan,
     /// QPs solved (SQP iterations).
     pub iterations: usize,
-    /// Clarabel interior-point iterations, summed over the QPs.
+    /// QP solver iterations summed over the QPs: active-set changes, or Clarabel's
+    /// interior-point iterations (both when Clarabel took over a QP).
     pub qp_iterations: u32,
+    /// QPs the active set failed on and Clarabel solved instead.
+    pub qp_fallbacks: u32,
     /// [`thesis_cost`] of `inputs` (wrap included), NaN for a stop.
     pub cost: f64,
     /// The optimizer's [`objective`] of `inputs` (no wrap).
@@ -149,6 +164,7 @@ impl MpcSolution {
             plan: Plan::Stop,
             iterations: 0,
             qp_iterations: 0,
+            qp_fallbacks: 0,
             cost: f64::NAN,
             objective: f64::NAN,
             guess_cost: f64::NAN,
@@ -161,15 +177,29 @@ impl MpcSolution {
 pub struct Mpc {
     sqp: sqp::Sqp,
     solution: MpcSolution,
+    /// The last input solved and whether it was warm-started (for recording instances).
+    last: Instance,
+    last_warm: bool,
 }
 
 impl Mpc {
     /// Validates `params` and builds the QP structure.
     pub fn new(params: MpcParams) -> Result<Self, MpcError> {
         let solution = MpcSolution::new(&params);
+        let last = Instance {
+            kappa: vec![0.0; params.np],
+            ey: 0.0,
+            epsi: 0.0,
+            v_prev: 0.0,
+            w_prev: 0.0,
+            sdot_ref: 0.0,
+            ey_ref: 0.0,
+        };
         Ok(Mpc {
             sqp: sqp::Sqp::new(params)?,
             solution,
+            last,
+            last_warm: false,
         })
     }
 
@@ -182,8 +212,16 @@ impl Mpc {
     /// starts from ṡ_ref with w following κ; later calls start from the previous plan
     /// advanced by ṡ_0·period. Never panics; failures are statuses.
     pub fn solve(&mut self, input: &MpcInput) -> &MpcSolution {
+        self.last.copy_from(input);
+        self.last_warm = self.sqp.has_prev();
         self.sqp.solve(input, &mut self.solution);
         &self.solution
+    }
+
+    /// The input of the last [`Mpc::solve`] (κ as far as it was given) and whether that solve
+    /// started from a previous plan; lets a simulation record the instances it meets.
+    pub fn last_input(&self) -> (&Instance, bool) {
+        (&self.last, self.last_warm)
     }
 
     /// Forgets the previous plan, so that the next solve is independent of earlier ones.
