@@ -94,6 +94,8 @@ pub fn base_settings(cfg: &AgentConfig) -> oi::Settings {
         OiModeSetting::Full => oi::ModeRequest::Full,
     };
     s.latch = Duration::from_secs_f64(cfg.safety.command_latch);
+    // The wheel base the MPC plans with is the one the wheels are driven with.
+    s.wheel_base = Some(cfg.wheel_base());
     // The serial thread polls between commands; a short read keeps a new command's wait
     // short: a command that arrives while it reads waits at most this (ppoll: ns precision).
     s.read_timeout = Duration::from_secs_f64(cfg.robot.read_timeout_ms / 1000.0);
@@ -390,5 +392,19 @@ pub fn run(a: Args) -> ExitCode {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_configured_wheel_base_reaches_the_driver() {
+        let text = "[agent]\nid = 1\n[robot]\nport = \"/dev/null\"\nwheel_base = 0.3\n\
+                    [path]\nfrom = [0.0, 0.0, 0.0]\nto = [4.0, 3.0, 90.0]\nradius = 0.5\n";
+        let cfg = config::parse("a.toml", text).unwrap();
+        assert_eq!(base_settings(&cfg).wheel_base, Some(0.3));
+        assert_eq!(cfg.mpc_params().wheel_base, 0.3);
     }
 }

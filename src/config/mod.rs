@@ -294,13 +294,15 @@ fn d_max_latency() -> f64 {
     0.1
 }
 fn d_jump() -> f64 {
-    0.5
+    spfc_hal::natnet::ClientSettings::default().max_jump_m
 }
 fn d_read_timeout_ms() -> f64 {
     0.1
 }
 fn d_connect_timeout() -> f64 {
-    10.0
+    spfc_hal::natnet::ClientSettings::default()
+        .connect_timeout
+        .as_secs_f64()
 }
 fn d_period() -> f64 {
     0.1

@@ -74,9 +74,10 @@ impl Default for ClientSettings {
             version: None,
             body_id: 1,
             up_axis: UpAxis::Y,
-            max_jump_m: 0.25,
+            // The agent file's defaults (`config::MocapSection`) are these, read from here.
+            max_jump_m: 0.5,
             jump_window: Duration::from_millis(500),
-            connect_timeout: Duration::from_secs(2),
+            connect_timeout: Duration::from_secs(10),
             keepalive_interval: Duration::from_secs(1),
         }
     }
@@ -621,17 +622,18 @@ mod tests {
         let last = Some((
             FloorPose {
                 x: 1.0,
-                y: 1.7,
+                y: 1.4,
                 theta: 0.0,
             },
             now,
         ));
-        // 0.3 m from the last pose within the window: a jump; 0.2 m: fine.
+        // 0.6 m from the last pose within the window (default limit 0.5 m): a jump; 0.5 m: fine.
         assert_eq!(
             verdict(body(1, 1.0, -2.0, 1), last, now),
             Err(Rejection::Jump)
         );
         assert!(verdict(body(1, 1.0, -1.9, 1), last, now).is_ok());
+        assert!(verdict(body(1, 1.0, -1.6, 1), last, now).is_ok());
         // After the jump window the far pose is accepted (the body may have moved while hidden).
         assert!(verdict(body(1, 1.0, -2.0, 1), last, now + Duration::from_secs(1)).is_ok());
     }

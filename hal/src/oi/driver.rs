@@ -54,6 +54,9 @@ pub struct Settings {
     pub mode_report_offset: u8,
     /// Baud rate; `None` = the model's default (57600 / 115200).
     pub baud: Option<u32>,
+    /// Wheel base (m) for Drive Direct and odometry; `None` = the model's (0.258 / 0.235).
+    /// The agent file's `robot.wheel_base` comes here, so the MPC and the wheels agree.
+    pub wheel_base: Option<f64>,
     /// Stop the wheels when no `drive` came for this long. Default 0.2 s.
     pub latch: Duration,
     /// Longest a read in `poll` waits for bytes. Default 2 ms.
@@ -80,6 +83,7 @@ impl Settings {
             mode: ModeRequest::Safe,
             mode_report_offset: 0,
             baud: None,
+            wheel_base: None,
             latch: Duration::from_millis(200),
             read_timeout: Duration::from_millis(2),
             start_settle: Duration::from_millis(150),
@@ -604,7 +608,11 @@ impl Base for Create {
             }
             return Ok(());
         }
-        let (r, l) = self.settings.model.wheel_speeds_mm_s(v, w);
+        let b = self
+            .settings
+            .wheel_base
+            .unwrap_or(self.settings.model.wheel_base_m());
+        let (r, l) = super::model::wheel_speeds_mm_s(b, v, w);
         self.send_wheels(r, l)
     }
 

@@ -67,15 +67,20 @@ impl Model {
     /// `(right, left)` in mm/s: v ± w·b/2, rounded, each clamped to ±500 (C1 p.9, C2 p.14).
     /// Non-finite inputs give 0 rather than garbage on the wire.
     pub fn wheel_speeds_mm_s(self, v: f64, w: f64) -> (i16, i16) {
-        let half = self.wheel_base_m() / 2.0;
-        let to_mm = |mps: f64| -> i16 {
-            if !mps.is_finite() {
-                return 0;
-            }
-            (mps * 1000.0).round().clamp(-500.0, 500.0) as i16
-        };
-        (to_mm(v + w * half), to_mm(v - w * half))
+        wheel_speeds_mm_s(self.wheel_base_m(), v, w)
     }
+}
+
+/// [`Model::wheel_speeds_mm_s`] for a measured wheel base `b` (m) instead of the model's.
+pub fn wheel_speeds_mm_s(b: f64, v: f64, w: f64) -> (i16, i16) {
+    let half = b / 2.0;
+    let to_mm = |mps: f64| -> i16 {
+        if !mps.is_finite() {
+            return 0;
+        }
+        (mps * 1000.0).round().clamp(-500.0, 500.0) as i16
+    };
+    (to_mm(v + w * half), to_mm(v - w * half))
 }
 
 impl std::str::FromStr for Model {
@@ -116,6 +121,8 @@ mod tests {
         assert_eq!(Model::Create2.wheel_speeds_mm_s(2.0, 0.0), (500, 500));
         assert_eq!(Model::Create2.wheel_speeds_mm_s(-2.0, 0.0), (-500, -500));
         assert_eq!(Model::Create2.wheel_speeds_mm_s(f64::NAN, 0.0), (0, 0));
+        // A measured wheel base: 1 rad/s · 0.30 m / 2 = 150 mm/s per wheel.
+        assert_eq!(wheel_speeds_mm_s(0.30, 0.0, 1.0), (150, -150));
     }
 
     #[test]
