@@ -189,6 +189,9 @@ fn live(args: &Args, mut printer: Printer) -> ExitCode {
         },
         version: args.natnet_version,
         up_axis: args.up,
+        // A person at a terminal asking "is tracking working?" wants the answer in 2 s, not the
+        // executive's patient 10 s.
+        connect_timeout: std::time::Duration::from_secs(2),
         ..ClientSettings::default()
     };
     if let Err(e) = settings.validate() {
