@@ -69,6 +69,17 @@ impl<'a> Response<'a> {
     }
 }
 
+/// NAT_RESPONSE carrying `text` with no terminating NUL: the form OptiTrack's NatNetClient.py
+/// (natnetsdk 4.1.1, `__unpack_bitstream_info`) parses for the `"Bitstream"` reply, since it
+/// int-parses everything after the last `.` (a NUL there raises). [`Response::parse`] reads
+/// both forms. `text` must not be 4 bytes long (that length means a value).
+pub fn emit_bare_text_response(text: &[u8], buf: &mut [u8]) -> Result<usize, Error> {
+    if text.len() == 4 || text.contains(&0) {
+        return Err(Error::Unterminated(0));
+    }
+    emit_with(buf, MessageId::Response, |w| w.bytes(text))
+}
+
 /// NAT_ECHOREQUEST: the client's timestamp, echoed back by the server.
 pub fn emit_echo_request(client_stamp: u64, buf: &mut [u8]) -> Result<usize, Error> {
     emit_with(buf, MessageId::EchoRequest, |w| w.u64(client_stamp))
@@ -131,6 +142,21 @@ mod tests {
             "consumed to the last byte"
         );
         p
+    }
+
+    #[test]
+    fn bare_text_response_has_no_nul_and_parses_as_text() {
+        let mut buf = [0xAAu8; 32];
+        let n = emit_bare_text_response(b"Bitstream,3.1.0.0", &mut buf).unwrap();
+        assert_eq!(&buf[..4], [3, 0, 17, 0]);
+        assert_eq!(&buf[4..n], b"Bitstream,3.1.0.0");
+        assert_eq!(
+            Response::parse(packet(&buf[..n])).unwrap(),
+            Response::Text(b"Bitstream,3.1.0.0")
+        );
+        // Four bytes would read back as a value; a NUL inside cannot be sent bare.
+        assert!(emit_bare_text_response(b"abcd", &mut buf).is_err());
+        assert!(emit_bare_text_response(b"a\0bcde", &mut buf).is_err());
     }
 
     #[test]

@@ -2,7 +2,8 @@
 //! shared [`World`] and streams one rigid body per robot (`create1`, … with ids 1, …).
 //!
 //! - [`command`]: the command port — NAT_CONNECT/NAT_DISCOVERY → NAT_SERVERINFO,
-//!   NAT_REQUEST_MODELDEF → NAT_MODELDEF, echo, keep-alive, `FrameRate`, unrecognized requests.
+//!   NAT_REQUEST_MODELDEF → NAT_MODELDEF, echo, keep-alive, `FrameRate`, `Bitstream` (and in
+//!   unicast the per-client `Bitstream,M.m` switch), unrecognized requests.
 //! - [`stream`]: NAT_FRAMEOFDATA at a fixed rate on absolute deadlines, to the multicast group
 //!   (sent on the bound interface) or to every unicast client that connected.
 //! - [`realism`]: what a Flex 13 lab shows — position and orientation noise, latency in the
@@ -158,8 +159,20 @@ pub(crate) struct Shared {
     pub world: Arc<World>,
     /// Clock origin of the high-resolution ticks.
     pub epoch: Instant,
-    /// Unicast subscribers and when each was last heard from.
-    pub clients: Mutex<Vec<(SocketAddr, Instant)>>,
+    /// Unicast subscribers: when each was last heard from and the bitstream it asked for.
+    pub clients: Mutex<Vec<Subscriber>>,
+}
+
+/// A client that sent NAT_CONNECT: frames go to its address (natnet.md §9) in its version.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Subscriber {
+    pub addr: SocketAddr,
+    pub seen: Instant,
+    /// The server's version until the client asks for another with `"Bitstream,M.m"`.
+    pub version: Version,
+    /// Set by a version switch; the next frame to this client carries the "bitstream version
+    /// changed" params bit (natnet.md §4.3, §7), then it is cleared.
+    pub changed: bool,
 }
 
 impl Shared {

@@ -6,12 +6,17 @@ use super::realism::Realism;
 use super::{CLOCK_HZ, Shared};
 use crate::world::Truth;
 use socket2::{Domain, Protocol, Socket, Type};
-use spfc_hal::natnet::RigidBody;
 use spfc_hal::natnet::frame::{FrameRepr, HiResStamps};
+use spfc_hal::natnet::{RigidBody, Version};
 use std::io;
 use std::net::{SocketAddr, SocketAddrV4, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+
+/// Frame params bit 3: "bitstream version changed" (NatNetTypes.h, natnet.md §7), on the
+/// first frame a client receives after a `"Bitstream,M.m"` switch; PacketClient 4.1 skips
+/// frames until it sees it.
+const PARAMS_BITSTREAM_CHANGED: i16 = 0x08;
 
 /// Unicast clients silent for longer than this are dropped (the SDK keeps alive every ≤ 2 s).
 const CLIENT_TIMEOUT: Duration = Duration::from_secs(10);
@@ -54,7 +59,7 @@ pub(crate) fn run(sock: UdpSocket, shared: &Shared, stop: &AtomicBool) {
     let group = SocketAddr::V4(SocketAddrV4::new(args.group, args.data_port));
     let mut buf = vec![0u8; 1 << 16];
     let mut bodies: Vec<RigidBody> = Vec::with_capacity(world.robots.len());
-    let mut targets: Vec<SocketAddr> = Vec::new();
+    let mut targets: Vec<(Version, bool, SocketAddr)> = Vec::new();
     let start = Instant::now();
     let (mut slot, mut skipped) = (0u64, 0u64);
     while !stop.load(Ordering::Relaxed) {
@@ -94,28 +99,54 @@ pub(crate) fn run(sock: UdpSocket, shared: &Shared, stop: &AtomicBool) {
             params: 0,
         };
         slot += 1;
-        let n = match frame.emit(args.version, &mut buf) {
-            Ok(n) => n,
-            Err(e) => {
-                eprintln!("lab-emu: motive: cannot emit a frame: {e}");
-                return;
-            }
-        };
         if realism.drop_frame() {
             continue;
         }
         if args.unicast {
             targets.clear();
             let mut clients = shared.clients.lock().unwrap_or_else(|e| e.into_inner());
-            clients.retain(|(_, seen)| now.saturating_duration_since(*seen) < CLIENT_TIMEOUT);
-            targets.extend(clients.iter().map(|(a, _)| *a));
-            drop(clients);
-            for a in &targets {
-                let _ = sock.send_to(&buf[..n], a);
+            clients.retain(|s| now.saturating_duration_since(s.seen) < CLIENT_TIMEOUT);
+            for s in clients.iter_mut() {
+                targets.push((s.version, std::mem::take(&mut s.changed), s.addr));
             }
-        } else if let Err(e) = sock.send_to(&buf[..n], group) {
-            eprintln!("lab-emu: motive: multicast send failed: {e}");
-            return;
+            drop(clients);
+            // One encoding per (version, changed flag), not one per client.
+            targets.sort_unstable_by_key(|&(v, changed, _)| (v, changed));
+            let mut encoded: Option<((Version, bool), usize)> = None;
+            for &(v, changed, addr) in &targets {
+                let n = match encoded {
+                    Some((key, n)) if key == (v, changed) => n,
+                    _ => {
+                        let f = FrameRepr {
+                            params: if changed { PARAMS_BITSTREAM_CHANGED } else { 0 },
+                            ..frame
+                        };
+                        match f.emit(v, &mut buf) {
+                            Ok(n) => {
+                                encoded = Some(((v, changed), n));
+                                n
+                            }
+                            Err(e) => {
+                                eprintln!("lab-emu: motive: cannot emit a frame: {e}");
+                                return;
+                            }
+                        }
+                    }
+                };
+                let _ = sock.send_to(&buf[..n], addr);
+            }
+        } else {
+            let n = match frame.emit(args.version, &mut buf) {
+                Ok(n) => n,
+                Err(e) => {
+                    eprintln!("lab-emu: motive: cannot emit a frame: {e}");
+                    return;
+                }
+            };
+            if let Err(e) = sock.send_to(&buf[..n], group) {
+                eprintln!("lab-emu: motive: multicast send failed: {e}");
+                return;
+            }
         }
     }
     if skipped > 0 {
