@@ -13,6 +13,7 @@ pub mod metrics;
 pub mod mpc;
 pub mod path;
 pub mod plots;
+pub mod recording;
 pub mod scenario;
 pub mod sim;
 pub mod spatial;

@@ -297,6 +297,9 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Metri
     if let Err(e) = crate::plots::write_all(out, s, &traces, &collect::series(s, out)) {
         eprintln!("spfc demo: plots: {e}");
     }
+    if let Err(e) = crate::recording::lab::write_demo(out, s) {
+        eprintln!("spfc demo: lab.mcap: {e}");
+    }
     let json = serde_json::to_value(&m).map_err(|e| e.to_string())?;
     let mut json = json;
     json["spoofed_messages"] = serde_json::json!(spoofed);

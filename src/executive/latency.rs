@@ -3,6 +3,7 @@
 //! once a second as a tagged interval log (`latency.hlog`, values in nanoseconds) that
 //! `latency-hist` and the standard HdrHistogram tools read, and summarised on stderr.
 
+use crate::recording::agent::LatencyInterval;
 use hdrhistogram::Histogram;
 use hdrhistogram::serialization::V2Serializer;
 use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
@@ -169,13 +170,15 @@ impl Monitor {
 }
 
 /// Run the monitor until `stop`, writing `log` (interval log) every second and a summary line
-/// to stderr every `summary_period`. Returns the whole-run totals.
+/// to stderr every `summary_period`; each interval's per-stage figures also go to `intervals`
+/// (the recording; never waited on). Returns the whole-run totals.
 pub fn run_monitor<W: Write>(
     mut m: Monitor,
     mut log: W,
     summary_period: Duration,
     prefix: String,
     stop: Arc<AtomicBool>,
+    intervals: Option<crossbeam_channel::Sender<LatencyInterval>>,
 ) -> Vec<StageSummary> {
     let start = Instant::now();
     let mut serializer = V2Serializer::new();
@@ -197,6 +200,10 @@ pub fn run_monitor<W: Write>(
                 for st in Stage::ALL {
                     let h = &mut m.interval[st as usize];
                     if !h.is_empty() {
+                        if let Some(tx) = &intervals {
+                            let _ =
+                                tx.try_send(LatencyInterval::of(st.tag(), h, el - last_interval));
+                        }
                         let _ = wr.write_histogram(
                             h,
                             last_interval,
@@ -282,6 +289,7 @@ mod tests {
             Duration::from_secs(60),
             String::new(),
             stop,
+            None,
         );
         let text = std::fs::read(&file).unwrap();
         use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};

@@ -219,6 +219,19 @@ where
     let (mut lat_ctl, c2) = HeapRb::<Sample>::new(4096).split();
     let (mut lat_ser, c3) = HeapRb::<Sample>::new(4096).split();
     let (mut rows_in, rows_out) = HeapRb::<telemetry::Row>::new(4096).split();
+    // The recording (log thread): poses as received, lossless ring like the rows; latency
+    // intervals from the monitor over a bounded channel.
+    let (mut poses_rec, poses_out) = HeapRb::<PoseSample>::new(1024).split();
+    let (intervals_tx, intervals_rx) = crossbeam_channel::bounded(256);
+    let recording = crate::recording::agent::AgentRecorder::create(
+        &log_dir,
+        cfg.agent.id,
+        epoch,
+        poses_out,
+        intervals_rx,
+    )
+    .map_err(|e| eprintln!("{prefix}: warning: no MCAP recording: {e}"))
+    .ok();
     let rt_prio = cfg.threads.priority;
     let (lat_peer, c4) = HeapRb::<Sample>::new(4096).split();
     let wire = Arc::new(peers::WireCounters::default());
@@ -289,6 +302,9 @@ where
                         pose_in.write(Some(s));
                         // Wake a control step that is waiting for this frame (never blocks).
                         let _ = fresh_tx.try_send(());
+                        if poses_rec.try_push(s).is_err() {
+                            drops.fetch_add(1, Ordering::Relaxed);
+                        }
                         if lat_mocap
                             .try_push(Sample::between(
                                 Stage::DatagramToParsed,
@@ -553,7 +569,7 @@ where
     let logger = {
         let (ls, prefix) = (logger_stop.clone(), prefix.clone());
         spawn("spfc-log", &fault, &stop, move || {
-            telemetry::run_logger(rows_out, Some(telemetry_file), prefix, ls)
+            telemetry::run_logger(rows_out, Some(telemetry_file), recording, prefix, ls)
         })
     };
     let monitor = {
@@ -561,7 +577,8 @@ where
         let period = Duration::from_secs_f64(cfg.log.summary_period);
         spawn("spfc-latency", &fault, &stop, move || {
             let log = std::io::BufWriter::new(latency_file);
-            latency::run_monitor(Monitor::new(vec![c1, c2, c3, c4]), log, period, prefix, ls)
+            let c = vec![c1, c2, c3, c4];
+            latency::run_monitor(Monitor::new(c), log, period, prefix, ls, Some(intervals_tx))
         })
     };
 

@@ -4,6 +4,7 @@
 
 use crate::control::Reason;
 use crate::mpc::MpcStatus;
+use crate::recording::agent::AgentRecorder;
 use ringbuf::HeapCons;
 use ringbuf::traits::Consumer;
 use std::io::Write;
@@ -60,11 +61,12 @@ pub fn write_row(out: &mut impl Write, r: &Row) -> std::io::Result<()> {
     )
 }
 
-/// Drain rows into `out` until `stop`, logging reason changes to stderr with `prefix`.
-/// Returns (rows written, final reason).
+/// Drain rows into `out` (and the MCAP recording) until `stop`, logging reason changes to
+/// stderr with `prefix`. Returns (rows written, final reason).
 pub fn run_logger(
     mut rows: HeapCons<Row>,
     out: Option<std::fs::File>,
+    mut recording: Option<AgentRecorder>,
     prefix: String,
     stop: Arc<AtomicBool>,
 ) -> (u64, Option<Reason>) {
@@ -91,7 +93,13 @@ pub fn run_logger(
             if let Some(o) = out.as_mut() {
                 let _ = write_row(o, &r);
             }
+            if let Some(rec) = recording.as_mut() {
+                rec.row(&r);
+            }
             n += 1;
+        }
+        if let Some(rec) = recording.as_mut() {
+            rec.poll();
         }
         if done {
             break;
@@ -100,6 +108,9 @@ pub fn run_logger(
     }
     if let Some(mut o) = out {
         let _ = o.flush();
+    }
+    if let Some(rec) = recording {
+        rec.finish();
     }
     (n, last)
 }

@@ -45,6 +45,9 @@ fn parse_pose(s: &str) -> Result<(f64, f64, f64), String> {
     }
 }
 
+/// The stderr line that gives the world's epoch (t = 0 of the truth CSV) in Unix ns.
+pub const CLOCK_LINE: &str = "lab-emu: clock: truth t=0 at unix_ns=";
+
 /// Run the emulator until SIGINT/SIGTERM or `--duration`.
 pub fn run(args: Args) -> std::process::ExitCode {
     let world = Arc::new(world::World::new(&args.starts));
@@ -70,6 +73,8 @@ pub fn run(args: Args) -> std::process::ExitCode {
             return std::process::ExitCode::from(1);
         }
     };
+    // Truth CSV times are seconds since this (spfc demo's lab.mcap reads it).
+    eprintln!("{CLOCK_LINE}{}", world.epoch_unix_ns);
     eprintln!("lab-emu: ready ({} robots)", world.robots.len());
     while !stop.load(Ordering::SeqCst) {
         if args.duration.is_some_and(|d| world.now() >= d) {

@@ -27,6 +27,8 @@ pub struct World {
     pub robots: Vec<Robot>,
     /// Emulator start; all scripted fault times are seconds since this instant.
     pub epoch: Instant,
+    /// The same instant as Unix nanoseconds, so recordings can put truth beside the agents'.
+    pub epoch_unix_ns: u64,
 }
 
 impl World {
@@ -46,9 +48,14 @@ impl World {
                 }),
             })
             .collect();
+        let epoch = Instant::now();
+        let epoch_unix_ns = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64);
         World {
             robots,
-            epoch: Instant::now(),
+            epoch,
+            epoch_unix_ns,
         }
     }
 

@@ -1,0 +1,422 @@
+//! `lab.mcap`: every agent of a demo run and the emulator's ground truth in one file, written
+//! after the run from the agents' `run.mcap` files and the emulator's truth CSV (so nothing
+//! extra runs while the robots drive). Sources are copied one after another, each in its own
+//! time order; the chunk index gives readers the global order. Memory: one agent file at a time.
+//!
+//! Added to what the agents recorded: `/truth/K/pose` and `/tf` world → `truthK` at the
+//! emulator's 200 Hz, and `/lab/scene`: the path (once) and, twice a second, the formation's
+//! slots (where each robot should be, from the lead's true progress) with a line from each
+//! robot to its slot.
+
+use super::foxglove::{
+    Color, FrameTransform, LinePrimitive, Pose, PoseInFrame, SceneEntity, SceneUpdate,
+    SpherePrimitive, Time, Vector3,
+};
+use super::{Channel, Recording, WORLD, agent};
+use crate::path::Pose2;
+use crate::scenario::Scenario;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+pub const FILE_NAME: &str = "lab.mcap";
+
+/// What went into a lab file.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LabSummary {
+    /// Messages copied per agent file (0 when an agent left none, e.g. it was killed).
+    pub agent_messages: Vec<(u32, u64)>,
+    pub truth_rows: u64,
+    pub scene_updates: u64,
+}
+
+/// The schema of a channel being copied, by name: a Foxglove one or spfc's.
+fn schema_for(name: &str) -> Option<serde_json::Value> {
+    super::foxglove::schema(name).or_else(|| agent::schema(name))
+}
+
+/// One message on its way into the lab file.
+struct Msg {
+    ch: Channel,
+    log_time: u64,
+    publish_time: u64,
+    data: Vec<u8>,
+}
+
+/// Messages of one source in (nearly) time order: an agent's file or the truth CSV.
+trait Source {
+    fn pull(&mut self, rec: &mut Recording) -> Result<Option<Msg>, String>;
+}
+
+/// One agent's recording. A file that is unfinished or damaged (a SIGKILLed agent) gives what
+/// could be read and a warning.
+struct AgentFile<'a> {
+    file: &'a Path,
+    stream: Option<mcap::MessageStream<'a>>,
+    channels: &'a std::cell::RefCell<BTreeMap<String, Channel>>,
+    copied: u64,
+}
+
+impl Source for AgentFile<'_> {
+    fn pull(&mut self, rec: &mut Recording) -> Result<Option<Msg>, String> {
+        let Some(stream) = self.stream.as_mut() else {
+            return Ok(None);
+        };
+        let m = match stream.next() {
+            Some(Ok(m)) => m,
+            Some(Err(e)) => {
+                eprintln!(
+                    "spfc: {}: read up to a damaged record: {e}",
+                    self.file.display()
+                );
+                self.stream = None;
+                return Ok(None);
+            }
+            None => return Ok(None),
+        };
+        let mut channels = self.channels.borrow_mut();
+        let ch = match channels.get(&m.channel.topic) {
+            Some(c) => *c,
+            None => {
+                let name = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
+                let c = rec.channel(&m.channel.topic, name, schema_for(name).as_ref())?;
+                channels.insert(m.channel.topic.clone(), c);
+                c
+            }
+        };
+        self.copied += 1;
+        Ok(Some(Msg {
+            ch,
+            log_time: m.log_time,
+            publish_time: m.publish_time,
+            data: m.data.into_owned(),
+        }))
+    }
+}
+
+/// How far out of time order a source may be (the agents' log thread writes in 50 ms
+/// batches); the merge holds this much of every source in memory.
+const REORDER_NS: u64 = 2_000_000_000;
+
+/// Merge the sources into `rec` in log-time order: pull from the source that is furthest
+/// behind until every source is `REORDER_NS` past the earliest held message, then write it.
+fn merge(rec: &mut Recording, sources: &mut [&mut dyn Source]) -> Result<(), String> {
+    use std::cmp::Reverse;
+    use std::collections::BinaryHeap;
+    let mut heap: BinaryHeap<Reverse<(u64, u64, usize)>> = BinaryHeap::new();
+    let mut held: BTreeMap<u64, Msg> = BTreeMap::new();
+    let mut frontier: Vec<u64> = vec![0; sources.len()];
+    let mut seq = 0u64;
+    loop {
+        let (i, &f) = match frontier.iter().enumerate().min_by_key(|(_, f)| **f) {
+            Some(x) => x,
+            None => break,
+        };
+        let ready = heap
+            .peek()
+            .is_some_and(|Reverse((t, _, _))| f == u64::MAX || f >= t.saturating_add(REORDER_NS));
+        if ready {
+            let Reverse((_, k, _)) = heap.pop().expect("peeked");
+            let m = held.remove(&k).expect("held");
+            rec.write_encoded(m.ch, m.log_time, m.publish_time, &m.data)?;
+            continue;
+        }
+        if f == u64::MAX {
+            break;
+        }
+        match sources[i].pull(rec)? {
+            Some(m) => {
+                frontier[i] = frontier[i].max(m.log_time);
+                heap.push(Reverse((m.log_time, seq, i)));
+                held.insert(seq, m);
+                seq += 1;
+            }
+            None => frontier[i] = u64::MAX,
+        }
+    }
+    Ok(())
+}
+
+/// The emulator's epoch (truth t = 0) in Unix ns, from its log.
+pub fn emulator_epoch(log: &Path) -> Option<u64> {
+    let text = std::fs::read_to_string(log).ok()?;
+    let line = text
+        .lines()
+        .find_map(|l| l.strip_prefix(lab_emu::CLOCK_LINE))?;
+    line.trim().parse().ok()
+}
+
+/// One truth CSV row: (t s, robot 1-based, x, y, θ).
+fn truth_row(line: &str) -> Option<(f64, usize, f64, f64, f64)> {
+    let mut f = line.split(',');
+    Some((
+        f.next()?.parse().ok()?,
+        f.next()?.parse().ok()?,
+        f.next()?.parse().ok()?,
+        f.next()?.parse().ok()?,
+        f.next()?.parse().ok()?,
+    ))
+}
+
+/// Where each member's slot is when the lead is at path distance `s_lead`: Δs along the path,
+/// e_y,ref to the left.
+fn slots(s: &Scenario, s_lead: f64) -> Vec<(u32, Pose2)> {
+    s.formation
+        .members()
+        .iter()
+        .map(|m| {
+            let p = s
+                .path
+                .pose((s_lead + m.delta_s).clamp(0.0, s.path.length()));
+            let (sn, cs) = p.theta.sin_cos();
+            (
+                m.id,
+                Pose2::new(p.x - sn * m.ey_ref, p.y + cs * m.ey_ref, p.theta),
+            )
+        })
+        .collect()
+}
+
+fn path_entity(s: &Scenario, t: Time) -> SceneEntity {
+    let mut e = SceneEntity::new(t, WORLD, "path");
+    let n = ((s.path.length() / 0.02).ceil() as usize).max(1);
+    let points = (0..=n)
+        .map(|i| {
+            let p = s.path.pose(s.path.length() * i as f64 / n as f64);
+            Vector3 {
+                x: p.x,
+                y: p.y,
+                z: 0.0,
+            }
+        })
+        .collect();
+    e.lines.push(LinePrimitive {
+        kind: 0,
+        pose: Pose::floor(0.0, 0.0, 0.0, 0.0),
+        thickness: 0.01,
+        scale_invariant: false,
+        points,
+        color: Color {
+            r: 0.6,
+            g: 0.6,
+            b: 0.6,
+            a: 1.0,
+        },
+        colors: Vec::new(),
+        indices: Vec::new(),
+    });
+    e
+}
+
+fn formation_entity(t: Time, slots: &[(u32, Pose2)], robots: &[Option<(f64, f64)>]) -> SceneEntity {
+    let mut e = SceneEntity::new(t, WORLD, "formation");
+    let mut link = Vec::new();
+    for (i, (id, p)) in slots.iter().enumerate() {
+        e.spheres.push(SpherePrimitive {
+            pose: Pose::floor(p.x, p.y, 0.0, 0.0),
+            size: Vector3 {
+                x: 0.06,
+                y: 0.06,
+                z: 0.06,
+            },
+            color: Color {
+                a: 0.6,
+                ..Color::agent(*id)
+            },
+        });
+        if let Some(Some((x, y))) = robots.get(i) {
+            link.push(Vector3 {
+                x: *x,
+                y: *y,
+                z: 0.0,
+            });
+            link.push(Vector3 {
+                x: p.x,
+                y: p.y,
+                z: 0.0,
+            });
+        }
+    }
+    e.lines.push(LinePrimitive {
+        kind: 2,
+        pose: Pose::floor(0.0, 0.0, 0.0, 0.0),
+        thickness: 0.005,
+        scale_invariant: false,
+        points: link,
+        color: Color {
+            r: 1.0,
+            g: 1.0,
+            b: 1.0,
+            a: 0.8,
+        },
+        colors: Vec::new(),
+        indices: Vec::new(),
+    });
+    e
+}
+
+/// The emulator's truth CSV as poses, transforms and formation snapshots.
+struct Truth<'a> {
+    s: &'a Scenario,
+    lines: std::str::Lines<'a>,
+    epoch: u64,
+    tf: Channel,
+    poses: Vec<Channel>,
+    scene: Channel,
+    names: Vec<String>,
+    lead: Option<usize>,
+    tracker: crate::spatial::Tracker,
+    last: Vec<Option<(f64, f64)>>,
+    next_snapshot: f64,
+    pending: std::collections::VecDeque<Msg>,
+    sum: LabSummary,
+}
+
+impl Truth<'_> {
+    fn push(&mut self, ch: Channel, ns: u64, msg: &impl serde::Serialize) -> Result<(), String> {
+        let data = serde_json::to_vec(msg).map_err(|e| e.to_string())?;
+        self.pending.push_back(Msg {
+            ch,
+            log_time: ns,
+            publish_time: ns,
+            data,
+        });
+        Ok(())
+    }
+
+    fn row(&mut self, (t, k, x, y, theta): (f64, usize, f64, f64, f64)) -> Result<(), String> {
+        let ns = self.epoch + (t.max(0.0) * 1e9) as u64;
+        let stamp = Time::from_ns(ns);
+        if self.sum.truth_rows == 0 {
+            let u = SceneUpdate {
+                deletions: Vec::new(),
+                entities: vec![path_entity(self.s, stamp)],
+            };
+            self.push(self.scene, ns, &u)?;
+            self.sum.scene_updates += 1;
+        }
+        let pose = Pose::floor(x, y, theta, 0.0);
+        let tf = FrameTransform {
+            timestamp: stamp,
+            parent_frame_id: WORLD,
+            child_frame_id: &self.names[k - 1],
+            translation: pose.position,
+            rotation: pose.orientation,
+        };
+        let data = serde_json::to_vec(&tf).map_err(|e| e.to_string())?;
+        self.pending.push_back(Msg {
+            ch: self.tf,
+            log_time: ns,
+            publish_time: ns,
+            data,
+        });
+        let p = PoseInFrame {
+            timestamp: stamp,
+            frame_id: WORLD,
+            pose,
+        };
+        self.push(self.poses[k - 1], ns, &p)?;
+        self.sum.truth_rows += 1;
+        self.last[k - 1] = Some((x, y));
+        if Some(k - 1) == self.lead
+            && t >= self.next_snapshot
+            && let Some(sp) = self.tracker.update(&self.s.path, Pose2::new(x, y, theta))
+        {
+            self.next_snapshot = t + 0.5;
+            let u = SceneUpdate {
+                deletions: Vec::new(),
+                entities: vec![formation_entity(stamp, &slots(self.s, sp.s), &self.last)],
+            };
+            self.push(self.scene, ns, &u)?;
+            self.sum.scene_updates += 1;
+        }
+        Ok(())
+    }
+}
+
+impl Source for Truth<'_> {
+    fn pull(&mut self, _rec: &mut Recording) -> Result<Option<Msg>, String> {
+        while self.pending.is_empty() {
+            let Some(line) = self.lines.next() else {
+                return Ok(None);
+            };
+            if let Some(r) = truth_row(line).filter(|r| r.1 >= 1 && r.1 <= self.poses.len()) {
+                self.row(r)?;
+            }
+        }
+        Ok(self.pending.pop_front())
+    }
+}
+
+/// Write `out/lab.mcap` for a finished demo in `out`.
+pub fn write_demo(out: &Path, s: &Scenario) -> Result<LabSummary, String> {
+    let epoch = emulator_epoch(&out.join("lab-emu.log"))
+        .ok_or_else(|| format!("{}: no clock line", out.join("lab-emu.log").display()))?;
+    let text = std::fs::read_to_string(out.join("truth.csv"))
+        .map_err(|e| format!("{}: {e}", out.join("truth.csv").display()))?;
+    let mut rec = Recording::create(&out.join(FILE_NAME))?;
+    let robots = s.formation.members().len();
+    let channels = std::cell::RefCell::new(BTreeMap::new());
+    let tf = rec.channel("/tf", "foxglove.FrameTransform", None)?;
+    channels.borrow_mut().insert("/tf".to_string(), tf);
+    let mut truth = Truth {
+        s,
+        lines: text.lines(),
+        epoch,
+        tf,
+        poses: (1..=robots)
+            .map(|k| rec.channel(&format!("/truth/{k}/pose"), "foxglove.PoseInFrame", None))
+            .collect::<Result<_, _>>()?,
+        scene: rec.channel("/lab/scene", "foxglove.SceneUpdate", None)?,
+        names: (1..=robots).map(|k| format!("truth{k}")).collect(),
+        lead: s.formation.members().iter().position(|m| m.delta_s == 0.0),
+        tracker: crate::spatial::Tracker::new(Default::default()),
+        last: vec![None; robots],
+        next_snapshot: 0.0,
+        pending: Default::default(),
+        sum: LabSummary::default(),
+    };
+    truth.lines.next(); // the header
+    let files: Vec<std::path::PathBuf> = s
+        .formation
+        .members()
+        .iter()
+        .map(|m| out.join(format!("agent{}", m.id)).join(agent::FILE_NAME))
+        .collect();
+    let bytes: Vec<Vec<u8>> = files
+        .iter()
+        .map(|f| {
+            std::fs::read(f).unwrap_or_else(|e| {
+                eprintln!("spfc: lab.mcap: {}: {e}", f.display());
+                Vec::new()
+            })
+        })
+        .collect();
+    let mut agents: Vec<AgentFile<'_>> = files
+        .iter()
+        .zip(&bytes)
+        .map(|(file, b)| AgentFile {
+            file,
+            stream: mcap::MessageStream::new(b)
+                .map_err(|e| eprintln!("spfc: lab.mcap: {}: {e}", file.display()))
+                .ok(),
+            channels: &channels,
+            copied: 0,
+        })
+        .collect();
+    {
+        let mut sources: Vec<&mut dyn Source> =
+            agents.iter_mut().map(|a| a as &mut dyn Source).collect();
+        sources.push(&mut truth);
+        merge(&mut rec, &mut sources)?;
+    }
+    rec.finish()?;
+    let mut sum = truth.sum;
+    sum.agent_messages = s
+        .formation
+        .members()
+        .iter()
+        .zip(&agents)
+        .map(|(m, a)| (m.id, a.copied))
+        .collect();
+    Ok(sum)
+}
