@@ -106,11 +106,7 @@ fn merge(rec: &mut Recording, sources: &mut [&mut dyn Source]) -> Result<(), Str
     let mut held: BTreeMap<u64, Msg> = BTreeMap::new();
     let mut frontier: Vec<u64> = vec![0; sources.len()];
     let mut seq = 0u64;
-    loop {
-        let (i, &f) = match frontier.iter().enumerate().min_by_key(|(_, f)| **f) {
-            Some(x) => x,
-            None => break,
-        };
+    while let Some((i, &f)) = frontier.iter().enumerate().min_by_key(|(_, f)| **f) {
         let ready = heap
             .peek()
             .is_some_and(|Reverse((t, _, _))| f == u64::MAX || f >= t.saturating_add(REORDER_NS));
