@@ -1,7 +1,9 @@
 """Reads a demo's recordings back with the PyPI `mcap` reader (an implementation independent
 of the Rust writer) and checks what a researcher opening them in Foxglove relies on.
 
-argv: OUT_DIR AGENT_IDS(comma-separated) MOCAP_HZ CONTROL_HZ
+argv: OUT_DIR AGENT_IDS(comma-separated) MOCAP_HZ CONTROL_HZ   (a demo's folder)
+  or: --sim OUT_DIR AGENT_IDS TRUTH_HZ CONTROL_HZ                 (a `spfc sim` folder: lab.mcap
+      with the simulated truth per robot and each agent's control series, virtual clock)
 
 Checks, for OUT/lab.mcap and each OUT/agentN/run.mcap:
 - the file is finished: a summary with statistics, chunk indexes, zstd-compressed chunks;
@@ -21,7 +23,9 @@ import sys
 
 from mcap.reader import make_reader
 
-out_dir, ids, mocap_hz, control_hz = sys.argv[1], [int(i) for i in sys.argv[2].split(",")], float(sys.argv[3]), float(sys.argv[4])
+sim = sys.argv[1] == "--sim"
+args = sys.argv[2:] if sim else sys.argv[1:]
+out_dir, ids, mocap_hz, control_hz = args[0], [int(i) for i in args[1].split(",")], float(args[2]), float(args[3])
 failures = []
 
 
@@ -133,7 +137,24 @@ def truth_at(track, t):
     return (xy[i - 1][0] + a * (xy[i][0] - xy[i - 1][0]), xy[i - 1][1] + a * (xy[i][1] - xy[i - 1][1]))
 
 
-for i, a in enumerate(ids):
+def check_sim():
+    path = "%s/lab.mcap" % out_dir
+    r = read(path)
+    if r is None:
+        return
+    summary, topics = r
+    expect(topics, path, "/lab/scene", "foxglove.SceneUpdate")
+    expect(topics, path, "/tf", "foxglove.FrameTransform")
+    for i, a in enumerate(ids):
+        for topic, schema, hz in (("/truth/%d/pose" % (i + 1), "foxglove.PoseInFrame", mocap_hz),
+                                  ("/agent%d/telemetry" % a, "spfc.SimTelemetry", control_hz)):
+            t = expect(topics, path, topic, schema)
+            if t is not None and abs(rate(t["times"]) - hz) > 0.15 * hz:
+                fail("%s: %s at %.1f Hz, expected %.0f" % (path, topic, rate(t["times"]), hz))
+    print("%s: %d messages, %d channels, %d chunks" % (path, summary.statistics.message_count, len(topics), len(summary.chunk_indexes)))
+
+
+for i, a in enumerate([] if sim else ids):
     path = "%s/agent%d/run.mcap" % (out_dir, a)
     r = read(path)
     if r is None:
@@ -145,7 +166,9 @@ for i, a in enumerate(ids):
         fig.get("pose", 0), fig.get("telemetry", 0)))
 
 path = "%s/lab.mcap" % out_dir
-r = read(path)
+r = None if sim else read(path)
+if sim:
+    check_sim()
 if r is not None:
     summary, topics = r
     expect(topics, path, "/lab/scene", "foxglove.SceneUpdate")

@@ -121,6 +121,7 @@ fn write_run(dir: &Path, sc: &Scenario, r: &SimResult, plots_too: bool) -> Resul
     if plots_too {
         plots::write_all(dir, sc, &r.traces, &r.series).map_err(|e| e.to_string())?;
     }
+    crate::recording::lab::write_sim(dir, sc, &r.traces, &r.series)?;
     Ok(())
 }
 

@@ -141,8 +141,11 @@ pub fn emulator_epoch(log: &Path) -> Option<u64> {
     line.trim().parse().ok()
 }
 
-/// One truth CSV row: (t s, robot 1-based, x, y, θ).
-fn truth_row(line: &str) -> Option<(f64, usize, f64, f64, f64)> {
+/// A ground-truth pose: (t s, robot 1-based, x, y, θ).
+type TruthRow = (f64, usize, f64, f64, f64);
+
+/// One truth CSV row.
+fn truth_row(line: &str) -> Option<TruthRow> {
     let mut f = line.split(',');
     Some((
         f.next()?.parse().ok()?,
@@ -253,7 +256,7 @@ fn formation_entity(t: Time, slots: &[(u32, Pose2)], robots: &[Option<(f64, f64)
 /// The emulator's truth CSV as poses, transforms and formation snapshots.
 struct Truth<'a> {
     s: &'a Scenario,
-    lines: std::str::Lines<'a>,
+    rows: Box<dyn Iterator<Item = TruthRow> + 'a>,
     epoch: u64,
     tf: Channel,
     poses: Vec<Channel>,
@@ -267,7 +270,33 @@ struct Truth<'a> {
     sum: LabSummary,
 }
 
-impl Truth<'_> {
+impl<'a> Truth<'a> {
+    fn new(
+        rec: &mut Recording,
+        s: &'a Scenario,
+        rows: Box<dyn Iterator<Item = TruthRow> + 'a>,
+        epoch: u64,
+    ) -> Result<Self, String> {
+        let robots = s.formation.members().len();
+        Ok(Truth {
+            s,
+            rows,
+            epoch,
+            tf: rec.channel("/tf", "foxglove.FrameTransform", None)?,
+            poses: (1..=robots)
+                .map(|k| rec.channel(&format!("/truth/{k}/pose"), "foxglove.PoseInFrame", None))
+                .collect::<Result<_, _>>()?,
+            scene: rec.channel("/lab/scene", "foxglove.SceneUpdate", None)?,
+            names: (1..=robots).map(|k| format!("truth{k}")).collect(),
+            lead: s.formation.members().iter().position(|m| m.delta_s == 0.0),
+            tracker: crate::spatial::Tracker::new(Default::default()),
+            last: vec![None; robots],
+            next_snapshot: 0.0,
+            pending: Default::default(),
+            sum: LabSummary::default(),
+        })
+    }
+
     fn push(&mut self, ch: Channel, ns: u64, msg: &impl serde::Serialize) -> Result<(), String> {
         let data = serde_json::to_vec(msg).map_err(|e| e.to_string())?;
         self.pending.push_back(Msg {
@@ -279,7 +308,7 @@ impl Truth<'_> {
         Ok(())
     }
 
-    fn row(&mut self, (t, k, x, y, theta): (f64, usize, f64, f64, f64)) -> Result<(), String> {
+    fn row(&mut self, (t, k, x, y, theta): TruthRow) -> Result<(), String> {
         let ns = self.epoch + (t.max(0.0) * 1e9) as u64;
         let stamp = Time::from_ns(ns);
         if self.sum.truth_rows == 0 {
@@ -332,10 +361,10 @@ impl Truth<'_> {
 impl Source for Truth<'_> {
     fn pull(&mut self, _rec: &mut Recording) -> Result<Option<Msg>, String> {
         while self.pending.is_empty() {
-            let Some(line) = self.lines.next() else {
+            let Some(r) = self.rows.next() else {
                 return Ok(None);
             };
-            if let Some(r) = truth_row(line).filter(|r| r.1 >= 1 && r.1 <= self.poses.len()) {
+            if r.1 >= 1 && r.1 <= self.poses.len() {
                 self.row(r)?;
             }
         }
@@ -350,28 +379,10 @@ pub fn write_demo(out: &Path, s: &Scenario) -> Result<LabSummary, String> {
     let text = std::fs::read_to_string(out.join("truth.csv"))
         .map_err(|e| format!("{}: {e}", out.join("truth.csv").display()))?;
     let mut rec = Recording::create(&out.join(FILE_NAME))?;
-    let robots = s.formation.members().len();
     let channels = std::cell::RefCell::new(BTreeMap::new());
-    let tf = rec.channel("/tf", "foxglove.FrameTransform", None)?;
-    channels.borrow_mut().insert("/tf".to_string(), tf);
-    let mut truth = Truth {
-        s,
-        lines: text.lines(),
-        epoch,
-        tf,
-        poses: (1..=robots)
-            .map(|k| rec.channel(&format!("/truth/{k}/pose"), "foxglove.PoseInFrame", None))
-            .collect::<Result<_, _>>()?,
-        scene: rec.channel("/lab/scene", "foxglove.SceneUpdate", None)?,
-        names: (1..=robots).map(|k| format!("truth{k}")).collect(),
-        lead: s.formation.members().iter().position(|m| m.delta_s == 0.0),
-        tracker: crate::spatial::Tracker::new(Default::default()),
-        last: vec![None; robots],
-        next_snapshot: 0.0,
-        pending: Default::default(),
-        sum: LabSummary::default(),
-    };
-    truth.lines.next(); // the header
+    let rows = text.lines().skip(1).filter_map(truth_row);
+    let mut truth = Truth::new(&mut rec, s, Box::new(rows), epoch)?;
+    channels.borrow_mut().insert("/tf".to_string(), truth.tf);
     let files: Vec<std::path::PathBuf> = s
         .formation
         .members()
@@ -415,4 +426,160 @@ pub fn write_demo(out: &Path, s: &Scenario) -> Result<LabSummary, String> {
         .map(|(m, a)| (m.id, a.copied))
         .collect();
     Ok(sum)
+}
+
+/// A simulated agent's control-period series as telemetry (`spfc.SimTelemetry`).
+struct SeriesSource<'a> {
+    id: u32,
+    ch: Channel,
+    points: std::slice::Iter<'a, crate::plots::Point>,
+}
+
+impl Source for SeriesSource<'_> {
+    fn pull(&mut self, _rec: &mut Recording) -> Result<Option<Msg>, String> {
+        let Some(p) = self.points.next() else {
+            return Ok(None);
+        };
+        let ns = (p.t.max(0.0) * 1e9) as u64;
+        let v = serde_json::json!({"agent": self.id, "t": p.t, "e_y_minus_ref": p.ey,
+            "e_psi": p.epsi, "v": p.v, "w": p.w, "formation_error": p.formation_error});
+        Ok(Some(Msg {
+            ch: self.ch,
+            log_time: ns,
+            publish_time: ns,
+            data: serde_json::to_vec(&v).map_err(|e| e.to_string())?,
+        }))
+    }
+}
+
+/// The JSON Schema of a simulated agent's telemetry.
+fn sim_telemetry_schema() -> serde_json::Value {
+    let num = serde_json::json!({"type": ["number", "null"]});
+    serde_json::json!({"title": "spfc.SimTelemetry", "type": "object", "properties": {
+        "agent": {"type": "integer"}, "t": num, "e_y_minus_ref": num, "e_psi": num,
+        "v": num, "w": num, "formation_error": num}})
+}
+
+/// Write `dir/lab.mcap` for a lockstep run: the simulated truth of every robot (`/truth/K/pose`,
+/// `/tf`), each agent's control series (`/agentN/telemetry`) and the scene. Times are the
+/// virtual clock's: log time 0 is the simulation's start (1970-01-01 in a viewer).
+pub fn write_sim(
+    dir: &Path,
+    s: &Scenario,
+    traces: &[crate::metrics::Trace],
+    series: &[crate::plots::Series],
+) -> Result<LabSummary, String> {
+    let mut rec = Recording::create(&dir.join(FILE_NAME))?;
+    // Every trace is sampled at the same instants (the lockstep's truth clock).
+    let n = traces.iter().map(|t| t.samples.len()).max().unwrap_or(0);
+    let rows = (0..n).flat_map(move |i| {
+        traces
+            .iter()
+            .enumerate()
+            .filter_map(move |(k, tr)| tr.samples.get(i).map(|p| (p.t, k + 1, p.x, p.y, p.theta)))
+    });
+    let mut truth = Truth::new(&mut rec, s, Box::new(rows), 0)?;
+    let mut agents: Vec<SeriesSource<'_>> = Vec::new();
+    for sr in series {
+        let ch = rec.channel(
+            &format!("/agent{}/telemetry", sr.id),
+            "spfc.SimTelemetry",
+            Some(&sim_telemetry_schema()),
+        )?;
+        agents.push(SeriesSource {
+            id: sr.id,
+            ch,
+            points: sr.points.iter(),
+        });
+    }
+    {
+        let mut sources: Vec<&mut dyn Source> =
+            agents.iter_mut().map(|a| a as &mut dyn Source).collect();
+        sources.push(&mut truth);
+        merge(&mut rec, &mut sources)?;
+    }
+    rec.finish()?;
+    let mut sum = truth.sum;
+    sum.agent_messages = series
+        .iter()
+        .map(|sr| (sr.id, sr.points.len() as u64))
+        .collect();
+    Ok(sum)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Pre-made messages on one channel, in the order given.
+    struct Fixed {
+        ch: Channel,
+        times: std::vec::IntoIter<u64>,
+    }
+
+    impl Source for Fixed {
+        fn pull(&mut self, _rec: &mut Recording) -> Result<Option<Msg>, String> {
+            Ok(self.times.next().map(|t| Msg {
+                ch: self.ch,
+                log_time: t,
+                publish_time: t,
+                data: t.to_string().into_bytes(),
+            }))
+        }
+    }
+
+    #[test]
+    fn merge_writes_sources_in_time_order_within_the_reorder_window() {
+        let dir = std::env::temp_dir().join(format!("spfc-merge-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("m.mcap");
+        let mut rec = Recording::create(&file).unwrap();
+        let a = rec.channel("/a", "foxglove.PoseInFrame", None).unwrap();
+        let b = rec.channel("/b", "foxglove.PoseInFrame", None).unwrap();
+        let ms = 1_000_000u64;
+        // /a in 50 ms batches written late (as the log thread does), /b steady; one /b message
+        // 1.5 s late, still within the window.
+        let mut ta: Vec<u64> = Vec::new();
+        for batch in 0..20u64 {
+            ta.extend((0..5).rev().map(|i| (batch * 5 + i) * 10 * ms));
+        }
+        let mut tb: Vec<u64> = (0..100).map(|i| i * 10 * ms + 5 * ms).collect();
+        tb.swap(10, 160 / 10);
+        let mut sa = Fixed {
+            ch: a,
+            times: ta.clone().into_iter(),
+        };
+        let mut sb = Fixed {
+            ch: b,
+            times: tb.clone().into_iter(),
+        };
+        merge(&mut rec, &mut [&mut sa, &mut sb]).unwrap();
+        rec.finish().unwrap();
+        let bytes = std::fs::read(&file).unwrap();
+        let times: Vec<u64> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| m.unwrap().log_time)
+            .collect();
+        assert_eq!(times.len(), ta.len() + tb.len());
+        assert!(times.windows(2).all(|w| w[0] <= w[1]), "{times:?}");
+        let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+        assert_eq!(summary.stats.as_ref().map(|s| s.message_count), Some(200));
+        assert!(!summary.chunk_indexes.is_empty());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn slots_sit_behind_the_lead_along_the_path_and_in_their_lanes() {
+        let s = Scenario::load(&crate::scenario::resolve("triangle")).unwrap();
+        let lead_s = 3.0;
+        for ((id, p), m) in slots(&s, lead_s).iter().zip(s.formation.members()) {
+            assert_eq!(*id, m.id);
+            let on_path = s.path.pose(lead_s + m.delta_s);
+            // Distance from the path point equals |e_y,ref|, on the left for e_y,ref > 0.
+            let (dx, dy) = (p.x - on_path.x, p.y - on_path.y);
+            assert!(((dx * dx + dy * dy).sqrt() - m.ey_ref.abs()).abs() < 1e-9);
+            let left = -on_path.theta.sin() * dx + on_path.theta.cos() * dy;
+            assert!((left - m.ey_ref).abs() < 1e-9, "agent {id}");
+        }
+    }
 }
