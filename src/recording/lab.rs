@@ -568,6 +568,51 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
     }
 
+    /// A SIGKILLed agent leaves a file without its summary, cut anywhere: copied up to the cut,
+    /// never a panic.
+    #[test]
+    fn an_unfinished_agent_file_is_copied_up_to_where_it_ends() {
+        let dir = std::env::temp_dir().join(format!("spfc-cut-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("a.mcap");
+        let mut rec = Recording::create(&file).unwrap();
+        let ch = rec
+            .channel("/x", "spfc.Status", agent::schema("spfc.Status").as_ref())
+            .unwrap();
+        for i in 0..20_000u64 {
+            rec.write(
+                ch,
+                i * 1000,
+                &serde_json::json!({"agent": 1, "t": i, "to": "tracking"}),
+            )
+            .unwrap();
+        }
+        rec.finish().unwrap();
+        let whole = std::fs::read(&file).unwrap();
+        let channels = std::cell::RefCell::new(BTreeMap::new());
+        let mut out = Recording::create(&dir.join("out.mcap")).unwrap();
+        let mut copied = Vec::new();
+        for cut in [whole.len(), whole.len() * 2 / 3, whole.len() / 3, 100, 8, 0] {
+            let bytes = &whole[..cut];
+            let mut src = AgentFile {
+                file: &file,
+                stream: mcap::MessageStream::new(bytes).ok(),
+                channels: &channels,
+                copied: 0,
+            };
+            while src.pull(&mut out).unwrap().is_some() {}
+            copied.push(src.copied);
+        }
+        out.finish().unwrap();
+        assert_eq!(copied[0], 20_000);
+        assert!(
+            copied[1] > 0 && copied[1] < 20_000 && copied[2] < copied[1],
+            "{copied:?}"
+        );
+        assert_eq!(&copied[3..], [0, 0, 0]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
     #[test]
     fn slots_sit_behind_the_lead_along_the_path_and_in_their_lanes() {
         let s = Scenario::load(&crate::scenario::resolve("triangle")).unwrap();
