@@ -229,6 +229,7 @@ where
         epoch,
         poses_out,
         intervals_rx,
+        have_path.then(|| controller.path()),
     )
     .map_err(|e| eprintln!("{prefix}: warning: no MCAP recording: {e}"))
     .ok();

@@ -160,20 +160,32 @@ pub struct AgentRecorder {
 }
 
 impl AgentRecorder {
-    /// `dir/run.mcap` for agent `agent` whose clock started at `epoch`.
+    /// `dir/run.mcap` for agent `agent` whose clock started at `epoch`; `path` when the agent
+    /// file gave one (drawn once; a path the planner sends later is in the lab file only).
     pub fn create(
         dir: &Path,
         agent: u32,
         epoch: Instant,
         poses: HeapCons<PoseSample>,
         latency: Receiver<LatencyInterval>,
+        path: Option<&crate::path::Path>,
     ) -> Result<Self, String> {
         let mut rec = Recording::create(&dir.join(FILE_NAME))?;
         let ch = Channels::create(&mut rec, agent)?;
+        let clock = Clock::new(epoch);
+        if let Some(p) = path {
+            let t = clock.at(epoch);
+            let e = super::foxglove::path_entity(p, Time::from_ns(t), "path");
+            let u = SceneUpdate {
+                deletions: Vec::new(),
+                entities: vec![e],
+            };
+            rec.write(ch.scene, t, &u)?;
+        }
         Ok(AgentRecorder {
             rec: Some(rec),
             ch,
-            clock: Clock::new(epoch),
+            clock,
             agent,
             frame: format!("agent{agent}"),
             poses,
@@ -333,5 +345,109 @@ impl AgentRecorder {
         {
             eprintln!("agent{}: recording: {e}", self.agent);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::path::{Path as FloorPath, Pose2};
+    use ringbuf::HeapRb;
+    use ringbuf::traits::{Producer, Split};
+    use std::collections::BTreeMap;
+
+    fn row(t: f64, reason: Reason, neighbours: u32) -> Row {
+        Row {
+            t,
+            x: t,
+            y: 0.0,
+            theta: 0.0,
+            s: t,
+            ey: 0.01,
+            epsi: 0.0,
+            v: 0.2,
+            w: 0.0,
+            sdot_ref: 0.2,
+            neighbours,
+            degraded: false,
+            formation_error: f64::NAN,
+            solve_us: 150.0,
+            pose_age_ms: 3.0,
+            reason,
+            mpc: None,
+        }
+    }
+
+    /// What the log thread is fed comes out on its channels: every pose, every row, one status
+    /// event per change, one consensus event per change, the path once, a latency interval.
+    #[test]
+    fn the_log_threads_values_land_on_their_channels() {
+        let dir = std::env::temp_dir().join(format!("spfc-agent-rec-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let epoch = Instant::now();
+        let (mut poses_in, poses) = HeapRb::<PoseSample>::new(64).split();
+        let (tx, rx) = crossbeam_channel::bounded(4);
+        let path = FloorPath::from_pieces(Pose2::default(), &[(1.0, 0.0)]).unwrap();
+        let mut r = AgentRecorder::create(&dir, 2, epoch, poses, rx, Some(&path)).unwrap();
+        for k in 0..40u64 {
+            let at = epoch + Duration::from_millis(k * 8);
+            poses_in
+                .try_push(PoseSample {
+                    body_id: 2,
+                    x: 0.5,
+                    y: -0.25,
+                    theta: 0.3,
+                    frame: k,
+                    latency_s: 0.005,
+                    received: at,
+                    parsed: at,
+                })
+                .unwrap();
+        }
+        let reasons = [Reason::WaitingForPose, Reason::Tracking, Reason::Tracking];
+        for (i, reason) in reasons.iter().enumerate() {
+            r.row(&row(i as f64 * 0.1, *reason, i as u32));
+        }
+        let mut h = Histogram::<u64>::new(3).unwrap();
+        h.record(1500).unwrap();
+        tx.try_send(LatencyInterval::of("e2e", &h, Duration::from_secs(1)))
+            .unwrap();
+        r.finish();
+        let bytes = std::fs::read(dir.join(FILE_NAME)).unwrap();
+        let mut count: BTreeMap<String, usize> = BTreeMap::new();
+        let mut pose_xy = None;
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            *count.entry(m.channel.topic.clone()).or_default() += 1;
+            if m.channel.topic == "/agent2/pose" {
+                let v: Value = serde_json::from_slice(&m.data).unwrap();
+                pose_xy = Some((v["pose"]["position"]["x"].clone(), v["frame_id"].clone()));
+                // Stamped 5 ms before it was logged (mid-exposure).
+                let ts = &v["timestamp"];
+                let stamp =
+                    ts["sec"].as_u64().unwrap() * 1_000_000_000 + ts["nsec"].as_u64().unwrap();
+                assert_eq!(m.log_time - stamp, 5_000_000);
+            }
+        }
+        let want: BTreeMap<String, usize> = [
+            ("/tf", 40),
+            ("/agent2/pose", 40),
+            ("/agent2/mocap", 40),
+            ("/agent2/telemetry", 3),
+            // start → waiting_for_pose → tracking.
+            ("/agent2/status", 2),
+            // 0 → 1 → 2 neighbours: the first change from none is an event, and the second.
+            ("/agent2/consensus", 2),
+            ("/agent2/latency", 1),
+            // The path, then one robot entity per status change.
+            ("/agent2/scene", 3),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        assert_eq!(count, want);
+        assert_eq!(pose_xy, Some((json!(0.5), json!("world"))));
+        assert!(mcap::Summary::read(&bytes).unwrap().is_some(), "finished");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -201,6 +201,38 @@ pub struct SceneUpdate {
     pub entities: Vec<SceneEntity>,
 }
 
+/// A path as a grey line strip in the floor frame, one point every 2 cm.
+pub fn path_entity(path: &crate::path::Path, t: Time, id: &str) -> SceneEntity {
+    let mut e = SceneEntity::new(t, crate::recording::WORLD, id);
+    let n = ((path.length() / 0.02).ceil() as usize).max(1);
+    let points = (0..=n)
+        .map(|i| {
+            let p = path.pose(path.length() * i as f64 / n as f64);
+            Vector3 {
+                x: p.x,
+                y: p.y,
+                z: 0.0,
+            }
+        })
+        .collect();
+    e.lines.push(LinePrimitive {
+        kind: 0,
+        pose: Pose::floor(0.0, 0.0, 0.0, 0.0),
+        thickness: 0.01,
+        scale_invariant: false,
+        points,
+        color: Color {
+            r: 0.6,
+            g: 0.6,
+            b: 0.6,
+            a: 1.0,
+        },
+        colors: Vec::new(),
+        indices: Vec::new(),
+    });
+    e
+}
+
 fn time_schema() -> Value {
     json!({"type": "object", "properties": {
         "sec": {"type": "integer", "minimum": 0},

@@ -175,37 +175,6 @@ fn slots(s: &Scenario, s_lead: f64) -> Vec<(u32, Pose2)> {
         .collect()
 }
 
-fn path_entity(s: &Scenario, t: Time) -> SceneEntity {
-    let mut e = SceneEntity::new(t, WORLD, "path");
-    let n = ((s.path.length() / 0.02).ceil() as usize).max(1);
-    let points = (0..=n)
-        .map(|i| {
-            let p = s.path.pose(s.path.length() * i as f64 / n as f64);
-            Vector3 {
-                x: p.x,
-                y: p.y,
-                z: 0.0,
-            }
-        })
-        .collect();
-    e.lines.push(LinePrimitive {
-        kind: 0,
-        pose: Pose::floor(0.0, 0.0, 0.0, 0.0),
-        thickness: 0.01,
-        scale_invariant: false,
-        points,
-        color: Color {
-            r: 0.6,
-            g: 0.6,
-            b: 0.6,
-            a: 1.0,
-        },
-        colors: Vec::new(),
-        indices: Vec::new(),
-    });
-    e
-}
-
 fn formation_entity(t: Time, slots: &[(u32, Pose2)], robots: &[Option<(f64, f64)>]) -> SceneEntity {
     let mut e = SceneEntity::new(t, WORLD, "formation");
     let mut link = Vec::new();
@@ -314,7 +283,7 @@ impl<'a> Truth<'a> {
         if self.sum.truth_rows == 0 {
             let u = SceneUpdate {
                 deletions: Vec::new(),
-                entities: vec![path_entity(self.s, stamp)],
+                entities: vec![super::foxglove::path_entity(&self.s.path, stamp, "path")],
             };
             self.push(self.scene, ns, &u)?;
             self.sum.scene_updates += 1;
