@@ -341,6 +341,19 @@ impl Source for Truth<'_> {
     }
 }
 
+/// Merge the agents' messages with the truth and finish the file.
+fn merge_all<S: Source>(
+    mut rec: Recording,
+    agents: &mut [S],
+    truth: &mut Truth<'_>,
+) -> Result<(), String> {
+    let mut sources: Vec<&mut dyn Source> =
+        agents.iter_mut().map(|a| a as &mut dyn Source).collect();
+    sources.push(truth);
+    merge(&mut rec, &mut sources)?;
+    rec.finish()
+}
+
 /// Write `out/lab.mcap` for a finished demo in `out`.
 pub fn write_demo(out: &Path, s: &Scenario) -> Result<LabSummary, String> {
     let epoch = emulator_epoch(&out.join("lab-emu.log"))
@@ -379,13 +392,7 @@ pub fn write_demo(out: &Path, s: &Scenario) -> Result<LabSummary, String> {
             copied: 0,
         })
         .collect();
-    {
-        let mut sources: Vec<&mut dyn Source> =
-            agents.iter_mut().map(|a| a as &mut dyn Source).collect();
-        sources.push(&mut truth);
-        merge(&mut rec, &mut sources)?;
-    }
-    rec.finish()?;
+    merge_all(rec, &mut agents, &mut truth)?;
     let mut sum = truth.sum;
     sum.agent_messages = s
         .formation
@@ -461,13 +468,7 @@ pub fn write_sim(
             points: sr.points.iter(),
         });
     }
-    {
-        let mut sources: Vec<&mut dyn Source> =
-            agents.iter_mut().map(|a| a as &mut dyn Source).collect();
-        sources.push(&mut truth);
-        merge(&mut rec, &mut sources)?;
-    }
-    rec.finish()?;
+    merge_all(rec, &mut agents, &mut truth)?;
     let mut sum = truth.sum;
     sum.agent_messages = series
         .iter()
