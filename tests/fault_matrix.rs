@@ -16,6 +16,9 @@ static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 struct Run {
     dir: PathBuf,
     m: serde_json::Value,
+    /// The demo's exit status and what it printed on stderr.
+    status: std::process::ExitStatus,
+    stderr: String,
 }
 
 impl Drop for Run {
@@ -63,8 +66,21 @@ impl Run {
     }
 }
 
-/// Run the short triangle with `faults` (TOML `[[fault]]` tables, times after the start).
+/// Run the short triangle with `faults` (TOML `[[fault]]` tables, times after the start); the
+/// demo must exit 0 (a complete run).
 fn run(name: &str, faults: &str, duration: f64) -> Run {
+    let r = run_any(name, faults, duration);
+    assert!(
+        r.status.success(),
+        "{name}: demo {:?}: {}",
+        r.status,
+        r.stderr
+    );
+    r
+}
+
+/// The same, whatever the demo's exit status.
+fn run_any(name: &str, faults: &str, duration: f64) -> Run {
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = std::env::temp_dir().join(format!("spfc-faults-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -91,18 +107,23 @@ fn run(name: &str, faults: &str, duration: f64) -> Run {
             out.to_str().unwrap(),
         ])
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stderr(std::fs::File::create(dir.join("demo.stderr")).unwrap())
         .spawn()
         .unwrap();
-    let st = wait_bounded(
+    let status = wait_bounded(
         &mut child,
         Duration::from_secs(duration as u64 + 60),
         "spfc demo",
     );
-    assert!(st.success(), "{name}: demo {st:?}");
+    let stderr = std::fs::read_to_string(dir.join("demo.stderr")).unwrap_or_default();
     let m =
         serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
-    Run { dir, m }
+    Run {
+        dir,
+        m,
+        status,
+        stderr,
+    }
 }
 
 /// First emulator time ≥ `from` at which robot `r`'s wheel commands are zero.
@@ -208,6 +229,52 @@ fn wheel_drop_pauses_that_robot_and_the_neighbours_wait() {
     assert!(r.finished(), "{}", r.m);
 }
 
+/// A robot held by hand for 3 s while commanded to drive: after 0.5 s without motion it is
+/// `stalled` (logged), its wheel commands go to 0, its neighbours wait, and it drives on after
+/// the release.
+#[test]
+fn a_held_robot_is_reported_stalled_and_the_neighbours_wait() {
+    let r = run(
+        "held",
+        "[[fault]]\nagent = 2\nkind = \"hold\"\nfrom = 8.0\nto = 11.0\n",
+        70.0,
+    );
+    let t0 = r.start() + 8.0;
+    assert!(r.log(2).contains("stalled"), "{}", r.log(2));
+    // Stall after 0.5 s without motion, plus a period and the command's way to the wheels.
+    let s = stopped_at(&r, 2, t0).expect("robot 2 commanded to 0");
+    assert!(s - t0 <= 0.9, "robot 2 at 0 {:.3} s after the hold", s - t0);
+    for robot in [1, 3] {
+        let v = mean_speed(&r, robot, t0 + 1.5, t0 + 3.0);
+        assert!(v < 0.1, "robot {robot} kept driving at {v:.3} m/s");
+    }
+    assert!(mean_speed(&r, 2, t0 + 5.0, t0 + 7.0) > 0.05, "drives on");
+    assert!(r.finished(), "{}", r.m);
+}
+
+/// A bumper pressed for 2 s (the Create itself ignores it in Safe mode): spfc stops that
+/// robot within a period and the sensor's report, its neighbours wait, and it drives on once
+/// the bumper is released.
+#[test]
+fn bump_stops_that_robot_and_the_neighbours_wait() {
+    let r = run(
+        "bump",
+        "[[fault]]\nagent = 2\nkind = \"bump\"\nfrom = 8.0\nto = 10.0\n",
+        70.0,
+    );
+    let t0 = r.start() + 8.0;
+    let s = stopped_at(&r, 2, t0).expect("robot 2 commanded to 0");
+    assert!(s - t0 <= 0.3, "robot 2 at 0 {:.3} s after the bump", s - t0);
+    let during = r.truth(2, s + 0.5, t0 + 2.0);
+    assert!(during.iter().all(|t| t.cmd == [0.0, 0.0]), "held at 0");
+    for robot in [1, 3] {
+        let v = mean_speed(&r, robot, t0 + 1.0, t0 + 2.0);
+        assert!(v < 0.1, "robot {robot} kept driving at {v:.3} m/s");
+    }
+    assert!(mean_speed(&r, 2, t0 + 4.0, t0 + 6.0) > 0.05, "drives on");
+    assert!(r.finished(), "{}", r.m);
+}
+
 #[test]
 fn garbage_on_the_serial_stream_gives_no_wrong_command_and_counters_rise() {
     let r = run(
@@ -261,7 +328,7 @@ fn a_killed_neighbour_is_dropped_and_the_others_finish_degraded() {
 
 #[test]
 fn an_agent_with_another_path_refuses_to_start_and_says_why() {
-    let r = run(
+    let r = run_any(
         "wrongpath",
         "[[fault]]\nagent = 3\nkind = \"wrong_path\"\nfrom = 0.0\nto = 1.0\n",
         12.0,
@@ -276,4 +343,14 @@ fn an_agent_with_another_path_refuses_to_start_and_says_why() {
     }
     let said = (1..=3).any(|id| r.log(id).contains("drives another path"));
     assert!(said, "a log says why: {}", r.log(1));
+    // The demo does not pass this off as a run: it names the agent, shows its log's last
+    // lines, exits non-zero and records the run as incomplete.
+    assert_eq!(r.status.code(), Some(1), "{}", r.stderr);
+    for id in 1..=3 {
+        let said = format!("agent {id} never started driving");
+        assert!(r.stderr.contains(&said), "{}", r.stderr);
+        assert!(r.m["incomplete"].to_string().contains(&said), "{}", r.m);
+    }
+    assert!(r.stderr.contains("drives another path"), "{}", r.stderr);
+    assert_eq!(r.m["complete"], false, "{}", r.m);
 }

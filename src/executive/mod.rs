@@ -25,7 +25,9 @@
 pub mod latency;
 pub mod peers;
 pub mod phase;
+pub mod rotate;
 pub mod rt;
+pub mod say;
 pub mod telemetry;
 
 use crate::config::AgentConfig;
@@ -59,6 +61,10 @@ pub struct RunReport {
     pub steps: u64,
     pub overruns: u64,
     pub telemetry_rows: u64,
+    /// Telemetry rows or flushes that failed to reach the file (full disk, I/O error).
+    pub telemetry_write_errors: u64,
+    /// Operator messages dropped because stderr could not take them (blocked pipe).
+    pub messages_dropped: u64,
     pub dropped_samples: u64,
     pub dropped_commands: u64,
     pub last_reason: Option<Reason>,
@@ -79,6 +85,8 @@ impl RunReport {
             "steps": self.steps,
             "overruns": self.overruns,
             "telemetry_rows": self.telemetry_rows,
+            "telemetry_write_errors": self.telemetry_write_errors,
+            "messages_dropped": self.messages_dropped,
             "dropped_samples": self.dropped_samples,
             "dropped_commands": self.dropped_commands,
             "last_reason": self.last_reason.map(|r| r.as_str()),
@@ -130,9 +138,10 @@ fn spawn<T: Send + 'static>(
             move || match std::panic::catch_unwind(AssertUnwindSafe(f)) {
                 Ok(v) => Some(v),
                 Err(_) => {
-                    eprintln!("{n}: thread panicked; stopping the robot");
+                    // Stop first: reporting can fail (stderr gone), stopping must not wait.
                     fault.store(true, Ordering::SeqCst);
                     stop.store(true, Ordering::SeqCst);
+                    crate::say!("{n}: thread panicked; stopping the robot");
                     None
                 }
             },
@@ -140,8 +149,14 @@ fn spawn<T: Send + 'static>(
         .expect("spawn thread")
 }
 
-fn base_ready(s: &BaseState) -> bool {
-    s.connected && matches!(s.mode, OiMode::Safe | OiMode::Full) && !s.wheel_drop
+/// May the robot drive: connected, in Safe/Full, and no sensor the agent file makes a stop
+/// condition (bumper, cliff, wheel drop) triggered.
+fn base_ready(s: &BaseState, safety: &crate::config::SafetySection) -> bool {
+    s.connected
+        && matches!(s.mode, OiMode::Safe | OiMode::Full)
+        && !(safety.stop_on_wheel_drop && s.wheel_drop)
+        && !(safety.stop_on_bump && (s.bump_left || s.bump_right))
+        && !(safety.stop_on_cliff && s.cliff)
 }
 
 /// The control step's settings from an agent file (and its formation's lane, if any); the
@@ -160,6 +175,10 @@ pub fn controller_settings(
     settings.max_fallback_steps = cfg.safety.max_fallback_steps;
     settings.v_cap = cfg.safety.v_cap;
     settings.w_cap = cfg.safety.w_cap;
+    settings.stall.after = match cfg.safety.stall_after {
+        a if a > 0.0 => a,
+        _ => f64::INFINITY,
+    };
     settings
 }
 
@@ -187,8 +206,21 @@ where
     let mpc_params = settings.mpc.clone();
     let mut controller = Controller::new(settings, path).map_err(|e| format!("controller: {e}"))?;
 
-    let log_dir = std::path::PathBuf::from(&cfg.log.dir);
+    let log_dir = cfg.resolve(&cfg.log.dir);
     std::fs::create_dir_all(&log_dir).map_err(|e| format!("log.dir {}: {e}", log_dir.display()))?;
+    match rotate::previous_run(&log_dir) {
+        Ok(Some(kept)) => crate::say!(
+            "{prefix}: the previous run's logs are in {}",
+            kept.display()
+        ),
+        Ok(None) => {}
+        Err(e) => {
+            return Err(format!(
+                "log.dir {}: keeping the previous run's logs: {e}",
+                log_dir.display()
+            ));
+        }
+    }
     let telemetry_file = std::fs::File::create(log_dir.join("telemetry.csv"))
         .map_err(|e| format!("{}: {e}", log_dir.join("telemetry.csv").display()))?;
     let latency_file = std::fs::File::create(log_dir.join(latency_hist::stages::LOG_FILE_NAME))
@@ -201,7 +233,7 @@ where
     if cfg.threads.mlockall
         && let Err(e) = rt::lock_memory()
     {
-        eprintln!(
+        crate::say!(
             "{prefix}: warning: mlockall refused ({e}); pages may fault under memory pressure"
         );
     }
@@ -231,7 +263,7 @@ where
         intervals_rx,
         have_path.then(|| controller.path()),
     )
-    .map_err(|e| eprintln!("{prefix}: warning: no MCAP recording: {e}"))
+    .map_err(|e| crate::say!("{prefix}: warning: no MCAP recording: {e}"))
     .ok();
     let rt_prio = cfg.threads.priority;
     let (lat_peer, c4) = HeapRb::<Sample>::new(4096).split();
@@ -250,7 +282,7 @@ where
             .map_err(|e| format!("consensus socket: {e}"))?
             .ip();
         let tx_sock = std::net::UdpSocket::bind((local_ip, 0))
-            .map_err(|e| format!("consensus send socket: {e}"))?;
+            .map_err(|e| format!("consensus send socket {local_ip}:0: {e}"))?;
         let cap = crate::formation::SpeedCap::for_formation(
             &f.formation,
             crate::formation::CapLimits::from_mpc(&mpc_params),
@@ -280,7 +312,7 @@ where
         let prefix2 = prefix.clone();
         consensus_thread = Some(spawn("spfc-consensus", &fault, &stop, move || {
             if let Some(w) = rt::make_realtime("spfc-consensus", rt_prio, None) {
-                eprintln!("{prefix2}: warning: {w}");
+                crate::say!("{prefix2}: warning: {w}");
             }
             peers::receive(
                 rx_sock, key, inbox_tx, path_tx, lat_peer, wire2, stop2, epoch,
@@ -294,7 +326,7 @@ where
         let (stop, drops, prefix) = (stop.clone(), dropped_samples.clone(), prefix.clone());
         spawn("spfc-mocap", &fault, &stop.clone(), move || {
             if let Some(w) = rt::make_realtime("spfc-mocap", rt_prio, None) {
-                eprintln!("{prefix}: warning: {w}");
+                crate::say!("{prefix}: warning: {w}");
             }
             let mut last_err = None;
             while !stop.load(Ordering::Relaxed) {
@@ -322,7 +354,7 @@ where
                     Err(e) => {
                         let msg = e.to_string();
                         if last_err.as_ref() != Some(&msg) {
-                            eprintln!("{prefix}: mocap: {msg}");
+                            crate::say!("{prefix}: mocap: {msg}");
                             last_err = Some(msg);
                         }
                         std::thread::sleep(Duration::from_millis(100));
@@ -337,21 +369,29 @@ where
         let (stop2, drops, prefix) = (stop.clone(), dropped_samples.clone(), prefix.clone());
         spawn("spfc-serial", &fault, &stop, move || {
             if let Some(w) = rt::make_realtime("spfc-serial", rt_prio, None) {
-                eprintln!("{prefix}: warning: {w}");
+                crate::say!("{prefix}: warning: {w}");
             }
             let mut backoff = Duration::from_millis(100);
             let mut base = loop {
                 match open_base() {
                     Ok(b) => break b,
                     Err(e) => {
-                        eprintln!(
+                        crate::say!(
                             "{prefix}: robot: {e} (retrying in {:.1} s)",
                             backoff.as_secs_f64()
                         );
-                        if stop2.load(Ordering::Relaxed) {
-                            return None;
+                        // Asked to stop before the robot ever answered: nothing was driven,
+                        // so this is no fault (Ctrl-C while waiting for the robot exits 0).
+                        let until = Instant::now() + backoff;
+                        while Instant::now() < until && !stop2.load(Ordering::Relaxed) {
+                            std::thread::sleep(Duration::from_millis(20));
                         }
-                        std::thread::sleep(backoff);
+                        if stop2.load(Ordering::Relaxed) {
+                            crate::say!(
+                                "{prefix}: robot: stopped before it answered; nothing was driven"
+                            );
+                            return Some(BaseState::default());
+                        }
                         backoff = (backoff * 2).min(Duration::from_secs(2));
                     }
                 }
@@ -382,7 +422,7 @@ where
                             } else if let Err(e) = res {
                                 let m = format!("drive: {e} ({:?})", e.kind());
                                 if last_err.as_ref() != Some(&m) {
-                                    eprintln!("{prefix}: robot: {m}");
+                                    crate::say!("{prefix}: robot: {m}");
                                     last_err = Some(m);
                                 }
                             }
@@ -402,7 +442,7 @@ where
                             });
                             let m = format!("poll: {e} ({:?})", e.kind());
                             if last_err.as_ref() != Some(&m) {
-                                eprintln!("{prefix}: robot: {m}");
+                                crate::say!("{prefix}: robot: {m}");
                                 last_err = Some(m);
                             }
                         }
@@ -411,7 +451,7 @@ where
             }));
             // Whatever happened above, leave the robot stopped and out of Safe/Full.
             if let Err(e) = base.shutdown() {
-                eprintln!("{prefix}: robot: shutdown: {e}");
+                crate::say!("{prefix}: robot: shutdown: {e}");
             }
             if r.is_err() {
                 std::panic::resume_unwind(Box::new("serial loop panicked"));
@@ -430,6 +470,8 @@ where
         );
         let period = Duration::from_secs_f64(cfg.controller.period);
         let pose_wait = Duration::from_secs_f64(cfg.controller.pose_wait);
+        let cfg_safety = cfg.safety.clone();
+        let max_latency = cfg.mocap.max_latency;
         let pose_timeout = cfg.safety.pose_timeout;
         let (sdot_ref, phase_lock, resume) = (
             cfg.controller.sdot_ref,
@@ -441,7 +483,7 @@ where
         let deadline = opts.duration.map(|d| epoch + Duration::from_secs_f64(d));
         spawn("spfc-control", &fault, &stop.clone(), move || {
             if let Some(w) = rt::make_realtime("spfc-control", rt_prio, cpu) {
-                eprintln!("{prefix}: warning: {w}");
+                crate::say!("{prefix}: warning: {w}");
             }
             let mut timer =
                 rt::Periodic::new(period, Duration::from_micros(300), Instant::now() + period);
@@ -464,7 +506,7 @@ where
                     stop.load(Ordering::Relaxed) || deadline.is_some_and(|d| tick.woke >= d);
                 let pose = *pose_out.read();
                 let state = *state_out.read();
-                let ready = base_ready(&state);
+                let ready = base_ready(&state, &cfg_safety);
                 if !ready && !resume {
                     paused_latch = true;
                 }
@@ -487,7 +529,8 @@ where
                     now,
                     pose: pose.map(|p| PoseObs {
                         pose: Pose2::new(p.x, p.y, p.theta),
-                        measured_at: secs(p.received) - p.latency_s,
+                        // A bad frame stamp must not move the predicted pose by metres.
+                        measured_at: secs(p.received) - p.latency_s.clamp(0.0, max_latency),
                         received_at: secs(p.received),
                     }),
                     base_ready: ready && !paused_latch,
@@ -596,7 +639,8 @@ where
     let log_result = logger.join().ok().flatten();
     let lat = monitor.join().ok().flatten().unwrap_or_default();
     let (steps, overruns, consensus) = control_result.unwrap_or((0, 0, None));
-    let (rows, last_reason) = log_result.unwrap_or((0, None));
+    let log = log_result.unwrap_or_default();
+    let (rows, last_reason) = (log.rows, log.last);
     Ok(RunReport {
         faulted: fault.load(Ordering::SeqCst)
             || control_result.is_none()
@@ -604,6 +648,8 @@ where
         steps,
         overruns,
         telemetry_rows: rows,
+        telemetry_write_errors: log.write_errors,
+        messages_dropped: say::dropped(),
         dropped_samples: dropped_samples.load(Ordering::Relaxed),
         dropped_commands: dropped_commands.load(Ordering::Relaxed),
         last_reason,

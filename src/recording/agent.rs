@@ -140,7 +140,7 @@ fn put(rec: &mut Option<Recording>, agent: u32, ch: Channel, t_ns: u64, msg: &im
     if let Some(r) = rec.as_mut()
         && let Err(e) = r.write(ch, t_ns, msg)
     {
-        eprintln!("agent{agent}: recording stopped: {e}");
+        crate::say!("agent{agent}: recording stopped: {e}");
         *rec = None;
     }
 }
@@ -343,7 +343,7 @@ impl AgentRecorder {
         if let Some(rec) = self.rec.take()
             && let Err(e) = rec.finish()
         {
-            eprintln!("agent{}: recording: {e}", self.agent);
+            crate::say!("agent{}: recording: {e}", self.agent);
         }
     }
 }
