@@ -58,7 +58,7 @@ impl LatencyInterval {
     }
 }
 
-/// The channels of one agent; also what a lab file re-creates when it merges agent files.
+/// The channels of one agent (a lab file copies them by topic).
 struct Channels {
     tf: Channel,
     pose: Channel,

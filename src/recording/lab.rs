@@ -1,12 +1,14 @@
-//! `lab.mcap`: every agent of a demo run and the emulator's ground truth in one file, written
-//! after the run from the agents' `run.mcap` files and the emulator's truth CSV (so nothing
-//! extra runs while the robots drive). Sources are copied one after another, each in its own
-//! time order; the chunk index gives readers the global order. Memory: one agent file at a time.
+//! `lab.mcap`: every agent of a run and the ground truth in one file. For `spfc demo` it is
+//! written after the run from the agents' `run.mcap` files and the emulator's truth CSV (so
+//! nothing extra runs while the robots drive); for `spfc sim` from the lockstep's traces.
+//! The sources are merged in log-time order (each is in order but for the log thread's 50 ms
+//! batches; see `REORDER_NS`). Memory: the agents' compressed files, the truth CSV and 2 s of
+//! messages.
 //!
-//! Added to what the agents recorded: `/truth/K/pose` and `/tf` world → `truthK` at the
-//! emulator's 200 Hz, and `/lab/scene`: the path (once) and, twice a second, the formation's
-//! slots (where each robot should be, from the lead's true progress) with a line from each
-//! robot to its slot.
+//! Added to what the agents recorded: `/truth/K/pose` and `/tf` world → `truthK` (the
+//! emulator's 200 Hz, the sim's 50 Hz), and `/lab/scene`: the path (once) and, twice a second,
+//! the formation's slots (where each robot should be, from the lead's true progress) with a
+//! line from each robot to its slot.
 
 use super::foxglove::{
     Color, FrameTransform, LinePrimitive, Pose, PoseInFrame, SceneEntity, SceneUpdate,
