@@ -46,6 +46,10 @@ def read(path):
             return None
         if not summary.chunk_indexes:
             fail("%s: no chunk index" % path)
+        names = {m.name for m in reader.iter_metadata()}
+        want = "spfc.run" if path.endswith("run.mcap") else "spfc.lab"
+        if want not in names:
+            fail("%s: no %s metadata record (has %s)" % (path, want, names))
         comp = {c.compression for c in summary.chunk_indexes}
         if comp != {"zstd"}:
             fail("%s: chunk compression %s" % (path, comp))

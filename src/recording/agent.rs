@@ -173,6 +173,15 @@ impl AgentRecorder {
         let mut rec = Recording::create(&dir.join(FILE_NAME))?;
         let ch = Channels::create(&mut rec, agent)?;
         let clock = Clock::new(epoch);
+        rec.metadata(
+            "spfc.run",
+            &[
+                ("agent", agent.to_string()),
+                ("spfc", env!("CARGO_PKG_VERSION").to_string()),
+                ("started_unix_ns", clock.at(epoch).to_string()),
+                ("clock", "unix".to_string()),
+            ],
+        )?;
         if let Some(p) = path {
             let t = clock.at(epoch);
             let e = super::foxglove::path_entity(p, Time::from_ns(t), "path");

@@ -343,6 +343,28 @@ impl Source for Truth<'_> {
     }
 }
 
+/// The lab file's metadata record: the scenario, and which clock the log times are on.
+fn scenario_metadata(rec: &mut Recording, s: &Scenario, clock: &str) -> Result<(), String> {
+    let ids: Vec<String> = s
+        .formation
+        .members()
+        .iter()
+        .map(|m| m.id.to_string())
+        .collect();
+    rec.metadata(
+        "spfc.lab",
+        &[
+            ("scenario", s.name.clone()),
+            ("scenario_file", s.file.display().to_string()),
+            ("agents", ids.join(",")),
+            ("path_length_m", format!("{:.3}", s.path.length())),
+            ("formed_after_s", s.formed_after.to_string()),
+            ("spfc", env!("CARGO_PKG_VERSION").to_string()),
+            ("clock", clock.to_string()),
+        ],
+    )
+}
+
 /// Merge the agents' messages with the truth and finish the file.
 fn merge_all<S: Source>(
     mut rec: Recording,
@@ -363,6 +385,7 @@ pub fn write_demo(out: &Path, s: &Scenario) -> Result<LabSummary, String> {
     let text = std::fs::read_to_string(out.join("truth.csv"))
         .map_err(|e| format!("{}: {e}", out.join("truth.csv").display()))?;
     let mut rec = Recording::create(&out.join(FILE_NAME))?;
+    scenario_metadata(&mut rec, s, "unix")?;
     let channels = std::cell::RefCell::new(BTreeMap::new());
     let rows = text.lines().skip(1).filter_map(truth_row);
     let mut truth = Truth::new(&mut rec, s, Box::new(rows), epoch)?;
@@ -448,6 +471,7 @@ pub fn write_sim(
     series: &[crate::plots::Series],
 ) -> Result<LabSummary, String> {
     let mut rec = Recording::create(&dir.join(FILE_NAME))?;
+    scenario_metadata(&mut rec, s, "virtual (simulation start = 0)")?;
     // Every trace is sampled at the same instants (the lockstep's truth clock).
     let n = traces.iter().map(|t| t.samples.len()).max().unwrap_or(0);
     let rows = (0..n).flat_map(move |i| {

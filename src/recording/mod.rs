@@ -139,6 +139,20 @@ impl Recording {
         self.write_raw(ch, log_time, publish_time)
     }
 
+    /// A metadata record (indexed in the summary): what run this is.
+    pub fn metadata(&mut self, name: &str, pairs: &[(&str, String)]) -> Result<(), String> {
+        let metadata = pairs
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.clone()))
+            .collect();
+        self.writer
+            .write_metadata(&mcap::records::Metadata {
+                name: name.to_string(),
+                metadata,
+            })
+            .map_err(|e| format!("{}: {e}", self.path.display()))
+    }
+
     /// Write the last chunk, the indexes and the summary.
     pub fn finish(mut self) -> Result<(), String> {
         self.writer.finish().map_err(|e| self.err(e))?;
