@@ -4,6 +4,7 @@
 
 use crate::control::Reason;
 use crate::mpc::MpcStatus;
+use crate::recording::agent::AgentRecorder;
 use ringbuf::HeapCons;
 use ringbuf::traits::Consumer;
 use std::io::Write;
@@ -70,12 +71,14 @@ pub struct LogOutcome {
     pub write_errors: u64,
 }
 
-/// Drain rows into `out` until `stop`, logging reason changes to stderr with `prefix`. The
+/// Drain rows into `out` (and the MCAP recording) until `stop`, logging reason changes to
+/// stderr with `prefix`. The
 /// file is flushed at least once a second, so a process killed outright loses at most the last
 /// second; every failed write is counted (and said once), never ignored.
 pub fn run_logger(
     mut rows: HeapCons<Row>,
     out: Option<std::fs::File>,
+    mut recording: Option<AgentRecorder>,
     prefix: String,
     stop: Arc<AtomicBool>,
 ) -> LogOutcome {
@@ -112,7 +115,13 @@ pub fn run_logger(
             {
                 failed(&mut o, e);
             }
+            if let Some(rec) = recording.as_mut() {
+                rec.row(&r);
+            }
             o.rows += 1;
+        }
+        if let Some(rec) = recording.as_mut() {
+            rec.poll();
         }
         if done || last_flush.elapsed() >= Duration::from_millis(500) {
             if let Some(w) = out.as_mut()
@@ -126,6 +135,9 @@ pub fn run_logger(
             break;
         }
         std::thread::sleep(Duration::from_millis(50));
+    }
+    if let Some(rec) = recording {
+        rec.finish();
     }
     o
 }
