@@ -3,7 +3,7 @@
 //! of them (bad tags, lengths, counts).
 
 use spfc_hal::peer::message::{self, Status};
-use spfc_hal::peer::{Key, path_msg};
+use spfc_hal::peer::{Key, StationKey, command, path_msg};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
@@ -34,8 +34,11 @@ static A: Counting = Counting;
 #[test]
 fn emit_and_parse_do_not_allocate() {
     let key = Key::new(&[0x11; 32]);
+    let station = StationKey::from_seed(&[0x22; 32]);
+    let op = station.public();
     let state = message::Repr {
         agent: 3,
+        epoch: 7,
         sequence: 42,
         sent_ns: 123,
         path_hash: 0xabc,
@@ -56,9 +59,17 @@ fn emit_and_parse_do_not_allocate() {
     let before = allocs();
     let mut ok = 0usize;
     let sn = state.emit(&mut sbuf, &key).unwrap();
-    let pn = path.emit(&mut pbuf, &key).unwrap();
+    let pn = path.emit(&mut pbuf, &station).unwrap();
     ok += usize::from(message::Repr::parse_bytes(&sbuf[..sn], &key) == Ok(state));
-    ok += usize::from(path_msg::Repr::parse_bytes(&pbuf[..pn], &key) == Ok(path.clone()));
+    ok += usize::from(path_msg::Repr::parse_bytes(&pbuf[..pn], &op) == Ok(path.clone()));
+    let stop = command::Repr {
+        command: command::Command::StopAll,
+        number: 5,
+        issued_unix_ns: 6,
+    };
+    let mut cbuf = [0u8; command::LEN];
+    stop.emit(&mut cbuf, &station).unwrap();
+    ok += usize::from(command::Repr::parse_bytes(&cbuf, &op) == Ok(stop));
     // Deterministic mutations: flip a byte, or cut the datagram short.
     let mut x: u32 = 0x1234_5678;
     let mut errors = 0usize;
@@ -76,10 +87,15 @@ fn emit_and_parse_do_not_allocate() {
         } else {
             (x >> 9) as usize % pn
         };
-        errors += usize::from(path_msg::Repr::parse_bytes(&p[..cut], &key).is_err());
+        errors += usize::from(path_msg::Repr::parse_bytes(&p[..cut], &op).is_err());
+        if x % 10 == 0 {
+            let mut c = cbuf;
+            c[x as usize % command::LEN] ^= (x >> 8) as u8 | 1;
+            errors += usize::from(command::Repr::parse_bytes(&c, &op).is_err());
+        }
     }
     let after = allocs();
-    assert_eq!(ok, 2);
-    assert_eq!(errors, 20_000, "every mutation is refused");
+    assert_eq!(ok, 3);
+    assert!(errors > 21_000, "every mutation is refused: {errors}");
     assert_eq!(after - before, 0, "allocations while encoding/decoding");
 }

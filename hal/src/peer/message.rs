@@ -4,15 +4,19 @@
 //! Layout (little-endian; header and tag as in [`super`]):
 //!
 //! ```text
-//!  0      4   5   6     7    8        12         20         28          36   44   52   60    92
-//! +------+---+---+-----+----+--------+----------+----------+-----------+----+----+----+-----+
-//! |"SPFC"| 1 | 1 |flags|rsvd|agent id| sequence | sent (ns)| path hash | s  | ṡ  |e_y | tag |
-//! |      |   |   | u8  | 0  |  u32   |   u64    |   u64    |    u64    |f64 |f64 |f64 | 32  |
-//! +------+---+---+-----+----+--------+----------+----------+-----------+----+----+----+-----+
+//!  0      4   5   6     7    8        12       20         28         36          44   52   60   68    100
+//! +------+---+---+-----+----+--------+--------+----------+----------+-----------+----+----+----+-----+
+//! |"SPFC"| 2 | 1 |flags|rsvd|agent id| epoch  | sequence | sent     | path hash | s  | ṡ  |e_y | tag |
+//! |      |   |   | u8  | 0  |  u32   |  u64   |   u64    | UNIX ns  |    u64    |f64 |f64 |f64 | 32  |
+//! +------+---+---+-----+----+--------+--------+----------+----------+-----------+----+----+----+-----+
 //! ```
 //!
-//! `sent` is nanoseconds on the *sender's* monotonic clock; receivers must not assume it is
-//! comparable with their own (see `spfc::formation::consensus` for how it is used). `s` is the
+//! Freshness (issue 17): `epoch` is the sender's boot instant (UNIX ns when its process
+//! started), `sequence` counts its messages from 1 within that epoch, and `sent` is its wall
+//! clock (UNIX ns, CLOCK_REALTIME kept in step by chrony) when the message left. A receiver
+//! takes a message only if `sent` is within its replay window of its own wall clock and
+//! (epoch, sequence) is newer than the last it took from that sender
+//! (`spfc::formation::neighbours`). `s` is the
 //! sender's arc length along the path (m), `ṡ` its path speed (m/s), `e_y` its lateral offset
 //! (m). The floats are carried bit for bit: a NaN parses as a NaN, so the receiver's neighbour
 //! table can count it as its own rejection reason.
@@ -28,13 +32,14 @@ mod field {
     pub const FLAGS: usize = 6;
     pub const RESERVED: usize = 7;
     pub const AGENT: Range<usize> = 8..12;
-    pub const SEQUENCE: Range<usize> = 12..20;
-    pub const SENT_NS: Range<usize> = 20..28;
-    pub const PATH_HASH: Range<usize> = 28..36;
-    pub const S: Range<usize> = 36..44;
-    pub const SDOT: Range<usize> = 44..52;
-    pub const EY: Range<usize> = 52..60;
-    pub const TAG: Range<usize> = 60..60 + super::TAG_LEN;
+    pub const EPOCH: Range<usize> = 12..20;
+    pub const SEQUENCE: Range<usize> = 20..28;
+    pub const SENT_NS: Range<usize> = 28..36;
+    pub const PATH_HASH: Range<usize> = 36..44;
+    pub const S: Range<usize> = 44..52;
+    pub const SDOT: Range<usize> = 52..60;
+    pub const EY: Range<usize> = 60..68;
+    pub const TAG: Range<usize> = 68..68 + super::TAG_LEN;
 }
 
 /// What an agent is doing, as bits: any combination is representable, though an agent
@@ -51,7 +56,10 @@ impl Status {
     pub const STOPPED: Status = Status(0x04);
     /// A fault the agent cannot clear by itself (solver stop, lost base, stale pose).
     pub const FAULT: Status = Status(0x08);
-    const ALL: u8 = 0x0f;
+    /// Holding on the operator's signed stop-all (its acknowledgement), until a signed resume
+    /// or a new plan.
+    pub const OPERATOR_STOP: Status = Status(0x10);
+    const ALL: u8 = 0x1f;
 
     pub const fn empty() -> Status {
         Status(0)
@@ -128,6 +136,10 @@ impl<T: AsRef<[u8]>> Message<T> {
         u32::from_le_bytes(a)
     }
 
+    pub fn epoch(&self) -> u64 {
+        le_u64(&self.b()[field::EPOCH])
+    }
+
     pub fn sequence(&self) -> u64 {
         le_u64(&self.b()[field::SEQUENCE])
     }
@@ -162,9 +174,11 @@ impl<T: AsRef<[u8]>> Message<T> {
 pub struct Repr {
     /// Sender's agent id.
     pub agent: u32,
-    /// Sender's message counter; strictly increasing per sender.
+    /// Sender's boot instant (UNIX ns): a restarted sender has a newer epoch.
+    pub epoch: u64,
+    /// Sender's message counter within its epoch; strictly increasing.
     pub sequence: u64,
-    /// Send time in nanoseconds on the sender's monotonic clock.
+    /// Send time, UNIX ns on the sender's wall clock.
     pub sent_ns: u64,
     /// [`super::path_hash`] of the path the sender drives.
     pub path_hash: u64,
@@ -193,6 +207,7 @@ impl Repr {
         }
         Ok(Repr {
             agent: msg.agent(),
+            epoch: msg.epoch(),
             sequence: msg.sequence(),
             sent_ns: msg.sent_ns(),
             path_hash: msg.path_hash(),
@@ -222,6 +237,7 @@ impl Repr {
         b[field::FLAGS] = self.status.bits();
         b[field::RESERVED] = 0;
         b[field::AGENT].copy_from_slice(&self.agent.to_le_bytes());
+        b[field::EPOCH].copy_from_slice(&self.epoch.to_le_bytes());
         b[field::SEQUENCE].copy_from_slice(&self.sequence.to_le_bytes());
         b[field::SENT_NS].copy_from_slice(&self.sent_ns.to_le_bytes());
         b[field::PATH_HASH].copy_from_slice(&self.path_hash.to_le_bytes());
@@ -233,7 +249,7 @@ impl Repr {
     }
 }
 
-const _: () = assert!(LEN == 60 + TAG_LEN);
+const _: () = assert!(LEN == 68 + TAG_LEN);
 
 #[cfg(test)]
 mod tests {
@@ -249,51 +265,56 @@ mod tests {
         Key::new(&k)
     }
 
-    // Agent 2, sequence 0x0102030405060708, sent at 1 234 567 890 123 ns (0x0000_011f_71fb_04cb),
-    // path hash 0x1122334455667788, s = 1.5, ṡ = 0.2, e_y = −0.25, status running.
+    // Agent 2, epoch 1.7e18 ns (0x1797_9cfe_362a_0000), sequence 0x0102030405060708, sent at
+    // 1 700 000 001 234 567 890 ns (0x1797_9cfe_7fc0_02d2), path hash 0x1122334455667788,
+    // s = 1.5, ṡ = 0.2, e_y = −0.25, status running + operator stop (0x12).
     // Body written by hand from the layout; the tag computed independently with Python:
     // `hmac.new(bytes(range(32)), body, hashlib.sha256).digest()`.
     static GOLDEN: [u8; LEN] = [
         b'S', b'P', b'F', b'C', // magic
-        0x01, // version
+        0x02, // version
         0x01, // kind: state
-        0x02, // flags: running
+        0x12, // flags: running | operator stop
         0x00, // reserved
         0x02, 0x00, 0x00, 0x00, // agent 2
+        0x00, 0x00, 0x2a, 0x36, 0xfe, 0x9c, 0x97, 0x17, // epoch
         0x08, 0x07, 0x06, 0x05, 0x04, 0x03, 0x02, 0x01, // sequence
-        0xcb, 0x04, 0xfb, 0x71, 0x1f, 0x01, 0x00, 0x00, // sent_ns
+        0xd2, 0x02, 0xc0, 0x7f, 0xfe, 0x9c, 0x97, 0x17, // sent (UNIX ns)
         0x88, 0x77, 0x66, 0x55, 0x44, 0x33, 0x22, 0x11, // path hash
         0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xf8, 0x3f, // s = 1.5
         0x9a, 0x99, 0x99, 0x99, 0x99, 0x99, 0xc9, 0x3f, // ṡ = 0.2
         0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xd0, 0xbf, // e_y = −0.25
-        0x07, 0xb6, 0x3a, 0xdf, 0xd0, 0x10, 0xcc, 0x93, // tag
-        0x01, 0x97, 0xc4, 0x29, 0x68, 0x43, 0x35, 0x75, 0xad, 0x6c, 0x66, 0x45, 0xfb, 0x9f, 0x09,
-        0x76, 0xaa, 0x8a, 0xc5, 0xf2, 0x4a, 0xce, 0x64, 0x05,
+        0x5d, 0xd1, 0xae, 0xa1, 0xb4, 0x76, 0x79, 0x63, 0xc3, 0xf7, 0xed, 0xef, 0xf6, 0x34, 0x8e,
+        0xbf, // tag
+        0x14, 0x82, 0xc8, 0xd3, 0x0f, 0x31, 0x89, 0x26, 0x94, 0x1c, 0x2f, 0xd3, 0xaf, 0xf5, 0x6c,
+        0xbe, // tag (cont.)
     ];
 
     fn golden_repr() -> Repr {
         Repr {
             agent: 2,
+            epoch: 1_700_000_000_000_000_000,
             sequence: 0x0102_0304_0506_0708,
-            sent_ns: 1_234_567_890_123,
+            sent_ns: 1_700_000_001_234_567_890,
             path_hash: 0x1122_3344_5566_7788,
             s: 1.5,
             sdot: 0.2,
             ey: -0.25,
-            status: Status::RUNNING,
+            status: Status::RUNNING | Status::OPERATOR_STOP,
         }
     }
 
     #[test]
     fn parse_golden_reads_every_field() {
         let m = Message::new_checked(&GOLDEN[..]).unwrap();
-        assert_eq!(m.flags(), 0x02);
+        assert_eq!(m.flags(), 0x12);
         assert_eq!(m.agent(), 2);
+        assert_eq!(m.epoch(), 1_700_000_000_000_000_000);
         assert_eq!(m.sequence(), 0x0102_0304_0506_0708);
-        assert_eq!(m.sent_ns(), 1_234_567_890_123);
+        assert_eq!(m.sent_ns(), 1_700_000_001_234_567_890);
         assert_eq!(m.path_hash(), 0x1122_3344_5566_7788);
         assert_eq!((m.s(), m.sdot(), m.ey()), (1.5, 0.2, -0.25));
-        assert_eq!(m.tag(), &GOLDEN[60..]);
+        assert_eq!(m.tag(), &GOLDEN[68..]);
         assert_eq!(Repr::parse(&m, &golden_key()).unwrap(), golden_repr());
     }
 
@@ -344,11 +365,12 @@ mod tests {
             Repr::parse_bytes(&b, &k),
             Err(Error::BadMagic { .. })
         ));
+        // A version 1 datagram (no epoch, issue 17) is refused by its version byte.
         let mut b = GOLDEN;
-        b[4] = 2;
+        b[4] = 1;
         assert_eq!(
             Repr::parse_bytes(&b, &k),
-            Err(Error::UnsupportedVersion { found: 2 })
+            Err(Error::UnsupportedVersion { found: 1 })
         );
         let mut b = GOLDEN;
         b[5] = 2;
@@ -365,11 +387,11 @@ mod tests {
     fn undefined_flag_bits_are_refused_even_when_authentic() {
         let mut buf = [0u8; LEN];
         golden_repr().emit(&mut buf, &golden_key()).unwrap();
-        buf[6] = 0x12;
+        buf[6] = 0x22;
         seal(&mut buf, LEN, &golden_key());
         assert_eq!(
             Repr::parse_bytes(&buf, &golden_key()),
-            Err(Error::UnknownFlags { found: 0x12 })
+            Err(Error::UnknownFlags { found: 0x22 })
         );
     }
 
@@ -390,8 +412,8 @@ mod tests {
         let s = Status::RUNNING | Status::FAULT;
         assert_eq!(s.bits(), 0x0a);
         assert!(s.contains(Status::FAULT) && !s.contains(Status::READY));
-        assert_eq!(Status::from_bits(0x10), None);
-        assert_eq!(Status::from_bits(0x0f).map(Status::bits), Some(0x0f));
+        assert_eq!(Status::from_bits(0x20), None);
+        assert_eq!(Status::from_bits(0x1f).map(Status::bits), Some(0x1f));
     }
 
     proptest! {
@@ -405,23 +427,23 @@ mod tests {
             rest in proptest::collection::vec(any::<u8>(), LEN - 6)
         ) {
             let mut b = [0u8; LEN];
-            b[..6].copy_from_slice(b"SPFC\x01\x01");
+            b[..6].copy_from_slice(b"SPFC\x02\x01");
             b[6..].copy_from_slice(&rest);
             // A random tag matches with probability 2^-256.
             prop_assert_eq!(Repr::parse_bytes(&b, &golden_key()), Err(Error::BadMac));
         }
 
         #[test]
-        fn round_trip(agent in any::<u32>(), sequence in any::<u64>(), sent_ns in any::<u64>(),
-                      path_hash in any::<u64>(), s in any::<f64>(), sdot in any::<f64>(),
-                      ey in any::<f64>(), bits in 0u8..16) {
-            let r = Repr { agent, sequence, sent_ns, path_hash, s, sdot, ey,
+        fn round_trip(agent in any::<u32>(), epoch in any::<u64>(), sequence in any::<u64>(),
+                      sent_ns in any::<u64>(), path_hash in any::<u64>(), s in any::<f64>(),
+                      sdot in any::<f64>(), ey in any::<f64>(), bits in 0u8..32) {
+            let r = Repr { agent, epoch, sequence, sent_ns, path_hash, s, sdot, ey,
                            status: Status::from_bits(bits).unwrap() };
             let mut buf = [0u8; LEN];
             r.emit(&mut buf, &golden_key()).unwrap();
             let p = Repr::parse_bytes(&buf, &golden_key()).unwrap();
-            prop_assert_eq!((p.agent, p.sequence, p.sent_ns, p.path_hash, p.status),
-                            (agent, sequence, sent_ns, path_hash, r.status));
+            prop_assert_eq!((p.agent, p.epoch, p.sequence, p.sent_ns, p.path_hash, p.status),
+                            (agent, epoch, sequence, sent_ns, path_hash, r.status));
             // Bit for bit, NaNs included.
             prop_assert_eq!((p.s.to_bits(), p.sdot.to_bits(), p.ey.to_bits()),
                             (s.to_bits(), sdot.to_bits(), ey.to_bits()));

@@ -1,34 +1,47 @@
-//! Agent-to-agent and planner-to-agent datagrams of a formation, authenticated with a
-//! per-formation key.
+//! Agent-to-agent and operator-to-agent datagrams of a formation.
 //!
-//! This is spfc's own format (no public protocol defines it). Two kinds share one header and
-//! one trailer:
+//! This is spfc's own format (no public protocol defines it). Three kinds share one header;
+//! the trailer says who may have sent the datagram:
 //!
 //! - [`message`]: an agent's consensus state (progress s, ṡ, e_y, status), sent to every
-//!   neighbour after each control step.
-//! - [`path_msg`]: the planner's path (start pose, segments, hash, common start instant).
+//!   neighbour after each control step. Trailer: HMAC-SHA256 with the formation's **group
+//!   key**, which every agent holds.
+//! - [`path_msg`]: the operator's plan (start pose, segments, hash, common start instant).
+//!   Trailer: Ed25519 signature with the **station key**, which only the operator's station
+//!   holds; agents hold its public half ([`sign`]).
+//! - [`command`]: the operator's stop-all and resume. Trailer: Ed25519 signature, as a plan.
 //!
 //! ```text
-//!  0        4    5    6 ...                                   len−32        len
+//!  0        4    5    6 ...                                   len−32/64     len
 //! +--------+----+----+------------ - - - ------------------+----------------+
-//! | magic  |ver |kind| kind-specific body (little-endian)  | HMAC-SHA256    |
-//! | "SPFC" | 1  |1/2 |                                     | 32 bytes       |
+//! | magic  |ver |kind| kind-specific body (little-endian)  | HMAC-SHA256 32 |
+//! | "SPFC" | 2  |1..3|                                     | or Ed25519 64  |
 //! +--------+----+----+------------ - - - ------------------+----------------+
 //! ```
+//!
+//! Version 2 (issue 17) added the sender's boot epoch and wall-clock send time to the state
+//! message, the plan number to the path message, the command kind, and the signatures;
+//! version 1 datagrams are refused as [`Error::UnsupportedVersion`].
 //!
 //! All multi-byte fields are little-endian (every machine we run on is, so encoding is a copy).
 //! The tag is HMAC-SHA256 (RFC 2104 over FIPS 180-4 SHA-256, computed by RustCrypto's `hmac`
 //! and `sha2`) over every byte before it, header included, so the kind and version are
-//! authenticated too. It is kept at its full 32 bytes: a consensus datagram is 92 bytes and a
-//! path datagram at most 1 112, far below one Ethernet frame either way, so the 16 bytes a
-//! truncated tag would save buy nothing, while the full tag needs no argument about truncation.
+//! authenticated too. It is kept at its full 32 bytes: a consensus datagram is 100 bytes, far
+//! below one Ethernet frame, so the 16 bytes a truncated tag would save buy nothing. The
+//! signature is Ed25519 (RFC 8032, computed by `ed25519-dalek`, verified strictly) over every
+//! byte before it, header included.
 //!
-//! Parsing checks length, magic, version and kind, then the tag, and only then looks at the
-//! body: an unauthenticated datagram is [`Error::BadMac`] whatever it claims to be. Nothing
-//! here panics on any input or allocates.
+//! Parsing checks length, magic, version and kind, then the tag or signature, and only then
+//! looks at the body: an unauthenticated datagram is [`Error::BadMac`] or
+//! [`Error::BadSignature`] whatever it claims to be. Nothing here panics on any input or
+//! allocates.
 
+pub mod command;
 pub mod message;
 pub mod path_msg;
+pub mod sign;
+
+pub use sign::{OperatorKey, SIG_LEN, StationKey};
 
 use hmac::{Hmac, KeyInit, Mac};
 use sha2::{Digest, Sha256};
@@ -37,13 +50,15 @@ use thiserror::Error;
 /// The four bytes every formation datagram starts with.
 pub const MAGIC: [u8; 4] = *b"SPFC";
 /// The only format version this code speaks.
-pub const VERSION: u8 = 1;
+pub const VERSION: u8 = 2;
 /// Length of the authentication tag at the end of every datagram.
 pub const TAG_LEN: usize = 32;
 /// Kind byte of a consensus state message.
 pub const KIND_STATE: u8 = 1;
 /// Kind byte of a path message.
 pub const KIND_PATH: u8 = 2;
+/// Kind byte of an operator command (stop-all, resume).
+pub const KIND_COMMAND: u8 = 3;
 /// Length of a formation key in bytes.
 pub const KEY_LEN: usize = 32;
 
@@ -68,6 +83,10 @@ pub enum Error {
     WrongKind { found: u8, expected: u8 },
     #[error("authentication tag does not match (wrong formation key or altered datagram)")]
     BadMac,
+    #[error("operator signature does not verify (not signed by this formation's station key)")]
+    BadSignature,
+    #[error("operator command {found} is not defined (1 stop-all, 2 resume)")]
+    UnknownCommand { found: u8 },
     #[error("status flags {found:#04x} carry bits this version does not define")]
     UnknownFlags { found: u8 },
     #[error("reserved byte is {found:#04x}, this version requires 0")]
@@ -89,9 +108,9 @@ pub enum Error {
 /// Why a formation key file's text is not a key.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum KeyError {
-    #[error("a formation key is {expected} hex digits (32 bytes), found {found}")]
+    #[error("a key is {expected} hex digits (32 bytes), found {found}")]
     BadLength { found: usize, expected: usize },
-    #[error("a formation key is hex digits only; found {found:?} at position {at}")]
+    #[error("a key is hex digits only; found {found:?} at position {at}")]
     NotHex { found: char, at: usize },
 }
 
@@ -120,20 +139,7 @@ impl Key {
 
     /// Parse the text of a key file: 64 hex digits, surrounding whitespace ignored.
     pub fn from_hex(text: &str) -> Result<Key, KeyError> {
-        let t = text.trim();
-        let digits = t.chars().count();
-        if digits != 2 * KEY_LEN {
-            return Err(KeyError::BadLength {
-                found: digits,
-                expected: 2 * KEY_LEN,
-            });
-        }
-        let mut bytes = [0u8; KEY_LEN];
-        for (at, c) in t.chars().enumerate() {
-            let nibble = c.to_digit(16).ok_or(KeyError::NotHex { found: c, at })? as u8;
-            bytes[at / 2] |= if at % 2 == 0 { nibble << 4 } else { nibble };
-        }
-        Ok(Key::new(&bytes))
+        parse_hex32(text).map(|b| Key::new(&b))
     }
 
     /// HMAC-SHA256 of `data`.
@@ -151,6 +157,30 @@ impl Key {
     }
 }
 
+/// The 32 bytes written as 64 hex digits in a key file, surrounding whitespace ignored (group
+/// keys, station keys and their public halves all use this form).
+pub fn parse_hex32(text: &str) -> Result<[u8; KEY_LEN], KeyError> {
+    let t = text.trim();
+    let digits = t.chars().count();
+    if digits != 2 * KEY_LEN {
+        return Err(KeyError::BadLength {
+            found: digits,
+            expected: 2 * KEY_LEN,
+        });
+    }
+    let mut bytes = [0u8; KEY_LEN];
+    for (at, c) in t.chars().enumerate() {
+        let nibble = c.to_digit(16).ok_or(KeyError::NotHex { found: c, at })? as u8;
+        bytes[at / 2] |= if at % 2 == 0 { nibble << 4 } else { nibble };
+    }
+    Ok(bytes)
+}
+
+/// `bytes` as 64 lower-case hex digits, the form [`parse_hex32`] reads.
+pub fn to_hex32(bytes: &[u8; KEY_LEN]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
 /// Check the framing of a datagram of `kind` that must be exactly `expected` bytes long, then
 /// its tag. Returns nothing but errors; on `Ok` every body byte is authentic.
 fn check_frame(bytes: &[u8], kind: u8, expected: usize, key: &Key) -> Result<(), Error> {
@@ -166,7 +196,7 @@ fn check_frame(bytes: &[u8], kind: u8, expected: usize, key: &Key) -> Result<(),
 }
 
 /// Magic, version and kind of a buffer already known to hold at least the header.
-fn check_header(bytes: &[u8], kind: u8) -> Result<(), Error> {
+pub(crate) fn check_header(bytes: &[u8], kind: u8) -> Result<(), Error> {
     let mut found = [0; 4];
     found.copy_from_slice(&bytes[field::MAGIC]);
     if found != MAGIC {
@@ -199,7 +229,7 @@ fn seal(buf: &mut [u8], len: usize, key: &Key) {
     rest.copy_from_slice(&key.tag(body));
 }
 
-fn le_u64(b: &[u8]) -> u64 {
+pub(crate) fn le_u64(b: &[u8]) -> u64 {
     let mut a = [0; 8];
     a.copy_from_slice(b);
     u64::from_le_bytes(a)
