@@ -14,6 +14,13 @@ struct Cli {
 enum Command {
     /// Plan a Dubins path between two poses and print it.
     Plan(cli::plan::Args),
+    /// Write a formation's keys: the group key and the operator station's key pair.
+    Keygen(cli::operator::KeygenArgs),
+    /// Stop every robot of a formation (signed stop-all, repeated for 1 s); they hold until
+    /// `spfc resume` or a new plan.
+    Stop(cli::operator::CommandArgs),
+    /// Let a formation stopped by `spfc stop` drive on (signed resume).
+    Resume(cli::operator::CommandArgs),
     /// Solve MPC problem instances read as JSON lines on stdin.
     Solve(cli::solve::Args),
     /// Talk to one robot over its Open Interface: start-up, drive, print sensors.
@@ -38,6 +45,13 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Plan(a) => cli::plan::run(a),
+        Command::Keygen(a) => cli::operator::run_keygen(a),
+        Command::Stop(a) => {
+            cli::operator::run_command(a, spfc_hal::peer::command::Command::StopAll)
+        }
+        Command::Resume(a) => {
+            cli::operator::run_command(a, spfc_hal::peer::command::Command::Resume)
+        }
         Command::Solve(a) => cli::solve::run(a),
         Command::Base(a) => cli::base::run(a),
         Command::Mocap(a) => cli::mocap::run(a),

@@ -60,6 +60,7 @@ fn consensus_period_does_not_allocate() {
             }
             let m = Repr {
                 agent: id,
+                epoch: 1,
                 sequence: k + 1,
                 sent_ns: k * 100_000_000,
                 path_hash: hash,
@@ -70,8 +71,9 @@ fn consensus_period_does_not_allocate() {
             };
             m.emit(&mut buf, &key).unwrap();
             let back = Repr::parse_bytes(&buf, &key).unwrap();
-            table.accept(&back, now + 0.002).unwrap();
-            let _ = table.accept(&back, now + 0.002); // replay
+            let unix = k * 100_000_000 + 2_000_000;
+            table.accept(&back, now + 0.002, unix).unwrap();
+            let _ = table.accept(&back, now + 0.002, unix); // replay
             if Repr::parse_bytes(&buf, &Key::new(&[6; 32])).is_err() {
                 table.count_bad_mac();
             }

@@ -4,6 +4,7 @@ pub mod base;
 pub mod check;
 pub mod demo;
 pub mod mocap;
+pub mod operator;
 pub mod plan;
 pub mod results;
 pub mod run;

@@ -21,24 +21,32 @@ pub struct Args {
     #[arg(long, value_name = "DS", allow_hyphen_values = true)]
     pub step: Option<f64>,
     /// Send the path to every agent named by these agent files (the thesis's central planner),
-    /// authenticated with their formation's key.
+    /// signed with their formation's station key.
     #[arg(long, value_name = "AGENT.toml", num_args = 1..)]
     pub send: Vec<std::path::PathBuf>,
+    /// With --send: the station's secret key. Default: the formation's station_key file with
+    /// the extension `.key`.
+    #[arg(long, value_name = "FILE")]
+    pub station_key: Option<std::path::PathBuf>,
     /// With --send: the common start instant, this many seconds from now.
     #[arg(long, default_value_t = 3.0)]
     pub start_in: f64,
 }
 
-/// Send `path` to every agent of `configs` (each resolved to its formation address), three
-/// times against loss; returns (agent id, address) of each destination.
+/// Send `path` as one signed plan to every agent of `configs` (each resolved to its formation
+/// address), five times against loss; returns (agent id, address) of each destination. The
+/// station key is `station_key`, or the first agent's formation's (`station.pub` → `.key`);
+/// the plan number is the station's next ([`super::operator::Station::next_number`]).
 pub fn send_path(
     path: &crate::path::Path,
     configs: &[std::path::PathBuf],
     start_in: f64,
+    station_key: Option<&std::path::Path>,
 ) -> Result<Vec<(u32, std::net::SocketAddr)>, String> {
     let now = crate::executive::peers::unix_ns();
     let start = now + (start_in.max(0.0) * 1e9) as u64;
-    let msg = crate::formation::path_message(path, now, start).map_err(|e| e.to_string())?;
+    let mut station = None;
+    let mut msg = None;
     let sock = std::net::UdpSocket::bind("0.0.0.0:0").map_err(|e| format!("socket: {e}"))?;
     let mut sent = Vec::new();
     let mut datagrams = Vec::new();
@@ -58,7 +66,23 @@ pub fn send_path(
             .member(c.agent.id)
             .map(|m| m.address)
             .ok_or_else(|| format!("{}: agent {} not in the formation", f.display(), c.agent.id))?;
-        let n = msg.emit(&mut buf, &form.key).map_err(|e| e.to_string())?;
+        if station.is_none() {
+            let st = super::operator::Station::for_formation(&form, station_key)?;
+            let plan = st.next_number()?;
+            msg =
+                Some(crate::formation::path_message(path, plan, start).map_err(|e| e.to_string())?);
+            station = Some(st);
+        }
+        let (Some(st), Some(msg)) = (&station, &msg) else {
+            return Err("no station key".into());
+        };
+        if st.key.public() != form.operator {
+            return Err(format!(
+                "{}: its formation has another station key than the first agent's",
+                f.display()
+            ));
+        }
+        let n = msg.emit(&mut buf, &st.key).map_err(|e| e.to_string())?;
         datagrams.push((c.agent.id, addr, buf[..n].to_vec()));
         sent.push((c.agent.id, addr));
     }
@@ -121,7 +145,7 @@ pub fn run(a: Args) -> ExitCode {
         Err(e) => return super::usage_error(e),
     };
     if !a.send.is_empty() {
-        return match send_path(&plan.path, &a.send, a.start_in) {
+        return match send_path(&plan.path, &a.send, a.start_in, a.station_key.as_deref()) {
             Ok(sent) => {
                 for (id, addr) in sent {
                     eprintln!(

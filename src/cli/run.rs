@@ -190,10 +190,26 @@ pub fn run(a: Args) -> ExitCode {
                     return ExitCode::from(1);
                 }
             };
+            let state_file = cfg
+                .resolve(sec.state_dir.as_deref().unwrap_or(&cfg.log.dir))
+                .join("operator.last");
+            let operator_last = match executive::peers::load_operator_number(&state_file) {
+                Ok(n) => n,
+                Err(e) => return super::usage_error(e),
+            };
+            if f.test_keys {
+                eprintln!(
+                    "agent{}: warning: formation {:?} uses test keys (test_keys = true): anyone \
+                     with the spfc repository can command it; for a real lab run `spfc keygen`",
+                    cfg.agent.id, f.name
+                );
+            }
             Some(executive::FormationSetup {
                 formation: f,
                 latency: sec.latency,
                 socket,
+                state_file,
+                operator_last,
             })
         }
         _ => None,

@@ -57,6 +57,7 @@ pub fn spawn(
                 Kind::WrongKey => (
                     Repr {
                         agent: 1,
+                        epoch: u64::MAX,
                         sequence: u64::MAX - 1_000_000 + n,
                         sent_ns: 0,
                         path_hash: 0,
@@ -75,6 +76,7 @@ pub fn spawn(
                 } => (
                     Repr {
                         agent: 1,
+                        epoch: *sequence,
                         sequence: *sequence,
                         sent_ns: *sequence,
                         path_hash: *path_hash,

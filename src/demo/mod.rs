@@ -156,13 +156,13 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         Some(l) => {
             let (path, files) = (s.path.clone(), agent_files.clone());
             lab_emu::net::ns::within(&l.emu.ns, move || {
-                crate::cli::plan::send_path(&path, &files, remaining.max(1.0))
+                crate::cli::plan::send_path(&path, &files, remaining.max(1.0), None)
                     .map_err(std::io::Error::other)
             })
             .map_err(|e| e.to_string())?;
         }
         None => {
-            crate::cli::plan::send_path(&s.path, &agent_files, remaining.max(1.0))?;
+            crate::cli::plan::send_path(&s.path, &agent_files, remaining.max(1.0), None)?;
         }
     }
     let start_emu_s = emu_t0.elapsed().as_secs_f64() + remaining.max(1.0);

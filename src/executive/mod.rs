@@ -67,8 +67,8 @@ pub struct RunReport {
     pub base: Option<BaseState>,
     /// Consensus counters (formation runs only).
     pub consensus: Option<crate::formation::Counters>,
-    /// Datagrams dropped before the neighbour table: (bad MAC, malformed, probes answered).
-    pub wire: Option<(u64, u64, u64)>,
+    /// The receiver thread's counters ([`peers::WireCounters::to_json`]).
+    pub wire: Option<serde_json::Value>,
 }
 
 impl RunReport {
@@ -87,10 +87,10 @@ impl RunReport {
             })).collect::<Vec<_>>(),
             "consensus": self.consensus.map(|c| serde_json::json!({
                 "accepted": c.accepted, "bad_mac": c.bad_mac, "unknown_agent": c.unknown_agent,
-                "not_neighbour": c.not_neighbour, "replay": c.replay, "other_path": c.other_path,
+                "not_neighbour": c.not_neighbour, "replay": c.replay, "stale": c.stale, "other_path": c.other_path,
                 "non_finite": c.non_finite, "timeouts": c.timeouts, "rejoins": c.rejoins
             })),
-            "wire": self.wire.map(|(b, m, p)| serde_json::json!({"bad_mac": b, "malformed": m, "probes": p})),
+            "wire": self.wire,
             "base": self.base.map(|b| serde_json::json!({
                 "frames_good": b.frames_good, "bad_checksums": b.bad_checksums,
                 "skipped_bytes": b.skipped_bytes, "reconnects": b.reconnects,
@@ -105,6 +105,9 @@ pub struct FormationSetup {
     pub formation: crate::formation::Formation,
     pub latency: f64,
     pub socket: std::net::UdpSocket,
+    /// The agent's state file for the operator number, and the number read from it.
+    pub state_file: std::path::PathBuf,
+    pub operator_last: u64,
 }
 
 /// Options that are not part of the agent file.
@@ -262,6 +265,14 @@ where
             })?,
         );
         let key = f.formation.key.clone();
+        let operator = peers::OperatorIn {
+            key: f.formation.operator.clone(),
+            gate: crate::formation::operator::Gate::new(
+                f.operator_last,
+                f.formation.clock_tolerance,
+            ),
+            state_file: f.state_file.clone(),
+        };
         let (stop2, wire2) = (stop.clone(), wire.clone());
         let prefix2 = prefix.clone();
         consensus_thread = Some(spawn("spfc-consensus", &fault, &stop, move || {
@@ -269,7 +280,7 @@ where
                 eprintln!("{prefix2}: warning: {w}");
             }
             peers::receive(
-                rx_sock, key, inbox_tx, path_tx, lat_peer, wire2, stop2, epoch,
+                rx_sock, key, operator, inbox_tx, path_tx, lat_peer, wire2, stop2, epoch,
             )
         }));
     }
@@ -600,12 +611,6 @@ where
         latency: lat,
         base: serial_ok.flatten(),
         consensus,
-        wire: consensus.map(|_| {
-            (
-                wire.bad_mac.load(Ordering::Relaxed),
-                wire.malformed.load(Ordering::Relaxed),
-                wire.probes.load(Ordering::Relaxed),
-            )
-        }),
+        wire: consensus.map(|_| wire.to_json()),
     })
 }

@@ -1,8 +1,11 @@
 //! The formation side of the executive.
 //!
 //! - `spfc-consensus` thread: blocks on the agent's UDP socket; authenticates and decodes
-//!   datagrams off the real-time path, answers latency probes (`hal::probe`) in place, and
-//!   forwards valid state messages over a lossless SPSC ring and path messages over a channel.
+//!   datagrams off the real-time path, answers latency probes (`hal::probe`) in place (rate
+//!   limited, [`ProbeLimiter`]), and forwards valid state messages over a lossless SPSC ring.
+//!   The operator's signed plans and commands pass its [`Gate`] (new numbers only, start and
+//!   issue windows), whose number it persists in the agent's state folder *before* forwarding
+//!   them over a channel, so a restart never takes an old one again.
 //! - [`Peers`], owned by the control loop: drains the ring into the neighbour table (the
 //!   latest-value slot per neighbour), computes ṡ_ref (consensus law, then the curvature-aware
 //!   cap), decides the synchronised start, and sends this agent's state to every neighbour on a
@@ -11,24 +14,34 @@
 use super::latency::{Sample, Stage};
 use crate::control::{Reason, StepOutput};
 use crate::formation::neighbours::Liveness;
+use crate::formation::operator::{Gate, OpRejection};
 use crate::formation::{
     ConsensusSettings, Counters, Formation, NeighbourTable, SpeedCap, path_hash,
 };
 use crate::path::Path;
 use ringbuf::traits::{Consumer, Producer};
 use ringbuf::{HeapCons, HeapProd};
+use spfc_hal::peer::command::{self, Command};
 use spfc_hal::peer::message::{self, Status};
-use spfc_hal::peer::{self, Key, path_msg};
+use spfc_hal::peer::{self, Key, OperatorKey, path_msg};
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-/// A state message and when it arrived (s on the executive clock).
+/// A state message and when it arrived (s on the executive clock; UNIX ns on the wall clock).
 #[derive(Debug, Clone, Copy)]
 pub struct Inbound {
     pub msg: message::Repr,
     pub received_at: f64,
+    pub received_unix_ns: u64,
+}
+
+/// An operator datagram that passed the signature and the [`Gate`].
+#[derive(Debug, Clone)]
+pub enum Operator {
+    Plan(path_msg::Repr),
+    Command(Command),
 }
 
 /// Counters of the receiver thread (datagrams that never reach the neighbour table).
@@ -37,8 +50,117 @@ pub struct WireCounters {
     pub bad_mac: AtomicU64,
     pub malformed: AtomicU64,
     pub probes: AtomicU64,
+    /// Probes not answered: over the rate limit.
+    pub probes_limited: AtomicU64,
+    /// Plans taken (signature and gate passed).
     pub paths: AtomicU64,
+    /// Stop-all and resume commands taken.
+    pub commands: AtomicU64,
     pub ring_full: AtomicU64,
+    /// Operator datagrams whose signature did not verify (forged, e.g. with the group key).
+    pub bad_signature: AtomicU64,
+    /// Authentic operator datagrams with a number below the last taken.
+    pub op_replay: AtomicU64,
+    /// Authentic operator datagrams with the last number taken (the station's repeats).
+    pub op_duplicate: AtomicU64,
+    /// Authentic plans whose start passed or lies too far ahead, commands outside their window.
+    pub op_stale: AtomicU64,
+    /// Operator datagrams refused because the state folder could not be written.
+    pub op_unpersisted: AtomicU64,
+}
+
+impl WireCounters {
+    /// For the run's summary.json.
+    pub fn to_json(&self) -> serde_json::Value {
+        let l = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        serde_json::json!({
+            "bad_mac": l(&self.bad_mac), "malformed": l(&self.malformed), "probes": l(&self.probes),
+            "probes_limited": l(&self.probes_limited), "paths": l(&self.paths),
+            "commands": l(&self.commands), "ring_full": l(&self.ring_full),
+            "bad_signature": l(&self.bad_signature), "op_replay": l(&self.op_replay),
+            "op_duplicate": l(&self.op_duplicate), "op_stale": l(&self.op_stale),
+            "op_unpersisted": l(&self.op_unpersisted),
+        })
+    }
+}
+
+/// Latency probes answered per second at most (burst as many): a probe reply is as long as
+/// the probe, so the agent amplifies nothing, and this bounds what a spoofed source can make it
+/// reflect to 20 × 64 B/s. Probes are not authenticated: `spfc probe` needs no key.
+pub const PROBE_REPLIES_PER_S: f64 = 20.0;
+
+/// Token bucket for probe replies. Pure: time is an argument.
+#[derive(Debug, Clone)]
+pub struct ProbeLimiter {
+    tokens: f64,
+    last: f64,
+}
+
+impl ProbeLimiter {
+    pub fn new() -> ProbeLimiter {
+        ProbeLimiter {
+            tokens: PROBE_REPLIES_PER_S,
+            last: f64::NEG_INFINITY,
+        }
+    }
+
+    /// May a probe arriving at `now` (s) be answered?
+    pub fn allow(&mut self, now: f64) -> bool {
+        let dt = (now - self.last).max(0.0);
+        self.tokens = (self.tokens + dt * PROBE_REPLIES_PER_S).min(PROBE_REPLIES_PER_S);
+        self.last = now;
+        if self.tokens >= 1.0 {
+            self.tokens -= 1.0;
+            true
+        } else {
+            false
+        }
+    }
+}
+
+impl Default for ProbeLimiter {
+    fn default() -> Self {
+        ProbeLimiter::new()
+    }
+}
+
+/// The operator number this agent last acted on, from its state file (0 if there is none
+/// yet). An unreadable or garbled file is an error: starting from 0 would take replays.
+pub fn load_operator_number(file: &std::path::Path) -> Result<u64, String> {
+    match std::fs::read_to_string(file) {
+        Ok(t) => t.trim().parse::<u64>().map_err(|_| {
+            format!(
+                "{}: expected the last operator number (decimal), found {:?}; if the folder was \
+                 damaged, write the station's current number into it (never 0)",
+                file.display(),
+                t.trim()
+            )
+        }),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(0),
+        Err(e) => Err(format!("{}: {e}", file.display())),
+    }
+}
+
+/// Write `n` to `file` durably (temporary file, fsync, rename), so a crash leaves the old or
+/// the new number, never a torn one.
+pub fn store_operator_number(file: &std::path::Path, n: u64) -> std::io::Result<()> {
+    use std::io::Write;
+    if let Some(d) = file.parent() {
+        std::fs::create_dir_all(d)?;
+    }
+    let tmp = file.with_extension("tmp");
+    let mut f = std::fs::File::create(&tmp)?;
+    writeln!(f, "{n}")?;
+    f.sync_all()?;
+    std::fs::rename(&tmp, file)
+}
+
+/// What the receiver thread needs to judge operator datagrams.
+pub struct OperatorIn {
+    pub key: OperatorKey,
+    pub gate: Gate,
+    /// Where [`Gate::last`] is persisted.
+    pub state_file: std::path::PathBuf,
 }
 
 /// Nanoseconds on CLOCK_MONOTONIC: comparable between processes on one host (one-way latency
@@ -64,8 +186,9 @@ pub fn unix_ns() -> u64 {
 pub fn receive(
     sock: UdpSocket,
     key: Key,
+    mut op: OperatorIn,
     mut to_ctl: HeapProd<Inbound>,
-    paths: crossbeam_channel::Sender<path_msg::Repr>,
+    ops: crossbeam_channel::Sender<Operator>,
     mut lat: HeapProd<Sample>,
     counters: Arc<WireCounters>,
     stop: Arc<AtomicBool>,
@@ -75,53 +198,91 @@ pub fn receive(
     let _ = sock.set_nonblocking(false);
     let _ = sock.set_read_timeout(Some(Duration::from_millis(100)));
     let mut buf = [0u8; 2048];
+    let mut probes = ProbeLimiter::new();
+    let count = |c: &AtomicU64| {
+        c.fetch_add(1, Ordering::Relaxed);
+    };
     while !stop.load(Ordering::Relaxed) {
         let Ok((n, from)) = sock.recv_from(&mut buf) else {
             continue;
         };
         let received_at = epoch.elapsed().as_secs_f64();
-        let now_ns = mono_ns();
+        let now_unix = unix_ns();
         let d = &mut buf[..n];
         if d.starts_with(&spfc_hal::probe::MAGIC) {
-            if spfc_hal::probe::make_reply_in_place(d).is_ok() {
+            if !probes.allow(received_at) {
+                count(&counters.probes_limited);
+            } else if spfc_hal::probe::make_reply_in_place(d).is_ok() {
                 let _ = sock.send_to(d, from);
-                counters.probes.fetch_add(1, Ordering::Relaxed);
+                count(&counters.probes);
             } else {
-                counters.malformed.fetch_add(1, Ordering::Relaxed);
+                count(&counters.malformed);
+            }
+            continue;
+        }
+        let kind = d.get(5).copied().unwrap_or(0);
+        if kind == peer::KIND_PATH || kind == peer::KIND_COMMAND {
+            let judged = if kind == peer::KIND_PATH {
+                path_msg::Repr::parse_bytes(d, &op.key).map(|p| {
+                    let r = op.gate.check_plan(p.plan, p.start_unix_ns, now_unix);
+                    (r, Operator::Plan(p))
+                })
+            } else {
+                command::Repr::parse_bytes(d, &op.key).map(|c| {
+                    let r = op.gate.check_command(c.number, c.issued_unix_ns, now_unix);
+                    (r, Operator::Command(c.command))
+                })
+            };
+            match judged {
+                Ok((Ok(()), o)) => {
+                    // Persist before acting. A stop is acted on even if that fails (stopping is
+                    // always safe); anything else is refused.
+                    let stored = store_operator_number(&op.state_file, op.gate.last()).is_ok();
+                    if !stored && !matches!(o, Operator::Command(Command::StopAll)) {
+                        count(&counters.op_unpersisted);
+                        continue;
+                    }
+                    count(if matches!(o, Operator::Plan(_)) {
+                        &counters.paths
+                    } else {
+                        &counters.commands
+                    });
+                    let _ = ops.try_send(o);
+                }
+                Ok((Err(why), _)) => count(match why {
+                    OpRejection::Replay => &counters.op_replay,
+                    OpRejection::Duplicate => &counters.op_duplicate,
+                    OpRejection::StartPassed | OpRejection::StartTooFar | OpRejection::Stale => {
+                        &counters.op_stale
+                    }
+                }),
+                Err(peer::Error::BadSignature) => count(&counters.bad_signature),
+                Err(_) => count(&counters.malformed),
             }
             continue;
         }
         match message::Repr::parse_bytes(d, &key) {
             Ok(msg) => {
-                if to_ctl.try_push(Inbound { msg, received_at }).is_err() {
-                    counters.ring_full.fetch_add(1, Ordering::Relaxed);
+                let inbound = Inbound {
+                    msg,
+                    received_at,
+                    received_unix_ns: now_unix,
+                };
+                if to_ctl.try_push(inbound).is_err() {
+                    count(&counters.ring_full);
                 }
-                let one_way = now_ns.wrapping_sub(msg.sent_ns);
+                // Wall clocks: exact between processes of one host (the emulated lab),
+                // offset by the clocks' difference across hosts.
+                let one_way = now_unix.wrapping_sub(msg.sent_ns);
                 if one_way < 1_000_000_000 {
                     let _ = lat.try_push(Sample {
                         stage: Stage::ConsensusOneway,
                         ns: one_way,
                     });
                 }
-                continue;
             }
-            Err(peer::Error::BadMac) => {
-                counters.bad_mac.fetch_add(1, Ordering::Relaxed);
-                continue;
-            }
-            Err(_) => {}
-        }
-        match path_msg::Repr::parse_bytes(d, &key) {
-            Ok(p) => {
-                counters.paths.fetch_add(1, Ordering::Relaxed);
-                let _ = paths.try_send(p);
-            }
-            Err(peer::Error::BadMac) => {
-                counters.bad_mac.fetch_add(1, Ordering::Relaxed);
-            }
-            Err(_) => {
-                counters.malformed.fetch_add(1, Ordering::Relaxed);
-            }
+            Err(peer::Error::BadMac) => count(&counters.bad_mac),
+            Err(_) => count(&counters.malformed),
         }
     }
 }
@@ -164,13 +325,17 @@ pub struct Peers {
     me: u32,
     delta_s: f64,
     inbox: HeapCons<Inbound>,
-    paths: crossbeam_channel::Receiver<path_msg::Repr>,
+    ops: crossbeam_channel::Receiver<Operator>,
     sock: UdpSocket,
     dests: Vec<SocketAddr>,
     key: Key,
     hash: u64,
     buf: [u8; message::LEN],
+    /// This process's boot instant (UNIX ns): the epoch of its state messages.
+    epoch: u64,
     seq: u64,
+    /// Latched by the operator's stop-all; cleared by a resume or a new plan only.
+    operator_stop: bool,
     started: bool,
     /// Planner's start instant on the executive clock, if one was given.
     start_at: Option<f64>,
@@ -178,7 +343,6 @@ pub struct Peers {
     pub wire: Arc<WireCounters>,
     was_degraded: bool,
     prefix: String,
-    last_plan: Option<(u64, u64)>,
     /// Last known (s, e_y), reported while the robot has no fix.
     last_position: Option<(f64, f64)>,
     /// Only agents with `path.source = "planner"` take the planner's paths.
@@ -197,7 +361,7 @@ impl Peers {
         path: Option<&Path>,
         cap: SpeedCap,
         inbox: HeapCons<Inbound>,
-        paths: crossbeam_channel::Receiver<path_msg::Repr>,
+        ops: crossbeam_channel::Receiver<Operator>,
         sock: UdpSocket,
         wire: Arc<WireCounters>,
         prefix: String,
@@ -218,20 +382,21 @@ impl Peers {
             me,
             delta_s: member.delta_s,
             inbox,
-            paths,
+            ops,
             sock,
             dests,
             key: formation.key.clone(),
             hash: path.map_or(0, path_hash),
             buf: [0; message::LEN],
-            seq: unix_ns(),
+            epoch: unix_ns(),
+            seq: 0,
+            operator_stop: false,
             started: false,
             start_at: None,
             send_errors: 0,
             wire,
             was_degraded: false,
             prefix,
-            last_plan: None,
             last_position: None,
             takes_planner_paths: path.is_none(),
             told_planner: false,
@@ -243,10 +408,42 @@ impl Peers {
         self.started
     }
 
-    /// A path message, if one arrived and may replace the current path now: before the start,
-    /// or while this agent is stopped and no neighbour reports running.
+    /// Holding on the operator's stop-all.
+    pub fn operator_stopped(&self) -> bool {
+        self.operator_stop
+    }
+
+    /// Act on the operator's datagrams that arrived: a stop-all latches the hold at once, a
+    /// resume releases it, and a plan is returned if it may replace the current path now
+    /// (before the start, or while this agent is stopped and no neighbour reports running);
+    /// a plan taken releases a stop-all too.
     pub fn take_path(&mut self, now: f64, self_moving: bool) -> Option<Path> {
-        let msg = self.paths.try_recv().ok()?;
+        let mut taken = None;
+        while let Ok(op) = self.ops.try_recv() {
+            match op {
+                Operator::Command(Command::StopAll) => {
+                    if !self.operator_stop {
+                        eprintln!("{}: t={now:.2}s operator stop-all: holding", self.prefix);
+                    }
+                    self.operator_stop = true;
+                }
+                Operator::Command(Command::Resume) => {
+                    if self.operator_stop {
+                        eprintln!("{}: t={now:.2}s operator resume", self.prefix);
+                    }
+                    self.operator_stop = false;
+                }
+                Operator::Plan(msg) => {
+                    if let Some(p) = self.plan(&msg, now, self_moving) {
+                        taken = Some(p);
+                    }
+                }
+            }
+        }
+        taken
+    }
+
+    fn plan(&mut self, msg: &path_msg::Repr, now: f64, self_moving: bool) -> Option<Path> {
         if !self.takes_planner_paths {
             if !self.told_planner {
                 eprintln!(
@@ -255,10 +452,6 @@ impl Peers {
                 );
                 self.told_planner = true;
             }
-            return None;
-        }
-        // The planner repeats its message against loss: the same plan again changes nothing.
-        if Some((msg.hash(), msg.start_unix_ns)) == self.last_plan {
             return None;
         }
         let others_running = self
@@ -272,16 +465,17 @@ impl Peers {
             );
             return None;
         }
-        let path = crate::formation::path_from_message(&msg).ok()?;
-        self.last_plan = Some((msg.hash(), msg.start_unix_ns));
+        let path = crate::formation::path_from_message(msg).ok()?;
         self.hash = path_hash(&path);
         self.table.set_path(self.hash);
         self.started = false;
+        self.operator_stop = false;
         let dt = (msg.start_unix_ns as f64 - unix_ns() as f64) / 1e9;
         self.start_at = Some(now + dt.max(0.0));
         eprintln!(
-            "{}: new path from the planner: {:.2} m, start in {:.2} s",
+            "{}: new plan {} from the operator: {:.2} m, start in {:.2} s",
             self.prefix,
+            msg.plan,
             path.length(),
             dt.max(0.0)
         );
@@ -291,7 +485,7 @@ impl Peers {
     /// Drain received messages, age out silent neighbours, decide start and ṡ_ref.
     pub fn before_step(&mut self, now: f64, ready: bool, s: Option<f64>, path: &Path) -> Decision {
         while let Some(m) = self.inbox.try_pop() {
-            if self.table.accept(&m.msg, m.received_at)
+            if self.table.accept(&m.msg, m.received_at, m.received_unix_ns)
                 == Err(crate::formation::Rejection::OtherPath)
                 && !self.other_path_seen.contains(&m.msg.agent)
                 && self.other_path_seen.len() < self.other_path_seen.capacity()
@@ -304,8 +498,8 @@ impl Peers {
                 );
             }
         }
-        let may_start = ready && self.start_at.is_none_or(|t| now >= t);
-        let (d, live, started_now) = decide(
+        let may_start = ready && !self.operator_stop && self.start_at.is_none_or(|t| now >= t);
+        let (mut d, live, started_now) = decide(
             &mut self.table,
             &self.consensus,
             &self.cap,
@@ -336,6 +530,10 @@ impl Peers {
                 self.prefix, live.total
             );
         }
+        if self.operator_stop {
+            d.hold = true;
+            d.sdot_ref = 0.0;
+        }
         d
     }
 
@@ -345,15 +543,21 @@ impl Peers {
             return;
         };
         self.seq += 1;
+        let status = if self.operator_stop {
+            r.status | Status::OPERATOR_STOP
+        } else {
+            r.status
+        };
         let repr = message::Repr {
             agent: self.me,
+            epoch: self.epoch,
             sequence: self.seq,
-            sent_ns: mono_ns(),
+            sent_ns: unix_ns(),
             path_hash: self.hash,
             s: r.s,
             sdot: r.sdot,
             ey: r.ey,
-            status: r.status,
+            status,
         };
         if repr.emit(&mut self.buf, &self.key).is_err() {
             self.send_errors += 1;
@@ -472,4 +676,34 @@ pub fn report(out: &StepOutput, ready: bool, last: &mut Option<(f64, f64)>) -> O
         ey: sp.ey,
         sdot: path_speed(out.v, &sp),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn probes_are_answered_at_20_per_second_at_most() {
+        let mut l = ProbeLimiter::new();
+        // A flood of 1000 probes in one second (1 ms apart): the burst of 20, then one per 50 ms.
+        let answered = (0..1000).filter(|k| l.allow(*k as f64 * 0.001)).count();
+        assert!((38..=41).contains(&answered), "{answered} answered");
+        // After a quiet second the full burst is back; spfc probe's 10 Hz is never limited.
+        let mut l = ProbeLimiter::new();
+        assert!((0..100).all(|k| l.allow(k as f64 * 0.1)));
+    }
+
+    #[test]
+    fn the_operator_number_survives_a_restart_and_garbage_is_an_error() {
+        let d = std::env::temp_dir().join(format!("spfc-opnum-{}", std::process::id()));
+        let f = d.join("state/operator.last");
+        let _ = std::fs::remove_dir_all(&d);
+        assert_eq!(load_operator_number(&f), Ok(0));
+        store_operator_number(&f, 1_700_000_000_123).unwrap();
+        assert_eq!(load_operator_number(&f), Ok(1_700_000_000_123));
+        std::fs::write(&f, "x12").unwrap();
+        let e = load_operator_number(&f).unwrap_err();
+        assert!(e.contains("expected the last operator number"), "{e}");
+        let _ = std::fs::remove_dir_all(&d);
+    }
 }

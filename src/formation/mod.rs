@@ -15,7 +15,9 @@
 
 pub mod cap;
 pub mod consensus;
+pub mod keys;
 pub mod neighbours;
+pub mod operator;
 pub mod table;
 
 pub use cap::{CapLimits, SpeedCap};
@@ -37,11 +39,11 @@ pub fn path_hash(path: &Path) -> u64 {
     )
 }
 
-/// The planner's path message for `path`: `sequence` is the planner's counter (UNIX ns at send
-/// time is a good choice), `start_unix_ns` the common start instant in UNIX time ns.
+/// The operator's plan for `path`: `plan` is the station's command number
+/// ([`operator::next_number`]), `start_unix_ns` the common start instant in UNIX time ns.
 pub fn path_message(
     path: &Path,
-    sequence: u64,
+    plan: u64,
     start_unix_ns: u64,
 ) -> Result<path_msg::Repr, peer::Error> {
     let p = path.start_pose();
@@ -56,7 +58,7 @@ pub fn path_message(
     for (o, s) in pieces.iter_mut().zip(path.segments()) {
         *o = (s.length, s.kappa);
     }
-    path_msg::Repr::new(sequence, start_unix_ns, [p.x, p.y, p.theta], &pieces[..n])
+    path_msg::Repr::new(plan, start_unix_ns, [p.x, p.y, p.theta], &pieces[..n])
 }
 
 /// The path a received path message describes. Its [`path_hash`] equals the message's hash

@@ -8,11 +8,19 @@
 //! longer than the timeout is dropped from the consensus and the table reports itself
 //! degraded; it rejoins with its next accepted message.
 //!
-//! Sequence numbers must increase strictly per sender *for the life of the table*, across a
-//! neighbour's silence: a replay of an old message is refused even after a timeout. A sender
-//! that restarts must therefore not restart from 0; seed its counter from UNIX time (ns).
+//! Freshness (issue 17): a message is taken only if its send time (sender's wall clock) lies
+//! within the replay window (±`clock_tolerance`) of the receiver's wall clock, and its (boot
+//! epoch, sequence) is newer than the last taken from that sender: same epoch and a higher
+//! sequence, or a newer epoch (a restarted sender) with a later send time. The last taken
+//! message binds only while it is itself inside the window, so no single message, not even an
+//! authentic one with a far-future sequence or epoch, locks a sender out for longer than the
+//! window; and a recording is useless once it is older than the window, after this agent's
+//! restart (empty table) as much as before. The window assumes the agents' wall clocks agree
+//! within a few ms (chrony on the lab network, docs/security.md); it must cover that offset
+//! plus the network delay.
 //!
-//! Times (`received_at`, `now`) are seconds on this agent's executive clock.
+//! Times (`received_at`, `now`) are seconds on this agent's executive clock; `now_unix_ns` is
+//! its wall clock at receipt.
 
 use super::table::Formation;
 use spfc_hal::peer::message::{Repr as Message, Status};
@@ -26,9 +34,12 @@ pub enum Rejection {
     /// The sender is in the formation but not one of this agent's neighbours (or is this
     /// agent itself).
     NotNeighbour,
-    /// Sequence number not above the newest accepted from that sender: a replay, a duplicate
-    /// or a reordered older datagram.
+    /// (Epoch, sequence) not newer than the newest accepted from that sender: a replay, a
+    /// duplicate or a reordered older datagram.
     Replay,
+    /// Sent outside the replay window of this agent's wall clock: a recording played back
+    /// late, or a sender whose clock is off by more than the tolerance.
+    Stale,
     /// The sender drives another path (different path hash).
     OtherPath,
     /// s, ṡ or e_y is NaN or infinite.
@@ -43,6 +54,7 @@ pub struct Counters {
     pub unknown_agent: u64,
     pub not_neighbour: u64,
     pub replay: u64,
+    pub stale: u64,
     pub other_path: u64,
     pub non_finite: u64,
     /// Times a neighbour was dropped for silence.
@@ -58,6 +70,7 @@ impl Counters {
             + self.unknown_agent
             + self.not_neighbour
             + self.replay
+            + self.stale
             + self.other_path
             + self.non_finite
     }
@@ -86,8 +99,9 @@ struct Slot {
     id: u32,
     delta_s: f64,
     last: Option<NeighbourState>,
-    /// Highest sequence ever accepted from it (kept across timeouts).
-    high: Option<u64>,
+    /// (epoch, sequence, sent UNIX ns) of the newest message accepted from it (kept across
+    /// timeouts; binding while its send time is within the window).
+    high: Option<(u64, u64, u64)>,
     active: bool,
     /// Was dropped for silence at least once since it last spoke.
     dropped: bool,
@@ -115,6 +129,8 @@ pub struct NeighbourTable {
     me: u32,
     path_hash: u64,
     timeout: f64,
+    /// Half-width of the replay window (ns).
+    window_ns: u64,
     /// Every id in the formation, sorted.
     known: Vec<u32>,
     slots: Vec<Slot>,
@@ -143,13 +159,14 @@ impl NeighbourTable {
             me,
             path_hash,
             timeout: formation.neighbour_timeout,
+            window_ns: (formation.clock_tolerance * 1e9) as u64,
             known: formation.members().iter().map(|m| m.id).collect(),
             slots,
             counters: Counters::default(),
         })
     }
 
-    /// A new path: forget every neighbour's state (not their sequence numbers) and accept
+    /// A new path: forget every neighbour's state (not their epochs and sequences) and accept
     /// only messages about `path_hash` from now on.
     pub fn set_path(&mut self, path_hash: u64) {
         self.path_hash = path_hash;
@@ -168,10 +185,16 @@ impl NeighbourTable {
         self.counters.bad_mac += 1;
     }
 
-    /// Take `msg`, received at `received_at`, into its sender's slot, or say why not (and
-    /// count it). Never allocates.
-    pub fn accept(&mut self, msg: &Message, received_at: f64) -> Result<(), Rejection> {
-        let r = self.check(msg);
+    /// Take `msg`, received at `received_at` (executive clock, s) when this agent's wall clock
+    /// read `now_unix_ns`, into its sender's slot, or say why not (and count it). Never
+    /// allocates.
+    pub fn accept(
+        &mut self,
+        msg: &Message,
+        received_at: f64,
+        now_unix_ns: u64,
+    ) -> Result<(), Rejection> {
+        let r = self.check(msg, now_unix_ns);
         let c = &mut self.counters;
         match r {
             Ok(i) => {
@@ -181,7 +204,7 @@ impl NeighbourTable {
                     c.rejoins += 1;
                     slot.dropped = false;
                 }
-                slot.high = Some(msg.sequence);
+                slot.high = Some((msg.epoch, msg.sequence, msg.sent_ns));
                 slot.active = true;
                 slot.last = Some(NeighbourState {
                     id: msg.agent,
@@ -201,6 +224,7 @@ impl NeighbourTable {
                     Rejection::UnknownAgent => c.unknown_agent += 1,
                     Rejection::NotNeighbour => c.not_neighbour += 1,
                     Rejection::Replay => c.replay += 1,
+                    Rejection::Stale => c.stale += 1,
                     Rejection::OtherPath => c.other_path += 1,
                     Rejection::NonFinite => c.non_finite += 1,
                 }
@@ -209,7 +233,7 @@ impl NeighbourTable {
         }
     }
 
-    fn check(&self, msg: &Message) -> Result<usize, Rejection> {
+    fn check(&self, msg: &Message, now: u64) -> Result<usize, Rejection> {
         if self.known.binary_search(&msg.agent).is_err() {
             return Err(Rejection::UnknownAgent);
         }
@@ -218,8 +242,17 @@ impl NeighbourTable {
             .iter()
             .position(|s| s.id == msg.agent && s.id != self.me)
             .ok_or(Rejection::NotNeighbour)?;
-        if self.slots[i].high.is_some_and(|h| msg.sequence <= h) {
-            return Err(Rejection::Replay);
+        if msg.sent_ns.abs_diff(now) > self.window_ns {
+            return Err(Rejection::Stale);
+        }
+        if let Some((epoch, seq, sent)) = self.slots[i].high
+            && sent.saturating_add(self.window_ns) >= now
+        {
+            let newer = (msg.epoch == epoch && msg.sequence > seq)
+                || (msg.epoch > epoch && msg.sent_ns > sent);
+            if !newer {
+                return Err(Rejection::Replay);
+            }
         }
         if msg.path_hash != self.path_hash {
             return Err(Rejection::OtherPath);
@@ -315,17 +348,25 @@ address = "127.0.0.1:7104"
 neighbours = [3]
 "#;
     const PATH: u64 = 0xfeed;
+    /// UNIX time (ns) of executive time 0 in these tests.
+    const T0: u64 = 1_700_000_000_000_000_000;
 
     fn table() -> NeighbourTable {
         let f = Formation::parse("line.toml", LINE, Key::new(&[1; 32])).unwrap();
         NeighbourTable::new(&f, 2, PATH).unwrap()
     }
 
-    fn msg(agent: u32, sequence: u64, s: f64) -> Repr {
+    fn unix(t: f64) -> u64 {
+        T0 + (t * 1e9) as u64
+    }
+
+    /// A message of `agent`'s first epoch, sent at executive time `t`.
+    fn msg_at(agent: u32, sequence: u64, s: f64, t: f64) -> Repr {
         Repr {
             agent,
+            epoch: T0,
             sequence,
-            sent_ns: sequence * 100_000_000,
+            sent_ns: unix(t),
             path_hash: PATH,
             s,
             sdot: 0.2,
@@ -334,13 +375,22 @@ neighbours = [3]
         }
     }
 
+    fn msg(agent: u32, sequence: u64, s: f64) -> Repr {
+        msg_at(agent, sequence, s, 0.0)
+    }
+
+    /// Accept at executive time `t`, 2 ms after sending.
+    fn take(t: &mut NeighbourTable, m: &Repr, at: f64) -> Result<(), Rejection> {
+        t.accept(m, at, unix(at) + 2_000_000)
+    }
+
     #[test]
     fn accepts_neighbours_and_keeps_the_newest() {
         let mut t = table();
         assert_eq!(t.len(), 2);
-        assert_eq!(t.accept(&msg(1, 1, 1.0), 0.0), Ok(()));
-        assert_eq!(t.accept(&msg(1, 5, 1.2), 0.1), Ok(()));
-        assert_eq!(t.accept(&msg(3, 1, 0.1), 0.1), Ok(()));
+        assert_eq!(take(&mut t, &msg(1, 1, 1.0), 0.0), Ok(()));
+        assert_eq!(take(&mut t, &msg_at(1, 5, 1.2, 0.1), 0.1), Ok(()));
+        assert_eq!(take(&mut t, &msg_at(3, 1, 0.1, 0.1), 0.1), Ok(()));
         let n1 = t.get(1).unwrap();
         assert_eq!(
             (n1.s, n1.sequence, n1.received_at, n1.delta_s),
@@ -355,17 +405,26 @@ neighbours = [3]
     #[test]
     fn every_rejection_is_counted_by_reason() {
         let mut t = table();
-        t.accept(&msg(1, 10, 1.0), 0.0).unwrap();
-        assert_eq!(t.accept(&msg(9, 1, 1.0), 0.0), Err(Rejection::UnknownAgent));
-        assert_eq!(t.accept(&msg(4, 1, 1.0), 0.0), Err(Rejection::NotNeighbour));
-        assert_eq!(t.accept(&msg(2, 1, 1.0), 0.0), Err(Rejection::NotNeighbour));
-        assert_eq!(t.accept(&msg(1, 10, 9.0), 0.0), Err(Rejection::Replay));
-        assert_eq!(t.accept(&msg(1, 3, 9.0), 0.0), Err(Rejection::Replay));
+        take(&mut t, &msg(1, 10, 1.0), 0.0).unwrap();
+        assert_eq!(
+            take(&mut t, &msg(9, 1, 1.0), 0.0),
+            Err(Rejection::UnknownAgent)
+        );
+        assert_eq!(
+            take(&mut t, &msg(4, 1, 1.0), 0.0),
+            Err(Rejection::NotNeighbour)
+        );
+        assert_eq!(
+            take(&mut t, &msg(2, 1, 1.0), 0.0),
+            Err(Rejection::NotNeighbour)
+        );
+        assert_eq!(take(&mut t, &msg(1, 10, 9.0), 0.0), Err(Rejection::Replay));
+        assert_eq!(take(&mut t, &msg(1, 3, 9.0), 0.0), Err(Rejection::Replay));
         let other = Repr {
             path_hash: PATH + 1,
             ..msg(1, 11, 1.0)
         };
-        assert_eq!(t.accept(&other, 0.0), Err(Rejection::OtherPath));
+        assert_eq!(take(&mut t, &other, 0.0), Err(Rejection::OtherPath));
         for bad in [
             Repr {
                 s: f64::NAN,
@@ -380,7 +439,7 @@ neighbours = [3]
                 ..msg(1, 14, 0.0)
             },
         ] {
-            assert_eq!(t.accept(&bad, 0.0), Err(Rejection::NonFinite));
+            assert_eq!(take(&mut t, &bad, 0.0), Err(Rejection::NonFinite));
         }
         t.count_bad_mac();
         let c = t.counters();
@@ -392,6 +451,7 @@ neighbours = [3]
                 unknown_agent: 1,
                 not_neighbour: 2,
                 replay: 2,
+                stale: 0,
                 other_path: 1,
                 non_finite: 3,
                 timeouts: 0,
@@ -402,7 +462,7 @@ neighbours = [3]
         // None of them touched the slot.
         assert_eq!(t.get(1).unwrap().s, 1.0);
         // A rejected sequence number is not consumed: the next genuine message is taken.
-        assert_eq!(t.accept(&msg(1, 11, 1.1), 0.0), Ok(()));
+        assert_eq!(take(&mut t, &msg(1, 11, 1.1), 0.0), Ok(()));
     }
 
     #[test]
@@ -414,9 +474,9 @@ neighbours = [3]
         let mut dropped_at = None;
         while now < 3.0 {
             seq += 1;
-            t.accept(&msg(1, seq, now * 0.2), now).unwrap();
+            take(&mut t, &msg_at(1, seq, now * 0.2, now), now).unwrap();
             if now < 1.0 {
-                t.accept(&msg(3, seq, now * 0.2 - 1.0), now).unwrap();
+                take(&mut t, &msg_at(3, seq, now * 0.2 - 1.0, now), now).unwrap();
             }
             let l = t.update(now);
             if l.degraded() && dropped_at.is_none() {
@@ -431,32 +491,126 @@ neighbours = [3]
         assert!(!t.all_report(Status::RUNNING));
         assert_eq!((t.counters().timeouts, t.counters().rejoins), (1, 0));
         // Agent 3 speaks again: it is back at once.
-        t.accept(&msg(3, seq + 1, 0.0), now).unwrap();
+        take(&mut t, &msg_at(3, seq + 1, 0.0, now), now).unwrap();
         let l = t.update(now);
         assert!(!l.degraded(), "{l:?}");
         assert_eq!(t.active().count(), 2);
         assert!(t.all_report(Status::RUNNING));
         assert_eq!((t.counters().timeouts, t.counters().rejoins), (1, 1));
-        // A replay of one of its old messages is still refused after the silence.
-        assert_eq!(t.accept(&msg(3, 3, 0.0), now), Err(Rejection::Replay));
+        // A replay of one of its old messages is refused after the silence: it is stale.
+        assert_eq!(
+            take(&mut t, &msg_at(3, 3, 0.0, 0.2), now),
+            Err(Rejection::Stale)
+        );
     }
 
     #[test]
     fn a_new_path_forgets_the_states_but_not_the_sequences() {
         let mut t = table();
-        t.accept(&msg(1, 4, 1.0), 0.0).unwrap();
+        take(&mut t, &msg(1, 4, 1.0), 0.0).unwrap();
         t.set_path(77);
         assert!(t.get(1).is_none() && t.active().count() == 0);
-        assert_eq!(t.accept(&msg(1, 5, 1.0), 0.0), Err(Rejection::OtherPath));
+        assert_eq!(
+            take(&mut t, &msg(1, 5, 1.0), 0.0),
+            Err(Rejection::OtherPath)
+        );
         let m = Repr {
             path_hash: 77,
             ..msg(1, 4, 1.0)
         };
-        assert_eq!(t.accept(&m, 0.0), Err(Rejection::Replay));
+        assert_eq!(take(&mut t, &m, 0.0), Err(Rejection::Replay));
         let m = Repr {
             path_hash: 77,
             ..msg(1, 6, 1.0)
         };
-        assert_eq!(t.accept(&m, 0.0), Ok(()));
+        assert_eq!(take(&mut t, &m, 0.0), Ok(()));
+    }
+
+    /// Issue 17, finding 2: one authentic message with a far-future sequence locked a
+    /// neighbour out. Now it binds only while it is inside the window (0.5 s).
+    #[test]
+    fn one_far_future_message_locks_nobody_out_for_longer_than_the_window() {
+        let mut t = table();
+        take(&mut t, &msg_at(1, 1, 0.0, 0.0), 0.0).unwrap();
+        take(&mut t, &msg_at(1, u64::MAX, 0.0, 0.1), 0.1).unwrap();
+        let mut refused_until = 0.0;
+        for k in 2..30u64 {
+            let at = 0.1 + k as f64 * 0.1;
+            match take(&mut t, &msg_at(1, k, 0.0, at), at) {
+                Ok(()) => {}
+                Err(Rejection::Replay) => refused_until = at,
+                Err(e) => panic!("{e:?}"),
+            }
+        }
+        // Sent at 0.1 s, window 0.5 s: binding up to 0.6 s; fresh messages from 0.7 s on.
+        assert!(
+            (0.5..=0.65).contains(&refused_until),
+            "refused until {refused_until}"
+        );
+        // The messages sent at 0.3, 0.4 and 0.5 s.
+        assert_eq!(t.counters().replay, 3);
+        // The same for a far-future epoch.
+        take(
+            &mut t,
+            &Repr {
+                epoch: u64::MAX,
+                ..msg_at(1, 1, 0.0, 3.1)
+            },
+            3.1,
+        )
+        .unwrap();
+        assert_eq!(
+            take(&mut t, &msg_at(1, 40, 0.0, 3.2), 3.2),
+            Err(Rejection::Replay)
+        );
+        assert_eq!(take(&mut t, &msg_at(1, 41, 0.0, 3.7), 3.7), Ok(()));
+    }
+
+    #[test]
+    fn a_restarted_sender_is_taken_at_once_and_its_old_epoch_is_not() {
+        let mut t = table();
+        take(&mut t, &msg_at(1, 500, 0.0, 1.0), 1.0).unwrap();
+        // Restarted at 1.05 s: new epoch, sequence from 1, later send time.
+        let new_epoch = unix(1.05);
+        let m = Repr {
+            epoch: new_epoch,
+            ..msg_at(1, 1, 0.0, 1.1)
+        };
+        assert_eq!(take(&mut t, &m, 1.1), Ok(()));
+        // A message of the old epoch, even with a higher sequence, is a replay now.
+        assert_eq!(
+            take(&mut t, &msg_at(1, 501, 0.0, 1.15), 1.15),
+            Err(Rejection::Replay)
+        );
+        // A newer epoch with an older send time (a forged or confused one) too.
+        let m = Repr {
+            epoch: new_epoch + 1,
+            ..msg_at(1, 1, 0.0, 1.09)
+        };
+        assert_eq!(take(&mut t, &m, 1.15), Err(Rejection::Replay));
+    }
+
+    /// Issue 17, finding 2: after this agent restarts (a new, empty table), a recording of an
+    /// absent peer — READY included — must not fake it.
+    #[test]
+    fn a_recording_replayed_to_a_restarted_receiver_is_stale() {
+        let recorded: Vec<Repr> = (1..=20)
+            .map(|k| Repr {
+                status: Status::READY,
+                ..msg_at(1, k, 0.0, k as f64 * 0.1)
+            })
+            .collect();
+        let mut fresh = table();
+        for m in &recorded {
+            // Played back from 10 s on.
+            assert_eq!(take(&mut fresh, m, 10.0), Err(Rejection::Stale));
+        }
+        assert!(fresh.get(1).is_none());
+        assert!(!fresh.all_report(Status::READY));
+        assert_eq!(fresh.counters().stale, 20);
+        // Messages from a sender whose clock runs 1 s ahead are refused too (beyond the
+        // tolerance): the clock assumption is part of the contract.
+        let ahead = msg_at(3, 1, 0.0, 11.0);
+        assert_eq!(take(&mut fresh, &ahead, 10.0), Err(Rejection::Stale));
     }
 }

@@ -3,7 +3,10 @@
 //!
 //! ```toml
 //! name = "triangle"
-//! key_file = "formation.key"   # 64 hex digits (32 bytes), relative to this file
+//! key_file = "formation.key"   # group key: 64 hex digits (32 bytes), relative to this file, mode 0600
+//! station_key = "station.pub"  # the operator station's Ed25519 public key (64 hex digits)
+//! test_keys = false            # true only for emulated-lab formations using shipped test keys
+//! clock_tolerance = 0.5        # s: replay window of the state messages (clock offset + delay)
 //! gain = 0.3                   # consensus gain g
 //! sdot_form = 0.2              # formation speed ṡ_form (m/s)
 //! sdot_max = 0.5               # upper clip of ṡ_ref (m/s)
@@ -23,7 +26,7 @@ use super::cap::{CapLimits, lane_speed};
 use crate::config::{ConfigError, line_of};
 use crate::path::Path;
 use serde::Deserialize;
-use spfc_hal::peer::Key;
+use spfc_hal::peer::{Key, OperatorKey};
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::path::Path as FsPath;
@@ -53,6 +56,9 @@ pub struct FormationSection {
     /// thesis's behaviour); only meaningful once the MPC takes a ṡ_ref profile.
     #[serde(default)]
     pub predict_neighbours: bool,
+    /// Folder where the agent keeps what must survive its restarts (the operator number it
+    /// last acted on, `operator.last`), relative to the agent file. Default: `log.dir`.
+    pub state_dir: Option<String>,
 }
 
 fn d_latency() -> f64 {
@@ -105,6 +111,11 @@ impl FormationSection {
 struct FormationToml {
     name: String,
     key_file: String,
+    station_key: Option<String>,
+    #[serde(default)]
+    test_keys: bool,
+    #[serde(default = "d_clock_tolerance")]
+    clock_tolerance: f64,
     #[serde(default = "d_gain")]
     gain: f64,
     #[serde(default = "d_sdot_form")]
@@ -130,6 +141,9 @@ struct AgentToml {
 
 fn d_gain() -> f64 {
     0.3
+}
+fn d_clock_tolerance() -> f64 {
+    0.5
 }
 fn d_sdot_form() -> f64 {
     0.2
@@ -165,7 +179,21 @@ pub struct Formation {
     pub name: String,
     /// The file it was read from (for messages).
     pub file: String,
+    /// The folder of the formation file (where `spfc keygen` puts the keys).
+    pub dir: std::path::PathBuf,
+    /// The group key: HMAC of the agents' state messages.
     pub key: Key,
+    /// The station's public key: verifies plans, stop-all and resume.
+    pub operator: OperatorKey,
+    /// Its file (`station_key`, resolved). The station's secret key is by default the same
+    /// path with the extension `.key` (`station.pub` → `station.key`).
+    pub station_key_file: std::path::PathBuf,
+    /// The formation uses test keys (emulated lab only): zero or shipped keys and any file
+    /// mode are accepted. Default false.
+    pub test_keys: bool,
+    /// Half-width of the state messages' replay window (s, 0.01 ..= 5): the agents' wall
+    /// clocks must agree within this, less the network delay. Default 0.5.
+    pub clock_tolerance: f64,
     /// Consensus gain g (0 < g ≤ 10). Default 0.3 (thesis).
     pub gain: f64,
     /// Formation speed ṡ_form (m/s, 0 < · ≤ sdot_max). Default 0.2 (thesis).
@@ -189,30 +217,40 @@ impl Formation {
         let name = file.display().to_string();
         let text = read(&name, file)?;
         let table = parse_table(&name, &text)?;
-        let key_path = file
-            .parent()
-            .unwrap_or(FsPath::new(""))
-            .join(&table.key_file);
-        let key_text =
-            read(&key_path.display().to_string(), &key_path).map_err(|e| ConfigError {
-                file: name.clone(),
-                line: line_of(&text, &["key_file"]),
-                key: "key_file".into(),
-                value: format!("{:?}", table.key_file),
-                allowed: e.allowed,
-            })?;
-        let key = Key::from_hex(&key_text).map_err(|e| ConfigError {
+        let dir = file.parent().unwrap_or(FsPath::new("")).to_path_buf();
+        let key_err = |k: &str, value: &str, e: super::keys::KeyFileError| ConfigError {
             file: name.clone(),
-            line: line_of(&text, &["key_file"]),
-            key: "key_file".into(),
-            value: format!("{:?}", table.key_file),
+            line: line_of(&text, &[k]),
+            key: k.into(),
+            value: format!("{value:?}"),
             allowed: e.to_string(),
-        })?;
-        build(&name, text, table, key)
+        };
+        let key = super::keys::group_key(&dir.join(&table.key_file), table.test_keys)
+            .map_err(|e| key_err("key_file", &table.key_file, e))?;
+        let Some(station) = table.station_key.clone() else {
+            return Err(ConfigError {
+                file: name.clone(),
+                line: None,
+                key: "station_key".into(),
+                value: "(missing)".into(),
+                allowed:
+                    "the operator station's public key file, e.g. station_key = \"station.pub\" \
+                          (`spfc keygen --formation DIR` writes it)"
+                        .into(),
+            });
+        };
+        let operator = super::keys::operator_key(&dir.join(&station), table.test_keys)
+            .map_err(|e| key_err("station_key", &station, e))?;
+        let mut f = build(&name, text, table, key)?;
+        f.operator = operator;
+        f.station_key_file = dir.join(&station);
+        f.dir = dir;
+        Ok(f)
     }
 
-    /// Parse and validate formation text with a key already in hand; `name` is the file name
-    /// used in errors.
+    /// Parse and validate formation text with a group key already in hand; `name` is the file
+    /// name used in errors. `station_key` is not read: the operator key is the shipped test
+    /// station's (for formations built in code: tests, generators).
     pub fn parse(name: &str, text: &str, key: Key) -> Result<Formation, ConfigError> {
         let table = parse_table(name, text)?;
         build(name, text.to_string(), table, key)
@@ -335,7 +373,12 @@ fn build(name: &str, text: String, t: FormationToml, key: Key) -> Result<Formati
     Ok(Formation {
         name: t.name,
         file: name.into(),
+        dir: std::path::PathBuf::new(),
+        station_key_file: std::path::PathBuf::new(),
         key,
+        operator: super::keys::test_station().public(),
+        test_keys: t.test_keys,
+        clock_tolerance: t.clock_tolerance,
         gain: t.gain,
         sdot_form: t.sdot_form,
         sdot_max: t.sdot_max,
@@ -359,6 +402,7 @@ fn validate(t: &FormationToml) -> Result<Vec<Member>, Invalid> {
     range("sdot_max", t.sdot_max, 0.01, 2.0)?;
     range("sdot_form", t.sdot_form, 0.001, t.sdot_max)?;
     range("neighbour_timeout", t.neighbour_timeout, 0.05, 10.0)?;
+    range("clock_tolerance", t.clock_tolerance, 0.01, 5.0)?;
     range("cap_lookahead", t.cap_lookahead, 0.0, 100.0)?;
     if t.agents.is_empty() || t.agents.len() > MAX_AGENTS {
         return Err(invalid(
@@ -668,9 +712,34 @@ neighbours = [3]
         std::fs::write(dir.join("formation.key"), "abc").unwrap();
         let e = Formation::load(&f).unwrap_err();
         assert!(e.allowed.contains("64 hex digits"), "{e}");
-        std::fs::write(dir.join("formation.key"), format!("{}\n", "ab".repeat(32))).unwrap();
+        use std::os::unix::fs::PermissionsExt;
+        let key = dir.join("formation.key");
+        std::fs::write(&key, format!("{}\n", "ab".repeat(32))).unwrap();
+        std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o644)).unwrap();
+        let e = Formation::load(&f).unwrap_err();
+        assert!(e.allowed.contains("run `chmod 600"), "{e}");
+        std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o600)).unwrap();
+        // No station key: the operator could not be verified.
+        let e = Formation::load(&f).unwrap_err();
+        assert_eq!(e.key, "station_key", "{e}");
+        let station = spfc_hal::peer::StationKey::from_seed(&[0x33; 32]).public();
+        std::fs::write(
+            dir.join("station.pub"),
+            spfc_hal::peer::to_hex32(&station.to_bytes()),
+        )
+        .unwrap();
+        let with_station = format!("station_key = \"station.pub\"\n{TRIANGLE}");
+        std::fs::write(&f, &with_station).unwrap();
         let ok = Formation::load(&f).unwrap();
         assert_eq!(ok.members().len(), 3);
+        assert_eq!(ok.operator, station);
+        assert_eq!(ok.station_key_file, dir.join("station.pub"));
+        // An all-zero group key only with test_keys = true.
+        std::fs::write(&key, "00".repeat(32)).unwrap();
+        let e = Formation::load(&f).unwrap_err();
+        assert!(e.allowed.contains("an all-zero key"), "{e}");
+        std::fs::write(&f, format!("test_keys = true\n{with_station}")).unwrap();
+        assert!(Formation::load(&f).unwrap().test_keys);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

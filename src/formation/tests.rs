@@ -115,6 +115,7 @@ fn triangle_formation_converges_in_closed_loop_despite_a_spoofer() {
                 a.seq += 1;
                 let msg = Message {
                     agent: a.id,
+                    epoch: 1,
                     sequence: a.seq,
                     sent_ns: (t * 1e9) as u64,
                     path_hash: hash,
@@ -130,6 +131,7 @@ fn triangle_formation_converges_in_closed_loop_despite_a_spoofer() {
             // the wrong key, to every agent.
             let spoof = Message {
                 agent: 1,
+                epoch: u64::MAX,
                 sequence: u64::MAX,
                 sent_ns: 0,
                 path_hash: hash,
@@ -148,7 +150,10 @@ fn triangle_formation_converges_in_closed_loop_despite_a_spoofer() {
                         continue;
                     }
                     match Message::parse_bytes(bytes, &key) {
-                        Ok(m) => a.table.accept(&m, t + 0.002).unwrap(),
+                        Ok(m) => a
+                            .table
+                            .accept(&m, t + 0.002, ((t + 0.002) * 1e9) as u64)
+                            .unwrap(),
                         Err(spfc_hal::peer::Error::BadMac) => a.table.count_bad_mac(),
                         Err(e) => panic!("{e}"),
                     }
@@ -198,12 +203,12 @@ fn path_message_round_trips_to_the_same_path_and_hash() {
         crate::path::dubins::shortest(Pose2::new(0.0, 0.0, 0.0), Pose2::new(4.0, 3.0, 1.5), 0.5)
             .unwrap()
             .path;
-    let key = Key::new(&[9; 32]);
+    let key = spfc_hal::peer::StationKey::from_seed(&[9; 32]);
     let msg = path_message(&path, 5, 1_700_000_000_000_000_000).unwrap();
     assert_eq!(msg.hash(), path_hash(&path));
     let mut buf = [0u8; spfc_hal::peer::path_msg::MAX_LEN];
     let n = msg.emit(&mut buf, &key).unwrap();
-    let back = spfc_hal::peer::path_msg::Repr::parse_bytes(&buf[..n], &key).unwrap();
+    let back = spfc_hal::peer::path_msg::Repr::parse_bytes(&buf[..n], &key.public()).unwrap();
     let rebuilt = path_from_message(&back).unwrap();
     assert_eq!(rebuilt, path);
     assert_eq!(path_hash(&rebuilt), path_hash(&path));

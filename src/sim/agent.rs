@@ -136,7 +136,8 @@ impl Agent {
     pub fn step(&mut self, now: f64, base_ready: bool, path: &Path) -> Option<message::Repr> {
         let t0 = Instant::now();
         for (m, at) in self.inbox.drain(..) {
-            let _ = self.table.accept(&m, at);
+            // The lockstep clock stands in for the wall clock (UNIX ns = virtual ns).
+            let _ = self.table.accept(&m, at, (at * 1e9) as u64);
         }
         let pose = self.pose;
         let pose_ok = pose.is_some_and(|p| now - p.received_at <= self.pose_timeout);
@@ -176,6 +177,7 @@ impl Agent {
         self.seq += 1;
         Some(message::Repr {
             agent: self.id,
+            epoch: 1,
             sequence: self.seq,
             sent_ns: (now * 1e9) as u64,
             path_hash: self.path_hash,

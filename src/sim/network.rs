@@ -79,6 +79,7 @@ mod tests {
     fn msg(seq: u64) -> message::Repr {
         message::Repr {
             agent: 1,
+            epoch: 1,
             sequence: seq,
             sent_ns: 0,
             path_hash: 7,

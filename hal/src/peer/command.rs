@@ -112,9 +112,8 @@ impl Repr {
     /// Never panics, never allocates.
     pub fn parse<T: AsRef<[u8]>>(p: &Packet<T>, key: &OperatorKey) -> Result<Repr, Error> {
         check_signed(p.b(), KIND_COMMAND, LEN, key)?;
-        let command = Command::from_code(p.command()).ok_or(Error::UnknownCommand {
-            found: p.command(),
-        })?;
+        let command =
+            Command::from_code(p.command()).ok_or(Error::UnknownCommand { found: p.command() })?;
         let reserved = p.b()[field::RESERVED];
         if reserved != 0 {
             return Err(Error::Reserved { found: reserved });
@@ -229,7 +228,11 @@ mod tests {
         for i in 6..LEN {
             let mut b = GOLDEN;
             b[i] ^= 0x01;
-            assert_eq!(Repr::parse_bytes(&b, &k), Err(Error::BadSignature), "byte {i}");
+            assert_eq!(
+                Repr::parse_bytes(&b, &k),
+                Err(Error::BadSignature),
+                "byte {i}"
+            );
         }
         let other = StationKey::from_seed(&[3; 32]).public();
         assert_eq!(Repr::parse_bytes(&GOLDEN, &other), Err(Error::BadSignature));

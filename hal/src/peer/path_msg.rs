@@ -26,8 +26,7 @@
 
 use super::sign::{SIG_LEN, check_signed, seal_signed};
 use super::{
-    Error, KIND_PATH, OperatorKey, StationKey, check_header, emit_header, le_f64, le_u64,
-    path_hash,
+    Error, KIND_PATH, OperatorKey, StationKey, check_header, emit_header, le_f64, le_u64, path_hash,
 };
 
 /// Most segments one path message carries.

@@ -110,9 +110,10 @@ mod tests {
     // RFC 8032 §7.1, TEST 2: one-byte message 0x72.
     #[test]
     fn ed25519_matches_rfc8032_test_2() {
-        let seed: [u8; 32] = hex("4ccd089b28ff96da9db6c346ec114e0f5b8a319f35aba624da8cf6ed4fb8a6fb")
-            .try_into()
-            .unwrap();
+        let seed: [u8; 32] =
+            hex("4ccd089b28ff96da9db6c346ec114e0f5b8a319f35aba624da8cf6ed4fb8a6fb")
+                .try_into()
+                .unwrap();
         let k = StationKey::from_seed(&seed);
         assert_eq!(
             k.public().to_bytes().to_vec(),
@@ -125,7 +126,10 @@ mod tests {
         assert_eq!(k.sign(&[0x72]).to_vec(), want);
         assert_eq!(k.public().verify(&[0x72], &want), Ok(()));
         assert_eq!(k.public().verify(&[0x73], &want), Err(Error::BadSignature));
-        assert_eq!(k.public().verify(&[0x72], &want[..63]), Err(Error::BadSignature));
+        assert_eq!(
+            k.public().verify(&[0x72], &want[..63]),
+            Err(Error::BadSignature)
+        );
         assert_eq!(format!("{k:?}"), "StationKey(<secret>)");
     }
 

@@ -1,0 +1,248 @@
+//! The operator's station (issue 17): `spfc keygen`, `spfc stop`, `spfc resume`, and the
+//! signing and numbering that `spfc plan --send` shares with them.
+//!
+//! The station holds the formation's Ed25519 secret key (mode 0600; by default the formation's
+//! `station_key` file with the extension `.key`: `station.pub` → `station.key`) and its
+//! command number (the same path with `.number`), which it raises and persists before every plan or
+//! command it sends. Agents hold only the public half (`station.pub`).
+
+use crate::formation::operator::{COMMAND_REPEAT_S, next_number};
+use crate::formation::{Formation, keys};
+use spfc_hal::peer::command::{self, Command};
+use spfc_hal::peer::{self, KEY_LEN, StationKey};
+use std::io::Write;
+use std::net::{SocketAddr, UdpSocket};
+use std::os::unix::fs::OpenOptionsExt;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+/// The station's signing key and where its number lives.
+pub struct Station {
+    pub key: StationKey,
+    number_file: PathBuf,
+}
+
+impl Station {
+    /// The station key of `formation`: `explicit`, or its `station_key` file with `.key`.
+    pub fn for_formation(
+        formation: &Formation,
+        explicit: Option<&Path>,
+    ) -> Result<Station, String> {
+        let file = explicit.map_or_else(
+            || formation.station_key_file.with_extension("key"),
+            Path::to_path_buf,
+        );
+        let key = keys::station_key(&file, formation.test_keys).map_err(|e| e.to_string())?;
+        if key.public() != formation.operator {
+            return Err(format!(
+                "{} is not the station key of formation {:?}: its public half is not {}'s \
+                 station_key",
+                file.display(),
+                formation.name,
+                formation.file
+            ));
+        }
+        Ok(Station {
+            key,
+            number_file: file.with_extension("number"),
+        })
+    }
+
+    /// The next command number, persisted before it is returned.
+    pub fn next_number(&self) -> Result<u64, String> {
+        let last = crate::executive::peers::load_operator_number(&self.number_file)?;
+        let n = next_number(last, crate::executive::peers::unix_ns());
+        crate::executive::peers::store_operator_number(&self.number_file, n)
+            .map_err(|e| format!("{}: {e}", self.number_file.display()))?;
+        Ok(n)
+    }
+}
+
+/// Sign `cmd` once and send it to every agent of `formation` every 50 ms for `repeat_s`
+/// (agents act on its number once). Returns the number and the instant of the first copy.
+pub fn send_command(
+    formation: &Formation,
+    station: &Station,
+    cmd: Command,
+    repeat_s: f64,
+) -> Result<(u64, Instant), String> {
+    let number = station.next_number()?;
+    let repr = command::Repr {
+        command: cmd,
+        number,
+        issued_unix_ns: crate::executive::peers::unix_ns(),
+    };
+    let mut buf = [0u8; command::LEN];
+    repr.emit(&mut buf, &station.key)
+        .map_err(|e| e.to_string())?;
+    let to: Vec<SocketAddr> = formation.members().iter().map(|m| m.address).collect();
+    let sock = UdpSocket::bind("0.0.0.0:0").map_err(|e| format!("socket: {e}"))?;
+    let first = Instant::now();
+    let period = Duration::from_millis(50);
+    let mut next = first;
+    while next.duration_since(first).as_secs_f64() <= repeat_s.clamp(0.0, COMMAND_REPEAT_S) {
+        for a in &to {
+            // A lost copy is what the repeats are for; an unreachable agent is not an error.
+            let _ = sock.send_to(&buf, a);
+        }
+        next += period;
+        if let Some(d) = next.checked_duration_since(Instant::now()) {
+            std::thread::sleep(d);
+        }
+    }
+    Ok((number, first))
+}
+
+#[derive(clap::Args, Debug)]
+pub struct CommandArgs {
+    /// The formation file (every agent's address, the station's public key).
+    #[arg(long, value_name = "FILE")]
+    pub formation: PathBuf,
+    /// The station's secret key. Default: the formation's station_key file with `.key`.
+    #[arg(long, value_name = "FILE")]
+    pub station_key: Option<PathBuf>,
+}
+
+/// `spfc stop` / `spfc resume`.
+pub fn run_command(a: CommandArgs, cmd: Command) -> ExitCode {
+    let f = match Formation::load(&a.formation) {
+        Ok(f) => f,
+        Err(e) => return super::usage_error(e),
+    };
+    let station = match Station::for_formation(&f, a.station_key.as_deref()) {
+        Ok(s) => s,
+        Err(e) => return super::usage_error(e),
+    };
+    match send_command(&f, &station, cmd, COMMAND_REPEAT_S) {
+        Ok((n, _)) => {
+            eprintln!(
+                "{} {n} sent to the {} agents of formation {:?}, repeated for {COMMAND_REPEAT_S} s",
+                match cmd {
+                    Command::StopAll => "stop-all",
+                    Command::Resume => "resume",
+                },
+                f.members().len(),
+                f.name
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+#[derive(clap::Args, Debug)]
+pub struct KeygenArgs {
+    /// Folder of the formation file: writes formation.key (group key), station.key (the
+    /// station's secret) and station.pub there.
+    #[arg(long, value_name = "DIR")]
+    pub formation: PathBuf,
+    /// Replace keys that are already there.
+    #[arg(long)]
+    pub force: bool,
+}
+
+fn random_key() -> Result<[u8; KEY_LEN], String> {
+    let mut b = [0u8; KEY_LEN];
+    // SAFETY: getrandom(2) writes at most b.len() bytes into the buffer we own.
+    let n = unsafe { libc::getrandom(b.as_mut_ptr().cast(), b.len(), 0) };
+    if n != b.len() as isize {
+        return Err(format!("getrandom: {}", std::io::Error::last_os_error()));
+    }
+    Ok(b)
+}
+
+fn write_key(file: &Path, bytes: &[u8; KEY_LEN], mode: u32, force: bool) -> Result<(), String> {
+    let mut o = std::fs::OpenOptions::new();
+    o.write(true).mode(mode);
+    if force {
+        o.create(true).truncate(true);
+    } else {
+        o.create_new(true);
+    }
+    let mut f = o.open(file).map_err(|e| {
+        if e.kind() == std::io::ErrorKind::AlreadyExists {
+            format!("{} exists; pass --force to replace it", file.display())
+        } else {
+            format!("{}: {e}", file.display())
+        }
+    })?;
+    // `mode` applies to new files only: set it on a replaced one too.
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(file, std::fs::Permissions::from_mode(mode))
+        .map_err(|e| format!("{}: {e}", file.display()))?;
+    writeln!(f, "{}", peer::to_hex32(bytes)).map_err(|e| format!("{}: {e}", file.display()))
+}
+
+/// Write the three key files into `dir`; returns their paths.
+pub fn keygen(dir: &Path, force: bool) -> Result<[PathBuf; 3], String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let group = random_key()?;
+    let seed = random_key()?;
+    let public = StationKey::from_seed(&seed).public().to_bytes();
+    let files = [
+        dir.join("formation.key"),
+        dir.join("station.key"),
+        dir.join("station.pub"),
+    ];
+    if !force && let Some(f) = files.iter().find(|f| f.exists()) {
+        return Err(format!(
+            "{} exists; pass --force to replace it",
+            f.display()
+        ));
+    }
+    write_key(&files[0], &group, 0o600, force)?;
+    write_key(&files[1], &seed, 0o600, force)?;
+    write_key(&files[2], &public, 0o644, force)?;
+    Ok(files)
+}
+
+pub fn run_keygen(a: KeygenArgs) -> ExitCode {
+    match keygen(&a.formation, a.force) {
+        Ok([g, s, p]) => {
+            eprintln!(
+                "wrote {} (group key: every agent's netbook), {} (station secret: the \
+                 operator's station only) and {} (public: every agent); the formation file \
+                 needs key_file = \"formation.key\" and station_key = \"station.pub\"",
+                g.display(),
+                s.display(),
+                p.display()
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => super::usage_error(e),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::fs::PermissionsExt;
+
+    #[test]
+    fn keygen_writes_fresh_keys_with_owner_only_secrets_and_never_overwrites() {
+        let d = std::env::temp_dir().join(format!("spfc-keygen-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        let [g, s, p] = keygen(&d, false).unwrap();
+        let mode = |f: &Path| std::fs::metadata(f).unwrap().permissions().mode() & 0o777;
+        assert_eq!((mode(&g), mode(&s), mode(&p)), (0o600, 0o600, 0o644));
+        // The lab loader takes them (not test keys, right modes), and they pair up.
+        let group = keys::group_key(&g, false).unwrap();
+        let station = keys::station_key(&s, false).unwrap();
+        assert_eq!(keys::operator_key(&p, false).unwrap(), station.public());
+        assert_ne!(group.tag(b"x"), peer::Key::new(&[0; 32]).tag(b"x"));
+        let before = std::fs::read_to_string(&s).unwrap();
+        assert!(
+            keygen(&d, false)
+                .unwrap_err()
+                .contains("exists; pass --force")
+        );
+        assert_eq!(std::fs::read_to_string(&s).unwrap(), before);
+        keygen(&d, true).unwrap();
+        assert_ne!(std::fs::read_to_string(&s).unwrap(), before);
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}
