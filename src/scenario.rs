@@ -100,7 +100,7 @@ impl Default for Realism {
     }
 }
 
-pub const FAULT_KINDS: [&str; 9] = [
+pub const FAULT_KINDS: [&str; 10] = [
     "hold",
     "hide",
     "wheeldrop",
@@ -110,6 +110,7 @@ pub const FAULT_KINDS: [&str; 9] = [
     "kill",
     "wrong_path",
     "mocap_off",
+    "stop_all",
 ];
 
 /// A scripted fault.
@@ -120,7 +121,8 @@ pub struct Fault {
     /// "hold" (wheels blocked), "hide" (rigid body not tracked), "wheeldrop", "unplug" (pty
     /// gone for the interval), "garbage" / "corrupt" (bytes on the serial stream), "kill"
     /// (SIGKILL to the agent's process at `from`), "wrong_path" (the agent is configured with
-    /// another path instead of taking the planner's), "mocap_off" (every body untracked).
+    /// another path instead of taking the planner's), "mocap_off" (every body untracked),
+    /// "stop_all" (the operator's signed stop-all at `from`, resume at `to`; `agent` unused).
     pub kind: String,
     /// Seconds after the formation's start.
     pub from: f64,

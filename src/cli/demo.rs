@@ -25,6 +25,10 @@ pub struct Args {
     /// Also replay an old authentic state message of agent 1 to the other agents at HZ.
     #[arg(long, value_name = "HZ")]
     pub replay: Option<f64>,
+    /// Also send operator commands and plans forged with the group key (what any netbook
+    /// could make) to every agent at HZ.
+    #[arg(long, value_name = "HZ")]
+    pub forge_operator: Option<f64>,
     /// No progress line.
     #[arg(long)]
     pub quiet: bool,
@@ -59,7 +63,11 @@ pub fn run(a: Args) -> ExitCode {
             Err(e) => return super::usage_error(e),
         },
     };
-    for (flag, hz) in [("--spoof", a.spoof), ("--replay", a.replay)] {
+    for (flag, hz) in [
+        ("--spoof", a.spoof),
+        ("--replay", a.replay),
+        ("--forge-operator", a.forge_operator),
+    ] {
         if let Some(hz) = hz
             && !(hz.is_finite() && hz > 0.0 && hz <= 10_000.0)
         {
@@ -93,6 +101,7 @@ pub fn run(a: Args) -> ExitCode {
             seed: a.seed,
             spoof_hz: a.spoof,
             replay_hz: a.replay,
+            forge_operator_hz: a.forge_operator,
             quiet: a.quiet,
             netns: a.netns.then_some(demo::netns::NetnsOptions {
                 egress: a.netem,

@@ -1,8 +1,9 @@
-//! Hostile consensus traffic for `--spoof` and `--replay`: what a machine on the network could
-//! send. Neither may change anything; every datagram must be counted by its receivers.
+//! Hostile traffic for `--spoof`, `--replay` and `--forge-operator`: what a machine on the
+//! network, or a netbook holding the group key, could send. None may change anything; every
+//! datagram must be counted by its receivers.
 
-use spfc_hal::peer::Key;
 use spfc_hal::peer::message::{LEN, Repr, Status};
+use spfc_hal::peer::{Key, StationKey, TAG_LEN, command, path_msg};
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -20,6 +21,46 @@ pub enum Kind {
         path_hash: u64,
         from: Instant,
     },
+    /// Operator datagrams made by a holder of the group key `group`, in turn: a stop-all and
+    /// a resume signed with an Ed25519 key seeded with the group key, a stop-all with the
+    /// group key's HMAC where the signature goes, and a plan (straight 2 m, starting in 1 s)
+    /// signed like the first. Fresh numbers, so only the signature can refuse them.
+    Operator { group: [u8; 32] },
+}
+
+/// The `n`-th forged operator datagram of [`Kind::Operator`] into `buf`; its length.
+fn forged_operator(group: &[u8; 32], n: u64, buf: &mut [u8]) -> usize {
+    let signer = StationKey::from_seed(group);
+    let now = crate::executive::peers::unix_ns();
+    let number = u64::MAX / 2 + n;
+    let cmd = |c| command::Repr {
+        command: c,
+        number,
+        issued_unix_ns: now,
+    };
+    match n % 4 {
+        0 => cmd(command::Command::StopAll)
+            .emit(buf, &signer)
+            .unwrap_or(0),
+        1 => cmd(command::Command::Resume)
+            .emit(buf, &signer)
+            .unwrap_or(0),
+        2 => {
+            let len = cmd(command::Command::StopAll)
+                .emit(buf, &signer)
+                .unwrap_or(0);
+            if len == command::LEN {
+                let body = command::LEN - spfc_hal::peer::SIG_LEN;
+                let tag = Key::new(group).tag(&buf[..body]);
+                buf[body..body + TAG_LEN].copy_from_slice(&tag);
+                buf[body + TAG_LEN..len].copy_from_slice(&tag);
+            }
+            len
+        }
+        _ => path_msg::Repr::new(number, now + 1_000_000_000, [0.0; 3], &[(2.0, 0.0)])
+            .and_then(|p| p.emit(buf, &signer))
+            .unwrap_or(0),
+    }
 }
 
 /// Send at `hz` to every address until `stop`; returns how many datagrams went to each.
@@ -44,6 +85,7 @@ pub fn spawn(
         };
         let wrong = Key::new(&[0x5a; 32]);
         let mut buf = [0u8; LEN];
+        let mut obuf = [0u8; path_msg::MAX_LEN];
         let mut n = 0u64;
         let period = Duration::from_secs_f64(1.0 / hz.clamp(1.0, 10_000.0));
         if let Kind::Replay { from, .. } = &kind {
@@ -53,6 +95,18 @@ pub fn spawn(
         }
         let mut next = Instant::now();
         while !stop.load(Ordering::Relaxed) {
+            if let Kind::Operator { group } = &kind {
+                let len = forged_operator(group, n, &mut obuf);
+                n += 1;
+                for a in &addrs {
+                    let _ = sock.send_to(&obuf[..len], a);
+                }
+                next += period;
+                if let Some(d) = next.checked_duration_since(Instant::now()) {
+                    std::thread::sleep(d);
+                }
+                continue;
+            }
             let (m, key) = match &kind {
                 Kind::WrongKey => (
                     Repr {
@@ -87,6 +141,7 @@ pub fn spawn(
                     },
                     key,
                 ),
+                Kind::Operator { .. } => continue,
             };
             n += 1;
             if m.emit(&mut buf, key).is_ok() {

@@ -5,6 +5,7 @@
 pub mod collect;
 pub mod forge;
 pub mod netns;
+pub mod operator;
 pub mod out_dir;
 pub mod report;
 pub mod setup;
@@ -30,6 +31,8 @@ pub struct DemoOptions {
     pub spoof_hz: Option<f64>,
     /// Replay an old authentic state message of agent 1 to the others at this rate (Hz).
     pub replay_hz: Option<f64>,
+    /// Send stop-all, resume and plans forged with the group key to every agent (Hz).
+    pub forge_operator_hz: Option<f64>,
     pub quiet: bool,
     /// Every process in a network namespace of its own, robots behind impaired links.
     pub netns: Option<netns::NetnsOptions>,
@@ -196,6 +199,19 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         let to = others.filter(|(m, _)| m.id != 1).map(|(_, a)| *a).collect();
         forge::spawn(kind, to, hz, forger_ns(), spoof_stop.clone())
     });
+    let forged_operator = o.forge_operator_hz.map(|hz| {
+        let group = std::fs::read_to_string(out.join("formation.key"))
+            .ok()
+            .and_then(|t| spfc_hal::peer::parse_hex32(&t).ok())
+            .unwrap_or([0; 32]);
+        forge::spawn(
+            forge::Kind::Operator { group },
+            addrs.clone(),
+            hz,
+            forger_ns(),
+            spoof_stop.clone(),
+        )
+    });
     // Progress until every agent is stopped at the end, the duration runs out, or Ctrl-C.
     let tty = std::io::stderr().is_terminal() && !o.quiet;
     let mut last_print = Instant::now();
@@ -209,6 +225,7 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         .map(|_| crate::spatial::Tracker::new(Default::default()))
         .collect();
     let mut monitor = soak::Monitor::create(out, emu_t0).map_err(|e| format!("soak.csv: {e}"))?;
+    let mut operator = operator::Script::new(s, out)?;
     let names: Vec<(String, u32)> = std::iter::once("lab-emu".to_string())
         .chain(
             s.formation
@@ -223,6 +240,7 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         monitor.tick(&names);
         // Scripted SIGKILLs: a netbook that dies without a word.
         let t_emu = emu_t0.elapsed().as_secs_f64();
+        operator.tick(t_emu - start_emu_s, emu_t0);
         for f in s.faults.iter().filter(|f| f.kind == "kill") {
             if t_emu >= start_emu_s + f.from
                 && !killed.contains(&f.agent)
@@ -346,6 +364,7 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
     spoof_stop.store(true, Ordering::SeqCst);
     let spoofed = spoof.and_then(|h| h.join().ok()).unwrap_or(0);
     let replayed = replay.and_then(|h| h.join().ok()).unwrap_or(0);
+    let forged_operator = forged_operator.and_then(|h| h.join().ok()).unwrap_or(0);
     // Stop the agents (each stops its robot and leaves the OI), then the emulator.
     let mut agents = Procs(procs.0.split_off(1));
     agents.signal_all(libc::SIGTERM);
@@ -381,8 +400,10 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
     let mut json = json;
     json["spoofed_messages"] = serde_json::json!(spoofed);
     json["replayed_messages"] = serde_json::json!(replayed);
+    json["forged_operator_messages"] = serde_json::json!(forged_operator);
     json["start_emu_s"] = serde_json::json!(start_emu_s);
     json["killed"] = serde_json::json!(killed);
+    json["operator"] = operator.finish();
     json["complete"] = serde_json::json!(incomplete.is_empty());
     json["incomplete"] = serde_json::json!(incomplete);
     json["consensus"] = serde_json::json!(consensus_counters(s, out));

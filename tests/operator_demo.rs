@@ -1,0 +1,126 @@
+//! Issue 17 end to end on the emulated lab (`spfc demo`, the triangle in real time): the
+//! operator's signed stop-all stops every robot within 0.3 s of the command, by the emulator's
+//! ground truth; they hold until the signed resume, then drive on and finish the path; and
+//! operator commands and plans forged with the group key, sent to every agent at 200 Hz for
+//! the whole run, are all refused and counted, and stop nobody.
+
+mod common;
+
+use common::{SPFC, read_truth, wait_bounded};
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+#[test]
+fn stop_all_stops_every_robot_within_0_3_s_resume_finishes_and_group_key_forgeries_fail() {
+    let _one = common::one_demo_at_a_time();
+    let dir = std::env::temp_dir().join(format!("spfc-operator-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let formation = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/triangle/formation.toml");
+    let scenario = dir.join("scenario.toml");
+    std::fs::write(
+        &scenario,
+        format!(
+            "name = \"stop\"\nformation = {:?}\nformed_after = 5.0\nduration = 60.0\n\
+             [path]\nfrom = [0.0, 0.0, 0.0]\nto = [5.0, 1.0, 0.0]\nradius = 1.0\n\
+             [controller]\nwheel_speed_max = 0.5\n\
+             [[fault]]\nagent = 1\nkind = \"stop_all\"\nfrom = 7.0\nto = 10.0\n",
+            formation.display().to_string()
+        ),
+    )
+    .unwrap();
+    let out = dir.join("out");
+    let mut child = Command::new(SPFC)
+        .args(["demo", "--quiet", "--forge-operator", "200", "--scenario"])
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&out)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(dir.join("demo.stderr")).unwrap())
+        .spawn()
+        .unwrap();
+    let st = wait_bounded(&mut child, Duration::from_secs(130), "spfc demo");
+    let stderr = std::fs::read_to_string(dir.join("demo.stderr")).unwrap_or_default();
+    assert!(st.success(), "demo {st:?}: {stderr}");
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let ops = m["operator"]
+        .as_array()
+        .expect("operator commands in metrics.json");
+    let t_stop = ops[0]["sent_emu_s"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{m}"));
+    let t_resume = ops[1]["sent_emu_s"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{m}"));
+    let start = m["start_emu_s"].as_f64().unwrap();
+    let truth = read_truth(&out.join("truth.csv"));
+    for robot in 1..=3usize {
+        let rows: Vec<_> = truth.iter().filter(|t| t.robot == robot).collect();
+        // Driving before the stop, forgeries notwithstanding.
+        let before: Vec<_> = rows
+            .iter()
+            .filter(|t| t.t >= start + 3.0 && t.t < t_stop)
+            .collect();
+        let v = before.iter().map(|t| t.v.abs()).sum::<f64>() / before.len().max(1) as f64;
+        assert!(
+            v > 0.05,
+            "robot {robot} was not driving before the stop: {v:.3} m/s"
+        );
+        let zero_at = rows
+            .iter()
+            .find(|t| t.t >= t_stop && t.cmd == [0.0, 0.0])
+            .map(|t| t.t)
+            .unwrap_or_else(|| panic!("robot {robot} never stopped"));
+        assert!(
+            zero_at - t_stop <= 0.3,
+            "robot {robot}: wheel commands at 0 {:.3} s after the stop-all",
+            zero_at - t_stop
+        );
+        // Held until the resume (not a single non-zero command).
+        let moving = rows
+            .iter()
+            .filter(|t| t.t >= zero_at && t.t < t_resume && t.cmd != [0.0, 0.0])
+            .count();
+        assert_eq!(moving, 0, "robot {robot} moved while stopped");
+        // Driving again after the resume.
+        let after: Vec<_> = rows
+            .iter()
+            .filter(|t| t.t >= t_resume + 1.0 && t.t < t_resume + 3.0)
+            .collect();
+        let v = after.iter().map(|t| t.v.abs()).sum::<f64>() / after.len().max(1) as f64;
+        assert!(v > 0.05, "robot {robot} did not resume: {v:.3} m/s");
+        eprintln!(
+            "robot {robot}: wheels at 0 {:.3} s after the stop-all",
+            zero_at - t_stop
+        );
+    }
+    assert!(
+        m["time_to_finish_s"].as_f64().is_some(),
+        "all finished: {m}"
+    );
+    let forged = m["forged_operator_messages"].as_u64().unwrap();
+    assert!(forged > 5_000, "the forger ran: {forged}");
+    for id in 1..=3 {
+        let s: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join(format!("agent{id}/summary.json"))).unwrap(),
+        )
+        .unwrap();
+        let w = &s["wire"];
+        // Exactly the stop and the resume were taken; the station's repeats counted apart.
+        assert_eq!(w["commands"], 2, "agent {id}: {w}");
+        assert_eq!(w["paths"], 1, "agent {id}: {w}");
+        assert!(w["op_duplicate"].as_u64().unwrap() >= 10, "agent {id}: {w}");
+        // Every forgery reaches every agent on loopback and is refused by its signature.
+        let bad = w["bad_signature"].as_u64().unwrap();
+        assert!(
+            bad as f64 >= 0.99 * forged as f64 && bad <= forged,
+            "agent {id}: {bad} of {forged} forgeries counted: {w}"
+        );
+        let log = std::fs::read_to_string(out.join(format!("agent{id}.log"))).unwrap();
+        assert!(log.contains("operator stop-all: holding"), "{log}");
+        assert!(log.contains("operator resume"), "{log}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
