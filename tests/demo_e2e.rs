@@ -73,8 +73,9 @@ fn forged_and_replayed_messages_at_1_khz_change_nothing_and_are_all_counted() {
             "agent {}: {bad} of {spoofed} counted",
             a["id"]
         );
-        // Agent 1's old authentic message, played back to agents 2 and 3: refused as a replay.
-        let rep = c["replay"].as_u64().unwrap();
+        // Agent 1's old authentic message, played back to agents 2 and 3: refused as stale
+        // (sent before the start, outside the replay window) or as a replay.
+        let rep = c["replay"].as_u64().unwrap() + c["stale"].as_u64().unwrap();
         if a["id"] == 1 {
             assert_eq!(rep, 0, "{a}");
         } else {

@@ -167,8 +167,13 @@ pub struct Counters {
     pub malformed: u64,
     /// Other messages on the frame socket (replies in unicast, etc.).
     pub other_messages: u64,
-    /// Frames whose number did not increase.
+    /// Frames out of step with the numbering: not increasing, or jumping far from it (a
+    /// stray or forged frame; two in step with each other re-synchronise, see `resyncs`).
     pub backwards: u64,
+    /// Times the numbering was re-synchronised after a far jump confirmed by a second frame.
+    pub resyncs: u64,
+    /// Datagrams from another address than the configured server's (refused unread).
+    pub foreign_source: u64,
     /// Frames without the configured body.
     pub missing_body: u64,
     /// Frames where the body was streamed but not tracked.
@@ -200,6 +205,10 @@ pub struct Received<'a> {
 
 /// Backward frames tolerated in a row before the numbering is taken as restarted (1 s at 120 Hz).
 const RESTART_AFTER: u32 = 120;
+/// Largest step of the frame number still taken as the same numbering (10 s at 120 Hz); a
+/// farther frame is taken only once a second frame follows it in step (issue 17: one forged
+/// frame numbered i32::MAX made the next 120 real frames count as backwards).
+const MAX_STEP: i64 = 1200;
 
 pub struct Client {
     settings: ClientSettings,
@@ -211,6 +220,8 @@ pub struct Client {
     counters: Counters,
     last_frame: Option<i32>,
     backwards_run: u32,
+    /// A frame number far from `last_frame`, waiting for a second in step with it.
+    candidate: Option<i32>,
     last_pose: Option<(FloorPose, Instant)>,
     last_keepalive: Instant,
 }
@@ -250,6 +261,7 @@ impl Client {
             counters: Counters::default(),
             last_frame: None,
             backwards_run: 0,
+            candidate: None,
             last_pose: None,
             last_keepalive: Instant::now(),
         };
@@ -389,13 +401,19 @@ impl Client {
             }
             let sock = self.data.as_ref().unwrap_or(&self.command);
             sock.set_read_timeout(Some(wait.max(Duration::from_micros(100))))?;
-            let len = match sock.recv(&mut self.buf) {
-                Ok(len) => len,
+            let (len, from) = match sock.recv_from(&mut self.buf) {
+                Ok(r) => r,
                 Err(e) if is_timeout(&e) => continue,
                 Err(e) => return Err(e.into()),
             };
             let received = Instant::now();
             self.counters.datagrams += 1;
+            // Motive sends frames from the host it answers commands on: anything else on the
+            // data port (any host can send to a multicast group) is refused unread.
+            if from.ip() != std::net::IpAddr::V4(*self.settings.server.ip()) {
+                self.counters.foreign_source += 1;
+                continue;
+            }
             if self.accept(len) {
                 break self.decoded(len, received);
             }
@@ -419,14 +437,26 @@ impl Client {
                 return false;
             }
         };
+        let in_step =
+            |last: i32, n: i32| (1..=MAX_STEP).contains(&(i64::from(n) - i64::from(last)));
         if let Some(last) = self.last_frame
-            && n <= last
-            && self.backwards_run < RESTART_AFTER
+            && !in_step(last, n)
         {
-            self.backwards_run += 1;
-            self.counters.backwards += 1;
-            return false;
+            let far = (i64::from(n) - i64::from(last)).abs() > MAX_STEP;
+            if far && self.candidate.is_some_and(|c| in_step(c, n)) {
+                // Two frames of a new numbering in a row: Motive restarted or jumped.
+                self.counters.resyncs += 1;
+            } else if !far && self.backwards_run < RESTART_AFTER {
+                self.backwards_run += 1;
+                self.counters.backwards += 1;
+                return false;
+            } else if far {
+                self.candidate = Some(n);
+                self.counters.backwards += 1;
+                return false;
+            }
         }
+        self.candidate = None;
         self.backwards_run = 0;
         self.last_frame = Some(n);
         self.counters.frames += 1;
@@ -724,5 +754,60 @@ mod tests {
             (k.datagrams, k.frames, k.backwards, k.malformed, k.accepted),
             (6, 3, 2, 1, 3)
         );
+    }
+
+    /// A unicast client on loopback against a silent server socket; returns both and the
+    /// address the client listens on.
+    fn client_and_server() -> (Client, UdpSocket, SocketAddr) {
+        let server = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let SocketAddr::V4(addr) = server.local_addr().unwrap() else {
+            unreachable!()
+        };
+        let c = Client::connect(ClientSettings {
+            server: addr,
+            transport: Transport::Unicast,
+            version: Some(Version::V3_1),
+            ..ClientSettings::default()
+        })
+        .unwrap();
+        server
+            .set_read_timeout(Some(Duration::from_secs(2)))
+            .unwrap();
+        let mut connect = [0u8; 16];
+        let (_, from) = server.recv_from(&mut connect).unwrap();
+        (c, server, from)
+    }
+
+    #[test]
+    fn one_far_frame_costs_nothing_and_a_confirmed_jump_resyncs() {
+        let (mut c, server, to) = client_and_server();
+        let mut buf = [0u8; 256];
+        // Issue 17: a forged frame numbered i32::MAX between real ones; later Motive's
+        // numbering restarts at 5 (two frames in step confirm it).
+        for number in [100_000, 100_001, i32::MAX, 100_002, 100_003, 5, 6, 7] {
+            let n = emit(&[body(1, 0.0, 0.0, 1)], number, &mut buf);
+            server.send_to(&buf[..n], to).unwrap();
+        }
+        let mut got = Vec::new();
+        for _ in 0..6 {
+            got.push(c.next(Duration::from_secs(2)).unwrap().frame);
+        }
+        assert_eq!(got, [100_000, 100_001, 100_002, 100_003, 6, 7]);
+        let k = c.counters();
+        assert_eq!((k.backwards, k.resyncs), (2, 1));
+    }
+
+    #[test]
+    fn frames_from_another_address_are_refused() {
+        let (mut c, server, to) = client_and_server();
+        let mut buf = [0u8; 256];
+        // 127.0.0.2 is loopback too, but not the configured server's address.
+        let stranger = UdpSocket::bind("127.0.0.2:0").unwrap();
+        let n = emit(&[body(1, 5.0, 5.0, 1)], 50, &mut buf);
+        stranger.send_to(&buf[..n], to).unwrap();
+        let n = emit(&[body(1, 0.0, 0.0, 1)], 10, &mut buf);
+        server.send_to(&buf[..n], to).unwrap();
+        assert_eq!(c.next(Duration::from_secs(2)).unwrap().frame, 10);
+        assert_eq!(c.counters().foreign_source, 1);
     }
 }
