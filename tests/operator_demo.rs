@@ -2,7 +2,9 @@
 //! operator's signed stop-all stops every robot within 0.3 s of the command, by the emulator's
 //! ground truth; they hold until the signed resume, then drive on and finish the path; and
 //! operator commands and plans forged with the group key, sent to every agent at 200 Hz for
-//! the whole run, are all refused and counted, and stop nobody.
+//! the whole run, are all refused and counted, and stop nobody. A whole run's datagrams,
+//! recorded and played back to the parked formation, before and after an agent restart, move
+//! nothing and are every one counted.
 
 mod common;
 
@@ -11,28 +13,28 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-#[test]
-fn stop_all_stops_every_robot_within_0_3_s_resume_finishes_and_group_key_forgeries_fail() {
-    let _one = common::one_demo_at_a_time();
-    let dir = std::env::temp_dir().join(format!("spfc-operator-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+/// Run the short triangle (`faults`: TOML `[[fault]]` tables) with `extra` demo flags; the
+/// demo must exit 0. Returns the output folder (under `dir`) and metrics.json.
+fn demo(dir: &Path, faults: &str, extra: &[&str]) -> (std::path::PathBuf, serde_json::Value) {
+    let _ = std::fs::remove_dir_all(dir);
+    std::fs::create_dir_all(dir).unwrap();
     let formation = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/triangle/formation.toml");
     let scenario = dir.join("scenario.toml");
     std::fs::write(
         &scenario,
         format!(
-            "name = \"stop\"\nformation = {:?}\nformed_after = 5.0\nduration = 60.0\n\
+            "name = \"security\"\nformation = {:?}\nformed_after = 5.0\nduration = 60.0\n\
              [path]\nfrom = [0.0, 0.0, 0.0]\nto = [5.0, 1.0, 0.0]\nradius = 1.0\n\
-             [controller]\nwheel_speed_max = 0.5\n\
-             [[fault]]\nagent = 1\nkind = \"stop_all\"\nfrom = 7.0\nto = 10.0\n",
+             [controller]\nwheel_speed_max = 0.5\n{faults}",
             formation.display().to_string()
         ),
     )
     .unwrap();
     let out = dir.join("out");
     let mut child = Command::new(SPFC)
-        .args(["demo", "--quiet", "--forge-operator", "200", "--scenario"])
+        .args(["demo", "--quiet"])
+        .args(extra)
+        .arg("--scenario")
         .arg(&scenario)
         .arg("--out")
         .arg(&out)
@@ -43,8 +45,103 @@ fn stop_all_stops_every_robot_within_0_3_s_resume_finishes_and_group_key_forgeri
     let st = wait_bounded(&mut child, Duration::from_secs(130), "spfc demo");
     let stderr = std::fs::read_to_string(dir.join("demo.stderr")).unwrap_or_default();
     assert!(st.success(), "demo {st:?}: {stderr}");
-    let m: serde_json::Value =
+    let m =
         serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    (out, m)
+}
+
+fn summary(out: &Path, dir: &str) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join(dir).join("summary.json")).unwrap())
+        .unwrap()
+}
+
+/// Datagrams an agent refused as replayed, stale or repeated, state and operator alike.
+fn refused_as_old(s: &serde_json::Value) -> u64 {
+    let n = |v: &serde_json::Value| v.as_u64().unwrap_or(0);
+    let (c, w) = (&s["consensus"], &s["wire"]);
+    n(&c["replay"])
+        + n(&c["stale"])
+        + n(&w["op_replay"])
+        + n(&w["op_duplicate"])
+        + n(&w["op_stale"])
+}
+
+#[test]
+fn a_recorded_run_played_back_to_the_parked_formation_moves_nothing_and_is_all_counted() {
+    let _one = common::one_demo_at_a_time();
+    let dir = std::env::temp_dir().join(format!("spfc-replay-{}", std::process::id()));
+    let (out, m) = demo(&dir, "", &["--record-replay"]);
+    let rr = &m["replay_recording"];
+    let recorded: Vec<u64> = rr["recorded"]
+        .as_array()
+        .unwrap_or_else(|| panic!("{m}"))
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect();
+    let first = rr["played_emu_s"][0].as_f64().unwrap();
+    let end = rr["ended_emu_s"].as_f64().unwrap();
+    assert_eq!(rr["restarted"], 2);
+    // Plans (5 copies each), neighbours' state messages for the whole run.
+    assert!(recorded.iter().all(|&r| r > 300), "{recorded:?}");
+    let truth = read_truth(&out.join("truth.csv"));
+    for robot in 1..=3usize {
+        let rows: Vec<_> = truth
+            .iter()
+            .filter(|t| t.robot == robot && t.t >= first && t.t <= end)
+            .collect();
+        assert!(rows.len() > 100, "robot {robot}: {} truth rows", rows.len());
+        assert!(
+            rows.iter().all(|t| t.cmd == [0.0, 0.0]),
+            "robot {robot} was commanded to move by a replay"
+        );
+        let moved = rows
+            .iter()
+            .map(|t| (t.x - rows[0].x).hypot(t.y - rows[0].y))
+            .fold(0.0, f64::max);
+        assert!(moved < 0.005, "robot {robot} moved {moved:.4} m");
+    }
+    // The planner's 5 copies: 4 duplicates in the live run, for each agent's first life.
+    let live = 4;
+    for (id, rounds) in [(1u32, 2), (2, 1), (3, 2)] {
+        let s = summary(&out, &format!("agent{id}"));
+        eprintln!(
+            "agent {id}: recorded {} played back {rounds}x, refused as old {} (consensus {}, wire {})",
+            recorded[id as usize - 1],
+            refused_as_old(&s),
+            s["consensus"],
+            s["wire"]
+        );
+        assert_eq!(
+            refused_as_old(&s),
+            rounds * recorded[id as usize - 1] + live,
+            "agent {id}: every played-back datagram counted: {s}"
+        );
+    }
+    // Agent 2 after its restart: played back once more, all refused, no plan taken (its state
+    // folder holds the plan's number; the recorded neighbours' messages are stale).
+    let s = summary(&out, "agent2-restart");
+    eprintln!(
+        "agent 2 after restart: refused as old {} (consensus {}, wire {})",
+        refused_as_old(&s),
+        s["consensus"],
+        s["wire"]
+    );
+    assert_eq!(refused_as_old(&s), recorded[1], "{s}");
+    assert_eq!(s["wire"]["paths"], 0, "{s}");
+    assert!(s["wire"]["op_duplicate"].as_u64().unwrap() >= 5, "{s}");
+    assert!(s["consensus"]["stale"].as_u64().unwrap() > 100, "{s}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn stop_all_stops_every_robot_within_0_3_s_resume_finishes_and_group_key_forgeries_fail() {
+    let _one = common::one_demo_at_a_time();
+    let dir = std::env::temp_dir().join(format!("spfc-operator-{}", std::process::id()));
+    let (out, m) = demo(
+        &dir,
+        "[[fault]]\nagent = 1\nkind = \"stop_all\"\nfrom = 7.0\nto = 10.0\n",
+        &["--forge-operator", "200"],
+    );
     let ops = m["operator"]
         .as_array()
         .expect("operator commands in metrics.json");

@@ -29,6 +29,10 @@ pub struct Args {
     /// could make) to every agent at HZ.
     #[arg(long, value_name = "HZ")]
     pub forge_operator: Option<f64>,
+    /// Record every datagram sent to the agents; once the formation is parked at the end,
+    /// play it all back, then restart agent 2 and play it back again (docs/security.md).
+    #[arg(long)]
+    pub record_replay: bool,
     /// No progress line.
     #[arg(long)]
     pub quiet: bool,
@@ -102,6 +106,7 @@ pub fn run(a: Args) -> ExitCode {
             spoof_hz: a.spoof,
             replay_hz: a.replay,
             forge_operator_hz: a.forge_operator,
+            record_replay: a.record_replay,
             quiet: a.quiet,
             netns: a.netns.then_some(demo::netns::NetnsOptions {
                 egress: a.netem,

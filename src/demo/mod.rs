@@ -7,6 +7,7 @@ pub mod forge;
 pub mod netns;
 pub mod operator;
 pub mod out_dir;
+pub mod record;
 pub mod report;
 pub mod setup;
 pub mod soak;
@@ -33,6 +34,8 @@ pub struct DemoOptions {
     pub replay_hz: Option<f64>,
     /// Send stop-all, resume and plans forged with the group key to every agent (Hz).
     pub forge_operator_hz: Option<f64>,
+    /// Record every datagram to the agents and play it all back once parked ([`record`]).
+    pub record_replay: bool,
     pub quiet: bool,
     /// Every process in a network namespace of its own, robots behind impaired links.
     pub netns: Option<netns::NetnsOptions>,
@@ -112,6 +115,27 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         Some(no) => Some(netns::create(n, no, o.seed, &mut ports.hosts)?),
         None => None,
     };
+    let mut recorder = None;
+    if o.record_replay {
+        if lab.is_some() {
+            return Err("--record-replay runs on loopback only (not with --netns)".into());
+        }
+        let socks: Vec<std::net::UdpSocket> = (0..n)
+            .map(|_| std::net::UdpSocket::bind("127.0.0.1:0"))
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("recorder: {e}"))?;
+        ports.relays = socks
+            .iter()
+            .map(|s| s.local_addr().map(|a| a.port()))
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("recorder: {e}"))?;
+        let to = ports
+            .agents
+            .iter()
+            .map(|p| std::net::SocketAddr::from(([127, 0, 0, 1], *p)))
+            .collect();
+        recorder = Some(record::Recorder::start(socks, to));
+    }
     setup::write_formation(s, &ports, out).map_err(|e| format!("formation: {e}"))?;
     let agent_files =
         setup::write_agents(s, &ports, out).map_err(|e| format!("agent files: {e}"))?;
@@ -226,6 +250,7 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         .collect();
     let mut monitor = soak::Monitor::create(out, emu_t0).map_err(|e| format!("soak.csv: {e}"))?;
     let mut operator = operator::Script::new(s, out)?;
+    let mut replay_report = serde_json::Value::Null;
     let names: Vec<(String, u32)> = std::iter::once("lab-emu".to_string())
         .chain(
             s.formation
@@ -308,6 +333,12 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
             }
             let _ = std::io::stderr().flush();
             last_print = Instant::now();
+        }
+        if done == n
+            && let Some(rec) = &recorder
+        {
+            replay_report = replay_phase(rec, s, out, &agent_files, &mut procs, emu_t0, &addrs)?;
+            break;
         }
         if done == n
             || !died.is_empty()
@@ -404,6 +435,10 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
     json["start_emu_s"] = serde_json::json!(start_emu_s);
     json["killed"] = serde_json::json!(killed);
     json["operator"] = operator.finish();
+    json["replay_recording"] = replay_report;
+    if let Some(r) = recorder {
+        r.finish();
+    }
     json["complete"] = serde_json::json!(incomplete.is_empty());
     json["incomplete"] = serde_json::json!(incomplete);
     json["consensus"] = serde_json::json!(consensus_counters(s, out));
@@ -433,6 +468,73 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         interrupted,
         out: out.clone(),
     })
+}
+
+/// The `--record-replay` phase, with the formation parked at the end: play the recording back
+/// to every agent, restart one agent (agent 2, or the only one) with its state folder kept and
+/// a log folder of its own (`agentN-restart/`), play it back again. Returns what was played
+/// when, for metrics.json.
+fn replay_phase(
+    rec: &record::Recorder,
+    s: &Scenario,
+    out: &Path,
+    agent_files: &[PathBuf],
+    procs: &mut Procs,
+    emu_t0: Instant,
+    to: &[std::net::SocketAddr],
+) -> Result<serde_json::Value, String> {
+    let recording = rec.freeze();
+    let emu = || emu_t0.elapsed().as_secs_f64();
+    let first = emu();
+    record::play(&recording, to).map_err(|e| format!("replay: {e}"))?;
+    std::thread::sleep(Duration::from_millis(1500));
+    let idx = 1.min(s.formation.members().len() - 1);
+    let id = s.formation.members()[idx].id;
+    let child = &mut procs.0[1 + idx];
+    // SAFETY: kill(2) on our own child's pid.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let t = Instant::now();
+    while child.try_wait().ok().flatten().is_none() && t.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let log_dir = out.join(format!("agent{id}"));
+    let text = std::fs::read_to_string(&agent_files[idx]).map_err(|e| e.to_string())?;
+    let text = text
+        .replace(
+            &format!("dir = \"{}\"", log_dir.display()),
+            &format!("dir = \"{}-restart\"", log_dir.display()),
+        )
+        .replace(
+            "file = \"formation.toml\"\n",
+            &format!(
+                "file = \"formation.toml\"\nstate_dir = \"{}\"\n",
+                log_dir.display()
+            ),
+        );
+    let restart_file = out.join(format!("agent{id}.restart.toml"));
+    std::fs::write(&restart_file, text).map_err(|e| e.to_string())?;
+    let log = std::fs::File::create(out.join(format!("agent{id}.restart.log")))
+        .map_err(|e| e.to_string())?;
+    let new = Command::new(spfc_exe())
+        .args(["run", "--config"])
+        .arg(&restart_file)
+        .current_dir(out)
+        .stdout(Stdio::null())
+        .stderr(log)
+        .spawn()
+        .map_err(|e| format!("restart agent {id}: {e}"))?;
+    let _ = std::mem::replace(child, new).wait();
+    // Connected to Motive and the robot, neighbours heard.
+    std::thread::sleep(Duration::from_secs(3));
+    let second = emu();
+    record::play(&recording, to).map_err(|e| format!("replay: {e}"))?;
+    std::thread::sleep(Duration::from_millis(1500));
+    Ok(serde_json::json!({
+        "recorded": recording.iter().map(Vec::len).collect::<Vec<_>>(),
+        "played_emu_s": [first, second],
+        "ended_emu_s": emu(),
+        "restarted": id,
+    }))
 }
 
 /// The last `n` lines of a log file (or why it cannot be read), indented for stderr.
