@@ -88,7 +88,7 @@ fn emit_and_parse_do_not_allocate() {
             (x >> 9) as usize % pn
         };
         errors += usize::from(path_msg::Repr::parse_bytes(&p[..cut], &op).is_err());
-        if x % 10 == 0 {
+        if x.is_multiple_of(10) {
             let mut c = cbuf;
             c[x as usize % command::LEN] ^= (x >> 8) as u8 | 1;
             errors += usize::from(command::Repr::parse_bytes(&c, &op).is_err());

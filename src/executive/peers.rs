@@ -37,8 +37,10 @@ pub struct Inbound {
     pub received_unix_ns: u64,
 }
 
-/// An operator datagram that passed the signature and the [`Gate`].
+/// An operator datagram that passed the signature and the [`Gate`]. Moved by value through a
+/// bounded channel (a plan is ~1 KiB): boxing it would allocate on the receive path.
 #[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)]
 pub enum Operator {
     Plan(path_msg::Repr),
     Command(Command),
