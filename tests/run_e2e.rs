@@ -218,15 +218,20 @@ fn check_reports_file_line_key_value_and_allowed() {
 #[test]
 fn ctrl_c_exits_0_within_1_s_while_waiting_in_every_phase() {
     let lab = Lab::start("ctrlc", &["0,0,0"], &[]);
-    let key =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/triangle/formation.key");
-    std::fs::copy(key, lab.dir.join("formation.key")).unwrap();
+    let config = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
+    std::fs::copy(
+        config.join("triangle/formation.key"),
+        lab.dir.join("formation.key"),
+    )
+    .unwrap();
+    let station = config.join("test-station.pub");
     // Two agents; agent 2 never runs, so agent 1 waits for it (or for the planner's path).
     let (p1, p2) = (free_port(), free_port());
     std::fs::write(
         lab.dir.join("formation.toml"),
         format!(
-            "name = \"pair\"\nkey_file = \"formation.key\"\n\
+            "name = \"pair\"\nkey_file = \"formation.key\"\nstation_key = {station:?}\n\
+             test_keys = true\n\
              [agents.1]\ndelta_s = 0.0\ney_ref = 0.0\naddress = \"127.0.0.1:{p1}\"\nneighbours = [2]\n\
              [agents.2]\ndelta_s = -0.6\ney_ref = 0.0\naddress = \"127.0.0.1:{p2}\"\nneighbours = [1]\n"
         ),

@@ -1,17 +1,17 @@
-//! The planner's path message (`peer::path_msg::Repr::parse_bytes`) on raw datagrams with the
-//! fixed key. Anything accepted re-emits to the same bytes.
+//! The operator's plan (`peer::path_msg::Repr::parse_bytes`) on raw datagrams with the fixed
+//! station key. Anything accepted re-emits to the same bytes.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use spfc_fuzz::key;
+use spfc_fuzz::{operator, station};
 use spfc_hal::peer::path_msg::{MAX_LEN, Packet, Repr};
 
 fuzz_target!(|data: &[u8]| {
-    let key = key();
+    let key = operator();
     if let Ok(p) = Packet::new_checked(data) {
         let _ = (
             p.count(),
-            p.sequence(),
+            p.plan(),
             p.path_hash(),
             p.start_unix_ns(),
             p.start(),
@@ -23,7 +23,7 @@ fuzz_target!(|data: &[u8]| {
     }
     if let Ok(r) = Repr::parse_bytes(data, &key) {
         let mut buf = [0u8; MAX_LEN];
-        let n = r.emit(&mut buf, &key).expect("accepted path re-emits");
+        let n = r.emit(&mut buf, &station()).expect("accepted path re-emits");
         assert_eq!(&buf[..n], data, "accepted path re-emits to its bytes");
     }
 });

@@ -1,18 +1,19 @@
-//! Both formation datagrams with a *valid* MAC over fuzzed contents, so the parsers are
-//! exercised past the tag check (flags, floats, segment values, the path hash).
+//! Both formation datagrams with a *valid* MAC or signature over fuzzed contents, so the
+//! parsers are exercised past the tag check (flags, floats, segment values, the path hash).
 //!
 //! Input: byte 0 bit 0 = kind (state / path); for a path, bit 1 = write the correct path hash
 //! over the fuzzed start and segments (else the fuzzed hash stays); the rest is the datagram
 //! body before the tag. The target puts magic, version and kind in place, fixes the path
-//! length to its segment count, and appends HMAC-SHA256 with the fixed key.
+//! length to its segment count, and appends HMAC-SHA256 with the fixed key (state) or the
+//! Ed25519 signature with the fixed station key (path).
 //! Invariants: an accepted datagram re-emits to the same bytes; a state message is refused only
 //! for unknown flag bits or a non-zero reserved byte; a path is refused only for a non-finite value or a wrong hash.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use spfc_fuzz::key;
+use spfc_fuzz::{key, station};
 use spfc_hal::peer::{
-    self, Error, KIND_PATH, KIND_STATE, MAGIC, TAG_LEN, VERSION, message, path_msg,
+    self, Error, KIND_PATH, KIND_STATE, MAGIC, SIG_LEN, TAG_LEN, VERSION, message, path_msg,
 };
 
 fn header(buf: &mut [u8], kind: u8) {
@@ -50,7 +51,7 @@ fuzz_target!(|data: &[u8]| {
         }
     } else {
         let mut buf = [0u8; path_msg::MAX_LEN];
-        let room = path_msg::MAX_LEN - TAG_LEN - 6;
+        let room = path_msg::MAX_LEN - SIG_LEN - 6;
         let n = body.len().min(room);
         buf[6..6 + n].copy_from_slice(&body[..n]);
         // A count the length can hold; bytes past the input stay zero.
@@ -68,15 +69,17 @@ fuzz_target!(|data: &[u8]| {
             let hash = peer::path_hash(start, segs.iter().copied());
             buf[16..24].copy_from_slice(&hash.to_le_bytes());
         }
-        let end = len - TAG_LEN;
-        let tag = key.tag(&buf[..end]);
-        buf[end..len].copy_from_slice(&tag);
+        let end = len - SIG_LEN;
+        let st = station();
+        let sig = st.sign(&buf[..end]);
+        buf[end..len].copy_from_slice(&sig);
         let datagram = &buf[..len];
+        let key = st.public();
         match path_msg::Repr::parse_bytes(datagram, &key) {
             Ok(r) => {
                 assert_eq!((r.pieces().len(), r.len()), (count, len));
                 let mut out = [0u8; path_msg::MAX_LEN];
-                let m = r.emit(&mut out, &key).expect("accepted path re-emits");
+                let m = r.emit(&mut out, &st).expect("accepted path re-emits");
                 assert_eq!(&out[..m], datagram, "sealed path re-emits to its bytes");
                 let again = path_msg::Repr::parse_bytes(&out[..m], &key).unwrap();
                 assert_eq!(again.hash(), r.hash());

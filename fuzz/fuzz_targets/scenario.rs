@@ -29,6 +29,12 @@ fn scenario_file() -> &'static PathBuf {
             include_str!("../../config/triangle/formation.key"),
         )
         .expect("write key");
+        // The formation names ../test-station.pub (the shipped test station key).
+        std::fs::write(
+            dir.join("test-station.pub"),
+            include_str!("../../config/test-station.pub"),
+        )
+        .expect("write station key");
         dir.join("scenarios").join("fuzz.toml")
     })
 }

@@ -2,7 +2,7 @@
 //! bytes; see `docs/fuzz.md`).
 
 use spfc_hal::natnet::Version;
-use spfc_hal::peer::{KEY_LEN, Key};
+use spfc_hal::peer::{KEY_LEN, Key, OperatorKey, StationKey};
 
 /// The NatNet versions the decoders know, in the order the first input byte selects them.
 pub const VERSIONS: [Version; 6] = [
@@ -29,6 +29,15 @@ pub const KEY_BYTES: [u8; KEY_LEN] = *b"spfc-fuzz-formation-key-32-bytes";
 
 pub fn key() -> Key {
     Key::new(&KEY_BYTES)
+}
+
+/// The fixed station key the operator-datagram targets sign with.
+pub fn station() -> StationKey {
+    StationKey::from_seed(b"spfc-fuzz-station-seed-32-bytes!")
+}
+
+pub fn operator() -> OperatorKey {
+    station().public()
 }
 
 /// `f32`s compared bit for bit (so a NaN round-trips as itself).

@@ -86,10 +86,13 @@ impl WireCounters {
     }
 }
 
-/// Latency probes answered per second at most (burst as many): a probe reply is as long as
-/// the probe, so the agent amplifies nothing, and this bounds what a spoofed source can make it
-/// reflect to 20 × 64 B/s. Probes are not authenticated: `spfc probe` needs no key.
-pub const PROBE_REPLIES_PER_S: f64 = 20.0;
+/// Latency probes answered per second at most (burst as many): twice `latency-hist ping`'s
+/// default 100 Hz. A reply is as long as its probe, so the agent amplifies nothing, and with
+/// [`PROBE_MAX_LEN`] a spoofed source can make it reflect at most 200 × 1 472 B/s (≈ 0.3 MB/s).
+/// Probes are not authenticated: `latency-hist ping` needs no key.
+pub const PROBE_REPLIES_PER_S: f64 = 200.0;
+/// Longest probe answered: one unfragmented UDP datagram on a 1 500-byte MTU.
+pub const PROBE_MAX_LEN: usize = 1500 - 20 - 8;
 
 /// Token bucket for probe replies. Pure: time is an argument.
 #[derive(Debug, Clone)]
@@ -212,7 +215,7 @@ pub fn receive(
         let now_unix = unix_ns();
         let d = &mut buf[..n];
         if d.starts_with(&spfc_hal::probe::MAGIC) {
-            if !probes.allow(received_at) {
+            if d.len() > PROBE_MAX_LEN || !probes.allow(received_at) {
                 count(&counters.probes_limited);
             } else if spfc_hal::probe::make_reply_in_place(d).is_ok() {
                 let _ = sock.send_to(d, from);
@@ -685,14 +688,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn probes_are_answered_at_20_per_second_at_most() {
+    fn probes_are_answered_at_200_per_second_at_most() {
         let mut l = ProbeLimiter::new();
-        // A flood of 1000 probes in one second (1 ms apart): the burst of 20, then one per 50 ms.
-        let answered = (0..1000).filter(|k| l.allow(*k as f64 * 0.001)).count();
-        assert!((38..=41).contains(&answered), "{answered} answered");
-        // After a quiet second the full burst is back; spfc probe's 10 Hz is never limited.
+        // A flood of 10 000 probes in one second (0.1 ms apart): the burst of 200, then one per
+        // 5 ms: 400 in all.
+        let answered = (0..10_000).filter(|k| l.allow(*k as f64 * 1e-4)).count();
+        assert!((398..=401).contains(&answered), "{answered} answered");
+        // latency-hist ping's default 100 Hz is never limited.
         let mut l = ProbeLimiter::new();
-        assert!((0..100).all(|k| l.allow(k as f64 * 0.1)));
+        assert!((0..1000).all(|k| l.allow(k as f64 * 0.01)));
     }
 
     #[test]
