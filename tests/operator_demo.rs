@@ -16,15 +16,29 @@ use std::time::Duration;
 /// Run the short triangle (`faults`: TOML `[[fault]]` tables) with `extra` demo flags; the
 /// demo must exit 0. Returns the output folder (under `dir`) and metrics.json.
 fn demo(dir: &Path, faults: &str, extra: &[&str]) -> (std::path::PathBuf, serde_json::Value) {
+    demo_of("triangle", "[5.0, 1.0, 0.0]", dir, faults, extra)
+}
+
+/// The same with formation `config/NAME/` on a Dubins path to `to` (from the origin, R = 1 m).
+fn demo_of(
+    name: &str,
+    to: &str,
+    dir: &Path,
+    faults: &str,
+    extra: &[&str],
+) -> (std::path::PathBuf, serde_json::Value) {
     let _ = std::fs::remove_dir_all(dir);
     std::fs::create_dir_all(dir).unwrap();
-    let formation = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/triangle/formation.toml");
+    let formation = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("config")
+        .join(name)
+        .join("formation.toml");
     let scenario = dir.join("scenario.toml");
     std::fs::write(
         &scenario,
         format!(
             "name = \"security\"\nformation = {:?}\nformed_after = 5.0\nduration = 60.0\n\
-             [path]\nfrom = [0.0, 0.0, 0.0]\nto = [5.0, 1.0, 0.0]\nradius = 1.0\n\
+             [path]\nfrom = [0.0, 0.0, 0.0]\nto = {to}\nradius = 1.0\n\
              [controller]\nwheel_speed_max = 0.5\n{faults}",
             formation.display().to_string()
         ),
@@ -64,6 +78,63 @@ fn refused_as_old(s: &serde_json::Value) -> u64 {
         + n(&w["op_replay"])
         + n(&w["op_duplicate"])
         + n(&w["op_stale"])
+}
+
+/// From the emulator's truth: every robot drove before the stop-all, its wheel commands were
+/// 0 within 0.3 s of the command's first copy and stayed 0 until the resume, and it drove again
+/// after it.
+fn assert_stopped_and_resumed(out: &Path, m: &serde_json::Value, robots: usize) {
+    let ops = m["operator"]
+        .as_array()
+        .expect("operator commands in metrics.json");
+    let t_stop = ops[0]["sent_emu_s"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{m}"));
+    let t_resume = ops[1]["sent_emu_s"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{m}"));
+    let start = m["start_emu_s"].as_f64().unwrap();
+    let truth = read_truth(&out.join("truth.csv"));
+    for robot in 1..=robots {
+        let rows: Vec<_> = truth.iter().filter(|t| t.robot == robot).collect();
+        // Driving before the stop, forgeries notwithstanding.
+        let before: Vec<_> = rows
+            .iter()
+            .filter(|t| t.t >= start + 3.0 && t.t < t_stop)
+            .collect();
+        let v = before.iter().map(|t| t.v.abs()).sum::<f64>() / before.len().max(1) as f64;
+        assert!(
+            v > 0.05,
+            "robot {robot} was not driving before the stop: {v:.3} m/s"
+        );
+        let zero_at = rows
+            .iter()
+            .find(|t| t.t >= t_stop && t.cmd == [0.0, 0.0])
+            .map(|t| t.t)
+            .unwrap_or_else(|| panic!("robot {robot} never stopped"));
+        assert!(
+            zero_at - t_stop <= 0.3,
+            "robot {robot}: wheel commands at 0 {:.3} s after the stop-all",
+            zero_at - t_stop
+        );
+        // Held until the resume (not a single non-zero command).
+        let moving = rows
+            .iter()
+            .filter(|t| t.t >= zero_at && t.t < t_resume && t.cmd != [0.0, 0.0])
+            .count();
+        assert_eq!(moving, 0, "robot {robot} moved while stopped");
+        // Driving again after the resume.
+        let after: Vec<_> = rows
+            .iter()
+            .filter(|t| t.t >= t_resume + 1.0 && t.t < t_resume + 3.0)
+            .collect();
+        let v = after.iter().map(|t| t.v.abs()).sum::<f64>() / after.len().max(1) as f64;
+        assert!(v > 0.05, "robot {robot} did not resume: {v:.3} m/s");
+        eprintln!(
+            "robot {robot}: wheels at 0 {:.3} s after the stop-all",
+            zero_at - t_stop
+        );
+    }
 }
 
 #[test]
@@ -142,57 +213,7 @@ fn stop_all_stops_every_robot_within_0_3_s_resume_finishes_and_group_key_forgeri
         "[[fault]]\nagent = 1\nkind = \"stop_all\"\nfrom = 7.0\nto = 10.0\n",
         &["--forge-operator", "200"],
     );
-    let ops = m["operator"]
-        .as_array()
-        .expect("operator commands in metrics.json");
-    let t_stop = ops[0]["sent_emu_s"]
-        .as_f64()
-        .unwrap_or_else(|| panic!("{m}"));
-    let t_resume = ops[1]["sent_emu_s"]
-        .as_f64()
-        .unwrap_or_else(|| panic!("{m}"));
-    let start = m["start_emu_s"].as_f64().unwrap();
-    let truth = read_truth(&out.join("truth.csv"));
-    for robot in 1..=3usize {
-        let rows: Vec<_> = truth.iter().filter(|t| t.robot == robot).collect();
-        // Driving before the stop, forgeries notwithstanding.
-        let before: Vec<_> = rows
-            .iter()
-            .filter(|t| t.t >= start + 3.0 && t.t < t_stop)
-            .collect();
-        let v = before.iter().map(|t| t.v.abs()).sum::<f64>() / before.len().max(1) as f64;
-        assert!(
-            v > 0.05,
-            "robot {robot} was not driving before the stop: {v:.3} m/s"
-        );
-        let zero_at = rows
-            .iter()
-            .find(|t| t.t >= t_stop && t.cmd == [0.0, 0.0])
-            .map(|t| t.t)
-            .unwrap_or_else(|| panic!("robot {robot} never stopped"));
-        assert!(
-            zero_at - t_stop <= 0.3,
-            "robot {robot}: wheel commands at 0 {:.3} s after the stop-all",
-            zero_at - t_stop
-        );
-        // Held until the resume (not a single non-zero command).
-        let moving = rows
-            .iter()
-            .filter(|t| t.t >= zero_at && t.t < t_resume && t.cmd != [0.0, 0.0])
-            .count();
-        assert_eq!(moving, 0, "robot {robot} moved while stopped");
-        // Driving again after the resume.
-        let after: Vec<_> = rows
-            .iter()
-            .filter(|t| t.t >= t_resume + 1.0 && t.t < t_resume + 3.0)
-            .collect();
-        let v = after.iter().map(|t| t.v.abs()).sum::<f64>() / after.len().max(1) as f64;
-        assert!(v > 0.05, "robot {robot} did not resume: {v:.3} m/s");
-        eprintln!(
-            "robot {robot}: wheels at 0 {:.3} s after the stop-all",
-            zero_at - t_stop
-        );
-    }
+    assert_stopped_and_resumed(&out, &m, 3);
     assert!(
         m["time_to_finish_s"].as_f64().is_some(),
         "all finished: {m}"
@@ -218,6 +239,30 @@ fn stop_all_stops_every_robot_within_0_3_s_resume_finishes_and_group_key_forgeri
         let log = std::fs::read_to_string(out.join(format!("agent{id}.log"))).unwrap();
         assert!(log.contains("operator stop-all: holding"), "{log}");
         assert!(log.contains("operator resume"), "{log}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn stop_all_stops_all_twelve_robots_within_0_3_s_and_resume_finishes() {
+    let _one = common::one_demo_at_a_time();
+    let dir = std::env::temp_dir().join(format!("spfc-operator12-{}", std::process::id()));
+    // A straight 4 m: the twelve lanes are feasible on it and the run stays short.
+    let (out, m) = demo_of(
+        "twelve",
+        "[4.0, 0.0, 0.0]",
+        &dir,
+        "[[fault]]\nagent = 1\nkind = \"stop_all\"\nfrom = 5.0\nto = 8.0\n",
+        &[],
+    );
+    assert_stopped_and_resumed(&out, &m, 12);
+    assert!(
+        m["time_to_finish_s"].as_f64().is_some(),
+        "all finished: {m}"
+    );
+    for id in 1..=12 {
+        let s = summary(&out, &format!("agent{id}"));
+        assert_eq!(s["wire"]["commands"], 2, "agent {id}: {}", s["wire"]);
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
