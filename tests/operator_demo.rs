@@ -4,7 +4,7 @@
 //! operator commands and plans forged with the group key, sent to every agent at 200 Hz for
 //! the whole run, are all refused and counted, and stop nobody. A whole run's datagrams,
 //! recorded and played back to the parked formation, before and after an agent restart, move
-//! nothing and are every one counted.
+//! nothing and are every one counted; the agents acknowledged the stop in their state messages.
 
 mod common;
 
@@ -141,7 +141,12 @@ fn assert_stopped_and_resumed(out: &Path, m: &serde_json::Value, robots: usize) 
 fn a_recorded_run_played_back_to_the_parked_formation_moves_nothing_and_is_all_counted() {
     let _one = common::one_demo_at_a_time();
     let dir = std::env::temp_dir().join(format!("spfc-replay-{}", std::process::id()));
-    let (out, m) = demo(&dir, "", &["--record-replay"]);
+    // The recorded run includes the operator's stop-all and resume.
+    let (out, m) = demo(
+        &dir,
+        "[[fault]]\nagent = 1\nkind = \"stop_all\"\nfrom = 7.0\nto = 10.0\n",
+        &["--record-replay"],
+    );
     let rr = &m["replay_recording"];
     let recorded: Vec<u64> = rr["recorded"]
         .as_array()
@@ -171,20 +176,40 @@ fn a_recorded_run_played_back_to_the_parked_formation_moves_nothing_and_is_all_c
             .fold(0.0, f64::max);
         assert!(moved < 0.005, "robot {robot} moved {moved:.4} m");
     }
-    // The planner's 5 copies: 4 duplicates in the live run, for each agent's first life.
-    let live = 4;
+    let col = |k: &str| -> Vec<u64> {
+        rr[k]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap())
+            .collect()
+    };
+    let (ops, distinct) = (col("recorded_operator"), col("distinct_operator"));
+    // One plan, one stop-all, one resume, each repeated by the station.
+    assert!(distinct.iter().all(|&d| d == 3), "{rr}");
+    // Every agent acknowledged the stop-all in its state messages while it held.
+    for id in ["1", "2", "3"] {
+        let acks = rr["operator_stop_acks"][id].as_u64().unwrap_or(0);
+        assert!(
+            acks >= 20,
+            "agent {id}: {acks} state messages with OPERATOR_STOP: {rr}"
+        );
+    }
     for (id, rounds) in [(1u32, 2), (2, 1), (3, 2)] {
+        let i = id as usize - 1;
+        // The station's repeats were already duplicates in the live run.
+        let live = ops[i] - distinct[i];
         let s = summary(&out, &format!("agent{id}"));
         eprintln!(
             "agent {id}: recorded {} played back {rounds}x, refused as old {} (consensus {}, wire {})",
-            recorded[id as usize - 1],
+            recorded[i],
             refused_as_old(&s),
             s["consensus"],
             s["wire"]
         );
         assert_eq!(
             refused_as_old(&s),
-            rounds * recorded[id as usize - 1] + live,
+            rounds * recorded[i] + live,
             "agent {id}: every played-back datagram counted: {s}"
         );
     }
@@ -200,6 +225,7 @@ fn a_recorded_run_played_back_to_the_parked_formation_moves_nothing_and_is_all_c
     assert_eq!(refused_as_old(&s), recorded[1], "{s}");
     assert_eq!(s["wire"]["paths"], 0, "{s}");
     assert!(s["wire"]["op_duplicate"].as_u64().unwrap() >= 5, "{s}");
+    assert_eq!(s["wire"]["commands"], 0, "{s}");
     assert!(s["consensus"]["stale"].as_u64().unwrap() > 100, "{s}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -470,6 +470,42 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
     })
 }
 
+/// (operator datagrams, distinct ones) among `rec`: the station repeats each byte for byte.
+fn operator_datagrams(rec: &[Vec<u8>]) -> (usize, usize) {
+    let op: Vec<&Vec<u8>> = rec
+        .iter()
+        .filter(|d| {
+            d.len() > 5
+                && matches!(
+                    d[5],
+                    spfc_hal::peer::KIND_PATH | spfc_hal::peer::KIND_COMMAND
+                )
+        })
+        .collect();
+    let mut distinct = op.clone();
+    distinct.sort();
+    distinct.dedup();
+    (op.len(), distinct.len())
+}
+
+/// Per sending agent, how many of its recorded state messages acknowledge a stop-all
+/// (`OPERATOR_STOP`), decoded with the run's group key.
+fn stop_acks(rec: &record::Recording, out: &Path) -> serde_json::Value {
+    let Ok(f) = crate::formation::Formation::load(&out.join("formation.toml")) else {
+        return serde_json::Value::Null;
+    };
+    let mut acks = std::collections::BTreeMap::<u32, u64>::new();
+    for d in rec.iter().flatten() {
+        if let Ok(m) = spfc_hal::peer::message::Repr::parse_bytes(d, &f.key)
+            && m.status
+                .contains(spfc_hal::peer::message::Status::OPERATOR_STOP)
+        {
+            *acks.entry(m.agent).or_default() += 1;
+        }
+    }
+    serde_json::json!(acks)
+}
+
 /// The `--record-replay` phase, with the formation parked at the end: play the recording back
 /// to every agent, restart one agent (agent 2, or the only one) with its state folder kept and
 /// a log folder of its own (`agentN-restart/`), play it back again. Returns what was played
@@ -531,6 +567,9 @@ fn replay_phase(
     std::thread::sleep(Duration::from_millis(1500));
     Ok(serde_json::json!({
         "recorded": recording.iter().map(Vec::len).collect::<Vec<_>>(),
+        "recorded_operator": recording.iter().map(|r| operator_datagrams(r).0).collect::<Vec<_>>(),
+        "distinct_operator": recording.iter().map(|r| operator_datagrams(r).1).collect::<Vec<_>>(),
+        "operator_stop_acks": stop_acks(&recording, out),
         "played_emu_s": [first, second],
         "ended_emu_s": emu(),
         "restarted": id,
