@@ -715,25 +715,8 @@ mod tests {
 
     #[test]
     fn frames_that_go_backwards_are_dropped_and_counted() {
-        // Drive `accept` through a real loopback socket pair: a unicast client against a
-        // server socket that never answers, with the version configured.
-        let server = UdpSocket::bind("127.0.0.1:0").unwrap();
-        let SocketAddr::V4(addr) = server.local_addr().unwrap() else {
-            unreachable!()
-        };
-        let mut c = Client::connect(ClientSettings {
-            server: addr,
-            transport: Transport::Unicast,
-            version: Some(Version::V3_1),
-            ..ClientSettings::default()
-        })
-        .unwrap();
-        server
-            .set_read_timeout(Some(Duration::from_secs(2)))
-            .unwrap();
-        let mut connect = [0u8; 16];
-        let (n, from) = server.recv_from(&mut connect).unwrap();
-        assert_eq!(&connect[..n], &[0, 0, 0, 0], "bare NAT_CONNECT first");
+        // Drive `accept` through a real loopback socket pair.
+        let (mut c, server, from) = client_and_server();
         let mut buf = [0u8; 256];
         for number in [10, 11, 9, 11, 12] {
             let n = emit(&[body(1, 0.0, 0.0, 1)], number, &mut buf);
@@ -756,8 +739,8 @@ mod tests {
         );
     }
 
-    /// A unicast client on loopback against a silent server socket; returns both and the
-    /// address the client listens on.
+    /// A unicast client on loopback against a server socket that never answers, with the
+    /// version configured; returns both and the address the client listens on.
     fn client_and_server() -> (Client, UdpSocket, SocketAddr) {
         let server = UdpSocket::bind("127.0.0.1:0").unwrap();
         let SocketAddr::V4(addr) = server.local_addr().unwrap() else {
@@ -774,7 +757,8 @@ mod tests {
             .set_read_timeout(Some(Duration::from_secs(2)))
             .unwrap();
         let mut connect = [0u8; 16];
-        let (_, from) = server.recv_from(&mut connect).unwrap();
+        let (n, from) = server.recv_from(&mut connect).unwrap();
+        assert_eq!(&connect[..n], &[0, 0, 0, 0], "bare NAT_CONNECT first");
         (c, server, from)
     }
 

@@ -160,13 +160,7 @@ mod tests {
     use crate::peer::{Key, TAG_LEN};
     use proptest::prelude::*;
 
-    fn station() -> StationKey {
-        let mut k = [0u8; 32];
-        for (i, b) in k.iter_mut().enumerate() {
-            *b = i as u8;
-        }
-        StationKey::from_seed(&k)
-    }
+    use crate::peer::sign::golden_station as station;
 
     // Stop-all number 0x1797_9cfe_362a_0009, issued at 1 700 000 000.5 s (0x1797_9cfe_53f7_6500
     // ns). Body by hand from the layout; the signature from Python's `cryptography`:

@@ -317,14 +317,7 @@ mod tests {
     use crate::peer::{Key, TAG_LEN};
     use proptest::prelude::*;
 
-    /// Station key of the golden messages: seed bytes 0x00, 0x01, …, 0x1f.
-    fn station() -> StationKey {
-        let mut k = [0u8; 32];
-        for (i, b) in k.iter_mut().enumerate() {
-            *b = i as u8;
-        }
-        StationKey::from_seed(&k)
-    }
+    use crate::peer::sign::golden_station as station;
 
     fn public() -> OperatorKey {
         station().public()

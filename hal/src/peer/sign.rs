@@ -96,6 +96,16 @@ pub(crate) fn seal_signed(buf: &mut [u8], len: usize, key: &StationKey) {
     rest.copy_from_slice(&key.sign(body));
 }
 
+/// The station key of the golden test datagrams: seed bytes 0x00, 0x01, …, 0x1f.
+#[cfg(test)]
+pub(crate) fn golden_station() -> StationKey {
+    let mut k = [0u8; 32];
+    for (i, b) in k.iter_mut().enumerate() {
+        *b = i as u8;
+    }
+    StationKey::from_seed(&k)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
