@@ -71,8 +71,9 @@ printf '\x00\x80\x83\x89\x00\xc8\x80\x00\x8e\x06' | seed oi_command create1-sess
 # Sealed peer datagrams: state (kind selector 0) with status READY; path with the hash fixed.
 { printf '\x00\x01\x00\x01\x00\x00\x00'; head -c 48 /dev/zero; } | seed peer_sealed state
 { printf '\x03\x01\x00'; head -c 40 /dev/zero; printf '\x00\x00\x00\x00\x00\x00\x00\x40'; head -c 8 /dev/zero; } | seed peer_sealed path
-{ printf 'SPFC\x01\x01'; head -c 86 /dev/zero; } | seed peer_message zero-state
-{ printf 'SPFC\x01\x02'; head -c 82 /dev/zero; } | seed peer_path zero-path
+# Version 2 (issue 17): a 100-byte state message; the shortest plan (no segment, signature).
+{ printf 'SPFC\x02\x01'; head -c 94 /dev/zero; } | seed peer_message zero-state
+{ printf 'SPFC\x02\x02'; head -c 114 /dev/zero; } | seed peer_path zero-path
 for f in "$repo"/config/*.toml "$repo"/config/*/agent*.toml; do
   [ -f "$f" ] && seed config "$(basename "$(dirname "$f")")-$(basename "$f")" <"$f"
 done
