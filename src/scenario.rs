@@ -100,10 +100,12 @@ impl Default for Realism {
     }
 }
 
-pub const FAULT_KINDS: [&str; 10] = [
+pub const FAULT_KINDS: [&str; 12] = [
     "hold",
     "hide",
     "wheeldrop",
+    "bump",
+    "cliff",
     "unplug",
     "garbage",
     "corrupt",

@@ -3,6 +3,8 @@
 pub mod base;
 pub mod check;
 pub mod demo;
+pub mod doctor;
+pub mod guard;
 pub mod mocap;
 pub mod operator;
 pub mod plan;

@@ -428,13 +428,13 @@ impl Peers {
             match op {
                 Operator::Command(Command::StopAll) => {
                     if !self.operator_stop {
-                        eprintln!("{}: t={now:.2}s operator stop-all: holding", self.prefix);
+                        crate::say!("{}: t={now:.2}s operator stop-all: holding", self.prefix);
                     }
                     self.operator_stop = true;
                 }
                 Operator::Command(Command::Resume) => {
                     if self.operator_stop {
-                        eprintln!("{}: t={now:.2}s operator resume", self.prefix);
+                        crate::say!("{}: t={now:.2}s operator resume", self.prefix);
                     }
                     self.operator_stop = false;
                 }
@@ -451,7 +451,7 @@ impl Peers {
     fn plan(&mut self, msg: &path_msg::Repr, now: f64, self_moving: bool) -> Option<Path> {
         if !self.takes_planner_paths {
             if !self.told_planner {
-                eprintln!(
+                crate::say!(
                     "{}: ignoring the planner's path: this agent's path.source is not \"planner\"",
                     self.prefix
                 );
@@ -464,7 +464,7 @@ impl Peers {
             .active()
             .any(|n| n.status.contains(Status::RUNNING));
         if self.started && (self_moving || others_running) {
-            eprintln!(
+            crate::say!(
                 "{}: new path refused: the formation is running",
                 self.prefix
             );
@@ -477,7 +477,7 @@ impl Peers {
         self.operator_stop = false;
         let dt = (msg.start_unix_ns as f64 - unix_ns() as f64) / 1e9;
         self.start_at = Some(now + dt.max(0.0));
-        eprintln!(
+        crate::say!(
             "{}: new plan {} from the operator: {:.2} m, start in {:.2} s",
             self.prefix,
             msg.plan,
@@ -496,10 +496,13 @@ impl Peers {
                 && self.other_path_seen.len() < self.other_path_seen.capacity()
             {
                 self.other_path_seen.push(m.msg.agent);
-                eprintln!(
+                crate::say!(
                     "{}: t={now:.2}s neighbour {} drives another path (hash {:#018x}, ours {:#018x}): \
                      not starting until every neighbour has the same path",
-                    self.prefix, m.msg.agent, m.msg.path_hash, self.hash
+                    self.prefix,
+                    m.msg.agent,
+                    m.msg.path_hash,
+                    self.hash
                 );
             }
         }
@@ -516,7 +519,7 @@ impl Peers {
             path,
         );
         if d.degraded != self.was_degraded {
-            eprintln!(
+            crate::say!(
                 "{}: t={now:.2}s consensus {} ({} of {} neighbours active)",
                 self.prefix,
                 if d.degraded {
@@ -530,9 +533,10 @@ impl Peers {
             self.was_degraded = d.degraded;
         }
         if started_now {
-            eprintln!(
+            crate::say!(
                 "{}: t={now:.2}s synchronised start: all {} neighbours ready",
-                self.prefix, live.total
+                self.prefix,
+                live.total
             );
         }
         if self.operator_stop {
@@ -679,7 +683,12 @@ pub fn report(out: &StepOutput, ready: bool, last: &mut Option<(f64, f64)>) -> O
         status,
         s: sp.s,
         ey: sp.ey,
-        sdot: path_speed(out.v, &sp),
+        // A stalled robot makes no progress whatever it is commanded (a retry included).
+        sdot: if out.stalled {
+            0.0
+        } else {
+            path_speed(out.v, &sp)
+        },
     })
 }
 
