@@ -314,10 +314,17 @@ fn write_formation(dir: &Path, me: u16, peer: u16, key_mode: u32) {
     std::fs::write(
         dir.join("formation.toml"),
         format!(
-            "name = \"pair\"\nkey_file = \"formation.key\"\n\n[agents.1]\ndelta_s = 0.0\n\
+            "name = \"pair\"\nkey_file = \"formation.key\"\nstation_key = \"station.pub\"\n\n\
+             [agents.1]\ndelta_s = 0.0\n\
              ey_ref = 0.0\naddress = \"127.0.0.1:{me}\"\nneighbours = [2]\n\n[agents.2]\n\
              delta_s = -0.6\ney_ref = 0.0\naddress = \"127.0.0.1:{peer}\"\nneighbours = [1]\n"
         ),
+    )
+    .unwrap();
+    let station = spfc_hal::peer::StationKey::from_seed(&[7; 32]).public();
+    std::fs::write(
+        dir.join("station.pub"),
+        spfc_hal::peer::to_hex32(&station.to_bytes()),
     )
     .unwrap();
     let key = dir.join("formation.key");
@@ -345,14 +352,17 @@ fn key_file_permissions_and_neighbour_probes_are_checked() {
     let (me, peer) = (free_port(), free_port());
     write_formation(&lab.dir, me, peer, 0o644);
     let cfg = lab.agent_file(1, PATH, "[formation]\nfile = \"formation.toml\"\n");
-    // A world-readable key: anyone on the computer could forge consensus messages.
+    // A world-readable key: anyone on the computer could forge consensus messages. The agent
+    // refuses to load it (issue 17), so the config check already fails, with the chmod.
     let (code, r) = doctor(&cfg, None);
-    fails_only_on(code, &r, "key file", "mode 644");
-    // The neighbour is not running: advice, not a failure.
-    let n = check(&r, "neighbours");
-    assert_eq!(n["status"], "warn", "{n}");
-    assert_eq!(n["required"], false);
-    assert!(n["detail"].as_str().unwrap().contains("agent 2"), "{n}");
+    fails_only_on(code, &r, "config", "mode 644");
+    assert!(
+        check(&r, "config")["detail"]
+            .as_str()
+            .unwrap()
+            .contains("run `chmod 600"),
+        "{r}"
+    );
     // Key 0600 and the neighbour answering probes: ready, with its round trip measured.
     write_formation(&lab.dir, me, peer, 0o600);
     let sock = std::net::UdpSocket::bind(("127.0.0.1", peer)).unwrap();
@@ -371,6 +381,16 @@ fn key_file_permissions_and_neighbour_probes_are_checked() {
     assert!(
         n["detail"].as_str().unwrap().contains("20/20 answered"),
         "{n}"
+    );
+    // Key 0600 and the neighbour not running: advice, not a failure.
+    let (code, r) = doctor(&cfg, None);
+    assert_eq!(code, 0, "{r}");
+    let quiet = check(&r, "neighbours");
+    assert_eq!(quiet["status"], "warn", "{quiet}");
+    assert_eq!(quiet["required"], false);
+    assert!(
+        quiet["detail"].as_str().unwrap().contains("agent 2"),
+        "{quiet}"
     );
 }
 

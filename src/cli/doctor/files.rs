@@ -93,16 +93,16 @@ pub(super) fn key_file(cfg: &AgentConfig) -> Check {
         return Check::fail(C, format!("{}: unreadable", k.display()), "restore it");
     };
     let mode = meta.mode() & 0o777;
-    // Anyone who can read the key can forge consensus messages; as ssh does for its keys,
-    // refuse world access and group write.
-    if mode & 0o027 != 0 {
+    // Anyone who can read the key can forge consensus messages: owner only, the rule
+    // `spfc run` enforces when it loads the key (formation::keys, issue 17).
+    if mode & 0o077 != 0 {
         Check::fail(
             C,
             format!(
-                "{} is mode {mode:o} (group-writable or world-accessible)",
+                "{} is mode {mode:o} (readable by group or others)",
                 k.display()
             ),
-            format!("chmod 640 {} (owner root, group spfc)", k.display()),
+            format!("chmod 600 {}", k.display()),
         )
     } else {
         Check::ok(C, format!("{} mode {mode:o}", k.display()))
