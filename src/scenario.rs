@@ -100,7 +100,7 @@ impl Default for Realism {
     }
 }
 
-pub const FAULT_KINDS: [&str; 11] = [
+pub const FAULT_KINDS: [&str; 12] = [
     "hold",
     "hide",
     "wheeldrop",
@@ -112,6 +112,7 @@ pub const FAULT_KINDS: [&str; 11] = [
     "kill",
     "wrong_path",
     "mocap_off",
+    "stop_all",
 ];
 
 /// A scripted fault.
@@ -122,7 +123,8 @@ pub struct Fault {
     /// "hold" (wheels blocked), "hide" (rigid body not tracked), "wheeldrop", "unplug" (pty
     /// gone for the interval), "garbage" / "corrupt" (bytes on the serial stream), "kill"
     /// (SIGKILL to the agent's process at `from`), "wrong_path" (the agent is configured with
-    /// another path instead of taking the planner's), "mocap_off" (every body untracked).
+    /// another path instead of taking the planner's), "mocap_off" (every body untracked),
+    /// "stop_all" (the operator's signed stop-all at `from`, resume at `to`; `agent` unused).
     pub kind: String,
     /// Seconds after the formation's start.
     pub from: f64,

@@ -6,6 +6,7 @@ pub mod demo;
 pub mod doctor;
 pub mod guard;
 pub mod mocap;
+pub mod operator;
 pub mod plan;
 pub mod results;
 pub mod run;

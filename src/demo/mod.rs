@@ -5,7 +5,9 @@
 pub mod collect;
 pub mod forge;
 pub mod netns;
+pub mod operator;
 pub mod out_dir;
+pub mod record;
 pub mod report;
 pub mod setup;
 pub mod soak;
@@ -30,6 +32,10 @@ pub struct DemoOptions {
     pub spoof_hz: Option<f64>,
     /// Replay an old authentic state message of agent 1 to the others at this rate (Hz).
     pub replay_hz: Option<f64>,
+    /// Send stop-all, resume and plans forged with the group key to every agent (Hz).
+    pub forge_operator_hz: Option<f64>,
+    /// Record every datagram to the agents and play it all back once parked ([`record`]).
+    pub record_replay: bool,
     pub quiet: bool,
     /// Every process in a network namespace of its own, robots behind impaired links.
     pub netns: Option<netns::NetnsOptions>,
@@ -109,6 +115,27 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         Some(no) => Some(netns::create(n, no, o.seed, &mut ports.hosts)?),
         None => None,
     };
+    let mut recorder = None;
+    if o.record_replay {
+        if lab.is_some() {
+            return Err("--record-replay runs on loopback only (not with --netns)".into());
+        }
+        let socks: Vec<std::net::UdpSocket> = (0..n)
+            .map(|_| std::net::UdpSocket::bind("127.0.0.1:0"))
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("recorder: {e}"))?;
+        ports.relays = socks
+            .iter()
+            .map(|s| s.local_addr().map(|a| a.port()))
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("recorder: {e}"))?;
+        let to = ports
+            .agents
+            .iter()
+            .map(|p| std::net::SocketAddr::from(([127, 0, 0, 1], *p)))
+            .collect();
+        recorder = Some(record::Recorder::start(socks, to));
+    }
     setup::write_formation(s, &ports, out).map_err(|e| format!("formation: {e}"))?;
     let agent_files =
         setup::write_agents(s, &ports, out).map_err(|e| format!("agent files: {e}"))?;
@@ -156,13 +183,13 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         Some(l) => {
             let (path, files) = (s.path.clone(), agent_files.clone());
             lab_emu::net::ns::within(&l.emu.ns, move || {
-                crate::cli::plan::send_path(&path, &files, remaining.max(1.0))
+                crate::cli::plan::send_path(&path, &files, remaining.max(1.0), None)
                     .map_err(std::io::Error::other)
             })
             .map_err(|e| e.to_string())?;
         }
         None => {
-            crate::cli::plan::send_path(&s.path, &agent_files, remaining.max(1.0))?;
+            crate::cli::plan::send_path(&s.path, &agent_files, remaining.max(1.0), None)?;
         }
     }
     let start_emu_s = emu_t0.elapsed().as_secs_f64() + remaining.max(1.0);
@@ -196,6 +223,19 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         let to = others.filter(|(m, _)| m.id != 1).map(|(_, a)| *a).collect();
         forge::spawn(kind, to, hz, forger_ns(), spoof_stop.clone())
     });
+    let forged_operator = o.forge_operator_hz.map(|hz| {
+        let group = std::fs::read_to_string(out.join("formation.key"))
+            .ok()
+            .and_then(|t| spfc_hal::peer::parse_hex32(&t).ok())
+            .unwrap_or([0; 32]);
+        forge::spawn(
+            forge::Kind::Operator { group },
+            addrs.clone(),
+            hz,
+            forger_ns(),
+            spoof_stop.clone(),
+        )
+    });
     // Progress until every agent is stopped at the end, the duration runs out, or Ctrl-C.
     let tty = std::io::stderr().is_terminal() && !o.quiet;
     let mut last_print = Instant::now();
@@ -209,6 +249,8 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         .map(|_| crate::spatial::Tracker::new(Default::default()))
         .collect();
     let mut monitor = soak::Monitor::create(out, emu_t0).map_err(|e| format!("soak.csv: {e}"))?;
+    let mut operator = operator::Script::new(s, out)?;
+    let mut replay_report = serde_json::Value::Null;
     let names: Vec<(String, u32)> = std::iter::once("lab-emu".to_string())
         .chain(
             s.formation
@@ -223,6 +265,7 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         monitor.tick(&names);
         // Scripted SIGKILLs: a netbook that dies without a word.
         let t_emu = emu_t0.elapsed().as_secs_f64();
+        operator.tick(t_emu - start_emu_s, emu_t0);
         for f in s.faults.iter().filter(|f| f.kind == "kill") {
             if t_emu >= start_emu_s + f.from
                 && !killed.contains(&f.agent)
@@ -292,6 +335,12 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
             last_print = Instant::now();
         }
         if done == n
+            && let Some(rec) = &recorder
+        {
+            replay_report = replay_phase(rec, s, out, &agent_files, &mut procs, emu_t0, &addrs)?;
+            break;
+        }
+        if done == n
             || !died.is_empty()
             || emu_died
             || alive < n - killed.len()
@@ -346,6 +395,7 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
     spoof_stop.store(true, Ordering::SeqCst);
     let spoofed = spoof.and_then(|h| h.join().ok()).unwrap_or(0);
     let replayed = replay.and_then(|h| h.join().ok()).unwrap_or(0);
+    let forged_operator = forged_operator.and_then(|h| h.join().ok()).unwrap_or(0);
     // Stop the agents (each stops its robot and leaves the OI), then the emulator.
     let mut agents = Procs(procs.0.split_off(1));
     agents.signal_all(libc::SIGTERM);
@@ -384,8 +434,14 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
     let mut json = json;
     json["spoofed_messages"] = serde_json::json!(spoofed);
     json["replayed_messages"] = serde_json::json!(replayed);
+    json["forged_operator_messages"] = serde_json::json!(forged_operator);
     json["start_emu_s"] = serde_json::json!(start_emu_s);
     json["killed"] = serde_json::json!(killed);
+    json["operator"] = operator.finish();
+    json["replay_recording"] = replay_report;
+    if let Some(r) = recorder {
+        r.finish();
+    }
     json["complete"] = serde_json::json!(incomplete.is_empty());
     json["incomplete"] = serde_json::json!(incomplete);
     json["consensus"] = serde_json::json!(consensus_counters(s, out));
@@ -415,6 +471,112 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         interrupted,
         out: out.clone(),
     })
+}
+
+/// (operator datagrams, distinct ones) among `rec`: the station repeats each byte for byte.
+fn operator_datagrams(rec: &[Vec<u8>]) -> (usize, usize) {
+    let op: Vec<&Vec<u8>> = rec
+        .iter()
+        .filter(|d| {
+            d.len() > 5
+                && matches!(
+                    d[5],
+                    spfc_hal::peer::KIND_PATH | spfc_hal::peer::KIND_COMMAND
+                )
+        })
+        .collect();
+    let mut distinct = op.clone();
+    distinct.sort();
+    distinct.dedup();
+    (op.len(), distinct.len())
+}
+
+/// Per sending agent, how many of its recorded state messages acknowledge a stop-all
+/// (`OPERATOR_STOP`), decoded with the run's group key.
+fn stop_acks(rec: &record::Recording, out: &Path) -> serde_json::Value {
+    let Ok(f) = crate::formation::Formation::load(&out.join("formation.toml")) else {
+        return serde_json::Value::Null;
+    };
+    let mut acks = std::collections::BTreeMap::<u32, u64>::new();
+    for d in rec.iter().flatten() {
+        if let Ok(m) = spfc_hal::peer::message::Repr::parse_bytes(d, &f.key)
+            && m.status
+                .contains(spfc_hal::peer::message::Status::OPERATOR_STOP)
+        {
+            *acks.entry(m.agent).or_default() += 1;
+        }
+    }
+    serde_json::json!(acks)
+}
+
+/// The `--record-replay` phase, with the formation parked at the end: play the recording back
+/// to every agent, restart one agent (agent 2, or the only one) with its state folder kept and
+/// a log folder of its own (`agentN-restart/`), play it back again. Returns what was played
+/// when, for metrics.json.
+fn replay_phase(
+    rec: &record::Recorder,
+    s: &Scenario,
+    out: &Path,
+    agent_files: &[PathBuf],
+    procs: &mut Procs,
+    emu_t0: Instant,
+    to: &[std::net::SocketAddr],
+) -> Result<serde_json::Value, String> {
+    let recording = rec.freeze();
+    let emu = || emu_t0.elapsed().as_secs_f64();
+    let first = emu();
+    record::play(&recording, to).map_err(|e| format!("replay: {e}"))?;
+    std::thread::sleep(Duration::from_millis(1500));
+    let idx = 1.min(s.formation.members().len() - 1);
+    let id = s.formation.members()[idx].id;
+    let child = &mut procs.0[1 + idx];
+    // SAFETY: kill(2) on our own child's pid.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let t = Instant::now();
+    while child.try_wait().ok().flatten().is_none() && t.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let log_dir = out.join(format!("agent{id}"));
+    let text = std::fs::read_to_string(&agent_files[idx]).map_err(|e| e.to_string())?;
+    let text = text
+        .replace(
+            &format!("dir = \"{}\"", log_dir.display()),
+            &format!("dir = \"{}-restart\"", log_dir.display()),
+        )
+        .replace(
+            "file = \"formation.toml\"\n",
+            &format!(
+                "file = \"formation.toml\"\nstate_dir = \"{}\"\n",
+                log_dir.display()
+            ),
+        );
+    let restart_file = out.join(format!("agent{id}.restart.toml"));
+    std::fs::write(&restart_file, text).map_err(|e| e.to_string())?;
+    let log = std::fs::File::create(out.join(format!("agent{id}.restart.log")))
+        .map_err(|e| e.to_string())?;
+    let new = Command::new(spfc_exe())
+        .args(["run", "--config"])
+        .arg(&restart_file)
+        .current_dir(out)
+        .stdout(Stdio::null())
+        .stderr(log)
+        .spawn()
+        .map_err(|e| format!("restart agent {id}: {e}"))?;
+    let _ = std::mem::replace(child, new).wait();
+    // Connected to Motive and the robot, neighbours heard.
+    std::thread::sleep(Duration::from_secs(3));
+    let second = emu();
+    record::play(&recording, to).map_err(|e| format!("replay: {e}"))?;
+    std::thread::sleep(Duration::from_millis(1500));
+    Ok(serde_json::json!({
+        "recorded": recording.iter().map(Vec::len).collect::<Vec<_>>(),
+        "recorded_operator": recording.iter().map(|r| operator_datagrams(r).0).collect::<Vec<_>>(),
+        "distinct_operator": recording.iter().map(|r| operator_datagrams(r).1).collect::<Vec<_>>(),
+        "operator_stop_acks": stop_acks(&recording, out),
+        "played_emu_s": [first, second],
+        "ended_emu_s": emu(),
+        "restarted": id,
+    }))
 }
 
 /// The last `n` lines of a log file (or why it cannot be read), indented for stderr.
