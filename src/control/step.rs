@@ -78,6 +78,9 @@ pub struct StepInput {
     pub shutdown: bool,
     /// Not started yet (no path, or the formation's synchronised start has not come): stop.
     pub hold: bool,
+    /// Started in a formation, but no neighbour is heard (and the formation says stop): stop
+    /// until one is heard again.
+    pub isolated: bool,
 }
 
 /// Why the command is what it is. Every non-`Tracking` reason commands a defined motion
@@ -107,6 +110,8 @@ pub enum Reason {
     /// Commanded to move, yet the robot has not moved for a while (held, blocked): stop,
     /// retried after a rest.
     Stalled,
+    /// No neighbour heard for the formation's timeout: stop until one is.
+    Isolated,
 }
 
 impl Reason {
@@ -123,6 +128,7 @@ impl Reason {
             Reason::Shutdown => "shutdown",
             Reason::WaitingForStart => "waiting_for_start",
             Reason::Stalled => "stalled",
+            Reason::Isolated => "isolated",
         }
     }
 }
@@ -285,6 +291,13 @@ impl Controller {
             out.spatial = self.tracker.update(&self.path, pose);
             return self.stop(now, Reason::WaitingForStart, out);
         }
+        if input.isolated {
+            self.stall.reset();
+            let pose = obs.pose;
+            out.pose = Some(pose);
+            out.spatial = self.tracker.update(&self.path, pose);
+            return self.stop(now, Reason::Isolated, out);
+        }
         // Where the robot will be when this command starts to act.
         let delay = self.settings.actuation_delay;
         let pose = self
@@ -387,6 +400,7 @@ mod tests {
             sdot_ref: 0.2,
             shutdown: false,
             hold: false,
+            isolated: false,
         }
     }
 

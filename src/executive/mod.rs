@@ -548,6 +548,7 @@ where
                     sdot_ref: decision.map_or(sdot_ref, |d| d.sdot_ref),
                     shutdown,
                     hold: !have_path || decision.is_some_and(|d| d.hold),
+                    isolated: decision.is_some_and(|d| d.isolated),
                 };
                 let out = controller.step(&input);
                 let t1 = Instant::now();

@@ -320,6 +320,8 @@ pub struct Decision {
     pub degraded: bool,
     /// Largest disagreement with a neighbour's slot (m), from the consensus law.
     pub formation_error: f64,
+    /// Started, yet no neighbour heard within the timeout, and the formation says stop.
+    pub isolated: bool,
 }
 
 /// The control loop's formation state.
@@ -618,6 +620,7 @@ pub fn decide(
                 active_neighbours: live.active,
                 degraded,
                 formation_error: f64::NAN,
+                isolated: false,
             },
             live,
             started_now,
@@ -625,13 +628,16 @@ pub fn decide(
     };
     let r = crate::formation::reference_speed(consensus, delta_s, s, now, table.active());
     let c = cap.cap(path, delta_s, s);
+    // Alone, the consensus would drive on at ṡ_form with nobody to agree with.
+    let isolated = *started && consensus.stop_when_isolated && live.total > 0 && live.active == 0;
     (
         Decision {
-            sdot_ref: r.sdot_ref.min(c),
+            sdot_ref: if isolated { 0.0 } else { r.sdot_ref.min(c) },
             hold: !*started,
             active_neighbours: live.active,
             degraded,
             formation_error: r.formation_error,
+            isolated,
         },
         live,
         started_now,
@@ -706,6 +712,41 @@ mod tests {
         // latency-hist ping's default 100 Hz is never limited.
         let mut l = ProbeLimiter::new();
         assert!((0..1000).all(|k| l.allow(k as f64 * 0.01)));
+    }
+
+    /// After the start, an agent that hears none of its neighbours for the timeout stops
+    /// (`on_isolated = "stop"`, the default) and drives on once one is heard; "continue"
+    /// keeps the old behaviour (ṡ_form alone).
+    #[test]
+    fn an_isolated_agent_stops_until_a_neighbour_is_heard() {
+        use crate::formation::{CapLimits, ConsensusSettings, Formation, NeighbourTable, SpeedCap};
+        let text = include_str!("../../config/triangle/formation.toml");
+        let key = spfc_hal::peer::Key::new(&[0x42; 32]);
+        let path = Path::from_pieces(crate::path::Pose2::default(), &[(10.0, 0.0)]).unwrap();
+        for (policy, stops) in [("", true), ("on_isolated = \"continue\"\n", false)] {
+            let text = format!("{policy}{text}");
+            let f = Formation::parse("f.toml", &text, key.clone()).unwrap();
+            let consensus = ConsensusSettings::new(&f, 0.002);
+            let cap = SpeedCap::for_formation(&f, CapLimits::from_mpc(&Default::default()));
+            let mut table = NeighbourTable::new(&f, 1, crate::formation::path_hash(&path)).unwrap();
+            let mut started = true;
+            let (d, _, _) = decide(
+                &mut table,
+                &consensus,
+                &cap,
+                0.0,
+                &mut started,
+                true,
+                5.0,
+                Some(1.0),
+                &path,
+            );
+            assert_eq!(d.isolated, stops, "{policy:?}: {d:?}");
+            assert_eq!(d.sdot_ref == 0.0, stops, "{policy:?}: {d:?}");
+        }
+        let bad = format!("on_isolated = \"panic\"\n{text}");
+        let e = Formation::parse("f.toml", &bad, key).unwrap_err();
+        assert_eq!(e.key, "on_isolated", "{e}");
     }
 
     #[test]

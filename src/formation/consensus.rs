@@ -29,6 +29,8 @@ pub struct ConsensusSettings {
     pub sdot_max: f64,
     /// Assumed one-way message latency (s), added to every message's age.
     pub latency: f64,
+    /// Stop while no neighbour is heard (the formation's `on_isolated`).
+    pub stop_when_isolated: bool,
 }
 
 impl ConsensusSettings {
@@ -39,6 +41,7 @@ impl ConsensusSettings {
             sdot_form: formation.sdot_form,
             sdot_max: formation.sdot_max,
             latency,
+            stop_when_isolated: formation.stop_when_isolated,
         }
     }
 }
@@ -130,6 +133,7 @@ mod tests {
             sdot_form: 0.2,
             sdot_max: 0.5,
             latency: 0.0,
+            stop_when_isolated: true,
         }
     }
 
@@ -203,6 +207,7 @@ mod tests {
         // Received 0.5 s ago at s = 1.0 moving 0.2 m/s, latency 10 ms: now at 1.0 + 0.2·0.51.
         let s = ConsensusSettings {
             latency: 0.01,
+            stop_when_isolated: true,
             ..settings()
         };
         let m = n(1, 0.0, 1.0, 0.2, 2.0);

@@ -11,6 +11,7 @@
 //! sdot_form = 0.2              # formation speed ṡ_form (m/s)
 //! sdot_max = 0.5               # upper clip of ṡ_ref (m/s)
 //! neighbour_timeout = 0.5      # s
+//! on_isolated = "stop"         # no neighbour heard for neighbour_timeout: "stop" or "continue"
 //!
 //! [agents.1]
 //! delta_s = 0.0                # m, ≤ 0: behind the front agent
@@ -126,6 +127,8 @@ struct FormationToml {
     neighbour_timeout: f64,
     #[serde(default = "d_lookahead")]
     cap_lookahead: f64,
+    #[serde(default = "d_on_isolated")]
+    on_isolated: String,
     agents: BTreeMap<String, AgentToml>,
 }
 
@@ -153,6 +156,9 @@ fn d_sdot_max() -> f64 {
 }
 fn d_timeout() -> f64 {
     0.5
+}
+fn d_on_isolated() -> String {
+    "stop".into()
 }
 fn d_lookahead() -> f64 {
     1.0
@@ -206,6 +212,9 @@ pub struct Formation {
     /// How far ahead (m) the speed cap looks for curvature (0 ..= 100); the cap never looks
     /// less far than braking from v_max needs. Default 1.0.
     pub cap_lookahead: f64,
+    /// An agent that has heard no neighbour for `neighbour_timeout` stops (`on_isolated =
+    /// "stop"`, the default) until one is heard again, or drives on at ṡ_form ("continue").
+    pub stop_when_isolated: bool,
     /// Members sorted by id.
     members: Vec<Member>,
     text: String,
@@ -384,6 +393,7 @@ fn build(name: &str, text: String, t: FormationToml, key: Key) -> Result<Formati
         sdot_max: t.sdot_max,
         neighbour_timeout: t.neighbour_timeout,
         cap_lookahead: t.cap_lookahead,
+        stop_when_isolated: t.on_isolated == "stop",
         members,
         text,
     })
@@ -404,6 +414,13 @@ fn validate(t: &FormationToml) -> Result<Vec<Member>, Invalid> {
     range("neighbour_timeout", t.neighbour_timeout, 0.05, 10.0)?;
     range("clock_tolerance", t.clock_tolerance, 0.01, 5.0)?;
     range("cap_lookahead", t.cap_lookahead, 0.0, 100.0)?;
+    if !matches!(t.on_isolated.as_str(), "stop" | "continue") {
+        return Err(invalid(
+            &["on_isolated"],
+            format!("{:?}", t.on_isolated),
+            "\"stop\" (stop while no neighbour is heard) or \"continue\" (drive on at sdot_form)",
+        ));
+    }
     if t.agents.is_empty() || t.agents.len() > MAX_AGENTS {
         return Err(invalid(
             &["agents"],

@@ -179,6 +179,7 @@ impl Agent {
             sdot_ref: decision.sdot_ref,
             shutdown: false,
             hold: decision.hold,
+            isolated: decision.isolated,
         };
         let out = self.controller.step(&input);
         if let Some(log) = &mut self.mpc_log
