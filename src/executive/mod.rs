@@ -407,6 +407,10 @@ where
                     }
                 }
             };
+            // Commands decided before the robot answered waited for its start-up, not for the
+            // serial path: their latency would only measure the start-up (tens of ms), so the
+            // steady-state figures leave them out.
+            let opened_at = Instant::now();
             let mut last_err: Option<String> = None;
             let mut last_state = BaseState::default();
             let r = std::panic::catch_unwind(AssertUnwindSafe(|| {
@@ -420,7 +424,7 @@ where
                             }
                             let res = base.drive(c.v, c.w);
                             let t = Instant::now();
-                            if res.is_ok() {
+                            if res.is_ok() && c.step_end >= opened_at {
                                 let mut push = |s| {
                                     if lat_ser.try_push(s).is_err() {
                                         drops.fetch_add(1, Ordering::Relaxed);
