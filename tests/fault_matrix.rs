@@ -200,6 +200,29 @@ fn unplugged_serial_port_reconnects_and_the_formation_resumes() {
         "{}",
         r.summary(2)
     );
+    // A Create keeps its last command while the cable is out (nothing can reach it); the
+    // moment the port is back the first thing it hears is the stop, before any new drive.
+    let t0 = r.start() + 8.0;
+    let during = r.truth(2, t0 + 0.5, t1);
+    let kept = during.first().map(|t| t.cmd).unwrap_or_default();
+    let after = r.truth(2, t1, t1 + 3.0);
+    let first_new = after
+        .iter()
+        .find(|t| t.cmd != kept)
+        .expect("the re-plugged robot heard something");
+    let stop_at = after.iter().find(|t| t.cmd == [0.0, 0.0]).map(|t| t.t);
+    let replug = after[0];
+    let d = (first_new.x - replug.x).hypot(first_new.y - replug.y);
+    eprintln!(
+        "unplug: command kept while unplugged {kept:?}; first command after the re-plug {:?} \
+         {:.3} s after it, {:.1} cm driven in between",
+        first_new.cmd,
+        first_new.t - replug.t,
+        d * 100.0
+    );
+    assert_eq!(first_new.cmd, [0.0, 0.0], "the stop comes first");
+    assert!(stop_at.is_some_and(|s| s - replug.t <= 0.5), "{stop_at:?}");
+    assert!(d <= 0.05, "{:.3} m driven between the re-plug and the stop", d);
     let moving = r.truth(2, t1, t1 + 3.0).iter().any(|t| t.v > 0.05);
     assert!(moving, "robot 2 drives again within 3 s of the re-plug");
     assert!(r.finished(), "{}", r.m);

@@ -70,7 +70,8 @@ pub struct Settings {
     pub startup_timeout: Duration,
     /// While running, no good frame for this long counts as a lost link. Default 0.5 s.
     pub stall_timeout: Duration,
-    /// First and largest reconnect back-off. Defaults 0.1 s and 1 s.
+    /// First and largest reconnect back-off. Defaults 0.1 s and 0.2 s: a failed open costs
+    /// microseconds, and a re-plugged robot that kept its last command must hear the stop at once.
     pub backoff_min: Duration,
     pub backoff_max: Duration,
 }
@@ -91,7 +92,7 @@ impl Settings {
             startup_timeout: Duration::from_secs(3),
             stall_timeout: Duration::from_millis(500),
             backoff_min: Duration::from_millis(100),
-            backoff_max: Duration::from_secs(1),
+            backoff_max: Duration::from_millis(200),
         }
     }
 
