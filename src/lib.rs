@@ -17,3 +17,4 @@ pub mod recording;
 pub mod scenario;
 pub mod sim;
 pub mod spatial;
+pub mod station;

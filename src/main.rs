@@ -21,6 +21,8 @@ enum Command {
     Stop(cli::operator::CommandArgs),
     /// Let a formation stopped by `spfc stop` drive on (signed resume).
     Resume(cli::operator::CommandArgs),
+    /// The lab station in a browser: live map, goal pose, Go, Stop all, Resume.
+    Station(cli::station::Args),
     /// Solve MPC problem instances read as JSON lines on stdin.
     Solve(cli::solve::Args),
     /// Talk to one robot over its Open Interface: start-up, drive, print sensors.
@@ -57,6 +59,7 @@ fn main() -> ExitCode {
         Command::Resume(a) => {
             cli::operator::run_command(a, spfc_hal::peer::command::Command::Resume)
         }
+        Command::Station(a) => cli::station::run(a),
         Command::Solve(a) => cli::solve::run(a),
         Command::Base(a) => cli::base::run(a),
         Command::Mocap(a) => cli::mocap::run(a),

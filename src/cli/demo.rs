@@ -52,6 +52,12 @@ pub struct Args {
     #[arg(long, value_name = "D,J,LOSS", default_value = "none", requires = "netns",
           value_parser = lab_emu::net::Impairment::parse)]
     pub netem_in: lab_emu::net::Impairment,
+    /// Also run the lab station and serve its page at IP:PORT (prints the URL and token).
+    #[arg(long, value_name = "IP:PORT")]
+    pub station: Option<std::net::SocketAddr>,
+    /// Keep the lab running after the path until Ctrl-C (set goals from the station's page).
+    #[arg(long)]
+    pub hold: bool,
 }
 
 pub fn run(a: Args) -> ExitCode {
@@ -112,6 +118,8 @@ pub fn run(a: Args) -> ExitCode {
                 egress: a.netem,
                 ingress: a.netem_in,
             }),
+            station: a.station,
+            hold: a.hold,
         },
         stop,
     ) {

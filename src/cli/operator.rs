@@ -145,7 +145,7 @@ pub struct KeygenArgs {
     pub force: bool,
 }
 
-fn random_key() -> Result<[u8; KEY_LEN], String> {
+pub fn random_key() -> Result<[u8; KEY_LEN], String> {
     let mut b = [0u8; KEY_LEN];
     // SAFETY: getrandom(2) writes at most b.len() bytes into the buffer we own.
     let n = unsafe { libc::getrandom(b.as_mut_ptr().cast(), b.len(), 0) };

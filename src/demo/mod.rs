@@ -39,6 +39,10 @@ pub struct DemoOptions {
     pub quiet: bool,
     /// Every process in a network namespace of its own, robots behind impaired links.
     pub netns: Option<netns::NetnsOptions>,
+    /// Also run the lab station (`spfc station`), its page served here (issue 18).
+    pub station: Option<std::net::SocketAddr>,
+    /// Keep the lab running after the path (until Ctrl-C), so goals can be set from the page.
+    pub hold: bool,
 }
 
 struct Procs(Vec<Child>);
@@ -137,16 +141,27 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         recorder = Some(record::Recorder::start(socks, to));
     }
     setup::write_formation(s, &ports, out).map_err(|e| format!("formation: {e}"))?;
+    if o.station.is_some() {
+        station_in_formation(s, out)?;
+    }
     let agent_files =
         setup::write_agents(s, &ports, out).map_err(|e| format!("agent files: {e}"))?;
     // The formation starts ~4 s after the emulator: agents start, connect, get the path.
     let start_in = 4.0;
     let emu_t0 = Instant::now();
+    let emu_t0_unix_ns = crate::executive::peers::unix_ns();
     let mut procs = Procs(Vec::new());
     let emu_log = out.join("lab-emu.log");
+    let mut emu_args = setup::lab_emu_args(s, &ports, out, start_in, o.seed);
+    // Held: the emulator runs for a day (the demo ends it on Ctrl-C).
+    if o.hold
+        && let Some(i) = emu_args.iter().position(|a| a == "--duration")
+    {
+        emu_args[i + 1] = "86400".into();
+    }
     let mut emu_cmd = Command::new(spfc_exe());
     emu_cmd
-        .args(setup::lab_emu_args(s, &ports, out, start_in, o.seed))
+        .args(emu_args)
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(&emu_log).map_err(|e| e.to_string())?);
     if let Some(l) = &lab {
@@ -193,6 +208,11 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         }
     }
     let start_emu_s = emu_t0.elapsed().as_secs_f64() + remaining.max(1.0);
+    // Kept to the end of the run: dropping it would not stop its threads, `shutdown` does.
+    let station = match o.station {
+        Some(http) => Some(start_station(out, &ports, http, emu_t0_unix_ns)?),
+        None => None,
+    };
     let spoof_stop = Arc::new(AtomicBool::new(false));
     let addrs: Vec<std::net::SocketAddr> = ports
         .agents
@@ -340,15 +360,18 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
             replay_report = replay_phase(rec, s, out, &agent_files, &mut procs, emu_t0, &addrs)?;
             break;
         }
-        if done == n
+        if (done == n && !o.hold)
             || !died.is_empty()
             || emu_died
             || alive < n - killed.len()
-            || Instant::now() > deadline
+            || (Instant::now() > deadline && !o.hold)
             || stop.load(Ordering::Relaxed)
         {
             break;
         }
+    }
+    if let Some(r) = station {
+        r.shutdown();
     }
     if tty {
         eprintln!();
@@ -577,6 +600,54 @@ fn replay_phase(
         "ended_emu_s": emu(),
         "restarted": id,
     }))
+}
+
+/// Add the station's address (a free loopback port) and the scenario's turning radius to
+/// `out/formation.toml`, before the agents read it.
+fn station_in_formation(s: &Scenario, out: &Path) -> Result<(), String> {
+    let port = setup::free_port().map_err(|e| format!("station port: {e}"))?;
+    let file = out.join("formation.toml");
+    let text = std::fs::read_to_string(&file).map_err(|e| e.to_string())?;
+    let text = text.replacen(
+        "\nkey_file = ",
+        &format!(
+            "\nstation = \"127.0.0.1:{port}\"\nturning_radius = {}\nkey_file = ",
+            s.path_spec.radius
+        ),
+        1,
+    );
+    std::fs::write(&file, text).map_err(|e| e.to_string())
+}
+
+/// Start the lab station on the run's formation and mocap stream; print its URL and token and
+/// write them, with the emulator's time 0 in UNIX ns, to `out/station.json` (for tests).
+fn start_station(
+    out: &Path,
+    ports: &setup::Ports,
+    http: std::net::SocketAddr,
+    emu_t0_unix_ns: u64,
+) -> Result<crate::station::Running, String> {
+    let f = crate::formation::Formation::load(&out.join("formation.toml"))
+        .map_err(|e| e.to_string())?;
+    let st = crate::cli::operator::Station::for_formation(&f, None)?;
+    let mocap = crate::cli::station::mocap_settings(
+        std::net::SocketAddrV4::new(ports.hosts.emu, ports.mocap_command),
+        std::net::Ipv4Addr::LOCALHOST,
+        std::net::Ipv4Addr::new(239, 255, 42, 99),
+        ports.mocap_data,
+    );
+    let r = crate::station::start(crate::station::Options {
+        formation: f,
+        station: st,
+        mocap,
+        http,
+        token: None,
+    })?;
+    eprintln!("spfc demo: station {}?token={}", r.url, r.token);
+    eprintln!("spfc demo: station operator token {}", r.token);
+    let info = serde_json::json!({"url": r.url, "token": r.token, "emu_t0_unix_ns": emu_t0_unix_ns});
+    std::fs::write(out.join("station.json"), info.to_string()).map_err(|e| e.to_string())?;
+    Ok(r)
 }
 
 /// The last `n` lines of a log file (or why it cannot be read), indented for stderr.

@@ -380,6 +380,8 @@ impl Peers {
             .iter()
             .filter_map(|n| formation.member(*n))
             .map(|m| m.address)
+            // The lab station (issue 18) hears every agent's state too.
+            .chain(formation.station)
             .collect();
         sock.set_nonblocking(true).ok()?;
         Some(Peers {

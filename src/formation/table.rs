@@ -12,6 +12,8 @@
 //! sdot_max = 0.5               # upper clip of ṡ_ref (m/s)
 //! neighbour_timeout = 0.5      # s
 //! on_isolated = "stop"         # no neighbour heard for neighbour_timeout: "stop" or "continue"
+//! station = "127.0.0.1:7200"   # optional: the lab station (`spfc station`) hears every agent's state here
+//! turning_radius = 0.5         # m: the station plans its Dubins paths with this radius
 //!
 //! [agents.1]
 //! delta_s = 0.0                # m, ≤ 0: behind the front agent
@@ -129,6 +131,9 @@ struct FormationToml {
     cap_lookahead: f64,
     #[serde(default = "d_on_isolated")]
     on_isolated: String,
+    station: Option<String>,
+    #[serde(default = "d_turning_radius")]
+    turning_radius: f64,
     agents: BTreeMap<String, AgentToml>,
 }
 
@@ -159,6 +164,9 @@ fn d_timeout() -> f64 {
 }
 fn d_on_isolated() -> String {
     "stop".into()
+}
+fn d_turning_radius() -> f64 {
+    0.5
 }
 fn d_lookahead() -> f64 {
     1.0
@@ -215,6 +223,10 @@ pub struct Formation {
     /// An agent that has heard no neighbour for `neighbour_timeout` stops (`on_isolated =
     /// "stop"`, the default) until one is heard again, or drives on at ṡ_form ("continue").
     pub stop_when_isolated: bool,
+    /// The lab station's address (`station`): every agent sends its state messages there too.
+    pub station: Option<SocketAddr>,
+    /// The station's Dubins turning radius (m, 0.05 ..= 100). Default 0.5.
+    pub turning_radius: f64,
     /// Members sorted by id.
     members: Vec<Member>,
     text: String,
@@ -394,6 +406,8 @@ fn build(name: &str, text: String, t: FormationToml, key: Key) -> Result<Formati
         neighbour_timeout: t.neighbour_timeout,
         cap_lookahead: t.cap_lookahead,
         stop_when_isolated: t.on_isolated == "stop",
+        station: t.station.as_deref().and_then(|a| a.parse().ok()),
+        turning_radius: t.turning_radius,
         members,
         text,
     })
@@ -414,6 +428,12 @@ fn validate(t: &FormationToml) -> Result<Vec<Member>, Invalid> {
     range("neighbour_timeout", t.neighbour_timeout, 0.05, 10.0)?;
     range("clock_tolerance", t.clock_tolerance, 0.01, 5.0)?;
     range("cap_lookahead", t.cap_lookahead, 0.0, 100.0)?;
+    range("turning_radius", t.turning_radius, 0.05, 100.0)?;
+    if let Some(a) = &t.station
+        && a.parse::<SocketAddr>().is_err()
+    {
+        return Err(invalid(&["station"], format!("{a:?}"), "an IP:port, e.g. \"192.168.1.5:7200\""));
+    }
     if !matches!(t.on_isolated.as_str(), "stop" | "continue") {
         return Err(invalid(
             &["on_isolated"],

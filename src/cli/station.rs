@@ -1,0 +1,80 @@
+//! `spfc station`: the lab station in a browser ([`crate::station`]).
+
+use crate::cli::operator::Station;
+use crate::formation::Formation;
+use spfc_hal::natnet::{ClientSettings, Transport};
+use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The formation file: agents, keys, the `station` address the agents report to.
+    #[arg(long, value_name = "FILE")]
+    pub formation: PathBuf,
+    /// Motive's command address (NatNet server).
+    #[arg(long, value_name = "IP:PORT", default_value = "127.0.0.1:1510")]
+    pub mocap: SocketAddrV4,
+    /// Local interface for the NatNet stream.
+    #[arg(long, default_value = "127.0.0.1")]
+    pub mocap_interface: Ipv4Addr,
+    /// NatNet multicast group.
+    #[arg(long, default_value = "239.255.42.99")]
+    pub mocap_group: Ipv4Addr,
+    /// NatNet data port.
+    #[arg(long, default_value_t = 1511)]
+    pub mocap_data_port: u16,
+    /// Where the page is served. Default loopback only; give a lab address to open it to the
+    /// lab network.
+    #[arg(long, value_name = "IP:PORT", default_value = "127.0.0.1:8018")]
+    pub http: SocketAddr,
+    /// The station's secret key. Default: the formation's station_key file with `.key`.
+    #[arg(long, value_name = "FILE")]
+    pub station_key: Option<PathBuf>,
+}
+
+/// The mocap settings of a station: every body (the client's body filter is not used).
+pub fn mocap_settings(server: SocketAddrV4, iface: Ipv4Addr, group: Ipv4Addr, port: u16) -> ClientSettings {
+    ClientSettings {
+        server,
+        iface,
+        transport: Transport::Multicast {
+            group,
+            data_port: port,
+        },
+        connect_timeout: std::time::Duration::from_secs(2),
+        ..ClientSettings::default()
+    }
+}
+
+pub fn run(a: Args) -> ExitCode {
+    let f = match Formation::load(&a.formation) {
+        Ok(f) => f,
+        Err(e) => return super::usage_error(e),
+    };
+    let station = match Station::for_formation(&f, a.station_key.as_deref()) {
+        Ok(s) => s,
+        Err(e) => return super::usage_error(e),
+    };
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        let _ = signal_hook::flag::register(sig, stop.clone());
+    }
+    let r = match crate::station::start(crate::station::Options {
+        formation: f,
+        station,
+        mocap: mocap_settings(a.mocap, a.mocap_interface, a.mocap_group, a.mocap_data_port),
+        http: a.http,
+        token: None,
+    }) {
+        Ok(r) => r,
+        Err(e) => return super::usage_error(e),
+    };
+    eprintln!("spfc station: {}?token={}", r.url, r.token);
+    eprintln!("spfc station: operator token {} (control calls: Authorization: Bearer TOKEN)", r.token);
+    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
+    r.shutdown();
+    ExitCode::SUCCESS
+}

@@ -1,0 +1,98 @@
+//! The operator's actions: a goal (the Dubins path from the front agent's mocap pose, with the
+//! formation's turning radius, checked lane by lane), Go (the path as one signed plan with a
+//! common start), Stop all and Resume (signed commands, as `spfc stop` / `spfc resume`).
+
+use super::live::{Live, Plan};
+use crate::cli::operator::{Station, send_command};
+use crate::formation::operator::COMMAND_REPEAT_S;
+use crate::formation::{CapLimits, Formation};
+use crate::path::{Pose2, dubins};
+use spfc_hal::peer::command::Command;
+use std::sync::{Arc, Mutex};
+
+/// Seconds between Go and the formation's common start: every agent has the plan by then.
+pub const START_IN_S: f64 = 1.0;
+
+/// Plan the path to `goal` (x, y, heading rad) from the front agent's current pose.
+pub fn set_goal(f: &Formation, live: &Mutex<Live>, goal: [f64; 3]) -> Result<Plan, String> {
+    if !goal.iter().all(|v| v.is_finite()) {
+        return Err("x, y and theta_deg must be finite numbers".into());
+    }
+    let front = live.lock().map_err(|_| "state poisoned")?.front();
+    let Some((id, p)) = front else {
+        return Err("no mocap pose of the front agent yet: is it on the floor and tracked?".into());
+    };
+    let from = Pose2::new(p[0], p[1], p[2]);
+    let to = Pose2::new(goal[0], goal[1], goal[2]);
+    let d = dubins::shortest(from, to, f.turning_radius)
+        .map_err(|e| format!("no Dubins path from agent {id}'s pose to the goal: {e}"))?;
+    let warning = f
+        .check_path(&d.path, &CapLimits::default())
+        .err()
+        .map(|e| e.to_string());
+    let plan = Plan {
+        goal,
+        word: d.word.as_str().to_string(),
+        path: d.path,
+        warning,
+        sent: None,
+    };
+    if let Ok(mut l) = live.lock() {
+        l.plan = Some(plan.clone());
+    }
+    Ok(plan)
+}
+
+/// Send the previewed path to every agent as one signed plan, starting in [`START_IN_S`].
+pub fn go(f: &Formation, st: &Station, live: &Mutex<Live>) -> Result<u64, String> {
+    let plan = live
+        .lock()
+        .map_err(|_| "state poisoned")?
+        .plan
+        .clone()
+        .ok_or("no goal set: set one first")?;
+    if let Some(w) = &plan.warning {
+        return Err(format!("a lane is infeasible on this path: {w}"));
+    }
+    let number = st.next_number()?;
+    let start = crate::executive::peers::unix_ns() + (START_IN_S * 1e9) as u64;
+    let msg = crate::formation::path_message(&plan.path, number, start).map_err(|e| e.to_string())?;
+    let mut buf = [0u8; spfc_hal::peer::path_msg::MAX_LEN];
+    let n = msg.emit(&mut buf, &st.key).map_err(|e| e.to_string())?;
+    let sock = std::net::UdpSocket::bind("0.0.0.0:0").map_err(|e| format!("socket: {e}"))?;
+    // Five copies 5 ms apart, as `spfc plan --send`: agents take one plan number once.
+    for copy in 0..5 {
+        if copy > 0 {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        for m in f.members() {
+            let _ = sock.send_to(&buf[..n], m.address);
+        }
+    }
+    if let Ok(mut l) = live.lock() {
+        if let Some(p) = &mut l.plan {
+            p.sent = Some(number);
+        }
+        l.last_command = Some(("go".into(), number));
+    }
+    Ok(number)
+}
+
+/// Sign `cmd` and send it to every agent, repeated for [`COMMAND_REPEAT_S`] on a thread of
+/// its own so the request returns at once (the first copy leaves within a millisecond or so:
+/// the number file is written first). The number goes to the page once sent.
+pub fn command(f: Arc<Formation>, st: Arc<Station>, live: Arc<Mutex<Live>>, cmd: Command) {
+    let name = match cmd {
+        Command::StopAll => "stop-all",
+        Command::Resume => "resume",
+    };
+    std::thread::spawn(move || {
+        let r = send_command(&f, &st, cmd, COMMAND_REPEAT_S);
+        if let Ok(mut l) = live.lock() {
+            l.last_command = Some(match r {
+                Ok((n, _)) => (name.to_string(), n),
+                Err(e) => (format!("{name} failed: {e}"), 0),
+            });
+        }
+    });
+}

@@ -1,0 +1,262 @@
+//! The lab station in a real browser (issue 18): headless Chromium (Debian's `chromium` and
+//! `chromium-driver`, installed by .ci/run) driven over WebDriver against
+//! `spfc demo --station … --hold` on a short straight path. From the page and from
+//! `/api/state`: the robots where the emulator's ground truth had them within the last 0.15 s
+//! (±3 cm), ≥ 10 updates a second; a goal typed into the page plus Go drives the front agent
+//! within 5 cm of it; Stop all halfway zeroes every robot's wheel commands within 0.3 s of the
+//! click (ground truth); Resume finishes; control without the token is refused (401/403); the
+//! station outlives the browser.
+
+mod common;
+#[path = "common/webdriver.rs"]
+mod webdriver;
+
+use common::{SPFC, Truth, read_truth};
+use serde_json::Value;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+struct Demo(Child);
+
+impl Drop for Demo {
+    fn drop(&mut self) {
+        // SAFETY: kill(2) on our own child: SIGINT ends the demo and its processes cleanly.
+        unsafe { libc_kill(self.0.id() as i32, 2) };
+        let t0 = Instant::now();
+        while self.0.try_wait().ok().flatten().is_none() && t0.elapsed() < Duration::from_secs(5) {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+unsafe extern "C" {
+    #[link_name = "kill"]
+    fn libc_kill(pid: i32, sig: i32) -> i32;
+}
+
+fn unix_s() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64()
+}
+
+/// A raw HTTP request to the station: (status, body).
+fn request(addr: &str, method: &str, path: &str, auth: Option<&str>, body: &str) -> (u16, String) {
+    let mut s = std::net::TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    let auth = auth.map_or(String::new(), |a| format!("Authorization: {a}\r\n"));
+    write!(
+        s,
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\n{auth}Content-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    )
+    .unwrap();
+    let mut raw = String::new();
+    let _ = s.read_to_string(&mut raw);
+    let (head, rest) = raw.split_once("\r\n\r\n").unwrap_or((&raw, ""));
+    let code = head.split_whitespace().nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
+    (code, rest.to_string())
+}
+
+fn state(addr: &str) -> Value {
+    let (code, body) = request(addr, "GET", "/api/state", None, "");
+    assert_eq!(code, 200, "{body}");
+    serde_json::from_str(&body).unwrap()
+}
+
+/// Every robot in `seen` ((id, x, y)) within 3 cm of a ground-truth pose of the interval
+/// [t0 − 0.15 s, t1] (UNIX s) — truth times are emulator times, `emu0` UNIX s.
+fn assert_near_truth(truth: &[Truth], emu0: f64, t0: f64, t1: f64, seen: &[(usize, f64, f64)], what: &str) {
+    for &(id, x, y) in seen {
+        let best = truth
+            .iter()
+            .filter(|t| t.robot == id && t.t + emu0 >= t0 - 0.15 && t.t + emu0 <= t1)
+            .map(|t| (t.x - x).hypot(t.y - y))
+            .fold(f64::INFINITY, f64::min);
+        assert!(best <= 0.03, "{what}: robot {id} at ({x:.3}, {y:.3}) is {best:.3} m from its truth of the last 0.15 s");
+    }
+}
+
+fn page_robots(b: &webdriver::Browser) -> Vec<(usize, f64, f64)> {
+    let v = b.eval(
+        "return [...document.querySelectorAll('[data-agent]')].map(e => \
+         [+e.dataset.agent, +e.dataset.x, +e.dataset.y]);",
+    );
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|r| (r[0].as_u64().unwrap() as usize, r[1].as_f64().unwrap(), r[2].as_f64().unwrap()))
+        .collect()
+}
+
+fn wait_for(limit: Duration, what: &str, mut ok: impl FnMut() -> bool) {
+    let t0 = Instant::now();
+    while !ok() {
+        assert!(t0.elapsed() < limit, "not within {limit:?}: {what}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume() {
+    if let Err(why) = webdriver::find() {
+        eprintln!("SKIPPED: {why} (apt-get install chromium chromium-driver; .ci/run does)");
+        return;
+    }
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/station-test");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let formation = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/triangle/formation.toml");
+    let scenario = dir.join("scenario.toml");
+    // A 1 m straight first path, so the formation is parked ~10 s after the start.
+    std::fs::write(
+        &scenario,
+        format!(
+            "name = \"station\"\nformation = {:?}\nformed_after = 3.0\nduration = 30.0\n\
+             [path]\nfrom = [0.0, 0.0, 0.0]\nto = [1.0, 0.0, 0.0]\nradius = 1.0\n\
+             [controller]\nwheel_speed_max = 0.5\n",
+            formation.display().to_string()
+        ),
+    )
+    .unwrap();
+    let http = format!("127.0.0.1:{}", common::free_port());
+    let out = dir.join("out");
+    let demo = Demo(
+        Command::new(SPFC)
+            .args(["demo", "--quiet", "--hold", "--station", &http, "--scenario"])
+            .arg(&scenario)
+            .arg("--out")
+            .arg(&out)
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(dir.join("demo.stderr")).unwrap())
+            .spawn()
+            .unwrap(),
+    );
+    let info_file = out.join("station.json");
+    wait_for(Duration::from_secs(20), "station.json", || info_file.exists());
+    let info: Value = serde_json::from_str(&std::fs::read_to_string(&info_file).unwrap()).unwrap();
+    let token = info["token"].as_str().unwrap().to_string();
+    let emu0 = info["emu_t0_unix_ns"].as_u64().unwrap() as f64 / 1e9;
+    let stderr = std::fs::read_to_string(dir.join("demo.stderr")).unwrap();
+    assert!(stderr.lines().any(|l| l.contains("token") && l.contains(&token)), "{stderr}");
+
+    // Control without the token is refused; the view is open.
+    let goal = r#"{"x":2.6,"y":0.5,"theta_deg":0}"#;
+    assert_eq!(request(&http, "POST", "/api/go", None, "").0, 401);
+    assert_eq!(request(&http, "POST", "/api/stop", Some("Bearer nope"), "").0, 403);
+    assert_eq!(request(&http, "POST", "/api/goal", Some(&format!("Basic {token}")), goal).0, 401);
+
+    let browser = webdriver::Browser::start(dir.join("chromium-profile"));
+    browser.goto(&format!("http://{http}/?token={token}"));
+    // Parked at the end of the first path: every agent heard, every robot on the map.
+    wait_for(Duration::from_secs(40), "the first path done", || {
+        let s = state(&http);
+        s["agents"].as_array().unwrap().iter().all(|a| a["status"] == "parked")
+            && page_robots(&browser).len() == 3
+    });
+
+    // Updates ≥ 10 a second over the WebSocket.
+    let n0 = browser.eval("return window.stationUpdates;").as_f64().unwrap();
+    let t0 = Instant::now();
+    std::thread::sleep(Duration::from_secs(2));
+    let n1 = browser.eval("return window.stationUpdates;").as_f64().unwrap();
+    let rate = (n1 - n0) / t0.elapsed().as_secs_f64();
+    eprintln!("page updates: {rate:.1} per second");
+    assert!(rate >= 10.0, "{rate:.1} updates/s");
+
+    // The goal through the page's fields, previewed, then Go.
+    browser.type_into("#goal-x", "2.6");
+    browser.type_into("#goal-y", "0.5");
+    browser.type_into("#goal-theta", "0");
+    browser.click("#set-goal");
+    wait_for(Duration::from_secs(5), "the preview", || {
+        state(&http)["path"]["goal"]["x"].as_f64() == Some(2.6)
+    });
+    let preview = state(&http)["path"].clone();
+    assert!(preview["warning"].is_null(), "{preview}");
+    browser.click("#go");
+    let go_at = unix_s();
+    wait_for(Duration::from_secs(5), "running", || {
+        state(&http)["agents"].as_array().unwrap().iter().all(|a| a["status"] == "running")
+    });
+    std::thread::sleep(Duration::from_secs(2));
+    // Moving: the page and the API against the truth.
+    let mut checks = Vec::new();
+    for _ in 0..5 {
+        let a = unix_s();
+        let page = page_robots(&browser);
+        let api: Vec<(usize, f64, f64)> = state(&http)["agents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| (r["id"].as_u64().unwrap() as usize, r["x"].as_f64().unwrap(), r["y"].as_f64().unwrap()))
+            .collect();
+        checks.push((a, unix_s(), page, api));
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let shot = browser.screenshot();
+    std::fs::write(dir.join("station.png"), &shot).unwrap();
+    // Stop all halfway (the path is ~1.7 m: ~4 s in), from the page.
+    let stop_at = unix_s();
+    browser.click("#stop-all");
+    let clicked = unix_s();
+    std::thread::sleep(Duration::from_millis(1500));
+    let truth = read_truth(&out.join("truth.csv"));
+    for (a, b, page, api) in &checks {
+        assert_near_truth(&truth, emu0, *a, *b, page, "page");
+        assert_near_truth(&truth, emu0, *a, *b, api, "/api/state");
+    }
+    for robot in 1..=3 {
+        let rows: Vec<&Truth> = truth.iter().filter(|t| t.robot == robot).collect();
+        let driving = rows
+            .iter()
+            .filter(|t| t.t + emu0 > go_at + 2.0 && t.t + emu0 < stop_at)
+            .any(|t| t.v.abs() > 0.05);
+        assert!(driving, "robot {robot} did not drive after Go");
+        let zero = rows
+            .iter()
+            .find(|t| t.t + emu0 >= stop_at && t.cmd == [0.0, 0.0])
+            .map(|t| t.t + emu0 - clicked)
+            .unwrap_or_else(|| panic!("robot {robot}: wheels never at 0 after Stop all"));
+        eprintln!("robot {robot}: wheel commands 0 {:.3} s after the click", zero);
+        assert!(zero <= 0.3, "robot {robot}: {zero:.3} s");
+        let moved = rows
+            .iter()
+            .filter(|t| t.t + emu0 >= clicked + zero + 0.01 && t.cmd != [0.0, 0.0])
+            .count();
+        assert_eq!(moved, 0, "robot {robot} commanded after the stop");
+    }
+    let acks = state(&http)["agents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|a| a["stop_ack"] == true)
+        .count();
+    assert_eq!(acks, 3, "stop acknowledged by {acks} agents");
+    browser.click("#resume");
+    wait_for(Duration::from_secs(30), "parked at the goal", || {
+        let s = state(&http);
+        s["agents"].as_array().unwrap().iter().all(|a| a["status"] == "parked")
+    });
+    std::thread::sleep(Duration::from_millis(500));
+    let s = state(&http);
+    let front = &s["agents"][0];
+    let miss = (front["x"].as_f64().unwrap() - 2.6).hypot(front["y"].as_f64().unwrap() - 0.5);
+    eprintln!("front agent {:.3} m from the goal", miss);
+    assert!(miss <= 0.05, "front agent {miss:.3} m from the goal: {s}");
+    let last = read_truth(&out.join("truth.csv"));
+    let t = last.iter().rev().find(|t| t.robot == 1).unwrap();
+    assert!((t.x - 2.6).hypot(t.y - 0.5) <= 0.05, "truth {t:?}");
+    // The browser goes; the station stays.
+    drop(browser);
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(state(&http)["agents"].as_array().unwrap().len(), 3);
+    let png = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/station.png");
+    std::fs::write(&png, &shot).unwrap();
+    drop(demo);
+}
