@@ -59,7 +59,11 @@ fn request(addr: &str, method: &str, path: &str, auth: Option<&str>, body: &str)
     let mut raw = String::new();
     let _ = s.read_to_string(&mut raw);
     let (head, rest) = raw.split_once("\r\n\r\n").unwrap_or((&raw, ""));
-    let code = head.split_whitespace().nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
+    let code = head
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
     (code, rest.to_string())
 }
 
@@ -71,14 +75,25 @@ fn state(addr: &str) -> Value {
 
 /// Every robot in `seen` ((id, x, y)) within 3 cm of a ground-truth pose of the interval
 /// [t0 − 0.15 s, t1] (UNIX s) — truth times are emulator times, `emu0` UNIX s.
-fn assert_near_truth(truth: &[Truth], emu0: f64, t0: f64, t1: f64, seen: &[(usize, f64, f64)], what: &str) {
+fn assert_near_truth(
+    truth: &[Truth],
+    emu0: f64,
+    t0: f64,
+    t1: f64,
+    seen: &[(usize, f64, f64)],
+    what: &str,
+) {
     for &(id, x, y) in seen {
         let best = truth
             .iter()
             .filter(|t| t.robot == id && t.t + emu0 >= t0 - 0.15 && t.t + emu0 <= t1)
             .map(|t| (t.x - x).hypot(t.y - y))
             .fold(f64::INFINITY, f64::min);
-        assert!(best <= 0.03, "{what}: robot {id} at ({x:.3}, {y:.3}) is {best:.3} m from its truth of the last 0.15 s");
+        eprintln!("{what}: robot {id} {:.1} mm from its truth", best * 1000.0);
+        assert!(
+            best <= 0.03,
+            "{what}: robot {id} at ({x:.3}, {y:.3}) is {best:.3} m from its truth of the last 0.15 s"
+        );
     }
 }
 
@@ -90,7 +105,13 @@ fn page_robots(b: &webdriver::Browser) -> Vec<(usize, f64, f64)> {
     v.as_array()
         .unwrap()
         .iter()
-        .map(|r| (r[0].as_u64().unwrap() as usize, r[1].as_f64().unwrap(), r[2].as_f64().unwrap()))
+        .map(|r| {
+            (
+                r[0].as_u64().unwrap() as usize,
+                r[1].as_f64().unwrap(),
+                r[2].as_f64().unwrap(),
+            )
+        })
         .collect()
 }
 
@@ -128,7 +149,14 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     let out = dir.join("out");
     let demo = Demo(
         Command::new(SPFC)
-            .args(["demo", "--quiet", "--hold", "--station", &http, "--scenario"])
+            .args([
+                "demo",
+                "--quiet",
+                "--hold",
+                "--station",
+                &http,
+                "--scenario",
+            ])
             .arg(&scenario)
             .arg("--out")
             .arg(&out)
@@ -138,33 +166,63 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
             .unwrap(),
     );
     let info_file = out.join("station.json");
-    wait_for(Duration::from_secs(20), "station.json", || info_file.exists());
+    wait_for(Duration::from_secs(20), "station.json", || {
+        info_file.exists()
+    });
     let info: Value = serde_json::from_str(&std::fs::read_to_string(&info_file).unwrap()).unwrap();
     let token = info["token"].as_str().unwrap().to_string();
     let emu0 = info["emu_t0_unix_ns"].as_u64().unwrap() as f64 / 1e9;
     let stderr = std::fs::read_to_string(dir.join("demo.stderr")).unwrap();
-    assert!(stderr.lines().any(|l| l.contains("token") && l.contains(&token)), "{stderr}");
+    assert!(
+        stderr
+            .lines()
+            .any(|l| l.contains("token") && l.contains(&token)),
+        "{stderr}"
+    );
 
     // Control without the token is refused; the view is open.
     let goal = r#"{"x":2.6,"y":0.5,"theta_deg":0}"#;
     assert_eq!(request(&http, "POST", "/api/go", None, "").0, 401);
-    assert_eq!(request(&http, "POST", "/api/stop", Some("Bearer nope"), "").0, 403);
-    assert_eq!(request(&http, "POST", "/api/goal", Some(&format!("Basic {token}")), goal).0, 401);
+    assert_eq!(
+        request(&http, "POST", "/api/stop", Some("Bearer nope"), "").0,
+        403
+    );
+    assert_eq!(
+        request(
+            &http,
+            "POST",
+            "/api/goal",
+            Some(&format!("Basic {token}")),
+            goal
+        )
+        .0,
+        401
+    );
 
     let browser = webdriver::Browser::start(dir.join("chromium-profile"));
     browser.goto(&format!("http://{http}/?token={token}"));
     // Parked at the end of the first path: every agent heard, every robot on the map.
     wait_for(Duration::from_secs(40), "the first path done", || {
         let s = state(&http);
-        s["agents"].as_array().unwrap().iter().all(|a| a["status"] == "parked")
+        s["agents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|a| a["status"] == "parked")
             && page_robots(&browser).len() == 3
     });
 
     // Updates ≥ 10 a second over the WebSocket.
-    let n0 = browser.eval("return window.stationUpdates;").as_f64().unwrap();
+    let n0 = browser
+        .eval("return window.stationUpdates;")
+        .as_f64()
+        .unwrap();
     let t0 = Instant::now();
     std::thread::sleep(Duration::from_secs(2));
-    let n1 = browser.eval("return window.stationUpdates;").as_f64().unwrap();
+    let n1 = browser
+        .eval("return window.stationUpdates;")
+        .as_f64()
+        .unwrap();
     let rate = (n1 - n0) / t0.elapsed().as_secs_f64();
     eprintln!("page updates: {rate:.1} per second");
     assert!(rate >= 10.0, "{rate:.1} updates/s");
@@ -177,14 +235,54 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     wait_for(Duration::from_secs(5), "the preview", || {
         state(&http)["path"]["goal"]["x"].as_f64() == Some(2.6)
     });
+    // The same goal the thesis's way: pressed on the map at (2.6, 0.5), dragged along +x.
+    browser.type_into("#goal-theta", "90");
+    browser.click("#set-goal");
+    wait_for(Duration::from_secs(5), "the 90° preview", || {
+        state(&http)["path"]["goal"]["theta_deg"]
+            .as_f64()
+            .is_some_and(|t| (t - 90.0).abs() < 1e-6)
+    });
+    // Rendered (the map grows to hold the path, so pixels are read after it has).
+    std::thread::sleep(Duration::from_millis(300));
+    let at = browser.eval("return screenOf(2.6, 0.5);");
+    let (gx, gy) = (at[0].as_f64().unwrap(), at[1].as_f64().unwrap());
+    browser.drag((gx, gy), (gx + 60.0, gy));
+    wait_for(Duration::from_secs(5), "the dragged goal", || {
+        let g = &state(&http)["path"]["goal"];
+        g["theta_deg"].as_f64().is_some_and(|t| t.abs() < 3.0)
+    });
     let preview = state(&http)["path"].clone();
+    let g = &preview["goal"];
+    let off = (g["x"].as_f64().unwrap() - 2.6).hypot(g["y"].as_f64().unwrap() - 0.5);
+    eprintln!(
+        "goal dragged on the map: {off:.3} m from (2.6, 0.5), heading {:.1}°",
+        g["theta_deg"]
+    );
+    assert!(off < 0.03, "dragged goal {g}");
     assert!(preview["warning"].is_null(), "{preview}");
     browser.click("#go");
     let go_at = unix_s();
     wait_for(Duration::from_secs(5), "running", || {
-        state(&http)["agents"].as_array().unwrap().iter().all(|a| a["status"] == "running")
+        state(&http)["agents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|a| a["status"] == "running")
     });
-    std::thread::sleep(Duration::from_secs(2));
+    std::thread::sleep(Duration::from_secs(1));
+    // Moving: the front robot's data-x takes ≥ 10 new values a second.
+    browser.eval(
+        "window.xs = new Set(); new MutationObserver(() => { \
+         const e = document.querySelector('[data-agent=\"1\"]'); if (e) window.xs.add(e.dataset.x); }) \
+         .observe(document.getElementById('robots'), {childList: true}); return 0;",
+    );
+    let t0 = Instant::now();
+    std::thread::sleep(Duration::from_secs(1));
+    let distinct = browser.eval("return window.xs.size;").as_f64().unwrap();
+    let per_s = distinct / t0.elapsed().as_secs_f64();
+    eprintln!("front robot's data-x: {per_s:.1} new values per second");
+    assert!(per_s >= 10.0, "{per_s:.1} new positions per second");
     // Moving: the page and the API against the truth.
     let mut checks = Vec::new();
     for _ in 0..5 {
@@ -194,7 +292,13 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
             .as_array()
             .unwrap()
             .iter()
-            .map(|r| (r["id"].as_u64().unwrap() as usize, r["x"].as_f64().unwrap(), r["y"].as_f64().unwrap()))
+            .map(|r| {
+                (
+                    r["id"].as_u64().unwrap() as usize,
+                    r["x"].as_f64().unwrap(),
+                    r["y"].as_f64().unwrap(),
+                )
+            })
             .collect();
         checks.push((a, unix_s(), page, api));
         std::thread::sleep(Duration::from_millis(200));
@@ -223,7 +327,10 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
             .find(|t| t.t + emu0 >= stop_at && t.cmd == [0.0, 0.0])
             .map(|t| t.t + emu0 - clicked)
             .unwrap_or_else(|| panic!("robot {robot}: wheels never at 0 after Stop all"));
-        eprintln!("robot {robot}: wheel commands 0 {:.3} s after the click", zero);
+        eprintln!(
+            "robot {robot}: wheel commands 0 {:.3} s after the click",
+            zero
+        );
         assert!(zero <= 0.3, "robot {robot}: {zero:.3} s");
         let moved = rows
             .iter()
@@ -241,17 +348,22 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     browser.click("#resume");
     wait_for(Duration::from_secs(30), "parked at the goal", || {
         let s = state(&http);
-        s["agents"].as_array().unwrap().iter().all(|a| a["status"] == "parked")
+        s["agents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|a| a["status"] == "parked")
     });
     std::thread::sleep(Duration::from_millis(500));
     let s = state(&http);
     let front = &s["agents"][0];
-    let miss = (front["x"].as_f64().unwrap() - 2.6).hypot(front["y"].as_f64().unwrap() - 0.5);
+    let (goal_x, goal_y) = (g["x"].as_f64().unwrap(), g["y"].as_f64().unwrap());
+    let miss = (front["x"].as_f64().unwrap() - goal_x).hypot(front["y"].as_f64().unwrap() - goal_y);
     eprintln!("front agent {:.3} m from the goal", miss);
     assert!(miss <= 0.05, "front agent {miss:.3} m from the goal: {s}");
     let last = read_truth(&out.join("truth.csv"));
     let t = last.iter().rev().find(|t| t.robot == 1).unwrap();
-    assert!((t.x - 2.6).hypot(t.y - 0.5) <= 0.05, "truth {t:?}");
+    assert!((t.x - goal_x).hypot(t.y - goal_y) <= 0.05, "truth {t:?}");
     // The browser goes; the station stays.
     drop(browser);
     std::thread::sleep(Duration::from_millis(300));

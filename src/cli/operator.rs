@@ -49,6 +49,11 @@ impl Station {
         })
     }
 
+    /// A station from its key and number file (tests, and callers that resolved both).
+    pub fn new(key: StationKey, number_file: PathBuf) -> Station {
+        Station { key, number_file }
+    }
+
     /// The next command number, persisted before it is returned.
     pub fn next_number(&self) -> Result<u64, String> {
         let last = crate::executive::peers::load_operator_number(&self.number_file)?;

@@ -34,7 +34,12 @@ pub struct Args {
 }
 
 /// The mocap settings of a station: every body (the client's body filter is not used).
-pub fn mocap_settings(server: SocketAddrV4, iface: Ipv4Addr, group: Ipv4Addr, port: u16) -> ClientSettings {
+pub fn mocap_settings(
+    server: SocketAddrV4,
+    iface: Ipv4Addr,
+    group: Ipv4Addr,
+    port: u16,
+) -> ClientSettings {
     ClientSettings {
         server,
         iface,
@@ -71,7 +76,10 @@ pub fn run(a: Args) -> ExitCode {
         Err(e) => return super::usage_error(e),
     };
     eprintln!("spfc station: {}?token={}", r.url, r.token);
-    eprintln!("spfc station: operator token {} (control calls: Authorization: Bearer TOKEN)", r.token);
+    eprintln!(
+        "spfc station: operator token {} (control calls: Authorization: Bearer TOKEN)",
+        r.token
+    );
     while !stop.load(std::sync::atomic::Ordering::Relaxed) {
         std::thread::sleep(std::time::Duration::from_millis(200));
     }

@@ -645,7 +645,8 @@ fn start_station(
     })?;
     eprintln!("spfc demo: station {}?token={}", r.url, r.token);
     eprintln!("spfc demo: station operator token {}", r.token);
-    let info = serde_json::json!({"url": r.url, "token": r.token, "emu_t0_unix_ns": emu_t0_unix_ns});
+    let info =
+        serde_json::json!({"url": r.url, "token": r.token, "emu_t0_unix_ns": emu_t0_unix_ns});
     std::fs::write(out.join("station.json"), info.to_string()).map_err(|e| e.to_string())?;
     Ok(r)
 }

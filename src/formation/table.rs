@@ -432,7 +432,11 @@ fn validate(t: &FormationToml) -> Result<Vec<Member>, Invalid> {
     if let Some(a) = &t.station
         && a.parse::<SocketAddr>().is_err()
     {
-        return Err(invalid(&["station"], format!("{a:?}"), "an IP:port, e.g. \"192.168.1.5:7200\""));
+        return Err(invalid(
+            &["station"],
+            format!("{a:?}"),
+            "an IP:port, e.g. \"192.168.1.5:7200\"",
+        ));
     }
     if !matches!(t.on_isolated.as_str(), "stop" | "continue") {
         return Err(invalid(

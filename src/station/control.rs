@@ -56,7 +56,8 @@ pub fn go(f: &Formation, st: &Station, live: &Mutex<Live>) -> Result<u64, String
     }
     let number = st.next_number()?;
     let start = crate::executive::peers::unix_ns() + (START_IN_S * 1e9) as u64;
-    let msg = crate::formation::path_message(&plan.path, number, start).map_err(|e| e.to_string())?;
+    let msg =
+        crate::formation::path_message(&plan.path, number, start).map_err(|e| e.to_string())?;
     let mut buf = [0u8; spfc_hal::peer::path_msg::MAX_LEN];
     let n = msg.emit(&mut buf, &st.key).map_err(|e| e.to_string())?;
     let sock = std::net::UdpSocket::bind("0.0.0.0:0").map_err(|e| format!("socket: {e}"))?;
@@ -95,4 +96,71 @@ pub fn command(f: Arc<Formation>, st: Arc<Station>, live: Arc<Mutex<Live>>, cmd:
             });
         }
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use spfc_hal::peer::Key;
+
+    const TRIANGLE: &str = include_str!("../../config/triangle/formation.toml");
+
+    fn lab(radius: f64) -> (Formation, Mutex<Live>) {
+        let text = TRIANGLE.replacen(
+            "\nkey_file",
+            &format!("\nturning_radius = {radius}\nkey_file"),
+            1,
+        );
+        let f = Formation::parse("triangle.toml", &text, Key::new(&[7; 32])).unwrap();
+        let live = Mutex::new(Live::new(&f));
+        live.lock()
+            .unwrap()
+            .pose(1, [1.0, 2.0, 0.0], std::time::Instant::now());
+        (f, live)
+    }
+
+    #[test]
+    fn a_goal_plans_from_the_front_agents_pose_and_warns_of_an_infeasible_lane() {
+        // R = 1 m: lanes at ±0.25 m keep 1 − κ e_y = 0.75 on every arc.
+        let (f, live) = lab(1.0);
+        let p = set_goal(&f, &live, [4.0, 4.0, 0.0]).unwrap();
+        let s = p.path.start_pose();
+        assert_eq!((s.x, s.y, s.theta), (1.0, 2.0, 0.0));
+        let e = p.path.end_pose();
+        assert!((e.x - 4.0).hypot(e.y - 4.0) < 1e-9, "{e:?}");
+        assert!(p.warning.is_none(), "{:?}", p.warning);
+        // R = 0.3 m: the outer lane of a turn passes within 0.05 m of its centre.
+        let (f, live) = lab(0.3);
+        let p = set_goal(&f, &live, [1.0, 3.0, std::f64::consts::PI]).unwrap();
+        let w = p.warning.expect("a lane 0.25 m off an arc of R = 0.3 m");
+        assert!(w.contains("ey_ref"), "{w}");
+        // Go refuses it (before any key or socket is touched).
+        let number =
+            std::env::temp_dir().join(format!("spfc-station-{}.number", std::process::id()));
+        let st = Station::new(crate::formation::keys::test_station(), number.clone());
+        assert!(go(&f, &st, &live).unwrap_err().contains("infeasible"));
+        assert!(!number.exists(), "no number spent on a refused plan");
+        // No pose of the front agent: a clear error, no path.
+        let (f, _) = lab(1.0);
+        let empty = Mutex::new(Live::new(&f));
+        let e = set_goal(&f, &empty, [4.0, 4.0, 0.0]).unwrap_err();
+        assert!(e.contains("front agent"), "{e}");
+        assert!(set_goal(&f, &live, [f64::NAN, 0.0, 0.0]).is_err());
+    }
+
+    #[test]
+    fn the_formation_names_the_station_address_or_says_what_is_wrong() {
+        let with = |line: &str| {
+            let text = TRIANGLE.replacen("\nkey_file", &format!("\n{line}\nkey_file"), 1);
+            Formation::parse("t.toml", &text, Key::new(&[7; 32]))
+        };
+        let f = with("station = \"127.0.0.1:7200\"").unwrap();
+        assert_eq!(f.station, Some("127.0.0.1:7200".parse().unwrap()));
+        assert_eq!(f.turning_radius, 0.5);
+        let e = with("station = \"lab-pc\"").unwrap_err();
+        assert_eq!(e.key, "station", "{e}");
+        let e = with("turning_radius = 0.0").unwrap_err();
+        assert_eq!(e.key, "turning_radius", "{e}");
+        assert_eq!(with("").unwrap().station, None);
+    }
 }

@@ -99,7 +99,10 @@ fn handle(mut req: Request, sh: &Arc<Shared>) {
         }
         (Method::Post, p @ ("/api/goal" | "/api/go" | "/api/stop" | "/api/resume")) => {
             match authorised(&req, &sh.token) {
-                Err(401) => err(401, "control needs Authorization: Bearer TOKEN (printed by the station at start)"),
+                Err(401) => err(
+                    401,
+                    "control needs Authorization: Bearer TOKEN (printed by the station at start)",
+                ),
                 Err(_) => err(403, "wrong operator token"),
                 Ok(()) => {
                     let mut body = String::new();
@@ -108,7 +111,10 @@ fn handle(mut req: Request, sh: &Arc<Shared>) {
                 }
             }
         }
-        _ => err(404, "no such page; the station serves /, /ws and /api/{state,goal,go,stop,resume}"),
+        _ => err(
+            404,
+            "no such page; the station serves /, /ws and /api/{state,goal,go,stop,resume}",
+        ),
     };
     let _ = req.respond(resp);
 }
@@ -118,7 +124,12 @@ fn control_call(path: &str, body: &str, sh: &Shared) -> Response<std::io::Cursor
         "/api/goal" => {
             let v: serde_json::Value = match serde_json::from_str(body) {
                 Ok(v) => v,
-                Err(e) => return err(400, &format!("body: {e}; expected {{\"x\":..,\"y\":..,\"theta_deg\":..}}")),
+                Err(e) => {
+                    return err(
+                        400,
+                        &format!("body: {e}; expected {{\"x\":..,\"y\":..,\"theta_deg\":..}}"),
+                    );
+                }
             };
             let num = |k: &str| v.get(k).and_then(serde_json::Value::as_f64);
             let (Some(x), Some(y), Some(th)) = (num("x"), num("y"), num("theta_deg")) else {
@@ -133,7 +144,10 @@ fn control_call(path: &str, body: &str, sh: &Shared) -> Response<std::io::Cursor
             }
         }
         "/api/go" => match control::go(&sh.formation, &sh.station, &sh.live) {
-            Ok(n) => json(200, &serde_json::json!({"plan": n, "start_in_s": control::START_IN_S})),
+            Ok(n) => json(
+                200,
+                &serde_json::json!({"plan": n, "start_in_s": control::START_IN_S}),
+            ),
             Err(e) => err(409, &e),
         },
         _ => {
@@ -148,7 +162,10 @@ fn control_call(path: &str, body: &str, sh: &Shared) -> Response<std::io::Cursor
                 sh.live.clone(),
                 cmd,
             );
-            json(200, &serde_json::json!({"sent": path.trim_start_matches("/api/")}))
+            json(
+                200,
+                &serde_json::json!({"sent": path.trim_start_matches("/api/")}),
+            )
         }
     }
 }
@@ -175,7 +192,11 @@ fn websocket(req: Request, sh: Arc<Shared>) {
         let period = Duration::from_secs_f64(1.0 / PUSH_HZ);
         let mut next = Instant::now();
         while !sh.stop.load(Ordering::Relaxed) {
-            let Ok(text) = sh.live.lock().map(|l| l.to_json(Instant::now()).to_string()) else {
+            let Ok(text) = sh
+                .live
+                .lock()
+                .map(|l| l.to_json(Instant::now()).to_string())
+            else {
                 break;
             };
             // A browser that closed its tab fails the write: the thread ends.
@@ -189,4 +210,33 @@ fn websocket(req: Request, sh: Arc<Shared>) {
             }
         }
     });
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn control_needs_the_bearer_token() {
+        let server = tiny_http::Server::http("127.0.0.1:0").unwrap();
+        let addr = server.server_addr().to_ip().unwrap();
+        let ask = move |auth: Option<&'static str>| {
+            use std::io::{Read, Write};
+            let mut s = std::net::TcpStream::connect(addr).unwrap();
+            let h = auth.map_or(String::new(), |a| format!("Authorization: {a}\r\n"));
+            write!(s, "POST /api/go HTTP/1.1\r\nHost: x\r\n{h}Content-Length: 0\r\nConnection: close\r\n\r\n").unwrap();
+            let _ = s.read(&mut [0u8; 1]);
+        };
+        for (auth, want) in [
+            (None, Err(401)),
+            (Some("Basic abc"), Err(401)),
+            (Some("Bearer abd"), Err(403)),
+            (Some("Bearer ab"), Err(403)),
+            (Some("Bearer abc"), Ok(())),
+        ] {
+            let t = std::thread::spawn(move || ask(auth));
+            let req = server.recv().unwrap();
+            assert_eq!(super::authorised(&req, "abc"), want, "{auth:?}");
+            drop(req);
+            t.join().unwrap();
+        }
+    }
 }

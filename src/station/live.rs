@@ -204,3 +204,70 @@ pub fn status_name(s: Option<Status>, age: Option<f64>) -> &'static str {
         "waiting"
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use spfc_hal::peer::Key;
+
+    fn msg(agent: u32, epoch: u64, sequence: u64, status: Status) -> message::Repr {
+        message::Repr {
+            agent,
+            epoch,
+            sequence,
+            sent_ns: 0,
+            path_hash: 0,
+            s: 1.0,
+            sdot: 0.2,
+            ey: 0.01,
+            status,
+        }
+    }
+
+    #[test]
+    fn losses_count_within_an_epoch_and_a_restarted_agent_starts_afresh() {
+        let text = include_str!("../../config/triangle/formation.toml");
+        let f = Formation::parse("t.toml", text, Key::new(&[1; 32])).unwrap();
+        let mut l = Live::new(&f);
+        let t = Instant::now();
+        l.state(msg(2, 10, 1, Status::RUNNING), t);
+        l.state(msg(2, 10, 5, Status::RUNNING), t);
+        // An old or repeated message is not news.
+        l.state(msg(2, 10, 4, Status::FAULT), t);
+        let a = &l.agents[1];
+        assert_eq!((a.heard, a.lost), (2, 3));
+        assert_eq!(a.state.unwrap().0.status, Status::RUNNING);
+        // The agent died and came back: a newer epoch, numbering from 1 again.
+        l.state(msg(2, 20, 1, Status::READY), t);
+        let a = &l.agents[1];
+        assert_eq!((a.heard, a.lost, a.state.unwrap().0.epoch), (3, 3, 20));
+        // Unknown agents are ignored; the JSON holds every member, heard or not.
+        l.state(msg(9, 1, 1, Status::RUNNING), t);
+        let j = l.to_json(t);
+        let ids: Vec<u64> = j["agents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|a| a["id"].as_u64().unwrap())
+            .collect();
+        assert_eq!(ids, [1, 2, 3]);
+        assert_eq!(j["agents"][0]["status"], "unknown");
+        assert_eq!(j["agents"][1]["status"], "ready");
+    }
+
+    #[test]
+    fn status_names_follow_the_flags_and_silence() {
+        let s = |st: Status, age: f64| status_name(Some(st), Some(age));
+        assert_eq!(s(Status::RUNNING.union(Status::READY), 0.1), "running");
+        assert_eq!(s(Status::STOPPED.union(Status::READY), 0.1), "parked");
+        assert_eq!(s(Status::STOPPED.union(Status::FAULT), 0.1), "faulted");
+        assert_eq!(
+            s(Status::OPERATOR_STOP.union(Status::STOPPED), 0.1),
+            "stopped"
+        );
+        assert_eq!(s(Status::READY, 0.1), "ready");
+        assert_eq!(s(Status::empty(), 0.1), "waiting");
+        assert_eq!(s(Status::RUNNING, SILENT_AFTER_S + 0.1), "silent");
+        assert_eq!(status_name(None, None), "unknown");
+    }
+}

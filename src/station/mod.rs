@@ -83,10 +83,19 @@ pub fn start(o: Options) -> Result<Running, String> {
             .map_err(|e| format!("thread {name}: {e}"))
     };
     let (l, s) = (live.clone(), stop.clone());
-    threads.push(spawn("station-mocap", Box::new(move || listen::mocap(o.mocap, l, s)))?);
+    threads.push(spawn(
+        "station-mocap",
+        Box::new(move || listen::mocap(o.mocap, l, s)),
+    )?);
     let (l, s) = (live.clone(), stop.clone());
-    threads.push(spawn("station-states", Box::new(move || listen::states(sock, key, l, s)))?);
-    threads.push(spawn("station-http", Box::new(move || http::serve(server, sh)))?);
+    threads.push(spawn(
+        "station-states",
+        Box::new(move || listen::states(sock, key, l, s)),
+    )?);
+    threads.push(spawn(
+        "station-http",
+        Box::new(move || http::serve(server, sh)),
+    )?);
     Ok(Running {
         url: format!("http://{http_addr}/"),
         token,

@@ -13,7 +13,12 @@ use std::time::{Duration, Instant};
 const ELEMENT: &str = "element-6066-11e4-a52e-4f735466cecf";
 
 /// One HTTP/1.1 request; returns (status, body as JSON).
-fn http(port: u16, method: &str, path: &str, body: Option<&Value>) -> std::io::Result<(u16, Value)> {
+fn http(
+    port: u16,
+    method: &str,
+    path: &str,
+    body: Option<&Value>,
+) -> std::io::Result<(u16, Value)> {
     let mut s = TcpStream::connect(("127.0.0.1", port))?;
     s.set_read_timeout(Some(Duration::from_secs(30)))?;
     let b = body.map(|v| v.to_string()).unwrap_or_default();
@@ -66,7 +71,10 @@ fn http(port: u16, method: &str, path: &str, body: Option<&Value>) -> std::io::R
         .unwrap_or(0);
     let rest = String::from_utf8_lossy(&raw[head_end..]).to_string();
     let body = if chunked { dechunk(&rest) } else { rest };
-    Ok((status, serde_json::from_str(&body).unwrap_or(Value::String(body))))
+    Ok((
+        status,
+        serde_json::from_str(&body).unwrap_or(Value::String(body)),
+    ))
 }
 
 fn dechunk(mut s: &str) -> String {
@@ -115,7 +123,10 @@ impl Browser {
             .expect("chromedriver");
         let t0 = Instant::now();
         while http(port, "GET", "/status", None).is_err() {
-            assert!(t0.elapsed() < Duration::from_secs(10), "chromedriver not up in 10 s");
+            assert!(
+                t0.elapsed() < Duration::from_secs(10),
+                "chromedriver not up in 10 s"
+            );
             std::thread::sleep(Duration::from_millis(50));
         }
         let _ = std::fs::remove_dir_all(&profile);
@@ -152,7 +163,11 @@ impl Browser {
 
     /// Run `script` (a function body; `return` gives the value).
     pub fn eval(&self, script: &str) -> Value {
-        self.call("POST", "/execute/sync", Some(json!({"script": script, "args": []})))
+        self.call(
+            "POST",
+            "/execute/sync",
+            Some(json!({"script": script, "args": []})),
+        )
     }
 
     fn element(&self, css: &str) -> String {
@@ -173,7 +188,24 @@ impl Browser {
     pub fn type_into(&self, css: &str, text: &str) {
         let e = self.element(css);
         self.call("POST", &format!("/element/{e}/clear"), Some(json!({})));
-        self.call("POST", &format!("/element/{e}/value"), Some(json!({ "text": text })));
+        self.call(
+            "POST",
+            &format!("/element/{e}/value"),
+            Some(json!({ "text": text })),
+        );
+    }
+
+    /// Press the mouse at viewport pixel `from`, move to `to`, release (W3C actions, §17).
+    pub fn drag(&self, from: (f64, f64), to: (f64, f64)) {
+        let mv = |(x, y): (f64, f64)| {
+            json!({"type": "pointerMove", "duration": 100, "origin": "viewport",
+                   "x": x.round() as i64, "y": y.round() as i64})
+        };
+        let actions = json!({"actions": [{"type": "pointer", "id": "mouse",
+            "parameters": {"pointerType": "mouse"},
+            "actions": [mv(from), {"type": "pointerDown", "button": 0}, mv(to),
+                        {"type": "pointerUp", "button": 0}]}]});
+        self.call("POST", "/actions", Some(actions));
     }
 
     /// The page as PNG bytes.
@@ -188,7 +220,12 @@ impl Browser {
 
 impl Drop for Browser {
     fn drop(&mut self) {
-        let _ = http(self.port, "DELETE", &format!("/session/{}", self.session), None);
+        let _ = http(
+            self.port,
+            "DELETE",
+            &format!("/session/{}", self.session),
+            None,
+        );
         let _ = self.driver.kill();
         let _ = self.driver.wait();
         let _ = std::fs::remove_dir_all(&self.profile);
