@@ -104,3 +104,98 @@ pub fn start(o: Options) -> Result<Running, String> {
         threads,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use spfc_hal::peer::Key;
+    use spfc_hal::peer::message::{Repr, Status};
+    use std::time::{Duration, Instant};
+
+    fn status_of(r: &Running, id: usize) -> serde_json::Value {
+        r.live.lock().unwrap().to_json(Instant::now())["agents"][id].clone()
+    }
+
+    #[test]
+    fn the_station_hears_an_agent_that_dies_and_comes_back_and_needs_an_address() {
+        let text = include_str!("../../config/triangle/formation.toml");
+        let key = Key::new(&[5; 32]);
+        let no_addr = Formation::parse("t.toml", text, key.clone()).unwrap();
+        let st = || {
+            Station::new(
+                crate::formation::keys::test_station(),
+                "/nonexistent".into(),
+            )
+        };
+        let opts = |f: Formation| Options {
+            formation: f,
+            station: st(),
+            // Nobody streams there: the mocap thread keeps retrying, the rest works.
+            mocap: ClientSettings {
+                connect_timeout: Duration::from_millis(200),
+                transport: spfc_hal::natnet::Transport::Unicast,
+                server: "127.0.0.1:9".parse().unwrap(),
+                ..ClientSettings::default()
+            },
+            http: "127.0.0.1:0".parse().unwrap(),
+            token: Some("t".into()),
+        };
+        let e = start(opts(no_addr)).err().unwrap();
+        assert!(e.contains("station = \"IP:PORT\""), "{e}");
+        let port = UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let text = text.replacen(
+            "\nkey_file",
+            &format!("\nstation = \"127.0.0.1:{port}\"\nkey_file"),
+            1,
+        );
+        let f = Formation::parse("t.toml", &text, key.clone()).unwrap();
+        let r = start(opts(f)).unwrap();
+        assert!(r.url.starts_with("http://127.0.0.1:"), "{}", r.url);
+        let agent = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let send = |epoch: u64, seq: u64, k: &Key| {
+            let m = Repr {
+                agent: 2,
+                epoch,
+                sequence: seq,
+                sent_ns: crate::executive::peers::unix_ns(),
+                path_hash: 0,
+                s: 0.5,
+                sdot: 0.2,
+                ey: 0.25,
+                status: Status::RUNNING,
+            };
+            let mut b = [0u8; spfc_hal::peer::message::LEN];
+            m.emit(&mut b, k).unwrap();
+            agent.send_to(&b, ("127.0.0.1", port)).unwrap();
+        };
+        let wait = |what: &str, ok: &dyn Fn(&serde_json::Value) -> bool| {
+            let t0 = Instant::now();
+            while !ok(&status_of(&r, 1)) {
+                assert!(
+                    t0.elapsed() < Duration::from_secs(3),
+                    "{what}: {}",
+                    status_of(&r, 1)
+                );
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        };
+        for seq in 1..=5 {
+            send(100, seq, &key);
+        }
+        // A forgery (wrong key) is not heard.
+        send(100, 6, &Key::new(&[6; 32]));
+        wait("running", &|a| a["status"] == "running" && a["heard"] == 5);
+        // The agent dies: silent after SILENT_AFTER_S.
+        wait("silent", &|a| a["status"] == "silent");
+        // It comes back with a new epoch, numbering from 1.
+        send(200, 1, &key);
+        wait("back", &|a| {
+            a["status"] == "running" && a["heard"] == 6 && a["lost"] == 0
+        });
+        r.shutdown();
+    }
+}
