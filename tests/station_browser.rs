@@ -171,7 +171,19 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     });
     let info: Value = serde_json::from_str(&std::fs::read_to_string(&info_file).unwrap()).unwrap();
     let token = info["token"].as_str().unwrap().to_string();
-    let emu0 = info["emu_t0_unix_ns"].as_u64().unwrap() as f64 / 1e9;
+    // The truth's time 0 as the emulator states it (UNIX ns), not the demo's estimate.
+    let emu_log = std::fs::read_to_string(out.join("lab-emu.log")).unwrap();
+    let emu0 = emu_log
+        .lines()
+        .find_map(|l| l.strip_prefix(lab_emu::CLOCK_LINE))
+        .and_then(|v| v.trim().parse::<u64>().ok())
+        .unwrap_or_else(|| panic!("no clock line in lab-emu.log: {emu_log}")) as f64
+        / 1e9;
+    let estimate = info["emu_t0_unix_ns"].as_u64().unwrap() as f64 / 1e9;
+    eprintln!(
+        "emulator clock: {:.1} ms after the demo's estimate",
+        (emu0 - estimate) * 1e3
+    );
     let stderr = std::fs::read_to_string(dir.join("demo.stderr")).unwrap();
     assert!(
         stderr
@@ -325,16 +337,17 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
         let zero = rows
             .iter()
             .find(|t| t.t + emu0 >= stop_at && t.cmd == [0.0, 0.0])
-            .map(|t| t.t + emu0 - clicked)
+            .map(|t| t.t + emu0 - stop_at)
             .unwrap_or_else(|| panic!("robot {robot}: wheels never at 0 after Stop all"));
         eprintln!(
-            "robot {robot}: wheel commands 0 {:.3} s after the click",
-            zero
+            "robot {robot}: wheel commands 0 {zero:.3} s after the click was sent \
+             (WebDriver's click took {:.3} s)",
+            clicked - stop_at
         );
         assert!(zero <= 0.3, "robot {robot}: {zero:.3} s");
         let moved = rows
             .iter()
-            .filter(|t| t.t + emu0 >= clicked + zero + 0.01 && t.cmd != [0.0, 0.0])
+            .filter(|t| t.t + emu0 >= stop_at + zero + 0.01 && t.cmd != [0.0, 0.0])
             .count();
         assert_eq!(moved, 0, "robot {robot} commanded after the stop");
     }
