@@ -351,6 +351,15 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
             .count();
         assert_eq!(moved, 0, "robot {robot} commanded after the stop");
     }
+    // Every agent took the plan Go sent (same path hash).
+    let s = state(&http);
+    let on_plan = s["agents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|a| a["on_plan"] == true)
+        .count();
+    assert_eq!(on_plan, 3, "{s}");
     let acks = state(&http)["agents"]
         .as_array()
         .unwrap()

@@ -124,6 +124,11 @@ impl Live {
 
     /// What the page renders, also `GET /api/state`.
     pub fn to_json(&self, now: Instant) -> serde_json::Value {
+        let plan_hash = self
+            .plan
+            .as_ref()
+            .filter(|p| p.sent.is_some())
+            .map(|p| crate::formation::path_hash(&p.path));
         let agents: Vec<serde_json::Value> = self
             .agents
             .iter()
@@ -141,6 +146,8 @@ impl Live {
                     "s": st.map(|m| m.s), "sdot": st.map(|m| m.sdot), "e_y": st.map(|m| m.ey),
                     "pose_age": pose_age, "message_age": msg_age,
                     "heard": a.heard, "lost": a.lost,
+                    // Driving the path Go sent (true), another one (false), or not known.
+                    "on_plan": plan_hash.zip(st).map(|(h, m)| m.path_hash == h),
                     "loss": if a.heard + a.lost > 0 { a.lost as f64 / (a.heard + a.lost) as f64 } else { 0.0 },
                     "delta_s": a.delta_s, "ey_ref": a.ey_ref,
                     "trace": a.trace.iter().collect::<Vec<_>>(),
