@@ -49,6 +49,11 @@ impl Station {
         })
     }
 
+    /// A station from its key and number file (tests, and callers that resolved both).
+    pub fn new(key: StationKey, number_file: PathBuf) -> Station {
+        Station { key, number_file }
+    }
+
     /// The next command number, persisted before it is returned.
     pub fn next_number(&self) -> Result<u64, String> {
         let last = crate::executive::peers::load_operator_number(&self.number_file)?;
@@ -145,7 +150,7 @@ pub struct KeygenArgs {
     pub force: bool,
 }
 
-fn random_key() -> Result<[u8; KEY_LEN], String> {
+pub fn random_key() -> Result<[u8; KEY_LEN], String> {
     let mut b = [0u8; KEY_LEN];
     // SAFETY: getrandom(2) writes at most b.len() bytes into the buffer we own.
     let n = unsafe { libc::getrandom(b.as_mut_ptr().cast(), b.len(), 0) };
