@@ -222,7 +222,11 @@ fn unplugged_serial_port_reconnects_and_the_formation_resumes() {
     );
     assert_eq!(first_new.cmd, [0.0, 0.0], "the stop comes first");
     assert!(stop_at.is_some_and(|s| s - replug.t <= 0.5), "{stop_at:?}");
-    assert!(d <= 0.05, "{:.3} m driven between the re-plug and the stop", d);
+    assert!(
+        d <= 0.05,
+        "{:.3} m driven between the re-plug and the stop",
+        d
+    );
     let moving = r.truth(2, t1, t1 + 3.0).iter().any(|t| t.v > 0.05);
     assert!(moving, "robot 2 drives again within 3 s of the re-plug");
     assert!(r.finished(), "{}", r.m);
