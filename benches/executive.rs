@@ -2,9 +2,11 @@
 //! written), control-loop jitter next to `cyclictest` run at the same time on the same machine,
 //! CPU % and RSS of the `spfc run` process.
 //!
-//! Run: `cargo bench --bench executive` (SPFC_BENCH_SECS, default 30; needs `cyclictest` from
-//! Debian's rt-tests for the comparison column). SPFC_BENCH_READ_TIMEOUT_MS sets the agent's
-//! `robot.read_timeout_ms` (default: the config default).
+//! Run: `cargo bench --bench executive [-- --load N] [--repeat K] [--priority P|none] [--pin]`
+//! (SPFC_BENCH_SECS per phase, default 30; needs `cyclictest` from Debian's rt-tests for the
+//! comparison column). `--load N` runs a second phase with N CPU hogs at normal priority and
+//! prints it beside the quiet one; cyclictest runs at the control loop's SCHED_FIFO priority in
+//! each phase. SPFC_BENCH_READ_TIMEOUT_MS sets the agent's `robot.read_timeout_ms`.
 
 use latency_hist::log::{Log, Window, merge_stages};
 use latency_hist::report::Summary;
@@ -39,21 +41,35 @@ fn proc_stats(pid: u32) -> Option<(u64, u64)> {
     Some((cpu, rss))
 }
 
-/// cyclictest's latency histogram (µs → count) for one thread at `interval_us`.
-fn cyclictest(interval_us: u64, loops: u64) -> Option<Vec<(u64, u64)>> {
-    let out = Command::new("cyclictest")
-        .args([
-            "-q",
-            "-m",
-            "-i",
-            &interval_us.to_string(),
-            "-l",
-            &loops.to_string(),
-            "-h",
-            "20000",
-        ])
-        .output()
-        .ok()?;
+/// cyclictest's latency histogram (µs → count) for one thread at `interval_us`, at SCHED_FIFO
+/// `prio` (none: normal priority), on CPU 1 when `pin`.
+fn cyclictest(
+    interval_us: u64,
+    loops: u64,
+    prio: Option<u8>,
+    pin: bool,
+) -> Option<Vec<(u64, u64)>> {
+    let mut cmd = Command::new("cyclictest");
+    cmd.args([
+        "-q",
+        "-m",
+        "-i",
+        &interval_us.to_string(),
+        "-l",
+        &loops.to_string(),
+        "-h",
+        "20000",
+    ]);
+    if let Some(p) = prio {
+        cmd.args(["-p", &p.to_string()]);
+    }
+    if pin {
+        cmd.args(["-a", "1"]);
+    }
+    let out = cmd.output().ok()?;
+    if !out.status.success() {
+        return None;
+    }
     let text = String::from_utf8_lossy(&out.stdout);
     let rows: Vec<(u64, u64)> = text
         .lines()
@@ -98,16 +114,117 @@ fn print_stages(title: &str, stages: &[(String, hdrhistogram::Histogram<u64>)]) 
     }
 }
 
-fn main() {
-    let secs: f64 = std::env::var("SPFC_BENCH_SECS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(30.0);
-    let dir = std::env::temp_dir().join(format!("spfc-bench-{}", std::process::id()));
+/// Command line: `--load N` (CPU hogs in a second phase), `--repeat K` (quiet + loaded
+/// phases K times, medians printed), `--priority P|none` (the agent's `[threads] priority`),
+/// `--pin` (control loop on CPU 1, emulator and hogs free, cyclictest on CPU 1).
+#[derive(Debug, Clone)]
+struct Opts {
+    secs: f64,
+    load: usize,
+    repeat: usize,
+    priority: Option<String>,
+    pin: bool,
+}
+
+fn opts() -> Opts {
+    let mut o = Opts {
+        secs: std::env::var("SPFC_BENCH_SECS")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(30.0),
+        load: 0,
+        repeat: 1,
+        priority: None,
+        pin: false,
+    };
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        let mut num = |what: &str| -> usize {
+            it.next()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or_else(|| panic!("{what} needs a number"))
+        };
+        match a.as_str() {
+            "--load" => o.load = num("--load"),
+            "--repeat" => o.repeat = num("--repeat").max(1),
+            "--priority" => o.priority = it.next().cloned(),
+            "--pin" => o.pin = true,
+            _ => {} // cargo bench passes --bench
+        }
+    }
+    o
+}
+
+/// N busy processes at normal priority, the issue's `yes > /dev/null`; killed on drop.
+struct Hogs(Vec<std::process::Child>);
+
+impl Hogs {
+    fn start(n: usize) -> Hogs {
+        Hogs(
+            (0..n)
+                .map(|_| {
+                    Command::new("yes")
+                        .stdout(Stdio::null())
+                        .spawn()
+                        .expect("yes")
+                })
+                .collect(),
+        )
+    }
+}
+
+impl Drop for Hogs {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// What one phase measured: steady-state stages, cyclictest beside it, the agent's real time.
+struct Phase {
+    load: usize,
+    steady: Vec<(String, hdrhistogram::Histogram<u64>)>,
+    whole: Vec<(String, hdrhistogram::Histogram<u64>)>,
+    cyclictest: Option<Vec<(u64, u64)>>,
+    cyclictest_prio: Option<u8>,
+    cpu_pct: f64,
+    rss: (u64, u64),
+    realtime: String,
+}
+
+impl Phase {
+    fn p(&self, tag: &str, q: f64) -> Option<f64> {
+        self.steady
+            .iter()
+            .find(|(t, _)| t == tag)
+            .map(|(_, h)| h.value_at_quantile(q) as f64 / 1e3)
+    }
+}
+
+/// The control thread's SCHED_FIFO priority for the agent file's `[threads] priority`.
+fn control_priority(p: &Option<String>) -> Option<u8> {
+    let top: u8 = match p.as_deref() {
+        None => spfc::executive::rt::DEFAULT_PRIORITY,
+        Some("none") => return None,
+        Some(n) => n.parse().ok()?,
+    };
+    Some(spfc::executive::rt::Role::Control.priority(top))
+}
+
+fn run_phase(o: &Opts, load: usize) -> Phase {
+    let secs = o.secs;
+    let dir = std::env::temp_dir().join(format!("spfc-bench-{}-{load}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let (cp, dp) = (free_port(), free_port());
-    let mut emu = Command::new(SPFC)
+    let mut emu = Command::new(if o.pin { "taskset" } else { SPFC });
+    if o.pin {
+        emu.args(["-c", "0", SPFC]);
+    }
+    let mut emu = emu
         .args([
             "lab-emu",
             "--start=0,0,0",
@@ -136,16 +253,29 @@ fn main() {
     let read_timeout = std::env::var("SPFC_BENCH_READ_TIMEOUT_MS")
         .map(|v| format!("read_timeout_ms = {v}\n"))
         .unwrap_or_default();
+    let mut threads = String::new();
+    if let Some(p) = &o.priority {
+        let v = if p == "none" {
+            "\"none\"".into()
+        } else {
+            p.clone()
+        };
+        threads.push_str(&format!("priority = {v}\n"));
+    }
+    if o.pin {
+        threads.push_str("control_cpu = 1\n");
+    }
     std::fs::write(
         &cfg,
         format!(
             "[agent]\nid = 1\n[robot]\nport = \"{}/create1\"\n{read_timeout}[mocap]\nserver = \"127.0.0.1:{cp}\"\ndata_port = {dp}\n\
-             [path]\nfrom = [0.0, 0.0, 0.0]\nto = [{len}, 0.0, 0.0]\nradius = 0.5\n[log]\ndir = \"{}/logs\"\nsummary_period = 3600\n",
+             [path]\nfrom = [0.0, 0.0, 0.0]\nto = [{len}, 0.0, 0.0]\nradius = 0.5\n[threads]\n{threads}[log]\ndir = \"{}/logs\"\nsummary_period = 3600\n",
             dir.display(),
             dir.display()
         ),
     )
     .unwrap();
+    let hogs = Hogs::start(load);
     let mut run = Command::new(SPFC)
         .args([
             "run",
@@ -158,9 +288,20 @@ fn main() {
         .spawn()
         .unwrap();
     let pid = run.id();
-    // cyclictest in parallel at the control loop's own period (100 ms), same duration.
-    let ct = std::thread::spawn(move || cyclictest(100_000, secs as u64 * 10));
+    // cyclictest in parallel at the control loop's own period (100 ms) and priority, same
+    // duration; if SCHED_FIFO is refused it is asked again at normal priority.
+    let ct_prio = control_priority(&o.priority);
+    let pin = o.pin;
+    let ct = std::thread::spawn(move || {
+        let loops = secs as u64 * 10;
+        match cyclictest(100_000, loops, ct_prio, pin) {
+            Some(r) if !r.is_empty() => (Some(r), ct_prio),
+            _ if ct_prio.is_some() => (cyclictest(100_000, loops, None, pin), None),
+            r => (r, None),
+        }
+    });
     std::thread::sleep(Duration::from_secs(2));
+    let realtime = summary_threads(pid);
     let (cpu0, _) = proc_stats(pid).unwrap_or((0, 0));
     let tc0 = Instant::now();
     let mut rss_max = 0;
@@ -182,39 +323,152 @@ fn main() {
     let ticks = 100.0; // USER_HZ on Linux
     let cpu_pct = (cpu1 - cpu0) as f64 / ticks / elapsed * 100.0;
     let _ = run.wait();
+    let (cyclictest, cyclictest_prio) = ct.join().unwrap_or((None, None));
+    drop(hogs);
     let _ = emu.kill();
     let _ = emu.wait();
     let log = Log::read(&dir.join("logs/latency.hlog")).expect("latency log");
-    println!("spfc run on the emulated lab, {secs:.0} s, 10 Hz control, 120 Hz mocap (one run)");
-    for (title, window) in [
-        (
-            "whole run (start-up included: serial open, phase lock converging)",
-            Window::default(),
-        ),
-        (
-            "steady state (intervals from 3 s on)",
-            Window {
-                from_s: Some(3.0),
-                to_s: None,
-            },
-        ),
-    ] {
-        print_stages(title, &merge_stages([&log], window));
+    let steady = merge_stages(
+        [&log],
+        Window {
+            from_s: Some(3.0),
+            to_s: None,
+        },
+    );
+    let whole = merge_stages([&log], Window::default());
+    let _ = std::fs::remove_dir_all(&dir);
+    Phase {
+        load,
+        steady,
+        whole,
+        cyclictest,
+        cyclictest_prio,
+        cpu_pct,
+        rss: (rss_first, rss_max),
+        realtime,
     }
-    match ct.join().ok().flatten() {
+}
+
+/// `spfc-serial FIFO 80, ...` for the agent's threads, from the kernel (2 s into the run).
+fn summary_threads(pid: u32) -> String {
+    spfc::executive::rt::thread_scheds(pid)
+        .iter()
+        .filter(|t| t.name.starts_with("spfc-") && t.name != "spfc-log" && t.name != "spfc-latency")
+        .map(|t| match t.fifo {
+            Some(p) => format!("{} FIFO {p}", t.name),
+            None => format!("{} normal", t.name),
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+fn print_phase(o: &Opts, ph: &Phase) {
+    println!(
+        "== {} ({} CPU hogs `yes > /dev/null` at normal priority){}; agent threads: {}",
+        if ph.load == 0 { "quiet" } else { "loaded" },
+        ph.load,
+        if o.pin {
+            ", pinned: control on CPU 1, lab-emu on CPU 0"
+        } else {
+            ""
+        },
+        ph.realtime
+    );
+    print_stages(
+        "whole run (start-up included: serial open, phase lock converging)",
+        &ph.whole,
+    );
+    print_stages("steady state (intervals from 3 s on)", &ph.steady);
+    match &ph.cyclictest {
         Some(rows) if !rows.is_empty() => println!(
-            "{:<20} {:>7} {:>10} {:>10} {:>10} {:>10}   (same run, -i 100000 -m, normal priority)",
+            "{:<20} {:>7} {:>10} {:>10} {:>10} {:>10}   (same run, -i 100000 -m, {})",
             "cyclictest",
             rows.iter().map(|r| r.1).sum::<u64>(),
-            quantile_us(&rows, 0.5),
-            quantile_us(&rows, 0.99),
-            quantile_us(&rows, 0.999),
-            rows.last().unwrap().0
+            quantile_us(rows, 0.5),
+            quantile_us(rows, 0.99),
+            quantile_us(rows, 0.999),
+            rows.last().unwrap().0,
+            ph.cyclictest_prio
+                .map_or("normal priority".into(), |p| format!(
+                    "SCHED_FIFO {p}, the control loop's"
+                ))
         ),
         _ => println!("cyclictest: not available (apt-get install rt-tests)"),
     }
     println!(
-        "spfc run CPU: {cpu_pct:.2} % of one core; RSS {rss_first} kB at start, max {rss_max} kB"
+        "spfc run CPU: {:.2} % of one core; RSS {} kB at start, max {} kB",
+        ph.cpu_pct, ph.rss.0, ph.rss.1
     );
-    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.retain(|x| x.is_finite());
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[v.len() / 2])
+}
+
+fn main() {
+    let o = opts();
+    let mut runs: Vec<Vec<Phase>> = Vec::new();
+    for r in 0..o.repeat {
+        let mut phases = vec![run_phase(&o, 0)];
+        if o.load > 0 {
+            phases.push(run_phase(&o, o.load));
+        }
+        println!(
+            "spfc run on the emulated lab, {:.0} s per phase, 10 Hz control, 120 Hz mocap (repeat {}/{})",
+            o.secs,
+            r + 1,
+            o.repeat
+        );
+        for ph in &phases {
+            print_phase(&o, ph);
+        }
+        runs.push(phases);
+    }
+    // Side by side: quiet and loaded, medians over the repeats (steady state, µs).
+    let cols = runs[0].len();
+    println!(
+        "\n== side by side, steady state, median of {} repeat(s), µs",
+        o.repeat
+    );
+    println!(
+        "{:<10} {:>9} {:>9} {:>13} {:>11} {:>14} {:>15}",
+        "phase",
+        "e2e p50",
+        "e2e p99",
+        "pose age p99",
+        "jitter p99",
+        "cyclictest p99",
+        "control step p99"
+    );
+    for c in 0..cols {
+        let col = |f: &dyn Fn(&Phase) -> Option<f64>| {
+            median(runs.iter().filter_map(|r| f(&r[c])).collect())
+                .map_or("-".into(), |v| format!("{v:.0}"))
+        };
+        let ct = |ph: &Phase| {
+            ph.cyclictest
+                .as_ref()
+                .filter(|r| !r.is_empty())
+                .map(|r| quantile_us(r, 0.99) as f64)
+        };
+        println!(
+            "{:<10} {:>9} {:>9} {:>13} {:>11} {:>14} {:>15}",
+            if runs[0][c].load == 0 {
+                "quiet".to_string()
+            } else {
+                format!("{} hogs", runs[0][c].load)
+            },
+            col(&|p| p.p(latency_hist::stages::E2E, 0.5)),
+            col(&|p| p.p(latency_hist::stages::E2E, 0.99)),
+            col(&|p| p.p(latency_hist::stages::POSE_AGE, 0.99)),
+            col(&|p| p.p(latency_hist::stages::JITTER, 0.99)),
+            col(&ct),
+            col(&|p| p.p(latency_hist::stages::CONTROL_STEP, 0.99)),
+        );
+    }
 }

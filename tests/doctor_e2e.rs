@@ -254,41 +254,10 @@ fn rigid_body_not_tracked_fails_and_an_unknown_body_is_named() {
     fails_only_on(code, &r, "mocap stream", "none with rigid body 7");
 }
 
-/// RLIMIT_RTPRIO 0 and a 64 KiB memlock limit, and (as root) CAP_SYS_NICE and CAP_IPC_LOCK
-/// dropped from the bounding set, so that the exec'd doctor has neither.
-fn no_realtime_limits() -> std::io::Result<()> {
-    const CAP_IPC_LOCK: libc::c_ulong = 14;
-    const CAP_SYS_NICE: libc::c_ulong = 23;
-    // SAFETY: plain system calls in the forked child.
-    unsafe {
-        let zero = libc::rlimit {
-            rlim_cur: 0,
-            rlim_max: 0,
-        };
-        let small = libc::rlimit {
-            rlim_cur: 64 << 10,
-            rlim_max: 64 << 10,
-        };
-        if libc::setrlimit(libc::RLIMIT_RTPRIO, &zero) != 0
-            || libc::setrlimit(libc::RLIMIT_MEMLOCK, &small) != 0
-        {
-            return Err(std::io::Error::last_os_error());
-        }
-        if libc::geteuid() == 0 {
-            for cap in [CAP_SYS_NICE, CAP_IPC_LOCK] {
-                if libc::prctl(libc::PR_CAPBSET_DROP, cap, 0, 0, 0) != 0 {
-                    return Err(std::io::Error::last_os_error());
-                }
-            }
-        }
-    }
-    Ok(())
-}
-
 #[test]
 fn no_rtprio_fails_the_priority_check_and_names_the_limit() {
     let lab = Lab::start("doc-rt", &["0,0,0"], &[]);
-    let cfg = lab.agent_file(1, PATH, "[threads]\npriority = 50\n");
+    let cfg = lab.agent_file(1, PATH, "[threads]\npriority = 50\nmlockall = false\n");
     let (code, r) = doctor(&cfg, Some(no_realtime_limits));
     fails_only_on(
         code,
@@ -296,8 +265,8 @@ fn no_rtprio_fails_the_priority_check_and_names_the_limit() {
         "real-time priority",
         "SCHED_FIFO 50 refused: Operation not permitted (os error 1) (RLIMIT_RTPRIO 0/0)",
     );
-    // The same limits with mlockall asked for: the memlock check fails as well.
-    let cfg = lab.agent_file(1, PATH, "[threads]\nmlockall = true\n");
+    // The same limits with mlockall asked for (real time opted out): the memlock check fails.
+    let cfg = lab.agent_file(1, PATH, "[threads]\npriority = \"none\"\nmlockall = true\n");
     let (code, r) = doctor(&cfg, Some(no_realtime_limits));
     fails_only_on(
         code,

@@ -103,6 +103,7 @@ pub fn run(a: Args) -> ExitCode {
     ) {
         Ok(o) if o.complete() => {
             print!("{}", demo::table(&o.metrics));
+            print!("{}", o.realtime);
             println!("metrics: {}", o.out.join("metrics.json").display());
             ExitCode::SUCCESS
         }

@@ -179,7 +179,7 @@ pub fn diagnose(file: &Path, wait: Duration) -> Vec<Check> {
     });
     out.push(robot);
     out.push(mocap);
-    out.push(limits::realtime(cfg.threads.priority));
+    out.push(limits::realtime(cfg.threads.priority.top()));
     out.push(limits::memlock(cfg.threads.mlockall));
     out.push(files::log_disk(&cfg));
     out.push(files::key_file(&cfg));

@@ -215,16 +215,55 @@ pub struct PathSection {
     pub file: Option<String>,
 }
 
-#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ThreadsSection {
-    /// SCHED_FIFO priority 1..=99 for the real-time threads; none = normal scheduling.
-    pub priority: Option<u8>,
+    /// SCHED_FIFO priority (1..=99) of the serial thread, the highest of the executive's;
+    /// the mocap, control and consensus threads run below it (`executive::rt::Role`).
+    /// `"none"` = normal scheduling. Default 80.
+    #[serde(default)]
+    pub priority: PrioritySetting,
     /// CPU to pin the control loop to; none = no affinity.
     pub control_cpu: Option<usize>,
-    /// mlockall(MCL_CURRENT|MCL_FUTURE) at start.
-    #[serde(default)]
+    /// mlockall(MCL_CURRENT|MCL_FUTURE) at start, where the memlock limit allows all of it.
+    /// Default true.
+    #[serde(default = "d_true")]
     pub mlockall: bool,
+}
+
+impl Default for ThreadsSection {
+    fn default() -> Self {
+        ThreadsSection {
+            priority: PrioritySetting::default(),
+            control_cpu: None,
+            mlockall: true,
+        }
+    }
+}
+
+/// `[threads] priority` as written: a number, or the word `"none"` (validated in `validate`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum PrioritySetting {
+    Number(i64),
+    Word(String),
+}
+
+impl Default for PrioritySetting {
+    fn default() -> Self {
+        PrioritySetting::Number(crate::executive::rt::DEFAULT_PRIORITY as i64)
+    }
+}
+
+impl PrioritySetting {
+    /// The serial thread's SCHED_FIFO priority; `None` = normal scheduling (`"none"`).
+    /// Only meaningful after validation (out-of-range numbers read as none).
+    pub fn top(&self) -> Option<u8> {
+        match self {
+            PrioritySetting::Number(n) => u8::try_from(*n).ok().filter(|p| (1..=99).contains(p)),
+            PrioritySetting::Word(_) => None,
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -675,8 +714,17 @@ fn validate(c: &AgentConfig) -> Result<(), Invalid> {
             ));
         }
     }
-    if let Some(p) = c.threads.priority {
-        range("threads", "priority", p as f64, 1.0, 99.0)?;
+    let bad_priority = |v: String| {
+        Err((
+            vec!["threads", "priority"],
+            v,
+            "a SCHED_FIFO priority 1 ..= 99, or \"none\" (normal scheduling)".into(),
+        ))
+    };
+    match &c.threads.priority {
+        PrioritySetting::Number(n) if !(1..=99).contains(n) => return bad_priority(n.to_string()),
+        PrioritySetting::Word(w) if w != "none" => return bad_priority(format!("{w:?}")),
+        _ => {}
     }
     range("log", "summary_period", c.log.summary_period, 0.1, 3600.0)?;
     let p = &c.path;
@@ -776,6 +824,31 @@ radius = 0.5
             msg.starts_with("agent1.toml:9: controller.period = 7: allowed 0.01 ..= 1"),
             "{msg}"
         );
+    }
+
+    #[test]
+    fn real_time_is_the_default_and_none_opts_out() {
+        let c = parse("a.toml", GOOD).unwrap();
+        assert_eq!(c.threads.priority.top(), Some(80));
+        assert!(c.threads.mlockall);
+        let with = |t: &str| parse("a.toml", &format!("{GOOD}\n[threads]\n{t}\n"));
+        assert_eq!(
+            with("priority = 40").unwrap().threads.priority.top(),
+            Some(40)
+        );
+        let none = with("priority = \"none\"\nmlockall = false").unwrap();
+        assert_eq!(none.threads.priority.top(), None);
+        assert!(!none.threads.mlockall);
+        for (bad, value) in [
+            ("priority = 0", "0"),
+            ("priority = 100", "100"),
+            ("priority = \"off\"", "\"off\""),
+        ] {
+            let e = with(bad).unwrap_err();
+            assert_eq!(e.key, "threads.priority", "{e}");
+            assert_eq!(e.value, value, "{e}");
+            assert!(e.to_string().contains("1 ..= 99, or \"none\""), "{e}");
+        }
     }
 
     #[test]

@@ -6,6 +6,7 @@ pub mod collect;
 pub mod forge;
 pub mod netns;
 pub mod out_dir;
+pub mod realtime;
 pub mod report;
 pub mod setup;
 pub mod soak;
@@ -90,6 +91,8 @@ pub struct Outcome {
     pub interrupted: bool,
     /// The output folder, absolute.
     pub out: PathBuf,
+    /// The processes' real time and the agents' steady-state latency, as printed.
+    pub realtime: String,
 }
 
 impl Outcome {
@@ -218,6 +221,7 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         )
         .zip(procs.0.iter().map(|c| c.id()))
         .collect();
+    let mut rt_snapshot: Option<realtime::Snapshot> = None;
     loop {
         std::thread::sleep(Duration::from_millis(250));
         monitor.tick(&names);
@@ -248,6 +252,17 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
                 st.as_deref(),
                 Some("tracking" | "fallback" | "aligning" | "end_of_path")
             );
+        }
+        // Once everyone drives, every thread has set itself up: what the kernel runs them at.
+        if rt_snapshot.is_none() && ever_drove.iter().all(|d| *d) {
+            let agents: Vec<(u32, u32)> = s
+                .formation
+                .members()
+                .iter()
+                .zip(procs.0.iter().skip(1))
+                .map(|(m, c)| (m.id, c.id()))
+                .collect();
+            rt_snapshot = Some(realtime::Snapshot::take(procs.0[0].id(), &agents));
         }
         let done = statuses
             .iter()
@@ -398,6 +413,11 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
             }))
             .collect::<Vec<_>>()
     );
+    // Steady state: from the formation's start (agents start ~1 s after the emulator, so this
+    // is a few seconds into their own clocks, after the phase lock has converged).
+    let (rt_json, rt_text) =
+        realtime::report(&rt_snapshot.unwrap_or_default(), out, start_emu_s + 2.0);
+    json["realtime"] = rt_json;
     if let (Some(no), Some(links)) = (&o.netns, &links) {
         json["network"] = netns::report(no, links);
     }
@@ -411,6 +431,7 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         incomplete,
         interrupted,
         out: out.clone(),
+        realtime: rt_text,
     })
 }
 

@@ -1,12 +1,16 @@
 //! The executive: one process per robot, fixed-rate threads, lock-free hand-offs.
 //!
-//! | thread | does | rate |
-//! |---|---|---|
-//! | `spfc-mocap` | blocks on the NatNet data socket, validates, publishes the pose | per frame (120 Hz) |
-//! | `spfc-serial` | owns the serial port: writes commands, polls the robot's stream | on command, else 100 Hz |
-//! | `spfc-control` | the control step on absolute deadlines | `controller.period` |
-//! | `spfc-latency` | HdrHistograms, interval log, summaries | 20 Hz, not real time |
-//! | `spfc-log` | telemetry CSV, reason changes | 20 Hz, not real time |
+//! | thread | does | rate | SCHED_FIFO (default) |
+//! |---|---|---|---|
+//! | `spfc-serial` | owns the serial port: writes commands, polls the robot's stream | on command, else 100 Hz | 80 |
+//! | `spfc-mocap` | blocks on the NatNet data socket, validates, publishes the pose | per frame (120 Hz) | 79 |
+//! | `spfc-control` | the control step on absolute deadlines | `controller.period` | 78 |
+//! | `spfc-consensus` | neighbours' messages (formation runs) | per message | 70 |
+//! | `spfc-latency` | HdrHistograms, interval log, summaries | 20 Hz, not real time | normal |
+//! | `spfc-log` | telemetry CSV, reason changes | 20 Hz, not real time | normal |
+//!
+//! Priorities follow `[threads] priority` (the serial thread's); why each ranks where it
+//! does is at [`rt::Role`]. Refusals are reported once, in one warning with the fix.
 //!
 //! Hand-offs, and why each is what it is:
 //! - pose (mocap → control): latest-value triple buffer. Only the newest pose matters; the
@@ -75,6 +79,10 @@ pub struct RunReport {
     pub consensus: Option<crate::formation::Counters>,
     /// Datagrams dropped before the neighbour table: (bad MAC, malformed, probes answered).
     pub wire: Option<(u64, u64, u64)>,
+    /// What each real-time thread asked for and got.
+    pub realtime: Vec<rt::Grant>,
+    /// mlockall: not asked (`None`), done, or refused with the reason.
+    pub memory_lock: Option<Result<(), String>>,
 }
 
 impl RunReport {
@@ -104,6 +112,29 @@ impl RunReport {
                 "skipped_bytes": b.skipped_bytes, "reconnects": b.reconnects,
                 "voltage_v": b.voltage_v, "charge_ah": b.charge_ah
             })),
+            "realtime": self.realtime_json(),
+        })
+    }
+}
+
+impl RunReport {
+    /// `"realtime"` of summary.json: `granted` is true when every thread and the memory lock
+    /// got what the agent file asked for (false also when it asked for nothing).
+    fn realtime_json(&self) -> serde_json::Value {
+        let all_fifo = !self.realtime.is_empty()
+            && self
+                .realtime
+                .iter()
+                .all(|g| g.granted.is_some() && g.error.is_none());
+        let locked = self.memory_lock.as_ref().is_some_and(|r| r.is_ok());
+        serde_json::json!({
+            "granted": all_fifo && locked,
+            "threads": self.realtime.iter().map(rt::Grant::to_json).collect::<Vec<_>>(),
+            "mlockall": match &self.memory_lock {
+                None => serde_json::json!({"asked": false, "locked": false}),
+                Some(Ok(())) => serde_json::json!({"asked": true, "locked": true}),
+                Some(Err(e)) => serde_json::json!({"asked": true, "locked": false, "error": e}),
+            },
         })
     }
 }
@@ -230,13 +261,7 @@ where
                 log_dir.join(latency_hist::stages::LOG_FILE_NAME).display()
             )
         })?;
-    if cfg.threads.mlockall
-        && let Err(e) = rt::lock_memory()
-    {
-        crate::say!(
-            "{prefix}: warning: mlockall refused ({e}); pages may fault under memory pressure"
-        );
-    }
+    let memory_lock = cfg.threads.mlockall.then(rt::lock_memory);
 
     let epoch = Instant::now();
     let fault = Arc::new(AtomicBool::new(false));
@@ -251,7 +276,10 @@ where
     let (mut lat_ctl, c2) = HeapRb::<Sample>::new(4096).split();
     let (mut lat_ser, c3) = HeapRb::<Sample>::new(4096).split();
     let (mut rows_in, rows_out) = HeapRb::<telemetry::Row>::new(4096).split();
-    let rt_prio = cfg.threads.priority;
+    let rt_prio = cfg.threads.priority.top();
+    // Each real-time thread reports what it got, once, at its start.
+    let (grant_tx, grant_rx) = crossbeam_channel::bounded::<rt::Grant>(8);
+    let mut rt_threads = 3;
     let (lat_peer, c4) = HeapRb::<Sample>::new(4096).split();
     let wire = Arc::new(peers::WireCounters::default());
     let mut consensus_thread = None;
@@ -295,11 +323,10 @@ where
         );
         let key = f.formation.key.clone();
         let (stop2, wire2) = (stop.clone(), wire.clone());
-        let prefix2 = prefix.clone();
+        let grants = grant_tx.clone();
+        rt_threads += 1;
         consensus_thread = Some(spawn("spfc-consensus", &fault, &stop, move || {
-            if let Some(w) = rt::make_realtime("spfc-consensus", rt_prio, None) {
-                crate::say!("{prefix2}: warning: {w}");
-            }
+            let _ = grants.try_send(rt::make_realtime(rt::Role::Consensus, rt_prio, None));
             peers::receive(
                 rx_sock, key, inbox_tx, path_tx, lat_peer, wire2, stop2, epoch,
             )
@@ -310,10 +337,9 @@ where
     // NatNet ingest.
     let mocap = {
         let (stop, drops, prefix) = (stop.clone(), dropped_samples.clone(), prefix.clone());
+        let grants = grant_tx.clone();
         spawn("spfc-mocap", &fault, &stop.clone(), move || {
-            if let Some(w) = rt::make_realtime("spfc-mocap", rt_prio, None) {
-                crate::say!("{prefix}: warning: {w}");
-            }
+            let _ = grants.try_send(rt::make_realtime(rt::Role::Mocap, rt_prio, None));
             let mut last_err = None;
             while !stop.load(Ordering::Relaxed) {
                 match pose_source.next(Duration::from_millis(100)) {
@@ -350,10 +376,9 @@ where
     // Serial driver: owns the port.
     let serial = {
         let (stop2, drops, prefix) = (stop.clone(), dropped_samples.clone(), prefix.clone());
+        let grants = grant_tx.clone();
         spawn("spfc-serial", &fault, &stop, move || {
-            if let Some(w) = rt::make_realtime("spfc-serial", rt_prio, None) {
-                crate::say!("{prefix}: warning: {w}");
-            }
+            let _ = grants.try_send(rt::make_realtime(rt::Role::Serial, rt_prio, None));
             let mut backoff = Duration::from_millis(100);
             let mut base = loop {
                 match open_base() {
@@ -445,11 +470,10 @@ where
 
     // Control loop.
     let control = {
-        let (stop, drops, dcmd, prefix) = (
+        let (stop, drops, dcmd) = (
             stop.clone(),
             dropped_samples.clone(),
             dropped_commands.clone(),
-            prefix.clone(),
         );
         let period = Duration::from_secs_f64(cfg.controller.period);
         let pose_wait = Duration::from_secs_f64(cfg.controller.pose_wait);
@@ -464,10 +488,9 @@ where
         let cpu = cfg.threads.control_cpu;
         let exit_at_end = opts.exit_at_end;
         let deadline = opts.duration.map(|d| epoch + Duration::from_secs_f64(d));
+        let grants = grant_tx;
         spawn("spfc-control", &fault, &stop.clone(), move || {
-            if let Some(w) = rt::make_realtime("spfc-control", rt_prio, cpu) {
-                crate::say!("{prefix}: warning: {w}");
-            }
+            let _ = grants.try_send(rt::make_realtime(rt::Role::Control, rt_prio, cpu));
             let mut timer =
                 rt::Periodic::new(period, Duration::from_micros(300), Instant::now() + period);
             let mut steps = 0u64;
@@ -608,6 +631,28 @@ where
         })
     };
 
+    // Every real-time thread reports first thing; a thread that panicked before reporting is
+    // not waited for beyond a second.
+    let mut realtime = Vec::new();
+    let wait_until = Instant::now() + Duration::from_secs(1);
+    while realtime.len() < rt_threads {
+        match grant_rx.recv_deadline(wait_until) {
+            Ok(g) => realtime.push(g),
+            Err(_) => break,
+        }
+    }
+    let order = [
+        rt::Role::Serial,
+        rt::Role::Mocap,
+        rt::Role::Control,
+        rt::Role::Consensus,
+    ];
+    realtime.sort_by_key(|g| order.iter().position(|r| r.thread_name() == g.thread));
+    let mlock = memory_lock.clone().unwrap_or(Ok(()));
+    if let Some(w) = rt::refusal_warning(&realtime, &mlock, memory_lock.is_some()) {
+        crate::say!("{prefix}: warning: {w}");
+    }
+
     let control_result = control.join().ok().flatten();
     // The control loop has sent its last command (a stop); the serial thread drains the
     // channel, then shuts the robot down.
@@ -645,5 +690,7 @@ where
                 wire.probes.load(Ordering::Relaxed),
             )
         }),
+        realtime,
+        memory_lock,
     })
 }

@@ -294,3 +294,34 @@ pub fn become_nobody() -> std::io::Result<()> {
     }
     Ok(())
 }
+
+/// RLIMIT_RTPRIO 0 and a 64 KiB memlock limit, and (as root) CAP_SYS_NICE and CAP_IPC_LOCK
+/// dropped from the bounding set, so that the exec'd doctor has neither.
+pub fn no_realtime_limits() -> std::io::Result<()> {
+    const CAP_IPC_LOCK: libc::c_ulong = 14;
+    const CAP_SYS_NICE: libc::c_ulong = 23;
+    // SAFETY: plain system calls in the forked child.
+    unsafe {
+        let zero = libc::rlimit {
+            rlim_cur: 0,
+            rlim_max: 0,
+        };
+        let small = libc::rlimit {
+            rlim_cur: 64 << 10,
+            rlim_max: 64 << 10,
+        };
+        if libc::setrlimit(libc::RLIMIT_RTPRIO, &zero) != 0
+            || libc::setrlimit(libc::RLIMIT_MEMLOCK, &small) != 0
+        {
+            return Err(std::io::Error::last_os_error());
+        }
+        if libc::geteuid() == 0 {
+            for cap in [CAP_SYS_NICE, CAP_IPC_LOCK] {
+                if libc::prctl(libc::PR_CAPBSET_DROP, cap, 0, 0, 0) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+            }
+        }
+    }
+    Ok(())
+}

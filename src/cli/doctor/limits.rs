@@ -2,23 +2,7 @@
 
 use super::Check;
 
-pub(super) fn rlimit(res: libc::__rlimit_resource_t) -> (u64, u64) {
-    let mut r = libc::rlimit {
-        rlim_cur: 0,
-        rlim_max: 0,
-    };
-    // SAFETY: getrlimit writes the struct we pass.
-    unsafe { libc::getrlimit(res, &mut r) };
-    (r.rlim_cur, r.rlim_max)
-}
-
-pub(super) fn show_limit(v: u64) -> String {
-    if v == libc::RLIM_INFINITY {
-        "unlimited".into()
-    } else {
-        v.to_string()
-    }
-}
+pub(super) use crate::executive::rt::{has_capability, rlimit, show_limit};
 
 /// Whether the kernel grants SCHED_FIFO `priority` to a new thread of this process: the thread
 /// asks for it and exits, so the doctor itself never runs real time.
@@ -47,8 +31,9 @@ pub(super) fn realtime(priority: Option<u8>) -> Check {
         return Check::ok(
             C,
             format!(
-                "[threads] priority not set: the executive runs at normal priority ({limits}); \
-                 set priority (≤ 90, the unit's LimitRTPRIO) for SCHED_FIFO"
+                "[threads] priority = \"none\": the executive runs at normal priority on purpose \
+                 ({limits}); remove the line for SCHED_FIFO (default {})",
+                crate::executive::rt::DEFAULT_PRIORITY
             ),
         );
     };
@@ -65,7 +50,7 @@ pub(super) fn realtime(priority: Option<u8>) -> Check {
             let lower = if soft > 0 && soft != libc::RLIM_INFINITY {
                 format!("lower [threads] priority to ≤ {soft}")
             } else {
-                "remove [threads] priority (normal scheduling)".into()
+                "set [threads] priority = \"none\" (normal scheduling)".into()
             };
             Check::fail(
                 C,
@@ -78,18 +63,6 @@ pub(super) fn realtime(priority: Option<u8>) -> Check {
             )
         }
     }
-}
-
-/// Whether this process has capability `cap` in its effective set (/proc/self/status CapEff).
-pub(super) fn has_capability(cap: u32) -> bool {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find_map(|l| l.strip_prefix("CapEff:"))
-                .and_then(|h| u64::from_str_radix(h.trim(), 16).ok())
-        })
-        .is_some_and(|bits| bits & (1 << cap) != 0)
 }
 
 pub(super) fn memlock(mlockall: bool) -> Check {
@@ -118,7 +91,7 @@ pub(super) fn memlock(mlockall: bool) -> Check {
             C,
             format!("mlockall needs an unlimited memlock limit ({limit})"),
             "run under spfc@.service (LimitMEMLOCK=infinity) or add the limits.d file \
-             (scripts/install.sh), or set [threads] mlockall = false",
+             (scripts/install.sh), or set [threads] mlockall = false (it is on by default)",
         )
     }
 }

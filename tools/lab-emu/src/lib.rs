@@ -83,6 +83,15 @@ pub fn run(args: Args) -> std::process::ExitCode {
     std::process::ExitCode::SUCCESS
 }
 
+/// SCHED_FIFO priorities of the emulator's threads: above every thread of `spfc run` (whose
+/// highest is 80 by default), because the hardware they stand for runs on other silicon and
+/// never waits for the agent; a demo or HIL test on a busy machine then measures the agent,
+/// not the emulator. The links (netns) above the stream above the Creates, as a frame crosses
+/// them in that order. At most 90, the service unit's `LimitRTPRIO`.
+pub const WIRE_PRIORITY: u8 = 87;
+pub const STREAM_PRIORITY: u8 = 86;
+pub const CREATE_PRIORITY: u8 = 85;
+
 /// Best effort: run the calling emulator thread under SCHED_FIFO so a loaded machine (builds,
 /// other tests) cannot starve the emulated hardware, which never stalls in the real lab.
 /// Without the privilege it stays a normal thread; the emulator says so once.

@@ -203,7 +203,7 @@ pub fn spawn(
             std::thread::Builder::new()
                 .name(format!("create{}", i + 1))
                 .spawn(move || {
-                    crate::realtime_thread(45);
+                    crate::realtime_thread(crate::CREATE_PRIORITY);
                     emu.run()
                 })?,
         );

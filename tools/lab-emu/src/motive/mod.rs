@@ -225,7 +225,7 @@ pub fn spawn(
         std::thread::Builder::new()
             .name("motive-stream".into())
             .spawn(move || {
-                crate::realtime_thread(45);
+                crate::realtime_thread(crate::STREAM_PRIORITY);
                 stream::run(data, &shared, &stop)
             })?,
     );
