@@ -124,6 +124,8 @@ struct Opts {
     repeat: usize,
     priority: Option<String>,
     pin: bool,
+    /// The emulator drops no frames and never loses tracking (`--mocap-drop 0 --mocap-lost 0`).
+    no_drops: bool,
 }
 
 fn opts() -> Opts {
@@ -136,6 +138,7 @@ fn opts() -> Opts {
         repeat: 1,
         priority: None,
         pin: false,
+        no_drops: false,
     };
     let args: Vec<String> = std::env::args().skip(1).collect();
     let mut it = args.iter();
@@ -150,6 +153,7 @@ fn opts() -> Opts {
             "--repeat" => o.repeat = num("--repeat").max(1),
             "--priority" => o.priority = it.next().cloned(),
             "--pin" => o.pin = true,
+            "--no-drops" => o.no_drops = true,
             _ => {} // cargo bench passes --bench
         }
     }
@@ -196,6 +200,16 @@ struct Phase {
 }
 
 impl Phase {
+    /// Steps whose awaited frame never came (pose age above one 120 Hz frame period): the
+    /// emulator's scripted drops and tracking losses (0.1 % and 0.2 % of frames by default),
+    /// not scheduling.
+    fn missed_frames(&self) -> Option<f64> {
+        self.steady
+            .iter()
+            .find(|(t, _)| t == latency_hist::stages::POSE_AGE)
+            .map(|(_, h)| h.count_between(8_333_000, u64::MAX) as f64)
+    }
+
     fn p(&self, tag: &str, q: f64) -> Option<f64> {
         self.steady
             .iter()
@@ -239,6 +253,11 @@ fn run_phase(o: &Opts, load: usize) -> Phase {
             "--duration",
             &(secs + 20.0).to_string(),
         ])
+        .args(if o.no_drops {
+            &["--mocap-drop", "0", "--mocap-lost", "0"][..]
+        } else {
+            &[]
+        })
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
@@ -432,18 +451,24 @@ fn main() {
     // Side by side: quiet and loaded, medians over the repeats (steady state, µs).
     let cols = runs[0].len();
     println!(
-        "\n== side by side, steady state, median of {} repeat(s), µs",
-        o.repeat
+        "\n== side by side, steady state, median of {} repeat(s), µs{}",
+        o.repeat,
+        if o.no_drops {
+            " (emulator drops no frames)"
+        } else {
+            ""
+        }
     );
     println!(
-        "{:<10} {:>9} {:>9} {:>13} {:>11} {:>14} {:>15}",
+        "{:<10} {:>9} {:>9} {:>13} {:>11} {:>14} {:>15} {:>14}",
         "phase",
         "e2e p50",
         "e2e p99",
         "pose age p99",
         "jitter p99",
         "cyclictest p99",
-        "control step p99"
+        "control step p99",
+        "missed frames"
     );
     for c in 0..cols {
         let col = |f: &dyn Fn(&Phase) -> Option<f64>| {
@@ -457,7 +482,7 @@ fn main() {
                 .map(|r| quantile_us(r, 0.99) as f64)
         };
         println!(
-            "{:<10} {:>9} {:>9} {:>13} {:>11} {:>14} {:>15}",
+            "{:<10} {:>9} {:>9} {:>13} {:>11} {:>14} {:>15} {:>14}",
             if runs[0][c].load == 0 {
                 "quiet".to_string()
             } else {
@@ -469,6 +494,7 @@ fn main() {
             col(&|p| p.p(latency_hist::stages::JITTER, 0.99)),
             col(&ct),
             col(&|p| p.p(latency_hist::stages::CONTROL_STEP, 0.99)),
+            col(&|p| p.missed_frames()),
         );
     }
 }

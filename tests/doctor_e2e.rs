@@ -275,6 +275,25 @@ fn no_rtprio_fails_the_priority_check_and_names_the_limit() {
         "mlockall needs an unlimited memlock limit (RLIMIT_MEMLOCK 65536)",
     );
     assert_eq!(check(&r, "real-time priority")["status"], "ok");
+    // The defaults ask for real time (SCHED_FIFO 80, memory locked): both checks fail, and
+    // the fix names the opt-out too.
+    let cfg = lab.agent_file(1, PATH, "");
+    let (code, r) = doctor(&cfg, Some(no_realtime_limits));
+    assert_eq!(code, 1, "{r}");
+    let rt = check(&r, "real-time priority");
+    assert_eq!(rt["status"], "fail", "{rt}");
+    assert!(
+        rt["detail"]
+            .as_str()
+            .unwrap()
+            .contains("SCHED_FIFO 80 refused"),
+        "{rt}"
+    );
+    assert!(
+        rt["fix"].as_str().unwrap().contains("priority = \"none\""),
+        "{rt}"
+    );
+    assert_eq!(check(&r, "memory lock")["status"], "fail");
 }
 
 /// A two-agent formation beside the lab's agent file: agent 1 (us) and agent 2 at `peer`.

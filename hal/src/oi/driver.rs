@@ -16,6 +16,7 @@ use super::model::Model;
 use super::packet::{Packet, bumps, id};
 use super::stream::{Frame, StreamDecoder};
 use crate::base::{Base, BaseError, BaseErrorKind, BaseState, OiMode};
+use serialport::SerialPort as _;
 use std::io::{ErrorKind, Read, Write};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -354,7 +355,7 @@ impl Sensors {
 /// Dropping it runs [`Base::shutdown`] (wheels stopped, robot left in Passive/Off).
 pub struct Create {
     settings: Settings,
-    port: Option<Box<dyn serialport::SerialPort>>,
+    port: Option<serialport::TTYPort>,
     phase: Phase,
     backoff: Duration,
     decoder: StreamDecoder,
@@ -445,7 +446,7 @@ impl Create {
             .stop_bits(serialport::StopBits::One)
             .flow_control(serialport::FlowControl::None)
             .timeout(self.settings.read_timeout)
-            .open()
+            .open_native()
             .map_err(|e| Error::Open {
                 port: self.port_name(),
                 reason: e.to_string(),
@@ -496,7 +497,7 @@ impl Create {
                 self.settings.port.display().to_string(),
             ));
         };
-        match port.write_all(&buf[..n]).and_then(|_| port.flush()) {
+        match write_now(port, &buf[..n]).and_then(|_| port.flush()) {
             Ok(()) => Ok(()),
             Err(e) => Err(self.lost(&e.to_string())),
         }
@@ -509,7 +510,7 @@ impl Create {
         if let Some(port) = self.port.as_mut() {
             let mut stop = [0u8; 5];
             if let Ok(n) = (Command::DriveDirect { right: 0, left: 0 }).emit(&mut stop) {
-                let _ = port.write_all(&stop[..n]).and_then(|_| port.flush());
+                let _ = write_now(port, &stop[..n]).and_then(|_| port.flush());
             }
         }
         self.wheels = (0, 0);
@@ -533,6 +534,17 @@ impl Create {
             let Some(port) = self.port.as_mut() else {
                 return Ok(());
             };
+            // Read only what the line discipline already holds (TIOCINQ). With nothing there,
+            // read(2) and poll(2) on a tty wait for its flip-buffer work (n_tty_poll →
+            // __flush_work), which runs on a normal-priority kworker: with the CPUs busy the
+            // SCHED_FIFO serial thread sat in it for up to 80 ms, and a command waited behind it
+            // (sampled from /proc/PID/task/TID/stack, docs/realtime.md). A hung-up port (the
+            // cable pulled, the pty's other end closed) answers TIOCINQ with EIO.
+            match port.bytes_to_read() {
+                Ok(0) => return Ok(()),
+                Ok(_) => {}
+                Err(e) => return Err(self.lost(&e.to_string())),
+            }
             match port.read(&mut self.rx[..]) {
                 Ok(0) => return Err(self.lost("end of file")),
                 Ok(n) => {
@@ -734,6 +746,20 @@ impl Drop for Create {
     fn drop(&mut self) {
         let _ = self.shutdown();
     }
+}
+
+/// write(2) straight to the port's descriptor (blocking). serialport's `Write` first waits in
+/// poll(2) for POLLOUT, and a tty's poll waits for its flip-buffer work on a normal-priority
+/// kworker (n_tty_poll → __flush_work) whatever events are asked for: under CPU load a
+/// SCHED_FIFO writer sat there for milliseconds. A write of a few bytes never needs that.
+fn write_now(port: &serialport::TTYPort, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    use std::os::fd::{AsRawFd, FromRawFd};
+    // SAFETY: the descriptor stays owned by `port` (ManuallyDrop never closes it), and is open
+    // for as long as this borrow of `port` lasts.
+    let mut f =
+        std::mem::ManuallyDrop::new(unsafe { std::fs::File::from_raw_fd(port.as_raw_fd()) });
+    f.write_all(bytes)
 }
 
 #[cfg(test)]
