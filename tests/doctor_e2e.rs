@@ -139,8 +139,12 @@ fn missing_port_fails_naming_the_device() {
 fn port_not_writable_fails_with_the_group_to_join() {
     let lab = Lab::start("doc-perm", &["0,0,0"], &[]);
     // nobody cannot write the lab folder; the log folder check would fail too, so point it
-    // at a folder every user may write.
-    let cfg = lab.agent_file(1, PATH, "");
+    // at a folder every user may write. Nor may nobody run real time: opted out here.
+    let cfg = lab.agent_file(
+        1,
+        PATH,
+        "[threads]\npriority = \"none\"\nmlockall = false\n",
+    );
     let text = std::fs::read_to_string(&cfg).unwrap();
     let logs = std::env::temp_dir().join(format!("spfc-doc-perm-{}", std::process::id()));
     std::fs::create_dir_all(&logs).unwrap();

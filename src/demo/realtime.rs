@@ -58,7 +58,7 @@ fn p99_us(log: &Log, tag: &str, from_s: f64) -> Option<f64> {
     merge_stages([log], w)
         .into_iter()
         .find(|(t, _)| t == tag)
-        .filter(|(_, h)| h.len() > 0)
+        .filter(|(_, h)| !h.is_empty())
         .map(|(_, h)| h.value_at_quantile(0.99) as f64 / 1e3)
 }
 
