@@ -77,8 +77,8 @@ pub struct RunReport {
     pub base: Option<BaseState>,
     /// Consensus counters (formation runs only).
     pub consensus: Option<crate::formation::Counters>,
-    /// Datagrams dropped before the neighbour table: (bad MAC, malformed, probes answered).
-    pub wire: Option<(u64, u64, u64)>,
+    /// The receiver thread's counters ([`peers::WireCounters::to_json`]).
+    pub wire: Option<serde_json::Value>,
     /// What each real-time thread asked for and got.
     pub realtime: Vec<rt::Grant>,
     /// mlockall: not asked (`None`), done, or refused with the reason.
@@ -103,10 +103,10 @@ impl RunReport {
             })).collect::<Vec<_>>(),
             "consensus": self.consensus.map(|c| serde_json::json!({
                 "accepted": c.accepted, "bad_mac": c.bad_mac, "unknown_agent": c.unknown_agent,
-                "not_neighbour": c.not_neighbour, "replay": c.replay, "other_path": c.other_path,
+                "not_neighbour": c.not_neighbour, "replay": c.replay, "stale": c.stale, "other_path": c.other_path,
                 "non_finite": c.non_finite, "timeouts": c.timeouts, "rejoins": c.rejoins
             })),
-            "wire": self.wire.map(|(b, m, p)| serde_json::json!({"bad_mac": b, "malformed": m, "probes": p})),
+            "wire": self.wire,
             "base": self.base.map(|b| serde_json::json!({
                 "frames_good": b.frames_good, "bad_checksums": b.bad_checksums,
                 "skipped_bytes": b.skipped_bytes, "reconnects": b.reconnects,
@@ -144,6 +144,9 @@ pub struct FormationSetup {
     pub formation: crate::formation::Formation,
     pub latency: f64,
     pub socket: std::net::UdpSocket,
+    /// The agent's state file for the operator number, and the number read from it.
+    pub state_file: std::path::PathBuf,
+    pub operator_last: u64,
 }
 
 /// Options that are not part of the agent file.
@@ -276,6 +279,20 @@ where
     let (mut lat_ctl, c2) = HeapRb::<Sample>::new(4096).split();
     let (mut lat_ser, c3) = HeapRb::<Sample>::new(4096).split();
     let (mut rows_in, rows_out) = HeapRb::<telemetry::Row>::new(4096).split();
+    // The recording (log thread): poses as received, lossless ring like the rows; latency
+    // intervals from the monitor over a bounded channel.
+    let (mut poses_rec, poses_out) = HeapRb::<PoseSample>::new(1024).split();
+    let (intervals_tx, intervals_rx) = crossbeam_channel::bounded(256);
+    let recording = crate::recording::agent::AgentRecorder::create(
+        &log_dir,
+        cfg.agent.id,
+        epoch,
+        poses_out,
+        intervals_rx,
+        have_path.then(|| controller.path()),
+    )
+    .map_err(|e| crate::say!("{prefix}: warning: no MCAP recording: {e}"))
+    .ok();
     let rt_prio = cfg.threads.priority.top();
     // Each real-time thread reports what it got, once, at its start.
     let (grant_tx, grant_rx) = crossbeam_channel::bounded::<rt::Grant>(8);
@@ -322,13 +339,21 @@ where
             })?,
         );
         let key = f.formation.key.clone();
+        let operator = peers::OperatorIn {
+            key: f.formation.operator.clone(),
+            gate: crate::formation::operator::Gate::new(
+                f.operator_last,
+                f.formation.clock_tolerance,
+            ),
+            state_file: f.state_file.clone(),
+        };
         let (stop2, wire2) = (stop.clone(), wire.clone());
         let grants = grant_tx.clone();
         rt_threads += 1;
         consensus_thread = Some(spawn("spfc-consensus", &fault, &stop, move || {
             let _ = grants.try_send(rt::make_realtime(rt::Role::Consensus, rt_prio, None));
             peers::receive(
-                rx_sock, key, inbox_tx, path_tx, lat_peer, wire2, stop2, epoch,
+                rx_sock, key, operator, inbox_tx, path_tx, lat_peer, wire2, stop2, epoch,
             )
         }));
     }
@@ -347,6 +372,9 @@ where
                         pose_in.write(Some(s));
                         // Wake a control step that is waiting for this frame (never blocks).
                         let _ = fresh_tx.try_send(());
+                        if poses_rec.try_push(s).is_err() {
+                            drops.fetch_add(1, Ordering::Relaxed);
+                        }
                         if lat_mocap
                             .try_push(Sample::between(
                                 Stage::DatagramToParsed,
@@ -404,6 +432,10 @@ where
                     }
                 }
             };
+            // Commands decided before the robot answered waited for its start-up, not for the
+            // serial path: their latency would only measure the start-up (tens of ms), so the
+            // steady-state figures leave them out.
+            let opened_at = Instant::now();
             let mut last_err: Option<String> = None;
             let mut last_state = BaseState::default();
             let r = std::panic::catch_unwind(AssertUnwindSafe(|| {
@@ -417,7 +449,7 @@ where
                             }
                             let res = base.drive(c.v, c.w);
                             let t = Instant::now();
-                            if res.is_ok() {
+                            if res.is_ok() && c.step_end >= opened_at {
                                 let mut push = |s| {
                                     if lat_ser.try_push(s).is_err() {
                                         drops.fetch_add(1, Ordering::Relaxed);
@@ -543,6 +575,7 @@ where
                     sdot_ref: decision.map_or(sdot_ref, |d| d.sdot_ref),
                     shutdown,
                     hold: !have_path || decision.is_some_and(|d| d.hold),
+                    isolated: decision.is_some_and(|d| d.isolated),
                 };
                 let out = controller.step(&input);
                 let t1 = Instant::now();
@@ -619,7 +652,7 @@ where
     let logger = {
         let (ls, prefix) = (logger_stop.clone(), prefix.clone());
         spawn("spfc-log", &fault, &stop, move || {
-            telemetry::run_logger(rows_out, Some(telemetry_file), prefix, ls)
+            telemetry::run_logger(rows_out, Some(telemetry_file), recording, prefix, ls)
         })
     };
     let monitor = {
@@ -627,7 +660,8 @@ where
         let period = Duration::from_secs_f64(cfg.log.summary_period);
         spawn("spfc-latency", &fault, &stop, move || {
             let log = std::io::BufWriter::new(latency_file);
-            latency::run_monitor(Monitor::new(vec![c1, c2, c3, c4]), log, period, prefix, ls)
+            let c = vec![c1, c2, c3, c4];
+            latency::run_monitor(Monitor::new(c), log, period, prefix, ls, Some(intervals_tx))
         })
     };
 
@@ -683,13 +717,7 @@ where
         latency: lat,
         base: serial_ok.flatten(),
         consensus,
-        wire: consensus.map(|_| {
-            (
-                wire.bad_mac.load(Ordering::Relaxed),
-                wire.malformed.load(Ordering::Relaxed),
-                wire.probes.load(Ordering::Relaxed),
-            )
-        }),
+        wire: consensus.map(|_| wire.to_json()),
         realtime,
         memory_lock,
     })

@@ -55,6 +55,9 @@ pub struct Settings {
     pub mode_report_offset: u8,
     /// Baud rate; `None` = the model's default (57600 / 115200).
     pub baud: Option<u32>,
+    /// Wheel base (m) for Drive Direct and odometry; `None` = the model's (0.258 / 0.235).
+    /// The agent file's `robot.wheel_base` comes here, so the MPC and the wheels agree.
+    pub wheel_base: Option<f64>,
     /// Stop the wheels when no `drive` came for this long. Default 0.2 s.
     pub latch: Duration,
     /// Longest a read in `poll` waits for bytes. Default 2 ms.
@@ -68,7 +71,8 @@ pub struct Settings {
     pub startup_timeout: Duration,
     /// While running, no good frame for this long counts as a lost link. Default 0.5 s.
     pub stall_timeout: Duration,
-    /// First and largest reconnect back-off. Defaults 0.1 s and 1 s.
+    /// First and largest reconnect back-off. Defaults 0.1 s and 0.2 s: a failed open costs
+    /// microseconds, and a re-plugged robot that kept its last command must hear the stop at once.
     pub backoff_min: Duration,
     pub backoff_max: Duration,
 }
@@ -81,6 +85,7 @@ impl Settings {
             mode: ModeRequest::Safe,
             mode_report_offset: 0,
             baud: None,
+            wheel_base: None,
             latch: Duration::from_millis(200),
             read_timeout: Duration::from_millis(2),
             start_settle: Duration::from_millis(150),
@@ -88,7 +93,7 @@ impl Settings {
             startup_timeout: Duration::from_secs(3),
             stall_timeout: Duration::from_millis(500),
             backoff_min: Duration::from_millis(100),
-            backoff_max: Duration::from_secs(1),
+            backoff_max: Duration::from_millis(200),
         }
     }
 
@@ -616,7 +621,11 @@ impl Base for Create {
             }
             return Ok(());
         }
-        let (r, l) = self.settings.model.wheel_speeds_mm_s(v, w);
+        let b = self
+            .settings
+            .wheel_base
+            .unwrap_or(self.settings.model.wheel_base_m());
+        let (r, l) = super::model::wheel_speeds_mm_s(b, v, w);
         self.send_wheels(r, l)
     }
 
