@@ -139,8 +139,12 @@ fn missing_port_fails_naming_the_device() {
 fn port_not_writable_fails_with_the_group_to_join() {
     let lab = Lab::start("doc-perm", &["0,0,0"], &[]);
     // nobody cannot write the lab folder; the log folder check would fail too, so point it
-    // at a folder every user may write.
-    let cfg = lab.agent_file(1, PATH, "");
+    // at a folder every user may write. Nor may nobody run real time: opted out here.
+    let cfg = lab.agent_file(
+        1,
+        PATH,
+        "[threads]\npriority = \"none\"\nmlockall = false\n",
+    );
     let text = std::fs::read_to_string(&cfg).unwrap();
     let logs = std::env::temp_dir().join(format!("spfc-doc-perm-{}", std::process::id()));
     std::fs::create_dir_all(&logs).unwrap();
@@ -254,41 +258,10 @@ fn rigid_body_not_tracked_fails_and_an_unknown_body_is_named() {
     fails_only_on(code, &r, "mocap stream", "none with rigid body 7");
 }
 
-/// RLIMIT_RTPRIO 0 and a 64 KiB memlock limit, and (as root) CAP_SYS_NICE and CAP_IPC_LOCK
-/// dropped from the bounding set, so that the exec'd doctor has neither.
-fn no_realtime_limits() -> std::io::Result<()> {
-    const CAP_IPC_LOCK: libc::c_ulong = 14;
-    const CAP_SYS_NICE: libc::c_ulong = 23;
-    // SAFETY: plain system calls in the forked child.
-    unsafe {
-        let zero = libc::rlimit {
-            rlim_cur: 0,
-            rlim_max: 0,
-        };
-        let small = libc::rlimit {
-            rlim_cur: 64 << 10,
-            rlim_max: 64 << 10,
-        };
-        if libc::setrlimit(libc::RLIMIT_RTPRIO, &zero) != 0
-            || libc::setrlimit(libc::RLIMIT_MEMLOCK, &small) != 0
-        {
-            return Err(std::io::Error::last_os_error());
-        }
-        if libc::geteuid() == 0 {
-            for cap in [CAP_SYS_NICE, CAP_IPC_LOCK] {
-                if libc::prctl(libc::PR_CAPBSET_DROP, cap, 0, 0, 0) != 0 {
-                    return Err(std::io::Error::last_os_error());
-                }
-            }
-        }
-    }
-    Ok(())
-}
-
 #[test]
 fn no_rtprio_fails_the_priority_check_and_names_the_limit() {
     let lab = Lab::start("doc-rt", &["0,0,0"], &[]);
-    let cfg = lab.agent_file(1, PATH, "[threads]\npriority = 50\n");
+    let cfg = lab.agent_file(1, PATH, "[threads]\npriority = 50\nmlockall = false\n");
     let (code, r) = doctor(&cfg, Some(no_realtime_limits));
     fails_only_on(
         code,
@@ -296,8 +269,8 @@ fn no_rtprio_fails_the_priority_check_and_names_the_limit() {
         "real-time priority",
         "SCHED_FIFO 50 refused: Operation not permitted (os error 1) (RLIMIT_RTPRIO 0/0)",
     );
-    // The same limits with mlockall asked for: the memlock check fails as well.
-    let cfg = lab.agent_file(1, PATH, "[threads]\nmlockall = true\n");
+    // The same limits with mlockall asked for (real time opted out): the memlock check fails.
+    let cfg = lab.agent_file(1, PATH, "[threads]\npriority = \"none\"\nmlockall = true\n");
     let (code, r) = doctor(&cfg, Some(no_realtime_limits));
     fails_only_on(
         code,
@@ -306,6 +279,25 @@ fn no_rtprio_fails_the_priority_check_and_names_the_limit() {
         "mlockall needs an unlimited memlock limit (RLIMIT_MEMLOCK 65536)",
     );
     assert_eq!(check(&r, "real-time priority")["status"], "ok");
+    // The defaults ask for real time (SCHED_FIFO 80, memory locked): both checks fail, and
+    // the fix names the opt-out too.
+    let cfg = lab.agent_file(1, PATH, "");
+    let (code, r) = doctor(&cfg, Some(no_realtime_limits));
+    assert_eq!(code, 1, "{r}");
+    let rt = check(&r, "real-time priority");
+    assert_eq!(rt["status"], "fail", "{rt}");
+    assert!(
+        rt["detail"]
+            .as_str()
+            .unwrap()
+            .contains("SCHED_FIFO 80 refused"),
+        "{rt}"
+    );
+    assert!(
+        rt["fix"].as_str().unwrap().contains("priority = \"none\""),
+        "{rt}"
+    );
+    assert_eq!(check(&r, "memory lock")["status"], "fail");
 }
 
 /// A two-agent formation beside the lab's agent file: agent 1 (us) and agent 2 at `peer`.
