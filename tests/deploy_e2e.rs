@@ -317,7 +317,14 @@ fn real_install_in_a_private_namespace_lets_the_spfc_user_pass_the_doctor() {
         return;
     }
     let lab = Lab::start("deploy-real", &["0,0,0"], &[]);
-    let cfg = lab.agent_file(1, PATH, "");
+    // The limits.d file grants real time at a login (pam_limits), which setpriv skips, and this
+    // container refuses to raise RLIMIT_RTPRIO even as root: the agent opts out here, and the
+    // real-time checks are shown in doctor_e2e and realtime_e2e.
+    let cfg = lab.agent_file(
+        1,
+        PATH,
+        "[threads]\npriority = \"none\"\nmlockall = false\n",
+    );
     let text = std::fs::read_to_string(&cfg).unwrap();
     let log_line = text.lines().find(|l| l.starts_with("dir = ")).unwrap();
     std::fs::write(
