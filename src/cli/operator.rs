@@ -23,6 +23,17 @@ pub struct Station {
     number_file: PathBuf,
 }
 
+/// The formation file and its station's signing key, as every operator command needs them;
+/// a problem is a usage error (exit 2) naming the file and key.
+pub fn load_with_station(
+    formation: &Path,
+    station_key: Option<&Path>,
+) -> Result<(Formation, Station), ExitCode> {
+    let f = Formation::load(formation).map_err(super::usage_error)?;
+    let station = Station::for_formation(&f, station_key).map_err(super::usage_error)?;
+    Ok((f, station))
+}
+
 impl Station {
     /// The station key of `formation`: `explicit`, or its `station_key` file with `.key`.
     pub fn for_formation(
@@ -111,13 +122,9 @@ pub struct CommandArgs {
 
 /// `spfc stop` / `spfc resume`.
 pub fn run_command(a: CommandArgs, cmd: Command) -> ExitCode {
-    let f = match Formation::load(&a.formation) {
-        Ok(f) => f,
-        Err(e) => return super::usage_error(e),
-    };
-    let station = match Station::for_formation(&f, a.station_key.as_deref()) {
-        Ok(s) => s,
-        Err(e) => return super::usage_error(e),
+    let (f, station) = match load_with_station(&a.formation, a.station_key.as_deref()) {
+        Ok(v) => v,
+        Err(code) => return code,
     };
     match send_command(&f, &station, cmd, COMMAND_REPEAT_S) {
         Ok((n, _)) => {

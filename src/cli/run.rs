@@ -185,18 +185,21 @@ fn start_guardian(cfg: &AgentConfig) -> std::io::Result<Guardian> {
 
 /// Run `work` (a blocking start-up step) on a thread of its own and return its result, or
 /// `None` as soon as `stop` is set (Ctrl-C), polled every 20 ms: nothing the robot needs is
-/// open yet, so the step is abandoned with the process.
+/// open yet, so the step is abandoned with the process. A thread that cannot start or ends
+/// without an answer is an error, never taken for a stop.
 fn until_stopped<T: Send + 'static>(
     stop: &AtomicBool,
-    work: impl FnOnce() -> T + Send + 'static,
-) -> Option<T> {
+    work: impl FnOnce() -> Result<T, String> + Send + 'static,
+) -> Option<Result<T, String>> {
     let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::Builder::new()
+    if let Err(e) = std::thread::Builder::new()
         .name("start-up".into())
         .spawn(move || {
             let _ = tx.send(work());
         })
-        .ok()?;
+    {
+        return Some(Err(format!("start-up thread: {e}")));
+    }
     loop {
         match rx.recv_timeout(Duration::from_millis(20)) {
             Ok(v) => return Some(v),
@@ -205,7 +208,9 @@ fn until_stopped<T: Send + 'static>(
                     return None;
                 }
             }
-            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return None,
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+                return Some(Err("the start-up thread ended without an answer".into()));
+            }
         }
     }
 }

@@ -1,7 +1,5 @@
 //! `spfc station`: the lab station in a browser ([`crate::station`]).
 
-use crate::cli::operator::Station;
-use crate::formation::Formation;
 use spfc_hal::natnet::{ClientSettings, Transport};
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
 use std::path::PathBuf;
@@ -53,14 +51,11 @@ pub fn mocap_settings(
 }
 
 pub fn run(a: Args) -> ExitCode {
-    let f = match Formation::load(&a.formation) {
-        Ok(f) => f,
-        Err(e) => return super::usage_error(e),
-    };
-    let station = match Station::for_formation(&f, a.station_key.as_deref()) {
-        Ok(s) => s,
-        Err(e) => return super::usage_error(e),
-    };
+    let (f, station) =
+        match crate::cli::operator::load_with_station(&a.formation, a.station_key.as_deref()) {
+            Ok(v) => v,
+            Err(code) => return code,
+        };
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         let _ = signal_hook::flag::register(sig, stop.clone());
