@@ -206,7 +206,7 @@ impl Phase {
     fn missed_frames(&self) -> Option<f64> {
         self.steady
             .iter()
-            .find(|(t, _)| t == latency_hist::stages::POSE_AGE)
+            .find(|(t, _)| t == spfc_logs::stages::POSE_AGE)
             .map(|(_, h)| h.count_between(8_333_000, u64::MAX) as f64)
     }
 
@@ -221,11 +221,11 @@ impl Phase {
 /// The control thread's SCHED_FIFO priority for the agent file's `[threads] priority`.
 fn control_priority(p: &Option<String>) -> Option<u8> {
     let top: u8 = match p.as_deref() {
-        None => spfc::executive::rt::DEFAULT_PRIORITY,
+        None => spfc_hal::rt::DEFAULT_PRIORITY,
         Some("none") => return None,
         Some(n) => n.parse().ok()?,
     };
-    Some(spfc::executive::rt::Role::Control.priority(top))
+    Some(spfc_hal::rt::Role::Control.priority(top))
 }
 
 fn run_phase(o: &Opts, load: usize) -> Phase {
@@ -370,7 +370,7 @@ fn run_phase(o: &Opts, load: usize) -> Phase {
 
 /// `spfc-serial FIFO 80, ...` for the agent's threads, from the kernel (2 s into the run).
 fn summary_threads(pid: u32) -> String {
-    spfc::executive::rt::thread_scheds(pid)
+    spfc_hal::rt::thread_scheds(pid)
         .iter()
         .filter(|t| t.name.starts_with("spfc-") && t.name != "spfc-log" && t.name != "spfc-latency")
         .map(|t| match t.fifo {
@@ -488,12 +488,12 @@ fn main() {
             } else {
                 format!("{} hogs", runs[0][c].load)
             },
-            col(&|p| p.p(latency_hist::stages::E2E, 0.5)),
-            col(&|p| p.p(latency_hist::stages::E2E, 0.99)),
-            col(&|p| p.p(latency_hist::stages::POSE_AGE, 0.99)),
-            col(&|p| p.p(latency_hist::stages::JITTER, 0.99)),
+            col(&|p| p.p(spfc_logs::stages::E2E, 0.5)),
+            col(&|p| p.p(spfc_logs::stages::E2E, 0.99)),
+            col(&|p| p.p(spfc_logs::stages::POSE_AGE, 0.99)),
+            col(&|p| p.p(spfc_logs::stages::JITTER, 0.99)),
             col(&ct),
-            col(&|p| p.p(latency_hist::stages::CONTROL_STEP, 0.99)),
+            col(&|p| p.p(spfc_logs::stages::CONTROL_STEP, 0.99)),
             col(&|p| p.missed_frames()),
         );
     }

@@ -12,7 +12,7 @@
 //! "best" figures take, per instance, the fastest of its passes first: the same work, with
 //! preemption by other processes on a shared machine filtered out.
 
-use spfc::mpc::{Mpc, MpcInput, MpcParams, QpSolver};
+use spfc_core::mpc::{Mpc, MpcInput, MpcParams, QpSolver};
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
 use std::time::Instant;

@@ -13,7 +13,7 @@
 //! SLSQP (`scripts/slsqp_hard.py`) solves the same problem on the same instances when a Python
 //! with SciPy is found: `$SPFC_PYTHON`, else `target/slsqp-venv/bin/python`, else `python3`.
 
-use spfc::mpc::{Episode, HARD_INSTANCES, Mpc, MpcParams, QpSolver, parse_episodes};
+use spfc_core::mpc::{Episode, HARD_INSTANCES, Mpc, MpcParams, QpSolver, parse_episodes};
 use std::process::Command;
 use std::time::Instant;
 

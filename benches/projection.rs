@@ -1,8 +1,8 @@
 //! Tracking-mode projection cost on 20 m and 200 m paths, beside the thesis's method (arg-min
 //! over every 1 mm sample of the path, every call). Run: `cargo bench --bench projection`.
 
-use spfc::path::{Path, Pose2};
-use spfc::spatial::{Tracker, TrackerSettings};
+use spfc_core::path::{Path, Pose2};
+use spfc_core::spatial::{Tracker, TrackerSettings};
 use std::hint::black_box;
 use std::time::Instant;
 

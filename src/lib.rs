@@ -1,20 +1,8 @@
-//! spfc: distributed spatial predictive formation control.
+//! spfc: distributed spatial predictive formation control for iRobot Create teams.
 //!
-//! The control core (`path`, `spatial`, `mpc`) is pure: values in, values out, no clocks,
-//! sockets or threads. The executive, the simulator and the tests all call the same functions.
+//! This crate is the `spfc` command line on top of the workspace's crates (see
+//! `docs/architecture.md`): `spfc-core` (the pure control core and the per-period agent),
+//! `spfc-agent` (the robot's executive), `spfc-lab` (simulator, emulated lab, demo, station),
+//! `spfc-config`, `spfc-logs`, `spfc-wire` and `spfc-hal`.
 
 pub mod cli;
-pub mod config;
-pub mod control;
-pub mod demo;
-pub mod executive;
-pub mod formation;
-pub mod metrics;
-pub mod mpc;
-pub mod path;
-pub mod plots;
-pub mod recording;
-pub mod scenario;
-pub mod sim;
-pub mod spatial;
-pub mod station;

@@ -53,12 +53,8 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Plan(a) => cli::plan::run(a),
         Command::Keygen(a) => cli::operator::run_keygen(a),
-        Command::Stop(a) => {
-            cli::operator::run_command(a, spfc_hal::peer::command::Command::StopAll)
-        }
-        Command::Resume(a) => {
-            cli::operator::run_command(a, spfc_hal::peer::command::Command::Resume)
-        }
+        Command::Stop(a) => cli::operator::run_command(a, spfc_wire::command::Command::StopAll),
+        Command::Resume(a) => cli::operator::run_command(a, spfc_wire::command::Command::Resume),
         Command::Station(a) => cli::station::run(a),
         Command::Solve(a) => cli::solve::run(a),
         Command::Base(a) => cli::base::run(a),

@@ -1,11 +1,11 @@
 //! The control step allocates nothing in steady state (after warm-up) outside Clarabel. A
 //! counting global allocator counts allocations made by this thread while `Controller::step`
-//! runs, split by `spfc::mpc::inside_clarabel()`; Clarabel's own count is reported.
+//! runs, split by `spfc_core::mpc::inside_clarabel()`; Clarabel's own count is reported.
 
-use spfc::control::predict::arc;
-use spfc::control::{Controller, ControllerSettings, PoseObs, StepInput};
-use spfc::mpc::{MpcParams, inside_clarabel};
-use spfc::path::{Pose2, dubins};
+use spfc_core::control::predict::arc;
+use spfc_core::control::{Controller, ControllerSettings, PoseObs, StepInput};
+use spfc_core::mpc::{MpcParams, inside_clarabel};
+use spfc_core::path::{Pose2, dubins};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 

@@ -313,10 +313,10 @@ fn write_formation(dir: &Path, me: u16, peer: u16, key_mode: u32) {
         ),
     )
     .unwrap();
-    let station = spfc_hal::peer::StationKey::from_seed(&[7; 32]).public();
+    let station = spfc_wire::StationKey::from_seed(&[7; 32]).public();
     std::fs::write(
         dir.join("station.pub"),
-        spfc_hal::peer::to_hex32(&station.to_bytes()),
+        spfc_wire::to_hex32(&station.to_bytes()),
     )
     .unwrap();
     let key = dir.join("formation.key");

@@ -1,8 +1,8 @@
 //! The executive's own fault paths, driven in-process with scripted devices: a thread that
 //! panics must still leave the robot stopped and shut down, and the run must report a fault.
 
-use spfc::config;
-use spfc::executive::{self, RunOptions};
+use spfc_agent::{self as executive, RunOptions};
+use spfc_config as config;
 use spfc_hal::base::{Base, BaseError, BaseErrorKind, BaseState, OiMode};
 use spfc_hal::pose::{PoseError, PoseErrorKind, PoseSample, PoseSource};
 use std::sync::atomic::AtomicBool;

@@ -3,12 +3,12 @@
 //! rejecting replays and forgeries), dropping a silent neighbour, the consensus reference speed,
 //! the speed cap and the path hash.
 
-use spfc::formation::{
-    CapLimits, ConsensusSettings, Formation, NeighbourTable, SpeedCap, path_hash, reference_speed,
+use spfc_core::formation::{
+    CapLimits, ConsensusSettings, NeighbourTable, SpeedCap, path_hash, reference_speed,
 };
-use spfc::path::{Path, Pose2};
-use spfc_hal::peer::Key;
-use spfc_hal::peer::message::{Repr, Status};
+use spfc_core::path::{Path, Pose2};
+use spfc_wire::Key;
+use spfc_wire::message::{Repr, Status};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
@@ -40,14 +40,14 @@ static A: Counting = Counting;
 fn consensus_period_does_not_allocate() {
     let file =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/triangle/formation.toml");
-    let f = Formation::load(&file).unwrap();
+    let f = spfc_config::read_formation(&file).unwrap();
     let path = Path::from_pieces(Pose2::default(), &[(3.0, 0.0), (1.5, 1.0), (3.0, 0.0)]).unwrap();
     let hash = path_hash(&path);
     let mut table = NeighbourTable::new(&f, 2, hash).unwrap();
     let cap = SpeedCap::for_formation(&f, CapLimits::default());
     let settings = ConsensusSettings::new(&f, 0.002);
     let key = Key::new(&[5; 32]);
-    let mut buf = [0u8; spfc_hal::peer::message::LEN];
+    let mut buf = [0u8; spfc_wire::message::LEN];
 
     let before = allocs();
     let mut sum = 0.0;

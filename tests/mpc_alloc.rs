@@ -1,12 +1,12 @@
 //! Steady-state MPC solves allocate nothing outside Clarabel: a counting global allocator
 //! counts every allocation made on the test thread while solving, and attributes it to
-//! Clarabel when `spfc::mpc::inside_clarabel()` says so. Clarabel's own count is printed
+//! Clarabel when `spfc_core::mpc::inside_clarabel()` says so. Clarabel's own count is printed
 //! (`cargo test --test mpc_alloc -- --nocapture`): with the default active-set QP solver it is
 //! 0 (Clarabel only takes a QP the active set fails on); with every QP on Clarabel, one
 //! allocation per QP, made by its internal timers (`Timers::start_as_current` →
 //! `SubTimersMap::start_subtimer`).
 
-use spfc::mpc::{Mpc, MpcInput, MpcParams, QpSolver, inside_clarabel};
+use spfc_core::mpc::{Mpc, MpcInput, MpcParams, QpSolver, inside_clarabel};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::f64::consts::PI;

@@ -5,8 +5,8 @@
 mod common;
 
 use common::SPFC;
-use spfc_hal::peer::command::{self, Command as Cmd};
-use spfc_hal::peer::{OperatorKey, parse_hex32, path_msg};
+use spfc_wire::command::{self, Command as Cmd};
+use spfc_wire::{OperatorKey, parse_hex32, path_msg};
 use std::net::UdpSocket;
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};

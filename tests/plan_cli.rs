@@ -36,7 +36,7 @@ fn plan_json_is_one_object_with_segments_and_samples() {
     assert!((last[1].as_f64().unwrap() - 4.0).abs() < 1e-9);
     assert!((last[2].as_f64().unwrap() - 3.0).abs() < 1e-9);
     let psi = last[3].as_f64().unwrap();
-    assert!((spfc::path::wrap_angle(psi) - std::f64::consts::FRAC_PI_2).abs() < 1e-9);
+    assert!((spfc_core::path::wrap_angle(psi) - std::f64::consts::FRAC_PI_2).abs() < 1e-9);
 }
 
 #[test]

@@ -8,7 +8,7 @@ mod common;
 
 use common::*;
 use serde_json::Value;
-use spfc::executive::rt::{ThreadSched, thread_scheds};
+use spfc_hal::rt::{ThreadSched, thread_scheds};
 use std::os::unix::process::CommandExt;
 use std::process::{Command, Stdio};
 use std::time::Duration;

@@ -4,8 +4,8 @@
 mod common;
 
 use common::*;
-use spfc::path::{Pose2, dubins};
-use spfc::spatial::{Tracker, TrackerSettings};
+use spfc_core::path::{Pose2, dubins};
+use spfc_core::spatial::{Tracker, TrackerSettings};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 

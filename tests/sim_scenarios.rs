@@ -4,9 +4,9 @@
 
 mod common;
 
-use spfc::metrics::Metrics;
-use spfc::scenario::{self, Scenario};
-use spfc::sim::{self, SimOptions, thesis};
+use spfc_lab::metrics::Metrics;
+use spfc_lab::scenario::{self, Scenario};
+use spfc_lab::sim::{self, SimOptions, thesis};
 use std::process::Command;
 use std::time::Duration;
 

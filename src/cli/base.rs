@@ -133,10 +133,10 @@ fn port_and_model(args: &Args) -> Result<(PathBuf, Model), ExitCode> {
         let port = args.port.clone().unwrap_or_default();
         return Ok((port, args.model));
     };
-    let cfg = crate::config::load(file).map_err(super::usage_error)?;
+    let cfg = spfc_config::load(file).map_err(super::usage_error)?;
     let model = match cfg.robot.model {
-        crate::config::Model::Create1 => Model::Create1,
-        crate::config::Model::Create2 => Model::Create2,
+        spfc_config::Model::Create1 => Model::Create1,
+        spfc_config::Model::Create2 => Model::Create2,
     };
     Ok((cfg.resolve(&cfg.robot.port), model))
 }

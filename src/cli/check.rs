@@ -1,9 +1,8 @@
 //! `spfc check FILE…`: validate agent, formation and scenario files (the kind is detected from
 //! the file's top-level keys); one line per file, non-zero exit on any error.
 
-use crate::config::{self, ConfigError};
-use crate::formation::Formation;
-use crate::scenario::Scenario;
+use spfc_config::{self as config, ConfigError};
+use spfc_lab::scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -92,7 +91,7 @@ fn check(f: &Path) -> Result<(String, Vec<String>), String> {
     match kind(f, &text).map_err(|e| e.to_string())? {
         Kind::Agent => check_agent(f),
         Kind::Formation => {
-            let fm = Formation::load(f).map_err(|e| e.to_string())?;
+            let fm = spfc_config::read_formation(f).map_err(|e| e.to_string())?;
             Ok((
                 format!(
                     "ok (formation {:?} of {} agents)",

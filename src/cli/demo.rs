@@ -1,8 +1,8 @@
 //! `spfc demo`: the README's main command — a formation scenario in real time on the
 //! emulated lab, with the metrics table and the thesis's numbers beside ours.
 
-use crate::demo::{self, DemoOptions};
-use crate::scenario::{self, Scenario};
+use spfc_lab::demo::{self, DemoOptions};
+use spfc_lab::scenario::{self, Scenario};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;

@@ -14,7 +14,7 @@ mod mocap;
 mod peers;
 mod serial;
 
-use crate::config::{self, AgentConfig};
+use spfc_config::{self as config, AgentConfig};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;

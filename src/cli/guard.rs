@@ -41,21 +41,21 @@ pub fn run(a: Args) -> ExitCode {
     let s = oi::Settings::new(a.port.clone(), a.model);
     match oi::halt::halt(&s, Duration::from_secs(2)) {
         Ok(took) => {
-            crate::say!(
+            spfc_logs::say!(
                 "{}: guardian: the executive died; wrote stop to {} ({:.1} ms after)",
                 a.name,
                 a.port.display(),
                 took.as_secs_f64() * 1e3
             );
-            crate::executive::say::flush(Duration::from_millis(200));
+            spfc_logs::say::flush(Duration::from_millis(200));
             ExitCode::SUCCESS
         }
         Err(e) => {
-            crate::say!(
+            spfc_logs::say!(
                 "{}: guardian: the executive died; could not stop the robot: {e}",
                 a.name
             );
-            crate::executive::say::flush(Duration::from_millis(200));
+            spfc_logs::say::flush(Duration::from_millis(200));
             ExitCode::from(1)
         }
     }

@@ -6,22 +6,15 @@
 //! command number (the same path with `.number`), which it raises and persists before every plan or
 //! command it sends. Agents hold only the public half (`station.pub`).
 
-use crate::formation::operator::{COMMAND_REPEAT_S, next_number};
-use crate::formation::{Formation, keys};
-use spfc_hal::peer::command::{self, Command};
-use spfc_hal::peer::{self, KEY_LEN, StationKey};
+use spfc_core::formation::Formation;
+use spfc_core::formation::operator::COMMAND_REPEAT_S;
+use spfc_lab::operator::{Station, random_key, send_command};
+use spfc_wire::command::Command;
+use spfc_wire::{self as peer, KEY_LEN, StationKey};
 use std::io::Write;
-use std::net::{SocketAddr, UdpSocket};
 use std::os::unix::fs::OpenOptionsExt;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
-
-/// The station's signing key and where its number lives.
-pub struct Station {
-    pub key: StationKey,
-    number_file: PathBuf,
-}
 
 /// The formation file and its station's signing key, as every operator command needs them;
 /// a problem is a usage error (exit 2) naming the file and key.
@@ -29,85 +22,9 @@ pub fn load_with_station(
     formation: &Path,
     station_key: Option<&Path>,
 ) -> Result<(Formation, Station), ExitCode> {
-    let f = Formation::load(formation).map_err(super::usage_error)?;
+    let f = spfc_config::read_formation(formation).map_err(super::usage_error)?;
     let station = Station::for_formation(&f, station_key).map_err(super::usage_error)?;
     Ok((f, station))
-}
-
-impl Station {
-    /// The station key of `formation`: `explicit`, or its `station_key` file with `.key`.
-    pub fn for_formation(
-        formation: &Formation,
-        explicit: Option<&Path>,
-    ) -> Result<Station, String> {
-        let file = explicit.map_or_else(
-            || formation.station_key_file.with_extension("key"),
-            Path::to_path_buf,
-        );
-        let key = keys::station_key(&file, formation.test_keys).map_err(|e| e.to_string())?;
-        if key.public() != formation.operator {
-            return Err(format!(
-                "{} is not the station key of formation {:?}: its public half is not {}'s \
-                 station_key",
-                file.display(),
-                formation.name,
-                formation.file
-            ));
-        }
-        Ok(Station {
-            key,
-            number_file: file.with_extension("number"),
-        })
-    }
-
-    /// A station from its key and number file (tests, and callers that resolved both).
-    pub fn new(key: StationKey, number_file: PathBuf) -> Station {
-        Station { key, number_file }
-    }
-
-    /// The next command number, persisted before it is returned.
-    pub fn next_number(&self) -> Result<u64, String> {
-        let last = crate::executive::peers::load_operator_number(&self.number_file)?;
-        let n = next_number(last, crate::executive::peers::unix_ns());
-        crate::executive::peers::store_operator_number(&self.number_file, n)
-            .map_err(|e| format!("{}: {e}", self.number_file.display()))?;
-        Ok(n)
-    }
-}
-
-/// Sign `cmd` once and send it to every agent of `formation` every 50 ms for `repeat_s`
-/// (agents act on its number once). Returns the number and the instant of the first copy.
-pub fn send_command(
-    formation: &Formation,
-    station: &Station,
-    cmd: Command,
-    repeat_s: f64,
-) -> Result<(u64, Instant), String> {
-    let number = station.next_number()?;
-    let repr = command::Repr {
-        command: cmd,
-        number,
-        issued_unix_ns: crate::executive::peers::unix_ns(),
-    };
-    let mut buf = [0u8; command::LEN];
-    repr.emit(&mut buf, &station.key)
-        .map_err(|e| e.to_string())?;
-    let to: Vec<SocketAddr> = formation.members().iter().map(|m| m.address).collect();
-    let sock = UdpSocket::bind("0.0.0.0:0").map_err(|e| format!("socket: {e}"))?;
-    let first = Instant::now();
-    let period = Duration::from_millis(50);
-    let mut next = first;
-    while next.duration_since(first).as_secs_f64() <= repeat_s.clamp(0.0, COMMAND_REPEAT_S) {
-        for a in &to {
-            // A lost copy is what the repeats are for; an unreachable agent is not an error.
-            let _ = sock.send_to(&buf, a);
-        }
-        next += period;
-        if let Some(d) = next.checked_duration_since(Instant::now()) {
-            std::thread::sleep(d);
-        }
-    }
-    Ok((number, first))
 }
 
 #[derive(clap::Args, Debug)]
@@ -155,16 +72,6 @@ pub struct KeygenArgs {
     /// Replace keys that are already there.
     #[arg(long)]
     pub force: bool,
-}
-
-pub fn random_key() -> Result<[u8; KEY_LEN], String> {
-    let mut b = [0u8; KEY_LEN];
-    // SAFETY: getrandom(2) writes at most b.len() bytes into the buffer we own.
-    let n = unsafe { libc::getrandom(b.as_mut_ptr().cast(), b.len(), 0) };
-    if n != b.len() as isize {
-        return Err(format!("getrandom: {}", std::io::Error::last_os_error()));
-    }
-    Ok(b)
 }
 
 fn write_key(file: &Path, bytes: &[u8; KEY_LEN], mode: u32, force: bool) -> Result<(), String> {
@@ -242,6 +149,7 @@ mod tests {
         let mode = |f: &Path| std::fs::metadata(f).unwrap().permissions().mode() & 0o777;
         assert_eq!((mode(&g), mode(&s), mode(&p)), (0o600, 0o600, 0o644));
         // The lab loader takes them (not test keys, right modes), and they pair up.
+        use spfc_config::keys;
         let group = keys::group_key(&g, false).unwrap();
         let station = keys::station_key(&s, false).unwrap();
         assert_eq!(keys::operator_key(&p, false).unwrap(), station.public());

@@ -1,6 +1,6 @@
 //! `spfc plan`: the shortest Dubins path between two poses, for humans or as JSON.
 
-use crate::path::{Pose2, dubins};
+use spfc_core::path::{Pose2, dubins};
 use std::process::ExitCode;
 
 #[derive(clap::Args, Debug)]
@@ -31,73 +31,6 @@ pub struct Args {
     /// With --send: the common start instant, this many seconds from now.
     #[arg(long, default_value_t = 3.0)]
     pub start_in: f64,
-}
-
-/// Send `path` as one signed plan to every agent of `configs` (each resolved to its formation
-/// address), five times against loss; returns (agent id, address) of each destination. The
-/// station key is `station_key`, or the first agent's formation's (`station.pub` → `.key`);
-/// the plan number is the station's next ([`super::operator::Station::next_number`]).
-pub fn send_path(
-    path: &crate::path::Path,
-    configs: &[std::path::PathBuf],
-    start_in: f64,
-    station_key: Option<&std::path::Path>,
-) -> Result<Vec<(u32, std::net::SocketAddr)>, String> {
-    let now = crate::executive::peers::unix_ns();
-    let start = now + (start_in.max(0.0) * 1e9) as u64;
-    let mut station = None;
-    let mut msg = None;
-    let sock = std::net::UdpSocket::bind("0.0.0.0:0").map_err(|e| format!("socket: {e}"))?;
-    let mut sent = Vec::new();
-    let mut datagrams = Vec::new();
-    let mut buf = [0u8; spfc_hal::peer::path_msg::MAX_LEN];
-    for f in configs {
-        let c = crate::config::load(f).map_err(|e| e.to_string())?;
-        let Some(form) =
-            crate::config::load_formation(&c, Some(path)).map_err(|e| e.to_string())?
-        else {
-            return Err(format!(
-                "{}: no [formation]: nowhere to send the path",
-                f.display()
-            ));
-        };
-        // The agent's address in the formation table (its bind address may be a wildcard).
-        let addr = form
-            .member(c.agent.id)
-            .map(|m| m.address)
-            .ok_or_else(|| format!("{}: agent {} not in the formation", f.display(), c.agent.id))?;
-        if station.is_none() {
-            let st = super::operator::Station::for_formation(&form, station_key)?;
-            let plan = st.next_number()?;
-            msg =
-                Some(crate::formation::path_message(path, plan, start).map_err(|e| e.to_string())?);
-            station = Some(st);
-        }
-        let (Some(st), Some(msg)) = (&station, &msg) else {
-            return Err("no station key".into());
-        };
-        if st.key.public() != form.operator {
-            return Err(format!(
-                "{}: its formation has another station key than the first agent's",
-                f.display()
-            ));
-        }
-        let n = msg.emit(&mut buf, &st.key).map_err(|e| e.to_string())?;
-        datagrams.push((c.agent.id, addr, buf[..n].to_vec()));
-        sent.push((c.agent.id, addr));
-    }
-    // Five copies 5 ms apart: on a link losing 20 %, all five are lost with p = 3e-4. The
-    // agents take the same path (same hash) once.
-    for copy in 0..5 {
-        if copy > 0 {
-            std::thread::sleep(std::time::Duration::from_millis(5));
-        }
-        for (id, addr, d) in &datagrams {
-            sock.send_to(d, addr)
-                .map_err(|e| format!("send to agent {id} at {addr}: {e}"))?;
-        }
-    }
-    Ok(sent)
 }
 
 /// Parse "X,Y,HEADING_DEG" into a pose (heading in radians); `arg` names the flag in errors.
@@ -145,7 +78,12 @@ pub fn run(a: Args) -> ExitCode {
         Err(e) => return super::usage_error(e),
     };
     if !a.send.is_empty() {
-        return match send_path(&plan.path, &a.send, a.start_in, a.station_key.as_deref()) {
+        return match spfc_lab::operator::send_path(
+            &plan.path,
+            &a.send,
+            a.start_in,
+            a.station_key.as_deref(),
+        ) {
             Ok(sent) => {
                 for (id, addr) in sent {
                     eprintln!(

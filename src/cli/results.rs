@@ -61,7 +61,7 @@ pub fn run(a: Args) -> ExitCode {
         println!(
             "| {name} ({} agents) | {} | {} / {} | {:.1}° | {} / {} | {:.1} % | {other} |",
             m["agents"],
-            crate::demo::thesis_row(name),
+            spfc_lab::demo::thesis_row(name),
             cm(&wf["ey_max_m"]),
             cm(&wa["ey_max_m"]),
             wf["epsi_max_deg"].as_f64().unwrap_or(f64::NAN),

@@ -1,7 +1,7 @@
 //! `spfc run --config agent.toml`: one robot's executive against real (or emulated) hardware.
 
-use crate::config::{self, AgentConfig, BodyRef, Model, OiModeSetting, UpAxis};
-use crate::executive::{self, RunOptions};
+use spfc_agent::{self as executive, RunOptions};
+use spfc_config::{self as config, AgentConfig, BodyRef, Model, OiModeSetting, UpAxis};
 use spfc_hal::natnet::{self, Client, ClientSettings, Transport};
 use spfc_hal::oi;
 use std::net::{Ipv4Addr, SocketAddrV4};
@@ -141,7 +141,7 @@ fn write_summary(cfg: &AgentConfig, json: &serde_json::Value) {
     let written =
         std::fs::create_dir_all(&dir).and_then(|_| std::fs::write(&file, json.to_string()));
     if let Err(e) = written {
-        crate::say!("agent{}: {}: {e}", cfg.agent.id, file.display());
+        spfc_logs::say!("agent{}: {}: {e}", cfg.agent.id, file.display());
     }
 }
 
@@ -243,14 +243,14 @@ pub fn run(a: Args) -> ExitCode {
             let socket = match std::net::UdpSocket::bind(addr) {
                 Ok(s) => s,
                 Err(e) => {
-                    crate::say!("agent{}: consensus socket {addr}: {e}", cfg.agent.id);
+                    spfc_logs::say!("agent{}: consensus socket {addr}: {e}", cfg.agent.id);
                     return ExitCode::from(1);
                 }
             };
             let state_file = cfg
                 .resolve(sec.state_dir.as_deref().unwrap_or(&cfg.log.dir))
                 .join("operator.last");
-            let operator_last = match executive::peers::load_operator_number(&state_file) {
+            let operator_last = match config::operator_number::load_operator_number(&state_file) {
                 Ok(n) => n,
                 Err(e) => return super::usage_error(e),
             };
@@ -278,7 +278,7 @@ pub fn run(a: Args) -> ExitCode {
     use signal_hook::consts::{SIGHUP, SIGINT, SIGQUIT, SIGTERM};
     for sig in [SIGINT, SIGTERM, SIGHUP, SIGQUIT] {
         if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
-            crate::say!("spfc run: cannot install signal handler: {e}");
+            spfc_logs::say!("spfc run: cannot install signal handler: {e}");
             return ExitCode::from(1);
         }
     }
@@ -288,14 +288,14 @@ pub fn run(a: Args) -> ExitCode {
         let stop = stop.clone();
         std::panic::set_hook(Box::new(move |info| {
             stop.store(true, std::sync::atomic::Ordering::SeqCst);
-            crate::say!("spfc run: {info}; stopping the robot");
+            spfc_logs::say!("spfc run: {info}; stopping the robot");
         }));
     }
     let guardian = match start_guardian(&cfg) {
         Ok(g) => g,
         Err(e) => {
-            crate::say!("agent{}: cannot start the guardian: {e}", cfg.agent.id);
-            crate::executive::say::flush(Duration::from_secs(1));
+            spfc_logs::say!("agent{}: cannot start the guardian: {e}", cfg.agent.id);
+            spfc_logs::say::flush(Duration::from_secs(1));
             return ExitCode::from(1);
         }
     };
@@ -307,12 +307,12 @@ pub fn run(a: Args) -> ExitCode {
                 &cfg,
                 &serde_json::json!({"faulted": false, "steps": 0, "ended": "stopped while waiting for Motive"}),
             );
-            crate::say!(
+            spfc_logs::say!(
                 "agent{}: stopped while waiting for Motive at {}; the robot was not started",
                 cfg.agent.id,
                 cfg.mocap.server
             );
-            crate::executive::say::flush(Duration::from_secs(1));
+            spfc_logs::say::flush(Duration::from_secs(1));
             return ExitCode::SUCCESS;
         }
         Some(Ok(c)) => c,
@@ -322,8 +322,8 @@ pub fn run(a: Args) -> ExitCode {
                 &cfg,
                 &serde_json::json!({"faulted": true, "steps": 0, "error": e}),
             );
-            crate::say!("agent{}: {e}", cfg.agent.id);
-            crate::executive::say::flush(Duration::from_secs(1));
+            spfc_logs::say!("agent{}: {e}", cfg.agent.id);
+            spfc_logs::say::flush(Duration::from_secs(1));
             return ExitCode::from(1);
         }
     };
@@ -332,7 +332,7 @@ pub fn run(a: Args) -> ExitCode {
         exit_at_end: a.exit_at_end,
         duration: a.duration,
     };
-    crate::say!(
+    spfc_logs::say!(
         "agent{}: running: path {}, period {} s, robot {}, mocap body {}",
         cfg.agent.id,
         path.as_ref()
@@ -363,12 +363,12 @@ pub fn run(a: Args) -> ExitCode {
                 &cfg,
                 &serde_json::json!({"faulted": true, "steps": 0, "error": e}),
             );
-            crate::say!("agent{}: {e}", cfg.agent.id);
-            crate::executive::say::flush(Duration::from_secs(1));
+            spfc_logs::say!("agent{}: {e}", cfg.agent.id);
+            spfc_logs::say::flush(Duration::from_secs(1));
             return ExitCode::from(1);
         }
     };
-    crate::say!(
+    spfc_logs::say!(
         "agent{}: done: {} steps, {} overruns, {} telemetry rows, {} dropped samples, {} dropped commands, last: {}",
         cfg.agent.id,
         report.steps,
@@ -379,7 +379,7 @@ pub fn run(a: Args) -> ExitCode {
         report.last_reason.map_or("none", |r| r.as_str())
     );
     if let Some(c) = report.consensus {
-        crate::say!(
+        spfc_logs::say!(
             "agent{}: consensus: {} accepted, rejected: {} bad MAC, {} unknown agent, {} not a neighbour, {} replayed, {} other path, {} non-finite; {} timeouts, {} rejoins",
             cfg.agent.id,
             c.accepted,
@@ -395,10 +395,10 @@ pub fn run(a: Args) -> ExitCode {
     }
     let summary = cfg.resolve(&cfg.log.dir).join("summary.json");
     if let Err(e) = std::fs::write(&summary, report.to_json().to_string()) {
-        crate::say!("agent{}: {}: {e}", cfg.agent.id, summary.display());
+        spfc_logs::say!("agent{}: {}: {e}", cfg.agent.id, summary.display());
     }
     for s in &report.latency {
-        crate::say!(
+        spfc_logs::say!(
             "agent{}: latency {:<20} n={:<6} p50 {:>8.1} us  p99 {:>8.1} us  max {:>8.1} us",
             cfg.agent.id,
             s.stage.tag(),
@@ -408,7 +408,7 @@ pub fn run(a: Args) -> ExitCode {
             s.max_us
         );
     }
-    crate::executive::say::flush(Duration::from_secs(1));
+    spfc_logs::say::flush(Duration::from_secs(1));
     if report.faulted {
         ExitCode::from(1)
     } else {

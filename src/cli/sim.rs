@@ -1,9 +1,9 @@
-//! `spfc sim`: a scenario lockstep on a virtual clock (see [`crate::sim`]), then
+//! `spfc sim`: a scenario lockstep on a virtual clock (see [`spfc_lab::sim`]), then
 //! `OUT/metrics.json`, the plots, and the table with the thesis's numbers beside ours.
 
-use crate::plots::{self, ScalePoint};
-use crate::scenario::{self, Scenario};
-use crate::sim::{self, SimOptions, SimResult, thesis};
+use spfc_lab::plots::{self, ScalePoint};
+use spfc_lab::scenario::{self, Scenario};
+use spfc_lab::sim::{self, SimOptions, SimResult, thesis};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -121,7 +121,7 @@ fn write_run(dir: &Path, sc: &Scenario, r: &SimResult, plots_too: bool) -> Resul
     if plots_too {
         plots::write_all(dir, sc, &r.traces, &r.series).map_err(|e| e.to_string())?;
     }
-    crate::recording::lab::write_sim(dir, sc, &r.traces, &r.series)?;
+    spfc_lab::recording::write_sim(dir, sc, &r.traces, &r.series)?;
     Ok(())
 }
 

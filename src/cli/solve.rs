@@ -29,9 +29,9 @@
 //! Each instance is solved from scratch unless `--warm` is given. Exit status 0, or 1 when
 //! some line gave an error.
 
-use crate::mpc::{Mpc, MpcError, MpcInput, MpcParams, MpcSolution, Plan};
 use serde::Serialize;
 use serde_json::{Map, Value};
+use spfc_core::mpc::{Mpc, MpcError, MpcInput, MpcParams, MpcSolution, Plan};
 use std::io::{BufRead, Write};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -326,8 +326,8 @@ fn parse_params(p: &Map<String, Value>) -> Result<MpcParams, LineError> {
             "tolerance" => out.tolerance = f()?,
             "qp_solver" => {
                 out.qp_solver = match value.as_str() {
-                    Some("active_set") => crate::mpc::QpSolver::ActiveSet,
-                    Some("clarabel") => crate::mpc::QpSolver::Clarabel,
+                    Some("active_set") => spfc_core::mpc::QpSolver::ActiveSet,
+                    Some("clarabel") => spfc_core::mpc::QpSolver::Clarabel,
                     _ => {
                         return Err(LineError::field(
                             &name,
@@ -387,7 +387,7 @@ mod tests {
             sdot_ref: 0.2,
             ey_ref: 0.0,
         };
-        let j = crate::mpc::thesis_cost(&MpcParams::default(), &input, &u);
+        let j = spfc_core::mpc::thesis_cost(&MpcParams::default(), &input, &u);
         assert!((o["cost"].as_f64().unwrap() - j).abs() < 1e-12);
     }
 

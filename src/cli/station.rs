@@ -1,6 +1,6 @@
-//! `spfc station`: the lab station in a browser ([`crate::station`]).
+//! `spfc station`: the lab station in a browser ([`spfc_lab::station`]).
 
-use spfc_hal::natnet::{ClientSettings, Transport};
+use spfc_lab::station::mocap_settings;
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -31,25 +31,6 @@ pub struct Args {
     pub station_key: Option<PathBuf>,
 }
 
-/// The mocap settings of a station: every body (the client's body filter is not used).
-pub fn mocap_settings(
-    server: SocketAddrV4,
-    iface: Ipv4Addr,
-    group: Ipv4Addr,
-    port: u16,
-) -> ClientSettings {
-    ClientSettings {
-        server,
-        iface,
-        transport: Transport::Multicast {
-            group,
-            data_port: port,
-        },
-        connect_timeout: std::time::Duration::from_secs(2),
-        ..ClientSettings::default()
-    }
-}
-
 pub fn run(a: Args) -> ExitCode {
     let (f, station) =
         match crate::cli::operator::load_with_station(&a.formation, a.station_key.as_deref()) {
@@ -60,7 +41,7 @@ pub fn run(a: Args) -> ExitCode {
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         let _ = signal_hook::flag::register(sig, stop.clone());
     }
-    let r = match crate::station::start(crate::station::Options {
+    let r = match spfc_lab::station::start(spfc_lab::station::Options {
         formation: f,
         station,
         mocap: mocap_settings(a.mocap, a.mocap_interface, a.mocap_group, a.mocap_data_port),

@@ -2,7 +2,7 @@
 
 use super::Check;
 use super::serial::user_name;
-use crate::config::AgentConfig;
+use spfc_config::AgentConfig;
 use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
 

@@ -2,7 +2,7 @@
 
 use super::Check;
 
-pub(super) use crate::executive::rt::{has_capability, rlimit, show_limit};
+pub(super) use spfc_hal::rt::{has_capability, rlimit, show_limit};
 
 /// Whether the kernel grants SCHED_FIFO `priority` to a new thread of this process: the thread
 /// asks for it and exits, so the doctor itself never runs real time.
@@ -33,7 +33,7 @@ pub(super) fn realtime(priority: Option<u8>) -> Check {
             format!(
                 "[threads] priority = \"none\": the executive runs at normal priority on purpose \
                  ({limits}); remove the line for SCHED_FIFO (default {})",
-                crate::executive::rt::DEFAULT_PRIORITY
+                spfc_hal::rt::DEFAULT_PRIORITY
             ),
         );
     };

@@ -1,7 +1,7 @@
 //! The mocap side: the interface address, Motive's frames with this agent's body, Wi-Fi.
 
 use super::Check;
-use crate::config::AgentConfig;
+use spfc_config::AgentConfig;
 use spfc_hal::natnet::Client;
 use spfc_hal::pose::PoseSource;
 use std::ffi::CStr;

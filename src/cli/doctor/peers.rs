@@ -1,7 +1,7 @@
 //! The formation's neighbours (probe round trip against the configured latency) and the clock.
 
 use super::Check;
-use crate::config::{self, AgentConfig};
+use spfc_config::{self as config, AgentConfig};
 use std::time::Duration;
 
 /// Extrapolation error (m) a latency mismatch may cause before the neighbour check warns:
@@ -29,7 +29,7 @@ pub(super) fn neighbours(cfg: &AgentConfig) -> Check {
             count: 20,
             rate_hz: 50.0,
             // The consensus datagram's size.
-            size: spfc_hal::peer::message::LEN,
+            size: spfc_wire::message::LEN,
             wait: Duration::from_millis(300),
             interval: Duration::from_secs(1),
             log: None,

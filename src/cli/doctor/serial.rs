@@ -1,7 +1,7 @@
 //! The serial port (exists, this user may read and write it) and the robot behind it.
 
 use super::Check;
-use crate::config::AgentConfig;
+use spfc_config::AgentConfig;
 use spfc_hal::base::BaseError as _;
 use std::ffi::CStr;
 use std::os::unix::fs::{FileTypeExt, MetadataExt};

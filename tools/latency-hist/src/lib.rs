@@ -12,4 +12,5 @@ pub mod log;
 pub mod plot;
 pub mod probe;
 pub mod report;
-pub mod stages;
+/// Stage tags are defined where the executive writes them.
+pub use spfc_logs::stages;

@@ -1,0 +1,234 @@
+//! The formation side of the executive.
+//!
+//! - `spfc-consensus` thread: blocks on the agent's UDP socket; authenticates and decodes
+//!   datagrams off the real-time path, answers latency probes (`hal::probe`) in place (rate
+//!   limited, [`ProbeLimiter`]), and forwards valid state messages over a lossless SPSC ring.
+//!   The operator's signed plans and commands pass its [`Gate`] (new numbers only, start and
+//!   issue windows), whose number it persists in the agent's state folder *before* forwarding
+//!   them over a channel, so a restart never takes an old one again.
+//! - [`Peers`], owned by the control loop: drains the ring into the neighbour table (the
+//!   latest-value slot per neighbour), computes ṡ_ref (consensus law, then the curvature-aware
+//!   cap), decides the synchronised start, and sends this agent's state to every neighbour on a
+//!   non-blocking socket after each step. Nothing here allocates in steady state.
+
+use super::latency::{Sample, Stage};
+use ringbuf::HeapProd;
+use ringbuf::traits::Producer;
+use spfc_config::operator_number::store_operator_number;
+use spfc_core::formation::operator::{Gate, OpRejection};
+use spfc_hal::clock::unix_ns;
+use spfc_wire::command::{self, Command};
+use spfc_wire::message;
+use spfc_wire::{self as peer, Key, OperatorKey, path_msg};
+use std::net::UdpSocket;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+pub use spfc_core::agent::Inbound;
+
+/// An operator datagram that passed the signature and the [`Gate`]. Moved by value through a
+/// bounded channel (a plan is ~1 KiB): boxing it would allocate on the receive path.
+#[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)]
+pub enum Operator {
+    Plan(path_msg::Repr),
+    Command(Command),
+}
+
+/// Counters of the receiver thread (datagrams that never reach the neighbour table).
+#[derive(Debug, Default)]
+pub struct WireCounters {
+    pub bad_mac: AtomicU64,
+    pub malformed: AtomicU64,
+    pub probes: AtomicU64,
+    /// Probes not answered: over the rate limit.
+    pub probes_limited: AtomicU64,
+    /// Plans taken (signature and gate passed).
+    pub paths: AtomicU64,
+    /// Stop-all and resume commands taken.
+    pub commands: AtomicU64,
+    pub ring_full: AtomicU64,
+    /// Operator datagrams whose signature did not verify (forged, e.g. with the group key).
+    pub bad_signature: AtomicU64,
+    /// Authentic operator datagrams with a number below the last taken.
+    pub op_replay: AtomicU64,
+    /// Authentic operator datagrams with the last number taken (the station's repeats).
+    pub op_duplicate: AtomicU64,
+    /// Authentic plans whose start passed or lies too far ahead, commands outside their window.
+    pub op_stale: AtomicU64,
+    /// Operator datagrams refused because the state folder could not be written.
+    pub op_unpersisted: AtomicU64,
+}
+
+impl WireCounters {
+    /// For the run's summary.json.
+    pub fn to_json(&self) -> serde_json::Value {
+        let l = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        serde_json::json!({
+            "bad_mac": l(&self.bad_mac), "malformed": l(&self.malformed), "probes": l(&self.probes),
+            "probes_limited": l(&self.probes_limited), "paths": l(&self.paths),
+            "commands": l(&self.commands), "ring_full": l(&self.ring_full),
+            "bad_signature": l(&self.bad_signature), "op_replay": l(&self.op_replay),
+            "op_duplicate": l(&self.op_duplicate), "op_stale": l(&self.op_stale),
+            "op_unpersisted": l(&self.op_unpersisted),
+        })
+    }
+}
+
+/// Latency probes answered per second at most (burst as many): twice `latency-hist ping`'s
+/// default 100 Hz. A reply is as long as its probe, so the agent amplifies nothing, and with
+/// [`PROBE_MAX_LEN`] a spoofed source can make it reflect at most 200 × 1 472 B/s (≈ 0.3 MB/s).
+/// Probes are not authenticated: `latency-hist ping` needs no key.
+pub const PROBE_REPLIES_PER_S: f64 = 200.0;
+/// Longest probe answered: one unfragmented UDP datagram on a 1 500-byte MTU.
+pub const PROBE_MAX_LEN: usize = 1500 - 20 - 8;
+
+/// Token bucket for probe replies. Pure: time is an argument.
+#[derive(Debug, Clone)]
+pub struct ProbeLimiter {
+    tokens: f64,
+    last: f64,
+}
+
+impl ProbeLimiter {
+    pub fn new() -> ProbeLimiter {
+        ProbeLimiter {
+            tokens: PROBE_REPLIES_PER_S,
+            last: f64::NEG_INFINITY,
+        }
+    }
+
+    /// May a probe arriving at `now` (s) be answered?
+    pub fn allow(&mut self, now: f64) -> bool {
+        let dt = (now - self.last).max(0.0);
+        self.tokens = (self.tokens + dt * PROBE_REPLIES_PER_S).min(PROBE_REPLIES_PER_S);
+        self.last = now;
+        if self.tokens >= 1.0 {
+            self.tokens -= 1.0;
+            true
+        } else {
+            false
+        }
+    }
+}
+
+impl Default for ProbeLimiter {
+    fn default() -> Self {
+        ProbeLimiter::new()
+    }
+}
+
+/// What the receiver thread needs to judge operator datagrams.
+pub struct OperatorIn {
+    pub key: OperatorKey,
+    pub gate: Gate,
+    /// Where [`Gate::last`] is persisted.
+    pub state_file: std::path::PathBuf,
+}
+
+/// Body of the `spfc-consensus` thread.
+#[allow(clippy::too_many_arguments)]
+pub fn receive(
+    sock: UdpSocket,
+    key: Key,
+    mut op: OperatorIn,
+    mut to_ctl: HeapProd<Inbound>,
+    ops: crossbeam_channel::Sender<Operator>,
+    mut lat: HeapProd<Sample>,
+    counters: Arc<WireCounters>,
+    stop: Arc<AtomicBool>,
+    epoch: Instant,
+) {
+    // Blocking with a timeout: this thread sleeps in recv, it must never spin.
+    let _ = sock.set_nonblocking(false);
+    let _ = sock.set_read_timeout(Some(Duration::from_millis(100)));
+    let mut buf = [0u8; 2048];
+    let mut probes = ProbeLimiter::new();
+    let count = |c: &AtomicU64| {
+        c.fetch_add(1, Ordering::Relaxed);
+    };
+    while !stop.load(Ordering::Relaxed) {
+        let Ok((n, from)) = sock.recv_from(&mut buf) else {
+            continue;
+        };
+        let received_at = epoch.elapsed().as_secs_f64();
+        let now_unix = unix_ns();
+        let d = &mut buf[..n];
+        if d.starts_with(&spfc_hal::probe::MAGIC) {
+            if d.len() > PROBE_MAX_LEN || !probes.allow(received_at) {
+                count(&counters.probes_limited);
+            } else if spfc_hal::probe::make_reply_in_place(d).is_ok() {
+                let _ = sock.send_to(d, from);
+                count(&counters.probes);
+            } else {
+                count(&counters.malformed);
+            }
+            continue;
+        }
+        let kind = d.get(5).copied().unwrap_or(0);
+        if kind == peer::KIND_PATH || kind == peer::KIND_COMMAND {
+            let judged = if kind == peer::KIND_PATH {
+                path_msg::Repr::parse_bytes(d, &op.key).map(|p| {
+                    let r = op.gate.check_plan(p.plan, p.start_unix_ns, now_unix);
+                    (r, Operator::Plan(p))
+                })
+            } else {
+                command::Repr::parse_bytes(d, &op.key).map(|c| {
+                    let r = op.gate.check_command(c.number, c.issued_unix_ns, now_unix);
+                    (r, Operator::Command(c.command))
+                })
+            };
+            match judged {
+                Ok((Ok(()), o)) => {
+                    // Persist before acting. A stop is acted on even if that fails (stopping is
+                    // always safe); anything else is refused.
+                    let stored = store_operator_number(&op.state_file, op.gate.last()).is_ok();
+                    if !stored && !matches!(o, Operator::Command(Command::StopAll)) {
+                        count(&counters.op_unpersisted);
+                        continue;
+                    }
+                    count(if matches!(o, Operator::Plan(_)) {
+                        &counters.paths
+                    } else {
+                        &counters.commands
+                    });
+                    let _ = ops.try_send(o);
+                }
+                Ok((Err(why), _)) => count(match why {
+                    OpRejection::Replay => &counters.op_replay,
+                    OpRejection::Duplicate => &counters.op_duplicate,
+                    OpRejection::StartPassed | OpRejection::StartTooFar | OpRejection::Stale => {
+                        &counters.op_stale
+                    }
+                }),
+                Err(peer::Error::BadSignature) => count(&counters.bad_signature),
+                Err(_) => count(&counters.malformed),
+            }
+            continue;
+        }
+        match message::Repr::parse_bytes(d, &key) {
+            Ok(msg) => {
+                let inbound = Inbound {
+                    msg,
+                    received_at,
+                    received_unix_ns: now_unix,
+                };
+                if to_ctl.try_push(inbound).is_err() {
+                    count(&counters.ring_full);
+                }
+                // Wall clocks: exact between processes of one host (the emulated lab),
+                // offset by the clocks' difference across hosts.
+                let one_way = now_unix.wrapping_sub(msg.sent_ns);
+                if one_way < 1_000_000_000 {
+                    let _ = lat.try_push(Sample {
+                        stage: Stage::ConsensusOneway,
+                        ns: one_way,
+                    });
+                }
+            }
+            Err(peer::Error::BadMac) => count(&counters.bad_mac),
+            Err(_) => count(&counters.malformed),
+        }
+    }
+}

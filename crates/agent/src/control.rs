@@ -1,0 +1,172 @@
+//! The `spfc-control` thread: on absolute deadlines, it reads the newest pose and robot
+//! state, calls the core [`Agent::tick`] (the same call the lockstep simulator makes), sends
+//! the command to the serial thread, the state to the neighbours, and the telemetry row and
+//! latency samples to the non-real-time threads. It never blocks on I/O, never allocates in
+//! steady state and never prints (events go through `say!`'s writer thread).
+
+use crate::latency::{Sample, Stage};
+use crate::link::Link;
+use crate::phase::PhaseLock;
+use crate::serial::Command;
+use ringbuf::HeapProd;
+use ringbuf::traits::Producer;
+use spfc_config::SafetySection;
+use spfc_core::agent::{Agent, Inputs};
+use spfc_core::control::{PoseObs, Reason};
+use spfc_core::formation::Counters;
+use spfc_core::path::Pose2;
+use spfc_core::telemetry::Row;
+use spfc_hal::base::{BaseState, OiMode};
+use spfc_hal::pose::PoseSample;
+use spfc_hal::rt::Periodic;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+/// The control loop's timing and safety settings (from the agent file and run options).
+pub struct ControlSettings {
+    pub period: Duration,
+    /// Longest wait (after the deadline) for the frame the phase lock expects.
+    pub pose_wait: Duration,
+    pub phase_lock: bool,
+    /// Mocap latency stamps are clamped to this (s): a bad stamp must not move the pose.
+    pub max_latency: f64,
+    pub safety: SafetySection,
+    pub exit_at_end: bool,
+    /// Stop at this instant (benchmarks).
+    pub deadline: Option<Instant>,
+}
+
+/// The control loop's channels.
+pub struct ControlIo {
+    pub pose: triple_buffer::Output<Option<PoseSample>>,
+    pub fresh: crossbeam_channel::Receiver<()>,
+    pub state: triple_buffer::Output<BaseState>,
+    pub commands: crossbeam_channel::Sender<Command>,
+    pub latency: HeapProd<Sample>,
+    pub rows: HeapProd<Row>,
+    pub drops: Arc<AtomicU64>,
+    pub dropped_commands: Arc<AtomicU64>,
+}
+
+/// What the control loop counted.
+pub struct ControlOutcome {
+    pub steps: u64,
+    pub overruns: u64,
+    pub consensus: Option<Counters>,
+}
+
+/// May the robot drive: connected, in Safe/Full, and no sensor the agent file makes a stop
+/// condition (bumper, cliff, wheel drop) triggered.
+pub fn base_ready(s: &BaseState, safety: &SafetySection) -> bool {
+    s.connected
+        && matches!(s.mode, OiMode::Safe | OiMode::Full)
+        && !(safety.stop_on_wheel_drop && s.wheel_drop)
+        && !(safety.stop_on_bump && (s.bump_left || s.bump_right))
+        && !(safety.stop_on_cliff && s.cliff)
+}
+
+/// Body of `spfc-control`, until shutdown (then its last command is a stop) or, with
+/// `exit_at_end`, the end of the path. `epoch` is the executive clock's zero.
+pub fn run(
+    mut agent: Agent,
+    mut link: Option<Link>,
+    mut io: ControlIo,
+    c: ControlSettings,
+    stop: &AtomicBool,
+    epoch: Instant,
+) -> ControlOutcome {
+    let mut timer = Periodic::new(
+        c.period,
+        Duration::from_micros(300),
+        Instant::now() + c.period,
+    );
+    let mut steps = 0u64;
+    // Frames should arrive 0.3 ms after the deadline (age at the deadline −0.3 ms).
+    let mut lock = PhaseLock::new(-0.0003);
+    let secs = |t: Instant| t.saturating_duration_since(epoch).as_secs_f64();
+    loop {
+        let tick = timer.wait();
+        // Use a pose that arrived after the deadline: wait (bounded, an in-process event,
+        // not I/O) for the frame the phase lock expects right after it.
+        while io.fresh.try_recv().is_ok() {}
+        let fresh = |p: &Option<PoseSample>| p.is_some_and(|p| p.received >= tick.deadline);
+        if !fresh(io.pose.read()) && !c.pose_wait.is_zero() {
+            let _ = io.fresh.recv_timeout(c.pose_wait);
+        }
+        let shutdown = stop.load(Ordering::Relaxed) || c.deadline.is_some_and(|d| tick.woke >= d);
+        let pose = *io.pose.read();
+        let state = *io.state.read();
+        let t0 = Instant::now();
+        let now = secs(t0);
+        let inputs = Inputs {
+            now,
+            pose: pose.map(|p| PoseObs {
+                pose: Pose2::new(p.x, p.y, p.theta),
+                // A bad frame stamp must not move the predicted pose by metres.
+                measured_at: secs(p.received) - p.latency_s.clamp(0.0, c.max_latency),
+                received_at: secs(p.received),
+            }),
+            base_ready: base_ready(&state, &c.safety),
+            shutdown,
+        };
+        let t = match link.as_mut() {
+            Some(l) => {
+                l.operator(&mut agent, now);
+                agent.tick(&inputs, &mut l.inbox())
+            }
+            None => agent.tick(&inputs, &mut std::iter::empty()),
+        };
+        let t1 = Instant::now();
+        let cmd = Command {
+            v: t.out.v,
+            w: t.out.w,
+            step_end: t1,
+            pose_received: pose.map(|p| p.received),
+        };
+        if io.commands.try_send(cmd).is_err() {
+            io.dropped_commands.fetch_add(1, Ordering::Relaxed);
+        }
+        if let Some(l) = link.as_mut() {
+            l.log(now, &t.events);
+            if let Some(r) = &t.report {
+                l.send(&mut agent, r);
+            }
+        }
+        let mut push = |s| {
+            if io.latency.try_push(s).is_err() {
+                io.drops.fetch_add(1, Ordering::Relaxed);
+            }
+        };
+        push(Sample::between(Stage::Jitter, tick.deadline, tick.woke));
+        push(Sample::between(Stage::ControlStep, t0, t1));
+        if let Some(p) = pose {
+            push(Sample::between(Stage::PoseAge, p.received, t0));
+        }
+        let row = Row {
+            solve_us: (t1 - t0).as_secs_f64() * 1e6,
+            ..t.row
+        };
+        if io.rows.try_push(row).is_err() {
+            io.drops.fetch_add(1, Ordering::Relaxed);
+        }
+        steps += 1;
+        // Phase-lock the deadline to just after mocap frame arrivals, so the pose the
+        // step uses is fresh (see `phase::PhaseLock`).
+        if c.phase_lock
+            && let Some(p) = pose
+        {
+            timer.shift(lock.correction(secs(p.received), p.frame, secs(tick.deadline)));
+        }
+        if t.out.reason == Reason::Shutdown || (c.exit_at_end && t.out.reason == Reason::EndOfPath)
+        {
+            stop.store(true, Ordering::SeqCst);
+            break;
+        }
+    }
+    ControlOutcome {
+        steps,
+        overruns: timer.overruns(),
+        consensus: link.as_ref().map(|l| l.counters(&agent)),
+    }
+}

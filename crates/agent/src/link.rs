@@ -1,0 +1,162 @@
+//! The control loop's side of the formation's network: it drains the consensus thread's ring
+//! into the core agent's tick, acts on the operator's datagrams, logs the formation's events,
+//! and sends this agent's state to every neighbour (and the station) on a non-blocking
+//! socket. The decisions are the core agent's ([`spfc_core::agent::Team`]); this file moves
+//! bytes and words. Nothing here allocates in steady state.
+
+use crate::consensus::{Inbound, Operator, WireCounters};
+use ringbuf::HeapCons;
+use ringbuf::traits::Consumer;
+use spfc_core::agent::{Agent, Events, Report};
+use spfc_core::formation::{Counters, Formation};
+use spfc_hal::clock::unix_ns;
+use spfc_wire::command::Command;
+use spfc_wire::{Key, message};
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+
+/// The sockets, rings and counters of one agent's formation traffic.
+pub struct Link {
+    inbox: HeapCons<Inbound>,
+    ops: crossbeam_channel::Receiver<Operator>,
+    sock: UdpSocket,
+    dests: Vec<SocketAddr>,
+    key: Key,
+    buf: [u8; message::LEN],
+    /// This process's boot instant (UNIX ns): the epoch of its state messages.
+    epoch: u64,
+    pub send_errors: u64,
+    pub wire: Arc<WireCounters>,
+    prefix: String,
+}
+
+impl Link {
+    /// `None` if `me` is not in `formation` or the socket cannot be made non-blocking.
+    pub fn new(
+        formation: &Formation,
+        me: u32,
+        inbox: HeapCons<Inbound>,
+        ops: crossbeam_channel::Receiver<Operator>,
+        sock: UdpSocket,
+        wire: Arc<WireCounters>,
+        prefix: String,
+    ) -> Option<Link> {
+        let member = formation.member(me)?;
+        let dests = member
+            .neighbours
+            .iter()
+            .filter_map(|n| formation.member(*n))
+            .map(|m| m.address)
+            // The lab station (issue 18) hears every agent's state too.
+            .chain(formation.station)
+            .collect();
+        sock.set_nonblocking(true).ok()?;
+        Some(Link {
+            inbox,
+            ops,
+            sock,
+            dests,
+            key: formation.key.clone(),
+            buf: [0; message::LEN],
+            epoch: unix_ns(),
+            send_errors: 0,
+            wire,
+            prefix,
+        })
+    }
+
+    /// The state messages received since the last call, oldest first.
+    pub fn inbox(&mut self) -> impl Iterator<Item = Inbound> + '_ {
+        self.inbox.pop_iter()
+    }
+
+    /// Act on the operator's datagrams that arrived: a stop-all latches the hold at once, a
+    /// resume releases it, and a plan replaces the path if the agent may take it now.
+    pub fn operator(&mut self, agent: &mut Agent, now: f64) {
+        while let Ok(op) = self.ops.try_recv() {
+            match op {
+                Operator::Command(Command::StopAll) => {
+                    if agent.operator_stop() {
+                        spfc_logs::say!("{}: t={now:.2}s operator stop-all: holding", self.prefix);
+                    }
+                }
+                Operator::Command(Command::Resume) => {
+                    if agent.operator_resume() {
+                        spfc_logs::say!("{}: t={now:.2}s operator resume", self.prefix);
+                    }
+                }
+                Operator::Plan(msg) => {
+                    let Ok(path) = spfc_core::formation::path_from_message(&msg) else {
+                        continue;
+                    };
+                    let dt = ((msg.start_unix_ns as f64 - unix_ns() as f64) / 1e9).max(0.0);
+                    let length = path.length();
+                    match agent.offer_plan(path, now + dt) {
+                        Ok(()) => spfc_logs::say!(
+                            "{}: new plan {} from the operator: {length:.2} m, start in {dt:.2} s",
+                            self.prefix,
+                            msg.plan
+                        ),
+                        Err(e) => spfc_logs::say!(
+                            "{}: the operator's plan {} refused: {e}",
+                            self.prefix,
+                            msg.plan
+                        ),
+                    }
+                }
+            }
+        }
+    }
+
+    /// Log what the tick saw happen in the formation (the log thread writes it).
+    pub fn log(&self, now: f64, e: &Events) {
+        if let Some((agent, theirs, ours)) = e.other_path {
+            spfc_logs::say!(
+                "{}: t={now:.2}s neighbour {agent} drives another path (hash {theirs:#018x}, \
+                 ours {ours:#018x}): not starting until every neighbour has the same path",
+                self.prefix
+            );
+        }
+        if let Some((degraded, active, total)) = e.degraded {
+            spfc_logs::say!(
+                "{}: t={now:.2}s consensus {} ({active} of {total} neighbours active)",
+                self.prefix,
+                if degraded {
+                    "degraded"
+                } else {
+                    "complete again"
+                }
+            );
+        }
+        if let Some(total) = e.started {
+            spfc_logs::say!(
+                "{}: t={now:.2}s synchronised start: all {total} neighbours ready",
+                self.prefix
+            );
+        }
+    }
+
+    /// Send this agent's state to every neighbour (non-blocking; errors are counted).
+    pub fn send(&mut self, agent: &mut Agent, r: &Report) {
+        let Some(repr) = agent.state_message(r, self.epoch, unix_ns()) else {
+            return;
+        };
+        if repr.emit(&mut self.buf, &self.key).is_err() {
+            self.send_errors += 1;
+            return;
+        }
+        for d in &self.dests {
+            if self.sock.send_to(&self.buf, d).is_err() {
+                self.send_errors += 1;
+            }
+        }
+    }
+
+    /// The neighbour table's counters with the receiver's bad MACs.
+    pub fn counters(&self, agent: &Agent) -> Counters {
+        let mut c = agent.team().map(|t| t.table.counters()).unwrap_or_default();
+        c.bad_mac += self.wire.bad_mac.load(Ordering::Relaxed);
+        c
+    }
+}

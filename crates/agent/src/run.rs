@@ -1,0 +1,314 @@
+//! [`run`]: build the core agent, open the logs, start every thread with its channels, wait
+//! for the control loop to end, then stop the rest in order and gather the report.
+
+use super::*;
+use crate::consensus::{Inbound, OperatorIn, WireCounters};
+use crate::control::{ControlIo, ControlOutcome, ControlSettings};
+use crate::link::Link;
+use crate::mocap::MocapOut;
+use crate::serial::{Command, SerialIo};
+
+/// Run one agent until `stop` (SIGINT/SIGTERM), a panic, or (with `exit_at_end`) the end of
+/// the path. `open_base` runs on the serial thread, which owns the port from then on.
+pub fn run<B, FB, P>(
+    cfg: &AgentConfig,
+    path: Option<Path>,
+    open_base: FB,
+    pose_source: P,
+    formation: Option<FormationSetup>,
+    stop: Arc<AtomicBool>,
+    opts: RunOptions,
+) -> Result<RunReport, String>
+where
+    B: Base,
+    FB: FnMut() -> Result<B, B::Error> + Send + 'static,
+    P: PoseSource + Send + 'static,
+{
+    let prefix = format!("agent{}", cfg.agent.id);
+    let have_path = path.is_some();
+    let agent = Agent::new(
+        cfg.agent_settings(formation.as_ref().map(|f| &f.formation)),
+        path,
+        formation.as_ref().map(|f| (&f.formation, f.latency)),
+    )
+    .map_err(|e| e.to_string())?;
+    let files = open_logs(cfg, &prefix)?;
+    let memory_lock = cfg.threads.mlockall.then(rt::lock_memory);
+
+    let epoch = Instant::now();
+    let fault = Arc::new(AtomicBool::new(false));
+    let drops = Arc::new(AtomicU64::new(0));
+    let dropped_commands = Arc::new(AtomicU64::new(0));
+    let (pose_in, pose_out) = triple_buffer::triple_buffer::<Option<PoseSample>>(&None);
+    let (state_in, state_out) = triple_buffer::triple_buffer(&BaseState::default());
+    let (cmd_tx, cmd_rx) = crossbeam_channel::bounded::<Command>(4);
+    // "A new pose is in the slot" tokens, so a step due just before a frame can wait for it.
+    let (fresh_tx, fresh_rx) = crossbeam_channel::bounded::<()>(1);
+    let (lat_mocap, c1) = HeapRb::<Sample>::new(4096).split();
+    let (lat_ctl, c2) = HeapRb::<Sample>::new(4096).split();
+    let (lat_ser, c3) = HeapRb::<Sample>::new(4096).split();
+    let (lat_peer, c4) = HeapRb::<Sample>::new(4096).split();
+    let (rows_in, rows_out) = HeapRb::<spfc_core::telemetry::Row>::new(4096).split();
+    // The recording (log thread): poses as received, lossless ring like the rows; latency
+    // intervals from the monitor over a bounded channel.
+    let (poses_rec, poses_out) = HeapRb::<PoseSample>::new(1024).split();
+    let (intervals_tx, intervals_rx) = crossbeam_channel::bounded(256);
+    let recording = recording::AgentRecorder::create(
+        &files.dir,
+        cfg.agent.id,
+        epoch,
+        poses_out,
+        intervals_rx,
+        have_path.then(|| agent.controller().path()),
+    )
+    .map_err(|e| spfc_logs::say!("{prefix}: warning: no MCAP recording: {e}"))
+    .ok();
+    let rt_prio = cfg.threads.priority.top();
+    // Each real-time thread reports what it got, once, at its start.
+    let (grant_tx, grant_rx) = crossbeam_channel::bounded::<rt::Grant>(8);
+    let wire = Arc::new(WireCounters::default());
+    let (link, consensus_thread) = match formation {
+        Some(f) => {
+            let (link, body) = formation_link(f, cfg.agent.id, &prefix, &wire, &stop, epoch)?;
+            let grants = grant_tx.clone();
+            let t = spawn("spfc-consensus", &fault, &stop, move || {
+                let _ = grants.try_send(rt::make_realtime(rt::Role::Consensus, rt_prio, None));
+                body(lat_peer)
+            });
+            (Some(link), Some(t))
+        }
+        None => (None, None),
+    };
+    let rt_threads = 3 + usize::from(consensus_thread.is_some());
+
+    let mocap = {
+        let out = MocapOut {
+            pose: pose_in,
+            fresh: fresh_tx,
+            recording: poses_rec,
+            latency: lat_mocap,
+            drops: drops.clone(),
+        };
+        let (stop2, prefix, grants) = (stop.clone(), prefix.clone(), grant_tx.clone());
+        spawn("spfc-mocap", &fault, &stop, move || {
+            let _ = grants.try_send(rt::make_realtime(rt::Role::Mocap, rt_prio, None));
+            mocap::run(pose_source, out, &stop2, &prefix)
+        })
+    };
+    let serial = {
+        let io = SerialIo {
+            commands: cmd_rx,
+            state: state_in,
+            latency: lat_ser,
+            drops: drops.clone(),
+        };
+        let (stop2, prefix, grants) = (stop.clone(), prefix.clone(), grant_tx.clone());
+        spawn("spfc-serial", &fault, &stop, move || {
+            let _ = grants.try_send(rt::make_realtime(rt::Role::Serial, rt_prio, None));
+            serial::run(open_base, io, &stop2, &prefix)
+        })
+    };
+    let control = {
+        let io = ControlIo {
+            pose: pose_out,
+            fresh: fresh_rx,
+            state: state_out,
+            commands: cmd_tx,
+            latency: lat_ctl,
+            rows: rows_in,
+            drops: drops.clone(),
+            dropped_commands: dropped_commands.clone(),
+        };
+        let settings = ControlSettings {
+            period: Duration::from_secs_f64(cfg.controller.period),
+            pose_wait: Duration::from_secs_f64(cfg.controller.pose_wait),
+            phase_lock: cfg.controller.phase_lock,
+            max_latency: cfg.mocap.max_latency,
+            safety: cfg.safety.clone(),
+            exit_at_end: opts.exit_at_end,
+            deadline: opts.duration.map(|d| epoch + Duration::from_secs_f64(d)),
+        };
+        let (stop2, cpu) = (stop.clone(), cfg.threads.control_cpu);
+        spawn("spfc-control", &fault, &stop, move || {
+            let _ = grant_tx.try_send(rt::make_realtime(rt::Role::Control, rt_prio, cpu));
+            control::run(agent, link, io, settings, &stop2, epoch)
+        })
+    };
+
+    let logger_stop = Arc::new(AtomicBool::new(false));
+    let logger = {
+        let (ls, prefix) = (logger_stop.clone(), prefix.clone());
+        let file = files.telemetry;
+        spawn("spfc-log", &fault, &stop, move || {
+            telemetry::run_logger(rows_out, Some(file), recording, prefix, ls)
+        })
+    };
+    let monitor = {
+        let (ls, prefix) = (logger_stop.clone(), prefix.clone());
+        let period = Duration::from_secs_f64(cfg.log.summary_period);
+        let log = std::io::BufWriter::new(files.latency);
+        spawn("spfc-latency", &fault, &stop, move || {
+            let c = vec![c1, c2, c3, c4];
+            latency::run_monitor(Monitor::new(c), log, period, prefix, ls, Some(intervals_tx))
+        })
+    };
+
+    let realtime = gather_grants(&grant_rx, rt_threads);
+    let mlock = memory_lock.clone().unwrap_or(Ok(()));
+    if let Some(w) = rt::refusal_warning(&realtime, &mlock, memory_lock.is_some()) {
+        spfc_logs::say!("{prefix}: warning: {w}");
+    }
+
+    let control_result = control.join().ok().flatten();
+    // The control loop has sent its last command (a stop); the serial thread drains the
+    // channel, then shuts the robot down.
+    let serial_ok = serial.join().ok().flatten();
+    stop.store(true, Ordering::SeqCst);
+    let _ = mocap.join();
+    if let Some(t) = consensus_thread {
+        let _ = t.join();
+    }
+    logger_stop.store(true, Ordering::SeqCst);
+    let log = logger.join().ok().flatten().unwrap_or_default();
+    let lat = monitor.join().ok().flatten().unwrap_or_default();
+    let faulted = fault.load(Ordering::SeqCst)
+        || control_result.is_none()
+        || !matches!(serial_ok, Some(Some(_)));
+    let ControlOutcome {
+        steps,
+        overruns,
+        consensus,
+    } = control_result.unwrap_or(ControlOutcome {
+        steps: 0,
+        overruns: 0,
+        consensus: None,
+    });
+    Ok(RunReport {
+        faulted,
+        steps,
+        overruns,
+        telemetry_rows: log.rows,
+        telemetry_write_errors: log.write_errors,
+        messages_dropped: spfc_logs::say::dropped(),
+        dropped_samples: drops.load(Ordering::Relaxed),
+        dropped_commands: dropped_commands.load(Ordering::Relaxed),
+        last_reason: log.last,
+        latency: lat,
+        base: serial_ok.flatten(),
+        consensus,
+        wire: consensus.map(|_| wire.to_json()),
+        realtime,
+        memory_lock,
+    })
+}
+
+/// The run's log folder (the previous run's logs kept) and its two files.
+struct LogFiles {
+    dir: std::path::PathBuf,
+    telemetry: std::fs::File,
+    latency: std::fs::File,
+}
+
+fn open_logs(cfg: &AgentConfig, prefix: &str) -> Result<LogFiles, String> {
+    let dir = cfg.resolve(&cfg.log.dir);
+    std::fs::create_dir_all(&dir).map_err(|e| format!("log.dir {}: {e}", dir.display()))?;
+    match rotate::previous_run(&dir) {
+        Ok(Some(kept)) => spfc_logs::say!(
+            "{prefix}: the previous run's logs are in {}",
+            kept.display()
+        ),
+        Ok(None) => {}
+        Err(e) => {
+            return Err(format!(
+                "log.dir {}: keeping the previous run's logs: {e}",
+                dir.display()
+            ));
+        }
+    }
+    let create = |name: &str| {
+        let f = dir.join(name);
+        std::fs::File::create(&f).map_err(|e| format!("{}: {e}", f.display()))
+    };
+    Ok(LogFiles {
+        telemetry: create("telemetry.csv")?,
+        latency: create(spfc_logs::stages::LOG_FILE_NAME)?,
+        dir,
+    })
+}
+
+/// The control loop's [`Link`] and the consensus thread's body (run on its own thread with
+/// its latency ring).
+fn formation_link(
+    f: FormationSetup,
+    me: u32,
+    prefix: &str,
+    wire: &Arc<WireCounters>,
+    stop: &Arc<AtomicBool>,
+    epoch: Instant,
+) -> Result<
+    (
+        Link,
+        impl FnOnce(ringbuf::HeapProd<Sample>) + Send + 'static,
+    ),
+    String,
+> {
+    let (inbox_tx, inbox_rx) = HeapRb::<Inbound>::new(1024).split();
+    let (path_tx, path_rx) = crossbeam_channel::bounded(4);
+    // Two sockets, not a clone: O_NONBLOCK belongs to the open file, so a non-blocking
+    // clone for sending would turn the receiver's blocking recv into a busy loop (which,
+    // under SCHED_FIFO, starved the whole machine).
+    let rx_sock = f.socket;
+    let local_ip = rx_sock
+        .local_addr()
+        .map_err(|e| format!("consensus socket: {e}"))?
+        .ip();
+    let tx_sock = std::net::UdpSocket::bind((local_ip, 0))
+        .map_err(|e| format!("consensus send socket {local_ip}:0: {e}"))?;
+    let link = Link::new(
+        &f.formation,
+        me,
+        inbox_rx,
+        path_rx,
+        tx_sock,
+        wire.clone(),
+        prefix.to_string(),
+    )
+    .ok_or_else(|| format!("agent {me} is not in formation {:?}", f.formation.name))?;
+    let key = f.formation.key.clone();
+    let operator = OperatorIn {
+        key: f.formation.operator.clone(),
+        gate: spfc_core::formation::operator::Gate::new(
+            f.operator_last,
+            f.formation.clock_tolerance,
+        ),
+        state_file: f.state_file.clone(),
+    };
+    let (stop, wire) = (stop.clone(), wire.clone());
+    let body = move |lat: ringbuf::HeapProd<Sample>| {
+        consensus::receive(
+            rx_sock, key, operator, inbox_tx, path_tx, lat, wire, stop, epoch,
+        )
+    };
+    Ok((link, body))
+}
+
+/// Every real-time thread reports first thing; a thread that panicked before reporting is
+/// not waited for beyond a second. Sorted by rank.
+fn gather_grants(rx: &crossbeam_channel::Receiver<rt::Grant>, n: usize) -> Vec<rt::Grant> {
+    let mut realtime = Vec::new();
+    let wait_until = Instant::now() + Duration::from_secs(1);
+    while realtime.len() < n {
+        match rx.recv_deadline(wait_until) {
+            Ok(g) => realtime.push(g),
+            Err(_) => break,
+        }
+    }
+    let order = [
+        rt::Role::Serial,
+        rt::Role::Mocap,
+        rt::Role::Control,
+        rt::Role::Consensus,
+    ];
+    realtime.sort_by_key(|g| order.iter().position(|r| r.thread_name() == g.thread));
+    realtime
+}

@@ -1,0 +1,221 @@
+//! One agent, one control period: what a `spfc run` process decides each period, as one pure
+//! call. The executive's control thread and the lockstep simulator both call [`Agent::tick`],
+//! so `spfc sim` runs what a robot runs; only the clock and the I/O around it differ.
+//!
+//! A tick: drain the neighbours' state messages into the neighbour table, decide the
+//! synchronised start and ṡ_ref ([`team::decide`]: consensus law, curvature cap), run the
+//! control step ([`Controller::step`]), and say what to tell the neighbours
+//! ([`team::report`]) and what to log ([`Row`]). Never allocates in steady state.
+
+pub mod team;
+
+use crate::control::{Controller, ControllerSettings, PoseObs, StepInput, StepOutput};
+use crate::formation::Formation;
+use crate::mpc::MpcError;
+use crate::path::Path;
+use crate::telemetry::Row;
+use spfc_wire::message;
+pub use team::{Decision, Events, Inbound, PlanRefused, Report, Team};
+
+/// How one agent is set up (the executive and the simulator fill it from the agent file).
+#[derive(Debug, Clone)]
+pub struct AgentSettings {
+    pub id: u32,
+    pub controller: ControllerSettings,
+    /// ṡ_ref (m/s) of an agent without a formation.
+    pub sdot_ref: f64,
+    /// After the base stops being ready (Passive, bump, wheel drop), drive again once it is
+    /// ready; false latches the stop until the process restarts.
+    pub resume_when_cleared: bool,
+}
+
+/// What the agent is given each period (times on the agent's own clock, s).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Inputs {
+    pub now: f64,
+    /// Newest pose, if any has arrived.
+    pub pose: Option<PoseObs>,
+    /// The base may drive (connected, Safe/Full, no stop sensor triggered).
+    pub base_ready: bool,
+    /// Shutdown requested: stop for good.
+    pub shutdown: bool,
+}
+
+/// What one period decided.
+#[derive(Debug, Clone, Copy)]
+pub struct Tick {
+    /// What the control step was given.
+    pub input: StepInput,
+    /// The command (`out.v`, `out.w`) and why.
+    pub out: StepOutput,
+    /// The formation's decision (formation runs only).
+    pub decision: Option<Decision>,
+    /// What to tell the neighbours (formation runs, once the robot has been on the path).
+    pub report: Option<Report>,
+    /// What happened in the formation this period, for the log.
+    pub events: Events,
+    /// The telemetry row of this period; `solve_us` is NaN (the caller has the clock).
+    pub row: Row,
+}
+
+/// One agent: its controller and, in a formation, its [`Team`] state.
+pub struct Agent {
+    id: u32,
+    controller: Controller,
+    team: Option<Team>,
+    sdot_ref: f64,
+    resume_when_cleared: bool,
+    pose_timeout: f64,
+    have_path: bool,
+    /// Latched when the base stopped being ready and `resume_when_cleared` is false.
+    paused: bool,
+    /// (t, s, ṡ) of the last step, to carry this agent's progress to the next one.
+    own: Option<(f64, f64, f64)>,
+}
+
+impl Agent {
+    /// `path`: the agent's path, or `None` when it waits for the operator's plan.
+    /// `formation`: its formation and the expected one-way message latency (s).
+    pub fn new(
+        settings: AgentSettings,
+        path: Option<Path>,
+        formation: Option<(&Formation, f64)>,
+    ) -> Result<Agent, AgentError> {
+        let have_path = path.is_some();
+        let team = match formation {
+            Some((f, latency)) => Some(
+                Team::new(
+                    f,
+                    settings.id,
+                    latency,
+                    path.as_ref(),
+                    &settings.controller.mpc,
+                )
+                .ok_or(AgentError::NotMember {
+                    id: settings.id,
+                    formation: f.name.clone(),
+                })?,
+            ),
+            None => None,
+        };
+        let path = path.unwrap_or_else(Path::empty);
+        let pose_timeout = settings.controller.pose_timeout;
+        let controller = Controller::new(settings.controller, path).map_err(AgentError::Mpc)?;
+        Ok(Agent {
+            id: settings.id,
+            controller,
+            team,
+            sdot_ref: settings.sdot_ref,
+            resume_when_cleared: settings.resume_when_cleared,
+            pose_timeout,
+            have_path,
+            paused: false,
+            own: None,
+        })
+    }
+
+    pub fn id(&self) -> u32 {
+        self.id
+    }
+
+    pub fn controller(&self) -> &Controller {
+        &self.controller
+    }
+
+    pub fn team(&self) -> Option<&Team> {
+        self.team.as_ref()
+    }
+
+    pub fn has_path(&self) -> bool {
+        self.have_path
+    }
+
+    /// The operator's stop-all: hold until [`Agent::operator_resume`] or a new plan.
+    /// Returns true if this latched it (it was not held already).
+    pub fn operator_stop(&mut self) -> bool {
+        self.team.as_mut().is_some_and(Team::operator_stop)
+    }
+
+    /// The operator's resume; true if a stop-all was released.
+    pub fn operator_resume(&mut self) -> bool {
+        self.team.as_mut().is_some_and(Team::operator_resume)
+    }
+
+    /// The operator's plan: a new path with its synchronised start at `start_at` (agent clock).
+    /// Taken before the start, or while this agent is stopped and no neighbour runs.
+    pub fn offer_plan(&mut self, path: Path, start_at: f64) -> Result<(), PlanRefused> {
+        let moving = self.controller.last_command() != (0.0, 0.0);
+        let team = self.team.as_mut().ok_or(PlanRefused::NoFormation)?;
+        team.take_plan(&path, start_at, moving)?;
+        self.controller.set_path(path);
+        self.have_path = true;
+        Ok(())
+    }
+
+    /// One control period: `inbox` holds the neighbours' state messages received since the
+    /// last tick (oldest first).
+    pub fn tick(&mut self, x: &Inputs, inbox: &mut dyn Iterator<Item = Inbound>) -> Tick {
+        let now = x.now;
+        if !x.base_ready && !self.resume_when_cleared {
+            self.paused = true;
+        }
+        let ready = x.base_ready && !self.paused;
+        let pose_ok = x
+            .pose
+            .is_some_and(|p| now - p.received_at <= self.pose_timeout);
+        let own_ready = self.have_path && pose_ok && ready;
+        let own_s = team::own_progress(self.own, now, self.controller.progress());
+        let mut events = Events::default();
+        let decision = self.team.as_mut().map(|t| {
+            t.before_step(
+                now,
+                own_ready,
+                own_s,
+                self.controller.path(),
+                inbox,
+                &mut events,
+            )
+        });
+        let input = StepInput {
+            now,
+            pose: x.pose,
+            base_ready: ready,
+            sdot_ref: decision.map_or(self.sdot_ref, |d| d.sdot_ref),
+            shutdown: x.shutdown,
+            hold: !self.have_path || decision.is_some_and(|d| d.hold),
+            isolated: decision.is_some_and(|d| d.isolated),
+        };
+        let out = self.controller.step(&input);
+        let report = self
+            .team
+            .as_mut()
+            .and_then(|t| t.after_step(&out, own_ready));
+        self.own = out
+            .spatial
+            .map(|sp| (now, sp.s, team::path_speed(out.v, &sp)));
+        let row = Row::of(&input, &out, decision.as_ref());
+        Tick {
+            input,
+            out,
+            decision,
+            report,
+            events,
+            row,
+        }
+    }
+
+    /// The state message for `report`, numbered in sequence (`epoch`: this process's boot
+    /// instant, UNIX ns; `sent_ns`: now, UNIX ns).
+    pub fn state_message(&mut self, r: &Report, epoch: u64, sent_ns: u64) -> Option<message::Repr> {
+        self.team.as_mut().map(|t| t.message(r, epoch, sent_ns))
+    }
+}
+
+/// Why an agent cannot be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum AgentError {
+    #[error("agent {id} is not in formation {formation:?}")]
+    NotMember { id: u32, formation: String },
+    #[error("controller: {0}")]
+    Mpc(MpcError),
+}

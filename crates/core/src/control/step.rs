@@ -1,0 +1,534 @@
+//! One control period of one agent.
+
+use super::predict::CommandHistory;
+use super::stall::{StallSettings, StallWatch};
+use crate::mpc::{Mpc, MpcError, MpcInput, MpcParams, MpcStatus, Plan};
+use crate::path::{Path, Pose2};
+use crate::spatial::{Spatial, Tracker, TrackerSettings};
+
+/// Settings of the control step (the executive fills them from the agent config).
+#[derive(Debug, Clone)]
+pub struct ControllerSettings {
+    pub mpc: MpcParams,
+    /// Lateral reference e_y,ref (m).
+    pub ey_ref: f64,
+    /// Delay from command to wheel motion (s), for latency compensation.
+    pub actuation_delay: f64,
+    /// A pose received longer ago than this (s) stops the robot.
+    pub pose_timeout: f64,
+    /// Consecutive shifted fallback plans before stopping.
+    pub max_fallback_steps: u32,
+    /// Hard caps on |v| (m/s) and |w| (rad/s).
+    pub v_cap: f64,
+    pub w_cap: f64,
+    /// Heading error (rad) above which the robot first turns in place towards the path.
+    pub align_threshold: f64,
+    /// Deceleration (m/s²) of the reference speed towards the end of the path, so the robot
+    /// stops on the end point instead of braking past it.
+    pub end_decel: f64,
+    /// Where this robot stops, relative to the path's end (m, ≤ 0): a formation's followers
+    /// stop in their slots (Δs) when the front agent stops on the end point.
+    pub end_offset: f64,
+    /// When commanded motion that does not happen counts as a stall (held robot).
+    pub stall: StallSettings,
+    pub tracker: TrackerSettings,
+}
+
+impl ControllerSettings {
+    pub fn new(mpc: MpcParams) -> Self {
+        ControllerSettings {
+            mpc,
+            ey_ref: 0.0,
+            actuation_delay: 0.03,
+            pose_timeout: 0.3,
+            max_fallback_steps: 3,
+            v_cap: 0.5,
+            w_cap: 2.0,
+            align_threshold: 1.2,
+            end_decel: 0.3,
+            end_offset: 0.0,
+            stall: StallSettings::default(),
+            tracker: TrackerSettings::default(),
+        }
+    }
+}
+
+/// A pose observation with its times on the executive clock (s).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseObs {
+    pub pose: Pose2,
+    /// When the pose was true (receive time minus the mocap's own latency).
+    pub measured_at: f64,
+    /// When its datagram arrived.
+    pub received_at: f64,
+}
+
+/// What the step is given each period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepInput {
+    /// Now, on the executive clock (s).
+    pub now: f64,
+    /// Newest pose, if any has arrived.
+    pub pose: Option<PoseObs>,
+    /// The base can drive (Safe/Full, no wheel drop, port connected).
+    pub base_ready: bool,
+    /// Reference path speed ṡ_ref (m/s); the formation layer sets it from consensus.
+    pub sdot_ref: f64,
+    /// Shutdown requested: stop for good.
+    pub shutdown: bool,
+    /// Not started yet (no path, or the formation's synchronised start has not come): stop.
+    pub hold: bool,
+    /// Started in a formation, but no neighbour is heard (and the formation says stop): stop
+    /// until one is heard again.
+    pub isolated: bool,
+}
+
+/// Why the command is what it is. Every non-`Tracking` reason commands a defined motion
+/// (a stop, a shifted plan, or a turn in place) and is logged by the executive on change.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Reason {
+    /// The MPC's optimised plan.
+    Tracking,
+    /// The MPC failed; applying its previous plan, shifted.
+    Fallback,
+    /// No pose yet: stop.
+    WaitingForPose,
+    /// The newest pose is older than the timeout: stop.
+    StalePose,
+    /// The base reports Passive, a wheel drop or a lost port: stop, paused.
+    BasePaused,
+    /// Too many fallbacks in a row or no plan to fall back to: stop.
+    SolverStop,
+    /// Facing away from the path: turn in place first.
+    Aligning,
+    /// Reached the end of the path: stop in place, latched.
+    EndOfPath,
+    /// Shutdown: stop, latched.
+    Shutdown,
+    /// Waiting for the path or the synchronised start: stop.
+    WaitingForStart,
+    /// Commanded to move, yet the robot has not moved for a while (held, blocked): stop,
+    /// retried after a rest.
+    Stalled,
+    /// No neighbour heard for the formation's timeout: stop until one is.
+    Isolated,
+}
+
+impl Reason {
+    pub const ALL: [Reason; 12] = [
+        Reason::Tracking,
+        Reason::Fallback,
+        Reason::WaitingForPose,
+        Reason::StalePose,
+        Reason::BasePaused,
+        Reason::SolverStop,
+        Reason::Aligning,
+        Reason::EndOfPath,
+        Reason::Shutdown,
+        Reason::WaitingForStart,
+        Reason::Stalled,
+        Reason::Isolated,
+    ];
+
+    /// The reason named `s` ([`Reason::as_str`]).
+    pub fn parse(s: &str) -> Option<Reason> {
+        Reason::ALL.into_iter().find(|r| r.as_str() == s)
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Reason::Tracking => "tracking",
+            Reason::Fallback => "fallback",
+            Reason::WaitingForPose => "waiting_for_pose",
+            Reason::StalePose => "stale_pose",
+            Reason::BasePaused => "base_paused",
+            Reason::SolverStop => "solver_stop",
+            Reason::Aligning => "aligning",
+            Reason::EndOfPath => "end_of_path",
+            Reason::Shutdown => "shutdown",
+            Reason::WaitingForStart => "waiting_for_start",
+            Reason::Stalled => "stalled",
+            Reason::Isolated => "isolated",
+        }
+    }
+}
+
+/// What the step decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepOutput {
+    pub v: f64,
+    pub w: f64,
+    pub reason: Reason,
+    /// Spatial coordinates of the compensated pose, if a pose was used.
+    pub spatial: Option<Spatial>,
+    /// The compensated pose the step controlled from.
+    pub pose: Option<Pose2>,
+    pub mpc_status: Option<MpcStatus>,
+    pub iterations: usize,
+    /// Thesis cost of the plan (NaN when no plan).
+    pub cost: f64,
+    /// Age of the pose at this step (s), NaN without one.
+    pub pose_age: f64,
+    /// Stalled and not yet seen moving again (also while a retry drives): the robot's real
+    /// progress is nil, whatever is commanded, so that is what the neighbours are told.
+    pub stalled: bool,
+}
+
+/// One agent's controller: tracker, MPC and the command history, built once.
+pub struct Controller {
+    settings: ControllerSettings,
+    path: Path,
+    tracker: Tracker,
+    mpc: Mpc,
+    kappa: Vec<f64>,
+    history: CommandHistory,
+    last: (f64, f64),
+    fallbacks: u32,
+    latched: Option<Reason>,
+    stall: StallWatch,
+}
+
+impl Controller {
+    pub fn new(settings: ControllerSettings, path: Path) -> Result<Self, MpcError> {
+        let mpc = Mpc::new(settings.mpc.clone())?;
+        let kappa = vec![0.0; settings.mpc.np];
+        Ok(Controller {
+            tracker: Tracker::new(settings.tracker),
+            settings,
+            path,
+            mpc,
+            kappa,
+            history: CommandHistory::default(),
+            last: (0.0, 0.0),
+            fallbacks: 0,
+            latched: None,
+            stall: StallWatch::default(),
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Replace the path (a new plan from the planner): forgets the fix, the plan, the
+    /// command history and any end-of-path latch. Shutdown stays latched.
+    pub fn set_path(&mut self, path: Path) {
+        self.path = path;
+        self.tracker.reset();
+        self.mpc.reset();
+        self.history.clear();
+        self.fallbacks = 0;
+        if self.latched != Some(Reason::Shutdown) {
+            self.latched = None;
+        }
+    }
+
+    /// The MPC, to read what it last solved (recording instances).
+    pub fn mpc(&self) -> &Mpc {
+        &self.mpc
+    }
+
+    pub fn settings(&self) -> &ControllerSettings {
+        &self.settings
+    }
+
+    /// The last command decided (v, w).
+    pub fn last_command(&self) -> (f64, f64) {
+        self.last
+    }
+
+    /// Progress along the path from the last fix (m), if any.
+    pub fn progress(&self) -> Option<f64> {
+        self.tracker.last_s()
+    }
+
+    fn stop(&mut self, now: f64, reason: Reason, base: StepOutput) -> StepOutput {
+        self.mpc.reset();
+        self.fallbacks = 0;
+        self.emit(
+            now,
+            0.0,
+            0.0,
+            StepOutput {
+                reason,
+                v: 0.0,
+                w: 0.0,
+                ..base
+            },
+        )
+    }
+
+    fn emit(&mut self, now: f64, v: f64, w: f64, out: StepOutput) -> StepOutput {
+        let v = v.clamp(-self.settings.v_cap, self.settings.v_cap);
+        let w = w.clamp(-self.settings.w_cap, self.settings.w_cap);
+        self.history.push(now, v, w);
+        self.last = (v, w);
+        StepOutput { v, w, ..out }
+    }
+
+    /// Decide this period's command.
+    pub fn step(&mut self, input: &StepInput) -> StepOutput {
+        let now = input.now;
+        let mut out = StepOutput {
+            v: 0.0,
+            w: 0.0,
+            reason: Reason::Tracking,
+            spatial: None,
+            pose: None,
+            mpc_status: None,
+            iterations: 0,
+            cost: f64::NAN,
+            pose_age: f64::NAN,
+            stalled: false,
+        };
+        if input.shutdown {
+            self.latched = Some(Reason::Shutdown);
+        }
+        if let Some(r) = self.latched {
+            return self.stop(now, r, out);
+        }
+        let Some(obs) = input
+            .pose
+            .filter(|o| o.pose.is_finite() && o.measured_at.is_finite())
+        else {
+            return self.stop(now, Reason::WaitingForPose, out);
+        };
+        out.pose_age = now - obs.received_at;
+        // NaN ages (no valid receive time) count as stale.
+        if out.pose_age.is_nan() || out.pose_age > self.settings.pose_timeout {
+            return self.stop(now, Reason::StalePose, out);
+        }
+        if !input.base_ready {
+            self.history.clear();
+            self.stall.reset();
+            return self.stop(now, Reason::BasePaused, out);
+        }
+        if input.hold {
+            self.stall.reset();
+            // Keep the fix current so the agent can report where it stands before the start.
+            let pose = obs.pose;
+            out.pose = Some(pose);
+            out.spatial = self.tracker.update(&self.path, pose);
+            return self.stop(now, Reason::WaitingForStart, out);
+        }
+        if input.isolated {
+            self.stall.reset();
+            let pose = obs.pose;
+            out.pose = Some(pose);
+            out.spatial = self.tracker.update(&self.path, pose);
+            return self.stop(now, Reason::Isolated, out);
+        }
+        // Where the robot will be when this command starts to act.
+        let delay = self.settings.actuation_delay;
+        let pose = self
+            .history
+            .predict(obs.pose, obs.measured_at, now + delay, delay);
+        out.pose = Some(pose);
+        let Some(sp) = self.tracker.update(&self.path, pose) else {
+            return self.stop(now, Reason::WaitingForPose, out);
+        };
+        out.spatial = Some(sp);
+        // Judged on the measured pose: the predicted one moves with the commands.
+        let rest = self
+            .stall
+            .update(&self.settings.stall, now, obs.pose, self.last.0);
+        out.stalled = self.stall.stalled();
+        if rest {
+            return self.stop(now, Reason::Stalled, out);
+        }
+        let to_go = (self.path.length() + self.settings.end_offset).max(0.0) - sp.s;
+        if to_go <= 0.01 {
+            self.latched = Some(Reason::EndOfPath);
+            return self.stop(now, Reason::EndOfPath, out);
+        }
+        if sp.epsi.abs() > self.settings.align_threshold {
+            self.mpc.reset();
+            let w = -sp.epsi.signum() * self.settings.mpc.w_max.min(-self.settings.mpc.w_min);
+            return self.emit(
+                now,
+                0.0,
+                w,
+                StepOutput {
+                    reason: Reason::Aligning,
+                    ..out
+                },
+            );
+        }
+        self.path
+            .curvature_profile(sp.s, self.settings.mpc.ds, &mut self.kappa);
+        let (v_prev, w_prev) = self.last;
+        let sol = self.mpc.solve(&MpcInput {
+            kappa: &self.kappa,
+            ey: sp.ey,
+            epsi: sp.epsi,
+            v_prev,
+            w_prev,
+            sdot_ref: input
+                .sdot_ref
+                .min((2.0 * self.settings.end_decel * to_go).sqrt()),
+            ey_ref: self.settings.ey_ref,
+        });
+        let (v, w, plan, status, iters, cost) =
+            (sol.v, sol.w, sol.plan, sol.status, sol.iterations, sol.cost);
+        out.mpc_status = Some(status);
+        out.iterations = iters;
+        out.cost = cost;
+        match plan {
+            Plan::Optimized => {
+                self.fallbacks = 0;
+                self.emit(now, v, w, out)
+            }
+            Plan::Shifted if self.fallbacks < self.settings.max_fallback_steps => {
+                self.fallbacks += 1;
+                self.emit(
+                    now,
+                    v,
+                    w,
+                    StepOutput {
+                        reason: Reason::Fallback,
+                        ..out
+                    },
+                )
+            }
+            _ => self.stop(now, Reason::SolverStop, out),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::predict::arc;
+
+    fn straight(len: f64) -> Path {
+        Path::from_pieces(Pose2::default(), &[(len, 0.0)]).unwrap()
+    }
+
+    fn ctl(path: Path) -> Controller {
+        Controller::new(ControllerSettings::new(MpcParams::default()), path).unwrap()
+    }
+
+    fn input(now: f64, pose: Pose2) -> StepInput {
+        StepInput {
+            now,
+            pose: Some(PoseObs {
+                pose,
+                measured_at: now,
+                received_at: now,
+            }),
+            base_ready: true,
+            sdot_ref: 0.2,
+            shutdown: false,
+            hold: false,
+            isolated: false,
+        }
+    }
+
+    #[test]
+    fn on_the_path_it_drives_at_the_reference_speed() {
+        // From rest the W_du term ramps v up over a few periods (Δv is penalised against the
+        // last command), then it holds ṡ_ref = 0.2 m/s.
+        let mut c = ctl(straight(5.0));
+        let mut o = c.step(&input(0.0, Pose2::new(1.0, 0.0, 0.0)));
+        assert_eq!(o.reason, Reason::Tracking);
+        assert!(o.v > 0.05 && o.v < 0.2, "{o:?}");
+        for k in 1..30 {
+            o = c.step(&input(
+                0.1 * k as f64,
+                Pose2::new(1.0 + 0.02 * k as f64, 0.0, 0.0),
+            ));
+        }
+        assert!((o.v - 0.2).abs() < 0.005 && o.w.abs() < 1e-6, "{o:?}");
+    }
+
+    #[test]
+    fn no_pose_stale_pose_and_paused_base_all_stop() {
+        let mut c = ctl(straight(5.0));
+        let mut i = input(1.0, Pose2::new(1.0, 0.0, 0.0));
+        i.pose = None;
+        assert_eq!(c.step(&i).reason, Reason::WaitingForPose);
+        let mut i = input(1.0, Pose2::new(1.0, 0.0, 0.0));
+        i.pose.as_mut().unwrap().received_at = 0.5; // 0.5 s old > 0.3 s timeout
+        let o = c.step(&i);
+        assert_eq!((o.reason, o.v, o.w), (Reason::StalePose, 0.0, 0.0));
+        let mut i = input(1.0, Pose2::new(1.0, 0.0, 0.0));
+        i.base_ready = false;
+        let o = c.step(&i);
+        assert_eq!((o.reason, o.v, o.w), (Reason::BasePaused, 0.0, 0.0));
+        // Cleared: tracking again.
+        assert_eq!(
+            c.step(&input(1.1, Pose2::new(1.0, 0.0, 0.0))).reason,
+            Reason::Tracking
+        );
+    }
+
+    #[test]
+    fn end_of_path_and_shutdown_latch_a_stop() {
+        let mut c = ctl(straight(2.0));
+        let o = c.step(&input(0.0, Pose2::new(2.05, 0.0, 0.0)));
+        assert_eq!((o.reason, o.v, o.w), (Reason::EndOfPath, 0.0, 0.0));
+        // Even back on the path, it stays stopped.
+        assert_eq!(
+            c.step(&input(0.1, Pose2::new(1.0, 0.0, 0.0))).reason,
+            Reason::EndOfPath
+        );
+        let mut c = ctl(straight(2.0));
+        let mut i = input(0.0, Pose2::new(1.0, 0.0, 0.0));
+        i.shutdown = true;
+        assert_eq!(c.step(&i).reason, Reason::Shutdown);
+        assert_eq!(
+            c.step(&input(0.1, Pose2::new(1.0, 0.0, 0.0))).reason,
+            Reason::Shutdown
+        );
+    }
+
+    #[test]
+    fn facing_backwards_turns_in_place_first() {
+        let mut c = ctl(straight(5.0));
+        let o = c.step(&input(0.0, Pose2::new(1.0, 0.0, 3.0)));
+        assert_eq!(o.reason, Reason::Aligning);
+        assert_eq!(o.v, 0.0);
+        assert!(o.w < 0.0, "e_ψ = 3 rad → turn clockwise: {o:?}");
+    }
+
+    #[test]
+    fn latency_compensation_uses_the_commands_sent() {
+        // After driving at 0.2 m/s, a 0.1 s old pose is carried forward ≈ 2 cm (+ delay).
+        let mut c = ctl(straight(5.0));
+        c.step(&input(0.0, Pose2::new(1.0, 0.0, 0.0)));
+        let (v0, w0) = c.last_command();
+        let mut i = input(0.2, Pose2::new(1.0, 0.0, 0.0));
+        i.pose.as_mut().unwrap().measured_at = 0.1;
+        let o = c.step(&i);
+        let p = o.pose.unwrap();
+        // Command issued at 0 acts from 0.03: from 0.1 to 0.23 → 0.13 s at v0.
+        let want = arc(Pose2::new(1.0, 0.0, 0.0), v0, w0, 0.13);
+        assert!((p.x - want.x).abs() < 1e-9, "{p:?} vs {want:?}");
+        assert!(p.x > 1.01);
+    }
+
+    #[test]
+    fn a_closed_loop_run_converges_to_the_lane() {
+        // Unicycle plant at 20 Hz, controller at 10 Hz, start 10 cm right of a straight path.
+        let mut s = ControllerSettings::new(MpcParams::default());
+        s.ey_ref = 0.0;
+        s.actuation_delay = 0.0;
+        let mut c = Controller::new(s, straight(6.0)).unwrap();
+        let mut p = Pose2::new(0.0, -0.1, 0.0);
+        let mut t = 0.0;
+        let mut last = (0.0, 0.0);
+        for k in 0..800 {
+            if k % 2 == 0 {
+                let o = c.step(&input(t, p));
+                last = (o.v, o.w);
+                if o.reason == Reason::EndOfPath {
+                    break;
+                }
+            }
+            p = arc(p, last.0, last.1, 0.05);
+            t += 0.05;
+        }
+        assert!(p.x > 5.9, "reached the end: {p:?}");
+        assert!(p.y.abs() < 0.01, "converged onto the path: {p:?}");
+    }
+}

@@ -1,0 +1,754 @@
+//! `spfc demo`: a formation scenario in real time on the emulated lab — one `spfc lab-emu`
+//! (Creates on pseudo-terminals + the NatNet stream) and one `spfc run` per robot, as N
+//! netbooks would run it; the path comes from the central planner (`plan --send`).
+
+pub mod collect;
+pub mod forge;
+pub mod netns;
+pub mod operator;
+pub mod out_dir;
+pub mod realtime;
+pub mod record;
+pub mod report;
+pub mod setup;
+pub mod soak;
+
+pub use report::{table, thesis_row};
+
+use crate::metrics::{self, Hold, Metrics};
+use crate::scenario::Scenario;
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Options of one demo run.
+#[derive(Debug, Clone)]
+pub struct DemoOptions {
+    pub out: PathBuf,
+    pub seed: u64,
+    /// Send forged (unauthenticated) state messages to every agent at this rate (Hz).
+    pub spoof_hz: Option<f64>,
+    /// Replay an old authentic state message of agent 1 to the others at this rate (Hz).
+    pub replay_hz: Option<f64>,
+    /// Send stop-all, resume and plans forged with the group key to every agent (Hz).
+    pub forge_operator_hz: Option<f64>,
+    /// Record every datagram to the agents and play it all back once parked ([`record`]).
+    pub record_replay: bool,
+    pub quiet: bool,
+    /// Every process in a network namespace of its own, robots behind impaired links.
+    pub netns: Option<netns::NetnsOptions>,
+    /// Also run the lab station (`spfc station`), its page served here (issue 18).
+    pub station: Option<std::net::SocketAddr>,
+    /// Keep the lab running after the path (until Ctrl-C), so goals can be set from the page.
+    pub hold: bool,
+}
+
+struct Procs(Vec<Child>);
+
+impl Procs {
+    fn signal_all(&mut self, sig: i32) {
+        for c in &mut self.0 {
+            // SAFETY: kill(2) on our own child's pid.
+            unsafe { libc::kill(c.id() as i32, sig) };
+        }
+    }
+}
+
+impl Drop for Procs {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn spfc_exe() -> PathBuf {
+    std::env::current_exe().unwrap_or_else(|_| PathBuf::from("spfc"))
+}
+
+/// Wait until `log` (the child's stderr) says "ready".
+fn wait_ready(child: &mut Child, log: &Path, what: &str, limit: Duration) -> Result<(), String> {
+    let t0 = Instant::now();
+    while t0.elapsed() < limit {
+        if std::fs::read_to_string(log).is_ok_and(|t| t.contains("ready")) {
+            return Ok(());
+        }
+        if child.try_wait().ok().flatten().is_some() {
+            return Err(format!(
+                "{what} exited before it was ready (see {})",
+                log.display()
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Err(format!(
+        "{what} not ready within {limit:?} (see {})",
+        log.display()
+    ))
+}
+
+/// What a demo run produced: its metrics and whether the run really happened as planned.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    pub metrics: Metrics,
+    /// Why the run is not a whole one (an agent died or never drove, Ctrl-C); empty = complete.
+    pub incomplete: Vec<String>,
+    /// Stopped by SIGINT/SIGTERM before the end.
+    pub interrupted: bool,
+    /// The output folder, absolute.
+    pub out: PathBuf,
+    /// The processes' real time and the agents' steady-state latency, as printed.
+    pub realtime: String,
+}
+
+impl Outcome {
+    pub fn complete(&self) -> bool {
+        self.incomplete.is_empty()
+    }
+}
+
+/// Run the scenario; returns its metrics (also written to `out/metrics.json`, with
+/// `"complete"` and the reasons when it is not).
+pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outcome, String> {
+    let out = &out_dir::prepare(&o.out)?;
+    let n = s.formation.members().len();
+    let mut ports = setup::Ports::pick(n).map_err(|e| format!("ports: {e}"))?;
+    // Declared before the processes, so it is dropped (namespaces deleted) after them.
+    let mut lab = match &o.netns {
+        Some(no) => Some(netns::create(n, no, o.seed, &mut ports.hosts)?),
+        None => None,
+    };
+    let mut recorder = None;
+    if o.record_replay {
+        if lab.is_some() {
+            return Err("--record-replay runs on loopback only (not with --netns)".into());
+        }
+        let socks: Vec<std::net::UdpSocket> = (0..n)
+            .map(|_| std::net::UdpSocket::bind("127.0.0.1:0"))
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("recorder: {e}"))?;
+        ports.relays = socks
+            .iter()
+            .map(|s| s.local_addr().map(|a| a.port()))
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("recorder: {e}"))?;
+        let to = ports
+            .agents
+            .iter()
+            .map(|p| std::net::SocketAddr::from(([127, 0, 0, 1], *p)))
+            .collect();
+        recorder = Some(record::Recorder::start(socks, to));
+    }
+    setup::write_formation(s, &ports, out).map_err(|e| format!("formation: {e}"))?;
+    if o.station.is_some() {
+        station_in_formation(s, out)?;
+    }
+    let agent_files =
+        setup::write_agents(s, &ports, out).map_err(|e| format!("agent files: {e}"))?;
+    // The formation starts ~4 s after the emulator: agents start, connect, get the path.
+    let start_in = 4.0;
+    let emu_t0 = Instant::now();
+    let emu_t0_unix_ns = spfc_hal::clock::unix_ns();
+    let mut procs = Procs(Vec::new());
+    let emu_log = out.join("lab-emu.log");
+    let mut emu_args = setup::lab_emu_args(s, &ports, out, start_in, o.seed);
+    // Held: the emulator runs for a day (the demo ends it on Ctrl-C).
+    if o.hold
+        && let Some(i) = emu_args.iter().position(|a| a == "--duration")
+    {
+        emu_args[i + 1] = "86400".into();
+    }
+    let mut emu_cmd = Command::new(spfc_exe());
+    emu_cmd
+        .args(emu_args)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&emu_log).map_err(|e| e.to_string())?);
+    if let Some(l) = &lab {
+        netns::enter_on_spawn(&mut emu_cmd, netns::open(&l.emu)?);
+    }
+    let mut emu = emu_cmd.spawn().map_err(|e| format!("lab-emu: {e}"))?;
+    let ready = wait_ready(&mut emu, &emu_log, "lab-emu", Duration::from_secs(10));
+    procs.0.push(emu);
+    if let Err(e) = ready {
+        return Err(format!("{e}\n{}", log_tail(&emu_log, 10)));
+    }
+    for (i, (m, f)) in s.formation.members().iter().zip(&agent_files).enumerate() {
+        let log = std::fs::File::create(out.join(format!("agent{}.log", m.id)))
+            .map_err(|e| e.to_string())?;
+        let mut cmd = Command::new(spfc_exe());
+        cmd.args(["run", "--config"])
+            .arg(f)
+            .current_dir(out)
+            .stdout(Stdio::null())
+            .stderr(log);
+        if let Some(l) = &lab {
+            netns::enter_on_spawn(&mut cmd, netns::open(&l.agents[i])?);
+        }
+        let child = cmd
+            .spawn()
+            .map_err(|e| format!("spfc run agent {}: {e}", m.id))?;
+        procs.0.push(child);
+    }
+    // Give the agents a moment to bind their sockets and start the robots, then plan.
+    std::thread::sleep(Duration::from_millis(1500));
+    let remaining = start_in - emu_t0.elapsed().as_secs_f64();
+    match &lab {
+        // The planner is a machine on the lab network too: it sends from the emulator's host.
+        Some(l) => {
+            let (path, files) = (s.path.clone(), agent_files.clone());
+            lab_emu::net::ns::within(&l.emu.ns, move || {
+                crate::operator::send_path(&path, &files, remaining.max(1.0), None)
+                    .map_err(std::io::Error::other)
+            })
+            .map_err(|e| e.to_string())?;
+        }
+        None => {
+            crate::operator::send_path(&s.path, &agent_files, remaining.max(1.0), None)?;
+        }
+    }
+    let start_emu_s = emu_t0.elapsed().as_secs_f64() + remaining.max(1.0);
+    // Kept to the end of the run: dropping it would not stop its threads, `shutdown` does.
+    let station = match o.station {
+        Some(http) => Some(start_station(out, &ports, http, emu_t0_unix_ns)?),
+        None => None,
+    };
+    let spoof_stop = Arc::new(AtomicBool::new(false));
+    let addrs: Vec<std::net::SocketAddr> = ports
+        .agents
+        .iter()
+        .zip(&ports.hosts.agents)
+        .map(|(p, h)| std::net::SocketAddr::from((*h, *p)))
+        .collect();
+    let forger_ns = || lab.as_ref().and_then(|l| netns::open(&l.emu).ok());
+    let spoof = o.spoof_hz.map(|hz| {
+        forge::spawn(
+            forge::Kind::WrongKey,
+            addrs.clone(),
+            hz,
+            forger_ns(),
+            spoof_stop.clone(),
+        )
+    });
+    let replay = o.replay_hz.map(|hz| {
+        // Agent 1's message from before it started (so older than anything it sends), sent
+        // from one second after the start on, when every neighbour has its newer ones.
+        let kind = forge::Kind::Replay {
+            key: s.formation.key.clone(),
+            sequence: spfc_hal::clock::unix_ns(),
+            path_hash: spfc_core::formation::path_hash(&s.path),
+            from: emu_t0 + Duration::from_secs_f64(start_emu_s + 1.0),
+        };
+        let others = s.formation.members().iter().zip(&addrs);
+        let to = others.filter(|(m, _)| m.id != 1).map(|(_, a)| *a).collect();
+        forge::spawn(kind, to, hz, forger_ns(), spoof_stop.clone())
+    });
+    let forged_operator = o.forge_operator_hz.map(|hz| {
+        let group = std::fs::read_to_string(out.join("formation.key"))
+            .ok()
+            .and_then(|t| spfc_wire::parse_hex32(&t).ok())
+            .unwrap_or([0; 32]);
+        forge::spawn(
+            forge::Kind::Operator { group },
+            addrs.clone(),
+            hz,
+            forger_ns(),
+            spoof_stop.clone(),
+        )
+    });
+    // Progress until every agent is stopped at the end, the duration runs out, or Ctrl-C.
+    let tty = std::io::stderr().is_terminal() && !o.quiet;
+    let mut last_print = Instant::now();
+    let mut died: Vec<(u32, std::process::ExitStatus)> = Vec::new();
+    let mut emu_died = false;
+    // Which agents were ever seen driving (a formation that never starts is no run).
+    let mut ever_drove = vec![false; n];
+    let deadline = emu_t0 + Duration::from_secs_f64(start_emu_s + s.duration);
+    let mut killed: Vec<u32> = Vec::new();
+    let mut trackers: Vec<spfc_core::spatial::Tracker> = (0..n)
+        .map(|_| spfc_core::spatial::Tracker::new(Default::default()))
+        .collect();
+    let mut monitor = soak::Monitor::create(out, emu_t0).map_err(|e| format!("soak.csv: {e}"))?;
+    let mut operator = operator::Script::new(s, out)?;
+    let mut replay_report = serde_json::Value::Null;
+    let names: Vec<(String, u32)> = std::iter::once("lab-emu".to_string())
+        .chain(
+            s.formation
+                .members()
+                .iter()
+                .map(|m| format!("agent{}", m.id)),
+        )
+        .zip(procs.0.iter().map(|c| c.id()))
+        .collect();
+    let mut rt_snapshot: Option<realtime::Snapshot> = None;
+    loop {
+        std::thread::sleep(Duration::from_millis(250));
+        monitor.tick(&names);
+        // Scripted SIGKILLs: a netbook that dies without a word.
+        let t_emu = emu_t0.elapsed().as_secs_f64();
+        operator.tick(t_emu - start_emu_s, emu_t0);
+        for f in s.faults.iter().filter(|f| f.kind == "kill") {
+            if t_emu >= start_emu_s + f.from
+                && !killed.contains(&f.agent)
+                && let Some(i) = s.formation.index_of(f.agent)
+            {
+                let _ = procs.0[1 + i].kill();
+                killed.push(f.agent);
+                eprintln!(
+                    "spfc demo: t={:.1}s SIGKILL to agent {}",
+                    t_emu - start_emu_s,
+                    f.agent
+                );
+            }
+        }
+        let statuses: Vec<Option<String>> = s
+            .formation
+            .members()
+            .iter()
+            .map(|m| collect::last_status(&out.join(format!("agent{}/telemetry.csv", m.id))))
+            .collect();
+        for (seen, st) in ever_drove.iter_mut().zip(&statuses) {
+            *seen |= matches!(
+                st.as_deref(),
+                Some("tracking" | "fallback" | "aligning" | "end_of_path")
+            );
+        }
+        // Once everyone drives, every thread has set itself up: what the kernel runs them at.
+        if rt_snapshot.is_none() && ever_drove.iter().all(|d| *d) {
+            let agents: Vec<(u32, u32)> = s
+                .formation
+                .members()
+                .iter()
+                .zip(procs.0.iter().skip(1))
+                .map(|(m, c)| (m.id, c.id()))
+                .collect();
+            rt_snapshot = Some(realtime::Snapshot::take(procs.0[0].id(), &agents));
+        }
+        let done = statuses
+            .iter()
+            .filter(|st| st.as_deref() == Some("end_of_path"))
+            .count();
+        let running = statuses
+            .iter()
+            .filter(|st| matches!(st.as_deref(), Some("tracking" | "fallback" | "aligning")))
+            .count();
+        let mut alive = 0;
+        for (i, c) in procs.0.iter_mut().skip(1).enumerate() {
+            match c.try_wait() {
+                Ok(None) => alive += 1,
+                Ok(Some(st)) => {
+                    let id = s.formation.members()[i].id;
+                    if !killed.contains(&id) && !died.iter().any(|(d, _)| *d == id) {
+                        died.push((id, st));
+                    }
+                }
+                Err(_) => {}
+            }
+        }
+        if !emu_died && procs.0[0].try_wait().ok().flatten().is_some() {
+            emu_died = true;
+        }
+        let t = emu_t0.elapsed().as_secs_f64() - start_emu_s;
+        if (tty && last_print.elapsed() > Duration::from_millis(500))
+            || (!o.quiet && last_print.elapsed() > Duration::from_secs(10))
+        {
+            let err = progress_error(s, out, &mut trackers);
+            let line = format!(
+                "{} t={t:6.1}s  agents running {running}/{n}, at the end {done}/{n}, processes {alive}/{n}  formation error {}",
+                s.name,
+                err.map_or("-".into(), |e| format!("{:.1} cm", e * 100.0))
+            );
+            if tty {
+                eprint!("\r{line}   ");
+            } else {
+                eprintln!("{line}");
+            }
+            let _ = std::io::stderr().flush();
+            last_print = Instant::now();
+        }
+        if done == n
+            && let Some(rec) = &recorder
+        {
+            replay_report = replay_phase(rec, s, out, &agent_files, &mut procs, emu_t0, &addrs)?;
+            break;
+        }
+        if (done == n && !o.hold)
+            || !died.is_empty()
+            || emu_died
+            || alive < n - killed.len()
+            || (Instant::now() > deadline && !o.hold)
+            || stop.load(Ordering::Relaxed)
+        {
+            break;
+        }
+    }
+    if let Some(r) = station {
+        r.shutdown();
+    }
+    if tty {
+        eprintln!();
+    }
+    // A run that did not happen as planned says so, with the evidence, before anything else.
+    let mut incomplete = Vec::new();
+    let interrupted = stop.load(Ordering::Relaxed);
+    // On Ctrl-C the terminal signals the agents too: their clean exits are not news.
+    for (id, st) in died.iter().filter(|(_, st)| !(interrupted && st.success())) {
+        let log = out.join(format!("agent{id}.log"));
+        incomplete.push(format!("agent {id} exited ({st}) before the end"));
+        eprintln!(
+            "spfc demo: agent {id} exited ({st}); the last lines of {}:\n{}",
+            log.display(),
+            log_tail(&log, 8)
+        );
+    }
+    if emu_died {
+        incomplete.push("lab-emu exited before the end".to_string());
+        eprintln!(
+            "spfc demo: lab-emu exited; the last lines of {}:\n{}",
+            emu_log.display(),
+            log_tail(&emu_log, 8)
+        );
+    }
+    if interrupted {
+        incomplete.push("interrupted (SIGINT/SIGTERM) before the end".to_string());
+    }
+    for (m, drove) in s.formation.members().iter().zip(&ever_drove) {
+        if *drove || killed.contains(&m.id) || died.iter().any(|(d, _)| *d == m.id) {
+            continue;
+        }
+        let log = out.join(format!("agent{}.log", m.id));
+        incomplete.push(format!("agent {} never started driving", m.id));
+        if !interrupted {
+            eprintln!(
+                "spfc demo: agent {} never started driving; the last lines of {}:\n{}",
+                m.id,
+                log.display(),
+                log_tail(&log, 8)
+            );
+        }
+    }
+    spoof_stop.store(true, Ordering::SeqCst);
+    let spoofed = spoof.and_then(|h| h.join().ok()).unwrap_or(0);
+    let replayed = replay.and_then(|h| h.join().ok()).unwrap_or(0);
+    let forged_operator = forged_operator.and_then(|h| h.join().ok()).unwrap_or(0);
+    // Stop the agents (each stops its robot and leaves the OI), then the emulator.
+    let mut agents = Procs(procs.0.split_off(1));
+    agents.signal_all(libc::SIGTERM);
+    let t0 = Instant::now();
+    for c in &mut agents.0 {
+        while c.try_wait().ok().flatten().is_none() && t0.elapsed() < Duration::from_secs(5) {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    procs.signal_all(libc::SIGTERM);
+    drop(agents);
+    drop(procs);
+    let links = lab.as_mut().map(|l| l.finish());
+    drop(lab);
+    let params = agent_params(&agent_files[0])?;
+    let traces = collect::traces(s, out, &params);
+    let hold = s.faults.iter().find(|f| f.kind == "hold").map(|f| Hold {
+        agent: f.agent,
+        from_s: start_emu_s + f.from,
+        to_s: start_emu_s + f.to,
+    });
+    let mut m = metrics::compute(&s.name, &s.path, &traces, start_emu_s, s.formed_after, hold);
+    if let Some(h) = &mut m.failure
+        && let Some(r) = &mut h.rejoin_s
+    {
+        *r = r.max(0.0);
+    }
+    if let Err(e) = crate::plots::write_all(out, s, &traces, &collect::series(s, out)) {
+        eprintln!("spfc demo: plots: {e}");
+    }
+    if let Err(e) = crate::recording::write_demo(out, s) {
+        eprintln!("spfc demo: lab.mcap: {e}");
+    }
+    let json = serde_json::to_value(&m).map_err(|e| e.to_string())?;
+    let mut json = json;
+    json["spoofed_messages"] = serde_json::json!(spoofed);
+    json["replayed_messages"] = serde_json::json!(replayed);
+    json["forged_operator_messages"] = serde_json::json!(forged_operator);
+    json["start_emu_s"] = serde_json::json!(start_emu_s);
+    json["killed"] = serde_json::json!(killed);
+    json["operator"] = operator.finish();
+    json["replay_recording"] = replay_report;
+    if let Some(r) = recorder {
+        r.finish();
+    }
+    json["complete"] = serde_json::json!(incomplete.is_empty());
+    json["incomplete"] = serde_json::json!(incomplete);
+    json["consensus"] = serde_json::json!(consensus_counters(s, out));
+    // Memory and descriptors from 30 s on (start-up allocations done); latency per minute.
+    json["processes"] = monitor.report(start_emu_s + 30.0);
+    json["latency_e2e_by_minute"] = serde_json::json!(
+        s.formation
+            .members()
+            .iter()
+            .map(|m| serde_json::json!({
+                "id": m.id,
+                "minutes": soak::latency_by_minute(&out.join(format!("agent{}/latency.hlog", m.id))),
+            }))
+            .collect::<Vec<_>>()
+    );
+    // Steady state: from the formation's start (agents start ~1 s after the emulator, so this
+    // is a few seconds into their own clocks, after the phase lock has converged).
+    let (rt_json, rt_text) =
+        realtime::report(&rt_snapshot.unwrap_or_default(), out, start_emu_s + 2.0);
+    json["realtime"] = rt_json;
+    if let (Some(no), Some(links)) = (&o.netns, &links) {
+        json["network"] = netns::report(no, links);
+    }
+    std::fs::write(
+        out.join("metrics.json"),
+        serde_json::to_string_pretty(&json).unwrap_or_default(),
+    )
+    .map_err(|e| format!("metrics.json: {e}"))?;
+    Ok(Outcome {
+        metrics: m,
+        incomplete,
+        interrupted,
+        out: out.clone(),
+        realtime: rt_text,
+    })
+}
+
+/// (operator datagrams, distinct ones) among `rec`: the station repeats each byte for byte.
+fn operator_datagrams(rec: &[Vec<u8>]) -> (usize, usize) {
+    let op: Vec<&Vec<u8>> = rec
+        .iter()
+        .filter(|d| d.len() > 5 && matches!(d[5], spfc_wire::KIND_PATH | spfc_wire::KIND_COMMAND))
+        .collect();
+    let mut distinct = op.clone();
+    distinct.sort();
+    distinct.dedup();
+    (op.len(), distinct.len())
+}
+
+/// Per sending agent, how many of its recorded state messages acknowledge a stop-all
+/// (`OPERATOR_STOP`), decoded with the run's group key.
+fn stop_acks(rec: &record::Recording, out: &Path) -> serde_json::Value {
+    let Ok(f) = spfc_config::read_formation(&out.join("formation.toml")) else {
+        return serde_json::Value::Null;
+    };
+    let mut acks = std::collections::BTreeMap::<u32, u64>::new();
+    for d in rec.iter().flatten() {
+        if let Ok(m) = spfc_wire::message::Repr::parse_bytes(d, &f.key)
+            && m.status.contains(spfc_wire::message::Status::OPERATOR_STOP)
+        {
+            *acks.entry(m.agent).or_default() += 1;
+        }
+    }
+    serde_json::json!(acks)
+}
+
+/// The `--record-replay` phase, with the formation parked at the end: play the recording back
+/// to every agent, restart one agent (agent 2, or the only one) with its state folder kept and
+/// a log folder of its own (`agentN-restart/`), play it back again. Returns what was played
+/// when, for metrics.json.
+fn replay_phase(
+    rec: &record::Recorder,
+    s: &Scenario,
+    out: &Path,
+    agent_files: &[PathBuf],
+    procs: &mut Procs,
+    emu_t0: Instant,
+    to: &[std::net::SocketAddr],
+) -> Result<serde_json::Value, String> {
+    let recording = rec.freeze();
+    let emu = || emu_t0.elapsed().as_secs_f64();
+    let first = emu();
+    record::play(&recording, to).map_err(|e| format!("replay: {e}"))?;
+    std::thread::sleep(Duration::from_millis(1500));
+    let idx = 1.min(s.formation.members().len() - 1);
+    let id = s.formation.members()[idx].id;
+    let child = &mut procs.0[1 + idx];
+    // SAFETY: kill(2) on our own child's pid.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let t = Instant::now();
+    while child.try_wait().ok().flatten().is_none() && t.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let log_dir = out.join(format!("agent{id}"));
+    let text = std::fs::read_to_string(&agent_files[idx]).map_err(|e| e.to_string())?;
+    let text = text
+        .replace(
+            &format!("dir = \"{}\"", log_dir.display()),
+            &format!("dir = \"{}-restart\"", log_dir.display()),
+        )
+        .replace(
+            "file = \"formation.toml\"\n",
+            &format!(
+                "file = \"formation.toml\"\nstate_dir = \"{}\"\n",
+                log_dir.display()
+            ),
+        );
+    let restart_file = out.join(format!("agent{id}.restart.toml"));
+    std::fs::write(&restart_file, text).map_err(|e| e.to_string())?;
+    let log = std::fs::File::create(out.join(format!("agent{id}.restart.log")))
+        .map_err(|e| e.to_string())?;
+    let new = Command::new(spfc_exe())
+        .args(["run", "--config"])
+        .arg(&restart_file)
+        .current_dir(out)
+        .stdout(Stdio::null())
+        .stderr(log)
+        .spawn()
+        .map_err(|e| format!("restart agent {id}: {e}"))?;
+    let _ = std::mem::replace(child, new).wait();
+    // Connected to Motive and the robot, neighbours heard.
+    std::thread::sleep(Duration::from_secs(3));
+    let second = emu();
+    record::play(&recording, to).map_err(|e| format!("replay: {e}"))?;
+    std::thread::sleep(Duration::from_millis(1500));
+    Ok(serde_json::json!({
+        "recorded": recording.iter().map(Vec::len).collect::<Vec<_>>(),
+        "recorded_operator": recording.iter().map(|r| operator_datagrams(r).0).collect::<Vec<_>>(),
+        "distinct_operator": recording.iter().map(|r| operator_datagrams(r).1).collect::<Vec<_>>(),
+        "operator_stop_acks": stop_acks(&recording, out),
+        "played_emu_s": [first, second],
+        "ended_emu_s": emu(),
+        "restarted": id,
+    }))
+}
+
+/// Add the station's address (a free loopback port) and the scenario's turning radius to
+/// `out/formation.toml`, before the agents read it.
+fn station_in_formation(s: &Scenario, out: &Path) -> Result<(), String> {
+    let port = setup::free_port().map_err(|e| format!("station port: {e}"))?;
+    let file = out.join("formation.toml");
+    let text = std::fs::read_to_string(&file).map_err(|e| e.to_string())?;
+    let text = text.replacen(
+        "\nkey_file = ",
+        &format!(
+            "\nstation = \"127.0.0.1:{port}\"\nturning_radius = {}\nkey_file = ",
+            s.path_spec.radius
+        ),
+        1,
+    );
+    std::fs::write(&file, text).map_err(|e| e.to_string())
+}
+
+/// Start the lab station on the run's formation and mocap stream; print its URL and token and
+/// write them, with the emulator's time 0 in UNIX ns, to `out/station.json` (for tests).
+fn start_station(
+    out: &Path,
+    ports: &setup::Ports,
+    http: std::net::SocketAddr,
+    emu_t0_unix_ns: u64,
+) -> Result<crate::station::Running, String> {
+    let f = spfc_config::read_formation(&out.join("formation.toml")).map_err(|e| e.to_string())?;
+    let st = crate::operator::Station::for_formation(&f, None)?;
+    let mocap = crate::station::mocap_settings(
+        std::net::SocketAddrV4::new(ports.hosts.emu, ports.mocap_command),
+        std::net::Ipv4Addr::LOCALHOST,
+        std::net::Ipv4Addr::new(239, 255, 42, 99),
+        ports.mocap_data,
+    );
+    let r = crate::station::start(crate::station::Options {
+        formation: f,
+        station: st,
+        mocap,
+        http,
+        token: None,
+    })?;
+    eprintln!("spfc demo: station {}?token={}", r.url, r.token);
+    eprintln!("spfc demo: station operator token {}", r.token);
+    let info =
+        serde_json::json!({"url": r.url, "token": r.token, "emu_t0_unix_ns": emu_t0_unix_ns});
+    std::fs::write(out.join("station.json"), info.to_string()).map_err(|e| e.to_string())?;
+    Ok(r)
+}
+
+/// The last `n` lines of a log file (or why it cannot be read), indented for stderr.
+pub fn log_tail(file: &Path, n: usize) -> String {
+    match std::fs::read_to_string(file) {
+        Ok(t) => {
+            let lines: Vec<&str> = t.lines().collect();
+            let tail = &lines[lines.len().saturating_sub(n)..];
+            if tail.is_empty() {
+                "    (empty)".to_string()
+            } else {
+                tail.iter()
+                    .map(|l| format!("    {l}"))
+                    .collect::<Vec<_>>()
+                    .join("\n")
+            }
+        }
+        Err(e) => format!("    ({e})"),
+    }
+}
+
+fn agent_params(file: &Path) -> Result<spfc_core::mpc::MpcParams, String> {
+    spfc_config::load(file)
+        .map(|c| c.mpc_params())
+        .map_err(|e| e.to_string())
+}
+
+/// Each agent's consensus counters from its summary.json.
+fn consensus_counters(s: &Scenario, out: &Path) -> Vec<serde_json::Value> {
+    s.formation
+        .members()
+        .iter()
+        .map(|m| {
+            std::fs::read_to_string(out.join(format!("agent{}/summary.json", m.id)))
+                .ok()
+                .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+                .map(|v| serde_json::json!({"id": m.id, "consensus": v["consensus"], "wire": v["wire"], "faulted": v["faulted"]}))
+                .unwrap_or(serde_json::json!({"id": m.id}))
+        })
+        .collect()
+}
+
+/// Current worst formation error along the path, from the tail of the truth CSV. One tracker
+/// per robot, so a path that passes the same place twice (`--round-trips`) is not ambiguous.
+fn progress_error(
+    s: &Scenario,
+    out: &Path,
+    trackers: &mut [spfc_core::spatial::Tracker],
+) -> Option<f64> {
+    let n = s.formation.members().len();
+    let tail = collect::tail(&out.join("truth.csv"), 16384 * n as u64);
+    let mut last: Vec<Option<(f64, f64)>> = vec![None; n];
+    for line in tail.lines() {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() < 5 {
+            continue;
+        }
+        if let (Ok(r), Ok(x), Ok(y)) = (
+            f[1].parse::<usize>(),
+            f[2].parse::<f64>(),
+            f[3].parse::<f64>(),
+        ) && r >= 1
+            && r <= n
+        {
+            last[r - 1] = Some((x, y));
+        }
+    }
+    let sp: Vec<f64> = last
+        .iter()
+        .zip(trackers.iter_mut())
+        .map(|(p, t)| {
+            let (x, y) = (*p)?;
+            t.update(&s.path, spfc_core::path::Pose2::new(x, y, 0.0))
+                .map(|sp| sp.s)
+        })
+        .collect::<Option<_>>()?;
+    let lead = s
+        .formation
+        .members()
+        .iter()
+        .position(|m| m.delta_s == 0.0)?;
+    Some(
+        s.formation
+            .members()
+            .iter()
+            .zip(&sp)
+            .map(|(m, si)| ((si - sp[lead]) - m.delta_s).abs())
+            .fold(0.0, f64::max),
+    )
+}

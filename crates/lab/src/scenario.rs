@@ -1,0 +1,369 @@
+//! Scenario files (`config/scenarios/*.toml`): the path, the formation, where the robots start,
+//! how realistic the emulated lab is, and scripted faults. `spfc demo` (real time, emulated
+//! lab) and `spfc sim` (lockstep) read the same file.
+
+use serde::Deserialize;
+use spfc_config::ConfigError;
+use spfc_core::formation::Formation;
+use spfc_core::path::{Path, Pose2, dubins};
+use spfc_core::spatial::point_at;
+use std::path::{Path as FsPath, PathBuf};
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PathSpec {
+    /// Formation start pose [x m, y m, heading deg] (the front agent's slot at s = 0 is ahead).
+    pub from: [f64; 3],
+    pub to: [f64; 3],
+    /// Turning radius (m).
+    pub radius: f64,
+}
+
+/// Emulator realism; defaults resemble a Create in a Flex 13 lab.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Realism {
+    /// Per-wheel acceleration limit (m/s²).
+    #[serde(default = "d_accel")]
+    pub wheel_accel: f64,
+    /// Per-wheel first-order lag (s).
+    #[serde(default = "d_lag")]
+    pub wheel_lag: f64,
+    /// Random per-robot wheel bias spread (fraction, e.g. 0.01 = ±1 %).
+    #[serde(default = "d_spread")]
+    pub wheel_spread: f64,
+    /// Mocap frame rate (Hz).
+    #[serde(default = "d_rate")]
+    pub mocap_rate: f64,
+    /// Mocap position noise σ (m) and orientation noise σ (deg).
+    #[serde(default = "d_npos")]
+    pub mocap_noise_pos: f64,
+    #[serde(default = "d_nrot")]
+    pub mocap_noise_rot: f64,
+    /// Mocap latency (ms), reflected in the frame timestamps.
+    #[serde(default = "d_lat")]
+    pub mocap_latency_ms: f64,
+    /// Probability of a dropped frame, and of a tracking-lost frame.
+    #[serde(default = "d_drop")]
+    pub mocap_drop: f64,
+    #[serde(default = "d_lost")]
+    pub mocap_lost: f64,
+    /// One-way network delay (ms) and loss (fraction) between agents (sim and netns runs).
+    #[serde(default)]
+    pub net_delay_ms: f64,
+    #[serde(default)]
+    pub net_loss: f64,
+    /// Start pose error: position (m) and heading (deg) spread around each robot's slot.
+    #[serde(default = "d_start_pos")]
+    pub start_error_pos: f64,
+    #[serde(default = "d_start_rot")]
+    pub start_error_rot: f64,
+}
+
+fn d_accel() -> f64 {
+    0.5
+}
+fn d_lag() -> f64 {
+    0.05
+}
+fn d_spread() -> f64 {
+    0.01
+}
+fn d_rate() -> f64 {
+    120.0
+}
+fn d_npos() -> f64 {
+    0.0005
+}
+fn d_nrot() -> f64 {
+    0.05
+}
+fn d_lat() -> f64 {
+    5.0
+}
+fn d_drop() -> f64 {
+    0.001
+}
+fn d_lost() -> f64 {
+    0.002
+}
+fn d_start_pos() -> f64 {
+    0.02
+}
+fn d_start_rot() -> f64 {
+    3.0
+}
+
+impl Default for Realism {
+    fn default() -> Self {
+        toml::from_str("").expect("realism defaults")
+    }
+}
+
+pub const FAULT_KINDS: [&str; 12] = [
+    "hold",
+    "hide",
+    "wheeldrop",
+    "bump",
+    "cliff",
+    "unplug",
+    "garbage",
+    "corrupt",
+    "kill",
+    "wrong_path",
+    "mocap_off",
+    "stop_all",
+];
+
+/// A scripted fault.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Fault {
+    pub agent: u32,
+    /// "hold" (wheels blocked), "hide" (rigid body not tracked), "wheeldrop", "unplug" (pty
+    /// gone for the interval), "garbage" / "corrupt" (bytes on the serial stream), "kill"
+    /// (SIGKILL to the agent's process at `from`), "wrong_path" (the agent is configured with
+    /// another path instead of taking the planner's), "mocap_off" (every body untracked),
+    /// "stop_all" (the operator's signed stop-all at `from`, resume at `to`; `agent` unused).
+    pub kind: String,
+    /// Seconds after the formation's start.
+    pub from: f64,
+    pub to: f64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct File {
+    name: String,
+    formation: String,
+    #[serde(default = "d_formed")]
+    formed_after: f64,
+    #[serde(default = "d_duration")]
+    duration: f64,
+    path: PathSpec,
+    #[serde(default)]
+    realism: Realism,
+    #[serde(default)]
+    fault: Vec<Fault>,
+    /// Per-agent controller settings merged into every generated agent file (TOML table).
+    #[serde(default)]
+    controller: toml::Table,
+}
+
+fn d_formed() -> f64 {
+    5.0
+}
+fn d_duration() -> f64 {
+    120.0
+}
+
+/// A loaded, validated scenario.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    pub name: String,
+    pub file: PathBuf,
+    pub formation_file: PathBuf,
+    pub formation: Formation,
+    pub formed_after: f64,
+    pub duration: f64,
+    pub path_spec: PathSpec,
+    pub path: Path,
+    pub realism: Realism,
+    pub faults: Vec<Fault>,
+    pub controller: toml::Table,
+}
+
+/// Where the scenario files live: `config/scenarios/` of the source tree, so `spfc demo` works
+/// from a checkout without arguments.
+pub fn scenarios_dir() -> PathBuf {
+    config_dir().join("scenarios")
+}
+
+/// The source tree's `config/` (two folders above this crate).
+pub fn config_dir() -> PathBuf {
+    let crate_dir = FsPath::new(env!("CARGO_MANIFEST_DIR"));
+    crate_dir
+        .parent()
+        .and_then(FsPath::parent)
+        .unwrap_or(crate_dir)
+        .join("config")
+}
+
+/// Find a scenario by name (in [`scenarios_dir`]) or path.
+pub fn resolve(name_or_path: &str) -> PathBuf {
+    let p = PathBuf::from(name_or_path);
+    if p.extension().is_some() || p.components().count() > 1 {
+        p
+    } else {
+        scenarios_dir().join(format!("{name_or_path}.toml"))
+    }
+}
+
+fn err(file: &FsPath, key: &str, value: String, allowed: &str) -> ConfigError {
+    ConfigError {
+        file: file.display().to_string(),
+        line: None,
+        key: key.into(),
+        value,
+        allowed: allowed.into(),
+    }
+}
+
+impl Scenario {
+    pub fn load(file: &FsPath) -> Result<Scenario, ConfigError> {
+        let text = std::fs::read_to_string(file).map_err(|e| {
+            err(
+                file,
+                "(file)",
+                String::new(),
+                &format!("a readable scenario file ({e})"),
+            )
+        })?;
+        let f: File = spfc_config::from_toml(&file.display().to_string(), &text)?;
+        let dir = file.parent().unwrap_or(FsPath::new("."));
+        let formation_file = dir.join(&f.formation);
+        let formation = spfc_config::read_formation(&formation_file)?;
+        let pose = |a: [f64; 3]| Pose2::new(a[0], a[1], a[2].to_radians());
+        let path = dubins::shortest(pose(f.path.from), pose(f.path.to), f.path.radius)
+            .map_err(|e| err(file, "path", format!("{:?}", f.path), &e.to_string()))?
+            .path;
+        for (i, ft) in f.fault.iter().enumerate() {
+            if formation.member(ft.agent).is_none() {
+                return Err(err(
+                    file,
+                    &format!("fault[{i}].agent"),
+                    ft.agent.to_string(),
+                    "an agent of the formation",
+                ));
+            }
+            if !FAULT_KINDS.contains(&ft.kind.as_str()) {
+                return Err(err(
+                    file,
+                    &format!("fault[{i}].kind"),
+                    format!("{:?}", ft.kind),
+                    &format!("one of {FAULT_KINDS:?}"),
+                ));
+            }
+            if !(ft.from.is_finite() && ft.to.is_finite() && ft.from >= 0.0 && ft.to > ft.from) {
+                return Err(err(
+                    file,
+                    &format!("fault[{i}].to"),
+                    ft.to.to_string(),
+                    "finite, 0 ≤ from < to",
+                ));
+            }
+        }
+        if !(f.duration > 0.0 && f.duration <= 3600.0) {
+            return Err(err(
+                file,
+                "duration",
+                f.duration.to_string(),
+                "allowed 0 < duration ≤ 3600 s",
+            ));
+        }
+        Ok(Scenario {
+            name: f.name,
+            file: file.to_path_buf(),
+            formation_file,
+            formation,
+            formed_after: f.formed_after,
+            duration: f.duration,
+            path_spec: f.path,
+            path,
+            realism: f.realism,
+            faults: f.fault,
+            controller: f.controller,
+        })
+    }
+
+    /// The same scenario driven `n` times out and back along one path (out: the scenario's
+    /// Dubins path; back: the Dubins path from its end to its start), for soak runs: the
+    /// processes run on without a restart. At most `path_msg::MAX_SEGMENTS` segments, so the
+    /// planner can still send it.
+    pub fn round_trips(mut self, n: usize) -> Result<Scenario, String> {
+        let p = &self.path_spec;
+        let pose = |a: [f64; 3]| Pose2::new(a[0], a[1], a[2].to_radians());
+        let back = dubins::shortest(pose(p.to), pose(p.from), p.radius)
+            .map_err(|e| format!("the way back of {}: {e}", self.name))?
+            .path;
+        let lap: Vec<(f64, f64)> = self
+            .path
+            .segments()
+            .iter()
+            .chain(back.segments())
+            .map(|g| (g.length, g.kappa))
+            .collect();
+        let max = spfc_wire::path_msg::MAX_SEGMENTS;
+        if n == 0 || n.checked_mul(lap.len()).is_none_or(|k| k > max) {
+            return Err(format!(
+                "--round-trips {n}: allowed 1…{} for {} ({} segments a round trip, {max} in a path message)",
+                max / lap.len().max(1),
+                self.name,
+                lap.len()
+            ));
+        }
+        let pieces: Vec<(f64, f64)> = (0..n).flat_map(|_| lap.iter().copied()).collect();
+        self.path =
+            Path::from_pieces(self.path.start_pose(), &pieces).map_err(|e| e.to_string())?;
+        self.duration *= 2.0 * n as f64;
+        Ok(self)
+    }
+
+    /// Arc length of the front agent's slot at the start: everyone starts on the path (s ≥ 0).
+    pub fn s0(&self) -> f64 {
+        self.formation
+            .members()
+            .iter()
+            .map(|m| -m.delta_s)
+            .fold(0.0, f64::max)
+    }
+
+    /// Each member's slot pose at the start, in formation order: (id, pose).
+    pub fn slots(&self) -> Vec<(u32, Pose2)> {
+        let s0 = self.s0();
+        self.formation
+            .members()
+            .iter()
+            .map(|m| {
+                let s = s0 + m.delta_s;
+                let (x, y) = point_at(&self.path, s, m.ey_ref);
+                (m.id, Pose2::new(x, y, self.path.pose(s).theta))
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use spfc_core::path::wrap_angle;
+
+    fn triangle() -> Scenario {
+        let f = scenarios_dir().join("triangle.toml");
+        Scenario::load(&f).unwrap()
+    }
+
+    #[test]
+    fn round_trips_chain_out_and_back_and_refuse_what_a_path_message_cannot_hold() {
+        let one = triangle();
+        let (len, segs) = (one.path.length(), one.path.segments().len());
+        let three = triangle().round_trips(3).unwrap();
+        assert_eq!(three.path.segments().len() % 3, 0);
+        assert!(
+            three.path.length() > 6.0 * len * 0.99,
+            "{}",
+            three.path.length()
+        );
+        // Each round trip ends where the path started, heading as it started.
+        let (a, b) = (three.path.start_pose(), three.path.end_pose());
+        assert!((a.x - b.x).hypot(a.y - b.y) < 1e-6 && wrap_angle(a.theta - b.theta).abs() < 1e-6);
+        assert!(
+            three.path.segments().len() >= 6 * segs - 3,
+            "out, back, three times"
+        );
+        for n in [0, 11, usize::MAX] {
+            let e = triangle().round_trips(n).unwrap_err();
+            assert!(e.contains("--round-trips"), "{n}: {e}");
+        }
+    }
+}

@@ -1,0 +1,211 @@
+//! `spfc sim`: the formation scenarios lockstep on a virtual clock, faster than real time.
+//!
+//! Each agent is what one `spfc run` process is: the core [`spfc_core::agent::Agent`] (neighbour
+//! table, consensus law, curvature cap, synchronised start, control step, report), ticked at
+//! its control period on the lockstep clock. Around it: the
+//! emulator's wheel model at 200 Hz ([`robot`]), the mocap's noise, latency and losses, an
+//! in-memory network with the scenario's delay and loss ([`network`]), and the scenario's
+//! faults. Deterministic for a seed.
+//!
+//! - [`agent`]: one agent's control period and its records.
+//! - [`robot`]: the simulated Create and what the mocap reports of it.
+//! - [`network`]: consensus messages with delay and loss.
+//! - [`lockstep`]: the virtual-clock loop.
+//! - [`generate`]: rows-of-three formations for scale runs.
+//! - [`thesis`]: the thesis's numbers beside ours, and the goals.
+
+pub mod agent;
+pub mod generate;
+pub mod lockstep;
+pub mod network;
+pub mod robot;
+pub mod thesis;
+
+use spfc_config::{self as config, ConfigError};
+
+use crate::metrics::{self, Hold, Metrics, Trace};
+use crate::plots::Series;
+use crate::scenario::Scenario;
+use agent::Agent;
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+use rand_distr::{Distribution, Normal};
+use std::time::Instant;
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum SimError {
+    #[error("{0}")]
+    Config(#[from] ConfigError),
+    #[error("agent {id}: {why}")]
+    Agent { id: u32, why: String },
+    #[error("no agent started: the synchronised start never came")]
+    NeverStarted,
+}
+
+/// Options of one run.
+#[derive(Debug, Clone, Copy)]
+pub struct SimOptions {
+    pub seed: u64,
+}
+
+/// A finished run.
+pub struct SimResult {
+    pub metrics: Metrics,
+    pub traces: Vec<Trace>,
+    pub series: Vec<Series>,
+    /// When the formation started (s on the sim clock) and the simulated time (s).
+    pub start_s: f64,
+    pub sim_s: f64,
+    /// Wall-clock time of the run (s).
+    pub wall_s: f64,
+    /// Every control step's wall-clock duration (µs), all agents.
+    pub step_us: Vec<f64>,
+    pub messages_sent: u64,
+    pub messages_lost: u64,
+}
+
+impl SimResult {
+    /// Simulated seconds per wall-clock second.
+    pub fn realtime_ratio(&self) -> f64 {
+        self.sim_s / self.wall_s.max(1e-9)
+    }
+}
+
+/// The agent file the demo would generate for agent `id`: the scenario's `[controller]` table
+/// over the defaults, parsed and validated by [`config::parse`].
+pub fn agent_config(sc: &Scenario, id: u32) -> Result<config::AgentConfig, ConfigError> {
+    let mut t = toml::Table::new();
+    let mut agent = toml::Table::new();
+    agent.insert("id".into(), toml::Value::Integer(i64::from(id)));
+    let mut robot = toml::Table::new();
+    robot.insert("port".into(), toml::Value::String("sim".into()));
+    let mut path = toml::Table::new();
+    path.insert("source".into(), toml::Value::String("planner".into()));
+    t.insert("agent".into(), toml::Value::Table(agent));
+    t.insert("robot".into(), toml::Value::Table(robot));
+    t.insert("path".into(), toml::Value::Table(path));
+    t.insert(
+        "controller".into(),
+        toml::Value::Table(sc.controller.clone()),
+    );
+    let text = toml::to_string(&t).map_err(|e| ConfigError {
+        file: sc.file.display().to_string(),
+        line: None,
+        key: "controller".into(),
+        value: String::new(),
+        allowed: e.to_string(),
+    })?;
+    config::parse(&format!("{} [controller]", sc.file.display()), &text)
+}
+
+/// Run `sc` lockstep to its end (every agent at the end of the path) or its duration.
+pub fn run(sc: &Scenario, opts: &SimOptions) -> Result<SimResult, SimError> {
+    run_inner(sc, opts, false).map(|(r, _)| r)
+}
+
+/// [`run`], also returning every MPC solve every agent made, in order per agent (the
+/// benchmark's hard instances are drawn from these).
+pub fn run_recording(
+    sc: &Scenario,
+    opts: &SimOptions,
+) -> Result<(SimResult, Vec<agent::MpcRecord>), SimError> {
+    run_inner(sc, opts, true)
+}
+
+fn run_inner(
+    sc: &Scenario,
+    opts: &SimOptions,
+    record: bool,
+) -> Result<(SimResult, Vec<agent::MpcRecord>), SimError> {
+    let wall = Instant::now();
+    let mut rng = StdRng::seed_from_u64(opts.seed);
+    let r = &sc.realism;
+    let start_pos = Normal::new(0.0, r.start_error_pos.max(0.0))
+        .unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("σ 0"));
+    let start_rot = Normal::new(0.0, r.start_error_rot.max(0.0).to_radians())
+        .unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("σ 0"));
+    let members = sc.formation.members();
+    let mut agents = Vec::with_capacity(members.len());
+    let mut period = None;
+    for ((id, slot), m) in sc.slots().into_iter().zip(members) {
+        let cfg = agent_config(sc, id)?;
+        period.get_or_insert(cfg.controller.period);
+        // The executive's default assumed consensus latency (`[formation] latency`).
+        let core = spfc_core::agent::Agent::new(
+            cfg.agent_settings(Some(&sc.formation)),
+            Some(sc.path.clone()),
+            Some((&sc.formation, 0.002)),
+        )
+        .map_err(|e| SimError::Agent {
+            id,
+            why: e.to_string(),
+        })?;
+        let pose = (
+            slot.x + start_pos.sample(&mut rng),
+            slot.y + start_pos.sample(&mut rng),
+            spfc_core::path::wrap_angle(slot.theta + start_rot.sample(&mut rng)),
+        );
+        let robot = robot::Robot::new(pose, cfg.wheel_base(), r, rng.random());
+        let mut a = Agent::new(id, m.delta_s, m.ey_ref, core, robot);
+        if record {
+            a.mpc_log = Some(Vec::new());
+        }
+        a.neighbours = m
+            .neighbours
+            .iter()
+            .filter_map(|n| sc.formation.index_of(*n))
+            .collect();
+        agents.push(a);
+    }
+    let period_ms = ((period.unwrap_or(0.1) * 1000.0).round() as u64).max(1);
+    let clk = lockstep::Clocked {
+        period_ms,
+        // The agents' deadlines are not aligned (separate processes on separate machines).
+        phase_ms: agents
+            .iter()
+            .map(|_| rng.random_range(0..period_ms))
+            .collect(),
+    };
+    let mut net = network::Network::new(r.net_delay_ms, r.net_loss, rng.random());
+    let end = lockstep::run(sc, &mut agents, &mut net, &clk);
+    let start_s = end.start_s.ok_or(SimError::NeverStarted)?;
+    let hold = sc.faults.iter().find(|f| f.kind == "hold").map(|f| Hold {
+        agent: f.agent,
+        from_s: start_s + f.from,
+        to_s: start_s + f.to,
+    });
+    let mut traces = Vec::with_capacity(agents.len());
+    let mut series = Vec::with_capacity(agents.len());
+    let mut step_us = Vec::new();
+    let mut log = Vec::new();
+    for a in agents {
+        log.extend(a.mpc_log.unwrap_or_default());
+        traces.push(a.trace);
+        series.push(a.series);
+        step_us.extend(a.step_us);
+    }
+    let metrics = metrics::compute(&sc.name, &sc.path, &traces, start_s, sc.formed_after, hold);
+    let result = SimResult {
+        metrics,
+        traces,
+        series,
+        start_s,
+        sim_s: end.end_s,
+        wall_s: wall.elapsed().as_secs_f64(),
+        step_us,
+        messages_sent: net.sent,
+        messages_lost: net.lost,
+    };
+    Ok((result, log))
+}
+
+/// The `q`-quantile (0..=1) of `v` (sorted in place); NaN when empty.
+pub fn quantile(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let i = ((v.len() - 1) as f64 * q.clamp(0.0, 1.0)).round() as usize;
+    v[i]
+}

@@ -1,0 +1,166 @@
+//! The operator's actions: a goal (the Dubins path from the front agent's mocap pose, with the
+//! formation's turning radius, checked lane by lane), Go (the path as one signed plan with a
+//! common start), Stop all and Resume (signed commands, as `spfc stop` / `spfc resume`).
+
+use super::live::{Live, Plan};
+use crate::operator::{Station, send_command};
+use spfc_core::formation::operator::COMMAND_REPEAT_S;
+use spfc_core::formation::{CapLimits, Formation};
+use spfc_core::path::{Pose2, dubins};
+use spfc_wire::command::Command;
+use std::sync::{Arc, Mutex};
+
+/// Seconds between Go and the formation's common start: every agent has the plan by then.
+pub const START_IN_S: f64 = 1.0;
+
+/// Plan the path to `goal` (x, y, heading rad) from the front agent's current pose.
+pub fn set_goal(f: &Formation, live: &Mutex<Live>, goal: [f64; 3]) -> Result<Plan, String> {
+    if !goal.iter().all(|v| v.is_finite()) {
+        return Err("x, y and theta_deg must be finite numbers".into());
+    }
+    let front = live.lock().map_err(|_| "state poisoned")?.front();
+    let Some((id, p)) = front else {
+        return Err("no mocap pose of the front agent yet: is it on the floor and tracked?".into());
+    };
+    let from = Pose2::new(p[0], p[1], p[2]);
+    let to = Pose2::new(goal[0], goal[1], goal[2]);
+    let d = dubins::shortest(from, to, f.turning_radius)
+        .map_err(|e| format!("no Dubins path from agent {id}'s pose to the goal: {e}"))?;
+    let warning = f
+        .check_path(&d.path, &CapLimits::default())
+        .err()
+        .map(|e| e.to_string());
+    let plan = Plan {
+        goal,
+        word: d.word.as_str().to_string(),
+        path: d.path,
+        warning,
+        sent: None,
+    };
+    if let Ok(mut l) = live.lock() {
+        l.plan = Some(plan.clone());
+    }
+    Ok(plan)
+}
+
+/// Send the previewed path to every agent as one signed plan, starting in [`START_IN_S`].
+pub fn go(f: &Formation, st: &Station, live: &Mutex<Live>) -> Result<u64, String> {
+    let plan = live
+        .lock()
+        .map_err(|_| "state poisoned")?
+        .plan
+        .clone()
+        .ok_or("no goal set: set one first")?;
+    if let Some(w) = &plan.warning {
+        return Err(format!("a lane is infeasible on this path: {w}"));
+    }
+    let number = st.next_number()?;
+    let start = spfc_hal::clock::unix_ns() + (START_IN_S * 1e9) as u64;
+    let msg =
+        spfc_core::formation::path_message(&plan.path, number, start).map_err(|e| e.to_string())?;
+    let mut buf = [0u8; spfc_wire::path_msg::MAX_LEN];
+    let n = msg.emit(&mut buf, &st.key).map_err(|e| e.to_string())?;
+    let sock = std::net::UdpSocket::bind("0.0.0.0:0").map_err(|e| format!("socket: {e}"))?;
+    // Five copies 5 ms apart, as `spfc plan --send`: agents take one plan number once.
+    for copy in 0..5 {
+        if copy > 0 {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        for m in f.members() {
+            let _ = sock.send_to(&buf[..n], m.address);
+        }
+    }
+    if let Ok(mut l) = live.lock() {
+        if let Some(p) = &mut l.plan {
+            p.sent = Some(number);
+        }
+        l.last_command = Some(("go".into(), number));
+    }
+    Ok(number)
+}
+
+/// Sign `cmd` and send it to every agent, repeated for [`COMMAND_REPEAT_S`] on a thread of
+/// its own so the request returns at once (the first copy leaves within a millisecond or so:
+/// the number file is written first). The number goes to the page once sent.
+pub fn command(f: Arc<Formation>, st: Arc<Station>, live: Arc<Mutex<Live>>, cmd: Command) {
+    let name = match cmd {
+        Command::StopAll => "stop-all",
+        Command::Resume => "resume",
+    };
+    std::thread::spawn(move || {
+        let r = send_command(&f, &st, cmd, COMMAND_REPEAT_S);
+        if let Ok(mut l) = live.lock() {
+            l.last_command = Some(match r {
+                Ok((n, _)) => (name.to_string(), n),
+                Err(e) => (format!("{name} failed: {e}"), 0),
+            });
+        }
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use spfc_wire::Key;
+
+    const TRIANGLE: &str = include_str!("../../../../config/triangle/formation.toml");
+
+    fn lab(radius: f64) -> (Formation, Mutex<Live>) {
+        let text = TRIANGLE.replacen(
+            "\nkey_file",
+            &format!("\nturning_radius = {radius}\nkey_file"),
+            1,
+        );
+        let f = Formation::parse("triangle.toml", &text, Key::new(&[7; 32])).unwrap();
+        let live = Mutex::new(Live::new(&f));
+        live.lock()
+            .unwrap()
+            .pose(1, [1.0, 2.0, 0.0], std::time::Instant::now());
+        (f, live)
+    }
+
+    #[test]
+    fn a_goal_plans_from_the_front_agents_pose_and_warns_of_an_infeasible_lane() {
+        // R = 1 m: lanes at ±0.25 m keep 1 − κ e_y = 0.75 on every arc.
+        let (f, live) = lab(1.0);
+        let p = set_goal(&f, &live, [4.0, 4.0, 0.0]).unwrap();
+        let s = p.path.start_pose();
+        assert_eq!((s.x, s.y, s.theta), (1.0, 2.0, 0.0));
+        let e = p.path.end_pose();
+        assert!((e.x - 4.0).hypot(e.y - 4.0) < 1e-9, "{e:?}");
+        assert!(p.warning.is_none(), "{:?}", p.warning);
+        // R = 0.3 m: the outer lane of a turn passes within 0.05 m of its centre.
+        let (f, live) = lab(0.3);
+        let p = set_goal(&f, &live, [1.0, 3.0, std::f64::consts::PI]).unwrap();
+        let w = p.warning.expect("a lane 0.25 m off an arc of R = 0.3 m");
+        assert!(w.contains("ey_ref"), "{w}");
+        // Go refuses it (before any key or socket is touched).
+        let number =
+            std::env::temp_dir().join(format!("spfc-station-{}.number", std::process::id()));
+        let st = Station::new(spfc_config::keys::test_station(), number.clone());
+        assert!(go(&f, &st, &live).unwrap_err().contains("infeasible"));
+        assert!(!number.exists(), "no number spent on a refused plan");
+        // No pose of the front agent: a clear error, no path.
+        let (f, _) = lab(1.0);
+        let empty = Mutex::new(Live::new(&f));
+        let e = set_goal(&f, &empty, [4.0, 4.0, 0.0]).unwrap_err();
+        assert!(e.contains("front agent"), "{e}");
+        assert!(set_goal(&f, &live, [f64::NAN, 0.0, 0.0]).is_err());
+    }
+
+    #[test]
+    fn the_formation_names_the_station_address_or_says_what_is_wrong() {
+        let with = |line: &str| {
+            let text = TRIANGLE.replacen("\nkey_file", &format!("\n{line}\nkey_file"), 1);
+            Formation::parse("t.toml", &text, Key::new(&[7; 32]))
+        };
+        let f = with("station = \"127.0.0.1:7200\"").unwrap();
+        assert_eq!(f.station, Some("127.0.0.1:7200".parse().unwrap()));
+        assert_eq!(f.turning_radius, 0.5);
+        let e = with("station = \"lab-pc\"").unwrap_err();
+        assert_eq!(e.key, "station", "{e}");
+        let e = with("turning_radius = 0.0").unwrap_err();
+        assert_eq!(e.key, "turning_radius", "{e}");
+        assert_eq!(with("").unwrap().station, None);
+    }
+}

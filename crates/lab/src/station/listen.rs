@@ -1,0 +1,76 @@
+//! The station's two ears: the NatNet stream (every rigid body's floor pose, through the hal
+//! client) and the agents' state messages (sent to the formation's `station` address).
+
+use super::live::Live;
+use spfc_hal::natnet::{self, ClientSettings};
+use spfc_wire::{Key, message};
+use std::net::UdpSocket;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Read frames until `stop`; reconnect (every second) when the server goes away.
+pub fn mocap(settings: ClientSettings, live: Arc<Mutex<Live>>, stop: Arc<AtomicBool>) {
+    while !stop.load(Ordering::Relaxed) {
+        let mut client = match natnet::Client::connect(settings) {
+            Ok(c) => c,
+            Err(e) => {
+                set_mocap(&live, format!("not connected: {e}"));
+                std::thread::sleep(Duration::from_secs(1));
+                continue;
+            }
+        };
+        set_mocap(&live, format!("connected to {}", settings.server));
+        while !stop.load(Ordering::Relaxed) {
+            let r = match client.next_frame(Duration::from_millis(500)) {
+                Ok(r) => r,
+                Err(natnet::ClientError::Timeout) => continue,
+                Err(e) => {
+                    set_mocap(&live, format!("lost: {e}"));
+                    break;
+                }
+            };
+            let at = r.received;
+            let mut poses = Vec::new();
+            for b in r.frame.rigid_bodies() {
+                if !b.tracking_valid() || b.id < 0 {
+                    continue;
+                }
+                let p = b.position.map(f64::from);
+                let q = b.orientation.map(f64::from);
+                let f = settings.up_axis.to_floor(p, q);
+                if f.x.is_finite() && f.y.is_finite() && f.theta.is_finite() {
+                    poses.push((b.id as u32, [f.x, f.y, f.theta]));
+                }
+            }
+            if let Ok(mut l) = live.lock() {
+                for (id, p) in poses {
+                    l.pose(id, p, at);
+                }
+            }
+        }
+    }
+}
+
+fn set_mocap(live: &Mutex<Live>, s: String) {
+    if let Ok(mut l) = live.lock() {
+        l.mocap = s;
+    }
+}
+
+/// Take the agents' authentic state messages from `sock` until `stop`.
+pub fn states(sock: UdpSocket, key: Key, live: Arc<Mutex<Live>>, stop: Arc<AtomicBool>) {
+    let _ = sock.set_read_timeout(Some(Duration::from_millis(200)));
+    let mut buf = [0u8; 2048];
+    while !stop.load(Ordering::Relaxed) {
+        let Ok((n, _)) = sock.recv_from(&mut buf) else {
+            continue;
+        };
+        // Forged or foreign datagrams fail the tag and are dropped.
+        if let Ok(m) = message::Repr::parse_bytes(&buf[..n], &key)
+            && let Ok(mut l) = live.lock()
+        {
+            l.state(m, Instant::now());
+        }
+    }
+}

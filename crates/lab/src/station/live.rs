@@ -1,0 +1,280 @@
+//! What the station knows about the lab: each robot's latest mocap pose and state message,
+//! the goal and the planned path. One value behind a mutex, written by the listener threads
+//! and read (as JSON) by the page's WebSocket and `GET /api/state`.
+
+use spfc_core::formation::Formation;
+use spfc_core::path::Path;
+use spfc_wire::message::{self, Status};
+use std::collections::VecDeque;
+use std::time::Instant;
+
+/// Trace points kept per robot (at most one per 5 cm: ~25 m of floor).
+const TRACE_LEN: usize = 500;
+
+/// One robot as the station sees it.
+#[derive(Debug, Clone)]
+pub struct AgentView {
+    pub id: u32,
+    pub delta_s: f64,
+    pub ey_ref: f64,
+    /// Latest floor pose from the mocap stream (m, m, rad) and when it arrived.
+    pub pose: Option<([f64; 3], Instant)>,
+    /// Latest authentic state message and when it arrived.
+    pub state: Option<(message::Repr, Instant)>,
+    /// Messages taken, and sequence numbers skipped (lost) within one epoch.
+    pub heard: u64,
+    pub lost: u64,
+    pub trace: VecDeque<[f64; 2]>,
+}
+
+/// The goal the operator set and the path to it.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    pub goal: [f64; 3],
+    pub path: Path,
+    pub word: String,
+    /// Why a lane is not drivable on this path (None: every lane is).
+    pub warning: Option<String>,
+    /// The plan number once Go sent it.
+    pub sent: Option<u64>,
+}
+
+#[derive(Debug)]
+pub struct Live {
+    pub agents: Vec<AgentView>,
+    pub plan: Option<Plan>,
+    /// Last operator command: (name, number) and the agents that acknowledged a stop.
+    pub last_command: Option<(String, u64)>,
+    pub mocap: String,
+    pub t0: Instant,
+}
+
+/// A state message older than this (s) makes the agent "silent" on the page.
+pub const SILENT_AFTER_S: f64 = 1.0;
+
+impl Live {
+    pub fn new(f: &Formation) -> Live {
+        Live {
+            agents: f
+                .members()
+                .iter()
+                .map(|m| AgentView {
+                    id: m.id,
+                    delta_s: m.delta_s,
+                    ey_ref: m.ey_ref,
+                    pose: None,
+                    state: None,
+                    heard: 0,
+                    lost: 0,
+                    trace: VecDeque::with_capacity(TRACE_LEN),
+                })
+                .collect(),
+            plan: None,
+            last_command: None,
+            mocap: "connecting".into(),
+            t0: Instant::now(),
+        }
+    }
+
+    pub fn agent_mut(&mut self, id: u32) -> Option<&mut AgentView> {
+        self.agents.iter_mut().find(|a| a.id == id)
+    }
+
+    /// A mocap pose of rigid body `id` (= agent id, the lab's convention).
+    pub fn pose(&mut self, id: u32, p: [f64; 3], at: Instant) {
+        if let Some(a) = self.agent_mut(id) {
+            a.pose = Some((p, at));
+            let far = a
+                .trace
+                .back()
+                .is_none_or(|q| (q[0] - p[0]).hypot(q[1] - p[1]) >= 0.05);
+            if far {
+                if a.trace.len() == TRACE_LEN {
+                    a.trace.pop_front();
+                }
+                a.trace.push_back([p[0], p[1]]);
+            }
+        }
+    }
+
+    /// An authentic state message; a restarted agent (newer epoch) starts its count afresh.
+    pub fn state(&mut self, m: message::Repr, at: Instant) {
+        if let Some(a) = self.agent_mut(m.agent) {
+            if let Some((old, _)) = &a.state {
+                if old.epoch == m.epoch && m.sequence <= old.sequence {
+                    return;
+                }
+                if old.epoch == m.epoch {
+                    a.lost += m.sequence - old.sequence - 1;
+                }
+            }
+            a.heard += 1;
+            a.state = Some((m, at));
+        }
+    }
+
+    /// The front agent (Δs = 0, else the largest Δs) and its mocap pose.
+    pub fn front(&self) -> Option<(u32, [f64; 3])> {
+        let a = self
+            .agents
+            .iter()
+            .max_by(|a, b| a.delta_s.total_cmp(&b.delta_s))?;
+        Some((a.id, a.pose?.0))
+    }
+
+    /// What the page renders, also `GET /api/state`.
+    pub fn to_json(&self, now: Instant) -> serde_json::Value {
+        let plan_hash = self
+            .plan
+            .as_ref()
+            .filter(|p| p.sent.is_some())
+            .map(|p| spfc_core::formation::path_hash(&p.path));
+        let agents: Vec<serde_json::Value> = self
+            .agents
+            .iter()
+            .map(|a| {
+                let pose_age = a.pose.map(|(_, t)| now.duration_since(t).as_secs_f64());
+                let msg_age = a.state.map(|(_, t)| now.duration_since(t).as_secs_f64());
+                let (x, y, th) = a.pose.map_or((None, None, None), |(p, _)| {
+                    (Some(p[0]), Some(p[1]), Some(p[2]))
+                });
+                let st = a.state.map(|(m, _)| m);
+                serde_json::json!({
+                    "id": a.id, "x": x, "y": y, "theta": th,
+                    "status": status_name(st.map(|m| m.status), msg_age),
+                    "stop_ack": st.is_some_and(|m| m.status.contains(Status::OPERATOR_STOP)),
+                    "s": st.map(|m| m.s), "sdot": st.map(|m| m.sdot), "e_y": st.map(|m| m.ey),
+                    "pose_age": pose_age, "message_age": msg_age,
+                    "heard": a.heard, "lost": a.lost,
+                    // Driving the path Go sent (true), another one (false), or not known.
+                    "on_plan": plan_hash.zip(st).map(|(h, m)| m.path_hash == h),
+                    "loss": if a.heard + a.lost > 0 { a.lost as f64 / (a.heard + a.lost) as f64 } else { 0.0 },
+                    "delta_s": a.delta_s, "ey_ref": a.ey_ref,
+                    "trace": a.trace.iter().collect::<Vec<_>>(),
+                })
+            })
+            .collect();
+        let path = self.plan.as_ref().map(|p| {
+            let pts: Vec<[f64; 2]> = p
+                .path
+                .sample(0.05)
+                .into_iter()
+                .map(|(_, q, _)| [q.x, q.y])
+                .collect();
+            let len = p.path.length();
+            // Each agent's slot at the end: Δs behind the goal, e_y,ref to the side.
+            let slots: Vec<serde_json::Value> = self
+                .agents
+                .iter()
+                .map(|a| {
+                    let q = p.path.pose((len + a.delta_s).max(0.0));
+                    let (sn, cs) = q.theta.sin_cos();
+                    serde_json::json!({"id": a.id, "x": q.x - sn * a.ey_ref, "y": q.y + cs * a.ey_ref})
+                })
+                .collect();
+            serde_json::json!({
+                "goal": {"x": p.goal[0], "y": p.goal[1], "theta_deg": p.goal[2].to_degrees()},
+                "word": p.word, "length": len, "points": pts, "slots": slots,
+                "warning": p.warning, "sent": p.sent,
+            })
+        });
+        serde_json::json!({
+            "t": now.duration_since(self.t0).as_secs_f64(),
+            "agents": agents,
+            "path": path,
+            "mocap": self.mocap,
+            "last_command": self.last_command.as_ref().map(|(n, k)| serde_json::json!({"command": n, "number": k})),
+        })
+    }
+}
+
+/// The page's status words: from the agent's flags, or "silent" when it has not been heard
+/// for [`SILENT_AFTER_S`], "unknown" before its first message.
+pub fn status_name(s: Option<Status>, age: Option<f64>) -> &'static str {
+    let (Some(s), Some(age)) = (s, age) else {
+        return "unknown";
+    };
+    if age > SILENT_AFTER_S {
+        "silent"
+    } else if s.contains(Status::FAULT) {
+        "faulted"
+    } else if s.contains(Status::OPERATOR_STOP) {
+        "stopped"
+    } else if s.contains(Status::RUNNING) {
+        "running"
+    } else if s.contains(Status::STOPPED) {
+        // End of path, or a base paused: standing still, not faulted.
+        "parked"
+    } else if s.contains(Status::READY) {
+        "ready"
+    } else {
+        "waiting"
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use spfc_wire::Key;
+
+    fn msg(agent: u32, epoch: u64, sequence: u64, status: Status) -> message::Repr {
+        message::Repr {
+            agent,
+            epoch,
+            sequence,
+            sent_ns: 0,
+            path_hash: 0,
+            s: 1.0,
+            sdot: 0.2,
+            ey: 0.01,
+            status,
+        }
+    }
+
+    #[test]
+    fn losses_count_within_an_epoch_and_a_restarted_agent_starts_afresh() {
+        let text = include_str!("../../../../config/triangle/formation.toml");
+        let f = Formation::parse("t.toml", text, Key::new(&[1; 32])).unwrap();
+        let mut l = Live::new(&f);
+        let t = Instant::now();
+        l.state(msg(2, 10, 1, Status::RUNNING), t);
+        l.state(msg(2, 10, 5, Status::RUNNING), t);
+        // An old or repeated message is not news.
+        l.state(msg(2, 10, 4, Status::FAULT), t);
+        let a = &l.agents[1];
+        assert_eq!((a.heard, a.lost), (2, 3));
+        assert_eq!(a.state.unwrap().0.status, Status::RUNNING);
+        // The agent died and came back: a newer epoch, numbering from 1 again.
+        l.state(msg(2, 20, 1, Status::READY), t);
+        let a = &l.agents[1];
+        assert_eq!((a.heard, a.lost, a.state.unwrap().0.epoch), (3, 3, 20));
+        // Unknown agents are ignored; the JSON holds every member, heard or not.
+        l.state(msg(9, 1, 1, Status::RUNNING), t);
+        let j = l.to_json(t);
+        let ids: Vec<u64> = j["agents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|a| a["id"].as_u64().unwrap())
+            .collect();
+        assert_eq!(ids, [1, 2, 3]);
+        assert_eq!(j["agents"][0]["status"], "unknown");
+        assert_eq!(j["agents"][1]["status"], "ready");
+    }
+
+    #[test]
+    fn status_names_follow_the_flags_and_silence() {
+        let s = |st: Status, age: f64| status_name(Some(st), Some(age));
+        assert_eq!(s(Status::RUNNING.union(Status::READY), 0.1), "running");
+        assert_eq!(s(Status::STOPPED.union(Status::READY), 0.1), "parked");
+        assert_eq!(s(Status::STOPPED.union(Status::FAULT), 0.1), "faulted");
+        assert_eq!(
+            s(Status::OPERATOR_STOP.union(Status::STOPPED), 0.1),
+            "stopped"
+        );
+        assert_eq!(s(Status::READY, 0.1), "ready");
+        assert_eq!(s(Status::empty(), 0.1), "waiting");
+        assert_eq!(s(Status::RUNNING, SILENT_AFTER_S + 0.1), "silent");
+        assert_eq!(status_name(None, None), "unknown");
+    }
+}

@@ -1,0 +1,11 @@
+//! What spfc writes for people and tools, shared by the robot's executive (which writes it)
+//! and the lab (which reads it back):
+//!
+//! - [`say!`]: operator messages from any thread, through one writer thread, never blocking.
+//! - [`stages`]: the tag of every latency stage and the HdrHistogram log's file name
+//!   (`latency-hist` reads what the executive writes).
+//! - [`recording`]: MCAP files with Foxglove schemas (`run.mcap`, `lab.mcap`).
+
+pub mod recording;
+pub mod say;
+pub mod stages;
