@@ -11,7 +11,7 @@ use crate::serial::Command;
 use ringbuf::HeapProd;
 use ringbuf::traits::Producer;
 use spfc_config::SafetySection;
-use spfc_core::agent::{Agent, Inputs};
+use spfc_core::agent::{Agent, Inputs, Tick};
 use spfc_core::control::{PoseObs, Reason};
 use spfc_core::formation::Counters;
 use spfc_core::path::Pose2;
@@ -66,6 +66,51 @@ pub fn base_ready(s: &BaseState, safety: &SafetySection) -> bool {
         && !(safety.stop_on_cliff && s.cliff)
 }
 
+/// The core agent's inputs of one period: the newest pose (with its receive time on the
+/// executive clock, s) and robot state, now, and whether to shut down.
+pub fn inputs(
+    pose: Option<(PoseSample, f64)>,
+    state: &BaseState,
+    c: &ControlSettings,
+    now: f64,
+    shutdown: bool,
+) -> Inputs {
+    Inputs {
+        now,
+        pose: pose.map(|(p, received_at)| PoseObs {
+            pose: Pose2::new(p.x, p.y, p.theta),
+            // A bad frame stamp must not move the predicted pose by metres.
+            measured_at: received_at - p.latency_s.clamp(0.0, c.max_latency),
+            received_at,
+        }),
+        base_ready: base_ready(state, &c.safety),
+        shutdown,
+    }
+}
+
+/// One period of the agent: the operator's datagrams, then the tick on the neighbours'
+/// messages. The executive/simulator equivalence test (`tests/agent_equivalence.rs`) calls
+/// this and [`tell`] beside the simulator's agent.
+pub fn period(agent: &mut Agent, link: Option<&mut Link>, x: &Inputs) -> Tick {
+    match link {
+        Some(l) => {
+            l.operator(agent, x.now);
+            agent.tick(x, &mut l.inbox())
+        }
+        None => agent.tick(x, &mut std::iter::empty()),
+    }
+}
+
+/// After the command is on its way: log the formation's events and send this agent's state.
+pub fn tell(agent: &mut Agent, link: Option<&mut Link>, t: &Tick) {
+    if let Some(l) = link {
+        l.log(t.input.now, &t.events);
+        if let Some(r) = &t.report {
+            l.send(agent, r);
+        }
+    }
+}
+
 /// Body of `spfc-control`, until shutdown (then its last command is a stop) or, with
 /// `exit_at_end`, the end of the path. `epoch` is the executive clock's zero.
 pub fn run(
@@ -99,24 +144,9 @@ pub fn run(
         let state = *io.state.read();
         let t0 = Instant::now();
         let now = secs(t0);
-        let inputs = Inputs {
-            now,
-            pose: pose.map(|p| PoseObs {
-                pose: Pose2::new(p.x, p.y, p.theta),
-                // A bad frame stamp must not move the predicted pose by metres.
-                measured_at: secs(p.received) - p.latency_s.clamp(0.0, c.max_latency),
-                received_at: secs(p.received),
-            }),
-            base_ready: base_ready(&state, &c.safety),
-            shutdown,
-        };
-        let t = match link.as_mut() {
-            Some(l) => {
-                l.operator(&mut agent, now);
-                agent.tick(&inputs, &mut l.inbox())
-            }
-            None => agent.tick(&inputs, &mut std::iter::empty()),
-        };
+        let pose_at = pose.map(|p| (p, secs(p.received)));
+        let inputs = inputs(pose_at, &state, &c, now, shutdown);
+        let t = period(&mut agent, link.as_mut(), &inputs);
         let t1 = Instant::now();
         let cmd = Command {
             v: t.out.v,
@@ -127,12 +157,7 @@ pub fn run(
         if io.commands.try_send(cmd).is_err() {
             io.dropped_commands.fetch_add(1, Ordering::Relaxed);
         }
-        if let Some(l) = link.as_mut() {
-            l.log(now, &t.events);
-            if let Some(r) = &t.report {
-                l.send(&mut agent, r);
-            }
-        }
+        tell(&mut agent, link.as_mut(), &t);
         let mut push = |s| {
             if io.latency.try_push(s).is_err() {
                 io.drops.fetch_add(1, Ordering::Relaxed);
