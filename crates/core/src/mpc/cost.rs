@@ -6,16 +6,9 @@
 
 use super::model::{self, State};
 use super::{MpcInput, MpcParams};
-use std::f64::consts::PI;
 
-/// Wraps an angle to (−π, π].
-pub fn wrap_angle(a: f64) -> f64 {
-    if (-PI..=PI).contains(&a) && a != -PI {
-        return a;
-    }
-    let r = (a + PI).rem_euclid(2.0 * PI) - PI;
-    if r <= -PI { r + 2.0 * PI } else { r }
-}
+/// The one angle wrap of the core (to (−π, π]), re-exported for the MPC's users.
+pub use crate::path::wrap_angle;
 
 /// The thesis's discrete cost of an input sequence, transcribed from algorithm.md §5:
 ///
@@ -205,13 +198,5 @@ mod tests {
         assert!(thesis_cost(&p, &inp, &[(0.2, 0.0)]).is_nan());
         let short = input(&k[..2], 0.0, 0.0, (0.2, 0.0), 0.2, 0.0);
         assert!(thesis_cost(&p, &short, &[(0.2, 0.0); 2]).is_nan());
-    }
-
-    #[test]
-    fn wrap_range_is_half_open() {
-        assert_eq!(wrap_angle(PI), PI);
-        assert_eq!(wrap_angle(-PI), PI);
-        assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-15);
-        assert_eq!(wrap_angle(0.25), 0.25);
     }
 }
