@@ -221,15 +221,14 @@ fn live(args: &Args, mut printer: Printer) -> ExitCode {
     let timeout = Duration::from_secs_f64(args.timeout);
     let mut n = 0u64;
     while args.count.is_none_or(|c| n < c) {
-        let r = match client.next_frame(timeout) {
-            Ok(r) => r,
+        let printed = match client.next_frame(timeout, |r| printer.frame(&r.frame, r.latency_s)) {
+            Ok(printed) => printed,
             Err(e) => {
                 eprintln!("error: {e} ({n} frames decoded)");
                 return ExitCode::from(1);
             }
         };
-        let latency_s = r.latency_s;
-        if printer.frame(&r.frame, latency_s).is_err() {
+        if printed.is_err() {
             return ExitCode::SUCCESS; // stdout closed (e.g. piped into head)
         }
         n += 1;

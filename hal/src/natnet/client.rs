@@ -10,7 +10,8 @@
 //!
 //! Blocking: [`Client::next_frame`] and [`PoseSource::next`] block for at most their timeout.
 //! The receive buffer is allocated once in [`Client::connect`]; the receive path does not
-//! allocate.
+//! allocate. Each datagram is parsed once: the frame that passes is lent to the caller's
+//! closure rather than returned (it borrows the buffer the next receive overwrites).
 
 use super::axes::{FloorPose, UpAxis};
 use super::command::emit_empty;
@@ -219,10 +220,7 @@ pub struct Client {
     server: Option<ServerInfo>,
     buf: Vec<u8>,
     counters: Counters,
-    last_frame: Option<i32>,
-    backwards_run: u32,
-    /// A frame number far from `last_frame`, waiting for a second in step with it.
-    candidate: Option<i32>,
+    numbering: Numbering,
     last_pose: Option<(FloorPose, Instant)>,
     last_keepalive: Instant,
 }
@@ -260,9 +258,7 @@ impl Client {
             server: None,
             buf: vec![0; 1 << 16],
             counters: Counters::default(),
-            last_frame: None,
-            backwards_run: 0,
-            candidate: None,
+            numbering: Numbering::default(),
             last_pose: None,
             last_keepalive: Instant::now(),
         };
@@ -380,9 +376,19 @@ impl Client {
         })
     }
 
-    /// Block for at most `timeout` until the next in-order frame. Malformed datagrams, other
-    /// messages and frames whose number does not increase are counted and skipped.
-    pub fn next_frame(&mut self, timeout: Duration) -> Result<Received<'_>, ClientError> {
+    /// Block for at most `timeout` until the next in-order frame and return what `f` makes of
+    /// it. Malformed datagrams, other messages and frames out of step with the numbering are
+    /// counted and skipped.
+    ///
+    /// The frame borrows the receive buffer, so it is lent to `f` (smoltcp's
+    /// `UdpSocket::recv(|payload| ..)` shape) instead of returned: a loop that returns a borrow
+    /// on one path and overwrites the buffer on the other is refused by today's borrow checker
+    /// (NLL "problem case #3"), which is why this client used to parse every datagram twice.
+    pub fn next_frame<R>(
+        &mut self,
+        timeout: Duration,
+        f: impl FnOnce(&Received<'_>) -> R,
+    ) -> Result<R, ClientError> {
         let deadline = Instant::now() + timeout;
         loop {
             let now = Instant::now();
@@ -415,29 +421,59 @@ impl Client {
                 self.counters.foreign_source += 1;
                 continue;
             }
-            if self.accept(len) {
-                break self.decoded(len, received);
+            // The one parse of this datagram; `frame` borrows `self.buf` until `f` returns.
+            let Some(frame) = classify(&self.buf[..len], self.version, &mut self.counters) else {
+                continue;
+            };
+            if !self
+                .numbering
+                .in_order(frame.frame_number(), &mut self.counters)
+            {
+                continue;
             }
+            let latency_s = latency(&frame, self.server.as_ref().and_then(|s| s.clock_frequency));
+            return Ok(f(&Received {
+                frame,
+                received,
+                latency_s,
+            }));
         }
     }
+}
 
-    /// Classify one datagram in `buf[..len]`: `true` for an in-order frame.
-    fn accept(&mut self, len: usize) -> bool {
-        let Ok(p) = Packet::new_checked(&self.buf[..len]) else {
-            self.counters.malformed += 1;
-            return false;
-        };
-        if p.message() != MessageId::FrameOfData {
-            self.counters.other_messages += 1;
-            return false;
+/// Parse one datagram as a frame of data, counting it as malformed or another message if it
+/// is not one.
+fn classify<'a>(bytes: &'a [u8], version: Version, counters: &mut Counters) -> Option<Frame<'a>> {
+    let Ok(p) = Packet::new_checked(bytes) else {
+        counters.malformed += 1;
+        return None;
+    };
+    if p.message() != MessageId::FrameOfData {
+        counters.other_messages += 1;
+        return None;
+    }
+    match Frame::parse(p, version) {
+        Ok(f) => Some(f),
+        Err(_) => {
+            counters.malformed += 1;
+            None
         }
-        let n = match Frame::parse(p, self.version) {
-            Ok(f) => f.frame_number(),
-            Err(_) => {
-                self.counters.malformed += 1;
-                return false;
-            }
-        };
+    }
+}
+
+/// Where the server's frame numbering is: a frame is taken when its number is a small step
+/// up from the last one taken.
+#[derive(Debug, Default)]
+struct Numbering {
+    last_frame: Option<i32>,
+    backwards_run: u32,
+    /// A frame number far from `last_frame`, waiting for a second in step with it.
+    candidate: Option<i32>,
+}
+
+impl Numbering {
+    /// `true` for a frame in order (counted in `frames`); `false` for one to drop (counted).
+    fn in_order(&mut self, n: i32, counters: &mut Counters) -> bool {
         let in_step =
             |last: i32, n: i32| (1..=MAX_STEP).contains(&(i64::from(n) - i64::from(last)));
         if let Some(last) = self.last_frame
@@ -446,35 +482,22 @@ impl Client {
             let far = (i64::from(n) - i64::from(last)).abs() > MAX_STEP;
             if far && self.candidate.is_some_and(|c| in_step(c, n)) {
                 // Two frames of a new numbering in a row: Motive restarted or jumped.
-                self.counters.resyncs += 1;
+                counters.resyncs += 1;
             } else if !far && self.backwards_run < RESTART_AFTER {
                 self.backwards_run += 1;
-                self.counters.backwards += 1;
+                counters.backwards += 1;
                 return false;
             } else if far {
                 self.candidate = Some(n);
-                self.counters.backwards += 1;
+                counters.backwards += 1;
                 return false;
             }
         }
         self.candidate = None;
         self.backwards_run = 0;
         self.last_frame = Some(n);
-        self.counters.frames += 1;
+        counters.frames += 1;
         true
-    }
-
-    fn decoded(&self, len: usize, received: Instant) -> Result<Received<'_>, ClientError> {
-        let p = Packet::new_checked(&self.buf[..len])
-            .map_err(|e| ClientError::Config(e.to_string()))?;
-        let frame =
-            Frame::parse(p, self.version).map_err(|e| ClientError::Config(e.to_string()))?;
-        let latency_s = latency(&frame, self.server.as_ref().and_then(|s| s.clock_frequency));
-        Ok(Received {
-            frame,
-            received,
-            latency_s,
-        })
     }
 }
 
@@ -551,12 +574,12 @@ impl PoseSource for Client {
         let deadline = Instant::now() + timeout;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
-            let last = self.last_pose;
-            let settings = self.settings;
-            let r = self.next_frame(left)?;
-            let (received, latency_s, frame_no) = (r.received, r.latency_s, r.frame.frame_number());
-            let verdict = validate_pose(&r.frame, &settings, last, received);
-            let parsed = Instant::now();
+            let (last, settings) = (self.last_pose, self.settings);
+            let (verdict, received, latency_s, frame_no, parsed) = self.next_frame(left, |r| {
+                let verdict = validate_pose(&r.frame, &settings, last, r.received);
+                let frame_no = r.frame.frame_number();
+                (verdict, r.received, r.latency_s, frame_no, Instant::now())
+            })?;
             match verdict {
                 Ok(pose) => {
                     self.counters.accepted += 1;
@@ -738,6 +761,33 @@ mod tests {
         assert_eq!(
             (k.datagrams, k.frames, k.backwards, k.malformed, k.accepted),
             (6, 3, 2, 1, 3)
+        );
+    }
+
+    #[test]
+    fn each_datagram_is_parsed_once() {
+        use crate::natnet::frame::PARSES;
+        let (mut c, server, to) = client_and_server();
+        let mut buf = [0u8; 256];
+        // Three in order, one backwards, one without the body: five frames reach the parser;
+        // the truncated datagram fails the header check before it. Parsing the accepted ones
+        // a second time would make this 5 + 4.
+        for (number, id) in [(1, 1), (2, 1), (1, 1), (3, 2), (4, 1)] {
+            let n = emit(&[body(id, 0.0, 0.0, 1)], number, &mut buf);
+            server.send_to(&buf[..n], to).unwrap();
+        }
+        server.send_to(&[7, 0, 9, 0, 1], to).unwrap();
+        let before = PARSES.with(|n| n.get());
+        let got: Vec<u64> = (0..3)
+            .map(|_| c.next(Duration::from_secs(2)).unwrap().frame)
+            .collect();
+        assert_eq!(got, [1, 2, 4]);
+        assert!(c.next(Duration::from_millis(50)).is_err());
+        assert_eq!(PARSES.with(|n| n.get()) - before, 5);
+        let k = c.counters();
+        assert_eq!(
+            (k.frames, k.backwards, k.missing_body, k.malformed),
+            (4, 1, 1, 1)
         );
     }
 

@@ -245,6 +245,12 @@ fn skip_channels(r: &mut Reader<'_>) -> Result<(), Error> {
     Ok(())
 }
 
+#[cfg(test)]
+thread_local! {
+    /// Frame parses on this thread, so a unit test can see one parse per datagram (issue 15).
+    pub(crate) static PARSES: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
 impl<'a> Frame<'a> {
     /// Validate a NAT_FRAMEOFDATA packet for NatNet `version`.
     pub fn parse(packet: Packet<&'a [u8]>, version: Version) -> Result<Self, Error> {
@@ -254,6 +260,8 @@ impl<'a> Frame<'a> {
 
     /// Validate a frame payload (the bytes after the 4-byte header).
     pub fn parse_payload(payload: &'a [u8], v: Version) -> Result<Self, Error> {
+        #[cfg(test)]
+        PARSES.with(|n| n.set(n.get() + 1));
         check_version(v)?;
         let mut r = Reader::new(payload);
         let frame_number = r.i32()?;

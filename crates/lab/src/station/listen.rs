@@ -22,7 +22,22 @@ pub fn mocap(settings: ClientSettings, live: Arc<Mutex<Live>>, stop: Arc<AtomicB
         };
         set_mocap(&live, format!("connected to {}", settings.server));
         while !stop.load(Ordering::Relaxed) {
-            let r = match client.next_frame(Duration::from_millis(500)) {
+            let r = client.next_frame(Duration::from_millis(500), |r| {
+                let mut poses = Vec::new();
+                for b in r.frame.rigid_bodies() {
+                    if !b.tracking_valid() || b.id < 0 {
+                        continue;
+                    }
+                    let p = b.position.map(f64::from);
+                    let q = b.orientation.map(f64::from);
+                    let f = settings.up_axis.to_floor(p, q);
+                    if f.x.is_finite() && f.y.is_finite() && f.theta.is_finite() {
+                        poses.push((b.id as u32, [f.x, f.y, f.theta]));
+                    }
+                }
+                (r.received, poses)
+            });
+            let (at, poses) = match r {
                 Ok(r) => r,
                 Err(natnet::ClientError::Timeout) => continue,
                 Err(e) => {
@@ -30,19 +45,6 @@ pub fn mocap(settings: ClientSettings, live: Arc<Mutex<Live>>, stop: Arc<AtomicB
                     break;
                 }
             };
-            let at = r.received;
-            let mut poses = Vec::new();
-            for b in r.frame.rigid_bodies() {
-                if !b.tracking_valid() || b.id < 0 {
-                    continue;
-                }
-                let p = b.position.map(f64::from);
-                let q = b.orientation.map(f64::from);
-                let f = settings.up_axis.to_floor(p, q);
-                if f.x.is_finite() && f.y.is_finite() && f.theta.is_finite() {
-                    poses.push((b.id as u32, [f.x, f.y, f.theta]));
-                }
-            }
             if let Ok(mut l) = live.lock() {
                 for (id, p) in poses {
                     l.pose(id, p, at);
