@@ -2,12 +2,14 @@
 //!
 //! - [`oi`]: the iRobot Create Open Interface (wire format, stream decoder, serial driver).
 //! - [`natnet`]: the OptiTrack NatNet protocol (wire format, UDP client).
+//! - [`capture`]: UDP datagrams out of captured Ethernet/IPv4/UDP frames (replayed sessions).
 //! - [`peer`]: the formation's own authenticated consensus and path datagrams.
 //! - [`base`] and [`pose`]: the two small traits the executive drives.
 //! - [`rt`]: real-time threads (SCHED_FIFO, affinity, mlockall) and the one deadline loop
 //!   ([`rt::Periodic`]) the executive and the tools share; [`clock`]: nanosecond clocks.
 
 pub mod base;
+pub mod capture;
 pub mod clock;
 pub mod natnet;
 pub mod oi;

@@ -7,6 +7,7 @@
 //! in radians about the configured up axis (`spfc_hal::natnet::axes`).
 
 use pcap_file::DataLink;
+use spfc_hal::capture;
 use spfc_hal::natnet::client::{Client, ClientSettings, Transport, latency};
 use spfc_hal::natnet::modeldef::ModelDef;
 use spfc_hal::natnet::sender::ServerInfoRepr;
@@ -251,21 +252,23 @@ pub struct Datagram {
 
 /// The UDP datagrams of a saved file, in file order: a `.bin` is one datagram (addresses
 /// unspecified); `.pcapng`/`.pcap` are read with `pcap-file` and their IPv4/UDP packets
-/// unwrapped (Ethernet, raw IPv4, Linux cooked and BSD loopback link types). IP fragments and
-/// non-UDP packets are skipped and counted in the second value.
+/// unwrapped by [`spfc_hal::capture`] (Ethernet, raw IPv4, Linux cooked and BSD loopback link
+/// types). IP fragments and non-UDP packets are skipped and counted in the second value.
 pub fn read_datagrams(path: &Path) -> Result<(Vec<Datagram>, usize), String> {
     let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
     let unspecified = SocketAddrV4::new(Ipv4Addr::UNSPECIFIED, 0);
     let mut out = Vec::new();
     let mut skipped = 0;
-    let mut push = |link: DataLink, frame: &[u8]| match udp_payload(link, frame) {
-        Some((src, dst, p)) => out.push(Datagram {
-            src,
-            dst,
-            payload: p.to_vec(),
-        }),
-        None => skipped += 1,
+    let mut push = |link: DataLink, frame: &[u8]| {
+        match capture::LinkType::from_number(link.into()).and_then(|l| capture::udp(l, frame)) {
+            Ok(d) => out.push(Datagram {
+                src: d.source,
+                dst: d.destination,
+                payload: d.payload.to_vec(),
+            }),
+            Err(_) => skipped += 1,
+        }
     };
     let err = |e: pcap_file::PcapError| format!("{}: {e}", path.display());
     match ext {
@@ -312,53 +315,6 @@ pub fn read_datagrams(path: &Path) -> Result<(Vec<Datagram>, usize), String> {
         }),
     }
     Ok((out, skipped))
-}
-
-/// Unwrap an IPv4/UDP packet of link type `link`. `None` for anything else or an IP fragment.
-pub fn udp_payload(link: DataLink, frame: &[u8]) -> Option<(SocketAddrV4, SocketAddrV4, &[u8])> {
-    let ip = match link {
-        DataLink::ETHERNET => {
-            let mut at = 12;
-            let mut ty = u16::from_be_bytes([*frame.get(at)?, *frame.get(at + 1)?]);
-            while ty == 0x8100 || ty == 0x88a8 {
-                at += 4; // VLAN tag
-                ty = u16::from_be_bytes([*frame.get(at)?, *frame.get(at + 1)?]);
-            }
-            (ty == 0x0800).then_some(frame.get(at + 2..)?)?
-        }
-        DataLink::RAW | DataLink::IPV4 => frame,
-        DataLink::LINUX_SLL => (frame.get(14..16)? == [8, 0]).then_some(frame.get(16..)?)?,
-        DataLink::NULL => frame.get(4..)?,
-        _ => return None,
-    };
-    let (&vihl, _) = ip.split_first()?;
-    let ihl = usize::from(vihl & 0x0f) * 4;
-    if vihl >> 4 != 4 || ihl < 20 {
-        return None;
-    }
-    let total = usize::from(u16::from_be_bytes([*ip.get(2)?, *ip.get(3)?]));
-    let frag = u16::from_be_bytes([*ip.get(6)?, *ip.get(7)?]);
-    if frag & 0x3fff != 0 || *ip.get(9)? != 17 {
-        return None; // fragment (MF or offset) or not UDP
-    }
-    let ip = ip.get(..total)?;
-    let addr = |at: usize| {
-        Some(Ipv4Addr::new(
-            *ip.get(at)?,
-            *ip.get(at + 1)?,
-            *ip.get(at + 2)?,
-            *ip.get(at + 3)?,
-        ))
-    };
-    let udp = ip.get(ihl..)?;
-    let port = |at: usize| Some(u16::from_be_bytes([*udp.get(at)?, *udp.get(at + 1)?]));
-    let len = usize::from(port(4)?);
-    let payload = udp.get(8..len)?;
-    Some((
-        SocketAddrV4::new(addr(12)?, port(0)?),
-        SocketAddrV4::new(addr(16)?, port(2)?),
-        payload,
-    ))
 }
 
 /// What a replay decoded, by message kind (printed to stderr at the end).
@@ -468,25 +424,5 @@ mod tests {
             Ok(SocketAddrV4::new(Ipv4Addr::LOCALHOST, 1600))
         );
         assert!(parse_server("motive.local").is_err());
-    }
-
-    #[test]
-    fn udp_is_unwrapped_from_ethernet() {
-        // Hand-built: Ethernet (14) + IPv4 (20, proto 17, total 32) + UDP (8, len 12) + 4 bytes.
-        let mut f = vec![0u8; 12];
-        f.extend([0x08, 0x00]);
-        f.extend([
-            0x45, 0, 0, 32, 0, 0, 0x40, 0, 64, 17, 0, 0, 192, 168, 0, 106, 239, 255, 42, 99,
-        ]);
-        f.extend([0x05, 0xe7, 0x05, 0xe7, 0, 12, 0, 0, 7, 0, 0, 0]);
-        let (src, dst, p) = udp_payload(DataLink::ETHERNET, &f).unwrap();
-        assert_eq!(src, "192.168.0.106:1511".parse().unwrap());
-        assert_eq!(dst, "239.255.42.99:1511".parse().unwrap());
-        assert_eq!(p, &[7, 0, 0, 0]);
-        // A fragment (MF set) and a truncated packet are refused, not misread.
-        let mut frag = f.clone();
-        frag[14 + 6] = 0x20;
-        assert!(udp_payload(DataLink::ETHERNET, &frag).is_none());
-        assert!(udp_payload(DataLink::ETHERNET, &f[..30]).is_none());
     }
 }
