@@ -228,10 +228,7 @@ pub fn udp(link: LinkType, frame: &[u8]) -> Result<Datagram<'_>, Error> {
     }
     let datagram = need(segment, length, "UDP datagram")?;
     Ok(Datagram {
-        source: SocketAddrV4::new(
-            addr(packet, ipv4::SOURCE),
-            be16(header, udp::SOURCE_PORT),
-        ),
+        source: SocketAddrV4::new(addr(packet, ipv4::SOURCE), be16(header, udp::SOURCE_PORT)),
         destination: SocketAddrV4::new(
             addr(packet, ipv4::DESTINATION),
             be16(header, udp::DESTINATION_PORT),
@@ -340,10 +337,7 @@ mod tests {
         );
         assert_eq!(with(14, 0x44), Err(Error::IpHeaderLength(16)));
         assert_eq!(with(14 + 20 + 5, 7), Err(Error::UdpLength(7)));
-        assert_eq!(
-            LinkType::from_number(105),
-            Err(Error::UnsupportedLink(105))
-        );
+        assert_eq!(LinkType::from_number(105), Err(Error::UnsupportedLink(105)));
         assert!(Error::NotUdp(6).to_string().contains("protocol 6"));
     }
 
@@ -359,7 +353,10 @@ mod tests {
                 assert!(n >= 14 + 20 + 8, "cut at {n} decoded");
                 continue;
             };
-            assert!(matches!(e, Error::Truncated { have, .. } if have <= n), "{n}: {e}");
+            assert!(
+                matches!(e, Error::Truncated { have, .. } if have <= n),
+                "{n}: {e}"
+            );
         }
         let e = udp(link, &f[..20]).unwrap_err().to_string();
         assert_eq!(e, "IPv4 header truncated: 6 bytes, needs 20");

@@ -6,7 +6,9 @@ use std::time::{Duration, Instant};
 /// Fixed-rate loop timer. Deadlines are absolute (next = previous + period), so the loop does
 /// not drift; a missed slot is skipped, not burst through, and counted (copper-rs's
 /// `LoopRateLimiter`, ros2_control's periodic sleep policy). It sleeps until `spin` before the
-/// deadline and spins the rest, because the kernel's sleep overshoots by tens of µs.
+/// deadline and spins the rest, because the kernel's sleep overshoots by tens of µs; with
+/// `spin` zero it only sleeps (the tools' loops: `spfc base`, the emulated Creates and Motive,
+/// `latency-hist ping`, the demo's forgers), waking those tens of µs late.
 #[derive(Debug)]
 pub struct Periodic {
     period: Duration,
@@ -415,6 +417,22 @@ mod tests {
         // The next deadline is on the original grid.
         let grid = t.deadline.duration_since(start).as_nanos() % 10_000_000;
         assert_eq!(grid, 0);
+    }
+
+    #[test]
+    fn sleep_only_timer_stays_on_its_grid() {
+        // Spin 0 (the tools' setting): woken at or after each deadline, deadlines exactly one
+        // period apart unless a slot was skipped; 10 × 2 ms.
+        let start = Instant::now();
+        let period = Duration::from_millis(2);
+        let mut p = Periodic::new(period, Duration::ZERO, start);
+        let mut slots = 0;
+        for _ in 0..10 {
+            let t = p.wait();
+            assert!(t.woke >= t.deadline);
+            slots += 1 + t.skipped as u32;
+            assert_eq!(t.deadline, start + period * (slots - 1));
+        }
     }
 
     #[test]

@@ -8,6 +8,7 @@ pub mod stop;
 use spfc_hal::base::BaseError as _;
 use spfc_hal::base::{Base, BaseErrorKind, BaseState, OiMode};
 use spfc_hal::oi::{Create, ModeRequest, Model, Settings};
+use spfc_hal::rt::Periodic;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -191,7 +192,8 @@ pub fn run(mut args: Args) -> ExitCode {
     let verbose = args.sensors || args.json;
     let t0 = Instant::now();
     let period = Duration::from_millis(10);
-    let mut deadline = Instant::now();
+    // Sleep-only (no spin): a bench tool polling at 100 Hz needs no µs precision.
+    let mut timer = Periodic::new(period, Duration::ZERO, Instant::now() + period);
     let mut printed = 0;
     let mut code = ExitCode::SUCCESS;
     let run_for = args.for_secs.map(Duration::from_secs_f64);
@@ -223,13 +225,7 @@ pub fn run(mut args: Args) -> ExitCode {
         {
             eprintln!("spfc base: {e}");
         }
-        deadline += period;
-        let now = Instant::now();
-        if deadline > now {
-            std::thread::sleep(deadline - now);
-        } else {
-            deadline = now;
-        }
+        timer.wait();
     }
     if let Err(e) = robot.shutdown() {
         eprintln!("spfc base: shutdown: {e}");

@@ -260,15 +260,15 @@ pub fn read_datagrams(path: &Path) -> Result<(Vec<Datagram>, usize), String> {
     let unspecified = SocketAddrV4::new(Ipv4Addr::UNSPECIFIED, 0);
     let mut out = Vec::new();
     let mut skipped = 0;
-    let mut push = |link: DataLink, frame: &[u8]| {
-        match capture::LinkType::from_number(link.into()).and_then(|l| capture::udp(l, frame)) {
-            Ok(d) => out.push(Datagram {
-                src: d.source,
-                dst: d.destination,
-                payload: d.payload.to_vec(),
-            }),
-            Err(_) => skipped += 1,
-        }
+    let mut push = |link: DataLink, frame: &[u8]| match capture::LinkType::from_number(link.into())
+        .and_then(|l| capture::udp(l, frame))
+    {
+        Ok(d) => out.push(Datagram {
+            src: d.source,
+            dst: d.destination,
+            payload: d.payload.to_vec(),
+        }),
+        Err(_) => skipped += 1,
     };
     let err = |e: pcap_file::PcapError| format!("{}: {e}", path.display());
     match ext {

@@ -16,6 +16,7 @@ use std::time::{Duration, Instant};
 
 use hdrhistogram::Histogram;
 use spfc_hal::probe::{self as wire, Kind, Packet, Repr};
+use spfc_hal::rt::Periodic;
 use thiserror::Error;
 
 use crate::log::LogWriter;
@@ -241,15 +242,15 @@ pub fn ping(settings: &PingSettings, stop: &AtomicBool) -> Result<PingOutcome, P
             .name("ping-send".into())
             .spawn(move || {
                 let mut buf = vec![0u8; size];
-                let mut deadline = Instant::now();
+                // Absolute deadlines; more than a period behind, the missed slots are skipped
+                // instead of burst through. Sleep only, as before (no spinning core).
+                let mut timer = Periodic::new(period, Duration::ZERO, Instant::now());
                 for seq in 0..count {
                     if stop_sender.load(Ordering::Relaxed) {
                         break;
                     }
-                    let now = Instant::now();
-                    if deadline > now {
-                        std::thread::sleep(deadline - now);
-                    } else if now - deadline > period / 2 {
+                    let tick = timer.wait();
+                    if tick.skipped > 0 || tick.woke - tick.deadline > period / 2 {
                         late.fetch_add(1, Ordering::Relaxed);
                     }
                     let sent_ns = epoch.elapsed().as_nanos() as u64;
@@ -269,13 +270,6 @@ pub fn ping(settings: &PingSettings, stop: &AtomicBool) -> Result<PingOutcome, P
                                 send_errors.fetch_add(1, Ordering::Relaxed);
                             }
                         }
-                    }
-                    // Absolute deadlines; when more than a period behind, restart the
-                    // schedule from now instead of bursting to catch up.
-                    deadline += period;
-                    let now = Instant::now();
-                    if now > deadline + period {
-                        deadline = now;
                     }
                 }
                 done.store(true, Ordering::Release);

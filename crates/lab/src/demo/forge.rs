@@ -2,6 +2,7 @@
 //! network, or a netbook holding the group key, could send. None may change anything; every
 //! datagram must be counted by its receivers.
 
+use spfc_hal::rt::Periodic;
 use spfc_wire::message::{LEN, Repr, Status};
 use spfc_wire::{Key, StationKey, TAG_LEN, command, path_msg};
 use std::net::{SocketAddr, UdpSocket};
@@ -93,7 +94,8 @@ pub fn spawn(
                 std::thread::sleep(Duration::from_millis(20));
             }
         }
-        let mut next = Instant::now();
+        // Sleep-only absolute deadlines; a forger held up skips the slots it missed.
+        let mut timer = Periodic::new(period, Duration::ZERO, Instant::now() + period);
         while !stop.load(Ordering::Relaxed) {
             if let Kind::Operator { group } = &kind {
                 let len = forged_operator(group, n, &mut obuf);
@@ -101,10 +103,7 @@ pub fn spawn(
                 for a in &addrs {
                     let _ = sock.send_to(&obuf[..len], a);
                 }
-                next += period;
-                if let Some(d) = next.checked_duration_since(Instant::now()) {
-                    std::thread::sleep(d);
-                }
+                timer.wait();
                 continue;
             }
             let (m, key) = match &kind {
@@ -149,10 +148,7 @@ pub fn spawn(
                     let _ = sock.send_to(&buf, a);
                 }
             }
-            next += period;
-            if let Some(d) = next.checked_duration_since(Instant::now()) {
-                std::thread::sleep(d);
-            }
+            timer.wait();
         }
         n
     })

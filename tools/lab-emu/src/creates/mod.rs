@@ -17,6 +17,7 @@ use crate::world::{Truth, World};
 use fault::{Fault, Kind, Rng};
 use robot::{Robot, STREAM_PERIOD_S};
 use spfc_hal::oi::model::Model;
+use spfc_hal::rt::Periodic;
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
 use std::path::PathBuf;
@@ -242,7 +243,8 @@ impl Emulated {
         let mut next_garbage = last_t;
         let mut bat_line_sent = false;
         let period = Duration::from_secs_f64(TICK_S);
-        let mut deadline = Instant::now();
+        // Absolute deadlines, missed slots skipped (not made up in a burst); sleep only.
+        let mut timer = Periodic::new(period, Duration::ZERO, Instant::now() + period);
         let mut tick: u64 = 0;
         while !self.stop.load(Ordering::Relaxed) {
             let t = self.world.now();
@@ -368,14 +370,7 @@ impl Emulated {
                 }
             }
             tick += 1;
-            // Absolute deadlines; a missed slot is skipped, not made up in a burst.
-            deadline += period;
-            let now = Instant::now();
-            if deadline > now {
-                std::thread::sleep(deadline - now);
-            } else {
-                deadline = now;
-            }
+            timer.wait();
         }
         self.flush_rows(&mut rows);
         // Remove the symlink on exit.

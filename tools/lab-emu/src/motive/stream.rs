@@ -8,6 +8,7 @@ use crate::world::Truth;
 use socket2::{Domain, Protocol, Socket, Type};
 use spfc_hal::natnet::frame::{FrameRepr, HiResStamps};
 use spfc_hal::natnet::{RigidBody, Version};
+use spfc_hal::rt::Periodic;
 use std::io;
 use std::net::{SocketAddr, SocketAddrV4, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -60,18 +61,12 @@ pub(crate) fn run(sock: UdpSocket, shared: &Shared, stop: &AtomicBool) {
     let mut buf = vec![0u8; 1 << 16];
     let mut bodies: Vec<RigidBody> = Vec::with_capacity(world.robots.len());
     let mut targets: Vec<(Version, bool, SocketAddr)> = Vec::new();
-    let start = Instant::now();
-    let (mut slot, mut skipped) = (0u64, 0u64);
+    // Sleep only: the kernel's tens of µs of overshoot are well inside Motive's own jitter.
+    let mut timer = Periodic::new(period, Duration::ZERO, Instant::now());
+    let mut slot = 0u64;
     while !stop.load(Ordering::Relaxed) {
-        let due = start + period * slot as u32;
-        let now = Instant::now();
-        if now < due {
-            std::thread::sleep(due - now);
-        } else if now > due + period {
-            let behind = ((now - start).as_secs_f64() / period.as_secs_f64()) as u64;
-            skipped += behind - slot;
-            slot = behind;
-        }
+        // Skipped slots keep their frame numbers unused, as Motive's dropped frames do.
+        slot += timer.wait().skipped;
         let now = Instant::now();
         let now_s = now.saturating_duration_since(world.epoch).as_secs_f64();
         let exposure_s = (now_s - latency.as_secs_f64()).max(0.0);
@@ -149,6 +144,7 @@ pub(crate) fn run(sock: UdpSocket, shared: &Shared, stop: &AtomicBool) {
             }
         }
     }
+    let skipped = timer.overruns();
     if skipped > 0 {
         eprintln!("lab-emu: motive: {skipped} frame slots skipped (late)");
     }
