@@ -6,8 +6,11 @@ use crate::config::ConfigError;
 use crate::formation::Formation;
 use crate::path::{Path, Pose2, dubins};
 use crate::spatial::point_at;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::path::{Path as FsPath, PathBuf};
+
+pub mod realism;
+pub use realism::{PRESETS, SolveDelay};
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -19,8 +22,8 @@ pub struct PathSpec {
     pub radius: f64,
 }
 
-/// Emulator realism; defaults resemble a Create in a Flex 13 lab.
-#[derive(Debug, Clone, Deserialize)]
+/// Emulator realism; defaults resemble a Create in a Flex 13 lab. Ranges: [`realism`].
+#[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Realism {
     /// Per-wheel acceleration limit (m/s²).
@@ -58,6 +61,31 @@ pub struct Realism {
     pub start_error_pos: f64,
     #[serde(default = "d_start_rot")]
     pub start_error_rot: f64,
+    /// Network delay jitter (ms): each message's delay is net_delay_ms ± this, uniform (netem).
+    #[serde(default)]
+    pub net_jitter_ms: f64,
+    /// Mocap latency jitter (ms): each frame arrives mocap_latency_ms ± this after exposure,
+    /// uniform, while its stamps report mocap_latency_ms (the unseen part of the delay).
+    #[serde(default)]
+    pub mocap_jitter_ms: f64,
+    /// Each agent's clock is off by a uniform draw from ± this (ms).
+    #[serde(default)]
+    pub clock_offset_ms: f64,
+    /// Each agent's clock runs fast or slow by a uniform draw from ± this (ppm).
+    #[serde(default)]
+    pub clock_drift_ppm: f64,
+    /// Control-period phase of each agent: "random" (uniform in the period, separate
+    /// machines) or "aligned" (every deadline at the same instant).
+    #[serde(default = "d_phase")]
+    pub control_phase: String,
+    /// Delay from a control step's start to its command reaching the wheels: a fixed time
+    /// (ms) or "measured" (the step's own wall-clock time).
+    #[serde(default)]
+    pub solve_delay_ms: SolveDelay,
+}
+
+fn d_phase() -> String {
+    "random".into()
 }
 
 fn d_accel() -> f64 {
@@ -210,6 +238,7 @@ impl Scenario {
             )
         })?;
         let f: File = crate::config::from_toml(&file.display().to_string(), &text)?;
+        realism::validate(&f.realism, &file.display().to_string(), &text, &["realism"])?;
         let dir = file.parent().unwrap_or(FsPath::new("."));
         let formation_file = dir.join(&f.formation);
         let formation = Formation::load(&formation_file)?;

@@ -18,6 +18,14 @@ pub struct Args {
     /// Seed of every random draw (wheel bias, start error, mocap noise, losses).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Realism preset laid over the scenario's [realism]: "hand" (placed by hand, σ 5 cm /
+    /// 10°) or "lab" (issue 19's lab: hand placement, 2 % wheel bias spread, 10 % loss at
+    /// 10 ± 5 ms, mocap 12 ± 4 ms with 5 % drops, clocks ±20 ms, measured solve time).
+    #[arg(long, value_name = "NAME")]
+    pub preset: Option<String>,
+    /// Set one [realism] key after the preset (repeatable), e.g. --realism net_loss=0.2.
+    #[arg(long = "realism", value_name = "KEY=VALUE")]
+    pub realism: Vec<String>,
     /// Output folder (metrics.json and the PNGs). Default: sim-out/SCENARIO.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -118,6 +126,16 @@ fn write_run(dir: &Path, sc: &Scenario, r: &SimResult, plots_too: bool) -> Resul
     let json = serde_json::to_string_pretty(&r.metrics).map_err(|e| e.to_string())?;
     let f = dir.join("metrics.json");
     std::fs::write(&f, json + "\n").map_err(|e| format!("{}: {e}", f.display()))?;
+    // When the synchronised start came, and the lab it ran in (for sweeps).
+    let run = serde_json::json!({
+        "start_s": r.start_s,
+        "sim_s": r.sim_s,
+        "messages_sent": r.messages_sent,
+        "messages_lost": r.messages_lost,
+        "realism": sc.realism,
+    });
+    let f = dir.join("run.json");
+    std::fs::write(&f, format!("{run:#}\n")).map_err(|e| format!("{}: {e}", f.display()))?;
     if plots_too {
         plots::write_all(dir, sc, &r.traces, &r.series).map_err(|e| e.to_string())?;
     }
@@ -143,10 +161,13 @@ fn speed_line(r: &SimResult) -> String {
 
 pub fn run(args: Args) -> ExitCode {
     let file = scenario::resolve(&args.scenario);
-    let base = match Scenario::load(&file) {
+    let mut base = match Scenario::load(&file) {
         Ok(s) => s,
         Err(e) => return crate::cli::usage_error(e),
     };
+    if let Err(e) = scenario::realism::apply(&mut base, args.preset.as_deref(), &args.realism) {
+        return crate::cli::usage_error(e);
+    }
     let out = args
         .out
         .clone()

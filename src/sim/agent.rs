@@ -48,6 +48,8 @@ pub struct Agent {
     pub neighbours: Vec<usize>,
     pub inbox: Vec<(message::Repr, f64)>,
     pub robot: Robot,
+    /// This agent's clock, deadlines, mocap link and command delay ([`super::realism`]).
+    pub lab: super::realism::AgentLab,
     pose: Option<Observation>,
     /// Observations on their way (arrive at `received_at`).
     pending: Vec<Observation>,
@@ -92,6 +94,7 @@ impl Agent {
             neighbours: Vec::new(),
             inbox: Vec::new(),
             robot,
+            lab: Default::default(),
             pose: None,
             pending: Vec::new(),
             path_hash,
@@ -147,14 +150,15 @@ impl Agent {
         });
     }
 
-    /// One control period at `now` (s): returns the state message to send, if any.
+    /// One control period at `now` (s, this agent's clock): returns the state message to
+    /// send, if any.
     pub fn step(&mut self, now: f64, base_ready: bool, path: &Path) -> Option<message::Repr> {
         let t0 = Instant::now();
         for (m, at) in self.inbox.drain(..) {
             // The lockstep clock stands in for the wall clock (UNIX ns = virtual ns).
             let _ = self.table.accept(&m, at, (at * 1e9) as u64);
         }
-        let pose = self.pose;
+        let pose = self.pose.map(|p| self.lab.believed(p));
         let pose_ok = pose.is_some_and(|p| now - p.received_at <= self.pose_timeout);
         let own_ready = pose_ok && base_ready;
         let (decision, _, _) = peers::decide(
@@ -198,8 +202,9 @@ impl Agent {
             .spatial
             .map(|sp| (now, sp.s, peers::path_speed(out.v, &sp)));
         let report = peers::report(&out, own_ready, &mut self.last_position);
-        self.step_us.push(t0.elapsed().as_secs_f64() * 1e6);
-        self.robot.drive(out.v, out.w);
+        let solve_s = t0.elapsed().as_secs_f64();
+        self.step_us.push(solve_s * 1e6);
+        self.lab.command(out.v, out.w, solve_s);
         self.account(now, &out, &decision);
         let r = report?;
         self.seq += 1;

@@ -1,7 +1,8 @@
 //! The lockstep loop on a virtual clock: 1 ms ticks; at each tick, in this order, the mocap
 //! frame (if one is due at the mocap rate) is exposed, consensus messages due are delivered,
-//! agents whose control deadline it is step, and every 5 ms the robots advance one 200 Hz
-//! physics tick under the commands in force. Nothing reads the wall clock except the solve-time
+//! agents whose control deadline it is (on their own clocks: [`super::realism`]) step, and
+//! every 5 ms the commands that have reached the wheels take effect and the robots advance
+//! one 200 Hz physics tick. Nothing reads the wall clock except the solve-time
 //! measurement, so the metrics depend only on the scenario and the seed.
 
 use super::agent::Agent;
@@ -15,12 +16,6 @@ const PHYSICS_MS: u64 = 5;
 const TRUTH_MS: u64 = 20;
 /// Run on this long after every agent reached the end of the path (ms).
 const TAIL_MS: u64 = 1000;
-
-pub struct Clocked {
-    /// Control period (ms) and each agent's deadline phase within it (ms).
-    pub period_ms: u64,
-    pub phase_ms: Vec<u64>,
-}
 
 /// What the loop measured besides the agents' own records.
 pub struct LoopEnd {
@@ -36,7 +31,7 @@ fn fault_active(sc: &Scenario, id: u32, kind: &str, start: Option<f64>, now: f64
         .any(|f| f.agent == id && f.kind == kind && now >= t0 + f.from && now < t0 + f.to)
 }
 
-pub fn run(sc: &Scenario, agents: &mut [Agent], net: &mut Network, clk: &Clocked) -> LoopEnd {
+pub fn run(sc: &Scenario, agents: &mut [Agent], net: &mut Network) -> LoopEnd {
     let duration_ms = (sc.duration * 1000.0).round() as u64;
     let frame_s = 1.0 / sc.realism.mocap_rate.clamp(1.0, 1000.0);
     let mut next_frame = 0u64;
@@ -57,17 +52,18 @@ pub fn run(sc: &Scenario, agents: &mut [Agent], net: &mut Network, clk: &Clocked
             for a in agents.iter_mut() {
                 let hidden = fault_active(sc, a.id, "hide", start_s, now);
                 if let Some(o) = a.robot.observe(now, hidden) {
+                    let o = a.lab.arrive(o);
                     a.frame(o);
                 }
             }
         }
         net.deliver(t_ms, |to, m| {
             if let Some(a) = agents.get_mut(to) {
-                a.inbox.push((m, now));
+                a.inbox.push((m, a.lab.local(now)));
             }
         });
         for (i, a) in agents.iter_mut().enumerate() {
-            if !(t_ms + clk.period_ms - clk.phase_ms[i]).is_multiple_of(clk.period_ms) {
+            if !a.lab.due(t_ms) {
                 continue;
             }
             a.receive_frames(now);
@@ -75,7 +71,7 @@ pub fn run(sc: &Scenario, agents: &mut [Agent], net: &mut Network, clk: &Clocked
                 .iter()
                 .any(|k| fault_active(sc, a.id, k, start_s, now))
                 && !fault_active(sc, a.id, "unplug", start_s, now);
-            if let Some(m) = a.step(now, base_ready, &sc.path) {
+            if let Some(m) = a.step(a.lab.local(now), base_ready, &sc.path) {
                 outbox.push((i, m));
             }
             if a.started && start_s.is_none() {
@@ -89,6 +85,7 @@ pub fn run(sc: &Scenario, agents: &mut [Agent], net: &mut Network, clk: &Clocked
         if t_ms.is_multiple_of(PHYSICS_MS) {
             for a in agents.iter_mut() {
                 let blocked = fault_active(sc, a.id, "hold", start_s, now);
+                a.lab.apply(now, &mut a.robot);
                 a.robot.tick(blocked);
             }
         }

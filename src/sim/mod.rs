@@ -10,7 +10,8 @@
 //!
 //! - [`agent`]: one agent's control period and its records.
 //! - [`robot`]: the simulated Create and what the mocap reports of it.
-//! - [`network`]: consensus messages with delay and loss.
+//! - [`network`]: consensus messages with delay, jitter and loss.
+//! - [`realism`]: each agent's own clock, phase, mocap delay and command delay.
 //! - [`lockstep`]: the virtual-clock loop.
 //! - [`generate`]: rows-of-three formations for scale runs.
 //! - [`thesis`]: the thesis's numbers beside ours, and the goals.
@@ -19,6 +20,7 @@ pub mod agent;
 pub mod generate;
 pub mod lockstep;
 pub mod network;
+pub mod realism;
 pub mod robot;
 pub mod thesis;
 
@@ -169,16 +171,25 @@ fn run_inner(
         agents.push(a);
     }
     let period_ms = ((period.unwrap_or(0.1) * 1000.0).round() as u64).max(1);
-    let clk = lockstep::Clocked {
-        period_ms,
-        // The agents' deadlines are not aligned (separate processes on separate machines).
-        phase_ms: agents
-            .iter()
-            .map(|_| rng.random_range(0..period_ms))
-            .collect(),
-    };
-    let mut net = network::Network::new(r.net_delay_ms, r.net_loss, rng.random());
-    let end = lockstep::run(sc, &mut agents, &mut net, &clk);
+    // The agents' deadlines are not aligned (separate processes on separate machines), unless
+    // the scenario says so; the phases are drawn either way, so the other draws stay put.
+    let phases: Vec<u64> = agents
+        .iter()
+        .map(|_| rng.random_range(0..period_ms))
+        .collect();
+    let labs = realism::draw(r, opts.seed, agents.len());
+    for ((a, lab), phase) in agents.iter_mut().zip(labs).zip(phases) {
+        a.lab = lab;
+        let phase = if r.control_phase == "aligned" {
+            0
+        } else {
+            phase
+        };
+        a.lab.start(phase, period_ms);
+    }
+    let mut net = network::Network::new(r.net_delay_ms, r.net_loss, rng.random())
+        .with_jitter(r.net_jitter_ms);
+    let end = lockstep::run(sc, &mut agents, &mut net);
     let start_s = end.start_s.ok_or(SimError::NeverStarted)?;
     let hold = sc.faults.iter().find(|f| f.kind == "hold").map(|f| Hold {
         agent: f.agent,
