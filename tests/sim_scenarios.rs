@@ -58,7 +58,14 @@ fn six_meets_its_goals() {
 
 #[test]
 fn twelve_meets_its_goals() {
-    let (_, r) = run("twelve", 1);
+    // Placed as the thesis's simulation placed them (σ 5 mm, 1°), as twelve.toml did until
+    // issue 19 gave every scenario the default placement (σ 2 cm, 3°); from there the
+    // start-up goal needs the forming phase before the start (issue 19 item 1).
+    let mut sc = Scenario::load(&scenario::resolve("twelve")).expect("scenario loads");
+    sc.realism.start_error_pos = 0.005;
+    sc.realism.start_error_rot = 1.0;
+    let r = sim::run(&sc, &SimOptions { seed: 1 }).expect("sim runs");
+    eprintln!("{}", thesis::table(&r.metrics));
     let m = &r.metrics;
     assert_eq!(m.agents, 12);
     assert!(m.worst_all.ey_max_m <= 0.02, "{m:?}");
@@ -168,4 +175,22 @@ fn cli_rejects_bad_input_with_exit_2() {
         assert_eq!(status.code(), Some(2), "{args:?}: {err}");
         assert!(err.starts_with("error: "), "{err}");
     }
+}
+
+#[test]
+fn the_lab_preset_is_reproducible_for_a_seed_and_unkinder_than_the_default() {
+    let mut sc = Scenario::load(&scenario::resolve("triangle")).expect("scenario loads");
+    let default = sim::run(&sc, &SimOptions { seed: 3 }).expect("sim runs");
+    scenario::realism::apply(&mut sc, Some("lab"), &[]).expect("preset applies");
+    assert_eq!(
+        (sc.realism.net_loss, sc.realism.clock_offset_ms),
+        (0.1, 20.0)
+    );
+    let a = sim::run(&sc, &SimOptions { seed: 3 }).expect("sim runs");
+    let b = sim::run(&sc, &SimOptions { seed: 3 }).expect("sim runs");
+    assert_eq!(a.metrics, b.metrics, "same seed, same lab, same run");
+    let lost = a.messages_lost as f64 / a.messages_sent as f64;
+    assert!((0.07..0.13).contains(&lost), "10 % loss: {lost}");
+    assert_eq!(default.messages_lost, 0);
+    assert_ne!(a.metrics, default.metrics);
 }

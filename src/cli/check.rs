@@ -1,5 +1,6 @@
 //! `spfc check FILE…`: validate agent, formation and scenario files (the kind is detected from
-//! the file's top-level keys); one line per file, non-zero exit on any error.
+//! the file's top-level keys); one line per file, non-zero exit on any error. Formations and
+//! scenarios are also checked for robots that would touch ([`super::footprint`]).
 
 use crate::config::{self, ConfigError};
 use crate::formation::Formation;
@@ -12,6 +13,16 @@ pub struct Args {
     /// Agent, formation or scenario files to validate.
     #[arg(required = true)]
     pub files: Vec<PathBuf>,
+    /// Check formation files along this scenario's path (name or file) and forming from its
+    /// placement, instead of the station's course at the formation's turning_radius.
+    #[arg(long, value_name = "SCENARIO")]
+    pub scenario: Option<String>,
+    /// Realism preset for the placement checked for forming (e.g. hand: σ 5 cm / 10°).
+    #[arg(long, value_name = "NAME")]
+    pub preset: Option<String>,
+    /// Seeds whose placements are checked for the forming motion (A-B or A).
+    #[arg(long, value_name = "A-B", default_value = "1-20")]
+    pub seeds: String,
 }
 
 /// What a TOML file is, from its top-level keys.
@@ -82,7 +93,7 @@ fn check_agent(f: &Path) -> Result<(String, Vec<String>), String> {
     ))
 }
 
-fn check(f: &Path) -> Result<(String, Vec<String>), String> {
+fn check(f: &Path, a: &Args) -> Result<(String, Vec<String>), String> {
     let text = std::fs::read_to_string(f).map_err(|e| {
         format!(
             "{}: (file) = : a readable agent, formation or scenario file ({e})",
@@ -93,26 +104,36 @@ fn check(f: &Path) -> Result<(String, Vec<String>), String> {
         Kind::Agent => check_agent(f),
         Kind::Formation => {
             let fm = Formation::load(f).map_err(|e| e.to_string())?;
+            let sc = match &a.scenario {
+                Some(name) => {
+                    let mut sc = Scenario::load(&crate::scenario::resolve(name))
+                        .map_err(|e| e.to_string())?;
+                    sc.formation = fm.clone();
+                    Some(sc)
+                }
+                None => None,
+            };
+            let (sizes, warnings) = super::footprint::report(&fm, sc, a)?;
             Ok((
                 format!(
-                    "ok (formation {:?} of {} agents)",
+                    "ok (formation {:?} of {} agents; {sizes})",
                     fm.name,
                     fm.members().len()
                 ),
-                Vec::new(),
+                warnings,
             ))
         }
         Kind::Scenario => {
             let s = Scenario::load(f).map_err(|e| e.to_string())?;
-            Ok((
-                format!(
-                    "ok (scenario {:?}: {} robots, {:.2} m path)",
-                    s.name,
-                    s.formation.members().len(),
-                    s.path.length()
-                ),
-                Vec::new(),
-            ))
+            let line = format!(
+                "{} robots, {:.2} m path",
+                s.formation.members().len(),
+                s.path.length()
+            );
+            let name = s.name.clone();
+            let fm = s.formation.clone();
+            let (sizes, warnings) = super::footprint::report(&fm, Some(s), a)?;
+            Ok((format!("ok (scenario {name:?}: {line}; {sizes})"), warnings))
         }
     }
 }
@@ -120,7 +141,7 @@ fn check(f: &Path) -> Result<(String, Vec<String>), String> {
 pub fn run(a: Args) -> ExitCode {
     let mut bad = 0;
     for f in &a.files {
-        match check(f) {
+        match check(f, &a) {
             Ok((line, warnings)) => {
                 for w in warnings {
                     eprintln!("warning: {w}");

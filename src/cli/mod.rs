@@ -4,6 +4,7 @@ pub mod base;
 pub mod check;
 pub mod demo;
 pub mod doctor;
+pub mod footprint;
 pub mod guard;
 pub mod mocap;
 pub mod operator;

@@ -20,7 +20,7 @@ pub struct Args {
     pub seed: u64,
     /// Realism preset laid over the scenario's [realism]: "hand" (placed by hand, σ 5 cm /
     /// 10°) or "lab" (issue 19's lab: hand placement, 2 % wheel bias spread, 10 % loss at
-    /// 10 ± 5 ms, mocap 12 ± 4 ms with 5 % drops, clocks ±20 ms, measured solve time).
+    /// 10 ± 5 ms, mocap 12 ± 4 ms with 5 % drops, clocks ±20 ms / ±50 ppm, 0.3 ms solve delay).
     #[arg(long, value_name = "NAME")]
     pub preset: Option<String>,
     /// Set one [realism] key after the preset (repeatable), e.g. --realism net_loss=0.2.

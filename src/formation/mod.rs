@@ -8,6 +8,7 @@
 //!   counters and timeouts.
 //! - [`consensus`]: the consensus reference speed ṡ_ref,i.
 //! - [`cap`]: the curvature-aware cap on the formation speed.
+//! - [`footprint`]: how close two robots' slots come along a path and while forming.
 //!
 //! Per control period the executive computes
 //! `ṡ_ref = min(consensus::reference_speed(..).sdot_ref, cap.cap(path, Δs_i, s_i))` and hands
@@ -15,6 +16,7 @@
 
 pub mod cap;
 pub mod consensus;
+pub mod footprint;
 pub mod keys;
 pub mod neighbours;
 pub mod operator;

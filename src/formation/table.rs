@@ -14,6 +14,9 @@
 //! on_isolated = "stop"         # no neighbour heard for neighbour_timeout: "stop" or "continue"
 //! station = "127.0.0.1:7200"   # optional: the lab station (`spfc station`) hears every agent's state here
 //! turning_radius = 0.5         # m: the station plans its Dubins paths with this radius
+//! footprint = 0.34             # m: robot diameter (iRobot Create); `spfc check` keeps them apart
+//! margin = 0.05                # m: clearance kept between two footprints
+//! sim_only = false             # true: robots would touch; a simulation-only formation
 //!
 //! [agents.1]
 //! delta_s = 0.0                # m, ≤ 0: behind the front agent
@@ -134,6 +137,12 @@ struct FormationToml {
     station: Option<String>,
     #[serde(default = "d_turning_radius")]
     turning_radius: f64,
+    #[serde(default = "d_footprint")]
+    footprint: f64,
+    #[serde(default = "d_margin")]
+    margin: f64,
+    #[serde(default)]
+    sim_only: bool,
     agents: BTreeMap<String, AgentToml>,
 }
 
@@ -170,6 +179,13 @@ fn d_turning_radius() -> f64 {
 }
 fn d_lookahead() -> f64 {
     1.0
+}
+/// An iRobot Create is 0.34 m across (Create 2 owner's guide).
+fn d_footprint() -> f64 {
+    0.34
+}
+fn d_margin() -> f64 {
+    0.05
 }
 
 /// One agent of the formation.
@@ -227,6 +243,13 @@ pub struct Formation {
     pub station: Option<SocketAddr>,
     /// The station's Dubins turning radius (m, 0.05 ..= 100). Default 0.5.
     pub turning_radius: f64,
+    /// Robot diameter (m, 0.01 ..= 5; default 0.34, a Create) and the clearance kept between
+    /// two robots (m, 0 ..= 5; default 0.05): slots closer than their sum would touch
+    /// ([`super::footprint`]).
+    pub footprint: f64,
+    pub margin: f64,
+    /// The robots would touch: a thesis formation kept for simulation only (`sim_only`).
+    pub sim_only: bool,
     /// Members sorted by id.
     members: Vec<Member>,
     text: String,
@@ -408,6 +431,9 @@ fn build(name: &str, text: String, t: FormationToml, key: Key) -> Result<Formati
         stop_when_isolated: t.on_isolated == "stop",
         station: t.station.as_deref().and_then(|a| a.parse().ok()),
         turning_radius: t.turning_radius,
+        footprint: t.footprint,
+        margin: t.margin,
+        sim_only: t.sim_only,
         members,
         text,
     })
@@ -429,6 +455,8 @@ fn validate(t: &FormationToml) -> Result<Vec<Member>, Invalid> {
     range("clock_tolerance", t.clock_tolerance, 0.01, 5.0)?;
     range("cap_lookahead", t.cap_lookahead, 0.0, 100.0)?;
     range("turning_radius", t.turning_radius, 0.05, 100.0)?;
+    range("footprint", t.footprint, 0.01, 5.0)?;
+    range("margin", t.margin, 0.0, 5.0)?;
     if let Some(a) = &t.station
         && a.parse::<SocketAddr>().is_err()
     {

@@ -36,7 +36,10 @@ impl SolveDelay {
 /// - `hand`: robots placed by hand (σ 5 cm, 10° around each slot; the default is σ 2 cm, 3°).
 /// - `lab`: issue 19's "Must show" lab: hand placement, 2 % wheel bias spread, 10 % message
 ///   loss at 10 ± 5 ms, mocap latency 12 ± 4 ms with 5 % dropped frames, clocks ±20 ms apart
-///   and ±50 ppm, random control phases, the measured solve time before each command.
+///   and ±50 ppm, random control phases, 0.3 ms from each step to its command (the
+///   executive's step-to-serial p99 on this machine, docs/realtime.md: 299-408 µs; any delay
+///   under 1 ms lands on the same 5 ms physics tick, and a fixed one keeps runs reproducible,
+///   which "measured" does not once a loaded machine makes a step take over 1 ms).
 pub const PRESETS: [(&str, &str); 2] = [
     ("hand", "start_error_pos = 0.05\nstart_error_rot = 10.0\n"),
     (
@@ -45,7 +48,7 @@ pub const PRESETS: [(&str, &str); 2] = [
          net_delay_ms = 10.0\nnet_jitter_ms = 5.0\nnet_loss = 0.1\n\
          mocap_latency_ms = 12.0\nmocap_jitter_ms = 4.0\nmocap_drop = 0.05\n\
          clock_offset_ms = 20.0\nclock_drift_ppm = 50.0\ncontrol_phase = \"random\"\n\
-         solve_delay_ms = \"measured\"\n",
+         solve_delay_ms = 0.3\n",
     ),
 ];
 

@@ -32,7 +32,6 @@ use crate::scenario::Scenario;
 use agent::Agent;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
-use rand_distr::{Distribution, Normal};
 use std::time::Instant;
 use thiserror::Error;
 
@@ -124,15 +123,12 @@ fn run_inner(
     let wall = Instant::now();
     let mut rng = StdRng::seed_from_u64(opts.seed);
     let r = &sc.realism;
-    let start_pos = Normal::new(0.0, r.start_error_pos.max(0.0))
-        .unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("σ 0"));
-    let start_rot = Normal::new(0.0, r.start_error_rot.max(0.0).to_radians())
-        .unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("σ 0"));
+    let placed = realism::placement(sc, &mut rng);
     let hash = path_hash(&sc.path);
     let members = sc.formation.members();
     let mut agents = Vec::with_capacity(members.len());
     let mut period = None;
-    for ((id, slot), m) in sc.slots().into_iter().zip(members) {
+    for (((id, _), m), (pose, robot_seed)) in sc.slots().into_iter().zip(members).zip(placed) {
         let cfg = agent_config(sc, id)?;
         period.get_or_insert(cfg.controller.period);
         let settings = crate::executive::controller_settings(&cfg, Some(&sc.formation));
@@ -151,12 +147,7 @@ fn run_inner(
         let cap = SpeedCap::for_formation(&sc.formation, CapLimits::from_mpc(&mpc));
         // The executive's default assumed consensus latency (`[formation] latency`).
         let consensus = ConsensusSettings::new(&sc.formation, 0.002);
-        let pose = (
-            slot.x + start_pos.sample(&mut rng),
-            slot.y + start_pos.sample(&mut rng),
-            crate::path::wrap_angle(slot.theta + start_rot.sample(&mut rng)),
-        );
-        let robot = robot::Robot::new(pose, cfg.wheel_base(), r, rng.random());
+        let robot = robot::Robot::new(pose, cfg.wheel_base(), r, robot_seed);
         let mut a = Agent::new(
             id, m.delta_s, m.ey_ref, controller, table, consensus, cap, robot, hash,
         );

@@ -5,9 +5,10 @@
 //! scenario without these keys runs exactly as before.
 
 use super::robot::{Observation, Robot};
-use crate::scenario::Realism;
+use crate::scenario::{Realism, Scenario};
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
+use rand_distr::{Distribution, Normal};
 use std::collections::VecDeque;
 
 /// Mixed into the run's seed for the realism stream (the other streams are unchanged by it).
@@ -36,6 +37,40 @@ pub fn draw(r: &Realism, seed: u64, agents: usize) -> Vec<AgentLab> {
                 pending: VecDeque::new(),
             }
         })
+        .collect()
+}
+
+/// Where each robot is placed (x, y, θ) around its slot (N(0, start_error_pos) per axis,
+/// N(0, start_error_rot) in heading), in formation order, with the seed of its robot: the
+/// run's first draws from `rng` (`spfc check` repeats them to check the forming motion).
+pub fn placement(sc: &Scenario, rng: &mut StdRng) -> Vec<((f64, f64, f64), u64)> {
+    let r = &sc.realism;
+    let sigma = |s: f64| {
+        Normal::new(0.0, s.max(0.0)).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("σ 0"))
+    };
+    let (pos, rot) = (
+        sigma(r.start_error_pos),
+        sigma(r.start_error_rot.to_radians()),
+    );
+    sc.slots()
+        .into_iter()
+        .map(|(_, slot)| {
+            let pose = (
+                slot.x + pos.sample(rng),
+                slot.y + pos.sample(rng),
+                crate::path::wrap_angle(slot.theta + rot.sample(rng)),
+            );
+            (pose, rng.random())
+        })
+        .collect()
+}
+
+/// [`placement`] for `seed`, as `spfc sim --seed` places them.
+pub fn placement_for_seed(sc: &Scenario, seed: u64) -> Vec<(f64, f64, f64)> {
+    let mut rng = StdRng::seed_from_u64(seed);
+    placement(sc, &mut rng)
+        .into_iter()
+        .map(|(p, _)| p)
         .collect()
 }
 

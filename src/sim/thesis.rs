@@ -48,7 +48,8 @@ fn formation(e: &crate::metrics::Errors) -> f64 {
 pub fn goals(m: &Metrics) -> Option<Vec<Goal>> {
     let f = &m.worst_formed;
     let a = &m.worst_all;
-    let g = match m.scenario.as_str() {
+    // A lab-safe variant ("six-lab") is held to the goals of its thesis scenario.
+    let g = match m.scenario.strip_suffix("-lab").unwrap_or(&m.scenario) {
         "triangle" => vec![
             row(
                 "path error after forming",
