@@ -244,6 +244,24 @@ mod tests {
     }
 
     #[test]
+    fn placement_is_where_the_run_starts_its_robots() {
+        let f =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenarios/triangle.toml");
+        let mut sc = Scenario::load(&f).unwrap();
+        sc.duration = 0.5;
+        sc.realism.start_error_pos = 0.05;
+        let r = crate::sim::run(&sc, &crate::sim::SimOptions { seed: 4 }).unwrap();
+        let placed = placement_for_seed(&sc, 4);
+        let slots = sc.slots();
+        for ((t, p), (_, slot)) in r.traces.iter().zip(&placed).zip(&slots) {
+            let s = t.samples[0];
+            assert_eq!((s.x, s.y, s.theta), *p);
+            assert!((s.x - slot.x).hypot(s.y - slot.y) < 0.25, "near its slot");
+        }
+        assert_ne!(placed, placement_for_seed(&sc, 5));
+    }
+
+    #[test]
     fn drifting_deadlines_and_delayed_commands() {
         let r = Realism {
             solve_delay_ms: SolveDelay::Fixed(7.0),
