@@ -2,9 +2,8 @@
 //! the file's top-level keys); one line per file, non-zero exit on any error. Formations and
 //! scenarios are also checked for robots that would touch ([`super::footprint`]).
 
-use crate::config::{self, ConfigError};
-use crate::formation::Formation;
-use crate::scenario::Scenario;
+use spfc_config::{self as config, ConfigError};
+use spfc_lab::scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -103,10 +102,10 @@ fn check(f: &Path, a: &Args) -> Result<(String, Vec<String>), String> {
     match kind(f, &text).map_err(|e| e.to_string())? {
         Kind::Agent => check_agent(f),
         Kind::Formation => {
-            let fm = Formation::load(f).map_err(|e| e.to_string())?;
+            let fm = spfc_config::read_formation(f).map_err(|e| e.to_string())?;
             let sc = match &a.scenario {
                 Some(name) => {
-                    let mut sc = Scenario::load(&crate::scenario::resolve(name))
+                    let mut sc = Scenario::load(&spfc_lab::scenario::resolve(name))
                         .map_err(|e| e.to_string())?;
                     sc.formation = fm.clone();
                     Some(sc)

@@ -3,10 +3,10 @@
 //! a formation marked `sim_only = true` is reported, not refused.
 
 use super::check::Args;
-use crate::formation::Formation;
-use crate::formation::footprint::{self, Approach};
-use crate::scenario::Scenario;
-use crate::sim::realism::placement_for_seed;
+use spfc_core::formation::Formation;
+use spfc_core::formation::footprint::{self, Approach};
+use spfc_lab::scenario::Scenario;
+use spfc_lab::sim::realism::placement_for_seed;
 
 /// `A-B` or `A` as an inclusive range of seeds.
 fn seeds(spec: &str) -> Result<std::ops::RangeInclusive<u64>, String> {
@@ -68,7 +68,7 @@ pub fn report(
     }
     // Forming into slots that touch is already refused above.
     if let Some(mut sc) = sc.filter(|_| refusals.is_empty()) {
-        if let Err(e) = crate::scenario::realism::apply(&mut sc, a.preset.as_deref(), &[]) {
+        if let Err(e) = spfc_lab::scenario::realism::apply(&mut sc, a.preset.as_deref(), &[]) {
             return Err(e.to_string());
         }
         let safe = footprint::safe_placement(fm, &path);
@@ -139,7 +139,7 @@ pub fn report(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use spfc_hal::peer::Key;
+    use spfc_wire::Key;
 
     fn args(seeds: &str) -> Args {
         Args {
