@@ -16,13 +16,7 @@ use std::time::{Duration, Instant};
 
 const SPFC: &str = env!("CARGO_BIN_EXE_spfc");
 
-fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
+use spfc_test_support::free_port;
 
 /// (utime + stime in clock ticks, RSS in kB) of a process.
 fn proc_stats(pid: u32) -> Option<(u64, u64)> {

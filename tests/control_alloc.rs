@@ -6,52 +6,10 @@ use spfc_core::control::predict::arc;
 use spfc_core::control::{Controller, ControllerSettings, PoseObs, StepInput};
 use spfc_core::mpc::{MpcParams, inside_clarabel};
 use spfc_core::path::{Pose2, dubins};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
-struct Counting;
-
-thread_local! {
-    static ON: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<u64> = const { Cell::new(0) };
-    static CLARABEL: Cell<u64> = const { Cell::new(0) };
-}
-
-fn count() {
-    if ON.with(|o| o.get()) {
-        if inside_clarabel() {
-            CLARABEL.with(|c| c.set(c.get() + 1));
-        } else {
-            COUNT.with(|c| c.set(c.get() + 1));
-        }
-    }
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(p, l, n) }
-    }
-}
+use spfc_test_support::{Counting, counted};
 
 #[global_allocator]
-static A: Counting = Counting;
-
-fn counted<T>(f: impl FnOnce() -> T) -> (T, u64) {
-    COUNT.with(|c| c.set(0));
-    // Clarabel's count accumulates over the whole run for the report.
-    ON.with(|o| o.set(true));
-    let r = f();
-    ON.with(|o| o.set(false));
-    (r, COUNT.with(|c| c.get()))
-}
+static A: Counting = Counting::split_by(inside_clarabel);
 
 #[test]
 fn control_step_allocates_nothing_after_warm_up() {
@@ -70,6 +28,7 @@ fn control_step_allocates_nothing_after_warm_up() {
     let mut p = Pose2::new(0.0, -0.05, 0.1);
     let mut per_step = Vec::new();
     let mut t = 0.0;
+    let mut clarabel = 0;
     for k in 0..250 {
         let input = StepInput {
             now: t,
@@ -86,15 +45,13 @@ fn control_step_allocates_nothing_after_warm_up() {
         };
         let (out, n) = counted(|| c.step(&input));
         if k >= 20 {
-            per_step.push(n);
-        } else {
-            CLARABEL.with(|c| c.set(0));
+            per_step.push(n.ours);
+            clarabel += n.split;
         }
         p = arc(p, out.v, out.w, 0.1);
         t += 0.1;
     }
     let total: u64 = per_step.iter().sum();
-    let clarabel = CLARABEL.with(|c| c.get());
     eprintln!(
         "allocations over {} steady-state control steps: {total} outside Clarabel, {clarabel} inside (its timers)",
         per_step.len()

@@ -7,34 +7,17 @@ use spfc_core::formation::{
     CapLimits, ConsensusSettings, NeighbourTable, SpeedCap, path_hash, reference_speed,
 };
 use spfc_core::path::{Path, Pose2};
+use spfc_test_support::{Counting, count_on, counts};
 use spfc_wire::Key;
 use spfc_wire::message::{Repr, Status};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
-struct Counting;
-
-thread_local! {
-    // Per thread: the test harness's own threads allocate while this test runs.
-    static ALLOCS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn allocs() -> usize {
-    ALLOCS.with(Cell::get)
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-}
 
 #[global_allocator]
-static A: Counting = Counting;
+static A: Counting = Counting::new();
+
+/// Allocations this thread made while counting.
+fn allocs() -> usize {
+    counts().ours as usize
+}
 
 #[test]
 fn consensus_period_does_not_allocate() {
@@ -49,6 +32,7 @@ fn consensus_period_does_not_allocate() {
     let key = Key::new(&[5; 32]);
     let mut buf = [0u8; spfc_wire::message::LEN];
 
+    count_on(true);
     let before = allocs();
     let mut sum = 0.0;
     for k in 0..100u64 {
@@ -85,6 +69,7 @@ fn consensus_period_does_not_allocate() {
         sum += (path_hash(&path) & 1) as f64;
     }
     let after = allocs();
+    count_on(false);
     let c = table.counters();
     assert_eq!(after - before, 0, "allocations in the consensus period");
     assert!(sum > 0.0);

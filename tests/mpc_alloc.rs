@@ -7,50 +7,11 @@
 //! `SubTimersMap::start_subtimer`).
 
 use spfc_core::mpc::{Mpc, MpcInput, MpcParams, QpSolver, inside_clarabel};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
+use spfc_test_support::{Counting, count_on, counts};
 use std::f64::consts::PI;
-use std::sync::atomic::{AtomicUsize, Ordering};
-
-struct Counting;
-
-static OURS: AtomicUsize = AtomicUsize::new(0);
-static CLARABEL: AtomicUsize = AtomicUsize::new(0);
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-fn count() {
-    if COUNTING.with(|c| c.get()) {
-        if inside_clarabel() {
-            CLARABEL.fetch_add(1, Ordering::Relaxed);
-        } else {
-            OURS.fetch_add(1, Ordering::Relaxed);
-        }
-    }
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
 
 #[global_allocator]
-static ALLOCATOR: Counting = Counting;
+static ALLOCATOR: Counting = Counting::split_by(inside_clarabel);
 
 /// κ of a Dubins-like path: left arc π/2, straight 1 m, right arc π (R = 0.5 m), straight.
 fn kappa_at(s: f64) -> f64 {
@@ -85,9 +46,9 @@ fn drive(mpc: &mut Mpc, kappa: &mut [f64], periods: usize, counting: bool) -> (u
             sdot_ref: 0.2,
             ey_ref: 0.1,
         };
-        COUNTING.with(|c| c.set(counting));
+        count_on(counting);
         let sol = mpc.solve(&input);
-        COUNTING.with(|c| c.set(false));
+        count_on(false);
         qps += sol.iterations;
         let (v, w) = (sol.v, sol.w);
         for _ in 0..100 {
@@ -106,14 +67,11 @@ fn drive(mpc: &mut Mpc, kappa: &mut [f64], periods: usize, counting: bool) -> (u
 fn steady_state_solves_allocate_only_inside_clarabel() {
     // the counter works: an allocation on a counting thread is seen (one test function, so
     // no other test thread shares the counters)
-    COUNTING.with(|c| c.set(true));
+    count_on(true);
     let probe = std::hint::black_box(vec![1u8; 64]);
-    COUNTING.with(|c| c.set(false));
+    count_on(false);
     drop(probe);
-    assert!(
-        OURS.load(Ordering::Relaxed) > 0,
-        "the counting allocator counts nothing"
-    );
+    assert!(counts().ours > 0, "the counting allocator counts nothing");
 
     let configs = [
         ("thesis, Np = 5", MpcParams::default()),
@@ -140,11 +98,9 @@ fn steady_state_solves_allocate_only_inside_clarabel() {
         let mut kappa = vec![0.0; params.np];
         let mut mpc = Mpc::new(params).unwrap();
         drive(&mut mpc, &mut kappa, 20, false); // warm-up: first solves may size lazily
-        OURS.store(0, Ordering::Relaxed);
-        CLARABEL.store(0, Ordering::Relaxed);
+        let before = counts();
         let (solves, qps) = drive(&mut mpc, &mut kappa, 300, true);
-        let ours = OURS.load(Ordering::Relaxed);
-        let clarabel = CLARABEL.load(Ordering::Relaxed);
+        let (ours, clarabel) = (counts().ours - before.ours, counts().split - before.split);
         println!(
             "{name}: {solves} solves, {qps} QPs; allocations outside Clarabel {ours}, inside \
              {clarabel} ({:.1} per solve, {:.1} per QP)",

@@ -3,7 +3,6 @@
 //! emulator's ground truth (static robots at their `--start` poses) within the noise.
 
 use std::io::{BufRead, BufReader};
-use std::net::UdpSocket;
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::Duration;
@@ -19,13 +18,7 @@ impl Drop for Emu {
     }
 }
 
-fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
+use spfc_test_support::free_port;
 
 /// Start `spfc lab-emu` with `args` and wait (≤ 10 s) for its "ready" line.
 fn lab_emu(args: &[String]) -> Emu {

@@ -4,6 +4,7 @@
 
 use lab_emu::creates::TICK_S;
 use lab_emu::creates::motion::{self, Wheels};
+use lab_emu::truth::Row;
 use spfc_hal::base::{Base, BaseError as _, BaseErrorKind, BaseState, OiMode};
 use spfc_hal::oi::{Create, Model, Settings};
 use std::path::PathBuf;
@@ -13,18 +14,6 @@ use std::time::{Duration, Instant};
 struct Emu {
     child: Child,
     dir: PathBuf,
-}
-
-#[derive(Debug, Clone, Copy)]
-struct Row {
-    t: f64,
-    x: f64,
-    y: f64,
-    theta: f64,
-    v: f64,
-    mode: u8,
-    cmd: [f64; 2],
-    wheel: [f64; 2],
 }
 
 impl Emu {
@@ -70,26 +59,7 @@ impl Emu {
     }
 
     fn rows(&self) -> Vec<Row> {
-        let text = std::fs::read_to_string(self.dir.join("truth.csv")).unwrap_or_default();
-        text.lines()
-            .skip(1)
-            .filter_map(|l| {
-                let f: Vec<f64> = l
-                    .split(',')
-                    .map(|x| x.parse().ok())
-                    .collect::<Option<_>>()?;
-                (f.len() == 14).then(|| Row {
-                    t: f[0],
-                    x: f[2],
-                    y: f[3],
-                    theta: f[4],
-                    v: f[5],
-                    mode: f[7] as u8,
-                    cmd: [f[8] / 1000.0, f[9] / 1000.0],
-                    wheel: [f[10], f[11]],
-                })
-            })
-            .collect()
+        lab_emu::truth::read(&self.dir.join("truth.csv"))
     }
 
     fn last(&self) -> Row {

@@ -4,32 +4,15 @@
 
 use spfc_hal::natnet::modeldef::ModelDef;
 use spfc_hal::natnet::{Frame, Packet, Version};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
-struct Counting;
-
-thread_local! {
-    // Per thread: the test harness's own threads allocate while this test runs.
-    static ALLOCS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn allocs() -> usize {
-    ALLOCS.with(Cell::get)
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-}
+use spfc_test_support::{Counting, count_on, counts};
 
 #[global_allocator]
-static A: Counting = Counting;
+static A: Counting = Counting::new();
+
+/// Allocations this thread made while counting.
+fn allocs() -> usize {
+    counts().ours as usize
+}
 
 fn capture(name: &str) -> Vec<u8> {
     std::fs::read(format!(
@@ -99,6 +82,7 @@ fn decoding_never_allocates() {
         Version::V4_1,
     ];
     // The counter works: one Vec is one allocation.
+    count_on(true);
     let probe = allocs();
     std::hint::black_box(vec![1u8; 3]);
     assert_eq!(allocs() - probe, 1);
@@ -129,6 +113,7 @@ fn decoding_never_allocates() {
         checksum = checksum.wrapping_add(decode(&work[..len], v));
     }
     let after = allocs();
+    count_on(false);
     assert_eq!(
         after - before,
         0,

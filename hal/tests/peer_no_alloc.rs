@@ -4,32 +4,15 @@
 
 use spfc_hal::peer::message::{self, Status};
 use spfc_hal::peer::{Key, StationKey, command, path_msg};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
-struct Counting;
-
-thread_local! {
-    // Per thread: the test harness's own threads allocate while this test runs.
-    static ALLOCS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn allocs() -> usize {
-    ALLOCS.with(Cell::get)
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        let _ = ALLOCS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-}
+use spfc_test_support::{Counting, count_on, counts};
 
 #[global_allocator]
-static A: Counting = Counting;
+static A: Counting = Counting::new();
+
+/// Allocations this thread made while counting.
+fn allocs() -> usize {
+    counts().ours as usize
+}
 
 #[test]
 fn emit_and_parse_do_not_allocate() {
@@ -56,6 +39,7 @@ fn emit_and_parse_do_not_allocate() {
     .unwrap();
     let mut sbuf = [0u8; message::LEN];
     let mut pbuf = [0u8; path_msg::MAX_LEN];
+    count_on(true);
     let before = allocs();
     let mut ok = 0usize;
     let sn = state.emit(&mut sbuf, &key).unwrap();
@@ -95,6 +79,7 @@ fn emit_and_parse_do_not_allocate() {
         }
     }
     let after = allocs();
+    count_on(false);
     assert_eq!(ok, 3);
     assert!(errors > 21_000, "every mutation is refused: {errors}");
     assert_eq!(after - before, 0, "allocations while encoding/decoding");

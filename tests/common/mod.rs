@@ -11,13 +11,7 @@ use std::time::{Duration, Instant};
 
 pub const SPFC: &str = env!("CARGO_BIN_EXE_spfc");
 
-pub fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
+pub use spfc_test_support::free_port;
 
 /// A running emulator; killed and its folder removed on drop.
 pub struct Lab {
@@ -28,18 +22,7 @@ pub struct Lab {
 }
 
 /// One row of the emulator's truth CSV.
-#[derive(Debug, Clone, Copy)]
-pub struct Truth {
-    pub t: f64,
-    pub robot: usize,
-    pub x: f64,
-    pub y: f64,
-    pub theta: f64,
-    pub v: f64,
-    pub w: f64,
-    pub mode: u8,
-    pub cmd: [f64; 2],
-}
+pub use lab_emu::truth::Row as Truth;
 
 impl Lab {
     /// Start `spfc lab-emu` with one robot per start pose and wait (≤ 10 s) for "ready".
@@ -124,27 +107,7 @@ impl Drop for Lab {
 }
 
 pub fn read_truth(file: &Path) -> Vec<Truth> {
-    let text = std::fs::read_to_string(file).unwrap_or_default();
-    text.lines()
-        .skip(1)
-        .filter_map(|l| {
-            let f: Vec<f64> = l
-                .split(',')
-                .map(|x| x.parse().ok())
-                .collect::<Option<_>>()?;
-            (f.len() >= 10).then(|| Truth {
-                t: f[0],
-                robot: f[1] as usize,
-                x: f[2],
-                y: f[3],
-                theta: f[4],
-                v: f[5],
-                w: f[6],
-                mode: f[7] as u8,
-                cmd: [f[8] / 1000.0, f[9] / 1000.0],
-            })
-        })
-        .collect()
+    lab_emu::truth::read(file)
 }
 
 /// Wait for `child` at most `limit`; kill it and panic past that.

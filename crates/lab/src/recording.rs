@@ -149,14 +149,8 @@ type TruthRow = (f64, usize, f64, f64, f64);
 
 /// One truth CSV row.
 fn truth_row(line: &str) -> Option<TruthRow> {
-    let mut f = line.split(',');
-    Some((
-        f.next()?.parse().ok()?,
-        f.next()?.parse().ok()?,
-        f.next()?.parse().ok()?,
-        f.next()?.parse().ok()?,
-        f.next()?.parse().ok()?,
-    ))
+    let r = lab_emu::truth::Row::parse(line)?;
+    Some((r.t, r.robot, r.x, r.y, r.theta))
 }
 
 /// Where each member's slot is when the lead is at path distance `s_lead`: Δs along the path,

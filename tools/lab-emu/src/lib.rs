@@ -4,6 +4,7 @@
 pub mod creates;
 pub mod motive;
 pub mod net;
+pub mod truth;
 pub mod world;
 
 use std::sync::Arc;

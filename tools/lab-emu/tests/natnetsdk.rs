@@ -38,13 +38,7 @@ fn python() -> Option<PathBuf> {
     None
 }
 
-fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
+use spfc_test_support::free_port;
 
 /// Start the emulator with two still robots, run the client against it, check its verdict.
 fn startup(version: Version, unicast: bool, switch: &[Version]) {

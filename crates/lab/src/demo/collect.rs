@@ -12,21 +12,8 @@ pub fn truth(file: &Path, robots: usize, every: usize) -> Vec<Vec<Sample>> {
     let mut out = vec![Vec::new(); robots];
     let mut seen = vec![0usize; robots];
     let text = std::fs::read_to_string(file).unwrap_or_default();
-    for line in text.lines().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() < 6 {
-            continue;
-        }
-        let (Ok(t), Ok(r), Ok(x), Ok(y), Ok(th), Ok(v)) = (
-            f[0].parse::<f64>(),
-            f[1].parse::<usize>(),
-            f[2].parse(),
-            f[3].parse(),
-            f[4].parse(),
-            f[5].parse(),
-        ) else {
-            continue;
-        };
+    for row in text.lines().skip(1).filter_map(lab_emu::truth::Row::parse) {
+        let (t, r, x, y, th, v) = (row.t, row.robot, row.x, row.y, row.theta, row.v);
         if r == 0 || r > robots {
             continue;
         }

@@ -133,10 +133,7 @@ pub fn spawn(
     let csv: Option<Csv> = match &args.truth_csv {
         Some(p) => {
             let mut w = BufWriter::new(File::create(p)?);
-            writeln!(
-                w,
-                "t,robot,x,y,theta,v,w,mode,cmd_right,cmd_left,right,left,enc_left,enc_right"
-            )?;
+            writeln!(w, "{}", crate::truth::HEADER)?;
             w.flush()?;
             let (tx, rx) = std::sync::mpsc::channel::<String>();
             writer = Some(

@@ -253,13 +253,7 @@ mod tests {
     use std::sync::atomic::Ordering;
     use std::time::Duration;
 
-    fn free_port() -> u16 {
-        UdpSocket::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port()
-    }
+    use spfc_test_support::free_port;
 
     /// Emulator → hal client over real loopback sockets; poses equal truth within 6 σ.
     fn round_trip(version: Version, unicast: bool) {
