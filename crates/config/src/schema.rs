@@ -1,0 +1,375 @@
+//! The agent file's schema: one struct per TOML table, each field with its unit; defaults
+//! are in [`crate::defaults`], checks in [`crate::validate`].
+
+use crate::defaults::*;
+use serde::Deserialize;
+use spfc_core::mpc::MpcParams;
+use std::path::{Path as FsPath, PathBuf};
+
+/// Which mocap rigid body is this robot: by NatNet id or by its name in Motive.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum BodyRef {
+    Id(i32),
+    Name(String),
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentSection {
+    /// Agent id in the formation (≥ 1).
+    pub id: u32,
+    /// Mocap rigid body: NatNet id or name. Default: the agent id.
+    pub rigid_body: Option<BodyRef>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Model {
+    Create1,
+    Create2,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OiModeSetting {
+    Safe,
+    Full,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSection {
+    /// Serial device of the Open Interface, e.g. /dev/ttyUSB0.
+    pub port: String,
+    /// Robot model; sets baud rate and the default wheel base.
+    #[serde(default = "d_model")]
+    pub model: Model,
+    /// Wheel base (m). Default: 0.258 (Create 1) / 0.235 (Create 2).
+    pub wheel_base: Option<f64>,
+    /// OI mode to drive in. Full turns off the robot's own cliff, wheel-drop and charger
+    /// safety, so it needs `allow_full = true` as well.
+    #[serde(default = "d_mode")]
+    pub mode: OiModeSetting,
+    /// Consent to `mode = "full"` (default false).
+    #[serde(default)]
+    pub allow_full: bool,
+    /// Longest serial read between commands (ms): a command arriving meanwhile waits this.
+    #[serde(default = "d_read_timeout_ms")]
+    pub read_timeout_ms: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum UpAxis {
+    Y,
+    Z,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MocapSection {
+    /// Motive's command address (host:port), for version discovery and unicast.
+    #[serde(default = "d_server")]
+    pub server: String,
+    /// Multicast group of the data stream; empty string = unicast.
+    #[serde(default = "d_group")]
+    pub multicast: String,
+    /// Local interface address to join the group on.
+    #[serde(default = "d_iface")]
+    pub interface: String,
+    /// Data port (UDP).
+    #[serde(default = "d_data_port")]
+    pub data_port: u16,
+    /// NatNet version override "M.m" (default: discovered from the server).
+    pub natnet_version: Option<String>,
+    /// Motive's up axis.
+    #[serde(default = "d_up")]
+    pub up_axis: UpAxis,
+    /// Largest mocap latency (s) believed for the pose prediction: a frame stamp that claims
+    /// more (a bad clock, a stalled Motive) is clamped to this instead of shifting the pose.
+    #[serde(default = "d_max_latency")]
+    pub max_latency: f64,
+    /// Largest believable pose jump between frames (m).
+    #[serde(default = "d_jump")]
+    pub max_jump: f64,
+    /// How long to wait for Motive's NAT_SERVERINFO at start (s): long enough for Motive
+    /// starting late or a lossy Wi-Fi link (ARP alone retries once a second).
+    #[serde(default = "d_connect_timeout")]
+    pub connect_timeout: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSection {
+    /// Control period (s): 0.01 ..= 1.0.
+    #[serde(default = "d_period")]
+    pub period: f64,
+    #[serde(default = "d_np")]
+    pub np: usize,
+    #[serde(default = "d_np")]
+    pub nc: usize,
+    /// Spatial step Δs (m).
+    #[serde(default = "d_ds")]
+    pub ds: f64,
+    #[serde(default = "d_w_ey")]
+    pub w_ey: f64,
+    #[serde(default = "d_w_epsi")]
+    pub w_epsi: f64,
+    #[serde(default = "d_w_sdot")]
+    pub w_sdot: f64,
+    #[serde(default = "d_w_du")]
+    pub w_du: f64,
+    #[serde(default = "d_v_min")]
+    pub v_min: f64,
+    #[serde(default = "d_v_max")]
+    pub v_max: f64,
+    #[serde(default = "d_w_min")]
+    pub w_min: f64,
+    #[serde(default = "d_w_max")]
+    pub w_max: f64,
+    /// Per-wheel speed limit (m/s); none = only the v/w boxes.
+    pub wheel_speed_max: Option<f64>,
+    /// Linear acceleration limit (m/s²) as a rate limit on v; none = off.
+    pub accel_max: Option<f64>,
+    /// Reference path speed ṡ_ref (m/s).
+    #[serde(default = "d_sdot")]
+    pub sdot_ref: f64,
+    /// Lateral reference e_y,ref (m), the agent's lane.
+    #[serde(default)]
+    pub ey_ref: f64,
+    /// Expected delay from command to wheel motion (s), used in latency compensation.
+    #[serde(default = "d_act_delay")]
+    pub actuation_delay: f64,
+    /// Align control deadlines just before mocap frame arrivals (reduces pose age).
+    #[serde(default = "d_true")]
+    pub phase_lock: bool,
+    /// Longest wait (s) after a deadline for the next mocap frame; 0 = use the newest pose.
+    #[serde(default = "d_pose_wait")]
+    pub pose_wait: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SafetySection {
+    /// A pose older than this (s) stops the robot.
+    #[serde(default = "d_pose_timeout")]
+    pub pose_timeout: f64,
+    /// The serial driver stops the wheels if no command came for this long (s).
+    #[serde(default = "d_latch")]
+    pub command_latch: f64,
+    /// Hard caps applied to every command (m/s, rad/s).
+    #[serde(default = "d_v_cap")]
+    pub v_cap: f64,
+    #[serde(default = "d_w_cap")]
+    pub w_cap: f64,
+    /// Consecutive solver failures (each using the shifted previous plan) before stopping.
+    #[serde(default = "d_fallbacks")]
+    pub max_fallback_steps: u32,
+    /// Resume automatically when Passive/wheel drop clears.
+    #[serde(default = "d_true")]
+    pub resume_when_cleared: bool,
+    /// A pressed bumper stops the robot (until released).
+    #[serde(default = "d_true")]
+    pub stop_on_bump: bool,
+    /// A cliff sensor that sees no floor stops the robot (until it sees floor again).
+    #[serde(default = "d_true")]
+    pub stop_on_cliff: bool,
+    /// Commanded motion the robot does not show for this long (s) is a stall (held robot):
+    /// command 0, neighbours told, retried after a second; 0 = never.
+    #[serde(default = "d_stall_after")]
+    pub stall_after: f64,
+    /// A dropped wheel stops the robot (until it is down again).
+    #[serde(default = "d_true")]
+    pub stop_on_wheel_drop: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PathSection {
+    /// "dubins" (from/to/radius), "file" (a segment file) or "planner" (sent by `spfc plan --send`).
+    #[serde(default = "d_source")]
+    pub source: String,
+    /// Dubins start pose [x m, y m, heading deg].
+    pub from: Option<[f64; 3]>,
+    /// Dubins goal pose [x m, y m, heading deg].
+    pub to: Option<[f64; 3]>,
+    /// Dubins turning radius (m).
+    pub radius: Option<f64>,
+    /// Segment file, relative to this config file.
+    pub file: Option<String>,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ThreadsSection {
+    /// SCHED_FIFO priority (1..=99) of the serial thread, the highest of the executive's;
+    /// the mocap, control and consensus threads run below it (`executive::rt::Role`).
+    /// `"none"` = normal scheduling. Default 80.
+    #[serde(default)]
+    pub priority: PrioritySetting,
+    /// CPU to pin the control loop to; none = no affinity.
+    pub control_cpu: Option<usize>,
+    /// mlockall(MCL_CURRENT|MCL_FUTURE) at start, where the memlock limit allows all of it.
+    /// Default true.
+    #[serde(default = "d_true")]
+    pub mlockall: bool,
+}
+
+impl Default for ThreadsSection {
+    fn default() -> Self {
+        ThreadsSection {
+            priority: PrioritySetting::default(),
+            control_cpu: None,
+            mlockall: true,
+        }
+    }
+}
+
+/// `[threads] priority` as written: a number, or the word `"none"` (validated in `validate`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum PrioritySetting {
+    Number(i64),
+    Word(String),
+}
+
+impl Default for PrioritySetting {
+    fn default() -> Self {
+        PrioritySetting::Number(spfc_hal::rt::DEFAULT_PRIORITY as i64)
+    }
+}
+
+impl PrioritySetting {
+    /// The serial thread's SCHED_FIFO priority; `None` = normal scheduling (`"none"`).
+    /// Only meaningful after validation (out-of-range numbers read as none).
+    pub fn top(&self) -> Option<u8> {
+        match self {
+            PrioritySetting::Number(n) => u8::try_from(*n).ok().filter(|p| (1..=99).contains(p)),
+            PrioritySetting::Word(_) => None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LogSection {
+    /// Log directory (telemetry.csv, latency.hlog), relative to this config file's folder.
+    #[serde(default = "d_log_dir")]
+    pub dir: String,
+    /// Seconds between one-line latency summaries on stderr.
+    #[serde(default = "d_summary")]
+    pub summary_period: f64,
+}
+
+/// One agent's whole configuration, as read from its TOML file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentConfig {
+    pub agent: AgentSection,
+    pub robot: RobotSection,
+    #[serde(default = "d_mocap")]
+    pub mocap: MocapSection,
+    #[serde(default = "d_controller")]
+    pub controller: ControllerSection,
+    #[serde(default = "d_safety")]
+    pub safety: SafetySection,
+    pub path: PathSection,
+    #[serde(default)]
+    pub threads: ThreadsSection,
+    #[serde(default = "d_log")]
+    pub log: LogSection,
+    /// Membership of a formation (consensus with neighbours); none = drive alone.
+    #[serde(default)]
+    pub formation: Option<spfc_core::formation::FormationSection>,
+    /// Folder of the config file (for relative paths); not a TOML key.
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+    /// The file this was read from, for messages; not a TOML key.
+    #[serde(skip)]
+    pub source_file: String,
+}
+
+impl AgentConfig {
+    /// Wheel base (m): configured, else the model's.
+    pub fn wheel_base(&self) -> f64 {
+        self.robot.wheel_base.unwrap_or(match self.robot.model {
+            Model::Create1 => 0.258,
+            Model::Create2 => 0.235,
+        })
+    }
+
+    /// The MPC parameters this configuration asks for.
+    pub fn mpc_params(&self) -> MpcParams {
+        let c = &self.controller;
+        MpcParams {
+            np: c.np,
+            nc: c.nc,
+            ds: c.ds,
+            w_ey: c.w_ey,
+            w_epsi: c.w_epsi,
+            w_sdot: c.w_sdot,
+            w_du: c.w_du,
+            v_min: c.v_min,
+            v_max: c.v_max,
+            w_min: c.w_min,
+            w_max: c.w_max,
+            wheel_base: self.wheel_base(),
+            wheel_speed_max: c.wheel_speed_max,
+            accel_max: c.accel_max,
+            period: c.period,
+            ..MpcParams::default()
+        }
+    }
+
+    /// Resolve a path relative to the config file's folder.
+    pub fn resolve(&self, p: &str) -> PathBuf {
+        let p = FsPath::new(p);
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            self.base_dir.join(p)
+        }
+    }
+}
+
+/// The path this agent follows, if it is known before start (`dubins` or `file`); `None` for
+/// `planner`, whose path arrives over the network.
+
+impl AgentConfig {
+    /// The control step's settings from this agent file (and its formation's lane, if any).
+    pub fn controller_settings(
+        &self,
+        formation: Option<&spfc_core::formation::Formation>,
+    ) -> spfc_core::control::ControllerSettings {
+        let mut settings = spfc_core::control::ControllerSettings::new(self.mpc_params());
+        let member = formation.and_then(|f| f.member(self.agent.id));
+        settings.ey_ref = member.map_or(self.controller.ey_ref, |m| m.ey_ref);
+        // A follower stops in its slot when the front agent stops at the end of the path.
+        settings.end_offset = member.map_or(0.0, |m| m.delta_s.min(0.0));
+        settings.actuation_delay = self.controller.actuation_delay;
+        settings.pose_timeout = self.safety.pose_timeout;
+        settings.max_fallback_steps = self.safety.max_fallback_steps;
+        settings.v_cap = self.safety.v_cap;
+        settings.w_cap = self.safety.w_cap;
+        settings.stall.after = match self.safety.stall_after {
+            a if a > 0.0 => a,
+            _ => f64::INFINITY,
+        };
+        settings
+    }
+
+    /// The core agent's settings; the executive and the lockstep simulator both build their
+    /// agents with this.
+    pub fn agent_settings(
+        &self,
+        formation: Option<&spfc_core::formation::Formation>,
+    ) -> spfc_core::agent::AgentSettings {
+        spfc_core::agent::AgentSettings {
+            id: self.agent.id,
+            controller: self.controller_settings(formation),
+            sdot_ref: self.controller.sdot_ref,
+            resume_when_cleared: self.safety.resume_when_cleared,
+        }
+    }
+}

@@ -1,0 +1,129 @@
+use super::*;
+use std::path::Path as FsPath;
+
+const GOOD: &str = r#"
+[agent]
+id = 1
+
+[robot]
+port = "/tmp/lab/create1"
+
+[controller]
+period = 0.1
+
+[path]
+from = [0.0, 0.0, 0.0]
+to = [4.0, 3.0, 90.0]
+radius = 0.5
+"#;
+
+#[test]
+fn minimal_file_takes_thesis_defaults() {
+    let c = parse("a.toml", GOOD).unwrap();
+    assert_eq!(c.controller.np, 5);
+    assert_eq!(c.controller.w_ey, 100.0);
+    assert_eq!(c.robot.model, Model::Create2);
+    assert_eq!(c.wheel_base(), 0.235);
+    assert_eq!(c.mocap.multicast, "239.255.42.99");
+    assert_eq!(c.safety.pose_timeout, 0.3);
+}
+
+#[test]
+fn range_error_names_file_line_key_value_and_range() {
+    let t = GOOD.replace("period = 0.1", "period = 7");
+    let e = parse("agent1.toml", &t).unwrap_err();
+    assert_eq!(e.key, "controller.period");
+    assert_eq!(e.value, "7");
+    assert_eq!(e.line, Some(9));
+    let msg = e.to_string();
+    assert!(
+        msg.starts_with("agent1.toml:9: controller.period = 7: allowed 0.01 ..= 1"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn real_time_is_the_default_and_none_opts_out() {
+    let c = parse("a.toml", GOOD).unwrap();
+    assert_eq!(c.threads.priority.top(), Some(80));
+    assert!(c.threads.mlockall);
+    let with = |t: &str| parse("a.toml", &format!("{GOOD}\n[threads]\n{t}\n"));
+    assert_eq!(
+        with("priority = 40").unwrap().threads.priority.top(),
+        Some(40)
+    );
+    let none = with("priority = \"none\"\nmlockall = false").unwrap();
+    assert_eq!(none.threads.priority.top(), None);
+    assert!(!none.threads.mlockall);
+    for (bad, value) in [
+        ("priority = 0", "0"),
+        ("priority = 100", "100"),
+        ("priority = \"off\"", "\"off\""),
+    ] {
+        let e = with(bad).unwrap_err();
+        assert_eq!(e.key, "threads.priority", "{e}");
+        assert_eq!(e.value, value, "{e}");
+        assert!(e.to_string().contains("1 ..= 99, or \"none\""), "{e}");
+    }
+}
+
+#[test]
+fn unknown_key_and_wrong_type_are_syntax_errors_with_line() {
+    let e = parse("a.toml", &GOOD.replace("period = 0.1", "perod = 0.1")).unwrap_err();
+    assert_eq!(e.line, Some(9), "{e}");
+    assert!(e.to_string().contains("perod"), "{e}");
+    let e = parse("a.toml", &GOOD.replace("id = 1", "id = \"one\"")).unwrap_err();
+    assert_eq!(e.line, Some(3), "{e}");
+    assert_eq!(e.key, "agent.id", "{e}");
+    let e = parse(
+        "agent1.toml",
+        &GOOD.replace("period = 0.1", "period = \"fast\""),
+    )
+    .unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "agent1.toml:9: controller.period = \"fast\": expected a number"
+    );
+}
+
+#[test]
+fn missing_dubins_fields_and_bad_source_are_named() {
+    let e = parse("a.toml", &GOOD.replace("radius = 0.5", "")).unwrap_err();
+    assert_eq!(e.key, "path.radius");
+    let e = parse(
+        "a.toml",
+        &GOOD.replace("[path]", "[path]\nsource = \"gps\""),
+    )
+    .unwrap_err();
+    assert_eq!(e.key, "path.source");
+    assert!(e.allowed.contains("planner"));
+    let e = parse(
+        "a.toml",
+        &GOOD.replace("[controller]", "[controller]\nnc = 9"),
+    )
+    .unwrap_err();
+    assert_eq!(e.key, "controller.nc");
+}
+
+#[test]
+fn unsafe_bounds_and_full_mode_without_consent_are_refused() {
+    let e = parse(
+        "a.toml",
+        &format!("{GOOD}[safety]\nmax_fallback_steps = 4294967295\n"),
+    )
+    .unwrap_err();
+    assert_eq!(e.key, "safety.max_fallback_steps", "{e}");
+    let e = parse("a.toml", &format!("{GOOD}[safety]\ncommand_latch = 5\n")).unwrap_err();
+    assert_eq!(e.key, "safety.command_latch", "{e}");
+    let full = GOOD.replace("[robot]", "[robot]\nmode = \"full\"");
+    let e = parse("a.toml", &full).unwrap_err();
+    assert_eq!(e.key, "robot.mode", "{e}");
+    let ok = full.replace("[robot]", "[robot]\nallow_full = true");
+    assert!(parse("a.toml", &ok).is_ok());
+}
+
+#[test]
+fn missing_file_is_an_error_not_a_panic() {
+    let e = load(FsPath::new("/nonexistent/agent.toml")).unwrap_err();
+    assert!(e.to_string().contains("/nonexistent/agent.toml"));
+}
