@@ -109,7 +109,7 @@ pub fn report(
         }
         if overlaps > 0 {
             warnings.push(format!(
-                "{}: {overlaps} pairs placed closer than footprint + margin over seeds {} \
+                "{}: {overlaps} pair(s) placed closer than footprint + margin over seeds {} \
                  ({placed}), which forming only takes apart (or on top of each other: not a \
                  placement anyone makes); left out of the forming check",
                 fm.file, a.seeds
