@@ -132,10 +132,13 @@ pub fn run(
     let secs = |t: Instant| t.saturating_duration_since(epoch).as_secs_f64();
     loop {
         let tick = timer.wait();
-        // Use a pose that arrived after the deadline: wait (bounded, an in-process event,
-        // not I/O) for the frame the phase lock expects right after it.
+        // Use this period's frame: wait (bounded, an in-process event, not I/O) for the frame
+        // the phase lock expects right after the deadline. A frame up to half a frame period
+        // early is that frame arriving early (the emulator's or the network's jitter), not
+        // the previous one: waiting for another would cost the whole pose_wait.
         while io.fresh.try_recv().is_ok() {}
-        let fresh = |p: &Option<PoseSample>| p.is_some_and(|p| p.received >= tick.deadline);
+        let early = Duration::from_secs_f64(lock.frame_period().map_or(0.002, |p| p / 2.0));
+        let fresh = |p: &Option<PoseSample>| p.is_some_and(|p| p.received + early >= tick.deadline);
         if !fresh(io.pose.read()) && !c.pose_wait.is_zero() {
             let _ = io.fresh.recv_timeout(c.pose_wait);
         }
