@@ -10,7 +10,6 @@
 
 use latency_hist::log::{Log, Window, merge_stages};
 use latency_hist::report::Summary;
-use std::net::UdpSocket;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 

@@ -5,6 +5,8 @@ use crate::validate::validate;
 use spfc_core::input::{ConfigError, from_toml, line_of};
 use std::path::Path as FsPath;
 
+/// The path this agent follows, if it is known before start (`dubins` or `file`); `None` for
+/// `planner`, whose path arrives over the network.
 pub fn build_path(c: &AgentConfig) -> Result<Option<spfc_core::path::Path>, ConfigError> {
     let p = &c.path;
     let err = |key: &str, value: String, allowed: String| ConfigError {

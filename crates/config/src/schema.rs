@@ -333,9 +333,6 @@ impl AgentConfig {
     }
 }
 
-/// The path this agent follows, if it is known before start (`dubins` or `file`); `None` for
-/// `planner`, whose path arrives over the network.
-
 impl AgentConfig {
     /// The control step's settings from this agent file (and its formation's lane, if any).
     pub fn controller_settings(

@@ -9,7 +9,6 @@
 use lab_emu::motive::{self, Args};
 use lab_emu::world::World;
 use spfc_hal::natnet::{FloorPose, Version};
-use std::net::UdpSocket;
 use std::path::PathBuf;
 use std::process::Command;
 use std::sync::Arc;
