@@ -1,6 +1,6 @@
 //! Agent-to-agent and operator-to-agent datagrams of a formation.
 //!
-//! This is spfc's own format (no public protocol defines it). Three kinds share one header;
+//! This is spfc's own format (no public protocol defines it). Four kinds share one header;
 //! the trailer says who may have sent the datagram:
 //!
 //! - [`message`]: an agent's consensus state (progress s, ṡ, e_y, status), sent to every
@@ -10,12 +10,14 @@
 //!   Trailer: Ed25519 signature with the **station key**, which only the operator's station
 //!   holds; agents hold its public half ([`sign`]).
 //! - [`command`]: the operator's stop-all and resume. Trailer: Ed25519 signature, as a plan.
+//! - [`report`]: an agent's status for the lab station (battery, OI mode, step p99, neighbours
+//!   heard, loss), sent to the station only. Trailer: HMAC-SHA256 with the group key.
 //!
 //! ```text
 //!  0        4    5    6 ...                                   len−32/64     len
 //! +--------+----+----+------------ - - - ------------------+----------------+
 //! | magic  |ver |kind| kind-specific body (little-endian)  | HMAC-SHA256 32 |
-//! | "SPFC" | 2  |1..3|                                     | or Ed25519 64  |
+//! | "SPFC" | 2  |1..4|                                     | or Ed25519 64  |
 //! +--------+----+----+------------ - - - ------------------+----------------+
 //! ```
 //!
@@ -39,6 +41,7 @@
 pub mod command;
 pub mod message;
 pub mod path_msg;
+pub mod report;
 pub mod sign;
 
 pub use sign::{OperatorKey, SIG_LEN, StationKey};
@@ -59,6 +62,8 @@ pub const KIND_STATE: u8 = 1;
 pub const KIND_PATH: u8 = 2;
 /// Kind byte of an operator command (stop-all, resume).
 pub const KIND_COMMAND: u8 = 3;
+/// Kind byte of an agent status report (for the lab station only).
+pub const KIND_REPORT: u8 = 4;
 /// Length of a formation key in bytes.
 pub const KEY_LEN: usize = 32;
 
@@ -89,6 +94,8 @@ pub enum Error {
     UnknownCommand { found: u8 },
     #[error("status flags {found:#04x} carry bits this version does not define")]
     UnknownFlags { found: u8 },
+    #[error("OI mode code {found} is not defined (0 unknown, 1 off, 2 passive, 3 safe, 4 full)")]
+    UnknownMode { found: u8 },
     #[error("reserved byte is {found:#04x}, this version requires 0")]
     Reserved { found: u8 },
     #[error("path message with {count} segments, at most {max} allowed")]
