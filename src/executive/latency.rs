@@ -11,7 +11,7 @@ use ringbuf::HeapCons;
 use ringbuf::traits::Consumer;
 use std::io::Write;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant, SystemTime};
 
 /// A measured stage of the pipeline. The tag names are the interval log's tags.
@@ -101,6 +101,8 @@ pub struct Monitor {
     interval: [Histogram<u64>; 8],
     total: [Histogram<u64>; 8],
     summary: [Histogram<u64>; 8],
+    /// Where each 1 s interval's control-step p99 (ns) goes, for the status report.
+    step_p99: Option<Arc<AtomicU64>>,
 }
 
 impl Monitor {
@@ -110,7 +112,14 @@ impl Monitor {
             interval: std::array::from_fn(|_| histogram()),
             total: std::array::from_fn(|_| histogram()),
             summary: std::array::from_fn(|_| histogram()),
+            step_p99: None,
         }
+    }
+
+    /// Publish each interval's control-step p99 (ns, 0 until the first) into `out`.
+    pub fn with_step_p99(mut self, out: Arc<AtomicU64>) -> Self {
+        self.step_p99 = Some(out);
+        self
     }
 
     /// Move every queued sample into the histograms.
@@ -196,6 +205,12 @@ pub fn run_monitor<W: Write>(
         m.drain();
         let el = start.elapsed();
         if el - last_interval >= Duration::from_secs(1) || done {
+            let steps = &m.interval[Stage::ControlStep as usize];
+            if let Some(out) = &m.step_p99
+                && !steps.is_empty()
+            {
+                out.store(steps.value_at_quantile(0.99), Ordering::Relaxed);
+            }
             if let Ok(wr) = writer.as_mut() {
                 for st in Stage::ALL {
                     let h = &mut m.interval[st as usize];

@@ -8,6 +8,7 @@
 //! | `spfc-consensus` | neighbours' messages (formation runs) | per message | 70 |
 //! | `spfc-latency` | HdrHistograms, interval log, summaries | 20 Hz, not real time | normal |
 //! | `spfc-log` | telemetry CSV, reason changes | 20 Hz, not real time | normal |
+//! | `spfc-status` | status report to the lab station (formation `station`) | 5 Hz, not real time | normal |
 //!
 //! Priorities follow `[threads] priority` (the serial thread's); why each ranks where it
 //! does is at [`rt::Role`]. Refusals are reported once, in one warning with the fix.
@@ -32,6 +33,7 @@ pub mod phase;
 pub mod rotate;
 pub mod rt;
 pub mod say;
+pub mod status;
 pub mod telemetry;
 
 use crate::config::AgentConfig;
@@ -104,7 +106,7 @@ impl RunReport {
             "consensus": self.consensus.map(|c| serde_json::json!({
                 "accepted": c.accepted, "bad_mac": c.bad_mac, "unknown_agent": c.unknown_agent,
                 "not_neighbour": c.not_neighbour, "replay": c.replay, "stale": c.stale, "other_path": c.other_path,
-                "non_finite": c.non_finite, "timeouts": c.timeouts, "rejoins": c.rejoins
+                "non_finite": c.non_finite, "timeouts": c.timeouts, "rejoins": c.rejoins, "lost": c.lost
             })),
             "wire": self.wire,
             "base": self.base.map(|b| serde_json::json!({
@@ -301,6 +303,9 @@ where
     let wire = Arc::new(peers::WireCounters::default());
     let mut consensus_thread = None;
     let mut peers = None;
+    // The lab station's status report (issue 18): the control loop fills the board.
+    let step_p99 = Arc::new(AtomicU64::new(0));
+    let mut status = None;
     if let Some(f) = formation {
         let (inbox_tx, inbox_rx) = HeapRb::<peers::Inbound>::new(1024).split();
         let (path_tx, path_rx) = crossbeam_channel::bounded(4);
@@ -314,6 +319,14 @@ where
             .ip();
         let tx_sock = std::net::UdpSocket::bind((local_ip, 0))
             .map_err(|e| format!("consensus send socket {local_ip}:0: {e}"))?;
+        status = status::start(
+            &f.formation,
+            local_ip,
+            cfg.agent.id,
+            &step_p99,
+            (&fault, &stop),
+            &prefix,
+        )?;
         let cap = crate::formation::SpeedCap::for_formation(
             &f.formation,
             crate::formation::CapLimits::from_mpc(&mpc_params),
@@ -521,6 +534,7 @@ where
         let exit_at_end = opts.exit_at_end;
         let deadline = opts.duration.map(|d| epoch + Duration::from_secs_f64(d));
         let grants = grant_tx;
+        let board = status.as_ref().map(|(b, _)| b.clone());
         spawn("spfc-control", &fault, &stop.clone(), move || {
             let _ = grants.try_send(rt::make_realtime(rt::Role::Control, rt_prio, cpu));
             let mut timer =
@@ -630,6 +644,17 @@ where
                 if rows_in.try_push(row).is_err() {
                     drops.fetch_add(1, Ordering::Relaxed);
                 }
+                if let Some(b) = &board {
+                    let facts = status::StepFacts {
+                        reason: out.reason,
+                        stalled: out.stalled || out.reason == Reason::Stalled,
+                        degraded: row.degraded,
+                        neighbours_heard: row.neighbours as usize,
+                        neighbours_total: peers.as_ref().map_or(0, |p| p.table.len()),
+                        consensus: peers.as_ref().map(|p| p.counters()),
+                    };
+                    b.publish(&facts, &state);
+                }
                 steps += 1;
                 // Phase-lock the deadline to just after mocap frame arrivals, so the pose the
                 // step uses is fresh (see `phase::PhaseLock`).
@@ -661,7 +686,8 @@ where
         spawn("spfc-latency", &fault, &stop, move || {
             let log = std::io::BufWriter::new(latency_file);
             let c = vec![c1, c2, c3, c4];
-            latency::run_monitor(Monitor::new(c), log, period, prefix, ls, Some(intervals_tx))
+            let m = Monitor::new(c).with_step_p99(step_p99);
+            latency::run_monitor(m, log, period, prefix, ls, Some(intervals_tx))
         })
     };
 
@@ -694,6 +720,9 @@ where
     stop.store(true, Ordering::SeqCst);
     let _ = mocap.join();
     if let Some(t) = consensus_thread {
+        let _ = t.join();
+    }
+    if let Some((_, t)) = status {
         let _ = t.join();
     }
     logger_stop.store(true, Ordering::SeqCst);

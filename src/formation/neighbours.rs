@@ -61,6 +61,9 @@ pub struct Counters {
     pub timeouts: u64,
     /// Times a dropped neighbour came back.
     pub rejoins: u64,
+    /// Sequence numbers skipped between accepted messages of one sender epoch: messages lost
+    /// on the way (shown by the lab station).
+    pub lost: u64,
 }
 
 impl Counters {
@@ -203,6 +206,11 @@ impl NeighbourTable {
                 if slot.dropped {
                     c.rejoins += 1;
                     slot.dropped = false;
+                }
+                if let Some((epoch, seq, _)) = slot.high
+                    && epoch == msg.epoch
+                {
+                    c.lost += msg.sequence.saturating_sub(seq + 1);
                 }
                 slot.high = Some((msg.epoch, msg.sequence, msg.sent_ns));
                 slot.active = true;
@@ -399,6 +407,8 @@ neighbours = [3]
         assert_eq!(t.get(3).unwrap().delta_s, -1.0);
         assert_eq!(t.active().count(), 2);
         assert_eq!(t.counters().accepted, 3);
+        // Agent 1's sequence 1 → 5: three messages lost on the way.
+        assert_eq!(t.counters().lost, 3);
         assert!(!t.update(0.2).degraded());
     }
 
@@ -456,6 +466,7 @@ neighbours = [3]
                 non_finite: 3,
                 timeouts: 0,
                 rejoins: 0,
+                lost: 0,
             }
         );
         assert_eq!(c.rejected(), 10);
@@ -577,6 +588,8 @@ neighbours = [3]
             ..msg_at(1, 1, 0.0, 1.1)
         };
         assert_eq!(take(&mut t, &m, 1.1), Ok(()));
+        // 500 → 1 across epochs is a restart, not 499 lost messages.
+        assert_eq!(t.counters().lost, 0);
         // A message of the old epoch, even with a higher sequence, is a replay now.
         assert_eq!(
             take(&mut t, &msg_at(1, 501, 0.0, 1.15), 1.15),
