@@ -210,7 +210,9 @@ impl NeighbourTable {
                 if let Some((epoch, seq, _)) = slot.high
                     && epoch == msg.epoch
                 {
-                    c.lost += msg.sequence.saturating_sub(seq + 1);
+                    // Saturating: a far-future sequence (u64::MAX) may be followed, after the window,
+                    // by a lower one (see the far-future test).
+                    c.lost += msg.sequence.saturating_sub(seq).saturating_sub(1);
                 }
                 slot.high = Some((msg.epoch, msg.sequence, msg.sent_ns));
                 slot.active = true;
