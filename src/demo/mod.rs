@@ -343,6 +343,15 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
                     let id = s.formation.members()[i].id;
                     if !killed.contains(&id) && !died.iter().any(|(d, _)| *d == id) {
                         died.push((id, st));
+                        if o.hold {
+                            // The lab stays up (issue 18): the operator may restart the agent.
+                            eprintln!(
+                                "spfc demo: agent {id} exited ({st}); --hold keeps the lab: \
+                                 restart it with `spfc run --config {}` in {}",
+                                agent_files[i].display(),
+                                out.display()
+                            );
+                        }
                     }
                 }
                 Err(_) => {}
@@ -376,9 +385,9 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
             break;
         }
         if (done == n && !o.hold)
-            || !died.is_empty()
+            || (!died.is_empty() && !o.hold)
             || emu_died
-            || alive < n - killed.len()
+            || (alive < n - killed.len() && !o.hold)
             || (Instant::now() > deadline && !o.hold)
             || stop.load(Ordering::Relaxed)
         {

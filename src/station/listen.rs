@@ -3,7 +3,7 @@
 
 use super::live::Live;
 use spfc_hal::natnet::{self, ClientSettings};
-use spfc_hal::peer::{Key, message};
+use spfc_hal::peer::{self, Key, message, report};
 use std::net::UdpSocket;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -58,7 +58,7 @@ fn set_mocap(live: &Mutex<Live>, s: String) {
     }
 }
 
-/// Take the agents' authentic state messages from `sock` until `stop`.
+/// Take the agents' authentic state messages and status reports from `sock` until `stop`.
 pub fn states(sock: UdpSocket, key: Key, live: Arc<Mutex<Live>>, stop: Arc<AtomicBool>) {
     let _ = sock.set_read_timeout(Some(Duration::from_millis(200)));
     let mut buf = [0u8; 2048];
@@ -67,7 +67,14 @@ pub fn states(sock: UdpSocket, key: Key, live: Arc<Mutex<Live>>, stop: Arc<Atomi
             continue;
         };
         // Forged or foreign datagrams fail the tag and are dropped.
-        if let Ok(m) = message::Repr::parse_bytes(&buf[..n], &key)
+        let b = &buf[..n];
+        if b.get(5) == Some(&peer::KIND_REPORT) {
+            if let Ok(r) = report::Repr::parse_bytes(b, &key)
+                && let Ok(mut l) = live.lock()
+            {
+                l.report(r, Instant::now());
+            }
+        } else if let Ok(m) = message::Repr::parse_bytes(b, &key)
             && let Ok(mut l) = live.lock()
         {
             l.state(m, Instant::now());

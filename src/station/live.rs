@@ -21,6 +21,8 @@ pub struct AgentView {
     pub pose: Option<([f64; 3], Instant)>,
     /// Latest authentic state message and when it arrived.
     pub state: Option<(message::Repr, Instant)>,
+    /// Latest authentic status report (battery, mode, p99, …) and when it arrived.
+    pub report: Option<(spfc_hal::peer::report::Repr, Instant)>,
     /// Messages taken, and sequence numbers skipped (lost) within one epoch.
     pub heard: u64,
     pub lost: u64,
@@ -64,6 +66,7 @@ impl Live {
                     ey_ref: m.ey_ref,
                     pose: None,
                     state: None,
+                    report: None,
                     heard: 0,
                     lost: 0,
                     trace: VecDeque::with_capacity(TRACE_LEN),
@@ -139,9 +142,10 @@ impl Live {
                     (Some(p[0]), Some(p[1]), Some(p[2]))
                 });
                 let st = a.state.map(|(m, _)| m);
-                serde_json::json!({
+                let word = status_name(st.map(|m| m.status), msg_age);
+                let mut j = serde_json::json!({
                     "id": a.id, "x": x, "y": y, "theta": th,
-                    "status": status_name(st.map(|m| m.status), msg_age),
+                    "status": super::report::refine(word, a, now),
                     "stop_ack": st.is_some_and(|m| m.status.contains(Status::OPERATOR_STOP)),
                     "s": st.map(|m| m.s), "sdot": st.map(|m| m.sdot), "e_y": st.map(|m| m.ey),
                     "pose_age": pose_age, "message_age": msg_age,
@@ -151,7 +155,13 @@ impl Live {
                     "loss": if a.heard + a.lost > 0 { a.lost as f64 / (a.heard + a.lost) as f64 } else { 0.0 },
                     "delta_s": a.delta_s, "ey_ref": a.ey_ref,
                     "trace": a.trace.iter().collect::<Vec<_>>(),
-                })
+                });
+                if let (Some(j), serde_json::Value::Object(r)) =
+                    (j.as_object_mut(), super::report::columns(a, now))
+                {
+                    j.extend(r);
+                }
+                j
             })
             .collect();
         let path = self.plan.as_ref().map(|p| {

@@ -7,6 +7,7 @@ pub mod control;
 pub mod http;
 pub mod listen;
 pub mod live;
+pub mod report;
 
 use crate::cli::operator::Station;
 use crate::formation::Formation;
@@ -189,6 +190,38 @@ mod tests {
         // A forgery (wrong key) is not heard.
         send(100, 6, &Key::new(&[6; 32]));
         wait("running", &|a| a["status"] == "running" && a["heard"] == 5);
+        // Its status report over the same socket; a forged one (wrong key) is not heard.
+        let report = |seq: u64, volts: f64, k: &Key| {
+            let r = spfc_hal::peer::report::Repr {
+                agent: 2,
+                epoch: 100,
+                sequence: seq,
+                sent_ns: 0,
+                degraded: true,
+                stalled: false,
+                base_connected: true,
+                mode: spfc_hal::base::OiMode::Full,
+                voltage_v: volts,
+                charge_ah: 1.0,
+                capacity_ah: 2.0,
+                step_p99_us: 900.0,
+                accepted: 10,
+                lost: 0,
+                reason: 1,
+                neighbours_heard: 1,
+                neighbours_total: 2,
+            };
+            let mut b = [0u8; spfc_hal::peer::report::LEN];
+            r.emit(&mut b, k).unwrap();
+            agent.send_to(&b, ("127.0.0.1", port)).unwrap();
+        };
+        report(1, 15.2, &key);
+        report(2, 9.0, &Key::new(&[6; 32]));
+        wait("reported", &|a| {
+            a["status"] == "degraded" && a["battery_v"] == 15.2 && a["oi_mode"] == "full"
+        });
+        std::thread::sleep(Duration::from_millis(100));
+        assert_eq!(status_of(&r, 1)["battery_v"], 15.2, "the forgery was taken");
         // The agent dies: silent after SILENT_AFTER_S.
         wait("silent", &|a| a["status"] == "silent");
         // It comes back with a new epoch, numbering from 1.
