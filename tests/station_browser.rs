@@ -5,7 +5,9 @@
 //! (±3 cm), ≥ 10 updates a second; a goal typed into the page plus Go drives the front agent
 //! within 5 cm of it; Stop all halfway zeroes every robot's wheel commands within 0.3 s of the
 //! click (ground truth); Resume finishes; control without the token is refused (401/403); the
-//! station outlives the browser.
+//! agents' status reports fill the table (battery, OI mode, step p99, neighbours, loss); an
+//! agent killed and restarted shows silent (its neighbours degraded), then live again; a
+//! browser that leaves and comes back gets updates again; the station outlives the browser.
 
 mod common;
 #[path = "common/webdriver.rs"]
@@ -113,6 +115,24 @@ fn page_robots(b: &webdriver::Browser) -> Vec<(usize, f64, f64)> {
             )
         })
         .collect()
+}
+
+/// The pid of `parent`'s child whose command line names `arg` (the demo's agent processes).
+fn child_pid(parent: u32, arg: &str) -> Option<i32> {
+    std::fs::read_dir("/proc").ok()?.flatten().find_map(|e| {
+        let pid: i32 = e.file_name().to_str()?.parse().ok()?;
+        let stat = std::fs::read_to_string(e.path().join("stat")).ok()?;
+        // Fields after the command name, which is in parentheses: state, ppid, ...
+        let ppid: u32 = stat
+            .rsplit_once(')')?
+            .1
+            .split_whitespace()
+            .nth(1)?
+            .parse()
+            .ok()?;
+        let cmd = std::fs::read(e.path().join("cmdline")).ok()?;
+        (ppid == parent && String::from_utf8_lossy(&cmd).contains(arg)).then_some(pid)
+    })
 }
 
 fn wait_for(limit: Duration, what: &str, mut ok: impl FnMut() -> bool) {
@@ -223,6 +243,89 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
             .all(|a| a["status"] == "parked")
             && page_robots(&browser).len() == 3
     });
+
+    // The agents' status reports (issue 18): battery, OI mode, control-step p99, neighbours
+    // heard, consensus loss and reason, in /api/state and in the page's table.
+    // (A report is up to 1/5 s older than the state message that said "parked".)
+    wait_for(
+        Duration::from_secs(5),
+        "every agent's report: a p99, at the end",
+        || {
+            state(&http)["agents"].as_array().unwrap().iter().all(|a| {
+                a["step_p99_us"].as_f64().is_some_and(|p| p > 0.0) && a["reason"] == "end_of_path"
+            })
+        },
+    );
+    std::thread::sleep(Duration::from_millis(200));
+    let api = state(&http);
+    let cells = browser.eval(
+        "return [...document.querySelectorAll('#agents tbody tr')].map(tr => \
+         Object.fromEntries([...tr.children].map(td => [td.dataset.col, td.textContent])));",
+    );
+    for (a, c) in api["agents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(cells.as_array().unwrap())
+    {
+        let id = &a["id"];
+        eprintln!(
+            "agent {id}: battery {} V ({}%), OI {}, step p99 {} µs, neighbours {}/{}, \
+             consensus {} accepted {} lost, reason {}; page: {c}",
+            a["battery_v"],
+            a["battery_pct"],
+            a["oi_mode"],
+            a["step_p99_us"],
+            a["neighbours_heard"],
+            a["neighbours_total"],
+            a["consensus_accepted"],
+            a["consensus_lost"],
+            a["reason"]
+        );
+        let volts = a["battery_v"].as_f64().unwrap_or(f64::NAN);
+        assert!((13.0..=16.5).contains(&volts), "agent {id}: {a}");
+        assert!(
+            a["battery_pct"]
+                .as_f64()
+                .is_some_and(|p| p > 0.0 && p <= 100.0),
+            "{a}"
+        );
+        assert!(
+            matches!(a["oi_mode"].as_str(), Some("safe" | "full")),
+            "{a}"
+        );
+        assert_eq!(
+            (&a["neighbours_heard"], &a["neighbours_total"]),
+            (&2.into(), &2.into())
+        );
+        assert!(
+            a["consensus_accepted"].as_u64().is_some_and(|n| n > 100),
+            "{a}"
+        );
+        assert!(
+            a["consensus_loss"].as_f64().is_some_and(|l| l < 0.01),
+            "{a}"
+        );
+        assert_eq!(
+            (&a["reason"], &a["degraded"], &a["stalled"]),
+            (&"end_of_path".into(), &false.into(), &false.into())
+        );
+        // The page shows the same figures.
+        let num = |k: &str| {
+            c[k].as_str()
+                .and_then(|t| t.parse::<f64>().ok())
+                .unwrap_or(f64::NAN)
+        };
+        assert!(
+            (num("battery_v") - volts).abs() < 0.02,
+            "agent {id}: page {c}"
+        );
+        assert_eq!(c["oi_mode"], a["oi_mode"], "agent {id}: page {c}");
+        assert_eq!(c["neighbours"], "2/2", "agent {id}: page {c}");
+        assert!(num("step_p99_us") > 0.0, "agent {id}: page {c}");
+        assert_eq!(c["reason"], "end_of_path", "agent {id}: page {c}");
+        assert_eq!(c["status"], "parked", "agent {id}: page {c}");
+    }
 
     // Updates ≥ 10 a second over the WebSocket.
     let n0 = browser
@@ -386,6 +489,91 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     let last = read_truth(&out.join("truth.csv"));
     let t = last.iter().rev().find(|t| t.robot == 1).unwrap();
     assert!((t.x - goal_x).hypot(t.y - goal_y) <= 0.05, "truth {t:?}");
+    // An agent dies without a word (SIGKILL) and comes back: on the page it turns silent and
+    // its neighbours degraded, then it is live again (reporting, waiting for a path).
+    let agent3 = child_pid(demo.0.id(), "agent3.toml").expect("agent 3's process");
+    // SAFETY: kill(2) on a process of our own demo.
+    unsafe { libc_kill(agent3, 9) };
+    let killed = Instant::now();
+    let shown = |id: u32| {
+        browser
+            .eval(&format!(
+                "const g = document.querySelector('[data-agent=\"{id}\"]'), \
+                 c = document.querySelector('#agent-{id} [data-col=status]'); \
+                 return (g ? g.dataset.status : '?') + '/' + (c ? c.textContent : '?');"
+            ))
+            .as_str()
+            .unwrap()
+            .to_string()
+    };
+    wait_for(Duration::from_secs(5), "agent 3 silent on the page", || {
+        shown(3) == "silent/silent"
+    });
+    eprintln!(
+        "agent 3 silent on the page {:.2} s after SIGKILL",
+        killed.elapsed().as_secs_f64()
+    );
+    wait_for(
+        Duration::from_secs(5),
+        "agents 1 and 2 degraded on the page",
+        || shown(1) == "degraded/degraded" && shown(2) == "degraded/degraded",
+    );
+    let restarted = Demo(
+        Command::new(SPFC)
+            .args(["run", "--config"])
+            .arg(out.join("agent3.toml"))
+            .current_dir(&out)
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(dir.join("agent3.restart.log")).unwrap())
+            .spawn()
+            .unwrap(),
+    );
+    let back = Instant::now();
+    wait_for(
+        Duration::from_secs(15),
+        "agent 3 live again on the page",
+        || {
+            let s = shown(3);
+            let (map, cell) = s.split_once('/').unwrap();
+            map == cell && !matches!(map, "silent" | "unknown" | "?")
+        },
+    );
+    let a3 = state(&http)["agents"][2].clone();
+    eprintln!(
+        "agent 3 live again on the page ({}) {:.2} s after its restart: {a3}",
+        shown(3),
+        back.elapsed().as_secs_f64()
+    );
+    assert!(a3["report_age"].as_f64().is_some_and(|t| t < 0.5), "{a3}");
+    assert!(a3["battery_v"].as_f64().is_some(), "{a3}");
+
+    // The browser disconnects (leaves the page) and comes back: updates again.
+    browser.goto("about:blank");
+    std::thread::sleep(Duration::from_millis(1000));
+    assert_eq!(state(&http)["agents"].as_array().unwrap().len(), 3);
+    browser.goto(&format!("http://{http}/?token={token}"));
+    wait_for(Duration::from_secs(5), "updates after reconnecting", || {
+        browser
+            .eval("return window.stationUpdates;")
+            .as_f64()
+            .unwrap()
+            >= 10.0
+            && page_robots(&browser).len() == 3
+    });
+    let n0 = browser
+        .eval("return window.stationUpdates;")
+        .as_f64()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(1));
+    let n1 = browser
+        .eval("return window.stationUpdates;")
+        .as_f64()
+        .unwrap();
+    eprintln!("after reconnecting: {:.0} updates in 1 s", n1 - n0);
+    assert!(n1 - n0 >= 10.0, "{} updates/s after reconnecting", n1 - n0);
+    assert!(shown(3) != "silent/silent", "{}", shown(3));
+    drop(restarted);
+
     // The browser goes; the station stays.
     drop(browser);
     std::thread::sleep(Duration::from_millis(300));

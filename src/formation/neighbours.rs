@@ -108,6 +108,8 @@ struct Slot {
     active: bool,
     /// Was dropped for silence at least once since it last spoke.
     dropped: bool,
+    /// Its messages refused (other path, stale, non-finite) since the last one taken: not lost.
+    refused: u64,
 }
 
 /// Liveness of the neighbours after an [`NeighbourTable::update`].
@@ -156,6 +158,7 @@ impl NeighbourTable {
                 high: None,
                 active: false,
                 dropped: false,
+                refused: 0,
             })
             .collect();
         Some(NeighbourTable {
@@ -212,8 +215,10 @@ impl NeighbourTable {
                 {
                     // Saturating: a far-future sequence (u64::MAX) may be followed, after the window,
                     // by a lower one (see the far-future test).
-                    c.lost += msg.sequence.saturating_sub(seq).saturating_sub(1);
+                    let gap = msg.sequence.saturating_sub(seq).saturating_sub(1);
+                    c.lost += gap.saturating_sub(slot.refused);
                 }
+                slot.refused = 0;
                 slot.high = Some((msg.epoch, msg.sequence, msg.sent_ns));
                 slot.active = true;
                 slot.last = Some(NeighbourState {
@@ -230,6 +235,13 @@ impl NeighbourTable {
                 Ok(())
             }
             Err(why) => {
+                if matches!(
+                    why,
+                    Rejection::OtherPath | Rejection::Stale | Rejection::NonFinite
+                ) && let Some(slot) = self.slots.iter_mut().find(|s| s.id == msg.agent)
+                {
+                    slot.refused += 1;
+                }
                 match why {
                     Rejection::UnknownAgent => c.unknown_agent += 1,
                     Rejection::NotNeighbour => c.not_neighbour += 1,
@@ -410,6 +422,14 @@ neighbours = [3]
         assert_eq!(t.active().count(), 2);
         assert_eq!(t.counters().accepted, 3);
         // Agent 1's sequence 1 → 5: three messages lost on the way.
+        assert_eq!(t.counters().lost, 3);
+        // 6 refused (another path), 7 taken: 6 was not lost.
+        let other = Repr {
+            path_hash: 1,
+            ..msg_at(1, 6, 1.3, 0.15)
+        };
+        assert_eq!(take(&mut t, &other, 0.15), Err(Rejection::OtherPath));
+        assert_eq!(take(&mut t, &msg_at(1, 7, 1.3, 0.15), 0.15), Ok(()));
         assert_eq!(t.counters().lost, 3);
         assert!(!t.update(0.2).degraded());
     }

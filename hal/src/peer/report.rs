@@ -283,7 +283,11 @@ mod tests {
         for i in 6..LEN {
             let mut b = good;
             b[i] ^= 0x01;
-            assert_eq!(Repr::parse_bytes(&b, &key()), Err(Error::BadMac), "byte {i}");
+            assert_eq!(
+                Repr::parse_bytes(&b, &key()),
+                Err(Error::BadMac),
+                "byte {i}"
+            );
         }
         // A state message is not a report, whatever its tag.
         let mut b = good;
