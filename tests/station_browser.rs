@@ -535,7 +535,12 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
         || {
             let s = shown(3);
             let (map, cell) = s.split_once('/').unwrap();
-            map == cell && !matches!(map, "silent" | "unknown" | "?")
+            // Its control loop runs again: a step's reason and the robot's battery reported.
+            let a = &state(&http)["agents"][2];
+            map == cell
+                && !matches!(map, "silent" | "unknown" | "?")
+                && a["reason"].as_str().is_some_and(|r| r != "none")
+                && a["battery_v"].as_f64().is_some()
         },
     );
     let a3 = state(&http)["agents"][2].clone();

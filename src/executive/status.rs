@@ -60,7 +60,7 @@ pub fn reason_of_code(c: u8) -> Option<Reason> {
 }
 
 /// The latest values, written by the control loop, read by the sender.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct Board {
     voltage: AtomicU64,
     charge: AtomicU64,
@@ -82,13 +82,30 @@ pub struct StepFacts {
     pub consensus: Option<Counters>,
 }
 
+impl Default for Board {
+    /// Nothing known yet: the battery is NaN (not 0 V), the reason 0 (no step).
+    fn default() -> Board {
+        let nan = || AtomicU64::new(f64::NAN.to_bits());
+        Board {
+            voltage: nan(),
+            charge: nan(),
+            capacity: nan(),
+            accepted: AtomicU64::new(0),
+            lost: AtomicU64::new(0),
+            packed: AtomicU64::new(0),
+        }
+    }
+}
+
 impl Board {
     /// Called by the control loop after each step: relaxed atomic stores only.
     pub fn publish(&self, f: &StepFacts, base: &BaseState) {
         let r = Ordering::Relaxed;
-        self.voltage.store(base.voltage_v.to_bits(), r);
-        self.charge.store(base.charge_ah.to_bits(), r);
-        self.capacity.store(base.capacity_ah.to_bits(), r);
+        // Before the robot's first decoded frame its battery is not known (not 0 V).
+        let known = |x: f64| if base.frames_good > 0 { x } else { f64::NAN };
+        self.voltage.store(known(base.voltage_v).to_bits(), r);
+        self.charge.store(known(base.charge_ah).to_bits(), r);
+        self.capacity.store(known(base.capacity_ah).to_bits(), r);
         if let Some(c) = f.consensus {
             self.accepted.store(c.accepted, r);
             self.lost.store(c.lost, r);
@@ -234,8 +251,11 @@ mod tests {
             .unwrap();
         let key = Key::new(&[3; 32]);
         let board = Arc::new(Board::default());
+        let board_new = Board::default().snapshot(2, 0);
+        assert!(board_new.voltage_v.is_nan() && board_new.reason == 0);
         let base = BaseState {
             connected: true,
+            frames_good: 10,
             mode: OiMode::Full,
             voltage_v: 14.8,
             charge_ah: 2.0,
