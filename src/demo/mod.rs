@@ -384,13 +384,10 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
             replay_report = replay_phase(rec, s, out, &agent_files, &mut procs, emu_t0, &addrs)?;
             break;
         }
-        if (done == n && !o.hold)
-            || (!died.is_empty() && !o.hold)
-            || emu_died
-            || (alive < n - killed.len() && !o.hold)
-            || (Instant::now() > deadline && !o.hold)
-            || stop.load(Ordering::Relaxed)
-        {
+        // --hold: the lab stays up after the path, the deadline and an agent's exit.
+        let over =
+            done == n || !died.is_empty() || alive < n - killed.len() || Instant::now() > deadline;
+        if (over && !o.hold) || emu_died || stop.load(Ordering::Relaxed) {
             break;
         }
     }

@@ -194,6 +194,9 @@ pub fn run(
     errors
 }
 
+/// The board and the running `spfc-status` thread (its result: send errors).
+pub type Started = (Arc<Board>, std::thread::JoinHandle<Option<u64>>);
+
 /// Start the `spfc-status` thread if the formation names a station; its socket is bound on
 /// the agent's consensus IP. Returns the board for the control loop.
 pub fn start(
@@ -203,7 +206,7 @@ pub fn start(
     step_p99: &Arc<AtomicU64>,
     (fault, stop): (&Arc<AtomicBool>, &Arc<AtomicBool>),
     prefix: &str,
-) -> Result<Option<(Arc<Board>, std::thread::JoinHandle<Option<u64>>)>, String> {
+) -> Result<Option<Started>, String> {
     let Some(station) = formation.station else {
         return Ok(None);
     };
