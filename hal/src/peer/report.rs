@@ -323,6 +323,29 @@ mod tests {
             let _ = Repr::parse_bytes(&bytes, &key());
         }
 
+        /// Any authentic report either re-emits to its own bytes or is refused by name (the
+        /// inverse property the `peer_sealed` fuzz target checks for the state message).
+        #[test]
+        fn a_sealed_arbitrary_body_re_emits_to_its_bytes_or_is_refused(
+            body in proptest::collection::vec(any::<u8>(), LEN - TAG_LEN - 6)
+        ) {
+            let mut b = [0u8; LEN];
+            b[..6].copy_from_slice(b"SPFC\x02\x04");
+            b[6..LEN - TAG_LEN].copy_from_slice(&body);
+            seal(&mut b, LEN, &key());
+            match Repr::parse_bytes(&b, &key()) {
+                Ok(r) => {
+                    let mut out = [0u8; LEN];
+                    r.emit(&mut out, &key()).unwrap();
+                    prop_assert_eq!(out, b);
+                }
+                Err(Error::UnknownFlags { found }) => prop_assert_eq!(found, b[6]),
+                Err(Error::UnknownMode { found }) => prop_assert_eq!(found, b[7]),
+                Err(Error::Reserved { found }) => prop_assert_eq!(found, b[87]),
+                Err(e) => prop_assert!(false, "refused: {}", e),
+            }
+        }
+
         #[test]
         fn round_trip(agent in any::<u32>(), epoch in any::<u64>(), sequence in any::<u64>(),
                       flags in 0u8..8, mode in 0u8..5, v in any::<f64>(), c in any::<f64>(),
