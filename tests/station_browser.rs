@@ -259,8 +259,9 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     std::thread::sleep(Duration::from_millis(200));
     let api = state(&http);
     let cells = browser.eval(
-        "return [...document.querySelectorAll('#agents tbody tr')].map(tr => \
-         Object.fromEntries([...tr.children].map(td => [td.dataset.col, td.textContent])));",
+        "return [...document.querySelectorAll('#agents tbody tr')].map(tr => Object.fromEntries(\
+         [...tr.children, ...document.getElementById('health-' + tr.children[0].textContent).children]\
+         .map(td => [td.dataset.col, td.textContent])));",
     );
     for (a, c) in api["agents"]
         .as_array()
@@ -518,6 +519,7 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
         "agents 1 and 2 degraded on the page",
         || shown(1) == "degraded/degraded" && shown(2) == "degraded/degraded",
     );
+    std::fs::write(dir.join("station-agent-lost.png"), browser.screenshot()).unwrap();
     let restarted = Demo(
         Command::new(SPFC)
             .args(["run", "--config"])
