@@ -326,7 +326,36 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
         assert!(num("step_p99_us") > 0.0, "agent {id}: page {c}");
         assert_eq!(c["reason"], "end_of_path", "agent {id}: page {c}");
         assert_eq!(c["status"], "parked", "agent {id}: page {c}");
+        assert_eq!(c["on_plan"], "this", "agent {id}: page {c}");
     }
+
+    // The demo's first path went out with `spfc plan --send`'s code: the station heard the
+    // signed plan, draws it dashed, and every agent drives it.
+    let heard = &api["heard_path"];
+    let pts = heard["points"].as_array().expect("a heard path");
+    let end = |p: &Value| (p[0].as_f64().unwrap(), p[1].as_f64().unwrap());
+    let (first, last) = (end(&pts[0]), end(pts.last().unwrap()));
+    eprintln!(
+        "heard plan {}: {} m from {first:?} to {last:?}",
+        heard["plan"], heard["length"]
+    );
+    assert!(
+        first.0.hypot(first.1) < 1e-6 && (last.0 - 1.0).hypot(last.1) < 1e-6,
+        "{heard}"
+    );
+    assert!(
+        api["agents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|a| a["on_plan"] == true),
+        "{api}"
+    );
+    let drawn = browser
+        .eval("return document.getElementById('heard-path').getAttribute('points').split(' ').length;")
+        .as_f64()
+        .unwrap();
+    assert!(drawn >= 10.0, "{drawn} points of the heard path on the map");
 
     // Updates ≥ 10 a second over the WebSocket.
     let n0 = browser

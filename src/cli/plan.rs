@@ -51,6 +51,7 @@ pub fn send_path(
     let mut sent = Vec::new();
     let mut datagrams = Vec::new();
     let mut buf = [0u8; spfc_hal::peer::path_msg::MAX_LEN];
+    let mut station_addr = None;
     for f in configs {
         let c = crate::config::load(f).map_err(|e| e.to_string())?;
         let Some(form) =
@@ -72,6 +73,8 @@ pub fn send_path(
             msg =
                 Some(crate::formation::path_message(path, plan, start).map_err(|e| e.to_string())?);
             station = Some(st);
+            // The lab station (issue 18) hears the plan too, to draw it.
+            station_addr = form.station;
         }
         let (Some(st), Some(msg)) = (&station, &msg) else {
             return Err("no station key".into());
@@ -95,6 +98,11 @@ pub fn send_path(
         for (id, addr, d) in &datagrams {
             sock.send_to(d, addr)
                 .map_err(|e| format!("send to agent {id} at {addr}: {e}"))?;
+        }
+        // The same datagram (one plan, one key); best effort: a station that is not running
+        // must not stop the plan.
+        if let (Some(to), Some((_, _, d))) = (station_addr, datagrams.first()) {
+            let _ = sock.send_to(d, to);
         }
     }
     Ok(sent)

@@ -195,6 +195,12 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
     }
     // Give the agents a moment to bind their sockets and start the robots, then plan.
     std::thread::sleep(Duration::from_millis(1500));
+    // Up before the plan goes out, so the station hears it (and draws it) too. Kept to the end
+    // of the run: dropping it would not stop its threads, `shutdown` does.
+    let station = match o.station {
+        Some(http) => Some(start_station(out, &ports, http, emu_t0_unix_ns)?),
+        None => None,
+    };
     let remaining = start_in - emu_t0.elapsed().as_secs_f64();
     match &lab {
         // The planner is a machine on the lab network too: it sends from the emulator's host.
@@ -211,11 +217,6 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         }
     }
     let start_emu_s = emu_t0.elapsed().as_secs_f64() + remaining.max(1.0);
-    // Kept to the end of the run: dropping it would not stop its threads, `shutdown` does.
-    let station = match o.station {
-        Some(http) => Some(start_station(out, &ports, http, emu_t0_unix_ns)?),
-        None => None,
-    };
     let spoof_stop = Arc::new(AtomicBool::new(false));
     let addrs: Vec<std::net::SocketAddr> = ports
         .agents

@@ -3,7 +3,7 @@
 
 use super::live::Live;
 use spfc_hal::natnet::{self, ClientSettings};
-use spfc_hal::peer::{self, Key, message, report};
+use spfc_hal::peer::{self, Key, OperatorKey, message, report};
 use std::net::UdpSocket;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -58,8 +58,15 @@ fn set_mocap(live: &Mutex<Live>, s: String) {
     }
 }
 
-/// Take the agents' authentic state messages and status reports from `sock` until `stop`.
-pub fn states(sock: UdpSocket, key: Key, live: Arc<Mutex<Live>>, stop: Arc<AtomicBool>) {
+/// Take the agents' authentic state messages and status reports, and signed plans sent by
+/// others, from `sock` until `stop`.
+pub fn states(
+    sock: UdpSocket,
+    key: Key,
+    operator: OperatorKey,
+    live: Arc<Mutex<Live>>,
+    stop: Arc<AtomicBool>,
+) {
     let _ = sock.set_read_timeout(Some(Duration::from_millis(200)));
     let mut buf = [0u8; 2048];
     while !stop.load(Ordering::Relaxed) {
@@ -68,7 +75,14 @@ pub fn states(sock: UdpSocket, key: Key, live: Arc<Mutex<Live>>, stop: Arc<Atomi
         };
         // Forged or foreign datagrams fail the tag and are dropped.
         let b = &buf[..n];
-        if b.get(5) == Some(&peer::KIND_REPORT) {
+        if b.get(5) == Some(&peer::KIND_PATH) {
+            // A signed plan from `spfc plan --send`, to draw.
+            if let Some(m) = super::heard::verify(b, &operator)
+                && let Ok(mut l) = live.lock()
+            {
+                l.heard_plan(&m);
+            }
+        } else if b.get(5) == Some(&peer::KIND_REPORT) {
             if let Ok(r) = report::Repr::parse_bytes(b, &key)
                 && let Ok(mut l) = live.lock()
             {

@@ -45,6 +45,8 @@ pub struct Plan {
 pub struct Live {
     pub agents: Vec<AgentView>,
     pub plan: Option<Plan>,
+    /// The last signed plan heard from elsewhere (`spfc plan --send`).
+    pub heard: Option<super::heard::HeardPlan>,
     /// Last operator command: (name, number) and the agents that acknowledged a stop.
     pub last_command: Option<(String, u64)>,
     pub mocap: String,
@@ -73,6 +75,7 @@ impl Live {
                 })
                 .collect(),
             plan: None,
+            heard: None,
             last_command: None,
             mocap: "connecting".into(),
             t0: Instant::now(),
@@ -127,11 +130,7 @@ impl Live {
 
     /// What the page renders, also `GET /api/state`.
     pub fn to_json(&self, now: Instant) -> serde_json::Value {
-        let plan_hash = self
-            .plan
-            .as_ref()
-            .filter(|p| p.sent.is_some())
-            .map(|p| crate::formation::path_hash(&p.path));
+        let plan_hash = self.current_plan_hash();
         let agents: Vec<serde_json::Value> = self
             .agents
             .iter()
@@ -192,6 +191,7 @@ impl Live {
             "t": now.duration_since(self.t0).as_secs_f64(),
             "agents": agents,
             "path": path,
+            "heard_path": self.heard_json(),
             "mocap": self.mocap,
             "last_command": self.last_command.as_ref().map(|(n, k)| serde_json::json!({"command": n, "number": k})),
         })

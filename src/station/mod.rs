@@ -4,6 +4,7 @@
 //! lab PC, never in the robot's executive (`spfc run` does not link any of it in its loop).
 
 pub mod control;
+pub mod heard;
 pub mod http;
 pub mod listen;
 pub mod live;
@@ -69,6 +70,7 @@ pub fn start(o: Options) -> Result<Running, String> {
     let live = Arc::new(Mutex::new(live::Live::new(&o.formation)));
     let stop = Arc::new(AtomicBool::new(false));
     let key = o.formation.key.clone();
+    let operator = o.formation.operator.clone();
     let sh = Arc::new(http::Shared {
         formation: Arc::new(o.formation),
         station: Arc::new(o.station),
@@ -91,7 +93,7 @@ pub fn start(o: Options) -> Result<Running, String> {
     let (l, s) = (live.clone(), stop.clone());
     threads.push(spawn(
         "station-states",
-        Box::new(move || listen::states(sock, key, l, s)),
+        Box::new(move || listen::states(sock, key, operator, l, s)),
     )?);
     threads.push(spawn(
         "station-http",
