@@ -128,3 +128,78 @@ fn spfc_station_serves_a_self_contained_page_and_guards_control_with_its_token()
 unsafe extern "C" {
     fn kill(pid: i32, sig: i32) -> i32;
 }
+
+/// The formation file names the rigid bodies (issue 18): agent 1 is Motive's "create3" (by
+/// name, looked up in the model list), agent 3 is rigid body 1 (by id), agent 2 keeps the
+/// default (body 2). Against the emulated Motive, `/api/state` puts each agent where the
+/// emulator's truth has its body.
+#[test]
+fn spfc_station_maps_rigid_bodies_named_in_the_formation_file() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let lab = common::Lab::start("station-bodies", &["0,0,0", "1,0.5,0", "2,-0.5,0"], &[]);
+    let text = std::fs::read_to_string(root.join("config/triangle/formation.toml")).unwrap();
+    let text = text
+        .replace(
+            "station_key = \"../test-station.pub\"",
+            &format!(
+                "station_key = {:?}\nstation = \"127.0.0.1:{}\"",
+                root.join("config/test-station.pub").display().to_string(),
+                common::free_port()
+            ),
+        )
+        .replacen("[agents.1]", "[agents.1]\nrigid_body = \"create3\"", 1)
+        .replacen("[agents.3]", "[agents.3]\nrigid_body = 1", 1);
+    std::fs::write(lab.dir.join("formation.toml"), text).unwrap();
+    std::fs::copy(
+        root.join("config/triangle/formation.key"),
+        lab.dir.join("formation.key"),
+    )
+    .unwrap();
+    let http = format!("127.0.0.1:{}", common::free_port());
+    let mut child = Command::new(common::SPFC)
+        .args(["station", "--formation"])
+        .arg(lab.dir.join("formation.toml"))
+        .args(["--http", &http, "--mocap"])
+        .arg(format!("127.0.0.1:{}", lab.cmd_port))
+        .args(["--mocap-data-port", &lab.data_port.to_string()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    let state = loop {
+        let v: Option<serde_json::Value> = std::net::TcpStream::connect(&http)
+            .ok()
+            .and_then(|_| serde_json::from_str(&request(&http, "GET", "/api/state", None).1).ok());
+        if let Some(v) = &v
+            && v["agents"]
+                .as_array()
+                .is_some_and(|a| a.iter().all(|a| a["x"].is_number()))
+        {
+            break v.clone();
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "no pose for every agent within 10 s: {v:?}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let truth = lab.truth();
+    for (agent, body) in [(1usize, 3usize), (2, 2), (3, 1)] {
+        let a = &state["agents"][agent - 1];
+        let t = truth.iter().rev().find(|t| t.robot == body).unwrap();
+        let off = (a["x"].as_f64().unwrap() - t.x).hypot(a["y"].as_f64().unwrap() - t.y);
+        eprintln!(
+            "agent {agent} (rigid body {body}): {:.1} mm from the body's truth",
+            off * 1e3
+        );
+        assert!(
+            off < 0.01,
+            "agent {agent} at {a} is not body {body} ({t:?})"
+        );
+    }
+    // SAFETY: kill(2) on our own child.
+    unsafe { kill(child.id() as i32, 15) };
+    let st = common::wait_bounded(&mut child, Duration::from_secs(5), "spfc station");
+    assert!(st.success(), "{st:?}");
+}

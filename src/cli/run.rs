@@ -102,6 +102,39 @@ pub fn base_settings(cfg: &AgentConfig) -> oi::Settings {
     s
 }
 
+/// The formation member's `rigid_body` (what the station tracks) is the agent's when its
+/// agent file names none; both naming different bodies is an error.
+fn body_from_formation(
+    cfg: &mut AgentConfig,
+    f: Option<&crate::formation::Formation>,
+) -> Result<(), String> {
+    let Some(b) = f
+        .and_then(|f| f.member(cfg.agent.id))
+        .and_then(|m| m.rigid_body.clone())
+    else {
+        return Ok(());
+    };
+    match &cfg.agent.rigid_body {
+        None => cfg.agent.rigid_body = Some(b),
+        Some(a) if *a == b => {}
+        Some(a) => {
+            let show = |b: &BodyRef| match b {
+                BodyRef::Id(i) => i.to_string(),
+                BodyRef::Name(n) => format!("{n:?}"),
+            };
+            return Err(format!(
+                "{}: agent.rigid_body = {}, but the formation file names {} for agent {}: \
+                 name the same rigid body in both (or in one)",
+                cfg.source_file,
+                show(a),
+                show(&b),
+                cfg.agent.id
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Connect to the mocap server, resolving a rigid body name to its id.
 pub fn connect_mocap(cfg: &AgentConfig) -> Result<Client, String> {
     let mut settings = mocap_settings(cfg)?;
@@ -228,6 +261,10 @@ pub fn run(a: Args) -> ExitCode {
         Ok(f) => f,
         Err(e) => return super::usage_error(e),
     };
+    let mut cfg = cfg;
+    if let Err(e) = body_from_formation(&mut cfg, formation.as_ref()) {
+        return super::usage_error(e);
+    }
     if path.is_none() && formation.is_none() {
         return super::usage_error(format!(
             "{}: path.source = \"planner\": needs a [formation] (the planner's messages are authenticated with its key)",
@@ -427,5 +464,41 @@ mod tests {
         let cfg = config::parse("a.toml", text).unwrap();
         assert_eq!(base_settings(&cfg).wheel_base, Some(0.3));
         assert_eq!(cfg.mpc_params().wheel_base, 0.3);
+    }
+
+    #[test]
+    fn the_formation_names_the_rigid_body_unless_the_agent_file_does_otherwise() {
+        use crate::config::BodyRef;
+        let text = include_str!("../../config/triangle/formation.toml").replacen(
+            "[agents.2]",
+            "[agents.2]\nrigid_body = \"create2\"",
+            1,
+        );
+        let f =
+            crate::formation::Formation::parse("f.toml", &text, spfc_hal::peer::Key::new(&[1; 32]))
+                .unwrap();
+        let agent = |id: u32, body: &str| {
+            let t = format!(
+                "[agent]\nid = {id}\n{body}[robot]\nport = \"/dev/null\"\n\
+                             [path]\nfrom = [0.0, 0.0, 0.0]\nto = [4.0, 3.0, 90.0]\nradius = 0.5\n"
+            );
+            config::parse("a.toml", &t).unwrap()
+        };
+        let mut c = agent(2, "");
+        body_from_formation(&mut c, Some(&f)).unwrap();
+        assert_eq!(c.agent.rigid_body, Some(BodyRef::Name("create2".into())));
+        assert_eq!(mocap_settings(&agent(1, "")).unwrap().body_id, 1);
+        let mut c = agent(2, "rigid_body = \"create2\"\n");
+        body_from_formation(&mut c, Some(&f)).unwrap();
+        let mut c = agent(2, "rigid_body = 5\n");
+        let e = body_from_formation(&mut c, Some(&f)).unwrap_err();
+        assert!(
+            e.contains("agent.rigid_body = 5, but") && e.contains("\"create2\" for agent 2"),
+            "{e}"
+        );
+        // Agent 1: the formation names nothing; the agent file's choice stands.
+        let mut c = agent(1, "rigid_body = 9\n");
+        body_from_formation(&mut c, Some(&f)).unwrap();
+        assert_eq!(c.agent.rigid_body, Some(BodyRef::Id(9)));
     }
 }

@@ -20,6 +20,7 @@
 //! ey_ref = 0.0                 # m, + left of the path direction
 //! address = "127.0.0.1:7101"   # consensus socket, IP:port
 //! neighbours = [2, 3]
+//! rigid_body = 7               # optional: its mocap rigid body for the station (id, or "name")
 //! ```
 //!
 //! Agents are keyed by id (`[agents.<id>]`), so a repeated id is a TOML error that names its
@@ -145,6 +146,8 @@ struct AgentToml {
     ey_ref: f64,
     address: String,
     neighbours: Vec<u32>,
+    #[serde(default)]
+    rigid_body: Option<crate::config::BodyRef>,
 }
 
 fn d_gain() -> f64 {
@@ -185,6 +188,10 @@ pub struct Member {
     pub address: SocketAddr,
     /// Ids of its neighbours, sorted, no duplicates.
     pub neighbours: Vec<u32>,
+    /// Its mocap rigid body (NatNet id or Motive name) as the station finds it; `None`: the
+    /// rigid body whose id is the agent id. (`spfc run` reads the agent file's
+    /// `agent.rigid_body`; the two name the same body.)
+    pub rigid_body: Option<crate::config::BodyRef>,
 }
 
 /// A validated formation table.
@@ -413,6 +420,13 @@ fn build(name: &str, text: String, t: FormationToml, key: Key) -> Result<Formati
     })
 }
 
+/// The rigid body a member is tracked as: its id (default: the agent id) or its name.
+fn body_key(m: &Member) -> crate::config::BodyRef {
+    m.rigid_body
+        .clone()
+        .unwrap_or(crate::config::BodyRef::Id(m.id as i32))
+}
+
 fn list(ids: impl IntoIterator<Item = u32>) -> String {
     let v: Vec<String> = ids.into_iter().map(|i| i.to_string()).collect();
     v.join(", ")
@@ -502,15 +516,46 @@ fn validate(t: &FormationToml) -> Result<Vec<Member>, Invalid> {
                 format!("the ids of other agents; agent {id} lists itself"),
             ));
         }
+        match &a.rigid_body {
+            Some(crate::config::BodyRef::Id(b)) if *b < 0 => {
+                return Err((
+                    at("rigid_body"),
+                    b.to_string(),
+                    "a NatNet rigid body id ≥ 0, or its name in Motive as a string".into(),
+                ));
+            }
+            Some(crate::config::BodyRef::Name(n)) if n.trim().is_empty() => {
+                return Err((
+                    at("rigid_body"),
+                    format!("{n:?}"),
+                    "a rigid body's name in Motive (non-empty), or its NatNet id".into(),
+                ));
+            }
+            _ => {}
+        }
         members.push(Member {
             id,
             delta_s: a.delta_s,
             ey_ref: a.ey_ref,
             address,
             neighbours,
+            rigid_body: a.rigid_body.clone(),
         });
     }
     members.sort_by_key(|m| m.id);
+    // Two agents cannot be one rigid body (by id, the default being the agent id, or by name).
+    for (i, m) in members.iter().enumerate() {
+        if let Some(o) = members[..i].iter().find(|o| body_key(o) == body_key(m)) {
+            return Err((
+                vec!["agents".into(), m.id.to_string(), "rigid_body".into()],
+                format!("{:?}", body_key(m)),
+                format!(
+                    "a rigid body of its own; agent {} is already that body",
+                    o.id
+                ),
+            ));
+        }
+    }
     let known = |id: u32| members.binary_search_by_key(&id, |m| m.id).ok();
     for m in &members {
         let key = m.id.to_string();

@@ -1,7 +1,9 @@
 //! The station's two ears: the NatNet stream (every rigid body's floor pose, through the hal
 //! client) and the agents' state messages (sent to the formation's `station` address).
 
+use super::bodies;
 use super::live::Live;
+use crate::formation::Member;
 use spfc_hal::natnet::{self, ClientSettings};
 use spfc_hal::peer::{self, Key, OperatorKey, message, report};
 use std::net::UdpSocket;
@@ -10,12 +12,33 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// Read frames until `stop`; reconnect (every second) when the server goes away.
-pub fn mocap(settings: ClientSettings, live: Arc<Mutex<Live>>, stop: Arc<AtomicBool>) {
+pub fn mocap(
+    settings: ClientSettings,
+    members: Vec<Member>,
+    live: Arc<Mutex<Live>>,
+    stop: Arc<AtomicBool>,
+) {
     while !stop.load(Ordering::Relaxed) {
         let mut client = match natnet::Client::connect(settings) {
             Ok(c) => c,
             Err(e) => {
                 set_mocap(&live, format!("not connected: {e}"));
+                std::thread::sleep(Duration::from_secs(1));
+                continue;
+            }
+        };
+        // Rigid body → agent, names looked up in this server's model list.
+        let names = if bodies::needs_names(&members) {
+            client
+                .rigid_body_names(Duration::from_secs(2))
+                .map_err(|e| format!("model definitions: {e}"))
+        } else {
+            Ok(Vec::new())
+        };
+        let map = match names.and_then(|n| bodies::resolve(&members, &n)) {
+            Ok(m) => m,
+            Err(e) => {
+                set_mocap(&live, e);
                 std::thread::sleep(Duration::from_secs(1));
                 continue;
             }
@@ -39,8 +62,12 @@ pub fn mocap(settings: ClientSettings, live: Arc<Mutex<Live>>, stop: Arc<AtomicB
                 let p = b.position.map(f64::from);
                 let q = b.orientation.map(f64::from);
                 let f = settings.up_axis.to_floor(p, q);
-                if f.x.is_finite() && f.y.is_finite() && f.theta.is_finite() {
-                    poses.push((b.id as u32, [f.x, f.y, f.theta]));
+                if f.x.is_finite()
+                    && f.y.is_finite()
+                    && f.theta.is_finite()
+                    && let Some(agent) = bodies::agent_of(&map, b.id)
+                {
+                    poses.push((agent, [f.x, f.y, f.theta]));
                 }
             }
             if let Ok(mut l) = live.lock() {

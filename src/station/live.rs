@@ -86,7 +86,7 @@ impl Live {
         self.agents.iter_mut().find(|a| a.id == id)
     }
 
-    /// A mocap pose of rigid body `id` (= agent id, the lab's convention).
+    /// A mocap pose of agent `id`'s rigid body ([`super::bodies`]).
     pub fn pose(&mut self, id: u32, p: [f64; 3], at: Instant) {
         if let Some(a) = self.agent_mut(id) {
             a.pose = Some((p, at));

@@ -3,6 +3,7 @@
 //! serves a live floor map with goal, Go, Stop all and Resume. The web stack lives here, on the
 //! lab PC, never in the robot's executive (`spfc run` does not link any of it in its loop).
 
+pub mod bodies;
 pub mod control;
 pub mod heard;
 pub mod http;
@@ -71,6 +72,7 @@ pub fn start(o: Options) -> Result<Running, String> {
     let stop = Arc::new(AtomicBool::new(false));
     let key = o.formation.key.clone();
     let operator = o.formation.operator.clone();
+    let members = o.formation.members().to_vec();
     let sh = Arc::new(http::Shared {
         formation: Arc::new(o.formation),
         station: Arc::new(o.station),
@@ -88,7 +90,7 @@ pub fn start(o: Options) -> Result<Running, String> {
     let (l, s) = (live.clone(), stop.clone());
     threads.push(spawn(
         "station-mocap",
-        Box::new(move || listen::mocap(o.mocap, l, s)),
+        Box::new(move || listen::mocap(o.mocap, members, l, s)),
     )?);
     let (l, s) = (live.clone(), stop.clone());
     threads.push(spawn(
