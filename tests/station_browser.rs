@@ -154,13 +154,15 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     std::fs::create_dir_all(&dir).unwrap();
     let formation = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/triangle/formation.toml");
     let scenario = dir.join("scenario.toml");
-    // A 1 m straight first path, so the formation is parked ~10 s after the start.
+    // A 1 m straight first path, so the formation is parked ~10 s after the start; agent 3's
+    // wheels are held from 0.3 s to 3 s after the start (it stalls, the page must say so).
     std::fs::write(
         &scenario,
         format!(
             "name = \"station\"\nformation = {:?}\nformed_after = 3.0\nduration = 30.0\n\
              [path]\nfrom = [0.0, 0.0, 0.0]\nto = [1.0, 0.0, 0.0]\nradius = 1.0\n\
-             [controller]\nwheel_speed_max = 0.5\n",
+             [controller]\nwheel_speed_max = 0.5\n\
+             [[fault]]\nagent = 3\nkind = \"hold\"\nfrom = 0.3\nto = 3.0\n",
             formation.display().to_string()
         ),
     )
@@ -233,9 +235,25 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
 
     let browser = webdriver::Browser::start(dir.join("chromium-profile"));
     browser.goto(&format!("http://{http}/?token={token}"));
-    // Parked at the end of the first path: every agent heard, every robot on the map.
+    // What the map (data-status) and the table (status cell) show for agent `id`.
+    let shown = |id: u32| {
+        browser
+            .eval(&format!(
+                "const g = document.querySelector('[data-agent=\"{id}\"]'), \
+                 c = document.querySelector('#agent-{id} [data-col=status]'); \
+                 return (g ? g.dataset.status : '?') + '/' + (c ? c.textContent : '?');"
+            ))
+            .as_str()
+            .unwrap()
+            .to_string()
+    };
+    // Parked at the end of the first path: every agent heard, every robot on the map. On the
+    // way, the held agent 3 is shown stalled (map and table, and in /api/state).
+    let (mut stalled_page, mut stalled_api) = (false, false);
     wait_for(Duration::from_secs(40), "the first path done", || {
         let s = state(&http);
+        stalled_api |= s["agents"][2]["status"] == "stalled" && s["agents"][2]["stalled"] == true;
+        stalled_page |= shown(3) == "stalled/stalled";
         s["agents"]
             .as_array()
             .unwrap()
@@ -243,6 +261,11 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
             .all(|a| a["status"] == "parked")
             && page_robots(&browser).len() == 3
     });
+    eprintln!("held agent 3 shown stalled: page {stalled_page}, /api/state {stalled_api}");
+    assert!(
+        stalled_page && stalled_api,
+        "the held agent was never shown stalled"
+    );
 
     // The agents' status reports (issue 18): battery, OI mode, control-step p99, neighbours
     // heard, consensus loss and reason, in /api/state and in the page's table.
@@ -525,17 +548,6 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     // SAFETY: kill(2) on a process of our own demo.
     unsafe { libc_kill(agent3, 9) };
     let killed = Instant::now();
-    let shown = |id: u32| {
-        browser
-            .eval(&format!(
-                "const g = document.querySelector('[data-agent=\"{id}\"]'), \
-                 c = document.querySelector('#agent-{id} [data-col=status]'); \
-                 return (g ? g.dataset.status : '?') + '/' + (c ? c.textContent : '?');"
-            ))
-            .as_str()
-            .unwrap()
-            .to_string()
-    };
     wait_for(Duration::from_secs(5), "agent 3 silent on the page", || {
         shown(3) == "silent/silent"
     });
