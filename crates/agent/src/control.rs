@@ -47,6 +47,8 @@ pub struct ControlIo {
     pub rows: HeapProd<Row>,
     pub drops: Arc<AtomicU64>,
     pub dropped_commands: Arc<AtomicU64>,
+    /// The status report's board (formation with a station), filled after each step.
+    pub status: Option<Arc<crate::status::Board>>,
 }
 
 /// What the control loop counted.
@@ -177,6 +179,17 @@ pub fn run(
         };
         if io.rows.try_push(row).is_err() {
             io.drops.fetch_add(1, Ordering::Relaxed);
+        }
+        if let Some(b) = &io.status {
+            let facts = crate::status::StepFacts {
+                reason: t.out.reason,
+                stalled: t.out.stalled || t.out.reason == Reason::Stalled,
+                degraded: row.degraded,
+                neighbours_heard: row.neighbours as usize,
+                neighbours_total: agent.team().map_or(0, |m| m.table.len()),
+                consensus: link.as_ref().map(|l| l.counters(&agent)),
+            };
+            b.publish(&facts, &state);
         }
         steps += 1;
         // Phase-lock the deadline to just after mocap frame arrivals, so the pose the

@@ -67,17 +67,32 @@ where
     // Each real-time thread reports what it got, once, at its start.
     let (grant_tx, grant_rx) = crossbeam_channel::bounded::<rt::Grant>(8);
     let wire = Arc::new(WireCounters::default());
-    let (link, consensus_thread) = match formation {
+    // The lab station's status report (issue 18): the control loop fills the board.
+    let step_p99 = Arc::new(AtomicU64::new(0));
+    let (link, consensus_thread, status) = match formation {
         Some(f) => {
+            let ip = f
+                .socket
+                .local_addr()
+                .map_err(|e| format!("consensus socket: {e}"))?
+                .ip();
+            let st = status::start(
+                &f.formation,
+                ip,
+                cfg.agent.id,
+                &step_p99,
+                (&fault, &stop),
+                &prefix,
+            )?;
             let (link, body) = formation_link(f, cfg.agent.id, &prefix, &wire, &stop, epoch)?;
             let grants = grant_tx.clone();
             let t = spawn("spfc-consensus", &fault, &stop, move || {
                 let _ = grants.try_send(rt::make_realtime(rt::Role::Consensus, rt_prio, None));
                 body(lat_peer)
             });
-            (Some(link), Some(t))
+            (Some(link), Some(t), st)
         }
-        None => (None, None),
+        None => (None, None, None),
     };
     let rt_threads = 3 + usize::from(consensus_thread.is_some());
 
@@ -118,6 +133,7 @@ where
             rows: rows_in,
             drops: drops.clone(),
             dropped_commands: dropped_commands.clone(),
+            status: status.as_ref().map(|(b, _)| b.clone()),
         };
         let settings = ControlSettings {
             period: Duration::from_secs_f64(cfg.controller.period),
@@ -149,7 +165,8 @@ where
         let log = std::io::BufWriter::new(files.latency);
         spawn("spfc-latency", &fault, &stop, move || {
             let c = vec![c1, c2, c3, c4];
-            latency::run_monitor(Monitor::new(c), log, period, prefix, ls, Some(intervals_tx))
+            let m = Monitor::new(c).with_step_p99(step_p99);
+            latency::run_monitor(m, log, period, prefix, ls, Some(intervals_tx))
         })
     };
 
@@ -166,6 +183,9 @@ where
     stop.store(true, Ordering::SeqCst);
     let _ = mocap.join();
     if let Some(t) = consensus_thread {
+        let _ = t.join();
+    }
+    if let Some((_, t)) = status {
         let _ = t.join();
     }
     logger_stop.store(true, Ordering::SeqCst);

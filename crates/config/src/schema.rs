@@ -6,13 +6,9 @@ use serde::Deserialize;
 use spfc_core::mpc::MpcParams;
 use std::path::{Path as FsPath, PathBuf};
 
-/// Which mocap rigid body is this robot: by NatNet id or by its name in Motive.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(untagged)]
-pub enum BodyRef {
-    Id(i32),
-    Name(String),
-}
+/// Which mocap rigid body is this robot (defined beside the formation table, which names
+/// them too).
+pub use spfc_core::formation::BodyRef;
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -4,6 +4,7 @@
 //! all drive this same code.
 
 pub mod predict;
+mod reason_code;
 pub mod stall;
 mod step;
 

@@ -24,7 +24,7 @@ pub mod table;
 pub use cap::{CapLimits, SpeedCap};
 pub use consensus::{ConsensusSettings, Reference, reference_profile, reference_speed};
 pub use neighbours::{Counters, NeighbourState, NeighbourTable, Rejection};
-pub use table::{Formation, FormationSection, Member};
+pub use table::{BodyRef, Formation, FormationSection, Member};
 
 use crate::path::{Path, PathError, Pose2};
 use spfc_wire::{self as peer, path_msg};

@@ -61,6 +61,9 @@ pub struct Counters {
     pub timeouts: u64,
     /// Times a dropped neighbour came back.
     pub rejoins: u64,
+    /// Sequence numbers skipped between accepted messages of one sender epoch: messages lost
+    /// on the way (shown by the lab station).
+    pub lost: u64,
 }
 
 impl Counters {
@@ -105,6 +108,8 @@ struct Slot {
     active: bool,
     /// Was dropped for silence at least once since it last spoke.
     dropped: bool,
+    /// Its messages refused (other path, stale, non-finite) since the last one taken: not lost.
+    refused: u64,
 }
 
 /// Liveness of the neighbours after an [`NeighbourTable::update`].
@@ -153,6 +158,7 @@ impl NeighbourTable {
                 high: None,
                 active: false,
                 dropped: false,
+                refused: 0,
             })
             .collect();
         Some(NeighbourTable {
@@ -204,6 +210,15 @@ impl NeighbourTable {
                     c.rejoins += 1;
                     slot.dropped = false;
                 }
+                if let Some((epoch, seq, _)) = slot.high
+                    && epoch == msg.epoch
+                {
+                    // Saturating: a far-future sequence (u64::MAX) may be followed, after the window,
+                    // by a lower one (see the far-future test).
+                    let gap = msg.sequence.saturating_sub(seq).saturating_sub(1);
+                    c.lost += gap.saturating_sub(slot.refused);
+                }
+                slot.refused = 0;
                 slot.high = Some((msg.epoch, msg.sequence, msg.sent_ns));
                 slot.active = true;
                 slot.last = Some(NeighbourState {
@@ -220,6 +235,13 @@ impl NeighbourTable {
                 Ok(())
             }
             Err(why) => {
+                if matches!(
+                    why,
+                    Rejection::OtherPath | Rejection::Stale | Rejection::NonFinite
+                ) && let Some(slot) = self.slots.iter_mut().find(|s| s.id == msg.agent)
+                {
+                    slot.refused += 1;
+                }
                 match why {
                     Rejection::UnknownAgent => c.unknown_agent += 1,
                     Rejection::NotNeighbour => c.not_neighbour += 1,
@@ -399,6 +421,16 @@ neighbours = [3]
         assert_eq!(t.get(3).unwrap().delta_s, -1.0);
         assert_eq!(t.active().count(), 2);
         assert_eq!(t.counters().accepted, 3);
+        // Agent 1's sequence 1 → 5: three messages lost on the way.
+        assert_eq!(t.counters().lost, 3);
+        // 6 refused (another path), 7 taken: 6 was not lost.
+        let other = Repr {
+            path_hash: 1,
+            ..msg_at(1, 6, 1.3, 0.15)
+        };
+        assert_eq!(take(&mut t, &other, 0.15), Err(Rejection::OtherPath));
+        assert_eq!(take(&mut t, &msg_at(1, 7, 1.3, 0.15), 0.15), Ok(()));
+        assert_eq!(t.counters().lost, 3);
         assert!(!t.update(0.2).degraded());
     }
 
@@ -456,6 +488,7 @@ neighbours = [3]
                 non_finite: 3,
                 timeouts: 0,
                 rejoins: 0,
+                lost: 0,
             }
         );
         assert_eq!(c.rejected(), 10);
@@ -577,6 +610,8 @@ neighbours = [3]
             ..msg_at(1, 1, 0.0, 1.1)
         };
         assert_eq!(take(&mut t, &m, 1.1), Ok(()));
+        // 500 → 1 across epochs is a restart, not 499 lost messages.
+        assert_eq!(t.counters().lost, 0);
         // A message of the old epoch, even with a higher sequence, is a replay now.
         assert_eq!(
             take(&mut t, &msg_at(1, 501, 0.0, 1.15), 1.15),
