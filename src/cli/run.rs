@@ -249,84 +249,13 @@ fn until_stopped<T: Send + 'static>(
 }
 
 pub fn run(a: Args) -> ExitCode {
-    let cfg = match config::load(&a.config) {
-        Ok(c) => c,
-        Err(e) => return super::usage_error(e),
-    };
-    let path = match config::build_path(&cfg) {
+    let (cfg, path, setup) = match prepare(&a) {
         Ok(p) => p,
-        Err(e) => return super::usage_error(e),
-    };
-    let formation = match config::load_formation(&cfg, path.as_ref()) {
-        Ok(f) => f,
-        Err(e) => return super::usage_error(e),
-    };
-    let mut cfg = cfg;
-    if let Err(e) = body_from_formation(&mut cfg, formation.as_ref()) {
-        return super::usage_error(e);
-    }
-    if path.is_none() && formation.is_none() {
-        return super::usage_error(format!(
-            "{}: path.source = \"planner\": needs a [formation] (the planner's messages are authenticated with its key)",
-            cfg.source_file
-        ));
-    }
-    let setup = match (&cfg.formation, formation) {
-        (Some(sec), Some(f)) => {
-            let addr = match sec.bind_addr(&cfg.source_file, &f, cfg.agent.id) {
-                Ok(a) => a,
-                Err(e) => return super::usage_error(e),
-            };
-            let socket = match std::net::UdpSocket::bind(addr) {
-                Ok(s) => s,
-                Err(e) => {
-                    spfc_logs::say!("agent{}: consensus socket {addr}: {e}", cfg.agent.id);
-                    return ExitCode::from(1);
-                }
-            };
-            let state_file = cfg
-                .resolve(sec.state_dir.as_deref().unwrap_or(&cfg.log.dir))
-                .join("operator.last");
-            let operator_last = match config::operator_number::load_operator_number(&state_file) {
-                Ok(n) => n,
-                Err(e) => return super::usage_error(e),
-            };
-            if f.test_keys {
-                eprintln!(
-                    "agent{}: warning: formation {:?} uses test keys (test_keys = true): anyone \
-                     with the spfc repository can command it; for a real lab run `spfc keygen`",
-                    cfg.agent.id, f.name
-                );
-            }
-            Some(executive::FormationSetup {
-                formation: f,
-                latency: sec.latency,
-                socket,
-                state_file,
-                operator_last,
-            })
-        }
-        _ => None,
+        Err(code) => return code,
     };
     let stop = Arc::new(AtomicBool::new(false));
-    // A dropped ssh session (SIGHUP) or Ctrl-\\ (SIGQUIT) ends the run like SIGTERM: robot
-    // stopped, OI left, logs and summary.json written. SIGPIPE is already ignored by Rust's
-    // runtime, and nothing here writes to stderr except through `say!`.
-    use signal_hook::consts::{SIGHUP, SIGINT, SIGQUIT, SIGTERM};
-    for sig in [SIGINT, SIGTERM, SIGHUP, SIGQUIT] {
-        if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
-            spfc_logs::say!("spfc run: cannot install signal handler: {e}");
-            return ExitCode::from(1);
-        }
-    }
-    // A panic anywhere stops the robot before anything is reported: the flag first (the control
-    // loop turns it into a stop command within a period), then the message.
-    {
-        let stop = stop.clone();
-        std::panic::set_hook(Box::new(move |info| {
-            stop.store(true, std::sync::atomic::Ordering::SeqCst);
-            spfc_logs::say!("spfc run: {info}; stopping the robot");
-        }));
+    if let Err(code) = install_handlers(&stop) {
+        return code;
     }
     let guardian = match start_guardian(&cfg) {
         Ok(g) => g,
@@ -405,6 +334,115 @@ pub fn run(a: Args) -> ExitCode {
             return ExitCode::from(1);
         }
     };
+    report_done(&cfg, &report);
+    spfc_logs::say::flush(Duration::from_secs(1));
+    if report.faulted {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    }
+}
+
+/// The agent file, its path and its formation set-up (socket bound, operator number read);
+/// a problem is a usage error (exit 2), a socket that cannot be bound exit 1.
+fn prepare(
+    a: &Args,
+) -> Result<
+    (
+        AgentConfig,
+        Option<spfc_core::path::Path>,
+        Option<executive::FormationSetup>,
+    ),
+    ExitCode,
+> {
+    let cfg = match config::load(&a.config) {
+        Ok(c) => c,
+        Err(e) => return Err(super::usage_error(e)),
+    };
+    let path = match config::build_path(&cfg) {
+        Ok(p) => p,
+        Err(e) => return Err(super::usage_error(e)),
+    };
+    let formation = match config::load_formation(&cfg, path.as_ref()) {
+        Ok(f) => f,
+        Err(e) => return Err(super::usage_error(e)),
+    };
+    let mut cfg = cfg;
+    if let Err(e) = body_from_formation(&mut cfg, formation.as_ref()) {
+        return Err(super::usage_error(e));
+    }
+    if path.is_none() && formation.is_none() {
+        return Err(super::usage_error(format!(
+            "{}: path.source = \"planner\": needs a [formation] (the planner's messages are authenticated with its key)",
+            cfg.source_file
+        )));
+    }
+    let setup = match (&cfg.formation, formation) {
+        (Some(sec), Some(f)) => {
+            let addr = match sec.bind_addr(&cfg.source_file, &f, cfg.agent.id) {
+                Ok(a) => a,
+                Err(e) => return Err(super::usage_error(e)),
+            };
+            let socket = match std::net::UdpSocket::bind(addr) {
+                Ok(s) => s,
+                Err(e) => {
+                    spfc_logs::say!("agent{}: consensus socket {addr}: {e}", cfg.agent.id);
+                    return Err(ExitCode::from(1));
+                }
+            };
+            let state_file = cfg
+                .resolve(sec.state_dir.as_deref().unwrap_or(&cfg.log.dir))
+                .join("operator.last");
+            let operator_last = match config::operator_number::load_operator_number(&state_file) {
+                Ok(n) => n,
+                Err(e) => return Err(super::usage_error(e)),
+            };
+            if f.test_keys {
+                eprintln!(
+                    "agent{}: warning: formation {:?} uses test keys (test_keys = true): anyone \
+                     with the spfc repository can command it; for a real lab run `spfc keygen`",
+                    cfg.agent.id, f.name
+                );
+            }
+            Some(executive::FormationSetup {
+                formation: f,
+                latency: sec.latency,
+                socket,
+                state_file,
+                operator_last,
+            })
+        }
+        _ => None,
+    };
+    Ok((cfg, path, setup))
+}
+
+/// SIGINT, SIGTERM, SIGHUP and SIGQUIT set `stop`; a panic sets it before anything is said.
+fn install_handlers(stop: &Arc<AtomicBool>) -> Result<(), ExitCode> {
+    // A dropped ssh session (SIGHUP) or Ctrl-\\ (SIGQUIT) ends the run like SIGTERM: robot
+    // stopped, OI left, logs and summary.json written. SIGPIPE is already ignored by Rust's
+    // runtime, and nothing here writes to stderr except through `say!`.
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGQUIT, SIGTERM};
+    for sig in [SIGINT, SIGTERM, SIGHUP, SIGQUIT] {
+        if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
+            spfc_logs::say!("spfc run: cannot install signal handler: {e}");
+            return Err(ExitCode::from(1));
+        }
+    }
+    // A panic anywhere stops the robot before anything is reported: the flag first (the control
+    // loop turns it into a stop command within a period), then the message.
+    {
+        let stop = stop.clone();
+        std::panic::set_hook(Box::new(move |info| {
+            stop.store(true, std::sync::atomic::Ordering::SeqCst);
+            spfc_logs::say!("spfc run: {info}; stopping the robot");
+        }));
+    }
+    Ok(())
+}
+
+/// The run's end in words, and `summary.json`.
+fn report_done(cfg: &AgentConfig, report: &executive::RunReport) {
     spfc_logs::say!(
         "agent{}: done: {} steps, {} overruns, {} telemetry rows, {} dropped samples, {} dropped commands, last: {}",
         cfg.agent.id,
@@ -444,12 +482,6 @@ pub fn run(a: Args) -> ExitCode {
             s.p99_us,
             s.max_us
         );
-    }
-    spfc_logs::say::flush(Duration::from_secs(1));
-    if report.faulted {
-        ExitCode::from(1)
-    } else {
-        ExitCode::SUCCESS
     }
 }
 

@@ -10,6 +10,10 @@ use crate::serial::{Command, SerialIo};
 
 /// Run one agent until `stop` (SIGINT/SIGTERM), a panic, or (with `exit_at_end`) the end of
 /// the path. `open_base` runs on the serial thread, which owns the port from then on.
+///
+/// Long on purpose: every hand-off (channel, ring, buffer) is made here and its two ends are
+/// given to their threads here, so the wiring the module documentation describes reads in
+/// one place; the threads' bodies are in their own files.
 pub fn run<B, FB, P>(
     cfg: &AgentConfig,
     path: Option<Path>,
@@ -63,34 +67,22 @@ where
     )
     .map_err(|e| spfc_logs::say!("{prefix}: warning: no MCAP recording: {e}"))
     .ok();
-    let rt_prio = cfg.threads.priority.top();
     // Each real-time thread reports what it got, once, at its start.
     let (grant_tx, grant_rx) = crossbeam_channel::bounded::<rt::Grant>(8);
+    let threads = Spawner {
+        fault: fault.clone(),
+        stop: stop.clone(),
+        rt_prio: cfg.threads.priority.top(),
+        grants: grant_tx,
+    };
     let wire = Arc::new(WireCounters::default());
     // The lab station's status report (issue 18): the control loop fills the board.
     let step_p99 = Arc::new(AtomicU64::new(0));
     let (link, consensus_thread, status) = match formation {
         Some(f) => {
-            let ip = f
-                .socket
-                .local_addr()
-                .map_err(|e| format!("consensus socket: {e}"))?
-                .ip();
-            let st = status::start(
-                &f.formation,
-                ip,
-                cfg.agent.id,
-                &step_p99,
-                (&fault, &stop),
-                &prefix,
-            )?;
-            let (link, body) = formation_link(f, cfg.agent.id, &prefix, &wire, &stop, epoch)?;
-            let grants = grant_tx.clone();
-            let t = spawn("spfc-consensus", &fault, &stop, move || {
-                let _ = grants.try_send(rt::make_realtime(rt::Role::Consensus, rt_prio, None));
-                body(lat_peer)
-            });
-            (Some(link), Some(t), st)
+            let (link, t, st) =
+                start_formation(f, cfg.agent.id, &prefix, &wire, &step_p99, &threads, epoch)?;
+            (Some(link), Some(t(lat_peer)), st)
         }
         None => (None, None, None),
     };
@@ -104,10 +96,9 @@ where
             latency: lat_mocap,
             drops: drops.clone(),
         };
-        let (stop2, prefix, grants) = (stop.clone(), prefix.clone(), grant_tx.clone());
-        spawn("spfc-mocap", &fault, &stop, move || {
-            let _ = grants.try_send(rt::make_realtime(rt::Role::Mocap, rt_prio, None));
-            mocap::run(pose_source, out, &stop2, &prefix)
+        let (stop, prefix) = (stop.clone(), prefix.clone());
+        threads.rt(rt::Role::Mocap, None, move || {
+            mocap::run(pose_source, out, &stop, &prefix)
         })
     };
     let serial = {
@@ -117,10 +108,9 @@ where
             latency: lat_ser,
             drops: drops.clone(),
         };
-        let (stop2, prefix, grants) = (stop.clone(), prefix.clone(), grant_tx.clone());
-        spawn("spfc-serial", &fault, &stop, move || {
-            let _ = grants.try_send(rt::make_realtime(rt::Role::Serial, rt_prio, None));
-            serial::run(open_base, io, &stop2, &prefix)
+        let (stop, prefix) = (stop.clone(), prefix.clone());
+        threads.rt(rt::Role::Serial, None, move || {
+            serial::run(open_base, io, &stop, &prefix)
         })
     };
     let control = {
@@ -135,19 +125,10 @@ where
             dropped_commands: dropped_commands.clone(),
             status: status.as_ref().map(|(b, _)| b.clone()),
         };
-        let settings = ControlSettings {
-            period: Duration::from_secs_f64(cfg.controller.period),
-            pose_wait: Duration::from_secs_f64(cfg.controller.pose_wait),
-            phase_lock: cfg.controller.phase_lock,
-            max_latency: cfg.mocap.max_latency,
-            safety: cfg.safety.clone(),
-            exit_at_end: opts.exit_at_end,
-            deadline: opts.duration.map(|d| epoch + Duration::from_secs_f64(d)),
-        };
-        let (stop2, cpu) = (stop.clone(), cfg.threads.control_cpu);
-        spawn("spfc-control", &fault, &stop, move || {
-            let _ = grant_tx.try_send(rt::make_realtime(rt::Role::Control, rt_prio, cpu));
-            control::run(agent, link, io, settings, &stop2, epoch)
+        let settings = control_settings(cfg, &opts, epoch);
+        let stop = stop.clone();
+        threads.rt(rt::Role::Control, cfg.threads.control_cpu, move || {
+            control::run(agent, link, io, settings, &stop, epoch)
         })
     };
 
@@ -155,7 +136,7 @@ where
     let logger = {
         let (ls, prefix) = (logger_stop.clone(), prefix.clone());
         let file = files.telemetry;
-        spawn("spfc-log", &fault, &stop, move || {
+        threads.normal("spfc-log", move || {
             telemetry::run_logger(rows_out, Some(file), recording, prefix, ls)
         })
     };
@@ -163,9 +144,8 @@ where
         let (ls, prefix) = (logger_stop.clone(), prefix.clone());
         let period = Duration::from_secs_f64(cfg.log.summary_period);
         let log = std::io::BufWriter::new(files.latency);
-        spawn("spfc-latency", &fault, &stop, move || {
-            let c = vec![c1, c2, c3, c4];
-            let m = Monitor::new(c).with_step_p99(step_p99);
+        threads.normal("spfc-latency", move || {
+            let m = Monitor::new(vec![c1, c2, c3, c4]).with_step_p99(step_p99);
             latency::run_monitor(m, log, period, prefix, ls, Some(intervals_tx))
         })
     };
@@ -175,51 +155,166 @@ where
     if let Some(w) = rt::refusal_warning(&realtime, &mlock, memory_lock.is_some()) {
         spfc_logs::say!("{prefix}: warning: {w}");
     }
+    let running = Running {
+        control,
+        serial,
+        mocap,
+        consensus: consensus_thread,
+        status: status.map(|(_, t)| t),
+        logger,
+        monitor,
+        logger_stop,
+    };
+    let mut report = running.join(&stop, &fault);
+    report.dropped_samples = drops.load(Ordering::Relaxed);
+    report.dropped_commands = dropped_commands.load(Ordering::Relaxed);
+    report.wire = report.consensus.map(|_| wire.to_json());
+    report.realtime = realtime;
+    report.memory_lock = memory_lock;
+    Ok(report)
+}
 
-    let control_result = control.join().ok().flatten();
-    // The control loop has sent its last command (a stop); the serial thread drains the
-    // channel, then shuts the robot down.
-    let serial_ok = serial.join().ok().flatten();
-    stop.store(true, Ordering::SeqCst);
-    let _ = mocap.join();
-    if let Some(t) = consensus_thread {
-        let _ = t.join();
+type Thread<T> = std::thread::JoinHandle<Option<T>>;
+
+/// The threads of a running agent, joined in the order that leaves the robot stopped.
+struct Running {
+    control: Thread<ControlOutcome>,
+    serial: Thread<Option<BaseState>>,
+    mocap: Thread<()>,
+    consensus: Option<Thread<()>>,
+    status: Option<Thread<u64>>,
+    logger: Thread<telemetry::LogOutcome>,
+    monitor: Thread<Vec<StageSummary>>,
+    logger_stop: Arc<AtomicBool>,
+}
+
+impl Running {
+    /// Wait for the control loop to end, then stop the rest in order; the report's counters
+    /// of the shared rings and the real-time grants are the caller's to fill.
+    fn join(self, stop: &AtomicBool, fault: &AtomicBool) -> RunReport {
+        let control = self.control.join().ok().flatten();
+        // The control loop has sent its last command (a stop); the serial thread drains the
+        // channel, then shuts the robot down.
+        let serial = self.serial.join().ok().flatten();
+        stop.store(true, Ordering::SeqCst);
+        let _ = self.mocap.join();
+        if let Some(t) = self.consensus {
+            let _ = t.join();
+        }
+        if let Some(t) = self.status {
+            let _ = t.join();
+        }
+        self.logger_stop.store(true, Ordering::SeqCst);
+        let log = self.logger.join().ok().flatten().unwrap_or_default();
+        let latency = self.monitor.join().ok().flatten().unwrap_or_default();
+        let faulted =
+            fault.load(Ordering::SeqCst) || control.is_none() || !matches!(serial, Some(Some(_)));
+        let c = control.unwrap_or(ControlOutcome {
+            steps: 0,
+            overruns: 0,
+            consensus: None,
+        });
+        RunReport {
+            faulted,
+            steps: c.steps,
+            overruns: c.overruns,
+            telemetry_rows: log.rows,
+            telemetry_write_errors: log.write_errors,
+            messages_dropped: spfc_logs::say::dropped(),
+            dropped_samples: 0,
+            dropped_commands: 0,
+            last_reason: log.last,
+            latency,
+            base: serial.flatten(),
+            consensus: c.consensus,
+            wire: None,
+            realtime: Vec::new(),
+            memory_lock: None,
+        }
     }
-    if let Some((_, t)) = status {
-        let _ = t.join();
+}
+
+/// The formation's side: the control loop's link, the status reporter (when the formation
+/// has a station) and a starter for the consensus thread (given its latency ring).
+#[allow(clippy::type_complexity)]
+fn start_formation(
+    f: FormationSetup,
+    me: u32,
+    prefix: &str,
+    wire: &Arc<WireCounters>,
+    step_p99: &Arc<AtomicU64>,
+    threads: &Spawner,
+    epoch: Instant,
+) -> Result<
+    (
+        Link,
+        impl FnOnce(ringbuf::HeapProd<Sample>) -> Thread<()>,
+        Option<status::Started>,
+    ),
+    String,
+> {
+    let ip = f
+        .socket
+        .local_addr()
+        .map_err(|e| format!("consensus socket: {e}"))?
+        .ip();
+    let st = status::start(
+        &f.formation,
+        ip,
+        me,
+        step_p99,
+        (&threads.fault, &threads.stop),
+        prefix,
+    )?;
+    let (link, body) = formation_link(f, me, prefix, wire, &threads.stop, epoch)?;
+    let start = move |lat: ringbuf::HeapProd<Sample>| {
+        threads.rt(rt::Role::Consensus, None, move || body(lat))
+    };
+    Ok((link, start, st))
+}
+
+/// Starts the executive's threads: each catches its own panic (a fault that stops the robot),
+/// and a real-time one first asks for its priority and reports what the OS granted.
+struct Spawner {
+    fault: Arc<AtomicBool>,
+    stop: Arc<AtomicBool>,
+    rt_prio: Option<u8>,
+    grants: crossbeam_channel::Sender<rt::Grant>,
+}
+
+impl Spawner {
+    fn rt<T: Send + 'static>(
+        &self,
+        role: rt::Role,
+        cpu: Option<usize>,
+        f: impl FnOnce() -> T + Send + 'static,
+    ) -> std::thread::JoinHandle<Option<T>> {
+        let (grants, prio) = (self.grants.clone(), self.rt_prio);
+        spawn(role.thread_name(), &self.fault, &self.stop, move || {
+            let _ = grants.try_send(rt::make_realtime(role, prio, cpu));
+            f()
+        })
     }
-    logger_stop.store(true, Ordering::SeqCst);
-    let log = logger.join().ok().flatten().unwrap_or_default();
-    let lat = monitor.join().ok().flatten().unwrap_or_default();
-    let faulted = fault.load(Ordering::SeqCst)
-        || control_result.is_none()
-        || !matches!(serial_ok, Some(Some(_)));
-    let ControlOutcome {
-        steps,
-        overruns,
-        consensus,
-    } = control_result.unwrap_or(ControlOutcome {
-        steps: 0,
-        overruns: 0,
-        consensus: None,
-    });
-    Ok(RunReport {
-        faulted,
-        steps,
-        overruns,
-        telemetry_rows: log.rows,
-        telemetry_write_errors: log.write_errors,
-        messages_dropped: spfc_logs::say::dropped(),
-        dropped_samples: drops.load(Ordering::Relaxed),
-        dropped_commands: dropped_commands.load(Ordering::Relaxed),
-        last_reason: log.last,
-        latency: lat,
-        base: serial_ok.flatten(),
-        consensus,
-        wire: consensus.map(|_| wire.to_json()),
-        realtime,
-        memory_lock,
-    })
+
+    fn normal<T: Send + 'static>(
+        &self,
+        name: &str,
+        f: impl FnOnce() -> T + Send + 'static,
+    ) -> std::thread::JoinHandle<Option<T>> {
+        spawn(name, &self.fault, &self.stop, f)
+    }
+}
+
+fn control_settings(cfg: &AgentConfig, opts: &RunOptions, epoch: Instant) -> ControlSettings {
+    ControlSettings {
+        period: Duration::from_secs_f64(cfg.controller.period),
+        pose_wait: Duration::from_secs_f64(cfg.controller.pose_wait),
+        phase_lock: cfg.controller.phase_lock,
+        max_latency: cfg.mocap.max_latency,
+        safety: cfg.safety.clone(),
+        exit_at_end: opts.exit_at_end,
+        deadline: opts.duration.map(|d| epoch + Duration::from_secs_f64(d)),
+    }
 }
 
 /// The run's log folder (the previous run's logs kept) and its two files.

@@ -128,6 +128,9 @@ fn plane_error(path: &Path, s1: f64, ds: f64, ey_ref: f64, x: f64, y: f64) -> f6
 /// Compute the metrics. `start_s` is when the formation started moving; "formed" means from
 /// `start_s + formed_after_s` on. Errors are measured while the robot is on the path
 /// (0 ≤ s ≤ length) and, for formation errors, while the leader is too.
+///
+/// Long on purpose: one pass over the traces computes every figure of the thesis's tables side
+/// by side, with the same windows; the figures' definitions read together.
 pub fn compute(
     scenario: &str,
     path: &Path,

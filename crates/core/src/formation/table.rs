@@ -444,6 +444,8 @@ fn list(ids: impl IntoIterator<Item = u32>) -> String {
     v.join(", ")
 }
 
+/// Long on purpose: a flat list of checks, one per key in the file's order, each naming its
+/// key; split up, the list of what a formation file must satisfy would no longer read in one place.
 fn validate(t: &FormationToml) -> Result<Vec<Member>, Invalid> {
     if t.name.trim().is_empty() {
         return Err(invalid(&["name"], "\"\"", "a non-empty formation name"));

@@ -4,6 +4,7 @@
 
 pub mod collect;
 pub mod forge;
+mod launch;
 pub mod netns;
 pub mod operator;
 pub mod out_dir;
@@ -12,12 +13,12 @@ pub mod record;
 pub mod report;
 pub mod setup;
 pub mod soak;
+mod watch;
 
 pub use report::{table, thesis_row};
 
 use crate::metrics::{self, Hold, Metrics};
 use crate::scenario::Scenario;
-use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
@@ -115,334 +116,31 @@ impl Outcome {
 /// `"complete"` and the reasons when it is not).
 pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outcome, String> {
     let out = &out_dir::prepare(&o.out)?;
-    let n = s.formation.members().len();
-    let mut ports = setup::Ports::pick(n).map_err(|e| format!("ports: {e}"))?;
-    // Declared before the processes, so it is dropped (namespaces deleted) after them.
-    let mut lab = match &o.netns {
-        Some(no) => Some(netns::create(n, no, o.seed, &mut ports.hosts)?),
-        None => None,
-    };
-    let mut recorder = None;
-    if o.record_replay {
-        if lab.is_some() {
-            return Err("--record-replay runs on loopback only (not with --netns)".into());
-        }
-        let socks: Vec<std::net::UdpSocket> = (0..n)
-            .map(|_| std::net::UdpSocket::bind("127.0.0.1:0"))
-            .collect::<Result<_, _>>()
-            .map_err(|e| format!("recorder: {e}"))?;
-        ports.relays = socks
-            .iter()
-            .map(|s| s.local_addr().map(|a| a.port()))
-            .collect::<Result<_, _>>()
-            .map_err(|e| format!("recorder: {e}"))?;
-        let to = ports
-            .agents
-            .iter()
-            .map(|p| std::net::SocketAddr::from(([127, 0, 0, 1], *p)))
-            .collect();
-        recorder = Some(record::Recorder::start(socks, to));
-    }
-    setup::write_formation(s, &ports, out).map_err(|e| format!("formation: {e}"))?;
-    if o.station.is_some() {
-        station_in_formation(s, out)?;
-    }
-    let agent_files =
-        setup::write_agents(s, &ports, out).map_err(|e| format!("agent files: {e}"))?;
-    // The formation starts ~4 s after the emulator: agents start, connect, get the path.
-    let start_in = 4.0;
-    let emu_t0 = Instant::now();
-    let emu_t0_unix_ns = spfc_hal::clock::unix_ns();
-    let mut procs = Procs(Vec::new());
-    let emu_log = out.join("lab-emu.log");
-    let mut emu_args = setup::lab_emu_args(s, &ports, out, start_in, o.seed);
-    // Held: the emulator runs for a day (the demo ends it on Ctrl-C).
-    if o.hold
-        && let Some(i) = emu_args.iter().position(|a| a == "--duration")
-    {
-        emu_args[i + 1] = "86400".into();
-    }
-    let mut emu_cmd = Command::new(spfc_exe());
-    emu_cmd
-        .args(emu_args)
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&emu_log).map_err(|e| e.to_string())?);
-    if let Some(l) = &lab {
-        netns::enter_on_spawn(&mut emu_cmd, netns::open(&l.emu)?);
-    }
-    let mut emu = emu_cmd.spawn().map_err(|e| format!("lab-emu: {e}"))?;
-    let ready = wait_ready(&mut emu, &emu_log, "lab-emu", Duration::from_secs(10));
-    procs.0.push(emu);
-    if let Err(e) = ready {
-        return Err(format!("{e}\n{}", log_tail(&emu_log, 10)));
-    }
-    for (i, (m, f)) in s.formation.members().iter().zip(&agent_files).enumerate() {
-        let log = std::fs::File::create(out.join(format!("agent{}.log", m.id)))
-            .map_err(|e| e.to_string())?;
-        let mut cmd = Command::new(spfc_exe());
-        cmd.args(["run", "--config"])
-            .arg(f)
-            .current_dir(out)
-            .stdout(Stdio::null())
-            .stderr(log);
-        if let Some(l) = &lab {
-            netns::enter_on_spawn(&mut cmd, netns::open(&l.agents[i])?);
-        }
-        let child = cmd
-            .spawn()
-            .map_err(|e| format!("spfc run agent {}: {e}", m.id))?;
-        procs.0.push(child);
-    }
-    // Give the agents a moment to bind their sockets and start the robots, then plan.
-    std::thread::sleep(Duration::from_millis(1500));
-    // Up before the plan goes out, so the station hears it (and draws it) too. Kept to the end
-    // of the run: dropping it would not stop its threads, `shutdown` does.
-    let station = match o.station {
-        Some(http) => Some(start_station(out, &ports, http, emu_t0_unix_ns)?),
-        None => None,
-    };
-    let remaining = start_in - emu_t0.elapsed().as_secs_f64();
-    match &lab {
-        // The planner is a machine on the lab network too: it sends from the emulator's host.
-        Some(l) => {
-            let (path, files) = (s.path.clone(), agent_files.clone());
-            lab_emu::net::ns::within(&l.emu.ns, move || {
-                crate::operator::send_path(&path, &files, remaining.max(1.0), None)
-                    .map_err(std::io::Error::other)
-            })
-            .map_err(|e| e.to_string())?;
-        }
-        None => {
-            crate::operator::send_path(&s.path, &agent_files, remaining.max(1.0), None)?;
-        }
-    }
-    let start_emu_s = emu_t0.elapsed().as_secs_f64() + remaining.max(1.0);
-    let spoof_stop = Arc::new(AtomicBool::new(false));
-    let addrs: Vec<std::net::SocketAddr> = ports
-        .agents
-        .iter()
-        .zip(&ports.hosts.agents)
-        .map(|(p, h)| std::net::SocketAddr::from((*h, *p)))
-        .collect();
-    let forger_ns = || lab.as_ref().and_then(|l| netns::open(&l.emu).ok());
-    let spoof = o.spoof_hz.map(|hz| {
-        forge::spawn(
-            forge::Kind::WrongKey,
-            addrs.clone(),
-            hz,
-            forger_ns(),
-            spoof_stop.clone(),
-        )
-    });
-    let replay = o.replay_hz.map(|hz| {
-        // Agent 1's message from before it started (so older than anything it sends), sent
-        // from one second after the start on, when every neighbour has its newer ones.
-        let kind = forge::Kind::Replay {
-            key: s.formation.key.clone(),
-            sequence: spfc_hal::clock::unix_ns(),
-            path_hash: spfc_core::formation::path_hash(&s.path),
-            from: emu_t0 + Duration::from_secs_f64(start_emu_s + 1.0),
-        };
-        let others = s.formation.members().iter().zip(&addrs);
-        let to = others.filter(|(m, _)| m.id != 1).map(|(_, a)| *a).collect();
-        forge::spawn(kind, to, hz, forger_ns(), spoof_stop.clone())
-    });
-    let forged_operator = o.forge_operator_hz.map(|hz| {
-        let group = std::fs::read_to_string(out.join("formation.key"))
-            .ok()
-            .and_then(|t| spfc_wire::parse_hex32(&t).ok())
-            .unwrap_or([0; 32]);
-        forge::spawn(
-            forge::Kind::Operator { group },
-            addrs.clone(),
-            hz,
-            forger_ns(),
-            spoof_stop.clone(),
-        )
-    });
-    // Progress until every agent is stopped at the end, the duration runs out, or Ctrl-C.
-    let tty = std::io::stderr().is_terminal() && !o.quiet;
-    let mut last_print = Instant::now();
-    let mut died: Vec<(u32, std::process::ExitStatus)> = Vec::new();
-    let mut emu_died = false;
-    // Which agents were ever seen driving (a formation that never starts is no run).
-    let mut ever_drove = vec![false; n];
-    let deadline = emu_t0 + Duration::from_secs_f64(start_emu_s + s.duration);
-    let mut killed: Vec<u32> = Vec::new();
-    let mut trackers: Vec<spfc_core::spatial::Tracker> = (0..n)
-        .map(|_| spfc_core::spatial::Tracker::new(Default::default()))
-        .collect();
-    let mut monitor = soak::Monitor::create(out, emu_t0).map_err(|e| format!("soak.csv: {e}"))?;
-    let mut operator = operator::Script::new(s, out)?;
-    let mut replay_report = serde_json::Value::Null;
-    let names: Vec<(String, u32)> = std::iter::once("lab-emu".to_string())
-        .chain(
-            s.formation
-                .members()
-                .iter()
-                .map(|m| format!("agent{}", m.id)),
-        )
-        .zip(procs.0.iter().map(|c| c.id()))
-        .collect();
-    let mut rt_snapshot: Option<realtime::Snapshot> = None;
-    loop {
-        std::thread::sleep(Duration::from_millis(250));
-        monitor.tick(&names);
-        // Scripted SIGKILLs: a netbook that dies without a word.
-        let t_emu = emu_t0.elapsed().as_secs_f64();
-        operator.tick(t_emu - start_emu_s, emu_t0);
-        for f in s.faults.iter().filter(|f| f.kind == "kill") {
-            if t_emu >= start_emu_s + f.from
-                && !killed.contains(&f.agent)
-                && let Some(i) = s.formation.index_of(f.agent)
-            {
-                let _ = procs.0[1 + i].kill();
-                killed.push(f.agent);
-                eprintln!(
-                    "spfc demo: t={:.1}s SIGKILL to agent {}",
-                    t_emu - start_emu_s,
-                    f.agent
-                );
-            }
-        }
-        let statuses: Vec<Option<String>> = s
-            .formation
-            .members()
-            .iter()
-            .map(|m| collect::last_status(&out.join(format!("agent{}/telemetry.csv", m.id))))
-            .collect();
-        for (seen, st) in ever_drove.iter_mut().zip(&statuses) {
-            *seen |= matches!(
-                st.as_deref(),
-                Some("tracking" | "fallback" | "aligning" | "end_of_path")
-            );
-        }
-        // Once everyone drives, every thread has set itself up: what the kernel runs them at.
-        if rt_snapshot.is_none() && ever_drove.iter().all(|d| *d) {
-            let agents: Vec<(u32, u32)> = s
-                .formation
-                .members()
-                .iter()
-                .zip(procs.0.iter().skip(1))
-                .map(|(m, c)| (m.id, c.id()))
-                .collect();
-            rt_snapshot = Some(realtime::Snapshot::take(procs.0[0].id(), &agents));
-        }
-        let done = statuses
-            .iter()
-            .filter(|st| st.as_deref() == Some("end_of_path"))
-            .count();
-        let running = statuses
-            .iter()
-            .filter(|st| matches!(st.as_deref(), Some("tracking" | "fallback" | "aligning")))
-            .count();
-        let mut alive = 0;
-        for (i, c) in procs.0.iter_mut().skip(1).enumerate() {
-            match c.try_wait() {
-                Ok(None) => alive += 1,
-                Ok(Some(st)) => {
-                    let id = s.formation.members()[i].id;
-                    if !killed.contains(&id) && !died.iter().any(|(d, _)| *d == id) {
-                        died.push((id, st));
-                        if o.hold {
-                            // The lab stays up (issue 18): the operator may restart the agent.
-                            eprintln!(
-                                "spfc demo: agent {id} exited ({st}); --hold keeps the lab: \
-                                 restart it with `spfc run --config {}` in {}",
-                                agent_files[i].display(),
-                                out.display()
-                            );
-                        }
-                    }
-                }
-                Err(_) => {}
-            }
-        }
-        if !emu_died && procs.0[0].try_wait().ok().flatten().is_some() {
-            emu_died = true;
-        }
-        let t = emu_t0.elapsed().as_secs_f64() - start_emu_s;
-        if (tty && last_print.elapsed() > Duration::from_millis(500))
-            || (!o.quiet && last_print.elapsed() > Duration::from_secs(10))
-        {
-            let err = progress_error(s, out, &mut trackers);
-            let line = format!(
-                "{} t={t:6.1}s  agents running {running}/{n}, at the end {done}/{n}, processes {alive}/{n}  formation error {}",
-                s.name,
-                err.map_or("-".into(), |e| format!("{:.1} cm", e * 100.0))
-            );
-            if tty {
-                eprint!("\r{line}   ");
-            } else {
-                eprintln!("{line}");
-            }
-            let _ = std::io::stderr().flush();
-            last_print = Instant::now();
-        }
-        if done == n
-            && let Some(rec) = &recorder
-        {
-            replay_report = replay_phase(rec, s, out, &agent_files, &mut procs, emu_t0, &addrs)?;
-            break;
-        }
-        // --hold: the lab stays up after the path, the deadline and an agent's exit.
-        let over =
-            done == n || !died.is_empty() || alive < n - killed.len() || Instant::now() > deadline;
-        if (over && !o.hold) || emu_died || stop.load(Ordering::Relaxed) {
-            break;
-        }
-    }
-    if let Some(r) = station {
+    let mut lab = launch::launch(s, o, out)?;
+    let forgers = launch::Forgers::start(s, o, out, &lab);
+    let watched = watch::watch(s, o, out, &mut lab, &stop)?;
+    if let Some(r) = lab.station.take() {
         r.shutdown();
     }
-    if tty {
-        eprintln!();
-    }
     // A run that did not happen as planned says so, with the evidence, before anything else.
-    let mut incomplete = Vec::new();
     let interrupted = stop.load(Ordering::Relaxed);
-    // On Ctrl-C the terminal signals the agents too: their clean exits are not news.
-    for (id, st) in died.iter().filter(|(_, st)| !(interrupted && st.success())) {
-        let log = out.join(format!("agent{id}.log"));
-        incomplete.push(format!("agent {id} exited ({st}) before the end"));
-        eprintln!(
-            "spfc demo: agent {id} exited ({st}); the last lines of {}:\n{}",
-            log.display(),
-            log_tail(&log, 8)
-        );
-    }
-    if emu_died {
-        incomplete.push("lab-emu exited before the end".to_string());
-        eprintln!(
-            "spfc demo: lab-emu exited; the last lines of {}:\n{}",
-            emu_log.display(),
-            log_tail(&emu_log, 8)
-        );
-    }
-    if interrupted {
-        incomplete.push("interrupted (SIGINT/SIGTERM) before the end".to_string());
-    }
-    for (m, drove) in s.formation.members().iter().zip(&ever_drove) {
-        if *drove || killed.contains(&m.id) || died.iter().any(|(d, _)| *d == m.id) {
-            continue;
-        }
-        let log = out.join(format!("agent{}.log", m.id));
-        incomplete.push(format!("agent {} never started driving", m.id));
-        if !interrupted {
-            eprintln!(
-                "spfc demo: agent {} never started driving; the last lines of {}:\n{}",
-                m.id,
-                log.display(),
-                log_tail(&log, 8)
-            );
-        }
-    }
-    spoof_stop.store(true, Ordering::SeqCst);
-    let spoofed = spoof.and_then(|h| h.join().ok()).unwrap_or(0);
-    let replayed = replay.and_then(|h| h.join().ok()).unwrap_or(0);
-    let forged_operator = forged_operator.and_then(|h| h.join().ok()).unwrap_or(0);
-    // Stop the agents (each stops its robot and leaves the OI), then the emulator.
-    let mut agents = Procs(procs.0.split_off(1));
+    let incomplete = watched.incomplete(s, out, &lab.emu_log, interrupted);
+    let forged = forgers.finish();
+    let links = stop_lab(&mut lab);
+    let (m, realtime) = results(s, o, out, lab, watched, forged, links, &incomplete)?;
+    Ok(Outcome {
+        metrics: m,
+        incomplete,
+        interrupted,
+        out: out.clone(),
+        realtime,
+    })
+}
+
+/// Stop the agents (each stops its robot and leaves the OI), then the emulator; returns the
+/// network's link counters (`--netns`).
+fn stop_lab(lab: &mut launch::Launched) -> Option<Vec<lab_emu::net::LinkStats>> {
+    let mut agents = Procs(lab.procs.0.split_off(1));
     agents.signal_all(libc::SIGTERM);
     let t0 = Instant::now();
     for c in &mut agents.0 {
@@ -451,12 +149,28 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         }
     }
     std::thread::sleep(Duration::from_millis(300));
-    procs.signal_all(libc::SIGTERM);
+    lab.procs.signal_all(libc::SIGTERM);
     drop(agents);
-    drop(procs);
-    let links = lab.as_mut().map(|l| l.finish());
-    drop(lab);
-    let params = agent_params(&agent_files[0])?;
+    drop(std::mem::replace(&mut lab.procs, Procs(Vec::new())));
+    lab.net.as_mut().map(|l| l.finish())
+}
+
+/// The run's metrics, plots, `lab.mcap` and `metrics.json`; returns the metrics and the
+/// real-time summary as printed.
+#[allow(clippy::too_many_arguments)]
+fn results(
+    s: &Scenario,
+    o: &DemoOptions,
+    out: &Path,
+    lab: launch::Launched,
+    mut watched: watch::Watch,
+    forged: launch::Forged,
+    links: Option<Vec<lab_emu::net::LinkStats>>,
+    incomplete: &[String],
+) -> Result<(Metrics, String), String> {
+    let start_emu_s = lab.start_emu_s;
+    let params = agent_params(&lab.agent_files[0])?;
+    drop(lab.net);
     let traces = collect::traces(s, out, &params);
     let hold = s.faults.iter().find(|f| f.kind == "hold").map(|f| Hold {
         agent: f.agent,
@@ -475,23 +189,22 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
     if let Err(e) = crate::recording::write_demo(out, s) {
         eprintln!("spfc demo: lab.mcap: {e}");
     }
-    let json = serde_json::to_value(&m).map_err(|e| e.to_string())?;
-    let mut json = json;
-    json["spoofed_messages"] = serde_json::json!(spoofed);
-    json["replayed_messages"] = serde_json::json!(replayed);
-    json["forged_operator_messages"] = serde_json::json!(forged_operator);
+    let mut json = serde_json::to_value(&m).map_err(|e| e.to_string())?;
+    json["spoofed_messages"] = serde_json::json!(forged.spoofed);
+    json["replayed_messages"] = serde_json::json!(forged.replayed);
+    json["forged_operator_messages"] = serde_json::json!(forged.operator);
     json["start_emu_s"] = serde_json::json!(start_emu_s);
-    json["killed"] = serde_json::json!(killed);
-    json["operator"] = operator.finish();
-    json["replay_recording"] = replay_report;
-    if let Some(r) = recorder {
+    json["killed"] = serde_json::json!(watched.killed);
+    json["operator"] = watched.operator.finish();
+    json["replay_recording"] = watched.replay_report;
+    if let Some(r) = lab.recorder {
         r.finish();
     }
     json["complete"] = serde_json::json!(incomplete.is_empty());
     json["incomplete"] = serde_json::json!(incomplete);
     json["consensus"] = serde_json::json!(consensus_counters(s, out));
     // Memory and descriptors from 30 s on (start-up allocations done); latency per minute.
-    json["processes"] = monitor.report(start_emu_s + 30.0);
+    json["processes"] = watched.monitor.report(start_emu_s + 30.0);
     json["latency_e2e_by_minute"] = serde_json::json!(
         s.formation
             .members()
@@ -504,8 +217,11 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
     );
     // Steady state: from the formation's start (agents start ~1 s after the emulator, so this
     // is a few seconds into their own clocks, after the phase lock has converged).
-    let (rt_json, rt_text) =
-        realtime::report(&rt_snapshot.unwrap_or_default(), out, start_emu_s + 2.0);
+    let (rt_json, rt_text) = realtime::report(
+        &watched.rt_snapshot.unwrap_or_default(),
+        out,
+        start_emu_s + 2.0,
+    );
     json["realtime"] = rt_json;
     if let (Some(no), Some(links)) = (&o.netns, &links) {
         json["network"] = netns::report(no, links);
@@ -515,13 +231,7 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
         serde_json::to_string_pretty(&json).unwrap_or_default(),
     )
     .map_err(|e| format!("metrics.json: {e}"))?;
-    Ok(Outcome {
-        metrics: m,
-        incomplete,
-        interrupted,
-        out: out.clone(),
-        realtime: rt_text,
-    })
+    Ok((m, rt_text))
 }
 
 /// (operator datagrams, distinct ones) among `rec`: the station repeats each byte for byte.
