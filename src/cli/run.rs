@@ -102,6 +102,39 @@ pub fn base_settings(cfg: &AgentConfig) -> oi::Settings {
     s
 }
 
+/// The formation member's `rigid_body` (what the station tracks) is the agent's when its
+/// agent file names none; both naming different bodies is an error.
+fn body_from_formation(
+    cfg: &mut AgentConfig,
+    f: Option<&spfc_core::formation::Formation>,
+) -> Result<(), String> {
+    let Some(b) = f
+        .and_then(|f| f.member(cfg.agent.id))
+        .and_then(|m| m.rigid_body.clone())
+    else {
+        return Ok(());
+    };
+    match &cfg.agent.rigid_body {
+        None => cfg.agent.rigid_body = Some(b),
+        Some(a) if *a == b => {}
+        Some(a) => {
+            let show = |b: &BodyRef| match b {
+                BodyRef::Id(i) => i.to_string(),
+                BodyRef::Name(n) => format!("{n:?}"),
+            };
+            return Err(format!(
+                "{}: agent.rigid_body = {}, but the formation file names {} for agent {}: \
+                 name the same rigid body in both (or in one)",
+                cfg.source_file,
+                show(a),
+                show(&b),
+                cfg.agent.id
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Connect to the mocap server, resolving a rigid body name to its id.
 pub fn connect_mocap(cfg: &AgentConfig) -> Result<Client, String> {
     let mut settings = mocap_settings(cfg)?;
@@ -216,80 +249,13 @@ fn until_stopped<T: Send + 'static>(
 }
 
 pub fn run(a: Args) -> ExitCode {
-    let cfg = match config::load(&a.config) {
-        Ok(c) => c,
-        Err(e) => return super::usage_error(e),
-    };
-    let path = match config::build_path(&cfg) {
+    let (cfg, path, setup) = match prepare(&a) {
         Ok(p) => p,
-        Err(e) => return super::usage_error(e),
-    };
-    let formation = match config::load_formation(&cfg, path.as_ref()) {
-        Ok(f) => f,
-        Err(e) => return super::usage_error(e),
-    };
-    if path.is_none() && formation.is_none() {
-        return super::usage_error(format!(
-            "{}: path.source = \"planner\": needs a [formation] (the planner's messages are authenticated with its key)",
-            cfg.source_file
-        ));
-    }
-    let setup = match (&cfg.formation, formation) {
-        (Some(sec), Some(f)) => {
-            let addr = match sec.bind_addr(&cfg.source_file, &f, cfg.agent.id) {
-                Ok(a) => a,
-                Err(e) => return super::usage_error(e),
-            };
-            let socket = match std::net::UdpSocket::bind(addr) {
-                Ok(s) => s,
-                Err(e) => {
-                    spfc_logs::say!("agent{}: consensus socket {addr}: {e}", cfg.agent.id);
-                    return ExitCode::from(1);
-                }
-            };
-            let state_file = cfg
-                .resolve(sec.state_dir.as_deref().unwrap_or(&cfg.log.dir))
-                .join("operator.last");
-            let operator_last = match config::operator_number::load_operator_number(&state_file) {
-                Ok(n) => n,
-                Err(e) => return super::usage_error(e),
-            };
-            if f.test_keys {
-                eprintln!(
-                    "agent{}: warning: formation {:?} uses test keys (test_keys = true): anyone \
-                     with the spfc repository can command it; for a real lab run `spfc keygen`",
-                    cfg.agent.id, f.name
-                );
-            }
-            Some(executive::FormationSetup {
-                formation: f,
-                latency: sec.latency,
-                socket,
-                state_file,
-                operator_last,
-            })
-        }
-        _ => None,
+        Err(code) => return code,
     };
     let stop = Arc::new(AtomicBool::new(false));
-    // A dropped ssh session (SIGHUP) or Ctrl-\\ (SIGQUIT) ends the run like SIGTERM: robot
-    // stopped, OI left, logs and summary.json written. SIGPIPE is already ignored by Rust's
-    // runtime, and nothing here writes to stderr except through `say!`.
-    use signal_hook::consts::{SIGHUP, SIGINT, SIGQUIT, SIGTERM};
-    for sig in [SIGINT, SIGTERM, SIGHUP, SIGQUIT] {
-        if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
-            spfc_logs::say!("spfc run: cannot install signal handler: {e}");
-            return ExitCode::from(1);
-        }
-    }
-    // A panic anywhere stops the robot before anything is reported: the flag first (the control
-    // loop turns it into a stop command within a period), then the message.
-    {
-        let stop = stop.clone();
-        std::panic::set_hook(Box::new(move |info| {
-            stop.store(true, std::sync::atomic::Ordering::SeqCst);
-            spfc_logs::say!("spfc run: {info}; stopping the robot");
-        }));
+    if let Err(code) = install_handlers(&stop) {
+        return code;
     }
     let guardian = match start_guardian(&cfg) {
         Ok(g) => g,
@@ -368,6 +334,115 @@ pub fn run(a: Args) -> ExitCode {
             return ExitCode::from(1);
         }
     };
+    report_done(&cfg, &report);
+    spfc_logs::say::flush(Duration::from_secs(1));
+    if report.faulted {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    }
+}
+
+/// The agent file, its path and its formation set-up (socket bound, operator number read);
+/// a problem is a usage error (exit 2), a socket that cannot be bound exit 1.
+fn prepare(
+    a: &Args,
+) -> Result<
+    (
+        AgentConfig,
+        Option<spfc_core::path::Path>,
+        Option<executive::FormationSetup>,
+    ),
+    ExitCode,
+> {
+    let cfg = match config::load(&a.config) {
+        Ok(c) => c,
+        Err(e) => return Err(super::usage_error(e)),
+    };
+    let path = match config::build_path(&cfg) {
+        Ok(p) => p,
+        Err(e) => return Err(super::usage_error(e)),
+    };
+    let formation = match config::load_formation(&cfg, path.as_ref()) {
+        Ok(f) => f,
+        Err(e) => return Err(super::usage_error(e)),
+    };
+    let mut cfg = cfg;
+    if let Err(e) = body_from_formation(&mut cfg, formation.as_ref()) {
+        return Err(super::usage_error(e));
+    }
+    if path.is_none() && formation.is_none() {
+        return Err(super::usage_error(format!(
+            "{}: path.source = \"planner\": needs a [formation] (the planner's messages are authenticated with its key)",
+            cfg.source_file
+        )));
+    }
+    let setup = match (&cfg.formation, formation) {
+        (Some(sec), Some(f)) => {
+            let addr = match sec.bind_addr(&cfg.source_file, &f, cfg.agent.id) {
+                Ok(a) => a,
+                Err(e) => return Err(super::usage_error(e)),
+            };
+            let socket = match std::net::UdpSocket::bind(addr) {
+                Ok(s) => s,
+                Err(e) => {
+                    spfc_logs::say!("agent{}: consensus socket {addr}: {e}", cfg.agent.id);
+                    return Err(ExitCode::from(1));
+                }
+            };
+            let state_file = cfg
+                .resolve(sec.state_dir.as_deref().unwrap_or(&cfg.log.dir))
+                .join("operator.last");
+            let operator_last = match config::operator_number::load_operator_number(&state_file) {
+                Ok(n) => n,
+                Err(e) => return Err(super::usage_error(e)),
+            };
+            if f.test_keys {
+                eprintln!(
+                    "agent{}: warning: formation {:?} uses test keys (test_keys = true): anyone \
+                     with the spfc repository can command it; for a real lab run `spfc keygen`",
+                    cfg.agent.id, f.name
+                );
+            }
+            Some(executive::FormationSetup {
+                formation: f,
+                latency: sec.latency,
+                socket,
+                state_file,
+                operator_last,
+            })
+        }
+        _ => None,
+    };
+    Ok((cfg, path, setup))
+}
+
+/// SIGINT, SIGTERM, SIGHUP and SIGQUIT set `stop`; a panic sets it before anything is said.
+fn install_handlers(stop: &Arc<AtomicBool>) -> Result<(), ExitCode> {
+    // A dropped ssh session (SIGHUP) or Ctrl-\\ (SIGQUIT) ends the run like SIGTERM: robot
+    // stopped, OI left, logs and summary.json written. SIGPIPE is already ignored by Rust's
+    // runtime, and nothing here writes to stderr except through `say!`.
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGQUIT, SIGTERM};
+    for sig in [SIGINT, SIGTERM, SIGHUP, SIGQUIT] {
+        if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
+            spfc_logs::say!("spfc run: cannot install signal handler: {e}");
+            return Err(ExitCode::from(1));
+        }
+    }
+    // A panic anywhere stops the robot before anything is reported: the flag first (the control
+    // loop turns it into a stop command within a period), then the message.
+    {
+        let stop = stop.clone();
+        std::panic::set_hook(Box::new(move |info| {
+            stop.store(true, std::sync::atomic::Ordering::SeqCst);
+            spfc_logs::say!("spfc run: {info}; stopping the robot");
+        }));
+    }
+    Ok(())
+}
+
+/// The run's end in words, and `summary.json`.
+fn report_done(cfg: &AgentConfig, report: &executive::RunReport) {
     spfc_logs::say!(
         "agent{}: done: {} steps, {} overruns, {} telemetry rows, {} dropped samples, {} dropped commands, last: {}",
         cfg.agent.id,
@@ -408,12 +483,6 @@ pub fn run(a: Args) -> ExitCode {
             s.max_us
         );
     }
-    spfc_logs::say::flush(Duration::from_secs(1));
-    if report.faulted {
-        ExitCode::from(1)
-    } else {
-        ExitCode::SUCCESS
-    }
 }
 
 #[cfg(test)]
@@ -427,5 +496,41 @@ mod tests {
         let cfg = config::parse("a.toml", text).unwrap();
         assert_eq!(base_settings(&cfg).wheel_base, Some(0.3));
         assert_eq!(cfg.mpc_params().wheel_base, 0.3);
+    }
+
+    #[test]
+    fn the_formation_names_the_rigid_body_unless_the_agent_file_does_otherwise() {
+        use spfc_config::BodyRef;
+        let text = include_str!("../../config/triangle/formation.toml").replacen(
+            "[agents.2]",
+            "[agents.2]\nrigid_body = \"create2\"",
+            1,
+        );
+        let f =
+            spfc_core::formation::Formation::parse("f.toml", &text, spfc_wire::Key::new(&[1; 32]))
+                .unwrap();
+        let agent = |id: u32, body: &str| {
+            let t = format!(
+                "[agent]\nid = {id}\n{body}[robot]\nport = \"/dev/null\"\n\
+                             [path]\nfrom = [0.0, 0.0, 0.0]\nto = [4.0, 3.0, 90.0]\nradius = 0.5\n"
+            );
+            config::parse("a.toml", &t).unwrap()
+        };
+        let mut c = agent(2, "");
+        body_from_formation(&mut c, Some(&f)).unwrap();
+        assert_eq!(c.agent.rigid_body, Some(BodyRef::Name("create2".into())));
+        assert_eq!(mocap_settings(&agent(1, "")).unwrap().body_id, 1);
+        let mut c = agent(2, "rigid_body = \"create2\"\n");
+        body_from_formation(&mut c, Some(&f)).unwrap();
+        let mut c = agent(2, "rigid_body = 5\n");
+        let e = body_from_formation(&mut c, Some(&f)).unwrap_err();
+        assert!(
+            e.contains("agent.rigid_body = 5, but") && e.contains("\"create2\" for agent 2"),
+            "{e}"
+        );
+        // Agent 1: the formation names nothing; the agent file's choice stands.
+        let mut c = agent(1, "rigid_body = 9\n");
+        body_from_formation(&mut c, Some(&f)).unwrap();
+        assert_eq!(c.agent.rigid_body, Some(BodyRef::Id(9)));
     }
 }

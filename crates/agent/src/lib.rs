@@ -8,6 +8,7 @@
 //! | `spfc-consensus` | neighbours' messages (formation runs) | per message | 70 |
 //! | `spfc-latency` | HdrHistograms, interval log, summaries | 20 Hz, not real time | normal |
 //! | `spfc-log` | telemetry CSV, reason changes | 20 Hz, not real time | normal |
+//! | `spfc-status` | status report to the lab station (formation `station`) | 5 Hz, not real time | normal |
 //!
 //! Priorities follow `[threads] priority` (the serial thread's); why each ranks where it
 //! does is at [`rt::Role`]. Refusals are reported once, in one warning with the fix.
@@ -36,6 +37,7 @@ pub mod recording;
 pub mod rotate;
 mod run;
 pub mod serial;
+pub mod status;
 pub mod telemetry;
 
 pub use run::run;
@@ -102,7 +104,7 @@ impl RunReport {
             "consensus": self.consensus.map(|c| serde_json::json!({
                 "accepted": c.accepted, "bad_mac": c.bad_mac, "unknown_agent": c.unknown_agent,
                 "not_neighbour": c.not_neighbour, "replay": c.replay, "stale": c.stale, "other_path": c.other_path,
-                "non_finite": c.non_finite, "timeouts": c.timeouts, "rejoins": c.rejoins
+                "non_finite": c.non_finite, "timeouts": c.timeouts, "rejoins": c.rejoins, "lost": c.lost
             })),
             "wire": self.wire,
             "base": self.base.map(|b| serde_json::json!({

@@ -9,7 +9,6 @@
 use lab_emu::motive::{self, Args};
 use lab_emu::world::World;
 use spfc_hal::natnet::{FloorPose, Version};
-use std::net::UdpSocket;
 use std::path::PathBuf;
 use std::process::Command;
 use std::sync::Arc;
@@ -38,13 +37,7 @@ fn python() -> Option<PathBuf> {
     None
 }
 
-fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
+use spfc_test_support::free_port;
 
 /// Start the emulator with two still robots, run the client against it, check its verdict.
 fn startup(version: Version, unicast: bool, switch: &[Version]) {

@@ -8,6 +8,7 @@
 //!   counters and timeouts.
 //! - [`consensus`]: the consensus reference speed ṡ_ref,i.
 //! - [`cap`]: the curvature-aware cap on the formation speed.
+//! - [`footprint`]: how close two robots' slots come along a path and while forming.
 //!
 //! Per control period the executive computes
 //! `ṡ_ref = min(consensus::reference_speed(..).sdot_ref, cap.cap(path, Δs_i, s_i))` and hands
@@ -15,6 +16,7 @@
 
 pub mod cap;
 pub mod consensus;
+pub mod footprint;
 pub mod neighbours;
 pub mod operator;
 pub mod table;
@@ -22,7 +24,7 @@ pub mod table;
 pub use cap::{CapLimits, SpeedCap};
 pub use consensus::{ConsensusSettings, Reference, reference_profile, reference_speed};
 pub use neighbours::{Counters, NeighbourState, NeighbourTable, Rejection};
-pub use table::{Formation, FormationSection, Member};
+pub use table::{BodyRef, Formation, FormationSection, Member};
 
 use crate::path::{Path, PathError, Pose2};
 use spfc_wire::{self as peer, path_msg};

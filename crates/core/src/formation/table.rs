@@ -14,12 +14,16 @@
 //! on_isolated = "stop"         # no neighbour heard for neighbour_timeout: "stop" or "continue"
 //! station = "127.0.0.1:7200"   # optional: the lab station (`spfc station`) hears every agent's state here
 //! turning_radius = 0.5         # m: the station plans its Dubins paths with this radius
+//! footprint = 0.34             # m: robot diameter (iRobot Create); `spfc check` keeps them apart
+//! margin = 0.05                # m: clearance kept between two footprints
+//! sim_only = false             # true: robots would touch; a simulation-only formation
 //!
 //! [agents.1]
 //! delta_s = 0.0                # m, ≤ 0: behind the front agent
 //! ey_ref = 0.0                 # m, + left of the path direction
 //! address = "127.0.0.1:7101"   # consensus socket, IP:port
 //! neighbours = [2, 3]
+//! rigid_body = 7               # optional: its mocap rigid body for the station (id, or "name")
 //! ```
 //!
 //! Agents are keyed by id (`[agents.<id>]`), so a repeated id is a TOML error that names its
@@ -133,6 +137,12 @@ struct FormationToml {
     station: Option<String>,
     #[serde(default = "d_turning_radius")]
     turning_radius: f64,
+    #[serde(default = "d_footprint")]
+    footprint: f64,
+    #[serde(default = "d_margin")]
+    margin: f64,
+    #[serde(default)]
+    sim_only: bool,
     agents: BTreeMap<String, AgentToml>,
 }
 
@@ -144,6 +154,8 @@ struct AgentToml {
     ey_ref: f64,
     address: String,
     neighbours: Vec<u32>,
+    #[serde(default)]
+    rigid_body: Option<BodyRef>,
 }
 
 fn d_gain() -> f64 {
@@ -170,6 +182,21 @@ fn d_turning_radius() -> f64 {
 fn d_lookahead() -> f64 {
     1.0
 }
+/// An iRobot Create is 0.34 m across (Create 2 owner's guide).
+fn d_footprint() -> f64 {
+    0.34
+}
+fn d_margin() -> f64 {
+    0.05
+}
+
+/// Which mocap rigid body is a robot: by NatNet id or by its name in Motive.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum BodyRef {
+    Id(i32),
+    Name(String),
+}
 
 /// One agent of the formation.
 #[derive(Debug, Clone, PartialEq)]
@@ -184,6 +211,10 @@ pub struct Member {
     pub address: SocketAddr,
     /// Ids of its neighbours, sorted, no duplicates.
     pub neighbours: Vec<u32>,
+    /// Its mocap rigid body (NatNet id or Motive name) as the station finds it; `None`: the
+    /// rigid body whose id is the agent id. (`spfc run` reads the agent file's
+    /// `agent.rigid_body`; the two name the same body.)
+    pub rigid_body: Option<BodyRef>,
 }
 
 /// A validated formation table.
@@ -226,6 +257,13 @@ pub struct Formation {
     pub station: Option<SocketAddr>,
     /// The station's Dubins turning radius (m, 0.05 ..= 100). Default 0.5.
     pub turning_radius: f64,
+    /// Robot diameter (m, 0.01 ..= 5; default 0.34, a Create) and the clearance kept between
+    /// two robots (m, 0 ..= 5; default 0.05): slots closer than their sum would touch
+    /// ([`super::footprint`]).
+    pub footprint: f64,
+    pub margin: f64,
+    /// The robots would touch: a thesis formation kept for simulation only (`sim_only`).
+    pub sim_only: bool,
     /// Members sorted by id.
     members: Vec<Member>,
     text: String,
@@ -388,9 +426,17 @@ fn build(name: &str, text: String, t: FormationToml, key: Key) -> Result<Formati
         stop_when_isolated: t.on_isolated == "stop",
         station: t.station.as_deref().and_then(|a| a.parse().ok()),
         turning_radius: t.turning_radius,
+        footprint: t.footprint,
+        margin: t.margin,
+        sim_only: t.sim_only,
         members,
         text,
     })
+}
+
+/// The rigid body a member is tracked as: its id (default: the agent id) or its name.
+fn body_key(m: &Member) -> BodyRef {
+    m.rigid_body.clone().unwrap_or(BodyRef::Id(m.id as i32))
 }
 
 fn list(ids: impl IntoIterator<Item = u32>) -> String {
@@ -398,6 +444,8 @@ fn list(ids: impl IntoIterator<Item = u32>) -> String {
     v.join(", ")
 }
 
+/// Long on purpose: a flat list of checks, one per key in the file's order, each naming its
+/// key; split up, the list of what a formation file must satisfy would no longer read in one place.
 fn validate(t: &FormationToml) -> Result<Vec<Member>, Invalid> {
     if t.name.trim().is_empty() {
         return Err(invalid(&["name"], "\"\"", "a non-empty formation name"));
@@ -409,6 +457,8 @@ fn validate(t: &FormationToml) -> Result<Vec<Member>, Invalid> {
     range("clock_tolerance", t.clock_tolerance, 0.01, 5.0)?;
     range("cap_lookahead", t.cap_lookahead, 0.0, 100.0)?;
     range("turning_radius", t.turning_radius, 0.05, 100.0)?;
+    range("footprint", t.footprint, 0.01, 5.0)?;
+    range("margin", t.margin, 0.0, 5.0)?;
     if let Some(a) = &t.station
         && a.parse::<SocketAddr>().is_err()
     {
@@ -482,15 +532,46 @@ fn validate(t: &FormationToml) -> Result<Vec<Member>, Invalid> {
                 format!("the ids of other agents; agent {id} lists itself"),
             ));
         }
+        match &a.rigid_body {
+            Some(BodyRef::Id(b)) if *b < 0 => {
+                return Err((
+                    at("rigid_body"),
+                    b.to_string(),
+                    "a NatNet rigid body id ≥ 0, or its name in Motive as a string".into(),
+                ));
+            }
+            Some(BodyRef::Name(n)) if n.trim().is_empty() => {
+                return Err((
+                    at("rigid_body"),
+                    format!("{n:?}"),
+                    "a rigid body's name in Motive (non-empty), or its NatNet id".into(),
+                ));
+            }
+            _ => {}
+        }
         members.push(Member {
             id,
             delta_s: a.delta_s,
             ey_ref: a.ey_ref,
             address,
             neighbours,
+            rigid_body: a.rigid_body.clone(),
         });
     }
     members.sort_by_key(|m| m.id);
+    // Two agents cannot be one rigid body (by id, the default being the agent id, or by name).
+    for (i, m) in members.iter().enumerate() {
+        if let Some(o) = members[..i].iter().find(|o| body_key(o) == body_key(m)) {
+            return Err((
+                vec!["agents".into(), m.id.to_string(), "rigid_body".into()],
+                format!("{:?}", body_key(m)),
+                format!(
+                    "a rigid body of its own; agent {} is already that body",
+                    o.id
+                ),
+            ));
+        }
+    }
     let known = |id: u32| members.binary_search_by_key(&id, |m| m.id).ok();
     for m in &members {
         let key = m.id.to_string();

@@ -41,6 +41,8 @@ pub struct Agent {
     pub neighbours: Vec<usize>,
     pub inbox: Vec<(message::Repr, f64)>,
     pub robot: Robot,
+    /// This agent's clock, deadlines, mocap link and command delay ([`super::realism`]).
+    pub lab: super::realism::AgentLab,
     pose: Option<Observation>,
     /// Observations on their way (arrive at `received_at`).
     pending: Vec<Observation>,
@@ -65,6 +67,7 @@ impl Agent {
             neighbours: Vec::new(),
             inbox: Vec::new(),
             robot,
+            lab: Default::default(),
             pose: None,
             pending: Vec::new(),
             trace: Trace {
@@ -117,12 +120,13 @@ impl Agent {
         });
     }
 
-    /// One control period at `now` (s): returns the state message to send, if any.
+    /// One control period at `now` (s, this agent's clock): returns the state message to
+    /// send, if any.
     pub fn step(&mut self, now: f64, base_ready: bool) -> Option<message::Repr> {
         let t0 = Instant::now();
         let inputs = Inputs {
             now,
-            pose: self.pose.map(|p| PoseObs {
+            pose: self.pose.map(|p| self.lab.believed(p)).map(|p| PoseObs {
                 pose: Pose2::new(p.x, p.y, p.theta),
                 measured_at: p.measured_at,
                 received_at: p.received_at,
@@ -151,8 +155,9 @@ impl Agent {
                 instance: inst.clone(),
             });
         }
-        self.step_us.push(t0.elapsed().as_secs_f64() * 1e6);
-        self.robot.drive(t.out.v, t.out.w);
+        let solve_s = t0.elapsed().as_secs_f64();
+        self.step_us.push(solve_s * 1e6);
+        self.lab.command(t.out.v, t.out.w, solve_s);
         if let Some(d) = &t.decision {
             self.account(now, &t.out, d);
         }

@@ -9,7 +9,8 @@
 //!
 //! - [`agent`]: one agent's control period and its records.
 //! - [`robot`]: the simulated Create and what the mocap reports of it.
-//! - [`network`]: consensus messages with delay and loss.
+//! - [`network`]: consensus messages with delay, jitter and loss.
+//! - [`realism`]: each agent's own clock, phase, mocap delay and command delay.
 //! - [`lockstep`]: the virtual-clock loop.
 //! - [`generate`]: rows-of-three formations for scale runs.
 //! - [`thesis`]: the thesis's numbers beside ours, and the goals.
@@ -18,6 +19,7 @@ pub mod agent;
 pub mod generate;
 pub mod lockstep;
 pub mod network;
+pub mod realism;
 pub mod robot;
 pub mod thesis;
 
@@ -29,7 +31,6 @@ use crate::scenario::Scenario;
 use agent::Agent;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
-use rand_distr::{Distribution, Normal};
 use std::time::Instant;
 use thiserror::Error;
 
@@ -121,14 +122,11 @@ fn run_inner(
     let wall = Instant::now();
     let mut rng = StdRng::seed_from_u64(opts.seed);
     let r = &sc.realism;
-    let start_pos = Normal::new(0.0, r.start_error_pos.max(0.0))
-        .unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("σ 0"));
-    let start_rot = Normal::new(0.0, r.start_error_rot.max(0.0).to_radians())
-        .unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("σ 0"));
+    let placed = realism::placement(sc, &mut rng);
     let members = sc.formation.members();
     let mut agents = Vec::with_capacity(members.len());
     let mut period = None;
-    for ((id, slot), m) in sc.slots().into_iter().zip(members) {
+    for (((id, _), m), (pose, robot_seed)) in sc.slots().into_iter().zip(members).zip(placed) {
         let cfg = agent_config(sc, id)?;
         period.get_or_insert(cfg.controller.period);
         // The executive's default assumed consensus latency (`[formation] latency`).
@@ -141,12 +139,7 @@ fn run_inner(
             id,
             why: e.to_string(),
         })?;
-        let pose = (
-            slot.x + start_pos.sample(&mut rng),
-            slot.y + start_pos.sample(&mut rng),
-            spfc_core::path::wrap_angle(slot.theta + start_rot.sample(&mut rng)),
-        );
-        let robot = robot::Robot::new(pose, cfg.wheel_base(), r, rng.random());
+        let robot = robot::Robot::new(pose, cfg.wheel_base(), r, robot_seed);
         let mut a = Agent::new(id, m.delta_s, m.ey_ref, core, robot);
         if record {
             a.mpc_log = Some(Vec::new());
@@ -159,16 +152,25 @@ fn run_inner(
         agents.push(a);
     }
     let period_ms = ((period.unwrap_or(0.1) * 1000.0).round() as u64).max(1);
-    let clk = lockstep::Clocked {
-        period_ms,
-        // The agents' deadlines are not aligned (separate processes on separate machines).
-        phase_ms: agents
-            .iter()
-            .map(|_| rng.random_range(0..period_ms))
-            .collect(),
-    };
-    let mut net = network::Network::new(r.net_delay_ms, r.net_loss, rng.random());
-    let end = lockstep::run(sc, &mut agents, &mut net, &clk);
+    // The agents' deadlines are not aligned (separate processes on separate machines), unless
+    // the scenario says so; the phases are drawn either way, so the other draws stay put.
+    let phases: Vec<u64> = agents
+        .iter()
+        .map(|_| rng.random_range(0..period_ms))
+        .collect();
+    let labs = realism::draw(r, opts.seed, agents.len());
+    for ((a, lab), phase) in agents.iter_mut().zip(labs).zip(phases) {
+        a.lab = lab;
+        let phase = if r.control_phase == "aligned" {
+            0
+        } else {
+            phase
+        };
+        a.lab.start(phase, period_ms);
+    }
+    let mut net = network::Network::new(r.net_delay_ms, r.net_loss, rng.random())
+        .with_jitter(r.net_jitter_ms);
+    let end = lockstep::run(sc, &mut agents, &mut net);
     let start_s = end.start_s.ok_or(SimError::NeverStarted)?;
     let hold = sc.faults.iter().find(|f| f.kind == "hold").map(|f| Hold {
         agent: f.agent,

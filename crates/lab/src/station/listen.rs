@@ -1,21 +1,44 @@
 //! The station's two ears: the NatNet stream (every rigid body's floor pose, through the hal
 //! client) and the agents' state messages (sent to the formation's `station` address).
 
+use super::bodies;
 use super::live::Live;
+use spfc_core::formation::Member;
 use spfc_hal::natnet::{self, ClientSettings};
-use spfc_wire::{Key, message};
+use spfc_wire::{self as peer, Key, OperatorKey, message, report};
 use std::net::UdpSocket;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// Read frames until `stop`; reconnect (every second) when the server goes away.
-pub fn mocap(settings: ClientSettings, live: Arc<Mutex<Live>>, stop: Arc<AtomicBool>) {
+pub fn mocap(
+    settings: ClientSettings,
+    members: Vec<Member>,
+    live: Arc<Mutex<Live>>,
+    stop: Arc<AtomicBool>,
+) {
     while !stop.load(Ordering::Relaxed) {
         let mut client = match natnet::Client::connect(settings) {
             Ok(c) => c,
             Err(e) => {
                 set_mocap(&live, format!("not connected: {e}"));
+                std::thread::sleep(Duration::from_secs(1));
+                continue;
+            }
+        };
+        // Rigid body → agent, names looked up in this server's model list.
+        let names = if bodies::needs_names(&members) {
+            client
+                .rigid_body_names(Duration::from_secs(2))
+                .map_err(|e| format!("model definitions: {e}"))
+        } else {
+            Ok(Vec::new())
+        };
+        let map = match names.and_then(|n| bodies::resolve(&members, &n)) {
+            Ok(m) => m,
+            Err(e) => {
+                set_mocap(&live, e);
                 std::thread::sleep(Duration::from_secs(1));
                 continue;
             }
@@ -31,8 +54,12 @@ pub fn mocap(settings: ClientSettings, live: Arc<Mutex<Live>>, stop: Arc<AtomicB
                     let p = b.position.map(f64::from);
                     let q = b.orientation.map(f64::from);
                     let f = settings.up_axis.to_floor(p, q);
-                    if f.x.is_finite() && f.y.is_finite() && f.theta.is_finite() {
-                        poses.push((b.id as u32, [f.x, f.y, f.theta]));
+                    if f.x.is_finite()
+                        && f.y.is_finite()
+                        && f.theta.is_finite()
+                        && let Some(agent) = bodies::agent_of(&map, b.id)
+                    {
+                        poses.push((agent, [f.x, f.y, f.theta]));
                     }
                 }
                 (r.received, poses)
@@ -60,8 +87,15 @@ fn set_mocap(live: &Mutex<Live>, s: String) {
     }
 }
 
-/// Take the agents' authentic state messages from `sock` until `stop`.
-pub fn states(sock: UdpSocket, key: Key, live: Arc<Mutex<Live>>, stop: Arc<AtomicBool>) {
+/// Take the agents' authentic state messages and status reports, and signed plans sent by
+/// others, from `sock` until `stop`.
+pub fn states(
+    sock: UdpSocket,
+    key: Key,
+    operator: OperatorKey,
+    live: Arc<Mutex<Live>>,
+    stop: Arc<AtomicBool>,
+) {
     let _ = sock.set_read_timeout(Some(Duration::from_millis(200)));
     let mut buf = [0u8; 2048];
     while !stop.load(Ordering::Relaxed) {
@@ -69,7 +103,21 @@ pub fn states(sock: UdpSocket, key: Key, live: Arc<Mutex<Live>>, stop: Arc<Atomi
             continue;
         };
         // Forged or foreign datagrams fail the tag and are dropped.
-        if let Ok(m) = message::Repr::parse_bytes(&buf[..n], &key)
+        let b = &buf[..n];
+        if b.get(5) == Some(&peer::KIND_PATH) {
+            // A signed plan from `spfc plan --send`, to draw.
+            if let Some(m) = super::heard::verify(b, &operator)
+                && let Ok(mut l) = live.lock()
+            {
+                l.heard_plan(&m);
+            }
+        } else if b.get(5) == Some(&peer::KIND_REPORT) {
+            if let Ok(r) = report::Repr::parse_bytes(b, &key)
+                && let Ok(mut l) = live.lock()
+            {
+                l.report(r, Instant::now());
+            }
+        } else if let Ok(m) = message::Repr::parse_bytes(b, &key)
             && let Ok(mut l) = live.lock()
         {
             l.state(m, Instant::now());

@@ -21,6 +21,8 @@ pub struct AgentView {
     pub pose: Option<([f64; 3], Instant)>,
     /// Latest authentic state message and when it arrived.
     pub state: Option<(message::Repr, Instant)>,
+    /// Latest authentic status report (battery, mode, p99, …) and when it arrived.
+    pub report: Option<(spfc_wire::report::Repr, Instant)>,
     /// Messages taken, and sequence numbers skipped (lost) within one epoch.
     pub heard: u64,
     pub lost: u64,
@@ -43,6 +45,8 @@ pub struct Plan {
 pub struct Live {
     pub agents: Vec<AgentView>,
     pub plan: Option<Plan>,
+    /// The last signed plan heard from elsewhere (`spfc plan --send`).
+    pub heard: Option<super::heard::HeardPlan>,
     /// Last operator command: (name, number) and the agents that acknowledged a stop.
     pub last_command: Option<(String, u64)>,
     pub mocap: String,
@@ -64,12 +68,14 @@ impl Live {
                     ey_ref: m.ey_ref,
                     pose: None,
                     state: None,
+                    report: None,
                     heard: 0,
                     lost: 0,
                     trace: VecDeque::with_capacity(TRACE_LEN),
                 })
                 .collect(),
             plan: None,
+            heard: None,
             last_command: None,
             mocap: "connecting".into(),
             t0: Instant::now(),
@@ -80,7 +86,7 @@ impl Live {
         self.agents.iter_mut().find(|a| a.id == id)
     }
 
-    /// A mocap pose of rigid body `id` (= agent id, the lab's convention).
+    /// A mocap pose of agent `id`'s rigid body ([`super::bodies`]).
     pub fn pose(&mut self, id: u32, p: [f64; 3], at: Instant) {
         if let Some(a) = self.agent_mut(id) {
             a.pose = Some((p, at));
@@ -124,11 +130,7 @@ impl Live {
 
     /// What the page renders, also `GET /api/state`.
     pub fn to_json(&self, now: Instant) -> serde_json::Value {
-        let plan_hash = self
-            .plan
-            .as_ref()
-            .filter(|p| p.sent.is_some())
-            .map(|p| spfc_core::formation::path_hash(&p.path));
+        let plan_hash = self.current_plan_hash();
         let agents: Vec<serde_json::Value> = self
             .agents
             .iter()
@@ -139,9 +141,10 @@ impl Live {
                     (Some(p[0]), Some(p[1]), Some(p[2]))
                 });
                 let st = a.state.map(|(m, _)| m);
-                serde_json::json!({
+                let word = status_name(st.map(|m| m.status), msg_age);
+                let mut j = serde_json::json!({
                     "id": a.id, "x": x, "y": y, "theta": th,
-                    "status": status_name(st.map(|m| m.status), msg_age),
+                    "status": super::report::refine(word, a, now),
                     "stop_ack": st.is_some_and(|m| m.status.contains(Status::OPERATOR_STOP)),
                     "s": st.map(|m| m.s), "sdot": st.map(|m| m.sdot), "e_y": st.map(|m| m.ey),
                     "pose_age": pose_age, "message_age": msg_age,
@@ -151,7 +154,13 @@ impl Live {
                     "loss": if a.heard + a.lost > 0 { a.lost as f64 / (a.heard + a.lost) as f64 } else { 0.0 },
                     "delta_s": a.delta_s, "ey_ref": a.ey_ref,
                     "trace": a.trace.iter().collect::<Vec<_>>(),
-                })
+                });
+                if let (Some(j), serde_json::Value::Object(r)) =
+                    (j.as_object_mut(), super::report::columns(a, now))
+                {
+                    j.extend(r);
+                }
+                j
             })
             .collect();
         let path = self.plan.as_ref().map(|p| {
@@ -182,6 +191,7 @@ impl Live {
             "t": now.duration_since(self.t0).as_secs_f64(),
             "agents": agents,
             "path": path,
+            "heard_path": self.heard_json(),
             "mocap": self.mocap,
             "last_command": self.last_command.as_ref().map(|(n, k)| serde_json::json!({"command": n, "number": k})),
         })

@@ -3,10 +3,13 @@
 //! serves a live floor map with goal, Go, Stop all and Resume. The web stack lives here, on the
 //! lab PC, never in the robot's executive (`spfc run` does not link any of it in its loop).
 
+pub mod bodies;
 pub mod control;
+pub mod heard;
 pub mod http;
 pub mod listen;
 pub mod live;
+pub mod report;
 
 use crate::operator::Station;
 use spfc_core::formation::Formation;
@@ -68,6 +71,8 @@ pub fn start(o: Options) -> Result<Running, String> {
     let live = Arc::new(Mutex::new(live::Live::new(&o.formation)));
     let stop = Arc::new(AtomicBool::new(false));
     let key = o.formation.key.clone();
+    let operator = o.formation.operator.clone();
+    let members = o.formation.members().to_vec();
     let sh = Arc::new(http::Shared {
         formation: Arc::new(o.formation),
         station: Arc::new(o.station),
@@ -85,12 +90,12 @@ pub fn start(o: Options) -> Result<Running, String> {
     let (l, s) = (live.clone(), stop.clone());
     threads.push(spawn(
         "station-mocap",
-        Box::new(move || listen::mocap(o.mocap, l, s)),
+        Box::new(move || listen::mocap(o.mocap, members, l, s)),
     )?);
     let (l, s) = (live.clone(), stop.clone());
     threads.push(spawn(
         "station-states",
-        Box::new(move || listen::states(sock, key, l, s)),
+        Box::new(move || listen::states(sock, key, operator, l, s)),
     )?);
     threads.push(spawn(
         "station-http",
@@ -203,6 +208,38 @@ mod tests {
         // A forgery (wrong key) is not heard.
         send(100, 6, &Key::new(&[6; 32]));
         wait("running", &|a| a["status"] == "running" && a["heard"] == 5);
+        // Its status report over the same socket; a forged one (wrong key) is not heard.
+        let report = |seq: u64, volts: f64, k: &Key| {
+            let r = spfc_wire::report::Repr {
+                agent: 2,
+                epoch: 100,
+                sequence: seq,
+                sent_ns: 0,
+                degraded: true,
+                stalled: false,
+                base_connected: true,
+                mode: spfc_wire::report::OiMode::Full,
+                voltage_v: volts,
+                charge_ah: 1.0,
+                capacity_ah: 2.0,
+                step_p99_us: 900.0,
+                accepted: 10,
+                lost: 0,
+                reason: 1,
+                neighbours_heard: 1,
+                neighbours_total: 2,
+            };
+            let mut b = [0u8; spfc_wire::report::LEN];
+            r.emit(&mut b, k).unwrap();
+            agent.send_to(&b, ("127.0.0.1", port)).unwrap();
+        };
+        report(1, 15.2, &key);
+        report(2, 9.0, &Key::new(&[6; 32]));
+        wait("reported", &|a| {
+            a["status"] == "degraded" && a["battery_v"] == 15.2 && a["oi_mode"] == "full"
+        });
+        std::thread::sleep(Duration::from_millis(100));
+        assert_eq!(status_of(&r, 1)["battery_v"], 15.2, "the forgery was taken");
         // The agent dies: silent after SILENT_AFTER_S.
         wait("silent", &|a| a["status"] == "silent");
         // It comes back with a new epoch, numbering from 1.
