@@ -24,8 +24,12 @@ impl Pose2 {
     }
 }
 
-/// Wrap an angle to (−π, π].
+/// Wrap an angle to (−π, π]. An angle already in range is returned unchanged (the reduction
+/// would move a negative one by a rounding step).
 pub fn wrap_angle(a: f64) -> f64 {
+    if a > -PI && a <= PI {
+        return a;
+    }
     let w = a.rem_euclid(2.0 * PI);
     if w > PI { w - 2.0 * PI } else { w }
 }
@@ -282,6 +286,9 @@ mod tests {
         assert!((wrap_angle(-PI) - PI).abs() < 1e-15);
         assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-12);
         assert!((wrap_angle(0.1 - 4.0 * PI) - 0.1).abs() < 1e-12);
+        // In range: unchanged, to the bit.
+        assert_eq!(wrap_angle(-0.1), -0.1);
+        assert_eq!(wrap_angle(0.25), 0.25);
     }
 
     #[test]
