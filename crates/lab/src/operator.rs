@@ -83,16 +83,14 @@ pub fn send_command(
     let to: Vec<SocketAddr> = formation.members().iter().map(|m| m.address).collect();
     let sock = UdpSocket::bind("0.0.0.0:0").map_err(|e| format!("socket: {e}"))?;
     let first = Instant::now();
-    let period = Duration::from_millis(50);
-    let mut next = first;
-    while next.duration_since(first).as_secs_f64() <= repeat_s.clamp(0.0, COMMAND_REPEAT_S) {
+    let copies = (repeat_s.clamp(0.0, COMMAND_REPEAT_S) / 0.05).floor() as u32 + 1;
+    // Sleep only (spin 0), a copy every 50 ms from the first.
+    let mut timer = spfc_hal::rt::Periodic::new(Duration::from_millis(50), Duration::ZERO, first);
+    for _ in 0..copies {
+        timer.wait();
         for a in &to {
             // A lost copy is what the repeats are for; an unreachable agent is not an error.
             let _ = sock.send_to(&buf, a);
-        }
-        next += period;
-        if let Some(d) = next.checked_duration_since(Instant::now()) {
-            std::thread::sleep(d);
         }
     }
     Ok((number, first))

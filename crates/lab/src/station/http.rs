@@ -190,8 +190,10 @@ fn websocket(req: Request, sh: Arc<Shared>) {
             None,
         );
         let period = Duration::from_secs_f64(1.0 / PUSH_HZ);
-        let mut next = Instant::now();
+        // Sleep only (spin 0): a page update is no deadline worth a core.
+        let mut timer = spfc_hal::rt::Periodic::new(period, Duration::ZERO, Instant::now());
         while !sh.stop.load(Ordering::Relaxed) {
+            timer.wait();
             let Ok(text) = sh
                 .live
                 .lock()
@@ -202,11 +204,6 @@ fn websocket(req: Request, sh: Arc<Shared>) {
             // A browser that closed its tab fails the write: the thread ends.
             if ws.send(tungstenite::Message::text(text)).is_err() {
                 break;
-            }
-            next += period;
-            match next.checked_duration_since(Instant::now()) {
-                Some(d) => std::thread::sleep(d),
-                None => next = Instant::now(),
             }
         }
     });
