@@ -156,6 +156,10 @@ pub struct ControllerSection {
     /// Expected delay from command to wheel motion (s), used in latency compensation.
     #[serde(default = "d_act_delay")]
     pub actuation_delay: f64,
+    /// Distance constant (m) of the turning-bias estimator that cancels wheel bias (offset-free
+    /// tracking, `control/bias.rs`); 0 = off. Default 0.5.
+    #[serde(default = "d_bias_distance")]
+    pub bias_distance: f64,
     /// Align control deadlines just before mocap frame arrivals (reduces pose age).
     #[serde(default = "d_true")]
     pub phase_lock: bool,
@@ -381,6 +385,9 @@ fn d_sdot() -> f64 {
 }
 fn d_act_delay() -> f64 {
     0.03
+}
+fn d_bias_distance() -> f64 {
+    0.5
 }
 fn d_pose_wait() -> f64 {
     0.003
@@ -670,6 +677,7 @@ fn validate(c: &AgentConfig) -> Result<(), Invalid> {
     range("controller", "sdot_ref", k.sdot_ref, 0.0, k.v_max)?;
     range("controller", "ey_ref", k.ey_ref, -2.0, 2.0)?;
     range("controller", "actuation_delay", k.actuation_delay, 0.0, 0.5)?;
+    range("controller", "bias_distance", k.bias_distance, 0.0, 10.0)?;
     range("controller", "pose_wait", k.pose_wait, 0.0, k.period / 2.0)?;
     let s = &c.safety;
     // Bounds a robot stays safe within: a pose a second old, a command latched a second, or

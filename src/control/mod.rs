@@ -3,7 +3,9 @@
 //! socket or allocates after construction. The executive, the lockstep simulator and the tests
 //! all drive this same code.
 
+pub mod bias;
 pub mod predict;
+pub mod progress;
 pub mod stall;
 mod step;
 

@@ -1,6 +1,8 @@
 //! One control period of one agent.
 
+use super::bias::{BiasEstimator, BiasSettings};
 use super::predict::CommandHistory;
+use super::progress::{ProgressMeter, ProgressSettings};
 use super::stall::{StallSettings, StallWatch};
 use crate::mpc::{Mpc, MpcError, MpcInput, MpcParams, MpcStatus, Plan};
 use crate::path::{Path, Pose2};
@@ -32,6 +34,10 @@ pub struct ControllerSettings {
     /// When commanded motion that does not happen counts as a stall (held robot).
     pub stall: StallSettings,
     pub tracker: TrackerSettings,
+    /// The turning-bias estimator (offset-free tracking, `bias.rs`).
+    pub bias: BiasSettings,
+    /// The measured progress told to the neighbours (`progress.rs`).
+    pub progress: ProgressSettings,
 }
 
 impl ControllerSettings {
@@ -49,6 +55,8 @@ impl ControllerSettings {
             end_offset: 0.0,
             stall: StallSettings::default(),
             tracker: TrackerSettings::default(),
+            bias: BiasSettings::default(),
+            progress: ProgressSettings::default(),
         }
     }
 }
@@ -152,6 +160,11 @@ pub struct StepOutput {
     /// Stalled and not yet seen moving again (also while a retry drives): the robot's real
     /// progress is nil, whatever is commanded, so that is what the neighbours are told.
     pub stalled: bool,
+    /// Measured progress (s at `now` m, ṡ m/s) from the mocap poses alone, whenever a fresh
+    /// pose exists: what the neighbours are told.
+    pub progress: Option<(f64, f64)>,
+    /// The turning-bias estimate β̂ (rad/m) the command was corrected by.
+    pub beta: f64,
 }
 
 /// One agent's controller: tracker, MPC and the command history, built once.
@@ -166,6 +179,10 @@ pub struct Controller {
     fallbacks: u32,
     latched: Option<Reason>,
     stall: StallWatch,
+    bias: BiasEstimator,
+    meter: ProgressMeter,
+    /// The last command was the MPC's or a fallback plan: the motion since is the wheels'.
+    tracking: bool,
 }
 
 impl Controller {
@@ -173,6 +190,9 @@ impl Controller {
         let mpc = Mpc::new(settings.mpc.clone())?;
         let kappa = vec![0.0; settings.mpc.np];
         Ok(Controller {
+            meter: ProgressMeter::new(settings.tracker),
+            bias: BiasEstimator::default(),
+            tracking: false,
             tracker: Tracker::new(settings.tracker),
             settings,
             path,
@@ -195,6 +215,7 @@ impl Controller {
     pub fn set_path(&mut self, path: Path) {
         self.path = path;
         self.tracker.reset();
+        self.meter.reset();
         self.mpc.reset();
         self.history.clear();
         self.fallbacks = 0;
@@ -238,12 +259,26 @@ impl Controller {
         )
     }
 
+    /// Send (v, w) as planned, the yaw rate corrected for the turning bias; the history and
+    /// `last` keep the motion the robot is expected to make (the planned one), which is what
+    /// the latency prediction and the MPC's input-change terms need.
     fn emit(&mut self, now: f64, v: f64, w: f64, out: StepOutput) -> StepOutput {
         let v = v.clamp(-self.settings.v_cap, self.settings.v_cap);
-        let w = w.clamp(-self.settings.w_cap, self.settings.w_cap);
-        self.history.push(now, v, w);
-        self.last = (v, w);
-        StepOutput { v, w, ..out }
+        let beta = self.bias.beta();
+        let w_sent = self
+            .bias
+            .correct(v, w)
+            .clamp(-self.settings.w_cap, self.settings.w_cap);
+        let w_moved = w_sent + beta * v;
+        self.history.push(now, v, w_moved);
+        self.last = (v, w_moved);
+        self.tracking = matches!(out.reason, Reason::Tracking | Reason::Fallback);
+        StepOutput {
+            v,
+            w: w_sent,
+            beta,
+            ..out
+        }
     }
 
     /// Decide this period's command.
@@ -260,6 +295,8 @@ impl Controller {
             cost: f64::NAN,
             pose_age: f64::NAN,
             stalled: false,
+            progress: None,
+            beta: self.bias.beta(),
         };
         if input.shutdown {
             self.latched = Some(Reason::Shutdown);
@@ -278,6 +315,22 @@ impl Controller {
         if out.pose_age.is_nan() || out.pose_age > self.settings.pose_timeout {
             return self.stop(now, Reason::StalePose, out);
         }
+        let delay = self.settings.actuation_delay;
+        out.progress = self.meter.update(
+            &self.settings.progress,
+            &self.path,
+            obs.pose,
+            obs.measured_at,
+            now,
+        );
+        self.bias.update(
+            &self.settings.bias,
+            &self.history,
+            delay,
+            obs.pose,
+            obs.measured_at,
+            self.tracking,
+        );
         if !input.base_ready {
             self.history.clear();
             self.stall.reset();
@@ -299,7 +352,6 @@ impl Controller {
             return self.stop(now, Reason::Isolated, out);
         }
         // Where the robot will be when this command starts to act.
-        let delay = self.settings.actuation_delay;
         let pose = self
             .history
             .predict(obs.pose, obs.measured_at, now + delay, delay);
@@ -485,6 +537,29 @@ mod tests {
         let want = arc(Pose2::new(1.0, 0.0, 0.0), v0, w0, 0.13);
         assert!((p.x - want.x).abs() < 1e-9, "{p:?} vs {want:?}");
         assert!(p.x > 1.01);
+    }
+
+    #[test]
+    fn a_held_robot_reports_its_measured_progress_not_its_command() {
+        // Driving at 0.2 m/s, then held still while still commanded (before the stall
+        // detector's 0.5 s): the measured ṡ falls to ~0 within 0.3 s, while the commanded
+        // path speed stays at ~0.2 m/s; s stays where the robot is.
+        let mut c = ctl(straight(5.0));
+        let mut x = 1.0;
+        let mut o = c.step(&input(0.0, Pose2::new(x, 0.0, 0.0)));
+        for k in 1..30 {
+            x += 0.02;
+            o = c.step(&input(0.1 * k as f64, Pose2::new(x, 0.0, 0.0)));
+        }
+        let (s, sdot) = o.progress.unwrap();
+        assert!((sdot - 0.2).abs() < 0.01 && (s - x).abs() < 0.005, "{o:?}");
+        for k in 30..34 {
+            o = c.step(&input(0.1 * k as f64, Pose2::new(x, 0.0, 0.0)));
+        }
+        assert_eq!(o.reason, Reason::Tracking, "not yet stalled: {o:?}");
+        assert!(o.v > 0.15, "still commanded: {o:?}");
+        let (s, sdot) = o.progress.unwrap();
+        assert!(sdot.abs() < 0.02 && (s - x).abs() < 0.002, "{o:?}");
     }
 
     #[test]

@@ -205,6 +205,7 @@ pub fn controller_settings(
     // A follower stops in its slot when the front agent stops at the end of the path.
     settings.end_offset = member.map_or(0.0, |m| m.delta_s.min(0.0));
     settings.actuation_delay = cfg.controller.actuation_delay;
+    settings.bias.distance = cfg.controller.bias_distance;
     settings.pose_timeout = cfg.safety.pose_timeout;
     settings.max_fallback_steps = cfg.safety.max_fallback_steps;
     settings.v_cap = cfg.safety.v_cap;
@@ -582,9 +583,7 @@ where
                 if let Some(p) = peers.as_mut() {
                     p.after_step(&out, own_ready);
                 }
-                own = out
-                    .spatial
-                    .map(|sp| (now, sp.s, peers::path_speed(out.v, &sp)));
+                own = peers::own_state(&out, now);
                 let cmd = Command {
                     v: out.v,
                     w: out.w,

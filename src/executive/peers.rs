@@ -687,17 +687,32 @@ pub fn report(out: &StepOutput, ready: bool, last: &mut Option<(f64, f64)>) -> O
         });
     };
     *last = Some((sp.s, sp.ey));
+    let (s, sdot) = measured(out, &sp);
     Some(Report {
         status,
-        s: sp.s,
+        s,
         ey: sp.ey,
-        // A stalled robot makes no progress whatever it is commanded (a retry included).
-        sdot: if out.stalled {
-            0.0
-        } else {
-            path_speed(out.v, &sp)
-        },
+        sdot,
     })
+}
+
+/// Progress (s, ṡ) as measured from the poses (the step's `progress`), not as commanded; the
+/// compensated fix and the commanded speed only before the first measurement. A stalled robot
+/// makes no progress whatever it is commanded (a retry included).
+fn measured(out: &StepOutput, sp: &crate::spatial::Spatial) -> (f64, f64) {
+    let (s, sdot) = out
+        .progress
+        .filter(|(s, sdot)| s.is_finite() && sdot.is_finite())
+        .unwrap_or((sp.s, path_speed(out.v, sp)));
+    (s, if out.stalled { 0.0 } else { sdot })
+}
+
+/// This step's (now, s, ṡ) for [`own_progress`] at the next step: the same measured progress
+/// the neighbours are told.
+pub fn own_state(out: &StepOutput, now: f64) -> Option<(f64, f64, f64)> {
+    let sp = out.spatial?;
+    let (s, sdot) = measured(out, &sp);
+    Some((now, s, sdot))
 }
 
 #[cfg(test)]

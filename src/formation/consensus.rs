@@ -17,6 +17,7 @@
 //! ṡ_j × (true latency − assumed), 0.2 m/s × 10 ms = 2 mm.
 
 use super::neighbours::NeighbourState;
+use spfc_hal::peer::message::Status;
 
 /// Settings of the consensus law, from the formation table.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -58,11 +59,27 @@ pub struct Reference {
     pub neighbours: usize,
 }
 
+/// Longest age (s) a neighbour's s is extrapolated over: three control periods. A message
+/// older than that (losses in a row) is carried no further: its ṡ is a measurement from then,
+/// and a neighbour that stopped meanwhile would otherwise run away in our estimate.
+pub const MAX_EXTRAPOLATION_S: f64 = 0.3;
+
 /// Neighbour j's progress extrapolated to `now` (module doc: age from our arrival time plus the
-/// assumed latency; a negative age, from a message stamped after `now`, counts as 0).
+/// assumed latency; a negative age, from a message stamped after `now`, counts as 0; capped at
+/// [`MAX_EXTRAPOLATION_S`]). A neighbour that is not running (stopped, stalled, not started)
+/// stays where it said it is.
 pub fn extrapolate(n: &NeighbourState, now: f64, latency: f64) -> f64 {
-    let age = (now - n.received_at + latency).max(0.0);
-    n.s + n.sdot * age
+    extrapolate_ahead(n, now, latency, 0.0)
+}
+
+/// [`extrapolate`], then `ahead` seconds further (a prediction along the MPC horizon, not
+/// capped: only the message's age is).
+fn extrapolate_ahead(n: &NeighbourState, now: f64, latency: f64, ahead: f64) -> f64 {
+    if !n.status.contains(Status::RUNNING) || n.status.contains(Status::STOPPED) {
+        return n.s;
+    }
+    let age = (now - n.received_at + latency).clamp(0.0, MAX_EXTRAPOLATION_S);
+    n.s + n.sdot * (age + ahead)
 }
 
 /// ṡ_ref,i for the agent with offset `delta_s` at progress `s`, at time `now`, from its active
@@ -74,11 +91,23 @@ pub fn reference_speed<'a>(
     now: f64,
     neighbours: impl IntoIterator<Item = &'a NeighbourState>,
 ) -> Reference {
+    reference_ahead(settings, delta_s, s, now, 0.0, neighbours)
+}
+
+/// [`reference_speed`] with the neighbours predicted `ahead` seconds past `now`.
+fn reference_ahead<'a>(
+    settings: &ConsensusSettings,
+    delta_s: f64,
+    s: f64,
+    now: f64,
+    ahead: f64,
+    neighbours: impl IntoIterator<Item = &'a NeighbourState>,
+) -> Reference {
     let mut sum = 0.0;
     let mut count = 0usize;
     let mut worst: f64 = 0.0;
     for n in neighbours {
-        let sj = extrapolate(n, now, settings.latency);
+        let sj = extrapolate_ahead(n, now, settings.latency, ahead);
         let e = (n.delta_s - delta_s) - (sj - s);
         sum += e;
         worst = worst.max(e.abs());
@@ -118,14 +147,13 @@ pub fn reference_profile<'a, I>(
 {
     let neighbours = neighbours.into_iter();
     for (o, &(tau, s)) in out.iter_mut().zip(points) {
-        *o = reference_speed(settings, delta_s, s, now + tau.max(0.0), neighbours.clone()).sdot_ref;
+        *o = reference_ahead(settings, delta_s, s, now, tau.max(0.0), neighbours.clone()).sdot_ref;
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use spfc_hal::peer::message::Status;
 
     fn settings() -> ConsensusSettings {
         ConsensusSettings {
@@ -204,18 +232,31 @@ mod tests {
 
     #[test]
     fn neighbours_are_extrapolated_by_age_and_latency() {
-        // Received 0.5 s ago at s = 1.0 moving 0.2 m/s, latency 10 ms: now at 1.0 + 0.2·0.51.
+        // Received 0.2 s ago at s = 1.0 moving 0.2 m/s, latency 10 ms: now at 1.0 + 0.2·0.21.
         let s = ConsensusSettings {
             latency: 0.01,
             stop_when_isolated: true,
             ..settings()
         };
         let m = n(1, 0.0, 1.0, 0.2, 2.0);
-        assert!((extrapolate(&m, 2.5, 0.01) - 1.102).abs() < 1e-12);
-        // So an agent at 1.102 with the same Δs is exactly in formation.
-        let r = reference_speed(&s, 0.0, 1.102, 2.5, &[m]);
+        assert!((extrapolate(&m, 2.2, 0.01) - 1.042).abs() < 1e-12);
+        // So an agent at 1.042 with the same Δs is exactly in formation.
+        let r = reference_speed(&s, 0.0, 1.042, 2.2, &[m]);
         assert!((r.sdot_ref - 0.2).abs() < 1e-12, "{r:?}");
         // A message from the future (clock jitter) is not extrapolated backwards.
         assert_eq!(extrapolate(&m, 1.0, 0.0), 1.0);
+    }
+
+    #[test]
+    fn extrapolation_is_capped_in_time_and_stopped_neighbours_stay_put() {
+        // Heard 2 s ago at 0.2 m/s: carried 0.3 s at most, not 2 s (0.4 m).
+        let m = n(1, 0.0, 1.0, 0.2, 0.0);
+        assert!((extrapolate(&m, 2.0, 0.002) - 1.06).abs() < 1e-12);
+        // Stalled (STOPPED) or not started (READY only): no extrapolation at all, whatever ṡ
+        // it last reported.
+        for status in [Status::RUNNING | Status::STOPPED, Status::READY] {
+            let m = NeighbourState { status, ..m };
+            assert_eq!(extrapolate(&m, 0.1, 0.002), 1.0, "{status:?}");
+        }
     }
 }

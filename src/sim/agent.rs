@@ -194,9 +194,7 @@ impl Agent {
                 instance: inst.clone(),
             });
         }
-        self.own = out
-            .spatial
-            .map(|sp| (now, sp.s, peers::path_speed(out.v, &sp)));
+        self.own = peers::own_state(&out, now);
         let report = peers::report(&out, own_ready, &mut self.last_position);
         self.step_us.push(t0.elapsed().as_secs_f64() * 1e6);
         self.robot.drive(out.v, out.w);
