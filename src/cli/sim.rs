@@ -115,7 +115,12 @@ fn soak(sc: &Scenario, n: usize, seed: u64) -> ExitCode {
 
 fn write_run(dir: &Path, sc: &Scenario, r: &SimResult, plots_too: bool) -> Result<(), String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    let json = serde_json::to_string_pretty(&r.metrics).map_err(|e| e.to_string())?;
+    let mut json = serde_json::to_value(&r.metrics).map_err(|e| e.to_string())?;
+    json["forming"] = serde_json::json!({
+        "duration_s": r.start_s,
+        "timed_out_agents": r.forming_timeouts,
+    });
+    let json = serde_json::to_string_pretty(&json).map_err(|e| e.to_string())?;
     let f = dir.join("metrics.json");
     std::fs::write(&f, json + "\n").map_err(|e| format!("{}: {e}", f.display()))?;
     if plots_too {
@@ -123,6 +128,18 @@ fn write_run(dir: &Path, sc: &Scenario, r: &SimResult, plots_too: bool) -> Resul
     }
     crate::recording::lab::write_sim(dir, sc, &r.traces, &r.series)?;
     Ok(())
+}
+
+/// The forming phase, reported on its own (issue 19): placement to synchronised start.
+fn forming_line(r: &SimResult) -> String {
+    format!(
+        "forming: {:.1} s from placement to the synchronised start{}",
+        r.start_s,
+        match r.forming_timeouts {
+            0 => String::new(),
+            n => format!("; {n} agent(s) NOT in their slot (forming timed out)"),
+        }
+    )
 }
 
 fn speed_line(r: &SimResult) -> String {
@@ -180,6 +197,7 @@ pub fn run(args: Args) -> ExitCode {
         return ExitCode::FAILURE;
     }
     print!("{}", thesis::table(&r.metrics));
+    println!("{}", forming_line(&r));
     println!("{}", speed_line(&r));
     println!("wrote {}", out.display());
     ExitCode::SUCCESS

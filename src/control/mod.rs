@@ -4,6 +4,7 @@
 //! all drive this same code.
 
 pub mod bias;
+pub mod forming;
 pub mod predict;
 pub mod progress;
 pub mod stall;

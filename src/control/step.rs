@@ -1,6 +1,7 @@
 //! One control period of one agent.
 
 use super::bias::{BiasEstimator, BiasSettings};
+use super::forming::{Forming, FormingSettings};
 use super::predict::CommandHistory;
 use super::progress::{ProgressMeter, ProgressSettings};
 use super::stall::{StallSettings, StallWatch};
@@ -38,6 +39,8 @@ pub struct ControllerSettings {
     pub bias: BiasSettings,
     /// The measured progress told to the neighbours (`progress.rs`).
     pub progress: ProgressSettings,
+    /// Driving into the slot before the start (`forming.rs`).
+    pub forming: FormingSettings,
 }
 
 impl ControllerSettings {
@@ -57,6 +60,7 @@ impl ControllerSettings {
             tracker: TrackerSettings::default(),
             bias: BiasSettings::default(),
             progress: ProgressSettings::default(),
+            forming: FormingSettings::default(),
         }
     }
 }
@@ -120,6 +124,8 @@ pub enum Reason {
     Stalled,
     /// No neighbour heard for the formation's timeout: stop until one is.
     Isolated,
+    /// Before the start, driving slowly into the slot.
+    Forming,
 }
 
 impl Reason {
@@ -137,6 +143,7 @@ impl Reason {
             Reason::WaitingForStart => "waiting_for_start",
             Reason::Stalled => "stalled",
             Reason::Isolated => "isolated",
+            Reason::Forming => "forming",
         }
     }
 }
@@ -165,6 +172,11 @@ pub struct StepOutput {
     pub progress: Option<(f64, f64)>,
     /// The turning-bias estimate β̂ (rad/m) the command was corrected by.
     pub beta: f64,
+    /// Ready to start as far as the slot goes: within the forming tolerance of it (or forming
+    /// timed out, or no forming); true after the start.
+    pub formed: bool,
+    /// Formed only because forming timed out: the start goes ahead flagged.
+    pub forming_timed_out: bool,
 }
 
 /// One agent's controller: tracker, MPC and the command history, built once.
@@ -183,6 +195,9 @@ pub struct Controller {
     meter: ProgressMeter,
     /// The last command was the MPC's or a fallback plan: the motion since is the wheels'.
     tracking: bool,
+    forming: Forming,
+    /// The last step's forming verdict (true until a hold step says otherwise).
+    formed: (bool, bool),
 }
 
 impl Controller {
@@ -193,6 +208,8 @@ impl Controller {
             meter: ProgressMeter::new(settings.tracker),
             bias: BiasEstimator::default(),
             tracking: false,
+            forming: Forming::default(),
+            formed: (settings.forming.slot_s.is_none(), false),
             tracker: Tracker::new(settings.tracker),
             settings,
             path,
@@ -216,6 +233,8 @@ impl Controller {
         self.path = path;
         self.tracker.reset();
         self.meter.reset();
+        self.forming.reset();
+        self.formed = (self.settings.forming.slot_s.is_none(), false);
         self.mpc.reset();
         self.history.clear();
         self.fallbacks = 0;
@@ -236,6 +255,11 @@ impl Controller {
     /// The last command decided (v, w).
     pub fn last_command(&self) -> (f64, f64) {
         self.last
+    }
+
+    /// The last step's (formed, formed only by the timeout): see [`StepOutput::formed`].
+    pub fn formed(&self) -> (bool, bool) {
+        self.formed
     }
 
     /// Progress along the path from the last fix (m), if any.
@@ -297,6 +321,8 @@ impl Controller {
             stalled: false,
             progress: None,
             beta: self.bias.beta(),
+            formed: true,
+            forming_timed_out: false,
         };
         if input.shutdown {
             self.latched = Some(Reason::Shutdown);
@@ -342,8 +368,30 @@ impl Controller {
             let pose = obs.pose;
             out.pose = Some(pose);
             out.spatial = self.tracker.update(&self.path, pose);
+            if let Some(slot_s) = self.settings.forming.slot_s {
+                let (x, y) = crate::spatial::point_at(&self.path, slot_s, self.settings.ey_ref);
+                let slot = Pose2::new(x, y, self.path.pose(slot_s).theta);
+                let predicted = self
+                    .history
+                    .predict(obs.pose, obs.measured_at, now + delay, delay);
+                let f = self
+                    .forming
+                    .step(&self.settings.forming, now, slot, obs.pose, predicted);
+                self.formed = (f.formed, f.timed_out);
+                out.formed = f.formed;
+                out.forming_timed_out = f.timed_out;
+                if let Some((v, w)) = f.command {
+                    self.mpc.reset();
+                    let out = StepOutput {
+                        reason: Reason::Forming,
+                        ..out
+                    };
+                    return self.emit(now, v, w, out);
+                }
+            }
             return self.stop(now, Reason::WaitingForStart, out);
         }
+        self.formed = (true, false);
         if input.isolated {
             self.stall.reset();
             let pose = obs.pose;

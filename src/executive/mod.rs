@@ -204,6 +204,12 @@ pub fn controller_settings(
     settings.ey_ref = member.map_or(cfg.controller.ey_ref, |m| m.ey_ref);
     // A follower stops in its slot when the front agent stops at the end of the path.
     settings.end_offset = member.map_or(0.0, |m| m.delta_s.min(0.0));
+    // The slot it forms into before the start: the front agent's slot at the arc length that
+    // puts every follower on the path (as `Scenario::slots`).
+    settings.forming.slot_s = formation.zip(member).map(|(f, m)| {
+        let s0 = f.members().iter().map(|m| -m.delta_s).fold(0.0, f64::max);
+        s0 + m.delta_s
+    });
     settings.actuation_delay = cfg.controller.actuation_delay;
     settings.bias.distance = cfg.controller.bias_distance;
     settings.pose_timeout = cfg.safety.pose_timeout;
@@ -561,9 +567,10 @@ where
                 let pose_ok = pose.is_some_and(|p| now - secs(p.received) <= pose_timeout);
                 let own_ready = have_path && pose_ok && ready && !paused_latch;
                 let own_s = peers::own_progress(own, now, controller.progress());
-                let decision = peers
-                    .as_mut()
-                    .map(|p| p.before_step(now, own_ready, own_s, controller.path()));
+                let decision = peers.as_mut().map(|p| {
+                    let formed = controller.formed();
+                    p.before_step(now, own_ready, formed, own_s, controller.path())
+                });
                 let input = StepInput {
                     now,
                     pose: pose.map(|p| PoseObs {

@@ -322,6 +322,8 @@ pub struct Decision {
     pub formation_error: f64,
     /// Started, yet no neighbour heard within the timeout, and the formation says stop.
     pub isolated: bool,
+    /// The formed depth to report (`Status::formed_depth`).
+    pub formed_depth: u8,
 }
 
 /// The control loop's formation state.
@@ -357,6 +359,8 @@ pub struct Peers {
     told_planner: bool,
     /// Neighbours already reported as driving another path (capacity fixed at start).
     other_path_seen: Vec<u32>,
+    /// The formed depth decided before the step, sent after it.
+    formed_depth: u8,
 }
 
 impl Peers {
@@ -410,6 +414,7 @@ impl Peers {
             takes_planner_paths: path.is_none(),
             told_planner: false,
             other_path_seen: Vec::with_capacity(formation.members().len()),
+            formed_depth: 0,
         })
     }
 
@@ -491,8 +496,16 @@ impl Peers {
         Some(path)
     }
 
-    /// Drain received messages, age out silent neighbours, decide start and ṡ_ref.
-    pub fn before_step(&mut self, now: f64, ready: bool, s: Option<f64>, path: &Path) -> Decision {
+    /// Drain received messages, age out silent neighbours, decide start and ṡ_ref. `formed`:
+    /// the controller's (formed, only by the forming timeout).
+    pub fn before_step(
+        &mut self,
+        now: f64,
+        ready: bool,
+        formed: (bool, bool),
+        s: Option<f64>,
+        path: &Path,
+    ) -> Decision {
         while let Some(m) = self.inbox.try_pop() {
             if self.table.accept(&m.msg, m.received_at, m.received_unix_ns)
                 == Err(crate::formation::Rejection::OtherPath)
@@ -518,6 +531,7 @@ impl Peers {
             self.delta_s,
             &mut self.started,
             may_start,
+            formed.0,
             now,
             s,
             path,
@@ -538,15 +552,21 @@ impl Peers {
         }
         if started_now {
             crate::say!(
-                "{}: t={now:.2}s synchronised start: all {} neighbours ready",
+                "{}: t={now:.2}s synchronised start: all {} neighbours ready{}",
                 self.prefix,
-                live.total
+                live.total,
+                if formed.1 {
+                    "; NOT in the slot: forming timed out"
+                } else {
+                    ""
+                }
             );
         }
         if self.operator_stop {
             d.hold = true;
             d.sdot_ref = 0.0;
         }
+        self.formed_depth = d.formed_depth;
         d
     }
 
@@ -560,7 +580,8 @@ impl Peers {
             r.status | Status::OPERATOR_STOP
         } else {
             r.status
-        };
+        }
+        .with_formed_depth(self.formed_depth);
         let repr = message::Repr {
             agent: self.me,
             epoch: self.epoch,
@@ -592,7 +613,10 @@ impl Peers {
 
 /// The pure part of [`Peers::before_step`], shared with the lockstep simulator (`crate::sim`):
 /// age out silent neighbours, decide the synchronised start (`may_start`: this agent is ready
-/// and the planner's start instant, if any, has come; all neighbours must report READY), and
+/// and the planner's start instant, if any, has come; all neighbours must report READY, and
+/// every agent be in its slot: this agent's formed depth (from `formed`, the controller's
+/// verdict, and the neighbours' depths) has reached the table's start depth; or a neighbour
+/// has started already, so the start spreads through the graph), and
 /// compute ṡ_ref = min(consensus law, curvature cap). Returns the decision, the neighbours'
 /// liveness, and whether the start happened in this call. Never allocates.
 #[allow(clippy::too_many_arguments)]
@@ -603,6 +627,7 @@ pub fn decide(
     delta_s: f64,
     started: &mut bool,
     may_start: bool,
+    formed: bool,
     now: f64,
     s: Option<f64>,
     path: &Path,
@@ -610,7 +635,13 @@ pub fn decide(
     let live = table.update(now);
     let degraded = live.degraded();
     let mut started_now = false;
-    if !*started && may_start && table.all_report(Status::READY) {
+    let formed_depth = table.formed_depth(formed);
+    let everyone_formed = formed_depth >= table.start_depth();
+    if !*started
+        && may_start
+        && ((everyone_formed && table.all_report(Status::READY))
+            || table.active().any(|n| n.status.contains(Status::RUNNING)))
+    {
         *started = true;
         started_now = true;
     }
@@ -623,6 +654,7 @@ pub fn decide(
                 degraded,
                 formation_error: f64::NAN,
                 isolated: false,
+                formed_depth,
             },
             live,
             started_now,
@@ -640,6 +672,7 @@ pub fn decide(
             degraded,
             formation_error: r.formation_error,
             isolated,
+            formed_depth,
         },
         live,
         started_now,
@@ -671,7 +704,7 @@ pub fn report(out: &StepOutput, ready: bool, last: &mut Option<(f64, f64)>) -> O
     match out.reason {
         Reason::Tracking | Reason::Fallback | Reason::Aligning => status = status | Status::RUNNING,
         Reason::StalePose | Reason::SolverStop => status = status | Status::STOPPED | Status::FAULT,
-        Reason::WaitingForStart | Reason::WaitingForPose => {}
+        Reason::WaitingForStart | Reason::WaitingForPose | Reason::Forming => {}
         _ => status = status | Status::STOPPED,
     }
     let Some(sp) = out
@@ -753,6 +786,7 @@ mod tests {
                 &cap,
                 0.0,
                 &mut started,
+                true,
                 true,
                 5.0,
                 Some(1.0),

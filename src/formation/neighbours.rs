@@ -135,6 +135,9 @@ pub struct NeighbourTable {
     known: Vec<u32>,
     slots: Vec<Slot>,
     counters: Counters,
+    /// Formed depth this agent needs before it starts: 1 + its eccentricity in the graph of
+    /// who hears whom, capped (`Status::FORMED_DEPTH_MAX`).
+    start_depth: u8,
 }
 
 impl NeighbourTable {
@@ -163,7 +166,33 @@ impl NeighbourTable {
             known: formation.members().iter().map(|m| m.id).collect(),
             slots,
             counters: Counters::default(),
+            start_depth: start_depth(formation, me),
         })
+    }
+
+    /// The formed depth (`Status::formed_depth`) this agent reports: 0 unless `formed`, else
+    /// 1 + the smallest depth of its neighbours (a silent one counts 0), capped; with no
+    /// neighbours, the cap.
+    pub fn formed_depth(&self, formed: bool) -> u8 {
+        if !formed {
+            return 0;
+        }
+        let least = self
+            .slots
+            .iter()
+            .map(|s| match (s.active, &s.last) {
+                (true, Some(l)) => l.status.formed_depth(),
+                _ => 0,
+            })
+            .min()
+            .unwrap_or(Status::FORMED_DEPTH_MAX);
+        least.saturating_add(1).min(Status::FORMED_DEPTH_MAX)
+    }
+
+    /// The formed depth at which every agent of the formation is in its slot, as far as this
+    /// agent can know (all of them when the graph's reach from here is within 6 hops).
+    pub fn start_depth(&self) -> u8 {
+        self.start_depth
     }
 
     /// A new path: forget every neighbour's state (not their epochs and sequences) and accept
@@ -318,6 +347,37 @@ impl NeighbourTable {
     pub fn is_empty(&self) -> bool {
         self.slots.is_empty()
     }
+}
+
+/// 1 + the largest number of hops from any agent to `me` along who-hears-whom (j's state
+/// reaches i when j is in i's neighbour list), capped at `Status::FORMED_DEPTH_MAX`; agents
+/// that never reach `me` are ignored (the start cannot wait for them). Runs once, at set-up.
+fn start_depth(formation: &Formation, me: u32) -> u8 {
+    let members = formation.members();
+    let mut hops: Vec<Option<usize>> = vec![None; members.len()];
+    let Some(i) = formation.index_of(me) else {
+        return 1;
+    };
+    hops[i] = Some(0);
+    let mut frontier = vec![i];
+    let mut far = 0;
+    while !frontier.is_empty() {
+        let mut next = Vec::new();
+        for &k in &frontier {
+            let h = hops[k].unwrap_or(0);
+            for n in &members[k].neighbours {
+                if let Some(j) = formation.index_of(*n)
+                    && hops[j].is_none()
+                {
+                    hops[j] = Some(h + 1);
+                    far = far.max(h + 1);
+                    next.push(j);
+                }
+            }
+        }
+        frontier = next;
+    }
+    (far + 1).min(usize::from(Status::FORMED_DEPTH_MAX)) as u8
 }
 
 #[cfg(test)]

@@ -60,6 +60,8 @@ pub struct Agent {
     limits: MpcParams,
     pose_timeout: f64,
     pub last_reason: Option<Reason>,
+    /// Started while not in its slot: forming timed out (issue 19: started, flagged).
+    pub forming_timed_out: bool,
 }
 
 impl Agent {
@@ -112,6 +114,7 @@ impl Agent {
             limits,
             pose_timeout,
             last_reason: None,
+            forming_timed_out: false,
         }
     }
 
@@ -157,17 +160,21 @@ impl Agent {
         let pose = self.pose;
         let pose_ok = pose.is_some_and(|p| now - p.received_at <= self.pose_timeout);
         let own_ready = pose_ok && base_ready;
-        let (decision, _, _) = peers::decide(
+        let (decision, _, started_now) = peers::decide(
             &mut self.table,
             &self.consensus,
             &self.cap,
             self.delta_s,
             &mut self.started,
             own_ready,
+            self.controller.formed().0,
             now,
             peers::own_progress(self.own, now, self.controller.progress()),
             path,
         );
+        if started_now {
+            self.forming_timed_out = self.controller.formed().1;
+        }
         let input = StepInput {
             now,
             pose: pose.map(|p| PoseObs {
@@ -210,7 +217,7 @@ impl Agent {
             s: r.s,
             sdot: r.sdot,
             ey: r.ey,
-            status: r.status,
+            status: r.status.with_formed_depth(decision.formed_depth),
         })
     }
 

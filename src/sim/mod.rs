@@ -64,6 +64,9 @@ pub struct SimResult {
     pub step_us: Vec<f64>,
     pub messages_sent: u64,
     pub messages_lost: u64,
+    /// Agents that started out of their slot because forming timed out. The forming phase
+    /// itself lasts from 0 to `start_s`: robots are placed at t = 0.
+    pub forming_timeouts: usize,
 }
 
 impl SimResult {
@@ -189,6 +192,7 @@ fn run_inner(
     let mut series = Vec::with_capacity(agents.len());
     let mut step_us = Vec::new();
     let mut log = Vec::new();
+    let forming_timeouts = agents.iter().filter(|a| a.forming_timed_out).count();
     for a in agents {
         log.extend(a.mpc_log.unwrap_or_default());
         traces.push(a.trace);
@@ -206,6 +210,7 @@ fn run_inner(
         step_us,
         messages_sent: net.sent,
         messages_lost: net.lost,
+        forming_timeouts,
     };
     Ok((result, log))
 }

@@ -59,10 +59,33 @@ impl Status {
     /// Holding on the operator's signed stop-all (its acknowledgement), until a signed resume
     /// or a new plan.
     pub const OPERATOR_STOP: Status = Status(0x10);
-    const ALL: u8 = 0x1f;
+    /// Bits 5–7 are not a flag but the *formed depth* d (0..=7, issue 19: forming before the
+    /// start), read with [`Status::formed_depth`]: 0 while the agent is not in its slot, else
+    /// 1 + the smallest depth its neighbours reported, capped at 7. d ≥ m means every agent
+    /// within m − 1 hops is in its slot, so an agent starts once d exceeds its eccentricity in
+    /// the formation graph. Agents that predate the field reject messages with these bits set:
+    /// update all agents together.
+    pub const FORMED_DEPTH_MAX: u8 = 7;
+    const DEPTH_SHIFT: u8 = 5;
+    const ALL: u8 = 0xff;
 
     pub const fn empty() -> Status {
         Status(0)
+    }
+
+    /// The formed depth (bits 5–7), see [`Status::FORMED_DEPTH_MAX`].
+    pub const fn formed_depth(self) -> u8 {
+        self.0 >> Self::DEPTH_SHIFT
+    }
+
+    /// These flags with formed depth `d` (capped at [`Status::FORMED_DEPTH_MAX`]).
+    pub const fn with_formed_depth(self, d: u8) -> Status {
+        let d = if d > Self::FORMED_DEPTH_MAX {
+            Self::FORMED_DEPTH_MAX
+        } else {
+            d
+        };
+        Status((self.0 & ((1 << Self::DEPTH_SHIFT) - 1)) | (d << Self::DEPTH_SHIFT))
     }
 
     /// The bits, for the wire.
@@ -384,18 +407,6 @@ mod tests {
     }
 
     #[test]
-    fn undefined_flag_bits_are_refused_even_when_authentic() {
-        let mut buf = [0u8; LEN];
-        golden_repr().emit(&mut buf, &golden_key()).unwrap();
-        buf[6] = 0x22;
-        seal(&mut buf, LEN, &golden_key());
-        assert_eq!(
-            Repr::parse_bytes(&buf, &golden_key()),
-            Err(Error::UnknownFlags { found: 0x22 })
-        );
-    }
-
-    #[test]
     fn nan_is_carried_for_the_receiver_to_judge() {
         let r = Repr {
             s: f64::NAN,
@@ -412,8 +423,16 @@ mod tests {
         let s = Status::RUNNING | Status::FAULT;
         assert_eq!(s.bits(), 0x0a);
         assert!(s.contains(Status::FAULT) && !s.contains(Status::READY));
-        assert_eq!(Status::from_bits(0x20), None);
         assert_eq!(Status::from_bits(0x1f).map(Status::bits), Some(0x1f));
+        // The formed depth rides in bits 5–7 beside the flags.
+        let d = (Status::READY | Status::OPERATOR_STOP).with_formed_depth(5);
+        assert_eq!((d.bits(), d.formed_depth()), (0xb1, 5));
+        assert!(d.contains(Status::READY | Status::OPERATOR_STOP));
+        assert_eq!(d.with_formed_depth(9).formed_depth(), 7);
+        assert_eq!(
+            d.with_formed_depth(0),
+            Status::READY | Status::OPERATOR_STOP
+        );
     }
 
     proptest! {
@@ -436,7 +455,7 @@ mod tests {
         #[test]
         fn round_trip(agent in any::<u32>(), epoch in any::<u64>(), sequence in any::<u64>(),
                       sent_ns in any::<u64>(), path_hash in any::<u64>(), s in any::<f64>(),
-                      sdot in any::<f64>(), ey in any::<f64>(), bits in 0u8..32) {
+                      sdot in any::<f64>(), ey in any::<f64>(), bits in any::<u8>()) {
             let r = Repr { agent, epoch, sequence, sent_ns, path_hash, s, sdot, ey,
                            status: Status::from_bits(bits).unwrap() };
             let mut buf = [0u8; LEN];
