@@ -67,7 +67,6 @@ impl Status {
     /// update all agents together.
     pub const FORMED_DEPTH_MAX: u8 = 7;
     const DEPTH_SHIFT: u8 = 5;
-    const ALL: u8 = 0xff;
 
     pub const fn empty() -> Status {
         Status(0)
@@ -93,13 +92,10 @@ impl Status {
         self.0
     }
 
-    /// Flags from wire bits; `None` if a bit this version does not define is set.
+    /// Flags from wire bits. Every bit is defined since the formed depth took bits 5–7, so this
+    /// is always `Some`; the `Option` stays for the day a flag byte has undefined bits again.
     pub const fn from_bits(bits: u8) -> Option<Status> {
-        if bits & !Self::ALL == 0 {
-            Some(Status(bits))
-        } else {
-            None
-        }
+        Some(Status(bits))
     }
 
     pub const fn contains(self, other: Status) -> bool {
