@@ -125,6 +125,8 @@ pub struct Forming {
     reverse: bool,
     /// Was within the capture region once.
     engaged: bool,
+    /// Close enough that only the heading is corrected.
+    on_spot: bool,
 }
 
 impl Forming {
@@ -150,7 +152,14 @@ impl Forming {
             self.settled = done;
             now
         });
-        if dist <= s.aim_dist && phi.abs() <= s.aim_angle {
+        // On the spot once within aim_dist, until pushed out of the done tolerance: near the
+        // boundary the noise would otherwise switch between the two laws every period.
+        if dist <= s.aim_dist {
+            self.on_spot = true;
+        } else if dist > s.done_dist {
+            self.on_spot = false;
+        }
+        if self.on_spot && phi.abs() <= s.aim_angle {
             self.settled = true;
         } else if !done {
             self.settled = false;
@@ -169,7 +178,7 @@ impl Forming {
             };
         }
         let (x, y, phi) = in_slot_frame(slot, predicted);
-        if dist <= s.aim_dist {
+        if self.on_spot {
             // On the spot: the bearing to the slot is noise now, so only the heading is
             // corrected, turning in place (a Create is round: turning sweeps no extra floor).
             let w = (-s.k * phi).clamp(-s.w_max, s.w_max);
