@@ -160,6 +160,12 @@ pub struct ControllerSection {
     /// tracking, `control/bias.rs`); 0 = off. Default 0.5.
     #[serde(default = "d_bias_distance")]
     pub bias_distance: f64,
+    /// In a formation, drive into the slot before the start (within 15 cm / 30°) and start
+    /// only when every agent is within 2 cm / 3° of its slot or 15 s have passed
+    /// (`control/forming.rs`). Default false: a planned start instant that leaves no time
+    /// to form would otherwise be delayed.
+    #[serde(default)]
+    pub forming: bool,
     /// Align control deadlines just before mocap frame arrivals (reduces pose age).
     #[serde(default = "d_true")]
     pub phase_lock: bool,

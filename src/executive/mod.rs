@@ -206,10 +206,13 @@ pub fn controller_settings(
     settings.end_offset = member.map_or(0.0, |m| m.delta_s.min(0.0));
     // The slot it forms into before the start: the front agent's slot at the arc length that
     // puts every follower on the path (as `Scenario::slots`).
-    settings.forming.slot_s = formation.zip(member).map(|(f, m)| {
-        let s0 = f.members().iter().map(|m| -m.delta_s).fold(0.0, f64::max);
-        s0 + m.delta_s
-    });
+    settings.forming.slot_s = formation
+        .zip(member)
+        .filter(|_| cfg.controller.forming)
+        .map(|(f, m)| {
+            let s0 = f.members().iter().map(|m| -m.delta_s).fold(0.0, f64::max);
+            s0 + m.delta_s
+        });
     settings.actuation_delay = cfg.controller.actuation_delay;
     settings.bias.distance = cfg.controller.bias_distance;
     settings.pose_timeout = cfg.safety.pose_timeout;
