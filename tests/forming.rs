@@ -29,9 +29,20 @@ fn hand_placed_robots_form_before_the_start_and_start_in_formation() {
             m.worst_all.ey_max_m * 100.0,
             m.worst_formed.formation_plane_max_m * 100.0
         );
-        assert_eq!(r.forming_timeouts, 0, "seed {seed}: every robot reached its slot");
-        assert!(r.start_s <= 15.0, "seed {seed}: forming took {} s", r.start_s);
-        assert!(m.worst_all.ey_max_m <= 0.02, "seed {seed}: {:?}", m.worst_all);
+        assert_eq!(
+            r.forming_timeouts, 0,
+            "seed {seed}: every robot reached its slot"
+        );
+        assert!(
+            r.start_s <= 15.0,
+            "seed {seed}: forming took {} s",
+            r.start_s
+        );
+        assert!(
+            m.worst_all.ey_max_m <= 0.02,
+            "seed {seed}: {:?}",
+            m.worst_all
+        );
         assert!(
             m.worst_formed.formation_plane_max_m <= 0.02,
             "seed {seed}: {:?}",
