@@ -10,19 +10,12 @@
 
 use latency_hist::log::{Log, Window, merge_stages};
 use latency_hist::report::Summary;
-use std::net::UdpSocket;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 const SPFC: &str = env!("CARGO_BIN_EXE_spfc");
 
-fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
+use spfc_test_support::free_port;
 
 /// (utime + stime in clock ticks, RSS in kB) of a process.
 fn proc_stats(pid: u32) -> Option<(u64, u64)> {
@@ -206,7 +199,7 @@ impl Phase {
     fn missed_frames(&self) -> Option<f64> {
         self.steady
             .iter()
-            .find(|(t, _)| t == latency_hist::stages::POSE_AGE)
+            .find(|(t, _)| t == spfc_logs::stages::POSE_AGE)
             .map(|(_, h)| h.count_between(8_333_000, u64::MAX) as f64)
     }
 
@@ -221,11 +214,11 @@ impl Phase {
 /// The control thread's SCHED_FIFO priority for the agent file's `[threads] priority`.
 fn control_priority(p: &Option<String>) -> Option<u8> {
     let top: u8 = match p.as_deref() {
-        None => spfc::executive::rt::DEFAULT_PRIORITY,
+        None => spfc_hal::rt::DEFAULT_PRIORITY,
         Some("none") => return None,
         Some(n) => n.parse().ok()?,
     };
-    Some(spfc::executive::rt::Role::Control.priority(top))
+    Some(spfc_hal::rt::Role::Control.priority(top))
 }
 
 fn run_phase(o: &Opts, load: usize) -> Phase {
@@ -370,7 +363,7 @@ fn run_phase(o: &Opts, load: usize) -> Phase {
 
 /// `spfc-serial FIFO 80, ...` for the agent's threads, from the kernel (2 s into the run).
 fn summary_threads(pid: u32) -> String {
-    spfc::executive::rt::thread_scheds(pid)
+    spfc_hal::rt::thread_scheds(pid)
         .iter()
         .filter(|t| t.name.starts_with("spfc-") && t.name != "spfc-log" && t.name != "spfc-latency")
         .map(|t| match t.fifo {
@@ -488,12 +481,12 @@ fn main() {
             } else {
                 format!("{} hogs", runs[0][c].load)
             },
-            col(&|p| p.p(latency_hist::stages::E2E, 0.5)),
-            col(&|p| p.p(latency_hist::stages::E2E, 0.99)),
-            col(&|p| p.p(latency_hist::stages::POSE_AGE, 0.99)),
-            col(&|p| p.p(latency_hist::stages::JITTER, 0.99)),
+            col(&|p| p.p(spfc_logs::stages::E2E, 0.5)),
+            col(&|p| p.p(spfc_logs::stages::E2E, 0.99)),
+            col(&|p| p.p(spfc_logs::stages::POSE_AGE, 0.99)),
+            col(&|p| p.p(spfc_logs::stages::JITTER, 0.99)),
             col(&ct),
-            col(&|p| p.p(latency_hist::stages::CONTROL_STEP, 0.99)),
+            col(&|p| p.p(spfc_logs::stages::CONTROL_STEP, 0.99)),
             col(&|p| p.missed_frames()),
         );
     }

@@ -4,8 +4,8 @@
 //! all are in, and the run starts in formation; without forming the same placement starts with
 //! centimetres of error. Three seeds, each run well under a second in release.
 
-use spfc::scenario::{self, Scenario};
-use spfc::sim::{self, SimOptions};
+use spfc_lab::scenario::{self, Scenario};
+use spfc_lab::sim::{self, SimOptions};
 
 fn hand_placed(forming: bool) -> Scenario {
     let mut sc = Scenario::load(&scenario::resolve("six")).expect("scenario loads");

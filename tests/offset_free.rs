@@ -4,12 +4,12 @@
 //! Closed loop on the simulator's wheel model (acceleration limit, lag, per-wheel bias), exact
 //! poses at 10 Hz; bounded: ~1 000 control steps per run.
 
-use spfc::control::{Controller, ControllerSettings, PoseObs, StepInput};
-use spfc::mpc::MpcParams;
-use spfc::path::{Path, Pose2};
-use spfc::scenario::Realism;
-use spfc::sim::robot::{Robot, TICK_S};
-use spfc::spatial::Tracker;
+use spfc_core::control::{Controller, ControllerSettings, PoseObs, StepInput};
+use spfc_core::mpc::MpcParams;
+use spfc_core::path::{Path, Pose2};
+use spfc_core::spatial::Tracker;
+use spfc_lab::scenario::Realism;
+use spfc_lab::sim::robot::{Robot, TICK_S};
 
 /// Steady |e_y| (m) on each part, judged over its second half (after the transient): the first
 /// straight, the arc, the last straight.
