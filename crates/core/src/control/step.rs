@@ -208,7 +208,11 @@ pub struct Controller {
     mpc: Mpc,
     kappa: Vec<f64>,
     history: CommandHistory,
+    /// The motion the last command is expected to make (the planned one): the MPC's
+    /// previous input.
     last: (f64, f64),
+    /// The last command sent (bias-corrected).
+    sent: (f64, f64),
     fallbacks: u32,
     latched: Option<Reason>,
     stall: StallWatch,
@@ -238,6 +242,7 @@ impl Controller {
             kappa,
             history: CommandHistory::default(),
             last: (0.0, 0.0),
+            sent: (0.0, 0.0),
             fallbacks: 0,
             latched: None,
             stall: StallWatch::default(),
@@ -275,7 +280,7 @@ impl Controller {
 
     /// The last command decided (v, w).
     pub fn last_command(&self) -> (f64, f64) {
-        self.last
+        self.sent
     }
 
     /// The last step's (formed, formed only by the timeout): see [`StepOutput::formed`].
@@ -317,6 +322,7 @@ impl Controller {
         let w_moved = w_sent + beta * v;
         self.history.push(now, v, w_moved);
         self.last = (v, w_moved);
+        self.sent = (v, w_sent);
         self.tracking = matches!(out.reason, Reason::Tracking | Reason::Fallback);
         StepOutput {
             v,
