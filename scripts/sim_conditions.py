@@ -6,8 +6,9 @@
 Writes a copy of config/scenarios/SCENARIO.toml with each `--set SECTION.KEY=VALUE` replaced
 or added in its table (and the formation path made absolute), runs `BIN sim` on it for every
 seed, and prints the median and the worst over seeds of: path error after forming (max, rms),
-formation error after forming (path, plane), path error including the start, the failure
-scenario's hold speed and rejoin time, and the forming time. `-v` prints every seed.
+formation error after forming (path, plane), path error including the start, heading error,
+saturated steps, whether the run did not finish (1), the failure scenario's hold speed and
+rejoin time, and the forming time. `-v` prints every seed.
 Standard library only.
 """
 
@@ -27,6 +28,9 @@ COLUMNS = [
     ("formation_path_cm", lambda m: m["worst_formed"]["formation_path_max_m"] * 100),
     ("formation_plane_cm", lambda m: m["worst_formed"]["formation_plane_max_m"] * 100),
     ("ey_max_all_cm", lambda m: m["worst_all"]["ey_max_m"] * 100),
+    ("epsi_max_formed_deg", lambda m: m["worst_formed"]["epsi_max_deg"]),
+    ("saturated_pct", lambda m: m["saturated_fraction"] * 100),
+    ("unfinished", lambda m: 0.0 if m["time_to_finish_s"] is not None else 1.0),
     ("hold_mps", lambda m: (m.get("failure") or {}).get("hold_max_speed_mps", float("nan"))),
     ("rejoin_s", lambda m: (m.get("failure") or {}).get("rejoin_s") or float("nan")),
     ("forming_s", lambda m: (m.get("forming") or {}).get("duration_s", float("nan"))),
