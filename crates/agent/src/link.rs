@@ -131,8 +131,13 @@ impl Link {
         }
         if let Some(total) = e.started {
             spfc_logs::say!(
-                "{}: t={now:.2}s synchronised start: all {total} neighbours ready",
-                self.prefix
+                "{}: t={now:.2}s synchronised start: all {total} neighbours ready{}",
+                self.prefix,
+                if e.forming_timed_out {
+                    "; NOT in the slot: forming timed out"
+                } else {
+                    ""
+                }
             );
         }
     }

@@ -88,6 +88,9 @@ pub(crate) fn d_sdot() -> f64 {
 pub(crate) fn d_act_delay() -> f64 {
     controller().actuation_delay
 }
+pub(crate) fn d_bias_distance() -> f64 {
+    controller().bias.distance
+}
 pub(crate) fn d_pose_wait() -> f64 {
     0.003
 }

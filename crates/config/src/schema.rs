@@ -137,6 +137,16 @@ pub struct ControllerSection {
     /// Expected delay from command to wheel motion (s), used in latency compensation.
     #[serde(default = "d_act_delay")]
     pub actuation_delay: f64,
+    /// Distance constant (m) of the turning-bias estimator that cancels wheel bias (offset-free
+    /// tracking, `control/bias.rs`); 0 = off. Default 0.5.
+    #[serde(default = "d_bias_distance")]
+    pub bias_distance: f64,
+    /// In a formation, drive into the slot before the start (within 15 cm / 30°) and start
+    /// only when every agent is within 2 cm / 3° of its slot or 15 s have passed
+    /// (`control/forming.rs`). Default false: a planned start instant that leaves no time
+    /// to form would otherwise be delayed.
+    #[serde(default)]
+    pub forming: bool,
     /// Align control deadlines just before mocap frame arrivals (reduces pose age).
     #[serde(default = "d_true")]
     pub phase_lock: bool,
@@ -341,6 +351,16 @@ impl AgentConfig {
         // A follower stops in its slot when the front agent stops at the end of the path.
         settings.end_offset = member.map_or(0.0, |m| m.delta_s.min(0.0));
         settings.actuation_delay = self.controller.actuation_delay;
+        settings.bias.distance = self.controller.bias_distance;
+        // The slot it forms into before the start: the front agent's slot at the arc length
+        // that puts every follower on the path (as `Scenario::slots`).
+        settings.forming.slot_s = formation
+            .zip(member)
+            .filter(|_| self.controller.forming)
+            .map(|(f, m)| {
+                let s0 = f.members().iter().map(|m| -m.delta_s).fold(0.0, f64::max);
+                s0 + m.delta_s
+            });
         settings.pose_timeout = self.safety.pose_timeout;
         settings.max_fallback_steps = self.safety.max_fallback_steps;
         settings.v_cap = self.safety.v_cap;

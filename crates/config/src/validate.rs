@@ -62,6 +62,7 @@ pub(crate) fn validate(c: &AgentConfig) -> Result<(), Invalid> {
     range("controller", "sdot_ref", k.sdot_ref, 0.0, k.v_max)?;
     range("controller", "ey_ref", k.ey_ref, -2.0, 2.0)?;
     range("controller", "actuation_delay", k.actuation_delay, 0.0, 0.5)?;
+    range("controller", "bias_distance", k.bias_distance, 0.0, 10.0)?;
     range("controller", "pose_wait", k.pose_wait, 0.0, k.period / 2.0)?;
     let s = &c.safety;
     // Bounds a robot stays safe within: a pose a second old, a command latched a second, or

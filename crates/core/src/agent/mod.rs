@@ -170,6 +170,7 @@ impl Agent {
             t.before_step(
                 now,
                 own_ready,
+                self.controller.formed(),
                 own_s,
                 self.controller.path(),
                 inbox,
@@ -190,9 +191,7 @@ impl Agent {
             .team
             .as_mut()
             .and_then(|t| t.after_step(&out, own_ready));
-        self.own = out
-            .spatial
-            .map(|sp| (now, sp.s, team::path_speed(out.v, &sp)));
+        self.own = team::own_state(&out, now);
         let row = Row::of(&input, &out, decision.as_ref());
         Tick {
             input,

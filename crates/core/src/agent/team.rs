@@ -29,6 +29,8 @@ pub struct Events {
     pub degraded: Option<(bool, usize, usize)>,
     /// A neighbour drives another path (first time per neighbour): (agent, its hash, ours).
     pub other_path: Option<(u32, u64, u64)>,
+    /// The start happened while this robot was not in its slot (forming timed out).
+    pub forming_timed_out: bool,
 }
 
 /// Why an operator's plan was not taken.
@@ -63,6 +65,8 @@ pub struct Team {
     takes_plans: bool,
     /// Neighbours already reported as driving another path (capacity fixed at start).
     other_path_seen: Vec<u32>,
+    /// The formed depth decided before the step, sent after it.
+    formed_depth: u8,
 }
 
 impl Team {
@@ -91,6 +95,7 @@ impl Team {
             last_position: None,
             takes_plans: path.is_none(),
             other_path_seen: Vec::with_capacity(formation.members().len()),
+            formed_depth: 0,
         })
     }
 
@@ -142,11 +147,14 @@ impl Team {
         Ok(())
     }
 
-    /// Drain received messages, age out silent neighbours, decide start and ṡ_ref.
+    /// Drain received messages, age out silent neighbours, decide start and ṡ_ref. `formed`:
+    /// the controller's (formed, only by the forming timeout).
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn before_step(
         &mut self,
         now: f64,
         ready: bool,
+        formed: (bool, bool),
         s: Option<f64>,
         path: &Path,
         inbox: &mut dyn Iterator<Item = Inbound>,
@@ -170,6 +178,7 @@ impl Team {
             self.delta_s,
             &mut self.started,
             may_start,
+            formed.0,
             now,
             s,
             path,
@@ -180,11 +189,13 @@ impl Team {
         }
         if started_now {
             events.started = Some(live.total);
+            events.forming_timed_out = formed.1;
         }
         if self.operator_stop {
             d.hold = true;
             d.sdot_ref = 0.0;
         }
+        self.formed_depth = d.formed_depth;
         d
     }
 
@@ -194,6 +205,7 @@ impl Team {
         if self.operator_stop {
             r.status = r.status | Status::OPERATOR_STOP;
         }
+        r.status = r.status.with_formed_depth(self.formed_depth);
         Some(r)
     }
 
@@ -243,10 +255,15 @@ pub struct Decision {
     pub formation_error: f64,
     /// Started, yet no neighbour heard within the timeout, and the formation says stop.
     pub isolated: bool,
+    /// The formed depth to report (`Status::formed_depth`).
+    pub formed_depth: u8,
 }
 
 /// Age out silent neighbours, decide the synchronised start (`may_start`: this agent is ready
-/// and the planner's start instant, if any, has come; all neighbours must report READY), and
+/// and the planner's start instant, if any, has come; all neighbours must report READY, and
+/// every agent be in its slot: this agent's formed depth (from `formed`, the controller's
+/// verdict, and the neighbours' depths) has reached the table's start depth; or a neighbour
+/// has started already, so the start spreads through the graph), and
 /// compute ṡ_ref = min(consensus law, curvature cap). Returns the decision, the neighbours'
 /// liveness, and whether the start happened in this call. Never allocates.
 #[allow(clippy::too_many_arguments)]
@@ -257,6 +274,7 @@ pub fn decide(
     delta_s: f64,
     started: &mut bool,
     may_start: bool,
+    formed: bool,
     now: f64,
     s: Option<f64>,
     path: &Path,
@@ -264,7 +282,13 @@ pub fn decide(
     let live = table.update(now);
     let degraded = live.degraded();
     let mut started_now = false;
-    if !*started && may_start && table.all_report(Status::READY) {
+    let formed_depth = table.formed_depth(formed);
+    let everyone_formed = formed_depth >= table.start_depth();
+    if !*started
+        && may_start
+        && ((everyone_formed && table.all_report(Status::READY))
+            || table.active().any(|n| n.status.contains(Status::RUNNING)))
+    {
         *started = true;
         started_now = true;
     }
@@ -277,6 +301,7 @@ pub fn decide(
                 degraded,
                 formation_error: f64::NAN,
                 isolated: false,
+                formed_depth,
             },
             live,
             started_now,
@@ -294,6 +319,7 @@ pub fn decide(
             degraded,
             formation_error: r.formation_error,
             isolated,
+            formed_depth,
         },
         live,
         started_now,
@@ -325,7 +351,7 @@ pub fn report(out: &StepOutput, ready: bool, last: &mut Option<(f64, f64)>) -> O
     match out.reason {
         Reason::Tracking | Reason::Fallback | Reason::Aligning => status = status | Status::RUNNING,
         Reason::StalePose | Reason::SolverStop => status = status | Status::STOPPED | Status::FAULT,
-        Reason::WaitingForStart | Reason::WaitingForPose => {}
+        Reason::WaitingForStart | Reason::WaitingForPose | Reason::Forming => {}
         _ => status = status | Status::STOPPED,
     }
     let Some(sp) = out
@@ -341,17 +367,32 @@ pub fn report(out: &StepOutput, ready: bool, last: &mut Option<(f64, f64)>) -> O
         });
     };
     *last = Some((sp.s, sp.ey));
+    let (s, sdot) = measured(out, &sp);
     Some(Report {
         status,
-        s: sp.s,
+        s,
         ey: sp.ey,
-        // A stalled robot makes no progress whatever it is commanded (a retry included).
-        sdot: if out.stalled {
-            0.0
-        } else {
-            path_speed(out.v, &sp)
-        },
+        sdot,
     })
+}
+
+/// Progress (s, ṡ) as measured from the poses (the step's `progress`), not as commanded; the
+/// compensated fix and the commanded speed only before the first measurement. A stalled robot
+/// makes no progress whatever it is commanded (a retry included).
+fn measured(out: &StepOutput, sp: &crate::spatial::Spatial) -> (f64, f64) {
+    let (s, sdot) = out
+        .progress
+        .filter(|(s, sdot)| s.is_finite() && sdot.is_finite())
+        .unwrap_or((sp.s, path_speed(out.v, sp)));
+    (s, if out.stalled { 0.0 } else { sdot })
+}
+
+/// This step's (now, s, ṡ) for [`own_progress`] at the next step: the same measured progress
+/// the neighbours are told.
+pub fn own_state(out: &StepOutput, now: f64) -> Option<(f64, f64, f64)> {
+    let sp = out.spatial?;
+    let (s, sdot) = measured(out, &sp);
+    Some((now, s, sdot))
 }
 
 #[cfg(test)]
@@ -380,6 +421,7 @@ mod tests {
                 &cap,
                 0.0,
                 &mut started,
+                true,
                 true,
                 5.0,
                 Some(1.0),

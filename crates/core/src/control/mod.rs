@@ -3,7 +3,10 @@
 //! socket or allocates after construction. The executive, the lockstep simulator and the tests
 //! all drive this same code.
 
+pub mod bias;
+pub mod forming;
 pub mod predict;
+pub mod progress;
 mod reason_code;
 pub mod stall;
 mod step;

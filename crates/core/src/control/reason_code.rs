@@ -5,7 +5,7 @@
 use super::Reason;
 
 impl Reason {
-    /// The reason's wire code (1 ..= 12).
+    /// The reason's wire code (1 ..= 13).
     pub fn code(self) -> u8 {
         match self {
             Reason::Tracking => 1,
@@ -20,6 +20,7 @@ impl Reason {
             Reason::WaitingForStart => 10,
             Reason::Stalled => 11,
             Reason::Isolated => 12,
+            Reason::Forming => 13,
         }
     }
 
@@ -43,7 +44,7 @@ mod tests {
             assert_eq!(Reason::from_code(c), Some(r));
         }
         assert_eq!(Reason::from_code(0), None);
-        assert_eq!(Reason::from_code(13), None);
+        assert_eq!(Reason::from_code(14), None);
         assert_eq!(Reason::from_code(255), None);
     }
 }

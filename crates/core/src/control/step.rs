@@ -1,6 +1,9 @@
 //! One control period of one agent.
 
+use super::bias::{BiasEstimator, BiasSettings};
+use super::forming::{Forming, FormingSettings};
 use super::predict::CommandHistory;
+use super::progress::{ProgressMeter, ProgressSettings};
 use super::stall::{StallSettings, StallWatch};
 use crate::mpc::{Mpc, MpcError, MpcInput, MpcParams, MpcStatus, Plan};
 use crate::path::{Path, Pose2};
@@ -32,6 +35,12 @@ pub struct ControllerSettings {
     /// When commanded motion that does not happen counts as a stall (held robot).
     pub stall: StallSettings,
     pub tracker: TrackerSettings,
+    /// The turning-bias estimator (offset-free tracking, `bias.rs`).
+    pub bias: BiasSettings,
+    /// The measured progress told to the neighbours (`progress.rs`).
+    pub progress: ProgressSettings,
+    /// Driving into the slot before the start (`forming.rs`).
+    pub forming: FormingSettings,
 }
 
 impl ControllerSettings {
@@ -49,6 +58,9 @@ impl ControllerSettings {
             end_offset: 0.0,
             stall: StallSettings::default(),
             tracker: TrackerSettings::default(),
+            bias: BiasSettings::default(),
+            progress: ProgressSettings::default(),
+            forming: FormingSettings::default(),
         }
     }
 }
@@ -112,10 +124,12 @@ pub enum Reason {
     Stalled,
     /// No neighbour heard for the formation's timeout: stop until one is.
     Isolated,
+    /// Before the start, driving slowly into the slot.
+    Forming,
 }
 
 impl Reason {
-    pub const ALL: [Reason; 12] = [
+    pub const ALL: [Reason; 13] = [
         Reason::Tracking,
         Reason::Fallback,
         Reason::WaitingForPose,
@@ -128,6 +142,7 @@ impl Reason {
         Reason::WaitingForStart,
         Reason::Stalled,
         Reason::Isolated,
+        Reason::Forming,
     ];
 
     /// The reason named `s` ([`Reason::as_str`]).
@@ -149,6 +164,7 @@ impl Reason {
             Reason::WaitingForStart => "waiting_for_start",
             Reason::Stalled => "stalled",
             Reason::Isolated => "isolated",
+            Reason::Forming => "forming",
         }
     }
 }
@@ -172,6 +188,16 @@ pub struct StepOutput {
     /// Stalled and not yet seen moving again (also while a retry drives): the robot's real
     /// progress is nil, whatever is commanded, so that is what the neighbours are told.
     pub stalled: bool,
+    /// Measured progress (s at `now` m, ṡ m/s) from the mocap poses alone, whenever a fresh
+    /// pose exists: what the neighbours are told.
+    pub progress: Option<(f64, f64)>,
+    /// The turning-bias estimate β̂ (rad/m) the command was corrected by.
+    pub beta: f64,
+    /// Ready to start as far as the slot goes: within the forming tolerance of it (or forming
+    /// timed out, or no forming); true after the start.
+    pub formed: bool,
+    /// Formed only because forming timed out: the start goes ahead flagged.
+    pub forming_timed_out: bool,
 }
 
 /// One agent's controller: tracker, MPC and the command history, built once.
@@ -182,10 +208,21 @@ pub struct Controller {
     mpc: Mpc,
     kappa: Vec<f64>,
     history: CommandHistory,
+    /// The motion the last command is expected to make (the planned one): the MPC's
+    /// previous input.
     last: (f64, f64),
+    /// The last command sent (bias-corrected).
+    sent: (f64, f64),
     fallbacks: u32,
     latched: Option<Reason>,
     stall: StallWatch,
+    bias: BiasEstimator,
+    meter: ProgressMeter,
+    /// The last command was the MPC's or a fallback plan: the motion since is the wheels'.
+    tracking: bool,
+    forming: Forming,
+    /// The last step's forming verdict (true until a hold step says otherwise).
+    formed: (bool, bool),
 }
 
 impl Controller {
@@ -193,6 +230,11 @@ impl Controller {
         let mpc = Mpc::new(settings.mpc.clone())?;
         let kappa = vec![0.0; settings.mpc.np];
         Ok(Controller {
+            meter: ProgressMeter::new(settings.tracker),
+            bias: BiasEstimator::default(),
+            tracking: false,
+            forming: Forming::default(),
+            formed: (settings.forming.slot_s.is_none(), false),
             tracker: Tracker::new(settings.tracker),
             settings,
             path,
@@ -200,6 +242,7 @@ impl Controller {
             kappa,
             history: CommandHistory::default(),
             last: (0.0, 0.0),
+            sent: (0.0, 0.0),
             fallbacks: 0,
             latched: None,
             stall: StallWatch::default(),
@@ -215,6 +258,9 @@ impl Controller {
     pub fn set_path(&mut self, path: Path) {
         self.path = path;
         self.tracker.reset();
+        self.meter.reset();
+        self.forming.reset();
+        self.formed = (self.settings.forming.slot_s.is_none(), false);
         self.mpc.reset();
         self.history.clear();
         self.fallbacks = 0;
@@ -234,7 +280,12 @@ impl Controller {
 
     /// The last command decided (v, w).
     pub fn last_command(&self) -> (f64, f64) {
-        self.last
+        self.sent
+    }
+
+    /// The last step's (formed, formed only by the timeout): see [`StepOutput::formed`].
+    pub fn formed(&self) -> (bool, bool) {
+        self.formed
     }
 
     /// Progress along the path from the last fix (m), if any.
@@ -258,12 +309,27 @@ impl Controller {
         )
     }
 
+    /// Send (v, w) as planned, the yaw rate corrected for the turning bias; the history and
+    /// `last` keep the motion the robot is expected to make (the planned one), which is what
+    /// the latency prediction and the MPC's input-change terms need.
     fn emit(&mut self, now: f64, v: f64, w: f64, out: StepOutput) -> StepOutput {
         let v = v.clamp(-self.settings.v_cap, self.settings.v_cap);
-        let w = w.clamp(-self.settings.w_cap, self.settings.w_cap);
-        self.history.push(now, v, w);
-        self.last = (v, w);
-        StepOutput { v, w, ..out }
+        let beta = self.bias.beta();
+        let w_sent = self
+            .bias
+            .correct(v, w)
+            .clamp(-self.settings.w_cap, self.settings.w_cap);
+        let w_moved = w_sent + beta * v;
+        self.history.push(now, v, w_moved);
+        self.last = (v, w_moved);
+        self.sent = (v, w_sent);
+        self.tracking = matches!(out.reason, Reason::Tracking | Reason::Fallback);
+        StepOutput {
+            v,
+            w: w_sent,
+            beta,
+            ..out
+        }
     }
 
     /// Decide this period's command.
@@ -280,6 +346,10 @@ impl Controller {
             cost: f64::NAN,
             pose_age: f64::NAN,
             stalled: false,
+            progress: None,
+            beta: self.bias.beta(),
+            formed: true,
+            forming_timed_out: false,
         };
         if input.shutdown {
             self.latched = Some(Reason::Shutdown);
@@ -298,6 +368,22 @@ impl Controller {
         if out.pose_age.is_nan() || out.pose_age > self.settings.pose_timeout {
             return self.stop(now, Reason::StalePose, out);
         }
+        let delay = self.settings.actuation_delay;
+        out.progress = self.meter.update(
+            &self.settings.progress,
+            &self.path,
+            obs.pose,
+            obs.measured_at,
+            now,
+        );
+        self.bias.update(
+            &self.settings.bias,
+            &self.history,
+            delay,
+            obs.pose,
+            obs.measured_at,
+            self.tracking,
+        );
         if !input.base_ready {
             self.history.clear();
             self.stall.reset();
@@ -309,8 +395,30 @@ impl Controller {
             let pose = obs.pose;
             out.pose = Some(pose);
             out.spatial = self.tracker.update(&self.path, pose);
+            if let Some(slot_s) = self.settings.forming.slot_s {
+                let (x, y) = crate::spatial::point_at(&self.path, slot_s, self.settings.ey_ref);
+                let slot = Pose2::new(x, y, self.path.pose(slot_s).theta);
+                let predicted = self
+                    .history
+                    .predict(obs.pose, obs.measured_at, now + delay, delay);
+                let f = self
+                    .forming
+                    .step(&self.settings.forming, now, slot, obs.pose, predicted);
+                self.formed = (f.formed, f.timed_out);
+                out.formed = f.formed;
+                out.forming_timed_out = f.timed_out;
+                if let Some((v, w)) = f.command {
+                    self.mpc.reset();
+                    let out = StepOutput {
+                        reason: Reason::Forming,
+                        ..out
+                    };
+                    return self.emit(now, v, w, out);
+                }
+            }
             return self.stop(now, Reason::WaitingForStart, out);
         }
+        self.formed = (true, false);
         if input.isolated {
             self.stall.reset();
             let pose = obs.pose;
@@ -319,7 +427,6 @@ impl Controller {
             return self.stop(now, Reason::Isolated, out);
         }
         // Where the robot will be when this command starts to act.
-        let delay = self.settings.actuation_delay;
         let pose = self
             .history
             .predict(obs.pose, obs.measured_at, now + delay, delay);
@@ -505,6 +612,29 @@ mod tests {
         let want = arc(Pose2::new(1.0, 0.0, 0.0), v0, w0, 0.13);
         assert!((p.x - want.x).abs() < 1e-9, "{p:?} vs {want:?}");
         assert!(p.x > 1.01);
+    }
+
+    #[test]
+    fn a_held_robot_reports_its_measured_progress_not_its_command() {
+        // Driving at 0.2 m/s, then held still while still commanded (before the stall
+        // detector's 0.5 s): the measured ṡ falls to ~0 within 0.3 s, while the commanded
+        // path speed stays at ~0.2 m/s; s stays where the robot is.
+        let mut c = ctl(straight(5.0));
+        let mut x = 1.0;
+        let mut o = c.step(&input(0.0, Pose2::new(x, 0.0, 0.0)));
+        for k in 1..30 {
+            x += 0.02;
+            o = c.step(&input(0.1 * k as f64, Pose2::new(x, 0.0, 0.0)));
+        }
+        let (s, sdot) = o.progress.unwrap();
+        assert!((sdot - 0.2).abs() < 0.01 && (s - x).abs() < 0.005, "{o:?}");
+        for k in 30..34 {
+            o = c.step(&input(0.1 * k as f64, Pose2::new(x, 0.0, 0.0)));
+        }
+        assert_eq!(o.reason, Reason::Tracking, "not yet stalled: {o:?}");
+        assert!(o.v > 0.15, "still commanded: {o:?}");
+        let (s, sdot) = o.progress.unwrap();
+        assert!(sdot.abs() < 0.02 && (s - x).abs() < 0.002, "{o:?}");
     }
 
     #[test]

@@ -52,6 +52,8 @@ pub struct Agent {
     pub step_us: Vec<f64>,
     limits: MpcParams,
     pub last_reason: Option<Reason>,
+    /// Started while not in its slot: forming timed out (issue 19: started, flagged).
+    pub forming_timed_out: bool,
 }
 
 impl Agent {
@@ -85,6 +87,7 @@ impl Agent {
             step_us: Vec::new(),
             limits,
             last_reason: None,
+            forming_timed_out: false,
         }
     }
 
@@ -142,7 +145,11 @@ impl Agent {
         });
         let t = self.core.tick(&inputs, &mut inbox);
         drop(inbox);
+        let was_started = self.started;
         self.started = self.core.team().is_some_and(|t| t.started());
+        if self.started && !was_started {
+            self.forming_timed_out = self.core.controller().formed().1;
+        }
         if let Some(log) = &mut self.mpc_log
             && t.out.mpc_status.is_some()
         {
