@@ -332,6 +332,88 @@ impl Controller {
         }
     }
 
+    /// Before the start: keep the fix current (the agent reports where it stands) and, with
+    /// forming, drive into the slot; otherwise stand still.
+    fn held(&mut self, now: f64, obs: &PoseObs, mut out: StepOutput) -> StepOutput {
+        let delay = self.settings.actuation_delay;
+        self.stall.reset();
+        // Keep the fix current so the agent can report where it stands before the start.
+        let pose = obs.pose;
+        out.pose = Some(pose);
+        out.spatial = self.tracker.update(&self.path, pose);
+        if let Some(slot_s) = self.settings.forming.slot_s {
+            let (x, y) = crate::spatial::point_at(&self.path, slot_s, self.settings.ey_ref);
+            let slot = Pose2::new(x, y, self.path.pose(slot_s).theta);
+            let predicted = self
+                .history
+                .predict(obs.pose, obs.measured_at, now + delay, delay);
+            let f = self
+                .forming
+                .step(&self.settings.forming, now, slot, obs.pose, predicted);
+            self.formed = (f.formed, f.timed_out);
+            out.formed = f.formed;
+            out.forming_timed_out = f.timed_out;
+            if let Some((v, w)) = f.command {
+                self.mpc.reset();
+                let out = StepOutput {
+                    reason: Reason::Forming,
+                    ..out
+                };
+                return self.emit(now, v, w, out);
+            }
+        }
+        self.stop(now, Reason::WaitingForStart, out)
+    }
+
+    /// On the path: the MPC's plan, its shifted fallback, or a stop.
+    fn track(
+        &mut self,
+        now: f64,
+        input: &StepInput,
+        sp: Spatial,
+        to_go: f64,
+        mut out: StepOutput,
+    ) -> StepOutput {
+        self.path
+            .curvature_profile(sp.s, self.settings.mpc.ds, &mut self.kappa);
+        let (v_prev, w_prev) = self.last;
+        let sol = self.mpc.solve(&MpcInput {
+            kappa: &self.kappa,
+            ey: sp.ey,
+            epsi: sp.epsi,
+            v_prev,
+            w_prev,
+            sdot_ref: input
+                .sdot_ref
+                .min((2.0 * self.settings.end_decel * to_go).sqrt()),
+            ey_ref: self.settings.ey_ref,
+        });
+        let (v, w, plan, status, iters, cost) =
+            (sol.v, sol.w, sol.plan, sol.status, sol.iterations, sol.cost);
+        out.mpc_status = Some(status);
+        out.iterations = iters;
+        out.cost = cost;
+        match plan {
+            Plan::Optimized => {
+                self.fallbacks = 0;
+                self.emit(now, v, w, out)
+            }
+            Plan::Shifted if self.fallbacks < self.settings.max_fallback_steps => {
+                self.fallbacks += 1;
+                self.emit(
+                    now,
+                    v,
+                    w,
+                    StepOutput {
+                        reason: Reason::Fallback,
+                        ..out
+                    },
+                )
+            }
+            _ => self.stop(now, Reason::SolverStop, out),
+        }
+    }
+
     /// Decide this period's command.
     pub fn step(&mut self, input: &StepInput) -> StepOutput {
         let now = input.now;
@@ -390,33 +472,7 @@ impl Controller {
             return self.stop(now, Reason::BasePaused, out);
         }
         if input.hold {
-            self.stall.reset();
-            // Keep the fix current so the agent can report where it stands before the start.
-            let pose = obs.pose;
-            out.pose = Some(pose);
-            out.spatial = self.tracker.update(&self.path, pose);
-            if let Some(slot_s) = self.settings.forming.slot_s {
-                let (x, y) = crate::spatial::point_at(&self.path, slot_s, self.settings.ey_ref);
-                let slot = Pose2::new(x, y, self.path.pose(slot_s).theta);
-                let predicted = self
-                    .history
-                    .predict(obs.pose, obs.measured_at, now + delay, delay);
-                let f = self
-                    .forming
-                    .step(&self.settings.forming, now, slot, obs.pose, predicted);
-                self.formed = (f.formed, f.timed_out);
-                out.formed = f.formed;
-                out.forming_timed_out = f.timed_out;
-                if let Some((v, w)) = f.command {
-                    self.mpc.reset();
-                    let out = StepOutput {
-                        reason: Reason::Forming,
-                        ..out
-                    };
-                    return self.emit(now, v, w, out);
-                }
-            }
-            return self.stop(now, Reason::WaitingForStart, out);
+            return self.held(now, &obs, out);
         }
         self.formed = (true, false);
         if input.isolated {
@@ -461,44 +517,7 @@ impl Controller {
                 },
             );
         }
-        self.path
-            .curvature_profile(sp.s, self.settings.mpc.ds, &mut self.kappa);
-        let (v_prev, w_prev) = self.last;
-        let sol = self.mpc.solve(&MpcInput {
-            kappa: &self.kappa,
-            ey: sp.ey,
-            epsi: sp.epsi,
-            v_prev,
-            w_prev,
-            sdot_ref: input
-                .sdot_ref
-                .min((2.0 * self.settings.end_decel * to_go).sqrt()),
-            ey_ref: self.settings.ey_ref,
-        });
-        let (v, w, plan, status, iters, cost) =
-            (sol.v, sol.w, sol.plan, sol.status, sol.iterations, sol.cost);
-        out.mpc_status = Some(status);
-        out.iterations = iters;
-        out.cost = cost;
-        match plan {
-            Plan::Optimized => {
-                self.fallbacks = 0;
-                self.emit(now, v, w, out)
-            }
-            Plan::Shifted if self.fallbacks < self.settings.max_fallback_steps => {
-                self.fallbacks += 1;
-                self.emit(
-                    now,
-                    v,
-                    w,
-                    StepOutput {
-                        reason: Reason::Fallback,
-                        ..out
-                    },
-                )
-            }
-            _ => self.stop(now, Reason::SolverStop, out),
-        }
+        self.track(now, input, sp, to_go, out)
     }
 }
 
