@@ -1,4 +1,4 @@
-//! Agent config files: `spfc::config::parse` on arbitrary UTF-8 (non-UTF-8 input is what
+//! Agent config files: `spfc_config::parse` on arbitrary UTF-8 (non-UTF-8 input is what
 //! `config::load` refuses before parsing). Must return a value or a `ConfigError`, never panic;
 //! an error's line, when given, lies inside the text. A config whose path is Dubins also
 //! builds that path (`config::build_path`, pure math on the fuzzed pose and radius); a
@@ -11,9 +11,9 @@ fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else {
         return;
     };
-    match spfc::config::parse("fuzz.toml", text) {
+    match spfc_config::parse("fuzz.toml", text) {
         Ok(cfg) if cfg.path.source == "dubins" => {
-            let _ = spfc::config::build_path(&cfg);
+            let _ = spfc_config::build_path(&cfg);
         }
         Ok(_) => {}
         Err(e) => {

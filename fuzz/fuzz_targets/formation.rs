@@ -1,9 +1,9 @@
-//! Formation tables: `spfc::formation::Formation::parse` on arbitrary UTF-8 with the fixed key.
+//! Formation tables: `spfc_core::formation::Formation::parse` on arbitrary UTF-8 with the fixed key.
 //! Must return a value or a `ConfigError`, never panic.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use spfc::formation::Formation;
+use spfc_core::formation::Formation;
 
 fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else {

@@ -1,4 +1,4 @@
-//! Path segment files: `spfc::path::file::parse` on arbitrary UTF-8. Must return a path or an
+//! Path segment files: `spfc_core::path::file::parse` on arbitrary UTF-8. Must return a path or an
 //! error string, never panic.
 #![no_main]
 
@@ -8,5 +8,5 @@ fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else {
         return;
     };
-    let _ = spfc::path::file::parse("path.toml", text);
+    let _ = spfc_core::path::file::parse("path.toml", text);
 });

@@ -1,4 +1,4 @@
-//! Scenario files: `spfc::scenario::Scenario::load` on arbitrary UTF-8. `load` takes a file
+//! Scenario files: `spfc_lab::scenario::Scenario::load` on arbitrary UTF-8. `load` takes a file
 //! (it resolves the formation relative to it), so each input is written to
 //! `$SPFC_FUZZ_TMP/spfc-fuzz-scenario-<pid>/scenarios/fuzz.toml` (default: the system temp
 //! dir; `scripts/fuzz.sh` points it into `fuzz/target/` and removes it afterwards) beside a copy of the triangle
@@ -7,7 +7,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use spfc::scenario::Scenario;
+use spfc_lab::scenario::Scenario;
 use std::path::PathBuf;
 use std::sync::OnceLock;
 

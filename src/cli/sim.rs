@@ -18,12 +18,12 @@ pub struct Args {
     /// Seed of every random draw (wheel bias, start error, mocap noise, losses).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Realism preset laid over the scenario's [realism]: "hand" (placed by hand, σ 5 cm /
+    /// Realism preset laid over the scenario's `[realism]`: "hand" (placed by hand, σ 5 cm /
     /// 10°) or "lab" (issue 19's lab: hand placement, 2 % wheel bias spread, 10 % loss at
     /// 10 ± 5 ms, mocap 12 ± 4 ms with 5 % drops, clocks ±20 ms / ±50 ppm, 0.3 ms solve delay).
     #[arg(long, value_name = "NAME")]
     pub preset: Option<String>,
-    /// Set one [realism] key after the preset (repeatable), e.g. --realism net_loss=0.2.
+    /// Set one `[realism]` key after the preset (repeatable), e.g. --realism net_loss=0.2.
     #[arg(long = "realism", value_name = "KEY=VALUE")]
     pub realism: Vec<String>,
     /// Output folder (metrics.json and the PNGs). Default: sim-out/SCENARIO.

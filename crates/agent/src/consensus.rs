@@ -6,10 +6,10 @@
 //!   The operator's signed plans and commands pass its [`Gate`] (new numbers only, start and
 //!   issue windows), whose number it persists in the agent's state folder *before* forwarding
 //!   them over a channel, so a restart never takes an old one again.
-//! - [`Peers`], owned by the control loop: drains the ring into the neighbour table (the
-//!   latest-value slot per neighbour), computes ṡ_ref (consensus law, then the curvature-aware
-//!   cap), decides the synchronised start, and sends this agent's state to every neighbour on a
-//!   non-blocking socket after each step. Nothing here allocates in steady state.
+//! - The control loop's side is [`crate::link::Link`]: it drains the ring into the core
+//!   agent's tick (neighbour table, consensus law, curvature-aware cap, synchronised start:
+//!   `spfc_core::agent::Team`) and sends this agent's state to every neighbour on a
+//!   non-blocking socket after each step. Nothing there allocates in steady state.
 
 use super::latency::{Sample, Stage};
 use ringbuf::HeapProd;

@@ -77,7 +77,7 @@ pub struct RunReport {
     pub base: Option<BaseState>,
     /// Consensus counters (formation runs only).
     pub consensus: Option<spfc_core::formation::Counters>,
-    /// The receiver thread's counters ([`peers::WireCounters::to_json`]).
+    /// The receiver thread's counters ([`consensus::WireCounters::to_json`]).
     pub wire: Option<serde_json::Value>,
     /// What each real-time thread asked for and got.
     pub realtime: Vec<rt::Grant>,

@@ -1,7 +1,7 @@
 //! Messages for the operator, from any thread, that never block or fail the sender.
 //!
 //! A real-time or safety path must not write to stderr itself: a full pipe blocks it and a
-//! closed one (`spfc run … | head -1`, a dropped ssh) makes `eprintln!` panic. [`say!`](crate::say) hands
+//! closed one (`spfc run … | head -1`, a dropped ssh) makes `eprintln!` panic. [`say!`](crate::say!) hands
 //! the text to one process-wide writer thread through a bounded channel instead (`try_send`;
 //! a full channel counts the message as dropped). The writer ignores write errors, so a lost
 //! terminal costs the messages, never the control loop.
@@ -54,7 +54,7 @@ fn writer(rx: Receiver<String>) {
     }
 }
 
-/// Queue one message for stderr; never blocks. Use [`say!`](crate::say).
+/// Queue one message for stderr; never blocks. Use [`say!`](crate::say!).
 pub fn send(message: String) {
     let s = sink();
     match s.tx.try_send(message) {
