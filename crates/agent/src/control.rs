@@ -55,6 +55,10 @@ pub struct ControlIo {
 pub struct ControlOutcome {
     pub steps: u64,
     pub overruns: u64,
+    /// Steps whose awaited frame had not arrived after `pose_wait`: a frame the mocap dropped
+    /// or lost, or one the mocap thread took longer to hand over. Such a step uses the frame
+    /// before (pose age ≈ a frame period + pose_wait), so these steps are the pose-age tail.
+    pub frames_missed: u64,
     pub consensus: Option<Counters>,
 }
 
@@ -129,6 +133,7 @@ pub fn run(
         Instant::now() + c.period,
     );
     let mut steps = 0u64;
+    let mut frames_missed = 0u64;
     // Frames should arrive 0.3 ms after the deadline (age at the deadline −0.3 ms).
     let mut lock = PhaseLock::new(-0.0003);
     let secs = |t: Instant| t.saturating_duration_since(epoch).as_secs_f64();
@@ -143,6 +148,9 @@ pub fn run(
         let fresh = |p: &Option<PoseSample>| p.is_some_and(|p| p.received + early >= tick.deadline);
         if !fresh(io.pose.read()) && !c.pose_wait.is_zero() {
             let _ = io.fresh.recv_timeout(c.pose_wait);
+            if !fresh(io.pose.read()) {
+                frames_missed += 1;
+            }
         }
         let shutdown = stop.load(Ordering::Relaxed) || c.deadline.is_some_and(|d| tick.woke >= d);
         let pose = *io.pose.read();
@@ -208,6 +216,7 @@ pub fn run(
     ControlOutcome {
         steps,
         overruns: timer.overruns(),
+        frames_missed,
         consensus: link.as_ref().map(|l| l.counters(&agent)),
     }
 }

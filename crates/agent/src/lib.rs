@@ -64,6 +64,9 @@ pub struct RunReport {
     pub faulted: bool,
     pub steps: u64,
     pub overruns: u64,
+    /// Steps whose awaited mocap frame had not arrived after `pose_wait`
+    /// ([`control::ControlOutcome::frames_missed`]).
+    pub frames_missed: u64,
     pub telemetry_rows: u64,
     /// Telemetry rows or flushes that failed to reach the file (full disk, I/O error).
     pub telemetry_write_errors: u64,
@@ -92,6 +95,7 @@ impl RunReport {
             "faulted": self.faulted,
             "steps": self.steps,
             "overruns": self.overruns,
+            "frames_missed": self.frames_missed,
             "telemetry_rows": self.telemetry_rows,
             "telemetry_write_errors": self.telemetry_write_errors,
             "messages_dropped": self.messages_dropped,

@@ -212,12 +212,14 @@ impl Running {
         let c = control.unwrap_or(ControlOutcome {
             steps: 0,
             overruns: 0,
+            frames_missed: 0,
             consensus: None,
         });
         RunReport {
             faulted,
             steps: c.steps,
             overruns: c.overruns,
+            frames_missed: c.frames_missed,
             telemetry_rows: log.rows,
             telemetry_write_errors: log.write_errors,
             messages_dropped: spfc_logs::say::dropped(),

@@ -78,12 +78,18 @@ pub fn report(snap: &Snapshot, out: &Path, steady_from_s: f64) -> (serde_json::V
             let p = |tag| log.as_ref().and_then(|l| p99_us(l, tag, steady_from_s));
             let (e2e, age, jitter) = (p(tags::E2E), p(tags::POSE_AGE), p(tags::JITTER));
             let us = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.0} µs"));
+            // The steps that waited for a frame that did not come (the pose-age tail).
+            let missed = std::fs::read_to_string(out.join(format!("agent{id}/summary.json")))
+                .ok()
+                .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+                .and_then(|v| v["frames_missed"].as_u64());
             text.push_str(&format!(
-                "  {}; steady p99: e2e {}, pose age {}, jitter {}\n",
+                "  {}; steady p99: e2e {}, pose age {}, jitter {}; frames missed {}\n",
                 line(&format!("agent{id}"), threads),
                 us(e2e),
                 us(age),
-                us(jitter)
+                us(jitter),
+                missed.map_or("-".into(), |m| m.to_string())
             ));
             serde_json::json!({
                 "id": id,
@@ -92,6 +98,7 @@ pub fn report(snap: &Snapshot, out: &Path, steady_from_s: f64) -> (serde_json::V
                 "e2e_p99_us": e2e,
                 "pose_age_p99_us": age,
                 "jitter_p99_us": jitter,
+                "frames_missed": missed,
             })
         })
         .collect();
