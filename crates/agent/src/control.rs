@@ -144,7 +144,13 @@ pub fn run(
         // early is that frame arriving early (the emulator's or the network's jitter), not
         // the previous one: waiting for another would cost the whole pose_wait.
         while io.fresh.try_recv().is_ok() {}
-        let early = Duration::from_secs_f64(lock.frame_period().map_or(0.002, |p| p / 2.0));
+        // The estimate comes from the stream's frame numbers: clamped, it can never panic here.
+        let half = lock.frame_period().map_or(0.002, |p| p / 2.0);
+        let early = Duration::from_secs_f64(if half.is_finite() {
+            half.clamp(0.0, 0.05)
+        } else {
+            0.002
+        });
         let fresh = |p: &Option<PoseSample>| p.is_some_and(|p| p.received + early >= tick.deadline);
         if !fresh(io.pose.read()) && !c.pose_wait.is_zero() {
             let _ = io.fresh.recv_timeout(c.pose_wait);

@@ -360,4 +360,13 @@ mod tests {
     /// `sha256(b'spfc-path-v1' + pack('<dddI', 0, 0, 0, 2) + pack('<dddd', 1, 0, .5, 2))`,
     /// first 8 bytes of the digest read little-endian.
     pub(crate) const GOLDEN_HASH: u64 = 0xbef0_1c2c_9a38_1505;
+
+    /// The group key of the golden datagrams: bytes 0x00, 0x01, …, 0x1f.
+    pub(crate) fn golden_key() -> Key {
+        let mut k = [0u8; 32];
+        for (i, b) in k.iter_mut().enumerate() {
+            *b = i as u8;
+        }
+        Key::new(&k)
+    }
 }

@@ -275,14 +275,7 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    /// Key of the golden messages: bytes 0x00, 0x01, …, 0x1f.
-    fn golden_key() -> Key {
-        let mut k = [0u8; 32];
-        for (i, b) in k.iter_mut().enumerate() {
-            *b = i as u8;
-        }
-        Key::new(&k)
-    }
+    use crate::tests::golden_key;
 
     // Agent 2, epoch 1.7e18 ns (0x1797_9cfe_362a_0000), sequence 0x0102030405060708, sent at
     // 1 700 000 001 234 567 890 ns (0x1797_9cfe_7fc0_02d2), path hash 0x1122334455667788,

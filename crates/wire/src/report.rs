@@ -212,13 +212,7 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    fn key() -> Key {
-        let mut k = [0u8; 32];
-        for (i, b) in k.iter_mut().enumerate() {
-            *b = i as u8;
-        }
-        Key::new(&k)
-    }
+    use crate::tests::golden_key as key;
 
     fn sample() -> Repr {
         Repr {
