@@ -58,14 +58,27 @@ pub struct Args {
     /// Keep the lab running after the path until Ctrl-C (set goals from the station's page).
     #[arg(long)]
     pub hold: bool,
+    /// Realism preset laid over the scenario's `[realism]`, as in `spfc sim` ("hand", "lab");
+    /// the demo names the keys it cannot apply to real processes.
+    #[arg(long, value_name = "NAME")]
+    pub preset: Option<String>,
+    /// Set one `[realism]` key after the preset (repeatable), e.g. --realism mocap_jitter_ms=4.
+    #[arg(long = "realism", value_name = "KEY=VALUE")]
+    pub realism: Vec<String>,
 }
 
 pub fn run(a: Args) -> ExitCode {
     let file = scenario::resolve(&a.scenario);
-    let s = match Scenario::load(&file) {
+    let mut s = match Scenario::load(&file) {
         Ok(s) => s,
         Err(e) => return super::usage_error(e),
     };
+    if let Err(e) = scenario::realism::apply(&mut s, a.preset.as_deref(), &a.realism) {
+        return super::usage_error(e);
+    }
+    for why in scenario::realism::demo_cannot_apply(&s.realism) {
+        eprintln!("spfc demo: note: [realism] {why}: simulated by spfc sim only");
+    }
     let s = match a.round_trips {
         1 => s,
         n => match s.round_trips(n) {
@@ -125,6 +138,7 @@ pub fn run(a: Args) -> ExitCode {
     ) {
         Ok(o) if o.complete() => {
             print!("{}", demo::table(&o.metrics));
+            print!("{}", o.forming);
             print!("{}", o.realtime);
             println!("metrics: {}", o.out.join("metrics.json").display());
             ExitCode::SUCCESS

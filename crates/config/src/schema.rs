@@ -143,9 +143,9 @@ pub struct ControllerSection {
     pub bias_distance: f64,
     /// In a formation, drive into the slot before the start (within 15 cm / 30°) and start
     /// only when every agent is within 2 cm / 3° of its slot or 15 s have passed
-    /// (`control/forming.rs`). Default false: a planned start instant that leaves no time
-    /// to form would otherwise be delayed.
-    #[serde(default)]
+    /// (`control/forming.rs`). Default true: robots are placed by hand. The start then comes
+    /// at the planner's instant or, if someone is not in the slot yet, when they all are.
+    #[serde(default = "d_true")]
     pub forming: bool,
     /// Align control deadlines just before mocap frame arrivals (reduces pose age).
     #[serde(default = "d_true")]

@@ -26,6 +26,11 @@ pub struct Args {
     /// Stop after this many seconds (default: run until SIGINT/SIGTERM).
     #[arg(long)]
     pub duration: Option<f64>,
+    /// Scripted faults (`--fault`, `--mocap-hide`) count from a start announced on stdin as a
+    /// line `start UNIX_NS`, not from the emulator's start, and none fires before it. spfc demo
+    /// announces the formation's actual start, which forming before the start may delay.
+    #[arg(long = "faults-after-start")]
+    pub faults_after_start: bool,
     #[command(flatten)]
     pub creates: creates::Args,
     #[command(flatten)]
@@ -53,6 +58,14 @@ pub const CLOCK_LINE: &str = "lab-emu: clock: truth t=0 at unix_ns=";
 pub fn run(args: Args) -> std::process::ExitCode {
     let world = Arc::new(world::World::new(&args.starts));
     let stop = Arc::new(AtomicBool::new(false));
+    if args.faults_after_start {
+        world.set_fault_zero(f64::INFINITY);
+        let w = world.clone();
+        // Not joined: it blocks on stdin, and the process ends without it.
+        let _ = std::thread::Builder::new()
+            .name("fault-clock".into())
+            .spawn(move || read_start(std::io::stdin().lock(), &w));
+    }
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         if let Err(e) = signal_hook::flag::register(sig, stop.clone()) {
             eprintln!("lab-emu: cannot install signal handler: {e}");
@@ -89,6 +102,25 @@ pub fn run(args: Args) -> std::process::ExitCode {
     std::process::ExitCode::SUCCESS
 }
 
+/// `--faults-after-start`: set the fault clock's zero from each `start UNIX_NS` line; other
+/// lines are reported and ignored.
+fn read_start(input: impl std::io::BufRead, world: &world::World) {
+    for line in input.lines() {
+        let Ok(line) = line else { return };
+        match line
+            .trim()
+            .strip_prefix("start ")
+            .map(|n| n.trim().parse::<u64>())
+        {
+            Some(Ok(ns)) => {
+                world.set_fault_zero_unix(ns);
+                eprintln!("lab-emu: scripted faults count from unix_ns={ns}");
+            }
+            _ => eprintln!("lab-emu: ignored stdin line {line:?}: expected `start UNIX_NS`"),
+        }
+    }
+}
+
 /// SCHED_FIFO priorities of the emulator's threads: above every thread of `spfc run` (whose
 /// highest is 80 by default), because the hardware they stand for runs on other silicon and
 /// never waits for the agent; a demo or HIL test on a busy machine then measures the agent,
@@ -118,5 +150,29 @@ pub fn realtime_thread(priority: u8) {
         WARNED.call_once(|| {
             eprintln!("lab-emu: note: SCHED_FIFO refused; emulator threads run at normal priority")
         });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn faults_count_from_the_announced_start() {
+        let w = world::World::new(&[(0.0, 0.0, 0.0)]);
+        assert!(
+            w.fault_t() >= 0.0,
+            "without the flag: since the emulator's start"
+        );
+        w.set_fault_zero(f64::INFINITY);
+        assert_eq!(w.fault_t(), f64::NEG_INFINITY, "no fault before the start");
+        // The start 2 s after the emulator's: fault time 0 then, −2 now.
+        let start = w.epoch_unix_ns + 2_000_000_000;
+        read_start(format!("hello\nstart {start}\n").as_bytes(), &w);
+        let t = w.fault_t();
+        assert!((-2.0..-1.9).contains(&t), "fault time {t}");
+        // A bad line leaves it.
+        read_start("start soon\n".as_bytes(), &w);
+        assert!((-2.0..-1.9).contains(&w.fault_t()));
     }
 }

@@ -3,6 +3,7 @@
 //! real-time path, and contention is two threads per robot.
 
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 /// True pose of one robot in the floor frame (x, y in m, θ in rad CCW), and its body velocity.
@@ -29,6 +30,9 @@ pub struct World {
     pub epoch: Instant,
     /// The same instant as Unix nanoseconds, so recordings can put truth beside the agents'.
     pub epoch_unix_ns: u64,
+    /// Where scripted fault times count from (s since `epoch`, f64 bits): 0, or with
+    /// `--faults-after-start` infinity until the controlling process announces the start.
+    fault_zero: AtomicU64,
 }
 
 impl World {
@@ -56,6 +60,7 @@ impl World {
             robots,
             epoch,
             epoch_unix_ns,
+            fault_zero: AtomicU64::new(0f64.to_bits()),
         }
     }
 
@@ -76,5 +81,21 @@ impl World {
     /// Seconds since the emulator started.
     pub fn now(&self) -> f64 {
         self.epoch.elapsed().as_secs_f64()
+    }
+
+    /// The time scripted faults and hides see: seconds since the fault clock's zero (negative,
+    /// or −∞, before it).
+    pub fn fault_t(&self) -> f64 {
+        self.now() - f64::from_bits(self.fault_zero.load(Ordering::Relaxed))
+    }
+
+    /// Scripted faults count from `secs` after the emulator's start (infinity: not yet).
+    pub fn set_fault_zero(&self, secs: f64) {
+        self.fault_zero.store(secs.to_bits(), Ordering::Relaxed);
+    }
+
+    /// Scripted faults count from the Unix time `unix_ns` (the formation's start).
+    pub fn set_fault_zero_unix(&self, unix_ns: u64) {
+        self.set_fault_zero((unix_ns as f64 - self.epoch_unix_ns as f64) / 1e9);
     }
 }

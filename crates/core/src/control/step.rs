@@ -341,7 +341,10 @@ impl Controller {
         let pose = obs.pose;
         out.pose = Some(pose);
         out.spatial = self.tracker.update(&self.path, pose);
-        if let Some(slot_s) = self.settings.forming.slot_s {
+        // No slot without the path: an agent waiting for the planner's path stands still.
+        if let Some(slot_s) = self.settings.forming.slot_s
+            && self.path.length() > 0.0
+        {
             let (x, y) = crate::spatial::point_at(&self.path, slot_s, self.settings.ey_ref);
             let slot = Pose2::new(x, y, self.path.pose(slot_s).theta);
             let predicted = self
@@ -679,5 +682,31 @@ mod tests {
         }
         assert!(p.x > 5.9, "reached the end: {p:?}");
         assert!(p.y.abs() < 0.01, "converged onto the path: {p:?}");
+    }
+
+    #[test]
+    fn forming_waits_for_the_path() {
+        // Placed 5 cm beside and 10° off its slot at s = 1, waiting for the planner's path:
+        // it stands still; with the path it drives in.
+        let mut s = ControllerSettings::new(MpcParams::default());
+        s.forming.slot_s = Some(1.0);
+        s.ey_ref = 0.0;
+        let mut c = Controller::new(s, Path::empty()).unwrap();
+        let held = |t| StepInput {
+            hold: true,
+            ..input(t, Pose2::new(1.0, 0.05, 0.17))
+        };
+        for k in 0..10 {
+            let o = c.step(&held(k as f64 * 0.1));
+            assert_eq!(
+                (o.reason, o.v, o.w),
+                (Reason::WaitingForStart, 0.0, 0.0),
+                "{o:?}"
+            );
+        }
+        c.set_path(straight(5.0));
+        let o = c.step(&held(1.0));
+        assert_eq!(o.reason, Reason::Forming, "{o:?}");
+        assert!(o.v != 0.0 || o.w != 0.0, "{o:?}");
     }
 }

@@ -12,7 +12,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-/// The formation starts ~4 s after the emulator: agents start, connect, get the path.
+/// The planner's start ~4 s after the emulator: agents start, connect, get the path. The
+/// formation starts then or, forming before the start, once every robot is in its slot.
 const START_IN_S: f64 = 4.0;
 
 /// A lab that is up. Fields drop in order: the processes before the namespaces they run in.
@@ -26,9 +27,46 @@ pub struct Launched {
     /// Every agent's consensus address, in formation order.
     pub addrs: Vec<SocketAddr>,
     pub emu_t0: Instant,
+    /// `emu_t0` as Unix ns.
+    pub emu_t0_unix_ns: u64,
     pub emu_log: PathBuf,
-    /// The synchronised start on the emulator's clock (s).
+    /// The emulator's stdin: the start is announced there (`lab-emu --faults-after-start`).
+    pub emu_stdin: Option<std::process::ChildStdin>,
+    /// The planner's start instant on the emulator's clock (s).
+    pub planned_start_emu_s: f64,
+    /// When the path went out, on the emulator's clock (s): forming starts then.
+    pub path_sent_emu_s: f64,
+    /// The synchronised start on the emulator's clock (s): the planned one until an agent's
+    /// log says when it came ([`Launched::note_start`]).
     pub start_emu_s: f64,
+    pub started: bool,
+}
+
+impl Launched {
+    /// Learn the actual start from the agents' logs (the earliest start line: the start spreads
+    /// through the graph within a period or two), and announce it to the emulator, whose
+    /// scripted faults count from it. Returns whether the start is known.
+    pub fn note_start(&mut self, logs: &[PathBuf]) -> bool {
+        if self.started {
+            return true;
+        }
+        let first = logs
+            .iter()
+            .filter_map(|f| spfc_logs::start::find(&std::fs::read_to_string(f).ok()?))
+            .min();
+        let Some(unix_ns) = first else {
+            return false;
+        };
+        self.started = true;
+        self.start_emu_s = (unix_ns as f64 - self.emu_t0_unix_ns as f64) / 1e9;
+        if let Some(w) = &mut self.emu_stdin {
+            use std::io::Write;
+            if let Err(e) = writeln!(w, "start {unix_ns}").and_then(|_| w.flush()) {
+                eprintln!("spfc demo: cannot tell lab-emu the start: {e}");
+            }
+        }
+        true
+    }
 }
 
 /// Bring the lab of scenario `s` up in `out`.
@@ -56,7 +94,7 @@ pub fn launch(s: &Scenario, o: &DemoOptions, out: &Path) -> Result<Launched, Str
     let emu_t0_unix_ns = spfc_hal::clock::unix_ns();
     let emu_log = out.join("lab-emu.log");
     let mut procs = Procs(Vec::new());
-    start_emulator(s, o, &ports, out, &emu_log, net.as_ref(), &mut procs)?;
+    let emu_stdin = start_emulator(s, o, &ports, out, &emu_log, net.as_ref(), &mut procs)?;
     start_agents(s, out, &agent_files, net.as_ref(), &mut procs)?;
     // Give the agents a moment to bind their sockets and start the robots, then plan.
     std::thread::sleep(Duration::from_millis(1500));
@@ -67,6 +105,7 @@ pub fn launch(s: &Scenario, o: &DemoOptions, out: &Path) -> Result<Launched, Str
         None => None,
     };
     let remaining = (START_IN_S - emu_t0.elapsed().as_secs_f64()).max(1.0);
+    let path_sent_emu_s = emu_t0.elapsed().as_secs_f64();
     match &net {
         // The planner is a machine on the lab network too: it sends from the emulator's host.
         Some(l) => {
@@ -81,7 +120,7 @@ pub fn launch(s: &Scenario, o: &DemoOptions, out: &Path) -> Result<Launched, Str
             crate::operator::send_path(&s.path, &agent_files, remaining, None)?;
         }
     }
-    let start_emu_s = emu_t0.elapsed().as_secs_f64() + remaining;
+    let planned_start_emu_s = path_sent_emu_s + remaining;
     let addrs = ports
         .agents
         .iter()
@@ -96,8 +135,13 @@ pub fn launch(s: &Scenario, o: &DemoOptions, out: &Path) -> Result<Launched, Str
         agent_files,
         addrs,
         emu_t0,
+        emu_t0_unix_ns,
         emu_log,
-        start_emu_s,
+        emu_stdin,
+        planned_start_emu_s,
+        path_sent_emu_s,
+        start_emu_s: planned_start_emu_s,
+        started: false,
     })
 }
 
@@ -129,8 +173,8 @@ fn start_emulator(
     emu_log: &Path,
     net: Option<&lab_emu::net::NetLab>,
     procs: &mut Procs,
-) -> Result<(), String> {
-    let mut emu_args = setup::lab_emu_args(s, ports, out, START_IN_S, o.seed);
+) -> Result<Option<std::process::ChildStdin>, String> {
+    let mut emu_args = setup::lab_emu_args(s, ports, out, o.seed);
     // Held: the emulator runs for a day (the demo ends it on Ctrl-C).
     if o.hold
         && let Some(i) = emu_args.iter().position(|a| a == "--duration")
@@ -140,15 +184,18 @@ fn start_emulator(
     let mut emu_cmd = Command::new(spfc_exe());
     emu_cmd
         .args(emu_args)
+        .stdin(Stdio::piped())
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(emu_log).map_err(|e| e.to_string())?);
     if let Some(l) = net {
         netns::enter_on_spawn(&mut emu_cmd, netns::open(&l.emu)?);
     }
     let mut emu = emu_cmd.spawn().map_err(|e| format!("lab-emu: {e}"))?;
+    let stdin = emu.stdin.take();
     let ready = wait_ready(&mut emu, emu_log, "lab-emu", Duration::from_secs(10));
     procs.0.push(emu);
-    ready.map_err(|e| format!("{e}\n{}", log_tail(emu_log, 10)))
+    ready.map_err(|e| format!("{e}\n{}", log_tail(emu_log, 10)))?;
+    Ok(stdin)
 }
 
 fn start_agents(

@@ -104,6 +104,8 @@ pub struct Outcome {
     pub out: PathBuf,
     /// The processes' real time and the agents' steady-state latency, as printed.
     pub realtime: String,
+    /// The forming phase, as printed.
+    pub forming: String,
 }
 
 impl Outcome {
@@ -127,13 +129,14 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
     let incomplete = watched.incomplete(s, out, &lab.emu_log, interrupted);
     let forged = forgers.finish();
     let links = stop_lab(&mut lab);
-    let (m, realtime) = results(s, o, out, lab, watched, forged, links, &incomplete)?;
+    let (m, realtime, forming) = results(s, o, out, lab, watched, forged, links, &incomplete)?;
     Ok(Outcome {
         metrics: m,
         incomplete,
         interrupted,
         out: out.clone(),
         realtime,
+        forming,
     })
 }
 
@@ -155,8 +158,8 @@ fn stop_lab(lab: &mut launch::Launched) -> Option<Vec<lab_emu::net::LinkStats>> 
     lab.net.as_mut().map(|l| l.finish())
 }
 
-/// The run's metrics, plots, `lab.mcap` and `metrics.json`; returns the metrics and the
-/// real-time summary as printed.
+/// The run's metrics, plots, `lab.mcap` and `metrics.json`; returns the metrics, the
+/// real-time summary and the forming line as printed.
 #[allow(clippy::too_many_arguments)]
 fn results(
     s: &Scenario,
@@ -167,8 +170,9 @@ fn results(
     forged: launch::Forged,
     links: Option<Vec<lab_emu::net::LinkStats>>,
     incomplete: &[String],
-) -> Result<(Metrics, String), String> {
-    let start_emu_s = lab.start_emu_s;
+) -> Result<(Metrics, String, String), String> {
+    let (start_emu_s, planned_start_emu_s) = (lab.start_emu_s, lab.planned_start_emu_s);
+    let (started, path_sent_emu_s) = (lab.started, lab.path_sent_emu_s);
     let params = agent_params(&lab.agent_files[0])?;
     drop(lab.net);
     let traces = collect::traces(s, out, &params);
@@ -194,6 +198,25 @@ fn results(
     json["replayed_messages"] = serde_json::json!(forged.replayed);
     json["forged_operator_messages"] = serde_json::json!(forged.operator);
     json["start_emu_s"] = serde_json::json!(start_emu_s);
+    json["planned_start_emu_s"] = serde_json::json!(planned_start_emu_s);
+    // Forming before the start (issue 19), as `spfc sim` reports it: from the path's
+    // arrival (the robots were placed before) to the synchronised start.
+    let (forming_s, timed_out) = (
+        started.then_some(start_emu_s - path_sent_emu_s),
+        forming_timed_out(s, out),
+    );
+    json["forming"] = serde_json::json!({
+        "duration_s": forming_s,
+        "timed_out_agents": timed_out,
+    });
+    let forming = format!(
+        "forming: {} from the path to the synchronised start{}\n",
+        forming_s.map_or("no start".into(), |f| format!("{f:.1} s")),
+        match timed_out.as_slice() {
+            [] => String::new(),
+            ids => format!("; agent(s) {ids:?} NOT in their slot (forming timed out)"),
+        }
+    );
     json["killed"] = serde_json::json!(watched.killed);
     json["operator"] = watched.operator.finish();
     json["replay_recording"] = watched.replay_report;
@@ -231,7 +254,20 @@ fn results(
         serde_json::to_string_pretty(&json).unwrap_or_default(),
     )
     .map_err(|e| format!("metrics.json: {e}"))?;
-    Ok((m, rt_text))
+    Ok((m, rt_text, forming))
+}
+
+/// The agents whose log says they started out of their slot (forming timed out).
+fn forming_timed_out(s: &Scenario, out: &Path) -> Vec<u32> {
+    s.formation
+        .members()
+        .iter()
+        .filter(|m| {
+            std::fs::read_to_string(out.join(format!("agent{}.log", m.id)))
+                .is_ok_and(|t| t.contains("forming timed out"))
+        })
+        .map(|m| m.id)
+        .collect()
 }
 
 /// (operator datagrams, distinct ones) among `rec`: the station repeats each byte for byte.

@@ -3,8 +3,6 @@
 //! or each on its own address of the emulated lab network (`--netns`).
 
 use crate::scenario::Scenario;
-use rand::rngs::StdRng;
-use rand::{RngExt, SeedableRng};
 use std::fmt::Write as _;
 use std::net::{Ipv4Addr, UdpSocket};
 use std::path::{Path, PathBuf};
@@ -175,27 +173,13 @@ pub fn write_agents(s: &Scenario, ports: &Ports, out: &Path) -> std::io::Result<
 
 /// The `spfc lab-emu` arguments for this scenario. `fault_offset` is the emulator time (s) of
 /// the formation's start, so scenario fault times map to emulator times.
-pub fn lab_emu_args(
-    s: &Scenario,
-    ports: &Ports,
-    out: &Path,
-    fault_offset: f64,
-    seed: u64,
-) -> Vec<String> {
+pub fn lab_emu_args(s: &Scenario, ports: &Ports, out: &Path, seed: u64) -> Vec<String> {
     let r = &s.realism;
     let mut a: Vec<String> = vec!["lab-emu".into()];
-    // Start poses: each robot on its slot with a small seeded error, as placed by hand.
-    let mut rng = StdRng::seed_from_u64(seed);
-    for (_, p) in s.slots() {
-        let ex = rng.random_range(-1.0..1.0) * r.start_error_pos;
-        let ey = rng.random_range(-1.0..1.0) * r.start_error_pos;
-        let eh = rng.random_range(-1.0..1.0) * r.start_error_rot;
-        a.push(format!(
-            "--start={:.4},{:.4},{:.3}",
-            p.x + ex,
-            p.y + ey,
-            p.theta.to_degrees() + eh
-        ));
+    // Start poses: placed by hand around the slots, exactly as `spfc sim --seed` places them
+    // (one placement for the sim, the demo and `spfc check`).
+    for (x, y, theta) in crate::sim::realism::placement_for_seed(s, seed) {
+        a.push(format!("--start={x:.4},{y:.4},{:.3}", theta.to_degrees()));
     }
     for (k, v) in [
         ("--pty-dir", out.join("pty").display().to_string()),
@@ -207,6 +191,7 @@ pub fn lab_emu_args(
         ("--mocap-noise-pos", r.mocap_noise_pos.to_string()),
         ("--mocap-noise-rot", r.mocap_noise_rot.to_string()),
         ("--mocap-latency-ms", r.mocap_latency_ms.to_string()),
+        ("--mocap-jitter-ms", r.mocap_jitter_ms.to_string()),
         ("--mocap-drop", r.mocap_drop.to_string()),
         ("--mocap-lost", r.mocap_lost.to_string()),
         ("--mocap-seed", seed.to_string()),
@@ -214,14 +199,17 @@ pub fn lab_emu_args(
         ("--wheel-lag", r.wheel_lag.to_string()),
         ("--wheel-spread", r.wheel_spread.to_string()),
         ("--creates-seed", seed.to_string()),
-        ("--duration", (s.duration + fault_offset + 30.0).to_string()),
+        // Forming may take up to its 15 s timeout before the start.
+        ("--duration", (s.duration + 60.0).to_string()),
     ] {
         a.push(k.into());
         a.push(v);
     }
+    // Scripted faults count from the formation's start, which the demo announces.
+    a.push("--faults-after-start".into());
     for f in &s.faults {
         let i = s.formation.index_of(f.agent).unwrap_or(0) + 1;
-        let (t0, t1) = (fault_offset + f.from, fault_offset + f.to);
+        let (t0, t1) = (f.from, f.to);
         let spec = match f.kind.as_str() {
             k @ ("hold" | "wheeldrop" | "bump" | "cliff" | "garbage" | "corrupt") => {
                 format!("{i}:{k}:{t0:.3}:{t1:.3}")

@@ -40,7 +40,14 @@ pub fn watch(
     let n = s.formation.members().len();
     let tty = std::io::stderr().is_terminal() && !o.quiet;
     let mut last_print = Instant::now();
-    let deadline = l.emu_t0 + Duration::from_secs_f64(l.start_emu_s + s.duration);
+    let logs: Vec<_> = s
+        .formation
+        .members()
+        .iter()
+        .map(|m| out.join(format!("agent{}.log", m.id)))
+        .collect();
+    // Until the start is seen, the run may wait for forming's timeout past the planned start.
+    let forming_s = spfc_core::control::forming::FormingSettings::default().timeout + 2.0;
     let mut trackers: Vec<spfc_core::spatial::Tracker> = (0..n)
         .map(|_| spfc_core::spatial::Tracker::new(Default::default()))
         .collect();
@@ -64,11 +71,20 @@ pub fn watch(
         operator: operator::Script::new(s, out)?,
     };
     loop {
-        std::thread::sleep(Duration::from_millis(250));
+        // Faster until the start is known: the emulator's faults count from its announcement.
+        std::thread::sleep(Duration::from_millis(if l.started { 250 } else { 50 }));
         w.monitor.tick(&names);
         let t_emu = l.emu_t0.elapsed().as_secs_f64();
-        w.operator.tick(t_emu - l.start_emu_s, l.emu_t0);
-        w.kill_scripted(s, l, t_emu);
+        // The scripted kills and commands count from the start the agents report.
+        if l.note_start(&logs) {
+            w.operator.tick(t_emu - l.start_emu_s, l.emu_t0);
+            w.kill_scripted(s, l, t_emu);
+        }
+        let deadline = l.emu_t0
+            + Duration::from_secs_f64(match l.started {
+                true => l.start_emu_s + s.duration,
+                false => l.planned_start_emu_s + forming_s + s.duration,
+            });
         let statuses: Vec<Option<String>> = s
             .formation
             .members()

@@ -224,6 +224,28 @@ pub fn apply(
     Ok(())
 }
 
+/// The keys of `r` that `spfc demo` cannot apply on the emulated lab, with why: the demo's
+/// agents are real processes on one machine's clock, computing in real time, and talk over
+/// loopback (the network is impaired with `--netns --netem` instead).
+pub fn demo_cannot_apply(r: &super::Realism) -> Vec<&'static str> {
+    let mut v = Vec::new();
+    if r.clock_offset_ms != 0.0 || r.clock_drift_ppm != 0.0 {
+        v.push("clock_offset_ms / clock_drift_ppm (the agents share this machine's clock)");
+    }
+    if r.control_phase == "aligned" {
+        v.push("control_phase = \"aligned\" (each agent process keeps its own phase)");
+    }
+    if !matches!(&r.solve_delay_ms, SolveDelay::Fixed(d) if *d == 0.0)
+        && !matches!(&r.solve_delay_ms, SolveDelay::Word(_))
+    {
+        v.push("solve_delay_ms (the agents' commands go out after their real solve time)");
+    }
+    if r.net_delay_ms != 0.0 || r.net_jitter_ms != 0.0 || r.net_loss != 0.0 {
+        v.push("net_delay_ms / net_jitter_ms / net_loss (use --netns --netem D,J,LOSS)");
+    }
+    v
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -320,5 +342,14 @@ mod tests {
         let e = set(&lab, "nope=1").unwrap_err();
         assert_eq!(e.value, "(unknown key)");
         assert!(set(&lab, "net_loss").is_err());
+    }
+
+    #[test]
+    fn the_demo_names_what_it_cannot_apply() {
+        let lab = preset(&Realism::default(), "lab").unwrap();
+        let v = demo_cannot_apply(&lab);
+        assert_eq!(v.len(), 3, "{v:?}");
+        assert!(v[0].starts_with("clock_offset_ms") && v[2].starts_with("net_delay_ms"));
+        assert!(demo_cannot_apply(&Realism::default()).is_empty());
     }
 }

@@ -245,8 +245,9 @@ impl Emulated {
         let mut tick: u64 = 0;
         while !self.stop.load(Ordering::Relaxed) {
             let t = self.world.now();
+            let ft = self.world.fault_t();
             // Unplug / re-plug.
-            let unplugged = self.active(Kind::Unplug, t);
+            let unplugged = self.active(Kind::Unplug, ft);
             if unplugged && self.plug.is_some() {
                 self.plug = None;
             } else if !unplugged && self.plug.is_none() {
@@ -272,11 +273,11 @@ impl Emulated {
                 }
             }
             // Physics.
-            let hold = self.active(Kind::Hold, t);
-            let drop = self.active(Kind::WheelDrop, t);
-            let cliff = self.active(Kind::Cliff, t);
+            let hold = self.active(Kind::Hold, ft);
+            let drop = self.active(Kind::WheelDrop, ft);
+            let cliff = self.active(Kind::Cliff, ft);
             self.robot.set_hazards(drop, cliff);
-            self.robot.bump = self.active(Kind::Bump, t);
+            self.robot.bump = self.active(Kind::Bump, ft);
             let dt = (t - last_t).clamp(0.0, 0.1);
             last_t = t;
             let steps = (dt / TICK_S).ceil().max(1.0) as usize;
@@ -314,7 +315,7 @@ impl Emulated {
                     next_stream = t + STREAM_PERIOD_S;
                 }
             }
-            if self.active(Kind::Garbage, t) && t >= next_garbage {
+            if self.active(Kind::Garbage, ft) && t >= next_garbage {
                 next_garbage = t + 0.05;
                 if !bat_line_sent {
                     bat_line_sent = true;
@@ -330,11 +331,11 @@ impl Emulated {
                         *b = self.rng.next_u64() as u8;
                     }
                 }
-                if self.active(Kind::Corrupt, t) {
+                if self.active(Kind::Corrupt, ft) {
                     let k = self.rng.below(out.len());
                     out[k] ^= 1 << self.rng.below(8);
                 }
-                if self.active(Kind::Drop, t) {
+                if self.active(Kind::Drop, ft) {
                     let k = self.rng.below(out.len());
                     out.remove(k);
                 }

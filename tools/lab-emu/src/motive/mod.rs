@@ -72,6 +72,10 @@ pub struct Args {
     /// Mocap latency from mid-exposure to transmit (ms), reflected in the frame timestamps.
     #[arg(long = "mocap-latency-ms", default_value_t = 5.0)]
     pub latency_ms: f64,
+    /// Each frame's real latency is the stamped one ± this (ms), uniform, as `[realism]
+    /// mocap_jitter_ms` in `spfc sim`: the stamps no longer say exactly how old the pose is.
+    #[arg(long = "mocap-jitter-ms", default_value_t = 0.0)]
+    pub jitter_ms: f64,
     /// Probability that a frame is not sent at all.
     #[arg(long = "mocap-drop", default_value_t = 0.001)]
     pub drop_p: f64,
@@ -133,11 +137,18 @@ impl Args {
             ("--mocap-noise-pos", self.noise_pos_m),
             ("--mocap-noise-rot", self.noise_rot_deg),
             ("--mocap-latency-ms", self.latency_ms),
+            ("--mocap-jitter-ms", self.jitter_ms),
             ("--mocap-height", self.height_m),
         ] {
             if !(x.is_finite() && x >= 0.0) {
                 return Err(invalid(format!("{flag} {x}: must be a finite number ≥ 0")));
             }
+        }
+        if self.jitter_ms > self.latency_ms {
+            return Err(invalid(format!(
+                "--mocap-jitter-ms {}: must be at most --mocap-latency-ms ({})",
+                self.jitter_ms, self.latency_ms
+            )));
         }
         for (flag, p) in [("--mocap-drop", self.drop_p), ("--mocap-lost", self.lost_p)] {
             if !(0.0..=1.0).contains(&p) {

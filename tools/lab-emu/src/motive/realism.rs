@@ -53,6 +53,8 @@ pub(crate) struct Realism {
     rot: Normal<f64>,
     drop_p: f64,
     lost_p: f64,
+    /// ± spread of each frame's real latency around the stamped one (s).
+    jitter_s: f64,
     /// (robot index, from, to).
     hides: Vec<(usize, f64, f64)>,
     /// Last pose each body was seen at (streamed while untracked, as Motive does).
@@ -70,12 +72,22 @@ impl Realism {
                 .unwrap_or(Normal::new(0.0, 0.0).expect("σ 0 is valid")),
             drop_p: args.drop_p,
             lost_p: args.lost_p,
+            jitter_s: args.jitter_ms / 1000.0,
             hides: args
                 .hide
                 .iter()
                 .filter_map(|h| Some((h.resolve(world)?, h.from_s, h.to_s)))
                 .collect(),
             last_seen: vec![None; world.robots.len()],
+        }
+    }
+
+    /// How much older (s, may be negative) this frame's poses are than its stamps say: uniform
+    /// in ±`--mocap-jitter-ms`. No draw without jitter, so such runs stay as they were.
+    pub fn latency_error(&mut self) -> f64 {
+        match self.jitter_s > 0.0 {
+            true => self.rng.random_range(-self.jitter_s..=self.jitter_s),
+            false => 0.0,
         }
     }
 
@@ -200,5 +212,24 @@ mod tests {
             mean.abs() < 5.0 * 0.0005 / (xs.len() as f64).sqrt() + 1e-7,
             "mean = {mean}"
         );
+    }
+
+    #[test]
+    fn latency_error_spans_the_jitter_and_is_off_without_it() {
+        let world = World::new(&[(0.0, 0.0, 0.0)]);
+        let mut r = Realism::new(&Args::default(), &world);
+        assert!((0..100).all(|_| r.latency_error() == 0.0));
+        let args = Args {
+            latency_ms: 12.0,
+            jitter_ms: 4.0,
+            ..Args::default()
+        };
+        let mut r = Realism::new(&args, &world);
+        let e: Vec<f64> = (0..4000).map(|_| r.latency_error()).collect();
+        assert!(e.iter().all(|x| x.abs() <= 0.004));
+        let (lo, hi) = e
+            .iter()
+            .fold((0.0f64, 0.0f64), |(a, b), x| (a.min(*x), b.max(*x)));
+        assert!(lo < -0.0038 && hi > 0.0038, "spread {lo}..{hi}");
     }
 }

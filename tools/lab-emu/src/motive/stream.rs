@@ -69,11 +69,13 @@ pub(crate) fn run(sock: UdpSocket, shared: &Shared, stop: &AtomicBool) {
         slot += timer.wait().skipped;
         let now = Instant::now();
         let now_s = now.saturating_duration_since(world.epoch).as_secs_f64();
-        let exposure_s = (now_s - latency.as_secs_f64()).max(0.0);
+        // Hides are scripted faults: they run on the fault clock, at mid-exposure.
+        let fault_s = world.fault_t() - latency.as_secs_f64();
         bodies.clear();
+        let age = latency.as_secs_f64() + realism.latency_error();
         for (i, robot) in world.robots.iter().enumerate() {
-            let t = back_propagate(world.truth(i), latency.as_secs_f64());
-            bodies.push(realism.observe(args, i, robot.id, t, exposure_s));
+            let t = back_propagate(world.truth(i), age);
+            bodies.push(realism.observe(args, i, robot.id, t, fault_s));
         }
         let transmit = shared.ticks(now);
         let frame = FrameRepr {
