@@ -360,13 +360,21 @@ fn an_agent_with_another_path_refuses_to_start_and_says_why() {
         "[[fault]]\nagent = 3\nkind = \"wrong_path\"\nfrom = 0.0\nto = 1.0\n",
         12.0,
     );
-    // Nobody starts: every robot stays where it was placed.
+    // Nobody starts. Forming may drive a robot into its slot (agent 3 into its own path's),
+    // but never farther than it was placed from it: each stays within 15 cm, the capture
+    // distance, of where it was placed, and no agent ever tracks.
     for robot in 1..=3 {
-        let moved = r
-            .truth(robot, 0.0, f64::INFINITY)
+        let rows = r.truth(robot, 0.0, f64::INFINITY);
+        let (x0, y0) = (rows[0].x, rows[0].y);
+        let went = rows
             .iter()
-            .any(|t| t.v.abs() > 0.01);
-        assert!(!moved, "robot {robot} moved");
+            .map(|t| (t.x - x0).hypot(t.y - y0))
+            .fold(0.0, f64::max);
+        assert!(went < 0.15, "robot {robot} went {went:.3} m");
+        let tracked = telemetry(&r.dir.join(format!("out/agent{robot}/telemetry.csv")))
+            .iter()
+            .any(|x| x.get("status").map(String::as_str) == Some("tracking"));
+        assert!(!tracked, "agent {robot} tracked");
     }
     let said = (1..=3).any(|id| r.log(id).contains("drives another path"));
     assert!(said, "a log says why: {}", r.log(1));

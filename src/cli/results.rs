@@ -58,6 +58,21 @@ pub fn run(a: Args) -> ExitCode {
                 .as_f64()
                 .map_or(String::new(), |t| format!("finished in {t:.1} s")),
         };
+        // Forming before the start, reported on its own (issue 19); sim and demo both write it.
+        let other = match m["forming"]["duration_s"].as_f64() {
+            Some(f) => {
+                let late = m["forming"]["timed_out_agents"]
+                    .as_array()
+                    .map_or(0, Vec::len)
+                    + m["forming"]["timed_out_agents"].as_u64().unwrap_or(0) as usize;
+                let flag = match late {
+                    0 => String::new(),
+                    n => format!(", {n} not in the slot"),
+                };
+                format!("formed in {f:.1} s{flag}; {other}")
+            }
+            None => other,
+        };
         println!(
             "| {name} ({} agents) | {} | {} / {} | {:.1}° | {} / {} | {:.1} % | {other} |",
             m["agents"],

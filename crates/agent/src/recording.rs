@@ -179,7 +179,8 @@ impl AgentRecorder {
                     "neighbours": r.neighbours, "degraded": r.degraded,
                     "formation_error": r.formation_error, "solve_us": r.solve_us,
                     "pose_age_ms": r.pose_age_ms, "status": r.reason.as_str(),
-                    "mpc_status": r.mpc.map(|m| m.as_str())}),
+                    "mpc_status": r.mpc.map(|m| m.as_str()),
+                    "sdot": r.sdot, "beta": r.beta}),
         );
         if self.status != Some(r.reason) {
             self.put(
@@ -343,6 +344,8 @@ mod tests {
             pose_age_ms: 3.0,
             reason,
             mpc: None,
+            sdot: 0.2,
+            beta: 0.0,
         }
     }
 

@@ -28,16 +28,20 @@ pub struct Row {
     pub pose_age_ms: f64,
     pub reason: Reason,
     pub mpc: Option<MpcStatus>,
+    /// Measured progress rate ṡ (m/s) from the mocap poses (what the neighbours are told),
+    /// and the turning-bias estimate β̂ (rad/m) the command was corrected by (issue 19).
+    pub sdot: f64,
+    pub beta: f64,
 }
 
 /// The CSV header, column names in [`Row`]'s field order (`status` is the reason).
-pub const HEADER: &str = "t,x,y,theta,s,ey,epsi,v,w,sdot_ref,neighbours,degraded,formation_error,solve_us,pose_age_ms,status,mpc_status";
+pub const HEADER: &str = "t,x,y,theta,s,ey,epsi,v,w,sdot_ref,neighbours,degraded,formation_error,solve_us,pose_age_ms,status,mpc_status,sdot,beta";
 
 /// One CSV line for `r`.
 pub fn write_row(out: &mut impl Write, r: &Row) -> std::io::Result<()> {
     writeln!(
         out,
-        "{:.4},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{},{},{:.4},{:.1},{:.2},{},{}",
+        "{:.4},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{},{},{:.4},{:.1},{:.2},{},{},{:.4},{:.5}",
         r.t,
         r.x,
         r.y,
@@ -54,12 +58,16 @@ pub fn write_row(out: &mut impl Write, r: &Row) -> std::io::Result<()> {
         r.solve_us,
         r.pose_age_ms,
         r.reason.as_str(),
-        r.mpc.map_or("", MpcStatus::as_str)
+        r.mpc.map_or("", MpcStatus::as_str),
+        r.sdot,
+        r.beta
     )
 }
 
 /// Columns of [`HEADER`].
-pub const COLUMNS: usize = 17;
+pub const COLUMNS: usize = 19;
+/// Columns of the rows written before `sdot` and `beta` (parsed with those NaN).
+pub const COLUMNS_BEFORE_BIAS: usize = 17;
 
 impl Row {
     /// The row of one period; `solve_us` is NaN (the caller has the clock).
@@ -86,13 +94,15 @@ impl Row {
             pose_age_ms: out.pose_age * 1e3,
             reason: out.reason,
             mpc: out.mpc_status,
+            sdot: out.progress.map_or(f64::NAN, |p| p.1),
+            beta: out.beta,
         }
     }
 
     /// Parse one CSV line written by [`write_row`] (`NaN` columns stay NaN).
     pub fn parse(line: &str) -> Result<Row, String> {
         let f: Vec<&str> = line.trim_end().split(',').collect();
-        if f.len() != COLUMNS {
+        if f.len() != COLUMNS && f.len() != COLUMNS_BEFORE_BIAS {
             return Err(format!(
                 "{} columns, expected {COLUMNS} ({HEADER})",
                 f.len()
@@ -131,6 +141,8 @@ impl Row {
             pose_age_ms: num(14)?,
             reason,
             mpc,
+            sdot: if f.len() > 17 { num(17)? } else { f64::NAN },
+            beta: if f.len() > 18 { num(18)? } else { f64::NAN },
         })
     }
 }
@@ -163,6 +175,8 @@ mod tests {
             pose_age_ms: 1.5,
             reason: Reason::Tracking,
             mpc: Some(MpcStatus::Solved),
+            sdot: 0.1875,
+            beta: -0.03125,
         };
         let mut line = Vec::new();
         write_row(&mut line, &r).unwrap();
@@ -170,6 +184,7 @@ mod tests {
         assert_eq!(back.reason, Reason::Tracking);
         assert_eq!(back.mpc, Some(MpcStatus::Solved));
         assert!(back.formation_error.is_nan() && back.degraded);
+        assert_eq!((back.sdot, back.beta), (0.1875, -0.03125));
         assert_eq!(
             (back.t, back.x, back.v, back.neighbours),
             (1.25, 0.5, 0.2, 2)
@@ -188,9 +203,14 @@ mod tests {
     fn a_bad_line_names_its_column() {
         let e = Row::parse("1,2,3").unwrap_err();
         assert!(e.contains("3 columns"), "{e}");
-        let line = "x,0,0,0,0,0,0,0,0,0,0,0,0,0,0,tracking,";
+        let line = "x,0,0,0,0,0,0,0,0,0,0,0,0,0,0,tracking,,0,0";
         assert!(Row::parse(line).unwrap_err().contains("column t"));
-        let line = "0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,dancing,";
+        let line = "0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,dancing,,0,0";
         assert!(Row::parse(line).unwrap_err().contains("column status"));
+        let line = "0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,tracking,,0,fast";
+        assert!(Row::parse(line).unwrap_err().contains("column beta"));
+        // A row from before the two columns still reads, without them.
+        let old = Row::parse("0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,tracking,").unwrap();
+        assert!(old.sdot.is_nan() && old.beta.is_nan());
     }
 }

@@ -223,6 +223,10 @@ pub struct Controller {
     forming: Forming,
     /// The last step's forming verdict (true until a hold step says otherwise).
     formed: (bool, bool),
+    /// This path's start has come (a step not held): forming is over. A hold after it (the
+    /// operator's stop-all, a held neighbour) stands still; it must never drive back to the
+    /// start slot.
+    started: bool,
 }
 
 impl Controller {
@@ -235,6 +239,7 @@ impl Controller {
             tracking: false,
             forming: Forming::default(),
             formed: (settings.forming.slot_s.is_none(), false),
+            started: false,
             tracker: Tracker::new(settings.tracker),
             settings,
             path,
@@ -261,6 +266,7 @@ impl Controller {
         self.meter.reset();
         self.forming.reset();
         self.formed = (self.settings.forming.slot_s.is_none(), false);
+        self.started = false;
         self.mpc.reset();
         self.history.clear();
         self.fallbacks = 0;
@@ -344,6 +350,7 @@ impl Controller {
         // No slot without the path: an agent waiting for the planner's path stands still.
         if let Some(slot_s) = self.settings.forming.slot_s
             && self.path.length() > 0.0
+            && !self.started
         {
             let (x, y) = crate::spatial::point_at(&self.path, slot_s, self.settings.ey_ref);
             let slot = Pose2::new(x, y, self.path.pose(slot_s).theta);
@@ -478,6 +485,7 @@ impl Controller {
             return self.held(now, &obs, out);
         }
         self.formed = (true, false);
+        self.started = true;
         if input.isolated {
             self.stall.reset();
             let pose = obs.pose;
@@ -708,5 +716,33 @@ mod tests {
         let o = c.step(&held(1.0));
         assert_eq!(o.reason, Reason::Forming, "{o:?}");
         assert!(o.v != 0.0 || o.w != 0.0, "{o:?}");
+    }
+
+    #[test]
+    fn a_hold_after_the_start_stands_still_and_never_forms_again() {
+        // Formed, started, driven 10 cm past the slot, then held (the operator's stop-all):
+        // it stops where it is instead of backing into the start slot.
+        let mut s = ControllerSettings::new(MpcParams::default());
+        s.forming.slot_s = Some(1.0);
+        s.ey_ref = 0.0;
+        let mut c = Controller::new(s, straight(5.0)).unwrap();
+        let hold = |t, x| StepInput {
+            hold: true,
+            ..input(t, Pose2::new(x, 0.0, 0.0))
+        };
+        assert_eq!(c.step(&hold(0.0, 1.0)).reason, Reason::WaitingForStart);
+        assert_eq!(
+            c.step(&input(0.1, Pose2::new(1.0, 0.0, 0.0))).reason,
+            Reason::Tracking
+        );
+        let o = c.step(&hold(0.2, 1.1));
+        assert_eq!(
+            (o.reason, o.v, o.w),
+            (Reason::WaitingForStart, 0.0, 0.0),
+            "{o:?}"
+        );
+        // A new plan is a new start: forming again.
+        c.set_path(straight(5.0));
+        assert_eq!(c.step(&hold(0.3, 1.1)).reason, Reason::Forming);
     }
 }

@@ -249,6 +249,8 @@ mod tests {
         let mut sc = Scenario::load(&f).unwrap();
         sc.duration = 0.5;
         sc.realism.start_error_pos = 0.05;
+        // Where they are placed, not where forming takes them: start at once.
+        sc.controller.insert("forming".into(), false.into());
         let r = crate::sim::run(&sc, &crate::sim::SimOptions { seed: 4 }).unwrap();
         let placed = placement_for_seed(&sc, 4);
         let slots = sc.slots();

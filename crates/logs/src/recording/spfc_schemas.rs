@@ -25,7 +25,8 @@ pub fn schema(name: &str) -> Option<Value> {
                    "e_y": num, "e_psi": num, "v": num, "w": num, "sdot_ref": num,
                    "neighbours": int, "degraded": {"type": "boolean"},
                    "formation_error": num, "solve_us": num, "pose_age_ms": num,
-                   "status": text, "mpc_status": {"type": ["string", "null"]}}),
+                   "status": text, "mpc_status": {"type": ["string", "null"]},
+                   "sdot": num, "beta": num}),
         ),
         "spfc.Status" => obj(
             name,

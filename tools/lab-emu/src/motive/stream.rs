@@ -70,7 +70,11 @@ pub(crate) fn run(sock: UdpSocket, shared: &Shared, stop: &AtomicBool) {
         let now = Instant::now();
         let now_s = now.saturating_duration_since(world.epoch).as_secs_f64();
         // Hides are scripted faults: they run on the fault clock, at mid-exposure.
-        let fault_s = world.fault_t() - latency.as_secs_f64();
+        // (−∞ before an announced start; the first frames' exposure is taken as 0).
+        let fault_s = match world.fault_t() {
+            t if t.is_finite() => (t - latency.as_secs_f64()).max(0.0),
+            t => t,
+        };
         bodies.clear();
         let age = latency.as_secs_f64() + realism.latency_error();
         for (i, robot) in world.robots.iter().enumerate() {
