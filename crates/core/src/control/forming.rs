@@ -22,8 +22,8 @@
 //! spin the robot), so within `aim_dist` the robot only turns in place to the slot's heading.
 //! A robot is *formed* when it holds still within `done_dist` / `done_angle` of its slot
 //! (measured pose): placed there, it does not move at all; driving in, it stops inside the
-//! tighter `aim_*` tolerance, and starts again only when it leaves the done tolerance (so mocap
-//! noise does not make it twitch). A robot outside the capture region
+//! tighter `aim_*` tolerance, and starts again only when it leaves 1.5 × the done tolerance (so
+//! mocap noise does not make it twitch). A robot outside the capture region
 //! (`capture_dist` / `capture_angle`) is not moved: that is a placement for the operator to fix.
 //! Once inside, the manoeuvre may turn it past the capture angle on its way in.
 //! After `timeout` seconds of forming the robot reports formed anyway, flagged, so the start
@@ -77,6 +77,9 @@ impl Default for FormingSettings {
         }
     }
 }
+
+/// A settled robot drives again only beyond this many times the done tolerance.
+const LEAVE: f64 = 1.5;
 
 /// The robot's pose in the slot's frame: (x along the slot heading, y to its left, heading).
 pub fn in_slot_frame(slot: Pose2, pose: Pose2) -> (f64, f64, f64) {
@@ -159,15 +162,19 @@ impl Forming {
         } else if dist > s.done_dist {
             self.on_spot = false;
         }
+        // Settled, it starts again only when pushed out of LEAVE × the done tolerance: mocap
+        // noise must not start a manoeuvre for a robot that stands near the boundary (twelve,
+        // seed 11: one placed 1.91 cm off did, 6 s on, and forming ran into its timeout).
+        let inside = dist <= LEAVE * s.done_dist && phi.abs() <= LEAVE * s.done_angle;
         if self.on_spot && phi.abs() <= s.aim_angle {
             self.settled = true;
-        } else if !done {
+        } else if !inside {
             self.settled = false;
         }
         // Formed while holding still within the tolerance: a robot on its way in counts only
         // once it has settled, so the start never catches it mid-manoeuvre.
-        let timed_out = !(done && self.settled) && now - since > s.timeout;
-        let formed = (done && self.settled) || timed_out;
+        let timed_out = !self.settled && now - since > s.timeout;
+        let formed = self.settled || timed_out;
         // Captured once, the manoeuvre may turn the robot past the capture angle on its way.
         self.engaged |= dist <= s.capture_dist && phi.abs() <= s.capture_angle;
         if self.settled || !self.engaged {
@@ -271,5 +278,22 @@ mod tests {
         assert!(!st.formed);
         let st = f.step(&s, 15.1, Pose2::default(), far, far);
         assert!(st.formed && st.timed_out, "{st:?}");
+    }
+
+    #[test]
+    fn a_robot_placed_near_the_tolerance_stays_put_through_the_noise() {
+        // Placed 1.9 cm off; the measurements wander ±2 mm around that (past 2 cm) for 14 s:
+        // formed all along, never a command. Pushed out to 3.5 cm, it drives in again.
+        let s = FormingSettings::default();
+        let mut f = Forming::default();
+        for k in 0..140 {
+            let noise = 0.002 * ((k * 7919 % 13) as f64 / 6.0 - 1.0);
+            let p = Pose2::new(0.0, 0.019 + noise, 0.0);
+            let st = f.step(&s, 0.1 * k as f64, Pose2::default(), p, p);
+            assert!(st.formed && st.command.is_none(), "step {k}: {st:?}");
+        }
+        let pushed = Pose2::new(0.0, 0.035, 0.0);
+        let st = f.step(&s, 14.0, Pose2::default(), pushed, pushed);
+        assert!(!st.formed && st.command.is_some(), "{st:?}");
     }
 }

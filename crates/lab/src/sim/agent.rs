@@ -147,8 +147,10 @@ impl Agent {
         drop(inbox);
         let was_started = self.started;
         self.started = self.core.team().is_some_and(|t| t.started());
+        // The start's event says whether forming timed out (the controller's own flag is
+        // cleared by the step that starts).
         if self.started && !was_started {
-            self.forming_timed_out = self.core.controller().formed().1;
+            self.forming_timed_out = t.events.forming_timed_out;
         }
         if let Some(log) = &mut self.mpc_log
             && t.out.mpc_status.is_some()
