@@ -1,12 +1,13 @@
 //! The operator's actions: a goal (the Dubins path from the front agent's mocap pose, with the
-//! formation's turning radius, checked lane by lane), Go (the path as one signed plan with a
+//! formation's turning radius, checked lane by lane, led in by a straight as long as the
+//! formation is deep), Go (the path as one signed plan with a
 //! common start), Stop all and Resume (signed commands, as `spfc stop` / `spfc resume`).
 
 use super::live::{Live, Plan};
 use crate::operator::{Station, send_command};
 use spfc_core::formation::operator::COMMAND_REPEAT_S;
 use spfc_core::formation::{CapLimits, Formation};
-use spfc_core::path::{Pose2, dubins};
+use spfc_core::path::{Path, Pose2, dubins};
 use spfc_wire::command::Command;
 use std::sync::{Arc, Mutex};
 
@@ -26,14 +27,15 @@ pub fn set_goal(f: &Formation, live: &Mutex<Live>, goal: [f64; 3]) -> Result<Pla
     let to = Pose2::new(goal[0], goal[1], goal[2]);
     let d = dubins::shortest(from, to, f.turning_radius)
         .map_err(|e| format!("no Dubins path from agent {id}'s pose to the goal: {e}"))?;
+    let path = lead_in(f, from, &d.path)?;
     let warning = f
-        .check_path(&d.path, &CapLimits::default())
+        .check_path(&path, &CapLimits::default())
         .err()
         .map(|e| e.to_string());
     let plan = Plan {
         goal,
         word: d.word.as_str().to_string(),
-        path: d.path,
+        path,
         warning,
         sent: None,
     };
@@ -41,6 +43,20 @@ pub fn set_goal(f: &Formation, live: &Mutex<Live>, goal: [f64; 3]) -> Result<Pla
         l.plan = Some(plan.clone());
     }
     Ok(plan)
+}
+
+/// `dubins` from the front agent's pose `front`, led in by a straight as long as the formation
+/// is deep: every slot of a parked formation then lies on the path where its robot stands, as
+/// on the demo's paths, so the agents are formed at once (forming's slots: the front agent's at
+/// the depth, each follower Δs behind it) instead of waiting out forming's timeout.
+fn lead_in(f: &Formation, front: Pose2, dubins: &Path) -> Result<Path, String> {
+    let depth = f.members().iter().map(|m| -m.delta_s).fold(0.0, f64::max);
+    let (s, c) = front.theta.sin_cos();
+    let start = Pose2::new(front.x - depth * c, front.y - depth * s, front.theta);
+    let pieces: Vec<(f64, f64)> = std::iter::once((depth, 0.0))
+        .chain(dubins.segments().iter().map(|g| (g.length, g.kappa)))
+        .collect();
+    Path::from_pieces(start, &pieces).map_err(|e| e.to_string())
 }
 
 /// Send the previewed path to every agent as one signed plan, starting in [`START_IN_S`].
@@ -124,8 +140,17 @@ mod tests {
         // R = 1 m: lanes at ±0.25 m keep 1 − κ e_y = 0.75 on every arc.
         let (f, live) = lab(1.0);
         let p = set_goal(&f, &live, [4.0, 4.0, 0.0]).unwrap();
+        // Led in from the formation's depth (0.6 m) behind the front agent, along its heading.
         let s = p.path.start_pose();
-        assert_eq!((s.x, s.y, s.theta), (1.0, 2.0, 0.0));
+        assert!(
+            (s.x - 0.4).abs() < 1e-9 && s.y == 2.0 && s.theta == 0.0,
+            "{s:?}"
+        );
+        let at = p.path.pose(0.6);
+        assert!(
+            (at.x - 1.0).abs() < 1e-9 && (at.y - 2.0).abs() < 1e-9,
+            "{at:?}"
+        );
         let e = p.path.end_pose();
         assert!((e.x - 4.0).hypot(e.y - 4.0) < 1e-9, "{e:?}");
         assert!(p.warning.is_none(), "{:?}", p.warning);
