@@ -61,10 +61,11 @@ pub fn run(a: Args) -> ExitCode {
         // Forming before the start, reported on its own (issue 19); sim and demo both write it.
         let other = match m["forming"]["duration_s"].as_f64() {
             Some(f) => {
-                let late = m["forming"]["timed_out_agents"]
-                    .as_array()
-                    .map_or(0, Vec::len)
-                    + m["forming"]["timed_out_agents"].as_u64().unwrap_or(0) as usize;
+                // The demo lists the agents, the sim counts them.
+                let late = match &m["forming"]["timed_out_agents"] {
+                    serde_json::Value::Array(ids) => ids.len() as u64,
+                    n => n.as_u64().unwrap_or(0),
+                };
                 let flag = match late {
                     0 => String::new(),
                     n => format!(", {n} not in the slot"),

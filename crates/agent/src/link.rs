@@ -131,12 +131,13 @@ impl Link {
         }
         if let Some(total) = e.started {
             spfc_logs::say!(
-                "{}: t={now:.2}s {}{}; all {total} neighbours ready{}",
+                "{}: t={now:.2}s {}{}; all {total} neighbours ready{}{}",
                 self.prefix,
                 spfc_logs::start::MARKER,
                 unix_ns(),
+                if e.forming_timed_out { "; " } else { "" },
                 if e.forming_timed_out {
-                    "; NOT in the slot: forming timed out"
+                    spfc_logs::start::NOT_IN_SLOT
                 } else {
                     ""
                 }

@@ -357,10 +357,7 @@ impl AgentConfig {
         settings.forming.slot_s = formation
             .zip(member)
             .filter(|_| self.controller.forming)
-            .map(|(f, m)| {
-                let s0 = f.members().iter().map(|m| -m.delta_s).fold(0.0, f64::max);
-                s0 + m.delta_s
-            });
+            .map(|(f, m)| f.front_start_s() + m.delta_s);
         settings.pose_timeout = self.safety.pose_timeout;
         settings.max_fallback_steps = self.safety.max_fallback_steps;
         settings.v_cap = self.safety.v_cap;

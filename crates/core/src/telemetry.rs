@@ -104,7 +104,7 @@ impl Row {
         let f: Vec<&str> = line.trim_end().split(',').collect();
         if f.len() != COLUMNS && f.len() != COLUMNS_BEFORE_BIAS {
             return Err(format!(
-                "{} columns, expected {COLUMNS} ({HEADER})",
+                "{} columns, expected {COLUMNS} ({HEADER}; {COLUMNS_BEFORE_BIAS} without sdot, beta)",
                 f.len()
             ));
         }

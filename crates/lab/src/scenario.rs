@@ -340,11 +340,7 @@ impl Scenario {
 
     /// Arc length of the front agent's slot at the start: everyone starts on the path (s ≥ 0).
     pub fn s0(&self) -> f64 {
-        self.formation
-            .members()
-            .iter()
-            .map(|m| -m.delta_s)
-            .fold(0.0, f64::max)
+        self.formation.front_start_s()
     }
 
     /// Each member's slot pose at the start, in formation order: (id, pose).

@@ -4,6 +4,8 @@
 
 /// Written by the agent's log at the start, followed by the Unix time in ns.
 pub const MARKER: &str = "synchronised start at unix_ns=";
+/// Added to the start line when the agent started out of its slot (forming timed out).
+pub const NOT_IN_SLOT: &str = "NOT in the slot: forming timed out";
 
 /// The start's Unix time (ns) in a log text, if the start line is there.
 pub fn find(log: &str) -> Option<u64> {

@@ -62,11 +62,6 @@ fn need(f: &Formation) -> f64 {
     f.footprint + f.margin
 }
 
-/// The front agent's arc length at the start: every slot on the path (s ≥ 0).
-pub fn start_s(f: &Formation) -> f64 {
-    f.members().iter().map(|m| -m.delta_s).fold(0.0, f64::max)
-}
-
 /// Every slot's centre when the front agent is at `s`.
 fn slots_at(f: &Formation, path: &Path, s: f64, out: &mut Vec<(f64, f64)>) {
     out.clear();
@@ -85,14 +80,14 @@ fn pair_distance(f: &Formation, path: &Path, s: f64, i: usize, j: usize) -> f64 
 }
 
 /// The closest approach of any two slots while the front agent drives from its start
-/// ([`start_s`]) to the end of `path`, each agent stopping at its own end (`L + Δs`, as
+/// ([`Formation::front_start_s`]) to the end of `path`, each agent stopping at its own end (`L + Δs`, as
 /// the controller's `end_offset` does). `None` for fewer than two agents.
 pub fn along_path(f: &Formation, path: &Path) -> Option<Approach> {
     let n = f.members().len();
     if n < 2 {
         return None;
     }
-    let (s0, end) = (start_s(f).min(path.length()), path.length());
+    let (s0, end) = (f.front_start_s().min(path.length()), path.length());
     let steps = ((end - s0) / STEP).ceil().max(1.0) as usize;
     let mut pts = Vec::with_capacity(n);
     let mut best = (f64::INFINITY, 0, 1, s0);
@@ -141,7 +136,7 @@ pub fn forming(
     path: &Path,
     starts: &[(f64, f64)],
 ) -> (Option<Approach>, Vec<(u32, u32)>) {
-    let s0 = start_s(f);
+    let s0 = f.front_start_s();
     let mut slots = Vec::new();
     slots_at(f, path, s0, &mut slots);
     let mut best: Option<Approach> = None;
@@ -189,7 +184,7 @@ pub fn forming(
 /// their slot distance − 2r apart. Negative: the slots themselves are too close.
 pub fn safe_placement(f: &Formation, path: &Path) -> f64 {
     let mut slots = Vec::new();
-    slots_at(f, path, start_s(f), &mut slots);
+    slots_at(f, path, f.front_start_s(), &mut slots);
     let mut d = f64::INFINITY;
     for i in 0..slots.len() {
         for j in i + 1..slots.len() {
@@ -204,7 +199,7 @@ pub fn safe_placement(f: &Formation, path: &Path) -> f64 {
 /// straight longer than the formation is deep), so every kind of transition is driven.
 pub fn station_course(f: &Formation) -> Result<Path, PathError> {
     let r = f.turning_radius;
-    let straight = start_s(f) + 1.0;
+    let straight = f.front_start_s() + 1.0;
     let arc = 1.5 * PI * r;
     let (l, rt) = ((arc, 1.0 / r), (arc, -1.0 / r));
     Path::from_pieces(

@@ -283,6 +283,13 @@ impl Formation {
         &self.members
     }
 
+    /// The front agent's arc length at the start of a path that has every slot on it (s ≥ 0):
+    /// the formation's depth. Forming's slots, the scenarios' placements and the station's
+    /// plans all put the front agent there.
+    pub fn front_start_s(&self) -> f64 {
+        self.members.iter().map(|m| -m.delta_s).fold(0.0, f64::max)
+    }
+
     pub fn member(&self, id: u32) -> Option<&Member> {
         self.index_of(id).map(|i| &self.members[i])
     }

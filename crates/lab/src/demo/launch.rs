@@ -36,18 +36,28 @@ pub struct Launched {
     pub planned_start_emu_s: f64,
     /// When the path went out, on the emulator's clock (s): forming starts then.
     pub path_sent_emu_s: f64,
-    /// The synchronised start on the emulator's clock (s): the planned one until an agent's
-    /// log says when it came ([`Launched::note_start`]).
-    pub start_emu_s: f64,
-    pub started: bool,
+    /// The synchronised start on the emulator's clock (s), once an agent's log has said when
+    /// it came ([`Launched::note_start`]).
+    pub actual_start_emu_s: Option<f64>,
 }
 
 impl Launched {
+    /// The synchronised start on the emulator's clock (s): the actual one once known, the
+    /// planned one before.
+    pub fn start_emu_s(&self) -> f64 {
+        self.actual_start_emu_s.unwrap_or(self.planned_start_emu_s)
+    }
+
+    /// Whether an agent has reported the start.
+    pub fn started(&self) -> bool {
+        self.actual_start_emu_s.is_some()
+    }
+
     /// Learn the actual start from the agents' logs (the earliest start line: the start spreads
     /// through the graph within a period or two), and announce it to the emulator, whose
     /// scripted faults count from it. Returns whether the start is known.
     pub fn note_start(&mut self, logs: &[PathBuf]) -> bool {
-        if self.started {
+        if self.started() {
             return true;
         }
         let first = logs
@@ -57,8 +67,7 @@ impl Launched {
         let Some(unix_ns) = first else {
             return false;
         };
-        self.started = true;
-        self.start_emu_s = (unix_ns as f64 - self.emu_t0_unix_ns as f64) / 1e9;
+        self.actual_start_emu_s = Some((unix_ns as f64 - self.emu_t0_unix_ns as f64) / 1e9);
         if let Some(w) = &mut self.emu_stdin {
             use std::io::Write;
             if let Err(e) = writeln!(w, "start {unix_ns}").and_then(|_| w.flush()) {
@@ -140,8 +149,7 @@ pub fn launch(s: &Scenario, o: &DemoOptions, out: &Path) -> Result<Launched, Str
         emu_stdin,
         planned_start_emu_s,
         path_sent_emu_s,
-        start_emu_s: planned_start_emu_s,
-        started: false,
+        actual_start_emu_s: None,
     })
 }
 
@@ -256,7 +264,7 @@ impl Forgers {
                 key: s.formation.key.clone(),
                 sequence: spfc_hal::clock::unix_ns(),
                 path_hash: spfc_core::formation::path_hash(&s.path),
-                from: l.emu_t0 + Duration::from_secs_f64(l.start_emu_s + 1.0),
+                from: l.emu_t0 + Duration::from_secs_f64(l.start_emu_s() + 1.0),
             };
             let others = s.formation.members().iter().zip(&l.addrs);
             let to = others.filter(|(m, _)| m.id != 1).map(|(_, a)| *a).collect();

@@ -171,8 +171,8 @@ fn results(
     links: Option<Vec<lab_emu::net::LinkStats>>,
     incomplete: &[String],
 ) -> Result<(Metrics, String, String), String> {
-    let (start_emu_s, planned_start_emu_s) = (lab.start_emu_s, lab.planned_start_emu_s);
-    let (started, path_sent_emu_s) = (lab.started, lab.path_sent_emu_s);
+    let (start_emu_s, planned_start_emu_s) = (lab.start_emu_s(), lab.planned_start_emu_s);
+    let (started, path_sent_emu_s) = (lab.started(), lab.path_sent_emu_s);
     let params = agent_params(&lab.agent_files[0])?;
     drop(lab.net);
     let traces = collect::traces(s, out, &params);
@@ -264,7 +264,7 @@ fn forming_timed_out(s: &Scenario, out: &Path) -> Vec<u32> {
         .iter()
         .filter(|m| {
             std::fs::read_to_string(out.join(format!("agent{}.log", m.id)))
-                .is_ok_and(|t| t.contains("forming timed out"))
+                .is_ok_and(|t| t.contains(spfc_logs::start::NOT_IN_SLOT))
         })
         .map(|m| m.id)
         .collect()

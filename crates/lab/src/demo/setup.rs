@@ -171,8 +171,8 @@ pub fn write_agents(s: &Scenario, ports: &Ports, out: &Path) -> std::io::Result<
     Ok(files)
 }
 
-/// The `spfc lab-emu` arguments for this scenario. `fault_offset` is the emulator time (s) of
-/// the formation's start, so scenario fault times map to emulator times.
+/// The `spfc lab-emu` arguments for this scenario. Fault times stay the scenario's (after the
+/// start): the emulator counts them from the start the demo announces.
 pub fn lab_emu_args(s: &Scenario, ports: &Ports, out: &Path, seed: u64) -> Vec<String> {
     let r = &s.realism;
     let mut a: Vec<String> = vec!["lab-emu".into()];

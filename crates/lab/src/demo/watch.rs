@@ -72,17 +72,17 @@ pub fn watch(
     };
     loop {
         // Faster until the start is known: the emulator's faults count from its announcement.
-        std::thread::sleep(Duration::from_millis(if l.started { 250 } else { 50 }));
+        std::thread::sleep(Duration::from_millis(if l.started() { 250 } else { 50 }));
         w.monitor.tick(&names);
         let t_emu = l.emu_t0.elapsed().as_secs_f64();
         // The scripted kills and commands count from the start the agents report.
         if l.note_start(&logs) {
-            w.operator.tick(t_emu - l.start_emu_s, l.emu_t0);
+            w.operator.tick(t_emu - l.start_emu_s(), l.emu_t0);
             w.kill_scripted(s, l, t_emu);
         }
         let deadline = l.emu_t0
-            + Duration::from_secs_f64(match l.started {
-                true => l.start_emu_s + s.duration,
+            + Duration::from_secs_f64(match l.started() {
+                true => l.start_emu_s() + s.duration,
                 false => l.planned_start_emu_s + forming_s + s.duration,
             });
         let statuses: Vec<Option<String>> = s
@@ -116,7 +116,7 @@ pub fn watch(
         if (tty && last_print.elapsed() > Duration::from_millis(500))
             || (!o.quiet && last_print.elapsed() > Duration::from_secs(10))
         {
-            let t = l.emu_t0.elapsed().as_secs_f64() - l.start_emu_s;
+            let t = l.emu_t0.elapsed().as_secs_f64() - l.start_emu_s();
             let err = super::progress_error(s, out, &mut trackers);
             let line = format!(
                 "{} t={t:6.1}s  agents running {running}/{n}, at the end {done}/{n}, processes {alive}/{n}  formation error {}",
@@ -164,7 +164,7 @@ impl Watch {
     /// The scenario's SIGKILLs that are due: a netbook that dies without a word.
     fn kill_scripted(&mut self, s: &Scenario, l: &mut Launched, t_emu: f64) {
         for f in s.faults.iter().filter(|f| f.kind == "kill") {
-            if t_emu >= l.start_emu_s + f.from
+            if t_emu >= l.start_emu_s() + f.from
                 && !self.killed.contains(&f.agent)
                 && let Some(i) = s.formation.index_of(f.agent)
             {
@@ -172,7 +172,7 @@ impl Watch {
                 self.killed.push(f.agent);
                 eprintln!(
                     "spfc demo: t={:.1}s SIGKILL to agent {}",
-                    t_emu - l.start_emu_s,
+                    t_emu - l.start_emu_s(),
                     f.agent
                 );
             }

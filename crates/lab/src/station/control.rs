@@ -50,7 +50,7 @@ pub fn set_goal(f: &Formation, live: &Mutex<Live>, goal: [f64; 3]) -> Result<Pla
 /// on the demo's paths, so the agents are formed at once (forming's slots: the front agent's at
 /// the depth, each follower Δs behind it) instead of waiting out forming's timeout.
 fn lead_in(f: &Formation, front: Pose2, dubins: &Path) -> Result<Path, String> {
-    let depth = f.members().iter().map(|m| -m.delta_s).fold(0.0, f64::max);
+    let depth = f.front_start_s();
     let (s, c) = front.theta.sin_cos();
     let start = Pose2::new(front.x - depth * c, front.y - depth * s, front.theta);
     let pieces: Vec<(f64, f64)> = std::iter::once((depth, 0.0))
