@@ -2,7 +2,8 @@
 //! written), control-loop jitter next to `cyclictest` run at the same time on the same machine,
 //! CPU % and RSS of the `spfc run` process.
 //!
-//! Run: `cargo bench --bench executive [-- --load N] [--repeat K] [--priority P|none] [--pin]`
+//! Run: `cargo bench --bench executive [-- --load N] [--repeat K] [--priority P|none]
+//! [--cpu auto|N|none] [--pin]`
 //! (SPFC_BENCH_SECS per phase, default 30; needs `cyclictest` from Debian's rt-tests for the
 //! comparison column). `--load N` runs a second phase with N CPU hogs at normal priority and
 //! prints it beside the quiet one; cyclictest runs at the control loop's SCHED_FIFO priority in
@@ -35,12 +36,12 @@ fn proc_stats(pid: u32) -> Option<(u64, u64)> {
 }
 
 /// cyclictest's latency histogram (µs → count) for one thread at `interval_us`, at SCHED_FIFO
-/// `prio` (none: normal priority), on CPU 1 when `pin`.
+/// `prio` (none: normal priority), on CPU `cpu` if given.
 fn cyclictest(
     interval_us: u64,
     loops: u64,
     prio: Option<u8>,
-    pin: bool,
+    cpu: Option<usize>,
 ) -> Option<Vec<(u64, u64)>> {
     let mut cmd = Command::new("cyclictest");
     cmd.args([
@@ -56,8 +57,8 @@ fn cyclictest(
     if let Some(p) = prio {
         cmd.args(["-p", &p.to_string()]);
     }
-    if pin {
-        cmd.args(["-a", "1"]);
+    if let Some(c) = cpu {
+        cmd.args(["-a", &c.to_string()]);
     }
     let out = cmd.output().ok()?;
     if !out.status.success() {
@@ -109,13 +110,16 @@ fn print_stages(title: &str, stages: &[(String, hdrhistogram::Histogram<u64>)]) 
 
 /// Command line: `--load N` (CPU hogs in a second phase), `--repeat K` (quiet + loaded
 /// phases K times, medians printed), `--priority P|none` (the agent's `[threads] priority`),
-/// `--pin` (control loop on CPU 1, emulator and hogs free, cyclictest on CPU 1).
+/// `--cpu auto|N|none` (its `[threads] cpu`; cyclictest runs on that CPU too),
+/// `--pin` (the emulator on CPU 0; the hogs free).
 #[derive(Debug, Clone)]
 struct Opts {
     secs: f64,
     load: usize,
     repeat: usize,
     priority: Option<String>,
+    /// The agent's `[threads] cpu` as written (`None`: the default, "auto").
+    cpu: Option<String>,
     pin: bool,
     /// The emulator drops no frames and never loses tracking (`--mocap-drop 0 --mocap-lost 0`).
     no_drops: bool,
@@ -130,6 +134,7 @@ fn opts() -> Opts {
         load: 0,
         repeat: 1,
         priority: None,
+        cpu: None,
         pin: false,
         no_drops: false,
     };
@@ -145,6 +150,7 @@ fn opts() -> Opts {
             "--load" => o.load = num("--load"),
             "--repeat" => o.repeat = num("--repeat").max(1),
             "--priority" => o.priority = it.next().cloned(),
+            "--cpu" => o.cpu = it.next().cloned(),
             "--pin" => o.pin = true,
             "--no-drops" => o.no_drops = true,
             _ => {} // cargo bench passes --bench
@@ -187,6 +193,8 @@ struct Phase {
     whole: Vec<(String, hdrhistogram::Histogram<u64>)>,
     cyclictest: Option<Vec<(u64, u64)>>,
     cyclictest_prio: Option<u8>,
+    /// The CPU cyclictest was pinned to (the agent's real-time CPU), if any.
+    cyclictest_cpu: Option<usize>,
     cpu_pct: f64,
     rss: (u64, u64),
     realtime: String,
@@ -208,6 +216,15 @@ impl Phase {
             .iter()
             .find(|(t, _)| t == tag)
             .map(|(_, h)| h.value_at_quantile(q) as f64 / 1e3)
+    }
+}
+
+/// The CPU the agent's real-time threads run on (as `spfc_hal::rt::Affinity` resolves the
+/// agent file's `[threads] cpu`), so cyclictest measures that CPU; `None` = free.
+fn agent_cpu(o: &Opts, fifo: Option<u8>) -> Option<usize> {
+    match o.cpu.as_deref() {
+        None | Some("auto") => fifo.and_then(|_| spfc_hal::rt::auto_cpu()),
+        Some(c) => c.parse().ok(),
     }
 }
 
@@ -274,8 +291,13 @@ fn run_phase(o: &Opts, load: usize) -> Phase {
         };
         threads.push_str(&format!("priority = {v}\n"));
     }
-    if o.pin {
-        threads.push_str("control_cpu = 1\n");
+    if let Some(c) = &o.cpu {
+        let v = if c.parse::<usize>().is_ok() {
+            c.clone()
+        } else {
+            format!("{c:?}")
+        };
+        threads.push_str(&format!("cpu = {v}\n"));
     }
     std::fs::write(
         &cfg,
@@ -303,12 +325,12 @@ fn run_phase(o: &Opts, load: usize) -> Phase {
     // cyclictest in parallel at the control loop's own period (100 ms) and priority, same
     // duration; if SCHED_FIFO is refused it is asked again at normal priority.
     let ct_prio = control_priority(&o.priority);
-    let pin = o.pin;
+    let pin = agent_cpu(o, ct_prio);
     let ct = std::thread::spawn(move || {
         let loops = secs as u64 * 10;
         match cyclictest(100_000, loops, ct_prio, pin) {
             Some(r) if !r.is_empty() => (Some(r), ct_prio),
-            _ if ct_prio.is_some() => (cyclictest(100_000, loops, None, pin), None),
+            _ if ct_prio.is_some() => (cyclictest(100_000, loops, None, None), None),
             r => (r, None),
         }
     });
@@ -355,6 +377,7 @@ fn run_phase(o: &Opts, load: usize) -> Phase {
         whole,
         cyclictest,
         cyclictest_prio,
+        cyclictest_cpu: pin.filter(|_| cyclictest_prio.is_some()),
         cpu_pct,
         rss: (rss_first, rss_max),
         realtime,
@@ -367,7 +390,7 @@ fn summary_threads(pid: u32) -> String {
         .iter()
         .filter(|t| t.name.starts_with("spfc-") && t.name != "spfc-log" && t.name != "spfc-latency")
         .map(|t| match t.fifo {
-            Some(p) => format!("{} FIFO {p}", t.name),
+            Some(p) => format!("{} FIFO {p} on CPU {}", t.name, t.cpus),
             None => format!("{} normal", t.name),
         })
         .collect::<Vec<_>>()
@@ -379,11 +402,7 @@ fn print_phase(o: &Opts, ph: &Phase) {
         "== {} ({} CPU hogs `yes > /dev/null` at normal priority){}; agent threads: {}",
         if ph.load == 0 { "quiet" } else { "loaded" },
         ph.load,
-        if o.pin {
-            ", pinned: control on CPU 1, lab-emu on CPU 0"
-        } else {
-            ""
-        },
+        if o.pin { ", lab-emu on CPU 0" } else { "" },
         ph.realtime
     );
     print_stages(
@@ -393,7 +412,7 @@ fn print_phase(o: &Opts, ph: &Phase) {
     print_stages("steady state (intervals from 3 s on)", &ph.steady);
     match &ph.cyclictest {
         Some(rows) if !rows.is_empty() => println!(
-            "{:<20} {:>7} {:>10} {:>10} {:>10} {:>10}   (same run, -i 100000 -m, {})",
+            "{:<20} {:>7} {:>10} {:>10} {:>10} {:>10}   (same run, -i 100000 -m, {}{})",
             "cyclictest",
             rows.iter().map(|r| r.1).sum::<u64>(),
             quantile_us(rows, 0.5),
@@ -403,7 +422,9 @@ fn print_phase(o: &Opts, ph: &Phase) {
             ph.cyclictest_prio
                 .map_or("normal priority".into(), |p| format!(
                     "SCHED_FIFO {p}, the control loop's"
-                ))
+                )),
+            ph.cyclictest_cpu
+                .map_or(String::new(), |c| format!(", on its CPU {c}"))
         ),
         _ => println!("cyclictest: not available (apt-get install rt-tests)"),
     }

@@ -62,12 +62,26 @@ fn run(name: &str, threads: &str, pre: Option<fn() -> std::io::Result<()>>) -> R
     }
 }
 
-fn fifo_of(threads: &[ThreadSched], name: &str) -> Option<u8> {
+fn thread<'a>(threads: &'a [ThreadSched], name: &str) -> &'a ThreadSched {
     threads
         .iter()
         .find(|t| t.name == name)
         .unwrap_or_else(|| panic!("no thread {name} in {threads:?}"))
-        .fifo
+}
+
+fn fifo_of(threads: &[ThreadSched], name: &str) -> Option<u8> {
+    thread(threads, name).fifo
+}
+
+/// The CPUs this test process may use, as the kernel lists them ("0-1").
+fn my_cpus() -> String {
+    std::fs::read_to_string("/proc/self/status")
+        .unwrap()
+        .lines()
+        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+        .unwrap()
+        .trim()
+        .to_string()
 }
 
 /// summary.json's entry for one thread.
@@ -107,6 +121,17 @@ fn default_config_runs_each_thread_at_its_role_priority() {
     assert_eq!(fifo_of(&r.threads, "spfc-serial"), Some(80));
     assert_eq!(fifo_of(&r.threads, "spfc-mocap"), Some(79));
     assert_eq!(fifo_of(&r.threads, "spfc-control"), Some(78));
+    // All three share the last allowed CPU ([threads] cpu = "auto"), and say so; the
+    // normal-priority threads stay free.
+    let last = spfc_hal::rt::auto_cpu().unwrap();
+    for name in RT_THREADS {
+        assert_eq!(thread(&r.threads, name).cpus, last.to_string(), "{name}");
+        assert_eq!(
+            reported(&r.summary, name)["cpu"].as_u64(),
+            Some(last as u64)
+        );
+    }
+    assert_eq!(thread(&r.threads, "spfc-log").cpus, my_cpus());
     assert_eq!(r.summary["realtime"]["granted"], true, "{}", r.summary);
     assert_eq!(r.summary["realtime"]["mlockall"]["locked"], true);
     assert!(!r.stderr.contains("warning: real time"), "{}", r.stderr);
@@ -118,6 +143,8 @@ fn without_the_privilege_it_still_drives_and_says_so_once() {
     assert!(r.drove, "{}", r.stderr);
     for name in RT_THREADS {
         assert_eq!(fifo_of(&r.threads, name), None, "{name}");
+        // Not pinned either: a normal-priority thread must be free to leave a busy CPU.
+        assert_eq!(thread(&r.threads, name).cpus, my_cpus(), "{name}");
         let t = reported(&r.summary, name);
         assert_eq!(t["policy"], "SCHED_OTHER", "{t}");
         assert!(t["asked"].as_u64().is_some(), "{t}");
@@ -172,6 +199,7 @@ fn priority_none_opts_out_without_a_warning() {
     assert!(r.drove, "{}", r.stderr);
     for name in RT_THREADS {
         assert_eq!(fifo_of(&r.threads, name), None, "{name}");
+        assert_eq!(thread(&r.threads, name).cpus, my_cpus(), "{name}");
         let t = reported(&r.summary, name);
         assert_eq!(t["asked"], Value::Null, "{t}");
         assert_eq!(t["error"], Value::Null, "{t}");

@@ -143,9 +143,41 @@ pub struct Grant {
     pub error: Option<String>,
 }
 
+/// Where a real-time thread may run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Affinity {
+    /// Anywhere the process may run.
+    Free,
+    /// The last CPU the process may run on ([`auto_cpu`]), but only once SCHED_FIFO is
+    /// granted: a normal-priority thread pinned to one CPU could not escape a busy one.
+    Auto,
+    /// This CPU, whatever the scheduling class.
+    Cpu(usize),
+}
+
+/// The CPUs the calling thread may run on (its affinity mask, so `taskset` and systemd's
+/// `CPUAffinity=` are respected), ascending.
+pub fn allowed_cpus() -> Vec<usize> {
+    let mut ids: Vec<usize> = core_affinity::get_core_ids()
+        .unwrap_or_default()
+        .into_iter()
+        .map(|c| c.id)
+        .collect();
+    ids.sort_unstable();
+    ids
+}
+
+/// The CPU [`Affinity::Auto`] pins to: the last allowed one, away from CPU 0 where a small
+/// computer's interrupts land by default. Every real-time thread of one agent gets the same
+/// one, so each hand-off (pose → step → command) is a preemption on that CPU instead of a
+/// wake-up of the other, which costs tens of µs in a VM (`docs/realtime.md`, co-location).
+pub fn auto_cpu() -> Option<usize> {
+    allowed_cpus().last().copied()
+}
+
 /// Real-time set-up for the calling thread: SCHED_FIFO `priority` (none = leave it normal)
-/// and, if given, affinity to `cpu`. Never fails: the result says what the OS refused.
-pub fn make_realtime(role: Role, top: Option<u8>, cpu: Option<usize>) -> Grant {
+/// and its affinity. Never fails: the result says what the OS refused.
+pub fn make_realtime(role: Role, top: Option<u8>, affinity: Affinity) -> Grant {
     let asked = top.map(|t| role.priority(t));
     let mut grant = Grant {
         thread: role.thread_name(),
@@ -171,6 +203,11 @@ pub fn make_realtime(role: Role, top: Option<u8>, cpu: Option<usize>) -> Grant {
             ));
         }
     }
+    let cpu = match affinity {
+        Affinity::Free => None,
+        Affinity::Auto => grant.granted.and_then(|_| auto_cpu()),
+        Affinity::Cpu(c) => Some(c),
+    };
     if let Some(c) = cpu {
         let ok = core_affinity::get_core_ids()
             .and_then(|ids| ids.into_iter().find(|id| id.id == c))
@@ -185,6 +222,25 @@ pub fn make_realtime(role: Role, top: Option<u8>, cpu: Option<usize>) -> Grant {
         grant.error = Some(errors.join("; "));
     }
     grant
+}
+
+/// Whether the kernel grants SCHED_FIFO `priority` to a new thread of this process: the thread
+/// asks for it and exits, so the asker (the doctor, the demo) never runs real time itself.
+pub fn fifo_allowed(priority: u8) -> Result<(), String> {
+    std::thread::spawn(move || {
+        let p = libc::sched_param {
+            sched_priority: priority as i32,
+        };
+        // SAFETY: sets this scratch thread's own policy.
+        let r = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &p) };
+        if r == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::from_raw_os_error(r).to_string())
+        }
+    })
+    .join()
+    .unwrap_or_else(|_| Err("scratch thread panicked".into()))
 }
 
 /// (soft, hard) limit of resource `res`.
@@ -294,6 +350,8 @@ pub struct ThreadSched {
     pub name: String,
     /// SCHED_FIFO priority; `None` for any other policy.
     pub fifo: Option<u8>,
+    /// The CPUs it may run on, as the kernel lists them (`Cpus_allowed_list`, e.g. "1", "0-1").
+    pub cpus: String,
 }
 
 /// Every thread of process `pid` with its scheduling (the demo and tests report what the
@@ -313,9 +371,17 @@ pub fn thread_scheds(pid: u32) -> Vec<ThreadSched> {
             let f: Vec<&str> = rest.split(' ').collect();
             let prio: u8 = f.get(40 - 3)?.parse().ok()?;
             let policy: i32 = f.get(41 - 3)?.parse().ok()?;
+            let status = std::fs::read_to_string(t.path().join("status")).unwrap_or_default();
+            let cpus = status
+                .lines()
+                .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+                .unwrap_or("")
+                .trim()
+                .to_string();
             Some(ThreadSched {
                 name,
                 fifo: (policy == libc::SCHED_FIFO).then_some(prio),
+                cpus,
             })
         })
         .collect();
@@ -349,7 +415,7 @@ mod tests {
         let (g, kernel) = std::thread::Builder::new()
             .name("rt-probe".into())
             .spawn(|| {
-                let g = make_realtime(Role::Control, Some(12), None);
+                let g = make_realtime(Role::Control, Some(12), Affinity::Free);
                 let me = thread_scheds(std::process::id())
                     .into_iter()
                     .find(|t| t.name == "rt-probe")
@@ -365,8 +431,59 @@ mod tests {
         assert_eq!(g.granted, kernel, "{g:?}");
         assert_eq!(g.error.is_some(), g.granted.is_none(), "{g:?}");
         // Not asked: nothing changes, nothing is refused.
-        let none = make_realtime(Role::Serial, None, None);
+        let none = make_realtime(Role::Serial, None, Affinity::Auto);
         assert_eq!((none.asked, none.granted, none.error), (None, None, None));
+        // Auto pins nothing at normal priority: such a thread must stay free to move.
+        assert_eq!(none.cpu, None);
+    }
+
+    /// The calling thread's allowed CPUs as the kernel lists them (/proc/self/task/TID/status).
+    fn kernel_allowed_list() -> String {
+        // SAFETY: gettid has no arguments and cannot fail.
+        let tid = unsafe { libc::gettid() };
+        std::fs::read_to_string(format!("/proc/self/task/{tid}/status"))
+            .unwrap()
+            .lines()
+            .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+            .unwrap()
+            .trim()
+            .to_string()
+    }
+
+    #[test]
+    fn auto_pins_to_the_last_allowed_cpu_once_fifo_is_granted() {
+        let before = allowed_cpus();
+        assert!(!before.is_empty());
+        let (g, after) = std::thread::spawn(|| {
+            let g = make_realtime(Role::Mocap, Some(12), Affinity::Auto);
+            (g, kernel_allowed_list())
+        })
+        .join()
+        .unwrap();
+        if g.granted.is_some() {
+            let last = *before.last().unwrap();
+            assert_eq!(g.cpu, Some(last), "{g:?}");
+            assert_eq!(after, last.to_string(), "{g:?}");
+        } else {
+            // Refused (no privilege): left free, and the kernel agrees.
+            assert_eq!(g.cpu, None, "{g:?}");
+            assert_ne!(after, "", "{g:?}");
+        }
+        // An explicit CPU is pinned whatever the class; one that does not exist is refused.
+        let first = before[0];
+        let (g, after) = std::thread::spawn(move || {
+            let g = make_realtime(Role::Serial, None, Affinity::Cpu(first));
+            (g, kernel_allowed_list())
+        })
+        .join()
+        .unwrap();
+        assert_eq!((g.cpu, g.error), (Some(first), None));
+        assert_eq!(after, first.to_string());
+        let g = std::thread::spawn(|| make_realtime(Role::Serial, None, Affinity::Cpu(4096)))
+            .join()
+            .unwrap();
+        assert_eq!(g.cpu, None);
+        assert!(g.error.unwrap().contains("CPU 4096"));
     }
 
     #[test]

@@ -11,7 +11,9 @@
 //! | `spfc-status` | status report to the lab station (formation `station`) | 5 Hz, not real time | normal |
 //!
 //! Priorities follow `[threads] priority` (the serial thread's); why each ranks where it
-//! does is at [`rt::Role`]. Refusals are reported once, in one warning with the fix.
+//! does is at [`rt::Role`]. Refusals are reported once, in one warning with the fix. The four
+//! real-time threads share one CPU (`[threads] cpu`, [`rt::Affinity`]): the hand-offs below
+//! then wake a thread on the CPU that is already awake instead of the other one.
 //!
 //! Hand-offs, and why each is what it is:
 //! - pose (mocap → control): latest-value triple buffer. Only the newest pose matters; the

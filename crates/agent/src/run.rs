@@ -73,6 +73,7 @@ where
         fault: fault.clone(),
         stop: stop.clone(),
         rt_prio: cfg.threads.priority.top(),
+        rt_cpu: cfg.threads.cpu.affinity(),
         grants: grant_tx,
     };
     let wire = Arc::new(WireCounters::default());
@@ -127,7 +128,8 @@ where
         };
         let settings = control_settings(cfg, &opts, epoch);
         let stop = stop.clone();
-        threads.rt(rt::Role::Control, cfg.threads.control_cpu, move || {
+        let cpu = cfg.threads.control_cpu.map(rt::Affinity::Cpu);
+        threads.rt(rt::Role::Control, cpu, move || {
             control::run(agent, link, io, settings, &stop, epoch)
         })
     };
@@ -281,6 +283,8 @@ struct Spawner {
     fault: Arc<AtomicBool>,
     stop: Arc<AtomicBool>,
     rt_prio: Option<u8>,
+    /// `[threads] cpu`, for every real-time thread without an affinity of its own.
+    rt_cpu: rt::Affinity,
     grants: crossbeam_channel::Sender<rt::Grant>,
 }
 
@@ -288,12 +292,13 @@ impl Spawner {
     fn rt<T: Send + 'static>(
         &self,
         role: rt::Role,
-        cpu: Option<usize>,
+        affinity: Option<rt::Affinity>,
         f: impl FnOnce() -> T + Send + 'static,
     ) -> std::thread::JoinHandle<Option<T>> {
         let (grants, prio) = (self.grants.clone(), self.rt_prio);
+        let affinity = affinity.unwrap_or(self.rt_cpu);
         spawn(role.thread_name(), &self.fault, &self.stop, move || {
-            let _ = grants.try_send(rt::make_realtime(role, prio, cpu));
+            let _ = grants.try_send(rt::make_realtime(role, prio, affinity));
             f()
         })
     }

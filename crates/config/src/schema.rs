@@ -214,7 +214,12 @@ pub struct ThreadsSection {
     /// `"none"` = normal scheduling. Default 80.
     #[serde(default)]
     pub priority: PrioritySetting,
-    /// CPU to pin the control loop to; none = no affinity.
+    /// CPU of the real-time threads (serial, mocap, control, consensus): `"auto"` (the last
+    /// allowed CPU, once SCHED_FIFO is granted), a CPU number, or `"none"`. Default "auto":
+    /// one agent's hand-offs stay on one CPU (`spfc_hal::rt::Affinity`).
+    #[serde(default)]
+    pub cpu: CpuSetting,
+    /// CPU for the control loop alone, overriding `cpu` for it; none = as `cpu`.
     pub control_cpu: Option<usize>,
     /// mlockall(MCL_CURRENT|MCL_FUTURE) at start, where the memlock limit allows all of it.
     /// Default true.
@@ -226,6 +231,7 @@ impl Default for ThreadsSection {
     fn default() -> Self {
         ThreadsSection {
             priority: PrioritySetting::default(),
+            cpu: CpuSetting::default(),
             control_cpu: None,
             mlockall: true,
         }
@@ -233,6 +239,33 @@ impl Default for ThreadsSection {
 }
 
 /// `[threads] priority` as written: a number, or the word `"none"` (validated in `validate`).
+/// `[threads] cpu` as written: a number, or `"auto"` / `"none"` (validated in `validate`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum CpuSetting {
+    Number(i64),
+    Word(String),
+}
+
+impl Default for CpuSetting {
+    fn default() -> Self {
+        CpuSetting::Word("auto".into())
+    }
+}
+
+impl CpuSetting {
+    /// The affinity of the real-time threads. Only meaningful after validation (anything
+    /// unknown reads as free).
+    pub fn affinity(&self) -> spfc_hal::rt::Affinity {
+        use spfc_hal::rt::Affinity;
+        match self {
+            CpuSetting::Number(n) => usize::try_from(*n).map_or(Affinity::Free, Affinity::Cpu),
+            CpuSetting::Word(w) if w == "auto" => Affinity::Auto,
+            CpuSetting::Word(_) => Affinity::Free,
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(untagged)]
 pub enum PrioritySetting {

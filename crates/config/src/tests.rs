@@ -68,6 +68,32 @@ fn real_time_is_the_default_and_none_opts_out() {
 }
 
 #[test]
+fn real_time_threads_share_the_last_cpu_by_default() {
+    use spfc_hal::rt::Affinity;
+    let c = parse("a.toml", GOOD).unwrap();
+    assert_eq!(c.threads.cpu.affinity(), Affinity::Auto);
+    let with = |t: &str| parse("a.toml", &format!("{GOOD}\n[threads]\n{t}\n"));
+    assert_eq!(
+        with("cpu = 1").unwrap().threads.cpu.affinity(),
+        Affinity::Cpu(1)
+    );
+    assert_eq!(
+        with("cpu = \"none\"").unwrap().threads.cpu.affinity(),
+        Affinity::Free
+    );
+    for (bad, value) in [
+        ("cpu = -1", "-1"),
+        ("cpu = 5000", "5000"),
+        ("cpu = \"last\"", "\"last\""),
+    ] {
+        let e = with(bad).unwrap_err();
+        assert_eq!(e.key, "threads.cpu", "{e}");
+        assert_eq!(e.value, value, "{e}");
+        assert!(e.to_string().contains("\"auto\""), "{e}");
+    }
+}
+
+#[test]
 fn unknown_key_and_wrong_type_are_syntax_errors_with_line() {
     let e = parse("a.toml", &GOOD.replace("period = 0.1", "perod = 0.1")).unwrap_err();
     assert_eq!(e.line, Some(9), "{e}");

@@ -121,6 +121,19 @@ pub(crate) fn validate(c: &AgentConfig) -> Result<(), Invalid> {
         PrioritySetting::Word(w) if w != "none" => return bad_priority(format!("{w:?}")),
         _ => {}
     }
+    let bad_cpu = |v: String| {
+        Err((
+            vec!["threads", "cpu"],
+            v,
+            "\"auto\" (the last allowed CPU), a CPU number 0 ..= 4095, or \"none\" (any CPU)"
+                .into(),
+        ))
+    };
+    match &c.threads.cpu {
+        CpuSetting::Number(n) if !(0..=4095).contains(n) => return bad_cpu(n.to_string()),
+        CpuSetting::Word(w) if w != "auto" && w != "none" => return bad_cpu(format!("{w:?}")),
+        _ => {}
+    }
     range("log", "summary_period", c.log.summary_period, 0.1, 3600.0)?;
     let p = &c.path;
     match p.source.as_str() {

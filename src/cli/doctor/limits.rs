@@ -2,26 +2,7 @@
 
 use super::Check;
 
-pub(super) use spfc_hal::rt::{has_capability, rlimit, show_limit};
-
-/// Whether the kernel grants SCHED_FIFO `priority` to a new thread of this process: the thread
-/// asks for it and exits, so the doctor itself never runs real time.
-pub(super) fn fifo_allowed(priority: u8) -> Result<(), String> {
-    std::thread::spawn(move || {
-        let p = libc::sched_param {
-            sched_priority: priority as i32,
-        };
-        // SAFETY: sets this scratch thread's own policy.
-        let r = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &p) };
-        if r == 0 {
-            Ok(())
-        } else {
-            Err(std::io::Error::from_raw_os_error(r).to_string())
-        }
-    })
-    .join()
-    .unwrap_or_else(|_| Err("scratch thread panicked".into()))
-}
+pub(super) use spfc_hal::rt::{fifo_allowed, has_capability, rlimit, show_limit};
 
 pub(super) fn realtime(priority: Option<u8>) -> Check {
     const C: &str = "real-time priority";

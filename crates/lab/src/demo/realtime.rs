@@ -30,16 +30,25 @@ impl Snapshot {
 fn threads_json(t: &[ThreadSched]) -> serde_json::Value {
     serde_json::json!(
         t.iter()
-            .map(|t| serde_json::json!({"thread": t.name, "fifo": t.fifo}))
+            .map(|t| serde_json::json!({"thread": t.name, "fifo": t.fifo, "cpus": t.cpus}))
             .collect::<Vec<_>>()
     )
 }
 
-/// One line per process: `name: thread FIFO p, ...` (normal-priority threads counted).
+/// One line per process: `name: thread p [on CPU c], ...` (normal-priority threads counted).
+/// A thread's CPUs are named where they differ from a normal-priority thread's (pinned).
 fn line(name: &str, t: &[ThreadSched]) -> String {
+    let free = t.iter().find(|t| t.fifo.is_none()).map(|t| t.cpus.as_str());
     let fifo: Vec<String> = t
         .iter()
-        .filter_map(|t| t.fifo.map(|p| format!("{} {p}", t.name)))
+        .filter_map(|t| {
+            let on = if free.is_some_and(|f| f != t.cpus) {
+                format!(" on CPU {}", t.cpus)
+            } else {
+                String::new()
+            };
+            t.fifo.map(|p| format!("{} {p}{on}", t.name))
+        })
         .collect();
     let normal = t.iter().filter(|t| t.fifo.is_none()).count();
     if fifo.is_empty() {
