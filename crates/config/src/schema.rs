@@ -238,7 +238,6 @@ impl Default for ThreadsSection {
     }
 }
 
-/// `[threads] priority` as written: a number, or the word `"none"` (validated in `validate`).
 /// `[threads] cpu` as written: a number, or `"auto"` / `"none"` (validated in `validate`).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(untagged)]
@@ -266,6 +265,7 @@ impl CpuSetting {
     }
 }
 
+/// `[threads] priority` as written: a number, or the word `"none"` (validated in `validate`).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(untagged)]
 pub enum PrioritySetting {
