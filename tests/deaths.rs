@@ -114,6 +114,15 @@ fn drive_then_sigint(
     // SAFETY: kill(2) on our own child.
     unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
     let st = wait_bounded(&mut child, Duration::from_secs(5), "spfc run after SIGINT");
+    // The emulator writes its truth in 50 ms batches through a writer thread: wait (≤ 2 s)
+    // until it has recorded 0.1 s past the exit, so the last row is after the final command.
+    let exit_t = lab.truth().last().map_or(0.0, |r| r.t);
+    let t0 = Instant::now();
+    while lab.truth().last().is_none_or(|r| r.t < exit_t + 0.1)
+        && t0.elapsed() < Duration::from_secs(2)
+    {
+        std::thread::sleep(Duration::from_millis(20));
+    }
     let summary =
         std::fs::read_to_string(lab.dir.join("logs1/summary.json")).expect("summary.json written");
     (st, serde_json::from_str(&summary).unwrap())
