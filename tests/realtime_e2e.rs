@@ -75,13 +75,7 @@ fn fifo_of(threads: &[ThreadSched], name: &str) -> Option<u8> {
 
 /// The CPUs this test process may use, as the kernel lists them ("0-1").
 fn my_cpus() -> String {
-    std::fs::read_to_string("/proc/self/status")
-        .unwrap()
-        .lines()
-        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
-        .unwrap()
-        .trim()
-        .to_string()
+    spfc_hal::rt::cpus_allowed_list(&std::fs::read_to_string("/proc/self/status").unwrap())
 }
 
 /// summary.json's entry for one thread.

@@ -170,7 +170,8 @@ pub fn allowed_cpus() -> Vec<usize> {
 /// The CPU [`Affinity::Auto`] pins to: the last allowed one, away from CPU 0 where a small
 /// computer's interrupts land by default. Every real-time thread of one agent gets the same
 /// one, so each hand-off (pose → step → command) is a preemption on that CPU instead of a
-/// wake-up of the other, which costs tens of µs in a VM (`docs/realtime.md`, co-location).
+/// wake-up of the other: pose age p50 4–7 µs against 11 (quiet) and 20–23 µs (both CPUs
+/// busy) on this project's VM (`docs/realtime.md`, "One CPU for the chain").
 pub fn auto_cpu() -> Option<usize> {
     allowed_cpus().last().copied()
 }
@@ -344,6 +345,16 @@ pub fn refusal_warning(
     ))
 }
 
+/// The `Cpus_allowed_list` of a /proc `status` text ("0-1", "1"; empty if absent).
+pub fn cpus_allowed_list(status: &str) -> String {
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+        .unwrap_or("")
+        .trim()
+        .to_string()
+}
+
 /// One thread of a process as the scheduler sees it (from /proc/PID/task/TID/stat).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ThreadSched {
@@ -371,13 +382,9 @@ pub fn thread_scheds(pid: u32) -> Vec<ThreadSched> {
             let f: Vec<&str> = rest.split(' ').collect();
             let prio: u8 = f.get(40 - 3)?.parse().ok()?;
             let policy: i32 = f.get(41 - 3)?.parse().ok()?;
-            let status = std::fs::read_to_string(t.path().join("status")).unwrap_or_default();
-            let cpus = status
-                .lines()
-                .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
-                .unwrap_or("")
-                .trim()
-                .to_string();
+            let cpus = cpus_allowed_list(
+                &std::fs::read_to_string(t.path().join("status")).unwrap_or_default(),
+            );
             Some(ThreadSched {
                 name,
                 fifo: (policy == libc::SCHED_FIFO).then_some(prio),
@@ -441,13 +448,9 @@ mod tests {
     fn kernel_allowed_list() -> String {
         // SAFETY: gettid has no arguments and cannot fail.
         let tid = unsafe { libc::gettid() };
-        std::fs::read_to_string(format!("/proc/self/task/{tid}/status"))
-            .unwrap()
-            .lines()
-            .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
-            .unwrap()
-            .trim()
-            .to_string()
+        cpus_allowed_list(
+            &std::fs::read_to_string(format!("/proc/self/task/{tid}/status")).unwrap(),
+        )
     }
 
     #[test]
