@@ -42,12 +42,27 @@ fn range_error_names_file_line_key_value_and_range() {
     );
 }
 
+/// GOOD with `t` as its `[threads]` section.
+fn with_threads(t: &str) -> Result<AgentConfig, ConfigError> {
+    parse("a.toml", &format!("{GOOD}\n[threads]\n{t}\n"))
+}
+
+/// Each `(line, value)` is refused under `key`, quoting the value and naming `allowed`.
+fn assert_refused(key: &str, allowed: &str, cases: &[(&str, &str)]) {
+    for (bad, value) in cases {
+        let e = with_threads(bad).unwrap_err();
+        assert_eq!(e.key, key, "{e}");
+        assert_eq!(e.value, *value, "{e}");
+        assert!(e.to_string().contains(allowed), "{e}");
+    }
+}
+
 #[test]
 fn real_time_is_the_default_and_none_opts_out() {
     let c = parse("a.toml", GOOD).unwrap();
     assert_eq!(c.threads.priority.top(), Some(80));
     assert!(c.threads.mlockall);
-    let with = |t: &str| parse("a.toml", &format!("{GOOD}\n[threads]\n{t}\n"));
+    let with = with_threads;
     assert_eq!(
         with("priority = 40").unwrap().threads.priority.top(),
         Some(40)
@@ -55,16 +70,15 @@ fn real_time_is_the_default_and_none_opts_out() {
     let none = with("priority = \"none\"\nmlockall = false").unwrap();
     assert_eq!(none.threads.priority.top(), None);
     assert!(!none.threads.mlockall);
-    for (bad, value) in [
-        ("priority = 0", "0"),
-        ("priority = 100", "100"),
-        ("priority = \"off\"", "\"off\""),
-    ] {
-        let e = with(bad).unwrap_err();
-        assert_eq!(e.key, "threads.priority", "{e}");
-        assert_eq!(e.value, value, "{e}");
-        assert!(e.to_string().contains("1 ..= 99, or \"none\""), "{e}");
-    }
+    assert_refused(
+        "threads.priority",
+        "1 ..= 99, or \"none\"",
+        &[
+            ("priority = 0", "0"),
+            ("priority = 100", "100"),
+            ("priority = \"off\"", "\"off\""),
+        ],
+    );
 }
 
 #[test]
@@ -72,7 +86,7 @@ fn real_time_threads_share_the_last_cpu_by_default() {
     use spfc_hal::rt::Affinity;
     let c = parse("a.toml", GOOD).unwrap();
     assert_eq!(c.threads.cpu.affinity(), Affinity::Auto);
-    let with = |t: &str| parse("a.toml", &format!("{GOOD}\n[threads]\n{t}\n"));
+    let with = with_threads;
     assert_eq!(
         with("cpu = 1").unwrap().threads.cpu.affinity(),
         Affinity::Cpu(1)
@@ -81,16 +95,15 @@ fn real_time_threads_share_the_last_cpu_by_default() {
         with("cpu = \"none\"").unwrap().threads.cpu.affinity(),
         Affinity::Free
     );
-    for (bad, value) in [
-        ("cpu = -1", "-1"),
-        ("cpu = 5000", "5000"),
-        ("cpu = \"last\"", "\"last\""),
-    ] {
-        let e = with(bad).unwrap_err();
-        assert_eq!(e.key, "threads.cpu", "{e}");
-        assert_eq!(e.value, value, "{e}");
-        assert!(e.to_string().contains("\"auto\""), "{e}");
-    }
+    assert_refused(
+        "threads.cpu",
+        "\"auto\"",
+        &[
+            ("cpu = -1", "-1"),
+            ("cpu = 5000", "5000"),
+            ("cpu = \"last\"", "\"last\""),
+        ],
+    );
 }
 
 #[test]
