@@ -34,44 +34,7 @@ fn deaths(name: &str, sig: i32, trials: u32) {
     let cfg = lab.agent_file(1, LONG, "[controller]\nwheel_speed_max = 0.5\n");
     let mut worst = (0.0f64, 0.0f64);
     for k in 0..trials {
-        let mut child = Command::new(SPFC)
-            .args(["run", "--config", cfg.to_str().unwrap()])
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        wait_driving(&lab, &mut child);
-        // A different phase of the control period each trial (0..300 ms in 15.8 ms steps).
-        std::thread::sleep(Duration::from_micros(300 + 15_800 * k as u64));
-        let before = *lab.truth().last().unwrap();
-        // SAFETY: kill(2) on our own child.
-        unsafe { libc::kill(child.id() as i32, sig) };
-        let _ = wait_bounded(
-            &mut child,
-            Duration::from_secs(5),
-            "spfc run after the signal",
-        );
-        std::thread::sleep(Duration::from_millis(800));
-        let after: Vec<Truth> = lab
-            .truth()
-            .into_iter()
-            .filter(|r| r.robot == 1 && r.t >= before.t)
-            .collect();
-        let stopped = after
-            .iter()
-            .find(|r| r.cmd == [0.0, 0.0])
-            .unwrap_or_else(|| panic!("trial {k}: wheels never commanded to 0"));
-        let end = after.last().unwrap();
-        let took = stopped.t - before.t;
-        let drove = (end.x - before.x).hypot(end.y - before.y);
-        assert!(
-            took <= 0.3,
-            "trial {k}: wheels at 0 {took:.3} s after the signal"
-        );
-        assert!(
-            drove <= 0.10,
-            "trial {k}: drove {drove:.3} m after the signal"
-        );
-        assert!(end.v.abs() < 1e-3, "trial {k}: still moving {end:?}");
+        let (took, drove) = trial(&lab, &cfg, sig, k, false);
         worst = (worst.0.max(took), worst.1.max(drove));
     }
     eprintln!(
@@ -81,9 +44,79 @@ fn deaths(name: &str, sig: i32, trials: u32) {
     );
 }
 
+/// One run of `cfg` on `lab` (as `nobody` when `nobody`), killed by `sig` while driving, in
+/// phase `k` of the control period; (seconds to both wheels at 0, metres driven after).
+fn trial(lab: &Lab, cfg: &std::path::Path, sig: i32, k: u32, nobody: bool) -> (f64, f64) {
+    use std::os::unix::process::CommandExt;
+    let mut cmd = Command::new(SPFC);
+    cmd.args(["run", "--config", cfg.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null());
+    if nobody {
+        cmd.uid(65534).gid(65534);
+    }
+    let mut child = Reaped(cmd.spawn().unwrap());
+    wait_driving(lab, &mut child.0);
+    // A different phase of the control period each trial (0..300 ms in 15.8 ms steps).
+    std::thread::sleep(Duration::from_micros(300 + 15_800 * k as u64));
+    let before = *lab.truth().last().unwrap();
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(child.0.id() as i32, sig) };
+    let _ = wait_bounded(
+        &mut child.0,
+        Duration::from_secs(5),
+        "spfc run after the signal",
+    );
+    std::thread::sleep(Duration::from_millis(800));
+    let after: Vec<Truth> = lab
+        .truth()
+        .into_iter()
+        .filter(|r| r.robot == 1 && r.t >= before.t)
+        .collect();
+    let stopped = after
+        .iter()
+        .find(|r| r.cmd == [0.0, 0.0])
+        .unwrap_or_else(|| panic!("trial {k}: wheels never commanded to 0"));
+    let end = after.last().unwrap();
+    let took = stopped.t - before.t;
+    let drove = (end.x - before.x).hypot(end.y - before.y);
+    assert!(
+        took <= 0.3,
+        "trial {k}: wheels at 0 {took:.3} s after the signal"
+    );
+    assert!(
+        drove <= 0.10,
+        "trial {k}: drove {drove:.3} m after the signal"
+    );
+    assert!(end.v.abs() < 1e-3, "trial {k}: still moving {end:?}");
+    (took, drove)
+}
+
 #[test]
 fn sigkill_20_of_20_the_guardian_stops_the_robot() {
     deaths("sigkill", libc::SIGKILL, 20);
+}
+
+/// As an ordinary user (the unit's `spfc` user, a student's own shell) the killed executive's
+/// TIOCEXCL outlives it on the emulator's pty (a pty lives while its master is open), and only
+/// root could open the port again: the guardian writes the stop on the port it opened before
+/// the executive did. One trial a lab, as the port stays closed to this user after it.
+#[test]
+fn sigkill_as_an_ordinary_user_the_guardian_stops_the_robot() {
+    if !is_root() {
+        eprintln!("not root: the SIGKILL trials above ran as an ordinary user already");
+        return;
+    }
+    for k in 0..5 {
+        let lab = Lab::start_as(&format!("sigkill-nobody{k}"), &["0,0,0"], &[], true);
+        let cfg = lab.agent_file(1, LONG, "[controller]\nwheel_speed_max = 0.5\n");
+        let (took, drove) = trial(&lab, &cfg, libc::SIGKILL, k, true);
+        eprintln!(
+            "sigkill as nobody, trial {k}: wheels at 0 {:.0} ms after, {:.1} cm driven",
+            took * 1e3,
+            drove * 100.0
+        );
+    }
 }
 
 #[test]
@@ -104,16 +137,23 @@ fn drive_then_sigint(
     stderr: Stdio,
     secs: f64,
 ) -> (std::process::ExitStatus, serde_json::Value) {
-    let mut child = Command::new(SPFC)
-        .args(["run", "--config", cfg.to_str().unwrap()])
-        .stderr(stderr)
-        .spawn()
-        .unwrap();
-    wait_driving(lab, &mut child);
+    let mut child = Reaped(
+        Command::new(SPFC)
+            .args(["run", "--config", cfg.to_str().unwrap()])
+            .stdout(Stdio::null())
+            .stderr(stderr)
+            .spawn()
+            .unwrap(),
+    );
+    wait_driving(lab, &mut child.0);
     std::thread::sleep(Duration::from_secs_f64(secs));
     // SAFETY: kill(2) on our own child.
-    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
-    let st = wait_bounded(&mut child, Duration::from_secs(5), "spfc run after SIGINT");
+    unsafe { libc::kill(child.0.id() as i32, libc::SIGINT) };
+    let st = wait_bounded(
+        &mut child.0,
+        Duration::from_secs(5),
+        "spfc run after SIGINT",
+    );
     // The emulator writes its truth in 50 ms batches through a writer thread: wait (≤ 2 s)
     // until it has recorded 0.1 s past the exit, so the last row is after the final command.
     let exit_t = lab.truth().last().map_or(0.0, |r| r.t);

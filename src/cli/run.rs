@@ -200,7 +200,7 @@ fn start_guardian(cfg: &AgentConfig) -> std::io::Result<Guardian> {
         Model::Create1 => "create1",
         Model::Create2 => "create2",
     };
-    let child = std::process::Command::new(exe)
+    let mut child = std::process::Command::new(exe)
         .arg("guard")
         .arg("--port")
         .arg(cfg.resolve(&cfg.robot.port))
@@ -211,8 +211,33 @@ fn start_guardian(cfg: &AgentConfig) -> std::io::Result<Guardian> {
             &format!("agent{}", cfg.agent.id),
         ])
         .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::null())
+        .stdout(std::process::Stdio::piped())
         .spawn()?;
+    // Its first line says whether it holds the port; the executive opens the port only after
+    // (exclusively), so wait for it, bounded: a guardian that does not answer still watches.
+    let (tx, rx) = std::sync::mpsc::channel();
+    if let Some(out) = child.stdout.take() {
+        std::thread::spawn(move || {
+            let mut line = String::new();
+            let _ = std::io::BufRead::read_line(&mut std::io::BufReader::new(out), &mut line);
+            let _ = tx.send(line);
+        });
+    }
+    let port = cfg.resolve(&cfg.robot.port);
+    match rx.recv_timeout(Duration::from_secs(2)) {
+        Ok(l) if l == super::guard::HELD => {}
+        Ok(l) => spfc_logs::say!(
+            "agent{}: warning: the guardian does not hold {} ahead ({}); after a SIGKILL it must open it again, which only root can while another process keeps it open",
+            cfg.agent.id,
+            port.display(),
+            l.trim().trim_start_matches("not held: ")
+        ),
+        Err(_) => spfc_logs::say!(
+            "agent{}: warning: the guardian did not say within 2 s whether it holds {}",
+            cfg.agent.id,
+            port.display()
+        ),
+    }
     Ok(Guardian { child })
 }
 

@@ -26,9 +26,20 @@ pub use lab_emu::truth::Row as Truth;
 impl Lab {
     /// Start `spfc lab-emu` with one robot per start pose and wait (≤ 10 s) for "ready".
     pub fn start(name: &str, starts: &[&str], extra: &[&str]) -> Lab {
+        Lab::start_as(name, starts, extra, false)
+    }
+
+    /// [`Lab::start`], the emulator run as `nobody` when `nobody` (as root only): its ptys
+    /// are then nobody's, for an executive run as an ordinary user.
+    pub fn start_as(name: &str, starts: &[&str], extra: &[&str], nobody: bool) -> Lab {
+        use std::os::unix::fs::PermissionsExt;
+        use std::os::unix::process::CommandExt;
         let dir = std::env::temp_dir().join(format!("spfc-e2e-{}-{name}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
+        if nobody {
+            std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o777)).unwrap();
+        }
         let (cmd_port, data_port) = (free_port(), free_port());
         let mut args: Vec<String> = vec!["lab-emu".into(), "--duration".into(), "120".into()];
         for s in starts {
@@ -47,12 +58,12 @@ impl Lab {
             args.push(a);
         }
         args.extend(extra.iter().map(|s| s.to_string()));
-        let mut child = Command::new(SPFC)
-            .args(&args)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
+        let mut cmd = Command::new(SPFC);
+        cmd.args(&args).stdout(Stdio::null()).stderr(Stdio::piped());
+        if nobody {
+            cmd.uid(65534).gid(65534);
+        }
+        let mut child = cmd.spawn().unwrap();
         let stderr = child.stderr.take().unwrap();
         let (tx, rx) = mpsc::channel();
         std::thread::spawn(move || {
@@ -107,6 +118,17 @@ impl Drop for Lab {
 
 pub fn read_truth(file: &Path) -> Vec<Truth> {
     lab_emu::truth::read(file)
+}
+
+/// A child killed and reaped when dropped: a failed assertion never leaves an executive
+/// running (it would drive on, and hold the test's output open after the test).
+pub struct Reaped(pub Child);
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
 }
 
 /// Wait for `child` at most `limit`; kill it and panic past that.

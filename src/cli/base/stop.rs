@@ -43,6 +43,13 @@ pub enum StopError {
 /// Open `port` (even if another process holds it, where this user may), set 8N1 raw at the
 /// model's baud, write [`stop_bytes`] and wait up to 0.5 s for them to leave. Returns the bytes.
 pub fn stop_over_port(port: &Path, model: Model) -> Result<Vec<u8>, StopError> {
+    let file = open_raw(port, model)?;
+    write_stop(&file, port, model)
+}
+
+/// `port` opened with plain `open(2)` (no TIOCEXCL, no lock: the driver can still open it
+/// exclusively after) and set to 8N1 raw at the model's baud.
+pub fn open_raw(port: &Path, model: Model) -> Result<std::fs::File, StopError> {
     let name = port.display().to_string();
     let file = std::fs::OpenOptions::new()
         .read(true)
@@ -88,10 +95,17 @@ pub fn stop_over_port(port: &Path, model: Model) -> Result<Vec<u8>, StopError> {
             }
         }
     }
+    Ok(file)
+}
+
+/// Write [`stop_bytes`] on `file` (the port `port`, opened by [`open_raw`]) and wait up to 0.5 s
+/// for them to leave. Returns the bytes.
+pub fn write_stop(file: &std::fs::File, port: &Path, model: Model) -> Result<Vec<u8>, StopError> {
+    let name = port.display().to_string();
     let bytes = stop_bytes(model);
     let mut left: &[u8] = &bytes;
     let deadline = Instant::now() + Duration::from_millis(500);
-    let mut f = &file;
+    let mut f = file;
     while !left.is_empty() {
         match f.write(left) {
             Ok(n) => left = &left[n..],
