@@ -23,9 +23,9 @@ impl PoseError for E {
     }
 }
 
-/// Records every call; panics on the `panic_at`-th drive.
+/// Records every call, with its time; panics on the `panic_at`-th drive.
 struct ScriptedBase {
-    log: Arc<Mutex<Vec<String>>>,
+    log: Arc<Mutex<Vec<(Instant, String)>>>,
     drives: usize,
     panic_at: Option<usize>,
 }
@@ -40,11 +40,14 @@ impl Base for ScriptedBase {
         self.log
             .lock()
             .unwrap()
-            .push(format!("drive {v:.3} {w:.3}"));
+            .push((Instant::now(), format!("drive {v:.3} {w:.3}")));
         Ok(())
     }
     fn stop(&mut self) -> Result<(), E> {
-        self.log.lock().unwrap().push("stop".into());
+        self.log
+            .lock()
+            .unwrap()
+            .push((Instant::now(), "stop".into()));
         Ok(())
     }
     fn poll(&mut self) -> Result<BaseState, E> {
@@ -55,7 +58,10 @@ impl Base for ScriptedBase {
         })
     }
     fn shutdown(&mut self) -> Result<(), E> {
-        self.log.lock().unwrap().push("shutdown".into());
+        self.log
+            .lock()
+            .unwrap()
+            .push((Instant::now(), "shutdown".into()));
         Ok(())
     }
 }
@@ -89,9 +95,14 @@ impl PoseSource for StillPose {
 }
 
 fn cfg(name: &str) -> config::AgentConfig {
+    cfg_with(name, "")
+}
+
+/// The test agent file with `extra` (TOML) appended.
+fn cfg_with(name: &str, extra: &str) -> config::AgentConfig {
     let dir = std::env::temp_dir().join(format!("spfc-exec-{}-{name}", std::process::id()));
     let text = format!(
-        "[agent]\nid = 1\n[robot]\nport = \"/dev/null\"\n[path]\nfrom = [0.0, 0.0, 0.0]\nto = [5.0, 0.0, 0.0]\nradius = 0.5\n[log]\ndir = \"{}\"\n",
+        "[agent]\nid = 1\n[robot]\nport = \"/dev/null\"\n[path]\nfrom = [0.0, 0.0, 0.0]\nto = [5.0, 0.0, 0.0]\nradius = 0.5\n[log]\ndir = \"{}\"\n{extra}",
         dir.display()
     );
     config::parse("test.toml", &text).unwrap()
@@ -131,7 +142,7 @@ fn run(
     )
     .unwrap();
     let _ = std::fs::remove_dir_all(&c.log.dir);
-    let calls = log.lock().unwrap().clone();
+    let calls = log.lock().unwrap().iter().map(|(_, c)| c.clone()).collect();
     (r, calls, t0.elapsed())
 }
 
@@ -176,4 +187,71 @@ fn mocap_thread_panic_stops_the_robot_and_faults() {
     assert_eq!(calls.last().map(String::as_str), Some("shutdown"));
     assert_eq!(calls[calls.len() - 2], "drive 0.000 0.000", "{calls:?}");
     assert!(took < Duration::from_secs(2), "{took:?}");
+}
+
+/// A stop asked for between two periods (period 0.5 s) reaches the wheels from the serial
+/// thread at once, not at the control loop's next period, and only stops follow it.
+#[test]
+fn a_stop_asked_between_periods_reaches_the_wheels_at_once() {
+    let c = cfg_with("stop-at-once", "[controller]\nperiod = 0.5\n");
+    let path = config::build_path(&c).unwrap().unwrap();
+    let log = Arc::new(Mutex::new(Vec::new()));
+    let stop = Arc::new(AtomicBool::new(false));
+    let asked = Arc::new(Mutex::new(None));
+    // 0.1 s after the second period's command: the next period is 0.4 s away.
+    let asker = {
+        let (log, stop, asked) = (log.clone(), stop.clone(), asked.clone());
+        std::thread::spawn(move || {
+            let t0 = Instant::now();
+            while log.lock().unwrap().len() < 2 && t0.elapsed() < Duration::from_secs(10) {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            std::thread::sleep(Duration::from_millis(100));
+            *asked.lock().unwrap() = Some(Instant::now());
+            stop.store(true, std::sync::atomic::Ordering::SeqCst);
+        })
+    };
+    let l2 = log.clone();
+    let r = executive::run(
+        &c,
+        Some(path),
+        move || {
+            Ok::<_, E>(ScriptedBase {
+                log: l2.clone(),
+                drives: 0,
+                panic_at: None,
+            })
+        },
+        StillPose {
+            n: 0,
+            panic_after: None,
+        },
+        None,
+        stop,
+        RunOptions {
+            exit_at_end: false,
+            duration: Some(10.0),
+        },
+    )
+    .unwrap();
+    asker.join().unwrap();
+    let _ = std::fs::remove_dir_all(&c.log.dir);
+    assert!(!r.faulted, "{r:?}");
+    let asked = asked.lock().unwrap().expect("the stop was asked for");
+    let calls = log.lock().unwrap().clone();
+    let after: Vec<&(Instant, String)> = calls.iter().filter(|(t, _)| *t >= asked).collect();
+    let (first, what) = after.first().expect("a call after the stop");
+    let took = first.duration_since(asked);
+    assert_eq!(what, "drive 0.000 0.000", "{calls:?}");
+    assert!(
+        took < Duration::from_millis(100),
+        "stop written {took:?} after it was asked for (the next period was 400 ms away)"
+    );
+    assert!(
+        after
+            .iter()
+            .all(|(_, c)| c == "drive 0.000 0.000" || c == "shutdown"),
+        "only stops after the stop: {after:?}"
+    );
+    eprintln!("stop asked between periods: written {took:?} after");
 }

@@ -1,7 +1,9 @@
 //! The `spfc-serial` thread: owns the serial port. It opens the robot (retrying with backoff
 //! until asked to stop), writes the newest command the instant one exists, polls the robot's
 //! sensor stream into the latest-value slot, and whatever happens leaves the robot stopped and
-//! out of Safe/Full (`Base::shutdown`).
+//! out of Safe/Full (`Base::shutdown`). A stop asked for (a signal, a panic, the run's end)
+//! reaches the wheels from here within one wait (10 ms), not at the control loop's next
+//! period (up to a period later); from then on every command it writes is a stop.
 
 use crate::latency::{Sample, Stage};
 use crossbeam_channel::RecvTimeoutError;
@@ -55,7 +57,14 @@ pub fn run<B: Base>(
         }
     };
     let r = std::panic::catch_unwind(AssertUnwindSafe(|| {
+        let mut stopping = false;
         loop {
+            if !stopping && stop.load(Ordering::Relaxed) {
+                stopping = true;
+                if let Err(e) = base.drive(0.0, 0.0) {
+                    report(format!("drive: {e} ({:?})", e.kind()), &mut last_err);
+                }
+            }
             match io.commands.recv_timeout(Duration::from_millis(10)) {
                 Ok(mut c) => {
                     // Only the newest command matters (a queued stop is newest at shutdown);
@@ -63,7 +72,11 @@ pub fn run<B: Base>(
                     while let Ok(n) = io.commands.try_recv() {
                         c = n;
                     }
-                    let res = base.drive(c.v, c.w);
+                    let res = if stopping {
+                        base.drive(0.0, 0.0)
+                    } else {
+                        base.drive(c.v, c.w)
+                    };
                     let t = Instant::now();
                     match res {
                         Ok(()) if c.step_end >= opened_at => {
