@@ -97,26 +97,29 @@ fn sigkill_20_of_20_the_guardian_stops_the_robot() {
     deaths("sigkill", libc::SIGKILL, 20);
 }
 
-/// As an ordinary user (the unit's `spfc` user, a student's own shell) the killed executive's
-/// TIOCEXCL outlives it on the emulator's pty (a pty lives while its master is open), and only
-/// root could open the port again: the guardian writes the stop on the port it opened before
-/// the executive did. One trial a lab, as the port stays closed to this user after it.
+/// As an ordinary user (the unit's `spfc` user, a student's own shell), where a killed
+/// executive's TIOCEXCL stays on the tty while anyone else keeps it open and only root could
+/// open it again: the guardian writes the stop on the port it opened before the executive
+/// did. The emulator ends the exclusive mode at the last close, as a cable's tty does, so the
+/// next trial's executive opens the port again.
 #[test]
 fn sigkill_as_an_ordinary_user_the_guardian_stops_the_robot() {
     if !is_root() {
         eprintln!("not root: the SIGKILL trials above ran as an ordinary user already");
         return;
     }
+    let lab = Lab::start_as("sigkill-nobody", &["0,0,0"], &[], true);
+    let cfg = lab.agent_file(1, LONG, "[controller]\nwheel_speed_max = 0.5\n");
+    let mut worst = (0.0f64, 0.0f64);
     for k in 0..5 {
-        let lab = Lab::start_as(&format!("sigkill-nobody{k}"), &["0,0,0"], &[], true);
-        let cfg = lab.agent_file(1, LONG, "[controller]\nwheel_speed_max = 0.5\n");
         let (took, drove) = trial(&lab, &cfg, libc::SIGKILL, k, true);
-        eprintln!(
-            "sigkill as nobody, trial {k}: wheels at 0 {:.0} ms after, {:.1} cm driven",
-            took * 1e3,
-            drove * 100.0
-        );
+        worst = (worst.0.max(took), worst.1.max(drove));
     }
+    eprintln!(
+        "sigkill as nobody: 5/5 trials stopped; worst {:.0} ms to wheels at 0, {:.1} cm driven after",
+        worst.0 * 1e3,
+        worst.1 * 100.0
+    );
 }
 
 #[test]

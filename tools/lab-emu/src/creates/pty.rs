@@ -1,6 +1,12 @@
 //! One pseudo-terminal standing in for a robot's serial cable, with a stable symlink
 //! (`DIR/createN`) to its slave side. Dropping the [`Plug`] is the unplug: master and slave
 //! close (the host's reads see a hang-up) and the symlink goes away.
+//!
+//! A USB-serial tty ends with its last close, and with it the exclusive mode (TIOCEXCL) its
+//! holder set; a pty lives as long as its master, so a host killed while holding the slave
+//! exclusively would leave it closed to every ordinary user. The plug counts the slave's
+//! opens and closes by others (inotify) and, at the last close, clears the mode (TIOCNXCL on
+//! its own descriptor), as the cable would.
 
 use serialport::SerialPort;
 use std::fs::File;
@@ -14,6 +20,67 @@ pub struct Plug {
     /// host is attached. Never read: the host's reads get every byte.
     _slave: serialport::TTYPort,
     link: PathBuf,
+    /// The slave's opens by others less their closes; `None` without inotify.
+    opens: Option<Opens>,
+}
+
+/// An inotify watch on the slave's device node for IN_OPEN and IN_CLOSE.
+struct Opens {
+    fd: std::os::fd::OwnedFd,
+    count: i64,
+}
+
+impl Opens {
+    fn watch(slave: &str) -> Option<Opens> {
+        use std::os::fd::FromRawFd;
+        let path = std::ffi::CString::new(slave).ok()?;
+        // SAFETY: plain system calls; the fd is owned by the OwnedFd from here on.
+        unsafe {
+            let fd = libc::inotify_init1(libc::IN_NONBLOCK | libc::IN_CLOEXEC);
+            if fd < 0 {
+                return None;
+            }
+            let fd = std::os::fd::OwnedFd::from_raw_fd(fd);
+            let mask = libc::IN_OPEN | libc::IN_CLOSE_WRITE | libc::IN_CLOSE_NOWRITE;
+            if libc::inotify_add_watch(std::os::fd::AsRawFd::as_raw_fd(&fd), path.as_ptr(), mask)
+                < 0
+            {
+                return None;
+            }
+            Some(Opens { fd, count: 0 })
+        }
+    }
+
+    /// Take the events queued since the last call; true when the last other descriptor has
+    /// just closed.
+    fn last_closed(&mut self) -> bool {
+        use std::os::fd::AsRawFd;
+        // inotify(7): struct inotify_event { int wd; uint32_t mask, cookie, len; char name[]; },
+        // len 0 for a watch on a file.
+        const HEAD: usize = 16;
+        let mut buf = [0u8; 1024];
+        let mut closed = false;
+        loop {
+            // SAFETY: reads into a buffer of the length given; the fd is owned.
+            let n = unsafe { libc::read(self.fd.as_raw_fd(), buf.as_mut_ptr().cast(), buf.len()) };
+            if n <= 0 {
+                return closed;
+            }
+            let mut at = 0;
+            while at + HEAD <= n as usize {
+                let mask = u32::from_ne_bytes(buf[at + 4..at + 8].try_into().unwrap_or_default());
+                let len = u32::from_ne_bytes(buf[at + 12..at + 16].try_into().unwrap_or_default());
+                if mask & libc::IN_OPEN != 0 {
+                    self.count += 1;
+                }
+                if mask & (libc::IN_CLOSE_WRITE | libc::IN_CLOSE_NOWRITE) != 0 {
+                    self.count = (self.count - 1).max(0);
+                    closed |= self.count == 0;
+                }
+                at += HEAD + len as usize;
+            }
+        }
+    }
 }
 
 impl Plug {
@@ -37,7 +104,17 @@ impl Plug {
             master,
             _slave: slave,
             link: link.to_path_buf(),
+            opens: Opens::watch(&name),
         })
+    }
+
+    /// At the host's last close, end the exclusive mode it left, as a cable's tty would.
+    pub fn release_when_closed(&mut self) {
+        use std::os::fd::AsRawFd;
+        if self.opens.as_mut().is_some_and(Opens::last_closed) {
+            // SAFETY: TIOCNXCL takes no argument; the fd is owned by `_slave`.
+            unsafe { libc::ioctl(self._slave.as_raw_fd(), libc::TIOCNXCL) };
+        }
     }
 
     /// The baud rate the host set on its side (the slave's termios), if it is a standard one.
