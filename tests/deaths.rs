@@ -12,17 +12,37 @@ use std::time::{Duration, Instant};
 /// A straight 20 m path: many trials on one lab each drive a short stretch of it.
 const LONG: &str = "[path]\nfrom = [0.0, 0.0, 0.0]\nto = [20.0, 0.0, 0.0]\nradius = 1.0\n";
 
-/// Wait (≤ 10 s) until robot 1 drives faster than 0.1 m/s; the last truth time seen.
-fn wait_driving(lab: &Lab, child: &mut std::process::Child) -> f64 {
+/// Wait (≤ 30 s: a busy machine starts slowly) until robot 1 drives faster than 0.1 m/s; the
+/// last truth time seen. A failure names the last truth row and the tail of `log`, the run's
+/// messages, when there is one.
+fn wait_driving(lab: &Lab, child: &mut std::process::Child, log: Option<&std::path::Path>) -> f64 {
     let t0 = Instant::now();
+    let said = || {
+        let text = log
+            .and_then(|f| std::fs::read_to_string(f).ok())
+            .unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        lines[lines.len().saturating_sub(8)..].join("\n")
+    };
     loop {
-        if let Some(r) = lab.truth().last()
+        let last = lab.truth().last().copied();
+        if let Some(r) = last
             && r.v > 0.1
         {
             return r.t;
         }
-        assert!(child.try_wait().unwrap().is_none(), "spfc run exited early");
-        assert!(t0.elapsed() < Duration::from_secs(10), "never drove");
+        if let Some(st) = child.try_wait().unwrap() {
+            panic!(
+                "spfc run exited early ({st}); last truth {last:?}; it said:\n{}",
+                said()
+            );
+        }
+        if t0.elapsed() > Duration::from_secs(30) {
+            panic!(
+                "never drove in 30 s; last truth {last:?}; it said:\n{}",
+                said()
+            );
+        }
         std::thread::sleep(Duration::from_millis(20));
     }
 }
@@ -48,15 +68,16 @@ fn deaths(name: &str, sig: i32, trials: u32) {
 /// phase `k` of the control period; (seconds to both wheels at 0, metres driven after).
 fn trial(lab: &Lab, cfg: &std::path::Path, sig: i32, k: u32, nobody: bool) -> (f64, f64) {
     use std::os::unix::process::CommandExt;
+    let log = lab.dir.join(format!("trial{k}-sig{sig}.err"));
     let mut cmd = Command::new(SPFC);
     cmd.args(["run", "--config", cfg.to_str().unwrap()])
         .stdout(Stdio::null())
-        .stderr(Stdio::null());
+        .stderr(std::fs::File::create(&log).unwrap());
     if nobody {
         cmd.uid(65534).gid(65534);
     }
     let mut child = Reaped(cmd.spawn().unwrap());
-    wait_driving(lab, &mut child.0);
+    wait_driving(lab, &mut child.0, Some(&log));
     // A different phase of the control period each trial (0..300 ms in 15.8 ms steps).
     std::thread::sleep(Duration::from_micros(300 + 15_800 * k as u64));
     let before = *lab.truth().last().unwrap();
@@ -148,7 +169,7 @@ fn drive_then_sigint(
             .spawn()
             .unwrap(),
     );
-    wait_driving(lab, &mut child.0);
+    wait_driving(lab, &mut child.0, None);
     std::thread::sleep(Duration::from_secs_f64(secs));
     // SAFETY: kill(2) on our own child.
     unsafe { libc::kill(child.0.id() as i32, libc::SIGINT) };
