@@ -6,10 +6,12 @@
 //! - [`stream`]: the stream frame view and the resynchronising decoder.
 //! - [`driver`]: [`Create`], the serial driver implementing [`crate::base::Base`].
 //! - [`halt`]: stop a robot over its port without the driver (the guardian's last word).
+//! - [`holders`]: the processes that have a port open.
 
 pub mod command;
 pub mod driver;
 pub mod halt;
+pub mod holders;
 pub mod model;
 pub mod packet;
 pub mod stream;

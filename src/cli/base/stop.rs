@@ -148,35 +148,7 @@ pub fn exclusive_holder(port: &Path) -> Option<String> {
     held.then(|| describe(&holders(port)))
 }
 
-/// Processes other than this one with `port` open, as (pid, command name), from /proc/*/fd.
-pub fn holders(port: &Path) -> Vec<(u32, String)> {
-    let Ok(target) = std::fs::canonicalize(port) else {
-        return Vec::new();
-    };
-    let Ok(procs) = std::fs::read_dir("/proc") else {
-        return Vec::new();
-    };
-    let mut out = Vec::new();
-    for p in procs.flatten() {
-        let Some(pid) = p.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
-            continue;
-        };
-        if pid == std::process::id() {
-            continue;
-        }
-        let Ok(fds) = std::fs::read_dir(p.path().join("fd")) else {
-            continue;
-        };
-        if fds
-            .flatten()
-            .any(|fd| std::fs::read_link(fd.path()).is_ok_and(|l| l == target))
-        {
-            let comm = std::fs::read_to_string(p.path().join("comm")).unwrap_or_default();
-            out.push((pid, comm.trim().to_string()));
-        }
-    }
-    out
-}
+pub use spfc_hal::oi::holders::holders;
 
 /// "pid 123 (spfc), pid 456 (screen)", or "another process" when /proc does not say (another
 /// user's processes: `sudo fuser -v PORT` names them).
