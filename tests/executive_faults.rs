@@ -25,7 +25,7 @@ impl PoseError for E {
 
 /// Records every call, with its time; panics on the `panic_at`-th drive.
 struct ScriptedBase {
-    log: Arc<Mutex<Vec<(Instant, String)>>>,
+    log: Log,
     drives: usize,
     panic_at: Option<usize>,
 }
@@ -108,19 +108,22 @@ fn cfg_with(name: &str, extra: &str) -> config::AgentConfig {
     config::parse("test.toml", &text).unwrap()
 }
 
-fn run(
-    name: &str,
-    base_panic: Option<usize>,
-    pose_panic: Option<usize>,
-) -> (executive::RunReport, Vec<String>, Duration) {
-    let c = cfg(name);
-    let path = config::build_path(&c).unwrap().unwrap();
-    let log = Arc::new(Mutex::new(Vec::new()));
+/// Everything the scripted base was asked, with its time.
+type Log = Arc<Mutex<Vec<(Instant, String)>>>;
+
+/// One in-process run of `c` on the scripted devices, recording into `log`, until `stop` or
+/// `secs`.
+fn run_on(
+    c: &config::AgentConfig,
+    log: &Log,
+    stop: Arc<AtomicBool>,
+    (base_panic, pose_panic): (Option<usize>, Option<usize>),
+    secs: f64,
+) -> executive::RunReport {
+    let path = config::build_path(c).unwrap().unwrap();
     let l2 = log.clone();
-    let stop = Arc::new(AtomicBool::new(false));
-    let t0 = Instant::now();
     let r = executive::run(
-        &c,
+        c,
         Some(path),
         move || {
             Ok::<_, E>(ScriptedBase {
@@ -137,11 +140,23 @@ fn run(
         stop,
         RunOptions {
             exit_at_end: false,
-            duration: Some(3.0),
+            duration: Some(secs),
         },
     )
     .unwrap();
     let _ = std::fs::remove_dir_all(&c.log.dir);
+    r
+}
+
+fn run(
+    name: &str,
+    base_panic: Option<usize>,
+    pose_panic: Option<usize>,
+) -> (executive::RunReport, Vec<String>, Duration) {
+    let log = Log::default();
+    let t0 = Instant::now();
+    let stop = Arc::new(AtomicBool::new(false));
+    let r = run_on(&cfg(name), &log, stop, (base_panic, pose_panic), 3.0);
     let calls = log.lock().unwrap().iter().map(|(_, c)| c.clone()).collect();
     (r, calls, t0.elapsed())
 }
@@ -194,8 +209,7 @@ fn mocap_thread_panic_stops_the_robot_and_faults() {
 #[test]
 fn a_stop_asked_between_periods_reaches_the_wheels_at_once() {
     let c = cfg_with("stop-at-once", "[controller]\nperiod = 0.5\n");
-    let path = config::build_path(&c).unwrap().unwrap();
-    let log = Arc::new(Mutex::new(Vec::new()));
+    let log = Log::default();
     let stop = Arc::new(AtomicBool::new(false));
     let asked = Arc::new(Mutex::new(None));
     // 0.1 s after the second period's command: the next period is 0.4 s away.
@@ -211,31 +225,8 @@ fn a_stop_asked_between_periods_reaches_the_wheels_at_once() {
             stop.store(true, std::sync::atomic::Ordering::SeqCst);
         })
     };
-    let l2 = log.clone();
-    let r = executive::run(
-        &c,
-        Some(path),
-        move || {
-            Ok::<_, E>(ScriptedBase {
-                log: l2.clone(),
-                drives: 0,
-                panic_at: None,
-            })
-        },
-        StillPose {
-            n: 0,
-            panic_after: None,
-        },
-        None,
-        stop,
-        RunOptions {
-            exit_at_end: false,
-            duration: Some(10.0),
-        },
-    )
-    .unwrap();
+    let r = run_on(&c, &log, stop, (None, None), 10.0);
     asker.join().unwrap();
-    let _ = std::fs::remove_dir_all(&c.log.dir);
     assert!(!r.faulted, "{r:?}");
     let asked = asked.lock().unwrap().expect("the stop was asked for");
     let calls = log.lock().unwrap().clone();
