@@ -80,7 +80,9 @@ fn trial(lab: &Lab, cfg: &std::path::Path, sig: i32, k: u32, nobody: bool) -> (f
     wait_driving(lab, &mut child.0, Some(&log));
     // A different phase of the control period each trial (0..300 ms in 15.8 ms steps).
     std::thread::sleep(Duration::from_micros(300 + 15_800 * k as u64));
-    let before = *lab.truth().last().unwrap();
+    // Judged from the signal's instant on the truth's clock, not from the newest row on disk
+    // then (lab-emu writes its truth in 50 ms batches, later still on a busy machine).
+    let signalled = lab.now();
     // SAFETY: kill(2) on our own child.
     unsafe { libc::kill(child.0.id() as i32, sig) };
     let _ = wait_bounded(
@@ -92,14 +94,17 @@ fn trial(lab: &Lab, cfg: &std::path::Path, sig: i32, k: u32, nobody: bool) -> (f
     let after: Vec<Truth> = lab
         .truth()
         .into_iter()
-        .filter(|r| r.robot == 1 && r.t >= before.t)
+        .filter(|r| r.robot == 1 && r.t >= signalled)
         .collect();
+    let before = *after
+        .first()
+        .unwrap_or_else(|| panic!("trial {k}: no truth after the signal"));
     let stopped = after
         .iter()
         .find(|r| r.cmd == [0.0, 0.0])
         .unwrap_or_else(|| panic!("trial {k}: wheels never commanded to 0"));
     let end = after.last().unwrap();
-    let took = stopped.t - before.t;
+    let took = stopped.t - signalled;
     let drove = (end.x - before.x).hypot(end.y - before.y);
     assert!(
         took <= 0.3,

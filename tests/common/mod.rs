@@ -18,6 +18,8 @@ pub struct Lab {
     pub dir: PathBuf,
     pub cmd_port: u16,
     pub data_port: u16,
+    /// When the truth's t = 0, in ns since the Unix epoch (lab-emu's clock line).
+    pub epoch_unix_ns: u64,
 }
 
 /// One row of the emulator's truth CSV.
@@ -71,21 +73,37 @@ impl Lab {
                 let _ = tx.send(line);
             }
         });
-        let lab = Lab {
+        let mut lab = Lab {
             child,
             dir,
             cmd_port,
             data_port,
+            epoch_unix_ns: 0,
         };
         let mut seen = Vec::new();
         loop {
             match rx.recv_timeout(Duration::from_secs(10)) {
                 Ok(l) if l.contains("lab-emu: ready") => break,
-                Ok(l) => seen.push(l),
+                Ok(l) => {
+                    if let Some(ns) = l.strip_prefix(lab_emu::CLOCK_LINE) {
+                        lab.epoch_unix_ns = ns.trim().parse().unwrap();
+                    }
+                    seen.push(l)
+                }
                 Err(e) => panic!("lab-emu not ready ({e}): {seen:?}"),
             }
         }
+        assert!(lab.epoch_unix_ns > 0, "no clock line: {seen:?}");
         lab
+    }
+
+    /// Now on the truth's clock (s since the emulator's start).
+    pub fn now(&self) -> f64 {
+        let unix = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos() as f64;
+        (unix - self.epoch_unix_ns as f64) / 1e9
     }
 
     /// Write an agent file for robot `id` with `body` appended (TOML), return its path.
