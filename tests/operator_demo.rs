@@ -175,6 +175,10 @@ fn a_recorded_run_played_back_to_the_parked_formation_moves_nothing_and_is_all_c
             .map(|t| (t.x - rows[0].x).hypot(t.y - rows[0].y))
             .fold(0.0, f64::max);
         assert!(moved < 0.005, "robot {robot} moved {moved:.4} m");
+        eprintln!(
+            "robot {robot}: moved {:.2} mm while the recording played",
+            moved * 1e3
+        );
     }
     let col = |k: &str| -> Vec<u64> {
         rr[k]

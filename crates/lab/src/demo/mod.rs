@@ -314,6 +314,13 @@ fn replay_phase(
 ) -> Result<serde_json::Value, String> {
     let recording = rec.freeze();
     let emu = || emu_t0.elapsed().as_secs_f64();
+    // Parked is standing: the agents say end_of_path when they command the stop, and the
+    // emulated wheels still brake for a while after (`--wheel-accel`), which a replay would
+    // be blamed for. Bounded: a robot that never stands is the replay check's to report.
+    let t = Instant::now();
+    while !standing(s.formation.members().len(), out) && t.elapsed() < Duration::from_secs(3) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
     let first = emu();
     record::play(&recording, to).map_err(|e| format!("replay: {e}"))?;
     std::thread::sleep(Duration::from_millis(1500));
@@ -455,6 +462,25 @@ fn consensus_counters(s: &Scenario, out: &Path) -> Vec<serde_json::Value> {
                 .unwrap_or(serde_json::json!({"id": m.id}))
         })
         .collect()
+}
+
+/// Whether each of the `n` robots' newest truth row shows it standing (|v| and |ω| below
+/// 1 mm/s and 1 mrad/s).
+fn standing(n: usize, out: &Path) -> bool {
+    let tail = collect::tail(&out.join("truth.csv"), 16384 * n as u64);
+    let mut still: Vec<Option<bool>> = vec![None; n];
+    for line in tail.lines() {
+        let f: Vec<&str> = line.split(',').collect();
+        if let (Some(Ok(r)), Some(Ok(v)), Some(Ok(w))) = (
+            f.get(1).map(|x| x.parse::<usize>()),
+            f.get(5).map(|x| x.parse::<f64>()),
+            f.get(6).map(|x| x.parse::<f64>()),
+        ) && (1..=n).contains(&r)
+        {
+            still[r - 1] = Some(v.abs() < 1e-3 && w.abs() < 1e-3);
+        }
+    }
+    still.iter().all(|s| *s == Some(true))
 }
 
 /// Current worst formation error along the path, from the tail of the truth CSV. One tracker
