@@ -12,6 +12,7 @@
 //! C1 p.7, C2 p.8), and on Create 2 Stop `[173]` (→ Off, stream ends; Create 2 only, C2 p.8).
 
 use spfc_hal::oi::Model;
+use spfc_hal::oi::holders::holders;
 use std::io::Write;
 use std::os::fd::AsRawFd;
 use std::os::unix::fs::OpenOptionsExt;
@@ -147,8 +148,6 @@ pub fn exclusive_holder(port: &Path) -> Option<String> {
     };
     held.then(|| describe(&holders(port)))
 }
-
-pub use spfc_hal::oi::holders::holders;
 
 /// "pid 123 (spfc), pid 456 (screen)", or "another process" when /proc does not say (another
 /// user's processes: `sudo fuser -v PORT` names them).

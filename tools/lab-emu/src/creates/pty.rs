@@ -6,7 +6,8 @@
 //! holder set; a pty lives as long as its master, so a host killed while holding the slave
 //! exclusively would leave it closed to every ordinary user. The plug watches the slave's
 //! closes (inotify) and, when nobody else holds it any more (`/proc`), clears the mode
-//! (TIOCNXCL on its own descriptor), as the cable would.
+//! (TIOCNXCL on its own descriptor), as the cable would. Run as an ordinary user it cannot
+//! see another user's descriptors there, so it treats a port only they hold as free.
 
 use serialport::SerialPort;
 use std::fs::File;
