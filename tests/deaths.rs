@@ -126,18 +126,18 @@ fn sigkill_20_of_20_the_guardian_stops_the_robot() {
 /// As an ordinary user (the unit's `spfc` user, a student's own shell), where a killed
 /// executive's TIOCEXCL stays on the tty while anyone else keeps it open and only root could
 /// open it again: the guardian writes the stop on the port it opened before the executive
-/// did. The emulator ends the exclusive mode at the last close, as a cable's tty does, so the
-/// next trial's executive opens the port again.
+/// did. One trial a lab: the emulated port stays closed to this user after it (a pty lives
+/// as long as lab-emu keeps its master).
 #[test]
 fn sigkill_as_an_ordinary_user_the_guardian_stops_the_robot() {
     if !is_root() {
         eprintln!("not root: the SIGKILL trials above ran as an ordinary user already");
         return;
     }
-    let lab = Lab::start_as("sigkill-nobody", &["0,0,0"], &[], true);
-    let cfg = lab.agent_file(1, LONG, "[controller]\nwheel_speed_max = 0.5\n");
     let mut worst = (0.0f64, 0.0f64);
     for k in 0..5 {
+        let lab = Lab::start_as(&format!("sigkill-nobody{k}"), &["0,0,0"], &[], true);
+        let cfg = lab.agent_file(1, LONG, "[controller]\nwheel_speed_max = 0.5\n");
         let (took, drove) = trial(&lab, &cfg, libc::SIGKILL, k, true);
         worst = (worst.0.max(took), worst.1.max(drove));
     }

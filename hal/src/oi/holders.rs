@@ -1,7 +1,6 @@
 //! Who has a serial port open, from /proc/*/fd: for the operator's messages (`spfc base
-//! --stop` names the holder of a busy port) and for the emulator, which ends a dead host's
-//! exclusive mode only once nobody else holds the port. Other users' processes are not
-//! readable there without root, so the list can be short.
+//! --stop` names the holder of a busy port). Other users' processes are not readable there
+//! without root, so the list can be short.
 
 use std::path::Path;
 

@@ -259,7 +259,6 @@ impl Emulated {
             // and hears noise, as with a real baud mismatch.
             let mut baud_ok = true;
             if let Some(p) = self.plug.as_mut() {
-                p.release_when_closed();
                 baud_ok = p
                     .host_baud()
                     .is_none_or(|b| b == 9_600 || b == self.robot.model.baud());
