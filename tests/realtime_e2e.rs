@@ -115,15 +115,9 @@ fn default_config_runs_each_thread_at_its_role_priority() {
     assert_eq!(fifo_of(&r.threads, "spfc-serial"), Some(80));
     assert_eq!(fifo_of(&r.threads, "spfc-mocap"), Some(79));
     assert_eq!(fifo_of(&r.threads, "spfc-control"), Some(78));
-    // All three share the last allowed CPU ([threads] cpu = "auto"), and say so; the
-    // normal-priority threads stay free.
-    let last = spfc_hal::rt::auto_cpu().unwrap();
+    // Free by default ([threads] cpu = "none"): each may run on any allowed CPU.
     for name in RT_THREADS {
-        assert_eq!(thread(&r.threads, name).cpus, last.to_string(), "{name}");
-        assert_eq!(
-            reported(&r.summary, name)["cpu"].as_u64(),
-            Some(last as u64)
-        );
+        assert_eq!(thread(&r.threads, name).cpus, my_cpus(), "{name}");
     }
     assert_eq!(thread(&r.threads, "spfc-log").cpus, my_cpus());
     assert_eq!(r.summary["realtime"]["granted"], true, "{}", r.summary);
@@ -200,4 +194,25 @@ fn priority_none_opts_out_without_a_warning() {
     }
     assert_eq!(r.summary["realtime"]["mlockall"]["asked"], false);
     assert!(!r.stderr.contains("warning: real time"), "{}", r.stderr);
+}
+
+/// `cpu = "auto"` (as root, where SCHED_FIFO is granted): the three chain threads share the
+/// last allowed CPU and say so; the normal-priority threads stay free.
+#[test]
+fn cpu_auto_puts_the_chain_on_the_last_cpu() {
+    if !is_root() {
+        eprintln!("SKIPPED: not root, SCHED_FIFO (which auto waits for) may be refused here");
+        return;
+    }
+    let r = run("rt-auto", "[threads]\ncpu = \"auto\"\n", None);
+    assert!(r.drove, "{}", r.stderr);
+    let last = spfc_hal::rt::auto_cpu().unwrap();
+    for name in RT_THREADS {
+        assert_eq!(thread(&r.threads, name).cpus, last.to_string(), "{name}");
+        assert_eq!(
+            reported(&r.summary, name)["cpu"].as_u64(),
+            Some(last as u64)
+        );
+    }
+    assert_eq!(thread(&r.threads, "spfc-log").cpus, my_cpus());
 }

@@ -82,10 +82,18 @@ fn real_time_is_the_default_and_none_opts_out() {
 }
 
 #[test]
-fn real_time_threads_share_the_last_cpu_by_default() {
+fn real_time_threads_are_free_by_default_and_share_a_cpu_when_asked() {
     use spfc_hal::rt::Affinity;
     let c = parse("a.toml", GOOD).unwrap();
-    assert_eq!(c.threads.cpu.affinity(), Affinity::Auto);
+    assert_eq!(c.threads.cpu.affinity(), Affinity::Free);
+    assert_eq!(
+        with_threads("cpu = \"auto\"")
+            .unwrap()
+            .threads
+            .cpu
+            .affinity(),
+        Affinity::Auto
+    );
     let with = with_threads;
     assert_eq!(
         with("cpu = 1").unwrap().threads.cpu.affinity(),

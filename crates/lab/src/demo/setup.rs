@@ -127,12 +127,15 @@ pub fn write_formation(s: &Scenario, ports: &Ports, out: &Path) -> std::io::Resu
 pub fn write_agents(s: &Scenario, ports: &Ports, out: &Path) -> std::io::Result<Vec<PathBuf>> {
     let mut files = Vec::new();
     let controller: String = toml::to_string(&s.controller).unwrap_or_default();
-    // Several agents on one computer: each keeps its real-time threads on one CPU
-    // (`[threads] cpu`), and the agents take the allowed CPUs in turn from the last one down,
-    // agent 1 where "auto" puts a lone agent. Without SCHED_FIFO they stay free ("auto").
+    // The agents' real-time threads stay free, as by default (`[threads] cpu = "none"`):
+    // pinned, an agent whose own thread spins above its control loop hung (docs/realtime.md,
+    // "Default back to none"). With `SPFC_DEMO_PIN=1` they take the allowed CPUs in turn from
+    // the last one down, as measured in "One CPU for the chain".
     let mut cpus = spfc_hal::rt::allowed_cpus();
     cpus.reverse();
-    if spfc_hal::rt::fifo_allowed(spfc_hal::rt::DEFAULT_PRIORITY).is_err() {
+    if std::env::var_os("SPFC_DEMO_PIN").is_none_or(|v| v != "1")
+        || spfc_hal::rt::fifo_allowed(spfc_hal::rt::DEFAULT_PRIORITY).is_err()
+    {
         cpus.clear();
     }
     for (i, m) in s.formation.members().iter().enumerate() {
