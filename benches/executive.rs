@@ -118,7 +118,7 @@ struct Opts {
     load: usize,
     repeat: usize,
     priority: Option<String>,
-    /// The agent's `[threads] cpu` as written (`None`: the default, "auto").
+    /// The agent's `[threads] cpu` as written (`None`: the default, "none").
     cpu: Option<String>,
     pin: bool,
     /// The emulator drops no frames and never loses tracking (`--mocap-drop 0 --mocap-lost 0`).
@@ -223,7 +223,8 @@ impl Phase {
 /// agent file's `[threads] cpu`), so cyclictest measures that CPU; `None` = free.
 fn agent_cpu(o: &Opts, fifo: Option<u8>) -> Option<usize> {
     match o.cpu.as_deref() {
-        None | Some("auto") => fifo.and_then(|_| spfc_hal::rt::auto_cpu()),
+        Some("auto") => fifo.and_then(|_| spfc_hal::rt::auto_cpu()),
+        None | Some("none") => None,
         Some(c) => c.parse().ok(),
     }
 }
