@@ -121,10 +121,11 @@ fn executive_and_simulator_command_the_same_wheels_bit_for_bit() {
     // The executive's side: the control period's own functions and a real link.
     let mut exec = make();
     let (mut ring_in, ring_out) = HeapRb::<Inbound>::new(64).split();
-    let (_ops_tx, ops_rx) = crossbeam_channel::bounded(4);
+    let (_ops_tx, ops_rx) = HeapRb::<spfc_agent::consensus::Taken>::new(8).split();
+    let ops = (ops_rx, Arc::new(std::sync::atomic::AtomicU64::new(0)));
     let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let wire = Arc::new(WireCounters::default());
-    let mut link = Link::new(&f, 1, ring_out, ops_rx, sock, wire, "agent1".into()).unwrap();
+    let mut link = Link::new(&f, 1, ring_out, ops, sock, wire, "agent1".into()).unwrap();
     let settings = ControlSettings {
         period: Duration::from_secs_f64(PERIOD),
         pose_wait: Duration::ZERO,

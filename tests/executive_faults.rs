@@ -246,3 +246,67 @@ fn a_stop_asked_between_periods_reaches_the_wheels_at_once() {
     );
     eprintln!("stop asked between periods: written {took:?} after");
 }
+
+/// The control thread frozen (as a preempted SCHED_FIFO thread would be, anywhere in its
+/// step): the serial thread, which never waits on it, goes on polling the robot (the driver's
+/// command latch lives there) and writes a stop asked for within its 10 ms wait.
+#[test]
+fn a_stop_reaches_the_wheels_within_20_ms_while_the_control_thread_is_frozen() {
+    let c = cfg("control-frozen");
+    let log = Log::default();
+    let stop = Arc::new(AtomicBool::new(false));
+    let result = Arc::new(Mutex::new(None));
+    let freezer = {
+        let (log, stop, result) = (log.clone(), stop.clone(), result.clone());
+        std::thread::spawn(move || {
+            let t0 = Instant::now();
+            while log.lock().unwrap().len() < 5 && t0.elapsed() < Duration::from_secs(10) {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            // Land somewhere in the period, not at its start.
+            std::thread::sleep(Duration::from_millis(37));
+            let tid = thread_named("spfc-control").expect("the control thread runs");
+            let frozen = spfc_handoff::freeze::Frozen::new(tid).expect("control frozen");
+            let frozen_at = Instant::now();
+            std::thread::sleep(Duration::from_millis(300));
+            let asked = Instant::now();
+            stop.store(true, std::sync::atomic::Ordering::SeqCst);
+            std::thread::sleep(Duration::from_millis(200));
+            let calls = log.lock().unwrap().clone();
+            drop(frozen);
+            *result.lock().unwrap() = Some((frozen_at, asked, calls));
+        })
+    };
+    let r = run_on(&c, &log, stop, (None, None), 10.0);
+    freezer.join().unwrap();
+    assert!(!r.faulted, "{r:?}");
+    let (frozen_at, asked, calls) = result.lock().unwrap().take().expect("the freeze ran");
+    let during: Vec<_> = calls
+        .iter()
+        .filter(|(t, _)| *t >= frozen_at && *t < asked)
+        .collect();
+    assert!(
+        during.len() <= 1,
+        "no new command while control is frozen (one may have been in flight): {during:?}"
+    );
+    let (t, what) = calls
+        .iter()
+        .find(|(t, _)| *t >= asked)
+        .expect("a call after the stop was asked for, control still frozen");
+    let took = t.duration_since(asked);
+    assert_eq!(what, "drive 0.000 0.000", "{calls:?}");
+    assert!(
+        took <= Duration::from_millis(20),
+        "stop written {took:?} after it was asked, control frozen"
+    );
+    eprintln!("control frozen: stop written {took:?} after it was asked");
+}
+
+/// The kernel id of this process's thread called `name`.
+fn thread_named(name: &str) -> Option<i32> {
+    std::fs::read_dir("/proc/self/task").ok()?.find_map(|e| {
+        let e = e.ok()?;
+        let comm = std::fs::read_to_string(e.path().join("comm")).ok()?;
+        (comm.trim() == name).then(|| e.file_name().to_str()?.parse().ok())?
+    })
+}

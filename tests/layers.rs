@@ -3,7 +3,9 @@
 //! - spfc-core uses no I/O, thread, plotting, randomness or lab crate, and no spfc crate but
 //!   spfc-wire; its sources (outside their test modules) touch no file, socket, thread or clock;
 //! - spfc-agent links nothing of the lab (spfc-lab, lab-emu, plotters, rand, the web stack);
-//! - spfc-lab does not use spfc-agent.
+//! - spfc-lab does not use spfc-agent;
+//! - the code that runs on the executive's real-time threads uses no lock, Condvar or
+//!   crossbeam channel (a real-time thread must never wait for another to finish).
 
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
@@ -136,31 +138,80 @@ fn the_core_touches_no_file_socket_thread_or_clock() {
         "eprintln!",
     ];
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("crates/core/src");
-    let mut files = vec![root];
-    let mut checked = 0;
-    while let Some(p) = files.pop() {
+    let files = rs_files(&root);
+    assert_shipped_code_has_none(&files, &banned, "in the pure core");
+    assert!(files.len() > 25, "only {} files checked", files.len());
+}
+
+/// The `.rs` files under `dir` (the core's big test file aside).
+fn rs_files(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut todo = vec![dir.to_path_buf()];
+    let mut files = Vec::new();
+    while let Some(p) = todo.pop() {
         if p.is_dir() {
-            files.extend(std::fs::read_dir(&p).unwrap().map(|e| e.unwrap().path()));
-            continue;
+            todo.extend(std::fs::read_dir(&p).unwrap().map(|e| e.unwrap().path()));
+        } else if p.extension().is_some_and(|e| e == "rs") && !p.ends_with("formation/tests.rs") {
+            files.push(p);
         }
-        if p.extension().is_none_or(|e| e != "rs") || p.ends_with("formation/tests.rs") {
-            continue;
-        }
-        let text = std::fs::read_to_string(&p).unwrap();
-        // Test modules come last in every file; only the code above them ships.
+    }
+    files
+}
+
+/// No line of `files` above its test module (test modules come last in every file; only the
+/// code above them ships) holds one of `banned` outside a comment.
+fn assert_shipped_code_has_none(files: &[std::path::PathBuf], banned: &[&str], what: &str) {
+    for p in files {
+        let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
         let shipped = text.split("#[cfg(test)]").next().unwrap_or("");
         for (i, line) in shipped.lines().enumerate() {
             let code = line.split("//").next().unwrap_or("");
             for b in banned {
                 assert!(
                     !code.contains(b),
-                    "{}:{}: {b} in the pure core: {line}",
+                    "{}:{}: {b} {what}: {line}",
                     p.display(),
                     i + 1
                 );
             }
         }
-        checked += 1;
     }
-    assert!(checked > 25, "only {checked} files checked");
+}
+
+/// Every file whose code runs on a real-time thread (the serial, mocap, control and consensus
+/// threads and all they call), outside its test module: no lock, Condvar, barrier, std mpsc or
+/// crossbeam channel. A higher SCHED_FIFO thread waiting on a preempted lower one never runs
+/// again on a busy CPU (spfc-handoff's freeze test shows crossbeam's bounded channel does
+/// exactly that). The wiring (run.rs), the monitor and loggers (normal threads) may use them.
+#[test]
+fn the_real_time_code_takes_no_lock_and_no_channel() {
+    let banned = [
+        "crossbeam",
+        "Mutex",
+        "RwLock",
+        "Condvar",
+        "Barrier",
+        "mpsc",
+        "parking_lot",
+    ];
+    let here = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let agent = [
+        "serial",
+        "mocap",
+        "control",
+        "consensus",
+        "link",
+        "phase",
+        "status",
+    ]
+    .map(|m| here.join(format!("crates/agent/src/{m}.rs")));
+    let mut files: Vec<std::path::PathBuf> = agent.into_iter().collect();
+    files.push(here.join("crates/logs/src/say.rs"));
+    for m in ["event", "latest", "ring", "lib"] {
+        files.push(here.join(format!("crates/handoff/src/{m}.rs")));
+    }
+    for dir in ["hal/src", "crates/core/src", "crates/wire/src"] {
+        files.extend(rs_files(&here.join(dir)));
+    }
+    assert_shipped_code_has_none(&files, &banned, "in code a real-time thread runs");
+    assert!(files.len() > 60, "only {} files checked", files.len());
 }

@@ -4,19 +4,23 @@
 //!   datagrams off the real-time path, answers latency probes (`hal::probe`) in place (rate
 //!   limited, [`ProbeLimiter`]), and forwards valid state messages over a lossless SPSC ring.
 //!   The operator's signed plans and commands pass its [`Gate`] (new numbers only, start and
-//!   issue windows), whose number it persists in the agent's state folder *before* forwarding
-//!   them over a channel, so a restart never takes an old one again.
+//!   issue windows). A stop-all is raised at once on a sticky atomic the control loop reads
+//!   every period; everything taken goes to `spfc-persist` ([`persist`]), a normal-priority
+//!   thread that stores the operator's number in the agent's state folder (fsync) *before*
+//!   forwarding it to the control loop, so a restart never takes an old one again and the disk
+//!   never stalls the thread that reads the neighbours.
 //! - The control loop's side is [`crate::link::Link`]: it drains the ring into the core
 //!   agent's tick (neighbour table, consensus law, curvature-aware cap, synchronised start:
 //!   `spfc_core::agent::Team`) and sends this agent's state to every neighbour on a
 //!   non-blocking socket after each step. Nothing there allocates in steady state.
 
 use super::latency::{Sample, Stage};
-use ringbuf::HeapProd;
-use ringbuf::traits::Producer;
+use ringbuf::traits::{Consumer, Observer, Producer};
+use ringbuf::{HeapCons, HeapProd};
 use spfc_config::operator_number::store_operator_number;
 use spfc_core::formation::operator::{Gate, OpRejection};
 use spfc_hal::clock::unix_ns;
+use spfc_handoff::Event;
 use spfc_wire::command::{self, Command};
 use spfc_wire::message;
 use spfc_wire::{self as peer, Key, OperatorKey, path_msg};
@@ -27,13 +31,30 @@ use std::time::{Duration, Instant};
 
 pub use spfc_core::agent::Inbound;
 
-/// An operator datagram that passed the signature and the [`Gate`]. Moved by value through a
-/// bounded channel (a plan is ~1 KiB): boxing it would allocate on the receive path.
+/// An operator datagram that passed the signature and the [`Gate`]. Moved by value through
+/// bounded rings (a plan is ~1 KiB): boxing it would allocate on the receive path.
 #[derive(Debug, Clone)]
 #[allow(clippy::large_enum_variant)]
 pub enum Operator {
     Plan(path_msg::Repr),
     Command(Command),
+}
+
+/// An operator datagram taken, with its number (plans and commands share one sequence).
+#[derive(Debug, Clone)]
+pub struct Taken {
+    pub number: u64,
+    pub op: Operator,
+}
+
+/// Where the consensus thread hands what the operator sent.
+pub struct OperatorOut {
+    /// To `spfc-persist`, which stores the number and then forwards it to the control loop.
+    pub queue: HeapProd<Taken>,
+    pub wake: Arc<Event>,
+    /// The newest stop-all's number (0: none): raised before anything is queued, so a full
+    /// queue or a slow disk never drops or delays a stop.
+    pub stop_all: Arc<AtomicU64>,
 }
 
 /// Counters of the receiver thread (datagrams that never reach the neighbour table).
@@ -59,6 +80,9 @@ pub struct WireCounters {
     pub op_stale: AtomicU64,
     /// Operator datagrams refused because the state folder could not be written.
     pub op_unpersisted: AtomicU64,
+    /// Operator plans or resumes dropped because `spfc-persist` had eight waiting (a stop-all
+    /// is never dropped: it does not wait in that queue).
+    pub op_queue_full: AtomicU64,
 }
 
 impl WireCounters {
@@ -72,6 +96,7 @@ impl WireCounters {
             "bad_signature": l(&self.bad_signature), "op_replay": l(&self.op_replay),
             "op_duplicate": l(&self.op_duplicate), "op_stale": l(&self.op_stale),
             "op_unpersisted": l(&self.op_unpersisted),
+            "op_queue_full": l(&self.op_queue_full),
         })
     }
 }
@@ -123,8 +148,6 @@ impl Default for ProbeLimiter {
 pub struct OperatorIn {
     pub key: OperatorKey,
     pub gate: Gate,
-    /// Where [`Gate::last`] is persisted.
-    pub state_file: std::path::PathBuf,
 }
 
 /// Body of the `spfc-consensus` thread.
@@ -134,7 +157,7 @@ pub fn receive(
     key: Key,
     mut op: OperatorIn,
     mut to_ctl: HeapProd<Inbound>,
-    ops: crossbeam_channel::Sender<Operator>,
+    mut ops: OperatorOut,
     mut lat: HeapProd<Sample>,
     counters: Arc<WireCounters>,
     stop: Arc<AtomicBool>,
@@ -181,19 +204,16 @@ pub fn receive(
             };
             match judged {
                 Ok((Ok(()), o)) => {
-                    // Persist before acting. A stop is acted on even if that fails (stopping is
-                    // always safe); anything else is refused.
-                    let stored = store_operator_number(&op.state_file, op.gate.last()).is_ok();
-                    if !stored && !matches!(o, Operator::Command(Command::StopAll)) {
-                        count(&counters.op_unpersisted);
-                        continue;
+                    let number = op.gate.last();
+                    // A stop is acted on before it is persisted, and even if that fails:
+                    // stopping is always safe, and a replay of it after a restart only stops.
+                    if matches!(o, Operator::Command(Command::StopAll)) {
+                        ops.stop_all.fetch_max(number, Ordering::SeqCst);
                     }
-                    count(if matches!(o, Operator::Plan(_)) {
-                        &counters.paths
-                    } else {
-                        &counters.commands
-                    });
-                    let _ = ops.try_send(o);
+                    if ops.queue.try_push(Taken { number, op: o }).is_err() {
+                        count(&counters.op_queue_full);
+                    }
+                    ops.wake.notify();
                 }
                 Ok((Err(why), _)) => count(match why {
                     OpRejection::Replay => &counters.op_replay,
@@ -231,4 +251,67 @@ pub fn receive(
             Err(_) => count(&counters.malformed),
         }
     }
+}
+
+/// Body of `spfc-persist` (normal priority): store each taken operator number durably, then
+/// hand plans and resumes to the control loop, in order, so nothing is acted on before its
+/// number survives a restart. A plan or resume whose number could not be stored is refused
+/// (counted); a stop-all's number is stored too, though the control loop has acted on it.
+/// It may wait for room in the control loop's queue: it runs below every real-time thread.
+#[allow(clippy::too_many_arguments)]
+pub fn persist(
+    mut from: HeapCons<Taken>,
+    wake: Arc<Event>,
+    stop_all: Arc<AtomicU64>,
+    mut to_ctl: HeapProd<Taken>,
+    state_file: std::path::PathBuf,
+    last: u64,
+    counters: Arc<WireCounters>,
+    stop: Arc<AtomicBool>,
+) {
+    let mut persisted = last;
+    let mut store = |n: u64| {
+        if n <= persisted {
+            return true;
+        }
+        let ok = store_operator_number(&state_file, n).is_ok();
+        if ok {
+            persisted = n;
+        }
+        ok
+    };
+    loop {
+        let seen = wake.seen();
+        while let Some(t) = from.try_pop() {
+            let stored = store(t.number.max(stop_all.load(Ordering::SeqCst)));
+            count_taken(&counters, &t.op, stored);
+            if matches!(t.op, Operator::Command(Command::StopAll)) || !stored {
+                continue;
+            }
+            let mut t = t;
+            while let Err(back) = to_ctl.try_push(t) {
+                if stop.load(Ordering::Relaxed) {
+                    return;
+                }
+                t = back;
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+        // A stop-all whose queue entry was dropped (full queue) still has its number stored.
+        store(stop_all.load(Ordering::SeqCst));
+        if stop.load(Ordering::Relaxed) && from.is_empty() {
+            return;
+        }
+        wake.wait_past(seen, Duration::from_millis(100));
+    }
+}
+
+fn count_taken(c: &WireCounters, op: &Operator, stored: bool) {
+    let stop = matches!(op, Operator::Command(Command::StopAll));
+    let counter = match op {
+        _ if !stored && !stop => &c.op_unpersisted,
+        Operator::Plan(_) => &c.paths,
+        Operator::Command(_) => &c.commands,
+    };
+    counter.fetch_add(1, Ordering::Relaxed);
 }

@@ -19,6 +19,7 @@ use spfc_core::telemetry::Row;
 use spfc_hal::base::{BaseState, OiMode};
 use spfc_hal::pose::PoseSample;
 use spfc_hal::rt::Periodic;
+use spfc_handoff::{Event, LatestTx};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -40,9 +41,11 @@ pub struct ControlSettings {
 /// The control loop's channels.
 pub struct ControlIo {
     pub pose: triple_buffer::Output<Option<PoseSample>>,
-    pub fresh: crossbeam_channel::Receiver<()>,
+    /// Bumped by the mocap thread after each pose it puts in the slot.
+    pub fresh: Arc<Event>,
     pub state: triple_buffer::Output<BaseState>,
-    pub commands: crossbeam_channel::Sender<Command>,
+    /// Dropped when this thread ends (or unwinds): the serial thread then shuts down.
+    pub commands: LatestTx<Command>,
     pub latency: HeapProd<Sample>,
     pub rows: HeapProd<Row>,
     pub drops: Arc<AtomicU64>,
@@ -143,7 +146,7 @@ pub fn run(
         // the phase lock expects right after the deadline. A frame up to half a frame period
         // early is that frame arriving early (the emulator's or the network's jitter), not
         // the previous one: waiting for another would cost the whole pose_wait.
-        while io.fresh.try_recv().is_ok() {}
+        let seen = io.fresh.seen();
         // The estimate comes from the stream's frame numbers: clamped, it can never panic here.
         let half = lock.frame_period().map_or(0.002, |p| p / 2.0);
         let early = Duration::from_secs_f64(if half.is_finite() {
@@ -153,7 +156,7 @@ pub fn run(
         });
         let fresh = |p: &Option<PoseSample>| p.is_some_and(|p| p.received + early >= tick.deadline);
         if !fresh(io.pose.read()) && !c.pose_wait.is_zero() {
-            let _ = io.fresh.recv_timeout(c.pose_wait);
+            io.fresh.wait_past(seen, c.pose_wait);
             if !fresh(io.pose.read()) {
                 frames_missed += 1;
             }
@@ -173,7 +176,8 @@ pub fn run(
             step_end: t1,
             pose_received: pose.map(|p| p.received),
         };
-        if io.commands.try_send(cmd).is_err() {
+        // The serial thread takes the newest; one it had not taken yet is superseded.
+        if !io.commands.send(cmd) {
             io.dropped_commands.fetch_add(1, Ordering::Relaxed);
         }
         tell(&mut agent, link.as_mut(), &t);

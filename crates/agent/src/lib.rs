@@ -15,19 +15,31 @@
 //! real-time threads share one CPU (`[threads] cpu`, [`rt::Affinity`]): the hand-offs below
 //! then wake a thread on the CPU that is already awake instead of the other one.
 //!
-//! Hand-offs, and why each is what it is:
-//! - pose (mocap → control): latest-value triple buffer. Only the newest pose matters; the
-//!   control loop must never wait for the mocap thread or see a torn pose.
+//! Hand-offs, and why each is what it is. No real-time thread ever waits for another to finish
+//! an operation: under SCHED_FIFO on one CPU a preempted lower thread would never finish it
+//! (`spfc_handoff` says why; its freeze test shows each of these returns with its peer frozen
+//! anywhere). No lock, Condvar or crossbeam channel between them (`tests/layers.rs`).
+//! - pose (mocap → control): latest-value triple buffer, and a futex [`spfc_handoff::Event`]
+//!   that wakes a step waiting for this period's frame. Only the newest pose matters; the
+//!   control loop must never see a torn pose.
 //! - robot state (serial → control): latest-value triple buffer, for the same reason.
-//! - commands (control → serial): bounded crossbeam channel of 4, `try_send` on the control
-//!   side (never blocks; a full channel is counted). A channel, not a slot, because the serial
-//!   thread must wake the instant a command exists (it is the end-to-end latency) and no command
-//!   may be lost: a stop must always reach the wheels.
+//! - commands (control → serial): a latest-value slot with a wake-up
+//!   ([`spfc_handoff::latest`]), closed when the control thread ends. The serial thread wakes
+//!   the instant a command exists (it is the end-to-end latency) and takes the newest: a
+//!   command superseded before it was written is stale, and the last one, a stop, is never
+//!   superseded. A stop asked for reaches the wheels from the serial thread itself.
+//! - operator plans and commands (consensus → control): a bounded SPSC ring, behind a
+//!   normal-priority thread that persists the operator's number first; a stop-all also raises
+//!   a sticky atomic the control loop reads every period, so it is never queued, dropped or
+//!   delayed by the disk.
+//! - neighbours' state messages (consensus → control): lossless SPSC ring (ringbuf).
 //! - latency samples (every RT thread → monitor): one lossless SPSC ring per producer
 //!   (ringbuf); full rings count drops instead of blocking.
 //! - telemetry rows (control → logger): lossless SPSC ring, same policy.
-//! - shutdown: an atomic flag set by SIGINT/SIGTERM or a thread's panic; the control loop turns
-//!   it into a stop command, the serial thread then leaves Safe/Full.
+//! - messages (`say!`): a ring per thread, formatted on the caller's stack (`spfc_logs::say`).
+//! - shutdown: an atomic flag set by SIGINT/SIGTERM or a thread's panic; the serial thread
+//!   stops the wheels within its 10 ms wait, the control loop's last command is a stop, and
+//!   the serial thread then leaves Safe/Full.
 
 pub mod consensus;
 pub mod control;
@@ -75,6 +87,8 @@ pub struct RunReport {
     /// Operator messages dropped because stderr could not take them (blocked pipe).
     pub messages_dropped: u64,
     pub dropped_samples: u64,
+    /// Commands superseded before the serial thread took them (the port opening, or two
+    /// periods within one serial write): stale, never a stop.
     pub dropped_commands: u64,
     pub last_reason: Option<Reason>,
     pub latency: Vec<StageSummary>,

@@ -4,7 +4,7 @@
 //! socket. The decisions are the core agent's ([`spfc_core::agent::Team`]); this file moves
 //! bytes and words. Nothing here allocates in steady state.
 
-use crate::consensus::{Inbound, Operator, WireCounters};
+use crate::consensus::{Inbound, Operator, Taken, WireCounters};
 use ringbuf::HeapCons;
 use ringbuf::traits::Consumer;
 use spfc_core::agent::{Agent, Events, Report};
@@ -14,12 +14,15 @@ use spfc_wire::command::Command;
 use spfc_wire::{Key, message};
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// The sockets, rings and counters of one agent's formation traffic.
 pub struct Link {
     inbox: HeapCons<Inbound>,
-    ops: crossbeam_channel::Receiver<Operator>,
+    ops: HeapCons<Taken>,
+    /// The newest stop-all's number (the consensus thread raises it) and the last acted on.
+    stop_all: Arc<AtomicU64>,
+    stop_acted: u64,
     sock: UdpSocket,
     dests: Vec<SocketAddr>,
     key: Key,
@@ -37,7 +40,7 @@ impl Link {
         formation: &Formation,
         me: u32,
         inbox: HeapCons<Inbound>,
-        ops: crossbeam_channel::Receiver<Operator>,
+        (ops, stop_all): (HeapCons<Taken>, Arc<AtomicU64>),
         sock: UdpSocket,
         wire: Arc<WireCounters>,
         prefix: String,
@@ -55,6 +58,8 @@ impl Link {
         Some(Link {
             inbox,
             ops,
+            stop_all,
+            stop_acted: 0,
             sock,
             dests,
             key: formation.key.clone(),
@@ -74,13 +79,15 @@ impl Link {
     /// Act on the operator's datagrams that arrived: a stop-all latches the hold at once, a
     /// resume releases it, and a plan replaces the path if the agent may take it now.
     pub fn operator(&mut self, agent: &mut Agent, now: f64) {
-        while let Ok(op) = self.ops.try_recv() {
+        self.take_stop(agent, now);
+        while let Some(Taken { number, op }) = self.ops.try_pop() {
+            // A stop-all raised before this entry was queued is acted on before it.
+            self.take_stop(agent, now);
             match op {
-                Operator::Command(Command::StopAll) => {
-                    if agent.operator_stop() {
-                        spfc_logs::say!("{}: t={now:.2}s operator stop-all: holding", self.prefix);
-                    }
-                }
+                // Acted on through the sticky number, never through the queue.
+                Operator::Command(Command::StopAll) => {}
+                // A resume sent before the newest stop-all must not release it.
+                Operator::Command(Command::Resume) if number < self.stop_acted => {}
                 Operator::Command(Command::Resume) => {
                     if agent.operator_resume() {
                         spfc_logs::say!("{}: t={now:.2}s operator resume", self.prefix);
@@ -105,6 +112,16 @@ impl Link {
                         ),
                     }
                 }
+            }
+        }
+    }
+
+    fn take_stop(&mut self, agent: &mut Agent, now: f64) {
+        let n = self.stop_all.load(Ordering::SeqCst);
+        if n > self.stop_acted {
+            self.stop_acted = n;
+            if agent.operator_stop() {
+                spfc_logs::say!("{}: t={now:.2}s operator stop-all: holding", self.prefix);
             }
         }
     }

@@ -6,6 +6,7 @@ use crate::latency::{Sample, Stage};
 use ringbuf::HeapProd;
 use ringbuf::traits::Producer;
 use spfc_hal::pose::{PoseError, PoseErrorKind, PoseSample, PoseSource};
+use spfc_handoff::Event;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
@@ -13,8 +14,8 @@ use std::time::Duration;
 /// Where the mocap thread's output goes.
 pub struct MocapOut {
     pub pose: triple_buffer::Input<Option<PoseSample>>,
-    /// "A new pose is in the slot" token (capacity 1, never blocks).
-    pub fresh: crossbeam_channel::Sender<()>,
+    /// "A new pose is in the slot": wakes a control step waiting for it (never waits).
+    pub fresh: Arc<Event>,
     pub recording: HeapProd<PoseSample>,
     pub latency: HeapProd<Sample>,
     pub drops: Arc<AtomicU64>,
@@ -27,7 +28,7 @@ pub fn run(mut source: impl PoseSource, mut o: MocapOut, stop: &AtomicBool, pref
         match source.next(Duration::from_millis(100)) {
             Ok(s) => {
                 o.pose.write(Some(s));
-                let _ = o.fresh.try_send(());
+                o.fresh.notify();
                 if o.recording.try_push(s).is_err() {
                     o.drops.fetch_add(1, Ordering::Relaxed);
                 }

@@ -2,11 +2,13 @@
 //! for the control loop to end, then stop the rest in order and gather the report.
 
 use super::*;
-use crate::consensus::{Inbound, OperatorIn, WireCounters};
+use crate::consensus::{Inbound, OperatorIn, OperatorOut, Taken, WireCounters};
 use crate::control::{ControlIo, ControlOutcome, ControlSettings};
 use crate::link::Link;
 use crate::mocap::MocapOut;
 use crate::serial::{Command, SerialIo};
+use spfc_handoff::Event;
+use std::sync::OnceLock;
 
 /// Run one agent until `stop` (SIGINT/SIGTERM), a panic, or (with `exit_at_end`) the end of
 /// the path. `open_base` runs on the serial thread, which owns the port from then on.
@@ -28,6 +30,8 @@ where
     FB: FnMut() -> Result<B, B::Error> + Send + 'static,
     P: PoseSource + Send + 'static,
 {
+    // The message sink's writer exists before any real-time thread speaks.
+    spfc_logs::say::init();
     let prefix = format!("agent{}", cfg.agent.id);
     let have_path = path.is_some();
     let agent = Agent::new(
@@ -45,9 +49,14 @@ where
     let dropped_commands = Arc::new(AtomicU64::new(0));
     let (pose_in, pose_out) = triple_buffer::triple_buffer::<Option<PoseSample>>(&None);
     let (state_in, state_out) = triple_buffer::triple_buffer(&BaseState::default());
-    let (cmd_tx, cmd_rx) = crossbeam_channel::bounded::<Command>(4);
-    // "A new pose is in the slot" tokens, so a step due just before a frame can wait for it.
-    let (fresh_tx, fresh_rx) = crossbeam_channel::bounded::<()>(1);
+    let (cmd_tx, cmd_rx) = spfc_handoff::latest(&Command {
+        v: 0.0,
+        w: 0.0,
+        step_end: epoch,
+        pose_received: None,
+    });
+    // "A new pose is in the slot", so a step due just before a frame can wait for it.
+    let fresh = Arc::new(Event::new());
     let (lat_mocap, c1) = HeapRb::<Sample>::new(4096).split();
     let (lat_ctl, c2) = HeapRb::<Sample>::new(4096).split();
     let (lat_ser, c3) = HeapRb::<Sample>::new(4096).split();
@@ -67,32 +76,32 @@ where
     )
     .map_err(|e| spfc_logs::say!("{prefix}: warning: no MCAP recording: {e}"))
     .ok();
-    // Each real-time thread reports what it got, once, at its start.
-    let (grant_tx, grant_rx) = crossbeam_channel::bounded::<rt::Grant>(8);
+    // Each real-time thread reports what it got, once, at its start, in a slot of its own.
+    let grants: Grants = Arc::new(Default::default());
     let threads = Spawner {
         fault: fault.clone(),
         stop: stop.clone(),
         rt_prio: cfg.threads.priority.top(),
         rt_cpu: cfg.threads.cpu.affinity(),
-        grants: grant_tx,
+        grants: grants.clone(),
     };
     let wire = Arc::new(WireCounters::default());
     // The lab station's status report (issue 18): the control loop fills the board.
     let step_p99 = Arc::new(AtomicU64::new(0));
-    let (link, consensus_thread, status) = match formation {
+    let (link, consensus_thread, persist_thread, status) = match formation {
         Some(f) => {
-            let (link, t, st) =
+            let (link, t, persist, st) =
                 start_formation(f, cfg.agent.id, &prefix, &wire, &step_p99, &threads, epoch)?;
-            (Some(link), Some(t(lat_peer)), st)
+            (Some(link), Some(t(lat_peer)), Some(persist), st)
         }
-        None => (None, None, None),
+        None => (None, None, None, None),
     };
     let rt_threads = 3 + usize::from(consensus_thread.is_some());
 
     let mocap = {
         let out = MocapOut {
             pose: pose_in,
-            fresh: fresh_tx,
+            fresh: fresh.clone(),
             recording: poses_rec,
             latency: lat_mocap,
             drops: drops.clone(),
@@ -117,7 +126,7 @@ where
     let control = {
         let io = ControlIo {
             pose: pose_out,
-            fresh: fresh_rx,
+            fresh,
             state: state_out,
             commands: cmd_tx,
             latency: lat_ctl,
@@ -152,7 +161,7 @@ where
         })
     };
 
-    let realtime = gather_grants(&grant_rx, rt_threads);
+    let realtime = gather_grants(&grants, rt_threads);
     let mlock = memory_lock.clone().unwrap_or(Ok(()));
     if let Some(w) = rt::refusal_warning(&realtime, &mlock, memory_lock.is_some()) {
         spfc_logs::say!("{prefix}: warning: {w}");
@@ -162,6 +171,7 @@ where
         serial,
         mocap,
         consensus: consensus_thread,
+        persist: persist_thread,
         status: status.map(|(_, t)| t),
         logger,
         monitor,
@@ -184,6 +194,7 @@ struct Running {
     serial: Thread<Option<BaseState>>,
     mocap: Thread<()>,
     consensus: Option<Thread<()>>,
+    persist: Option<Thread<()>>,
     status: Option<Thread<u64>>,
     logger: Thread<telemetry::LogOutcome>,
     monitor: Thread<Vec<StageSummary>>,
@@ -201,6 +212,9 @@ impl Running {
         stop.store(true, Ordering::SeqCst);
         let _ = self.mocap.join();
         if let Some(t) = self.consensus {
+            let _ = t.join();
+        }
+        if let Some(t) = self.persist {
             let _ = t.join();
         }
         if let Some(t) = self.status {
@@ -238,8 +252,9 @@ impl Running {
     }
 }
 
-/// The formation's side: the control loop's link, the status reporter (when the formation
-/// has a station) and a starter for the consensus thread (given its latency ring).
+/// The formation's side: the control loop's link, a starter for the consensus thread (given
+/// its latency ring), the operator-number persister (started) and the status reporter (when
+/// the formation has a station).
 #[allow(clippy::type_complexity)]
 fn start_formation(
     f: FormationSetup,
@@ -253,6 +268,7 @@ fn start_formation(
     (
         Link,
         impl FnOnce(ringbuf::HeapProd<Sample>) -> Thread<()>,
+        Thread<()>,
         Option<status::Started>,
     ),
     String,
@@ -270,11 +286,12 @@ fn start_formation(
         (&threads.fault, &threads.stop),
         prefix,
     )?;
-    let (link, body) = formation_link(f, me, prefix, wire, &threads.stop, epoch)?;
+    let (link, body, persister) = formation_link(f, me, prefix, wire, &threads.stop, epoch)?;
+    let persist = threads.normal("spfc-persist", persister);
     let start = move |lat: ringbuf::HeapProd<Sample>| {
         threads.rt(rt::Role::Consensus, None, move || body(lat))
     };
-    Ok((link, start, st))
+    Ok((link, start, persist, st))
 }
 
 /// Starts the executive's threads: each catches its own panic (a fault that stops the robot),
@@ -285,8 +302,18 @@ struct Spawner {
     rt_prio: Option<u8>,
     /// `[threads] cpu`, for every real-time thread without an affinity of its own.
     rt_cpu: rt::Affinity,
-    grants: crossbeam_channel::Sender<rt::Grant>,
+    grants: Grants,
 }
+
+/// One slot per real-time role ([`ROLES`] order), each set once by its own thread.
+type Grants = Arc<[OnceLock<rt::Grant>; 4]>;
+
+const ROLES: [rt::Role; 4] = [
+    rt::Role::Serial,
+    rt::Role::Mocap,
+    rt::Role::Control,
+    rt::Role::Consensus,
+];
 
 impl Spawner {
     fn rt<T: Send + 'static>(
@@ -298,7 +325,10 @@ impl Spawner {
         let (grants, prio) = (self.grants.clone(), self.rt_prio);
         let affinity = affinity.unwrap_or(self.rt_cpu);
         spawn(role.thread_name(), &self.fault, &self.stop, move || {
-            let _ = grants.try_send(rt::make_realtime(role, prio, affinity));
+            let grant = rt::make_realtime(role, prio, affinity);
+            if let Some(slot) = ROLES.iter().position(|r| *r == role) {
+                let _ = grants[slot].set(grant);
+            }
             f()
         })
     }
@@ -358,8 +388,9 @@ fn open_logs(cfg: &AgentConfig, prefix: &str) -> Result<LogFiles, String> {
     })
 }
 
-/// The control loop's [`Link`] and the consensus thread's body (run on its own thread with
-/// its latency ring).
+/// The control loop's [`Link`], the consensus thread's body (run on its own thread with its
+/// latency ring) and the operator-number persister's body.
+#[allow(clippy::type_complexity)]
 fn formation_link(
     f: FormationSetup,
     me: u32,
@@ -371,11 +402,16 @@ fn formation_link(
     (
         Link,
         impl FnOnce(ringbuf::HeapProd<Sample>) + Send + 'static,
+        impl FnOnce() + Send + 'static,
     ),
     String,
 > {
     let (inbox_tx, inbox_rx) = HeapRb::<Inbound>::new(1024).split();
-    let (path_tx, path_rx) = crossbeam_channel::bounded(4);
+    // Operator: consensus -> persister (stores the number) -> control; stop-all beside them.
+    let (taken_tx, taken_rx) = HeapRb::<Taken>::new(8).split();
+    let (ops_tx, ops_rx) = HeapRb::<Taken>::new(8).split();
+    let stop_all = Arc::new(AtomicU64::new(0));
+    let wake = Arc::new(Event::new());
     // Two sockets, not a clone: O_NONBLOCK belongs to the open file, so a non-blocking
     // clone for sending would turn the receiver's blocking recv into a busy loop (which,
     // under SCHED_FIFO, starved the whole machine).
@@ -390,7 +426,7 @@ fn formation_link(
         &f.formation,
         me,
         inbox_rx,
-        path_rx,
+        (ops_rx, stop_all.clone()),
         tx_sock,
         wire.clone(),
         prefix.to_string(),
@@ -403,34 +439,33 @@ fn formation_link(
             f.operator_last,
             f.formation.clock_tolerance,
         ),
-        state_file: f.state_file.clone(),
+    };
+    let persister = {
+        let (wake, stop_all, wire, stop) =
+            (wake.clone(), stop_all.clone(), wire.clone(), stop.clone());
+        let (file, last) = (f.state_file.clone(), f.operator_last);
+        move || consensus::persist(taken_rx, wake, stop_all, ops_tx, file, last, wire, stop)
+    };
+    let out = OperatorOut {
+        queue: taken_tx,
+        wake,
+        stop_all,
     };
     let (stop, wire) = (stop.clone(), wire.clone());
     let body = move |lat: ringbuf::HeapProd<Sample>| {
         consensus::receive(
-            rx_sock, key, operator, inbox_tx, path_tx, lat, wire, stop, epoch,
+            rx_sock, key, operator, inbox_tx, out, lat, wire, stop, epoch,
         )
     };
-    Ok((link, body))
+    Ok((link, body, persister))
 }
 
 /// Every real-time thread reports first thing; a thread that panicked before reporting is
-/// not waited for beyond a second. Sorted by rank.
-fn gather_grants(rx: &crossbeam_channel::Receiver<rt::Grant>, n: usize) -> Vec<rt::Grant> {
-    let mut realtime = Vec::new();
+/// not waited for beyond a second. In rank order.
+fn gather_grants(grants: &Grants, n: usize) -> Vec<rt::Grant> {
     let wait_until = Instant::now() + Duration::from_secs(1);
-    while realtime.len() < n {
-        match rx.recv_deadline(wait_until) {
-            Ok(g) => realtime.push(g),
-            Err(_) => break,
-        }
+    while grants.iter().filter(|g| g.get().is_some()).count() < n && Instant::now() < wait_until {
+        std::thread::sleep(Duration::from_millis(1));
     }
-    let order = [
-        rt::Role::Serial,
-        rt::Role::Mocap,
-        rt::Role::Control,
-        rt::Role::Consensus,
-    ];
-    realtime.sort_by_key(|g| order.iter().position(|r| r.thread_name() == g.thread));
-    realtime
+    grants.iter().filter_map(|g| g.get().cloned()).collect()
 }

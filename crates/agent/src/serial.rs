@@ -4,12 +4,17 @@
 //! out of Safe/Full (`Base::shutdown`). A stop asked for (a signal, a panic, the run's end)
 //! reaches the wheels from here within one wait (10 ms), not at the control loop's next
 //! period (up to a period later); from then on every command it writes is a stop.
+//!
+//! It never waits on the control loop (which runs below it): the commands arrive in a
+//! latest-value slot ([`spfc_handoff::latest`]) whose every operation is wait-free, so a
+//! control thread preempted or frozen anywhere, even in the middle of a send, cannot keep this
+//! thread from its stop path or from the driver's command latch.
 
 use crate::latency::{Sample, Stage};
-use crossbeam_channel::RecvTimeoutError;
 use ringbuf::HeapProd;
 use ringbuf::traits::Producer;
 use spfc_hal::base::{Base, BaseError, BaseState};
+use spfc_handoff::{LatestRx, Recv};
 use std::panic::AssertUnwindSafe;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -26,15 +31,15 @@ pub struct Command {
 
 /// The serial thread's channels.
 pub struct SerialIo {
-    pub commands: crossbeam_channel::Receiver<Command>,
+    pub commands: LatestRx<Command>,
     pub state: triple_buffer::Input<BaseState>,
     pub latency: HeapProd<Sample>,
     pub drops: Arc<AtomicU64>,
 }
 
 /// Body of `spfc-serial`: returns the robot's last state (the default state when asked to stop
-/// before the robot ever answered: nothing was driven, no fault). Runs until the command channel closes
-/// (the control loop has sent its last command, a stop).
+/// before the robot ever answered: nothing was driven, no fault). Runs until the command slot
+/// closes (the control loop has sent its last command, a stop, and ended).
 pub fn run<B: Base>(
     mut open: impl FnMut() -> Result<B, B::Error>,
     mut io: SerialIo,
@@ -65,13 +70,10 @@ pub fn run<B: Base>(
                     report(format!("drive: {e} ({:?})", e.kind()), &mut last_err);
                 }
             }
+            // Only the newest command matters (the slot keeps just that one): older ones,
+            // decided while the port was opening or while this thread wrote, are stale.
             match io.commands.recv_timeout(Duration::from_millis(10)) {
-                Ok(mut c) => {
-                    // Only the newest command matters (a queued stop is newest at shutdown);
-                    // older ones queued while the port was opening are stale.
-                    while let Ok(n) = io.commands.try_recv() {
-                        c = n;
-                    }
+                Recv::Value(c) => {
                     let res = if stopping {
                         base.drive(0.0, 0.0)
                     } else {
@@ -94,8 +96,8 @@ pub fn run<B: Base>(
                         Err(e) => report(format!("drive: {e} ({:?})", e.kind()), &mut last_err),
                     }
                 }
-                Err(RecvTimeoutError::Timeout) => {}
-                Err(RecvTimeoutError::Disconnected) => break,
+                Recv::Timeout => {}
+                Recv::Closed => break,
             }
             match base.poll() {
                 Ok(s) => {
