@@ -3,7 +3,7 @@
 
 Reads the episode file (crates/core/src/mpc/hard_instances.jsonl, one JSON object per line) and solves
 each episode's hard instance (its last step) with scipy.optimize.minimize(method="SLSQP") on
-the same problem spfc solves: the unwrapped cost of algorithm.md §5 along the Euler spatial
+the same problem spfc solves: the unwrapped cost of docs/concepts/method.md §5 along the Euler spatial
 unicycle (crates/core/src/mpc/model.rs), the v and w boxes as bounds, the wheel polytope
 |v ± w·b/2| ≤ wheel_speed_max as linear inequalities, and the ṡ guard ṡ_i ≥ ṡ_min as nonlinear
 inequalities. The start is the last applied input held over the horizon (clipped to the

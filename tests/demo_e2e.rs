@@ -1,6 +1,6 @@
 //! `spfc demo` end to end in real time: `spfc lab-emu` plus one `spfc run` process per robot,
 //! the path sent by the planner, metrics from the emulator's ground truth. Goals from the
-//! formation and demo issues (algorithm.md §8 for the thesis's figures).
+//! formation and demo issues (docs/concepts/method.md §8 for the thesis's figures).
 
 mod common;
 

@@ -22,7 +22,7 @@
 //!  "predicted":[[e_y,e_psi,sdot],..]}
 //! ```
 //!
-//! `cost` is the thesis's exact discrete cost of `u` (algorithm.md §5, heading wrapped), so it
+//! `cost` is the thesis's exact discrete cost of `u` (docs/concepts/method.md §5, heading wrapped), so it
 //! can be compared with any other solver's plan for the same instance; `objective` is the
 //! optimizer's (unwrapped) cost. Non-finite numbers print as `null`. A line that cannot be
 //! used gives `{"line":n,"field":"params.w_ey","error":"..."}` and the next line is read.

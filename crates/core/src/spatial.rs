@@ -1,4 +1,4 @@
-//! Spatial coordinates (s, e_y, e_ψ) of a pose relative to a path (algorithm.md §3), by exact
+//! Spatial coordinates (s, e_y, e_ψ) of a pose relative to a path (docs/concepts/method.md §3), by exact
 //! projection onto the line and arc segments — no sample grid.
 //!
 //! The path is extended by its start and end tangents, so a robot before the start gets s < 0

@@ -1,4 +1,4 @@
-//! Formation metrics from ground-truth traces (algorithm.md §8): path error, heading error,
+//! Formation metrics from ground-truth traces (docs/concepts/method.md §8): path error, heading error,
 //! formation error along the path and in the plane, saturation, time to finish, and for the
 //! failure scenario how the others wait and how fast the held agent rejoins. Pure: traces in,
 //! numbers out; the simulator and the demo both call it.

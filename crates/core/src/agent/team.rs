@@ -225,7 +225,7 @@ impl Team {
     }
 }
 
-/// Path speed ṡ = v cos(e_ψ) / (1 − κ e_y) of a robot driving at `v` (algorithm.md §4).
+/// Path speed ṡ = v cos(e_ψ) / (1 − κ e_y) of a robot driving at `v` (docs/concepts/method.md §4).
 pub fn path_speed(v: f64, sp: &crate::spatial::Spatial) -> f64 {
     let k = 1.0 - sp.kappa * sp.ey;
     if k > 0.05 { v * sp.epsi.cos() / k } else { 0.0 }

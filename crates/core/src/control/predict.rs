@@ -1,5 +1,5 @@
 //! Latency compensation: carry a mocap pose forward to the instant the next command acts,
-//! using the commands already sent (algorithm.md §9 item 4: latency was measured but not
+//! using the commands already sent (docs/concepts/method.md §9 item 4: latency was measured but not
 //! compensated in the thesis).
 
 use crate::path::Pose2;

@@ -6,7 +6,7 @@
 //! speed v = ṡ(1 − κ e_j) and yaw rate w = ṡ κ (the lane is parallel to the path), so its
 //! wheels turn at v ± w b/2 = ṡ((1 − κ e_j) ± κ b/2). Each limit is linear in ṡ, so the lane's
 //! top speed on that stretch is [`lane_speed`]. The thesis held ṡ_ref at ṡ_form whatever the
-//! curvature, so its outer agents saturated w on curves (algorithm.md §8, 12 agents; §9.2);
+//! curvature, so its outer agents saturated w on curves (docs/concepts/method.md §8, 12 agents; §9.2);
 //! capping ṡ_ref here removes that saturation before the MPC ever sees it.
 //!
 //! For a constraint of top speed c starting d metres ahead, the speed allowed *now* is the
@@ -258,7 +258,7 @@ mod tests {
 
     #[test]
     fn twelve_formation_on_a_dubins_path_stays_inside_the_limits() {
-        // Table 2-4 (algorithm.md §8) on an LSR Dubins path of R = 0.5 m, every agent exactly on
+        // Table 2-4 (docs/concepts/method.md §8) on an LSR Dubins path of R = 0.5 m, every agent exactly on
         // its lane. The consensus asks for the worst case — ṡ_max = 0.5 m/s all the way — and
         // the formation follows min(request, cap) with |Δṡ| ≤ a T per period.
         let ds = [0.0, 0.0, -0.5, -0.5, -1.0, -1.0];

@@ -1,4 +1,4 @@
-//! The consensus reference speed (algorithm.md §6):
+//! The consensus reference speed (docs/concepts/method.md §6):
 //!
 //! ```text
 //!     ṡ_ref,i = clip( ṡ_form − (g / |N_i|) Σ_{j∈N_i} [ (Δs_j − Δs_i) − (s_j − s_i) ], 0, ṡ_max )
@@ -129,7 +129,7 @@ fn reference_ahead<'a>(
     }
 }
 
-/// The thesis's recommendation (algorithm.md §9.3): instead of holding ṡ_ref constant over the
+/// The thesis's recommendation (docs/concepts/method.md §9.3): instead of holding ṡ_ref constant over the
 /// MPC horizon, evaluate the law at each horizon point. `points[k] = (τ_k, s_k)`: the agent's
 /// own predicted progress s_k at τ_k seconds from `now` (e.g. from its previous plan);
 /// neighbours are extrapolated to `now + τ_k` at their reported ṡ. Writes ṡ_ref,k into

@@ -1,4 +1,4 @@
-//! The formation layer (algorithm.md §6, §8, §9): what turns N single-robot controllers into a
+//! The formation layer (docs/concepts/method.md §6, §8, §9): what turns N single-robot controllers into a
 //! formation. Pure, like the rest of the control core: values in, values out, time as an
 //! argument, no sockets, threads or clocks, and no allocation after construction.
 //!

@@ -58,7 +58,7 @@ pub struct FormationSection {
     #[serde(default = "d_latency")]
     pub latency: f64,
     /// Evaluate the consensus along the MPC horizon (`consensus::reference_profile`,
-    /// algorithm.md §9.3) instead of holding ṡ_ref constant over it. Default false (the
+    /// docs/concepts/method.md §9.3) instead of holding ṡ_ref constant over it. Default false (the
     /// thesis's behaviour); only meaningful once the MPC takes a ṡ_ref profile.
     #[serde(default)]
     pub predict_neighbours: bool,

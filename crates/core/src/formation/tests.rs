@@ -1,4 +1,4 @@
-//! Closed loop: the triangle formation (algorithm.md §8) as three pure unicycle agents, each
+//! Closed loop: the triangle formation (docs/concepts/method.md §8) as three pure unicycle agents, each
 //! with its own `Controller`, neighbour table and consensus, exchanging real encoded and
 //! authenticated messages in memory — plus a spoofer whose forged messages must change nothing.
 

@@ -1,4 +1,4 @@
-//! The thesis's exact discrete cost (algorithm.md §5, "exact discrete cost"), wrap included.
+//! The thesis's exact discrete cost (docs/concepts/method.md §5, "exact discrete cost"), wrap included.
 //!
 //! This is the number `spfc solve` reports, so that a plan from any solver can be scored the
 //! same way. The optimizer itself minimises the same sum *without* the heading wrap (see
@@ -10,7 +10,7 @@ use super::{MpcInput, MpcParams};
 /// The one angle wrap of the core (to (−π, π]), re-exported for the MPC's users.
 pub use crate::path::wrap_angle;
 
-/// The thesis's discrete cost of an input sequence, transcribed from algorithm.md §5:
+/// The thesis's discrete cost of an input sequence, transcribed from docs/concepts/method.md §5:
 ///
 /// ```text
 /// for i in 0..Np, with (v_i, w_i) = inputs[min(i, Nc−1)] and κ_i = kappa[i]:
@@ -49,7 +49,7 @@ pub fn thesis_cost(params: &MpcParams, input: &MpcInput, inputs: &[(f64, f64)]) 
 }
 
 /// The optimizer's cost: the same sum as [`thesis_cost`] but with the spatial model of
-/// `model.rs` — no heading wrap (algorithm.md §9.8) — and +∞ as soon as the prediction leaves
+/// `model.rs` — no heading wrap (docs/concepts/method.md §9.8) — and +∞ as soon as the prediction leaves
 /// the model's domain (ṡ ≤ 0, facing across the path, past the centre of curvature). Equal to
 /// [`thesis_cost`] whenever every predicted |e_ψ| stays within π. NaN for malformed sizes, as
 /// there.

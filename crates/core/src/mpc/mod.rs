@@ -1,4 +1,4 @@
-//! The spatial model predictive controller (algorithm.md §4–§5), solved by SQP whose QPs go to
+//! The spatial model predictive controller (docs/concepts/method.md §4–§5), solved by SQP whose QPs go to
 //! a dense dual active set on the condensed problem (Clarabel as reference and fallback).
 //!
 //! Per control period the executive gives the curvature ahead κ_0..κ_{Np−1}, the agent's

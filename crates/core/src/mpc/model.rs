@@ -1,13 +1,13 @@
 //! The discrete spatial unicycle model the optimizer predicts with, and its Jacobians.
 //!
-//! One Euler step of Δs along the path (algorithm.md §4, discretised as in the thesis's
+//! One Euler step of Δs along the path (docs/concepts/method.md §4, discretised as in the thesis's
 //! Appendix B-2), from state x = (e_y, e_ψ) with input u = (v, w) and curvature κ:
 //!
 //! ```text
 //! a    = 1 − κ e_y
 //! ṡ    = v cos e_ψ / a                      (path speed during the step)
 //! e_y' = e_y + Δs · a · tan e_ψ             (= e_y + Δs v sin e_ψ / ṡ)
-//! e_ψ' = e_ψ + Δs · (w / ṡ − κ)             (no wrap: algorithm.md §9.8)
+//! e_ψ' = e_ψ + Δs · (w / ṡ − κ)             (no wrap: docs/concepts/method.md §9.8)
 //! ```
 //!
 //! The model is defined only where a > 0 (the robot is on the path's side of its centre of

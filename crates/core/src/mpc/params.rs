@@ -1,6 +1,6 @@
 //! The MPC's settings: one struct, every field with its unit and default, validated once.
 
-/// Settings of the spatial MPC. Defaults are the thesis's values (algorithm.md §7) where the
+/// Settings of the spatial MPC. Defaults are the thesis's values (docs/concepts/method.md §7) where the
 /// thesis has one; the options it did not have (wheel, rate limits) are off by default.
 /// (De)serialises field by field, absent fields taking their default (the hard-instance file).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -44,7 +44,7 @@ pub struct MpcParams {
     /// far the robot moved since the last call. Default 0.1.
     pub period: f64,
     /// Lower bound on the predicted path speed ṡ, m/s (0 ≤ ṡ_min < v_max; 0 turns the guard
-    /// off). Keeps the optimizer away from the thesis's spinning trap (algorithm.md §9.8): with
+    /// off). Keeps the optimizer away from the thesis's spinning trap (docs/concepts/method.md §9.8): with
     /// ṡ ≥ ṡ_min one step lasts at most Δs/ṡ_min and turns the heading by at most
     /// Δs·max|w|/ṡ_min, which the default keeps below π. Default 0.02.
     pub sdot_min: f64,

@@ -27,7 +27,7 @@
 //! a decrease below `tolerance`·(1 + J) and the full step achieved at least half of it, when no
 //! step length is accepted (`Stalled`), or on the iteration budget.
 //!
-//! The ṡ guard (algorithm.md §9.8): ṡ_floor,i = min(ṡ_min, ṡ_i of the initial guess). When the
+//! The ṡ guard (docs/concepts/method.md §9.8): ṡ_floor,i = min(ṡ_min, ṡ_i of the initial guess). When the
 //! guess satisfies ṡ ≥ ṡ_min (the normal case) the guard is the hard bound ṡ ≥ ṡ_min (to
 //! 1 ppm); when it cannot (starting from rest under a rate limit) it only forbids braking
 //! further.
@@ -1143,7 +1143,7 @@ mod tests {
 
     #[test]
     fn the_phantom_full_turn_is_not_taken() {
-        // algorithm.md §9.8: at v = v_min one 0.1 m step takes 10 s, and w = 0.5 turns the
+        // docs/concepts/method.md §9.8: at v = v_min one 0.1 m step takes 10 s, and w = 0.5 turns the
         // heading by 5 rad, which the thesis's wrap sees as −1.28 rad. From a 0.2 m offset the
         // wrapped cost of spinning is lower than that of driving back, the unwrapped is not.
         let params = MpcParams::default();

@@ -1,5 +1,5 @@
 //! Dubins paths: the shortest of the six words LSL, RSR, LSR, RSL, RLR, LRL between two poses
-//! for a minimum turning radius R (algorithm.md §3).
+//! for a minimum turning radius R (docs/concepts/method.md §3).
 //!
 //! Formulation in the normalised frame (distance d = D/R, angles α, β relative to the line
 //! joining the two positions) after Shkel & Lumelsky, "Classification of the Dubins set" (2001),

@@ -2,7 +2,7 @@
 
 use crate::metrics::Metrics;
 
-/// The thesis's figures per scenario (algorithm.md §8), for the table beside ours.
+/// The thesis's figures per scenario (docs/concepts/method.md §8), for the table beside ours.
 pub fn thesis_row(name: &str) -> &'static str {
     match name {
         "triangle" => "path error 7 cm, formation error 6.48 cm (hardware)",

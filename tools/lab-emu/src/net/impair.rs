@@ -29,7 +29,7 @@ impl Impairment {
         jitter: Duration::ZERO,
         loss: 0.0,
     };
-    /// The thesis's measured Wi-Fi: about 4 ms per hop (algorithm.md §1), ± 2 ms, 2 % loss.
+    /// The thesis's measured Wi-Fi: about 4 ms per hop (docs/concepts/method.md §1), ± 2 ms, 2 % loss.
     pub const WIFI: Impairment = Impairment {
         delay: Duration::from_millis(4),
         jitter: Duration::from_millis(2),
