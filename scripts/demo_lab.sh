@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# Issue 19's real-time check: every scenario with `spfc demo` on the emulated lab under the lab
+# The lab-conditions check: every scenario with `spfc demo` on the emulated lab under the lab
 # preset (hand placement σ 5 cm / 10°, 2 % wheel bias spread, mocap 12 ± 4 ms with 5 % dropped
 # frames) and, each robot on a host of its own (--netns, root), 10 ± 5 ms and 10 % loss on
 # every robot's outgoing link. The clock keys of the preset are the sim's only (the demo says
-# so). Writes the table (`spfc results`) into README.md between <!-- results:demo-lab -->.
+# so). Writes the table (`spfc results`) into docs/results/demo.md between <!-- results:demo-lab -->.
 # Usage: scripts/demo_lab.sh [OUT_DIR]   (default results/demo-lab; SCENARIOS, SEED=1)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -25,4 +25,4 @@ for s in $scenarios; do
 done
 $spfc results $(for s in $scenarios; do echo "$out/$s"; done) >"$out/table.md" || true
 cat "$out/table.md"
-scripts/tables.py splice README.md results:demo-lab "$out/table.md"
+scripts/tables.py splice docs/results/demo.md results:demo-lab "$out/table.md"

@@ -71,7 +71,7 @@ printf '\x00\x80\x83\x89\x00\xc8\x80\x00\x8e\x06' | seed oi_command create1-sess
 # Sealed peer datagrams: state (kind selector 0) with status READY; path with the hash fixed.
 { printf '\x00\x01\x00\x01\x00\x00\x00'; head -c 48 /dev/zero; } | seed peer_sealed state
 { printf '\x03\x01\x00'; head -c 40 /dev/zero; printf '\x00\x00\x00\x00\x00\x00\x00\x40'; head -c 8 /dev/zero; } | seed peer_sealed path
-# Version 2 (issue 17): a 100-byte state message; the shortest plan (no segment, signature).
+# Version 2: a 100-byte state message; the shortest plan (no segment, signature).
 { printf 'SPFC\x02\x01'; head -c 94 /dev/zero; } | seed peer_message zero-state
 { printf 'SPFC\x02\x02'; head -c 114 /dev/zero; } | seed peer_path zero-path
 for f in "$repo"/config/*.toml "$repo"/config/*/agent*.toml; do
@@ -87,9 +87,9 @@ printf 'start = [0.0, 0.0, 90.0]\n[[segment]]\nkind = "line"\nlength = 2.0\n[[se
   | seed path_file doc-example
 
 # Latency logs: the committed loopback log, and its first intervals (a small, fast seed).
-if [ -f "$repo/docs/latency-loopback.hlog" ]; then
-  seed latency_log loopback <"$repo/docs/latency-loopback.hlog"
-  head -n 12 "$repo/docs/latency-loopback.hlog" | seed latency_log loopback-head
+if [ -f "$repo/docs/results/latency-loopback.hlog" ]; then
+  seed latency_log loopback <"$repo/docs/results/latency-loopback.hlog"
+  head -n 12 "$repo/docs/results/latency-loopback.hlog" | seed latency_log loopback-head
 fi
 
 # The scenario target writes each input to a file; keep those under fuzz/target and remove them.

@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# Regenerate every results table from real runs and write them into README.md and
-# docs/sim.md (between their <!-- results:… --> markers):
-#   - README "demo": every scenario in real time on the emulated lab, one after another
-#     (each is a whole lab), then `spfc results`;
-#   - README "sim": the same scenarios lockstep, seed 1;
-#   - docs/sim.md "sim-seeds": every scenario lockstep for seeds 1..SEEDS (default 10).
+# Regenerate the results tables from real runs and write them into docs/results/ (between
+# their <!-- results:… --> markers):
+#   - docs/results/demo.md "demo": every scenario in real time on the emulated lab, one after
+#     another (each is a whole lab), then `spfc results`;
+#   - docs/results/simulation.md "sim": the same scenarios lockstep, seed 1;
+#   - docs/results/simulation.md "sim-seeds": every scenario lockstep for seeds 1..SEEDS
+#     (default 10).
+# Update the stamp above each table (date, commit, CPUs, SCHED_FIFO) when you commit them.
 # Usage: scripts/results.sh [OUT_DIR]   (default results/; SCENARIOS, SEEDS, SKIP_DEMO=1)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -20,7 +22,7 @@ if [ -z "${SKIP_DEMO:-}" ]; then
     $spfc demo --quiet --scenario "$s" --out "$out/demo/$s" >/dev/null
   done
   $spfc results $(for s in $scenarios; do echo "$out/demo/$s"; done) >"$out/demo.md"
-  scripts/tables.py splice README.md results:demo "$out/demo.md"
+  scripts/tables.py splice docs/results/demo.md results:demo "$out/demo.md"
 fi
 for s in $scenarios; do
   for seed in $(seq 1 "$seeds"); do
@@ -29,7 +31,7 @@ for s in $scenarios; do
   done
 done
 $spfc results $(for s in $scenarios; do echo "$out/sim/$s/seed1"; done) >"$out/sim.md"
-scripts/tables.py splice README.md results:sim "$out/sim.md"
+scripts/tables.py splice docs/results/simulation.md results:sim "$out/sim.md"
 scripts/tables.py sim-sweep "$out/sim" >"$out/sim-seeds.md"
-scripts/tables.py splice docs/sim.md results:sim-seeds "$out/sim-seeds.md"
-echo "results: README.md and docs/sim.md rewritten from $out/" >&2
+scripts/tables.py splice docs/results/simulation.md results:sim-seeds "$out/sim-seeds.md"
+echo "results: docs/results/demo.md and docs/results/simulation.md rewritten from $out/" >&2

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""`spfc sim` of one scenario under changed conditions, over a seed sweep (issue 19).
+"""`spfc sim` of one scenario under changed conditions, over a seed sweep.
 
     scripts/sim_conditions.py BIN SCENARIO --seeds 1-10 [--set realism.wheel_spread=0.02 ...]
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 19's sweep: `spfc sim` (release) for every scenario × seeds under the default conditions
+# The seed sweep: `spfc sim` (release) for every scenario × seeds under the default conditions
 # (each scenario's own [realism]) and under the lab preset (`--preset lab`: hand placement
 # σ 5 cm / 10°, 2 % wheel bias spread, 10 % loss at 10 ± 5 ms, mocap 12 ± 4 ms with 5 % drops,
 # clocks ±20 ms / ±50 ppm, random phases, 0.3 ms from each step to its command), then

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """The tables of scripts/sweep.sh: per scenario, each goal metric over the seeds, under the
-default conditions and under the lab preset, against issue 19's goals.
+default conditions and under the lab preset, against the scenario goals.
 
     scripts/sweep_table.py OUT [--scenarios "triangle six"] [--seeds 20]
 

@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
-"""Write the results tables of README.md and docs/sim.md from real runs' metrics.json.
+"""Write the results tables of docs/results/ from real runs' metrics.json.
 
     scripts/tables.py splice FILE MARKER TABLE_FILE   replace the lines between
         <!-- MARKER --> and <!-- /MARKER --> in FILE by TABLE_FILE's text
-    scripts/tables.py sim-sweep DIR                   docs/sim.md's seed table from
+    scripts/tables.py sim-sweep DIR                   docs/results/simulation.md's seed table from
         DIR/SCENARIO/seedN/metrics.json (seed 1 and the worst of every seed there)
 
 Called by scripts/results.sh; nothing here invents a number: every cell is read from a file.

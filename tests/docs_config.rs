@@ -251,7 +251,7 @@ fn agent_file_reference_ranges_are_the_validators() {
             // `[formation] latency` is checked where the socket is bound, against the
             // formation the file names.
             Ok(c) => c.formation.as_ref().is_none_or(|f| {
-                let formation = Formation::parse("f.toml", &format!("{FORMATION}{MEMBERS}"), key())
+                let formation = Formation::parse("f.toml", &format!("{FORMATION}{MEMBERS}"), group_key())
                     .expect("test formation");
                 f.bind_addr("a.toml", &formation, 1).is_ok()
             }),
@@ -267,18 +267,18 @@ const FORMATION: &str = "name = \"t\"\nkey_file = \"k\"\n";
 const MEMBERS: &str = "[agents.1]\ndelta_s = 0.0\naddress = \"127.0.0.1:7101\"\nneighbours = [2]\n\
                        [agents.2]\ndelta_s = -0.6\naddress = \"127.0.0.1:7102\"\nneighbours = [1]\n";
 
-fn key() -> spfc_wire::Key {
+fn group_key() -> spfc_wire::Key {
     spfc_wire::Key::new(&[7; 32])
 }
 
 fn formation_schema() -> BTreeMap<String, BTreeSet<String>> {
-    let top = Formation::parse("f.toml", &format!("{UNKNOWN} = 1\n{FORMATION}{MEMBERS}"), key())
+    let top = Formation::parse("f.toml", &format!("{UNKNOWN} = 1\n{FORMATION}{MEMBERS}"), group_key())
         .unwrap_err()
         .allowed;
     let agents = Formation::parse(
         "f.toml",
         &format!("{FORMATION}{MEMBERS}{UNKNOWN} = 1\n"),
-        key(),
+        group_key(),
     )
     .unwrap_err()
     .allowed;
@@ -314,7 +314,7 @@ fn formation_file_reference_ranges_are_the_validators() {
                 );
                 format!("{FORMATION}{members}")
             };
-            Formation::parse("f.toml", &text, key()).is_ok()
+            Formation::parse("f.toml", &text, group_key()).is_ok()
         },
     );
     assert!(n >= 8, "only {n} plain ranges checked");

@@ -345,7 +345,7 @@ fn key_file_permissions_and_neighbour_probes_are_checked() {
     write_formation(&lab.dir, me, peer, 0o644);
     let cfg = lab.agent_file(1, PATH, "[formation]\nfile = \"formation.toml\"\n");
     // A world-readable key: anyone on the computer could forge consensus messages. The agent
-    // refuses to load it (issue 17), so the config check already fails, with the chmod.
+    // refuses to load it, so the config check already fails, with the chmod.
     let (code, r) = doctor(&cfg, None);
     fails_only_on(code, &r, "config", "mode 644");
     assert!(

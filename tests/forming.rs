@@ -1,4 +1,4 @@
-//! Forming before the start (issue 19 item 1), in `spfc sim`: robots placed by hand
+//! Forming before the start, in `spfc sim`: robots placed by hand
 //! (σ 5 cm / 10°) around the six-robot formation (not a complete graph, so the start waits on
 //! the formed depth across two hops) drive into their slots, the synchronised start comes when
 //! all are in, and the run starts in formation; without forming the same placement starts with

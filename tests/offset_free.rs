@@ -1,4 +1,4 @@
-//! Offset-free tracking (issue 19 item 2): a Create with one wheel 2 % fast, driven by the pure
+//! Offset-free tracking: a Create with one wheel 2 % fast, driven by the pure
 //! controller along a long straight, a quarter circle and another straight, keeps its steady
 //! lateral error within 2 mm with the turning-bias estimator, and does not without it.
 //! Closed loop on the simulator's wheel model (acceleration limit, lag, per-wheel bias), exact

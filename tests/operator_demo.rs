@@ -1,4 +1,4 @@
-//! Issue 17 end to end on the emulated lab (`spfc demo`, the triangle in real time): the
+//! The operator's signed commands end to end on the emulated lab (`spfc demo`, the triangle in real time): the
 //! operator's signed stop-all stops every robot within 0.3 s of the command, by the emulator's
 //! ground truth; they hold until the signed resume, then drive on and finish the path; and
 //! operator commands and plans forged with the group key, sent to every agent at 200 Hz for

@@ -1,4 +1,4 @@
-//! `spfc sim` on the four scenarios: each asserts issue 8's goals, and a seed gives identical
+//! `spfc sim` on the four scenarios: each asserts its scenario goals, and a seed gives identical
 //! metrics run after run. In-process (the sim is a library call with no I/O), plus one run of
 //! the real binary for the CLI, metrics.json and the PNGs.
 
@@ -58,9 +58,9 @@ fn six_meets_its_goals() {
 
 #[test]
 fn twelve_meets_its_goals() {
-    // Placed as the thesis's simulation placed them (σ 5 mm, 1°), as twelve.toml did until
-    // issue 19 gave every scenario the default placement (σ 2 cm, 3°); from there the
-    // start-up goal needs the forming phase before the start (issue 19 item 1).
+    // Placed as the thesis's simulation placed them (σ 5 mm, 1°), as twelve.toml once did; every
+    // scenario now has the default placement (σ 2 cm, 3°); from there the
+    // start-up goal needs the forming phase before the start.
     let mut sc = Scenario::load(&scenario::resolve("twelve")).expect("scenario loads");
     sc.realism.start_error_pos = 0.005;
     sc.realism.start_error_rot = 1.0;

@@ -1,4 +1,4 @@
-//! The lab station in a real browser (issue 18): headless Chromium (Debian's `chromium` and
+//! The lab station in a real browser: headless Chromium (Debian's `chromium` and
 //! `chromium-driver`, installed by .ci/run) driven over WebDriver against
 //! `spfc demo --station … --hold` on a short straight path. From the page and from
 //! `/api/state`: the robots where the emulator's ground truth had them within the last 0.15 s
@@ -267,7 +267,7 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
         "the held agent was never shown stalled"
     );
 
-    // The agents' status reports (issue 18): battery, OI mode, control-step p99, neighbours
+    // The agents' status reports: battery, OI mode, control-step p99, neighbours
     // heard, consensus loss and reason, in /api/state and in the page's table.
     // (A report is up to 1/5 s older than the state message that said "parked".)
     wait_for(

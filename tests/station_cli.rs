@@ -1,4 +1,4 @@
-//! `spfc station` on its own (issue 18): it prints its URL and an operator token, serves the
+//! `spfc station` on its own: it prints its URL and an operator token, serves the
 //! page with every asset embedded (nothing fetched from elsewhere), answers `/api/state`
 //! view-only, refuses control without the token, and ends cleanly on SIGTERM.
 
@@ -129,7 +129,7 @@ unsafe extern "C" {
     fn kill(pid: i32, sig: i32) -> i32;
 }
 
-/// The formation file names the rigid bodies (issue 18): agent 1 is Motive's "create3" (by
+/// The formation file names the rigid bodies: agent 1 is Motive's "create3" (by
 /// name, looked up in the model list), agent 3 is rigid body 1 (by id), agent 2 keeps the
 /// default (body 2). Against the emulated Motive, `/api/state` puts each agent where the
 /// emulator's truth has its body.

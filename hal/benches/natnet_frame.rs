@@ -7,7 +7,7 @@
 //! header check, full frame validation, find the configured body, map it to the floor frame.
 //! Figures: per-frame time over 400 batches of 5 000 decodes — median and p99 — and frames/s.
 //! The last line repeats the lab frame with the second parse the client made per datagram
-//! until issue 15, for the before/after figure in one run.
+//! in earlier versions, for the before/after figure in one run.
 
 use spfc_hal::natnet::frame::{FrameRepr, HiResStamps};
 use spfc_hal::natnet::{Frame, Packet, RigidBody, UpAxis, Version};
@@ -126,7 +126,7 @@ fn decode(datagram: &[u8], body: i32) -> f64 {
     pose.x + pose.y + pose.theta
 }
 
-/// What the client did per accepted datagram before issue 15: one parse to classify it (its
+/// What the client did per accepted datagram in earlier versions: one parse to classify it (its
 /// frame number), then a second to hand the frame out.
 fn decode_twice(datagram: &[u8], body: i32) -> f64 {
     let p = Packet::new_checked(datagram).expect("valid");
@@ -170,7 +170,7 @@ fn main() {
     println!("natnet_frame: NatNet 4.1, 12 rigid bodies, decode + find body 7 + floor pose");
     bench("emulator frame (bodies only)", &emulator_frame());
     bench("lab frame (+13 marker sets, 48 labeled)", &lab_frame());
-    // The same lab frame, parsed twice per datagram as the client did before issue 15.
+    // The same lab frame, parsed twice per datagram as the client once did.
     bench_with(
         "lab frame, parsed twice (client before)",
         &lab_frame(),

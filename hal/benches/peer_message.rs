@@ -1,6 +1,6 @@
 //! Cost of authenticating formation datagrams: emit (encode + HMAC-SHA256 tag) and parse
 //! (framing + tag verification + fields) of the 100-byte consensus state message, the same
-//! message signed per agent with Ed25519 instead (the alternative issue 17 asked to measure),
+//! message signed per agent with Ed25519 instead (the alternative, measured for comparison),
 //! and the Ed25519-signed plan with 3 and with the maximum 64 segments. The control loop emits
 //! one state message per period; the receive thread parses one per neighbour per period.
 //! Run with `cargo bench -p spfc-hal --bench peer_message`.

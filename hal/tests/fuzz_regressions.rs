@@ -1,4 +1,4 @@
-//! Inputs the fuzz targets in `fuzz/` found, kept as ordinary tests (see `docs/fuzz.md`).
+//! Inputs the fuzz targets in `fuzz/` found, kept as ordinary tests (see `docs/dev/fuzzing.md`).
 //! Each names the target and the crash file it came from.
 
 use spfc_hal::peer::{self, KEY_LEN, Key, TAG_LEN, message};

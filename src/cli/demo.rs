@@ -30,7 +30,7 @@ pub struct Args {
     #[arg(long, value_name = "HZ")]
     pub forge_operator: Option<f64>,
     /// Record every datagram sent to the agents; once the formation is parked at the end,
-    /// play it all back, then restart agent 2 and play it back again (docs/security.md).
+    /// play it all back, then restart agent 2 and play it back again (docs/concepts/security.md).
     #[arg(long)]
     pub record_replay: bool,
     /// No progress line.

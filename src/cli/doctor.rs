@@ -145,7 +145,7 @@ pub fn diagnose(file: &Path, wait: Duration) -> Vec<Check> {
             return vec![Check::fail(
                 "config",
                 e,
-                "correct the file (`spfc check FILE` names the key; config/README.md lists them)",
+                "correct the file (`spfc check FILE` names the key; docs/reference/agent-file.md lists them)",
             )];
         }
     };

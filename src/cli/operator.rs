@@ -1,4 +1,4 @@
-//! The operator's station (issue 17): `spfc keygen`, `spfc stop`, `spfc resume`, and the
+//! The operator's station: `spfc keygen`, `spfc stop`, `spfc resume`, and the
 //! signing and numbering that `spfc plan --send` shares with them.
 //!
 //! The station holds the formation's Ed25519 secret key (mode 0600; by default the formation's

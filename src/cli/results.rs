@@ -58,7 +58,7 @@ pub fn run(a: Args) -> ExitCode {
                 .as_f64()
                 .map_or(String::new(), |t| format!("finished in {t:.1} s")),
         };
-        // Forming before the start, reported on its own (issue 19); sim and demo both write it.
+        // Forming before the start, reported on its own; sim and demo both write it.
         let other = match m["forming"]["duration_s"].as_f64() {
             Some(f) => {
                 // The demo lists the agents, the sim counts them.

@@ -13,7 +13,7 @@ use std::time::Duration;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// The agent's configuration file (see config/README.md).
+    /// The agent's configuration file (see docs/reference/agent-file.md).
     #[arg(long)]
     pub config: PathBuf,
     /// Exit once the end of the path is reached (robot stopped, OI left).

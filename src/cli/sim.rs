@@ -19,7 +19,7 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Realism preset laid over the scenario's `[realism]`: "hand" (placed by hand, σ 5 cm /
-    /// 10°) or "lab" (issue 19's lab: hand placement, 2 % wheel bias spread, 10 % loss at
+    /// 10°) or "lab" (a typical lab: hand placement, wheel bias σ 2 %, 10 % message loss at
     /// 10 ± 5 ms, mocap 12 ± 4 ms with 5 % drops, clocks ±20 ms / ±50 ppm, 0.3 ms solve delay).
     #[arg(long, value_name = "NAME")]
     pub preset: Option<String>,
@@ -148,7 +148,7 @@ fn write_run(dir: &Path, sc: &Scenario, r: &SimResult, plots_too: bool) -> Resul
     Ok(())
 }
 
-/// The forming phase, reported on its own (issue 19): placement to synchronised start.
+/// The forming phase, reported on its own: placement to synchronised start.
 fn forming_line(r: &SimResult) -> String {
     format!(
         "forming: {:.1} s from placement to the synchronised start{}",

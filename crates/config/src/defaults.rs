@@ -1,6 +1,6 @@
 //! Every default of the agent file, once. Where the control core has the same parameter,
 //! the default is the core's (`MpcParams`, `ControllerSettings`, `StallSettings`), so the two
-//! cannot disagree; the others are documented in `config/README.md`.
+//! cannot disagree; every one is documented in docs/reference/agent-file.md.
 
 use crate::schema::*;
 use spfc_core::control::ControllerSettings;

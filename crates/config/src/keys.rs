@@ -1,4 +1,4 @@
-//! Reading a formation's key files safely (issue 17): the group key (HMAC of the state
+//! Reading a formation's key files safely: the group key (HMAC of the state
 //! messages, every agent holds it), the station's public key (verifies the operator's plans
 //! and commands, every agent holds it) and the station's secret key (signs them, the operator's
 //! station alone holds it).

@@ -1,5 +1,5 @@
 //! Per-agent configuration (TOML). Every field has a unit and a default documented in
-//! `config/README.md`; [`load`] validates once and reports errors naming the file, the line,
+//! docs/reference/agent-file.md; [`load`] validates once and reports errors naming the file, the line,
 //! the key, the bad value and what is allowed.
 
 pub mod formation_file;

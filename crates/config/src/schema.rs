@@ -216,8 +216,8 @@ pub struct ThreadsSection {
     pub priority: PrioritySetting,
     /// CPU of the real-time threads (serial, mocap, control, consensus): `"auto"` (the last
     /// allowed CPU, once SCHED_FIFO is granted), a CPU number, or `"none"`. Default "none":
-    /// pinned, a thread cannot leave its CPU to one that spins above it (docs/realtime.md,
-    /// "Default back to none"); "auto" keeps one agent's hand-offs on one CPU
+    /// pinned, a thread cannot leave its CPU to one that spins above it
+    /// (docs/concepts/realtime.md); "auto" keeps one agent's hand-offs on one CPU
     /// (`spfc_hal::rt::Affinity`).
     #[serde(default)]
     pub cpu: CpuSetting,

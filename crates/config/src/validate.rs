@@ -16,7 +16,7 @@ fn range(sec: &'static str, key: &'static str, v: f64, lo: f64, hi: f64) -> Resu
     }
 }
 
-/// Long on purpose: a flat list of checks, one per key in `config/README.md`'s order, each
+/// Long on purpose: a flat list of checks, one per key in docs/reference/agent-file.md's order, each
 /// naming its key; split up, what an agent file must satisfy would no longer read in one place.
 pub(crate) fn validate(c: &AgentConfig) -> Result<(), Invalid> {
     if c.agent.id == 0 {

@@ -29,7 +29,7 @@ pub struct Row {
     pub reason: Reason,
     pub mpc: Option<MpcStatus>,
     /// Measured progress rate ṡ (m/s) from the mocap poses (what the neighbours are told),
-    /// and the turning-bias estimate β̂ (rad/m) the command was corrected by (issue 19).
+    /// and the turning-bias estimate β̂ (rad/m) the command was corrected by.
     pub sdot: f64,
     pub beta: f64,
 }

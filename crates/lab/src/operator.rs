@@ -1,4 +1,4 @@
-//! The operator's side of the signed messages (issue 17): the station's key and command
+//! The operator's side of the signed messages: the station's key and command
 //! number, and sending a signed command or plan to every agent of a formation. Used by
 //! `spfc stop`/`resume`/`plan --send`, the demo and the lab station.
 //!
@@ -146,7 +146,7 @@ pub fn send_path(
                 spfc_core::formation::path_message(path, plan, start).map_err(|e| e.to_string())?,
             );
             station = Some(st);
-            // The lab station (issue 18) hears the plan too, to draw it.
+            // The lab station hears the plan too, to draw it.
             station_addr = form.station;
         }
         let (Some(st), Some(msg)) = (&station, &msg) else {

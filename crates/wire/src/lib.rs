@@ -21,7 +21,7 @@
 //! +--------+----+----+------------ - - - ------------------+----------------+
 //! ```
 //!
-//! Version 2 (issue 17) added the sender's boot epoch and wall-clock send time to the state
+//! Version 2 added the sender's boot epoch and wall-clock send time to the state
 //! message, the plan number to the path message, the command kind, and the signatures;
 //! version 1 datagrams are refused as [`Error::UnsupportedVersion`].
 //!

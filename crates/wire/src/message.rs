@@ -11,7 +11,7 @@
 //! +------+---+---+-----+----+--------+--------+----------+----------+-----------+----+----+----+-----+
 //! ```
 //!
-//! Freshness (issue 17): `epoch` is the sender's boot instant (UNIX ns when its process
+//! Freshness: `epoch` is the sender's boot instant (UNIX ns when its process
 //! started), `sequence` counts its messages from 1 within that epoch, and `sent` is its wall
 //! clock (UNIX ns, CLOCK_REALTIME kept in step by chrony) when the message left. A receiver
 //! takes a message only if `sent` is within its replay window of its own wall clock and
@@ -59,7 +59,7 @@ impl Status {
     /// Holding on the operator's signed stop-all (its acknowledgement), until a signed resume
     /// or a new plan.
     pub const OPERATOR_STOP: Status = Status(0x10);
-    /// Bits 5–7 are not a flag but the *formed depth* d (0..=7, issue 19: forming before the
+    /// Bits 5–7 are not a flag but the *formed depth* d (0..=7, forming before the
     /// start), read with [`Status::formed_depth`]: 0 while the agent is not in its slot, else
     /// 1 + the smallest depth its neighbours reported, capped at 7. d ≥ m means every agent
     /// within m − 1 hops is in its slot, so an agent starts once d exceeds its eccentricity in
@@ -377,7 +377,7 @@ mod tests {
             Repr::parse_bytes(&b, &k),
             Err(Error::BadMagic { .. })
         ));
-        // A version 1 datagram (no epoch, issue 17) is refused by its version byte.
+        // A version 1 datagram (no epoch) is refused by its version byte.
         let mut b = GOLDEN;
         b[4] = 1;
         assert_eq!(

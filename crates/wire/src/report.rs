@@ -1,4 +1,4 @@
-//! The agent status report (issue 18): what the lab station shows about one agent that the
+//! The agent status report: what the lab station shows about one agent that the
 //! consensus state message does not carry — battery, OI mode, control-step p99, neighbours
 //! heard, consensus loss, degraded and the command's reason. Sent by a non-real-time thread of
 //! each agent to the formation's `station` address only, a few times a second; neighbours

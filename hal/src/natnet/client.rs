@@ -52,12 +52,12 @@ pub struct ClientSettings {
     /// Which Motive axis is up. Default Y.
     pub up_axis: UpAxis,
     /// A pose farther than this (m) from the previous accepted one, within `jump_window`, is
-    /// rejected. Default 0.25 m (a Create drives ≤ 0.5 m/s: 4 mm per 8.3 ms frame).
+    /// rejected. Default 0.5 m (a Create drives ≤ 0.5 m/s: 4 mm per 8.3 ms frame).
     pub max_jump_m: f64,
     /// Jumps are judged against accepted poses younger than this; after it the next valid pose
     /// is accepted wherever it is (the body may have been hidden while it moved). Default 0.5 s.
     pub jump_window: Duration,
-    /// How long to wait for NAT_SERVERINFO. Default 2 s.
+    /// How long to wait for NAT_SERVERINFO. Default 10 s.
     pub connect_timeout: Duration,
     /// Unicast keep-alive period. Default 1 s (the SDK samples send one at least every 2 s).
     pub keepalive_interval: Duration,
@@ -208,7 +208,7 @@ pub struct Received<'a> {
 /// Backward frames tolerated in a row before the numbering is taken as restarted (1 s at 120 Hz).
 const RESTART_AFTER: u32 = 120;
 /// Largest step of the frame number still taken as the same numbering (10 s at 120 Hz); a
-/// farther frame is taken only once a second frame follows it in step (issue 17: one forged
+/// farther frame is taken only once a second frame follows it in step (one forged
 /// frame numbered i32::MAX made the next 120 real frames count as backwards).
 const MAX_STEP: i64 = 1200;
 
@@ -818,7 +818,7 @@ mod tests {
     fn one_far_frame_costs_nothing_and_a_confirmed_jump_resyncs() {
         let (mut c, server, to) = client_and_server();
         let mut buf = [0u8; 256];
-        // Issue 17: a forged frame numbered i32::MAX between real ones; later Motive's
+        // A forged frame numbered i32::MAX between real ones; later Motive's
         // numbering restarts at 5 (two frames in step confirm it).
         for number in [100_000, 100_001, i32::MAX, 100_002, 100_003, 5, 6, 7] {
             let n = emit(&[body(1, 0.0, 0.0, 1)], number, &mut buf);

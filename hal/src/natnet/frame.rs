@@ -247,7 +247,7 @@ fn skip_channels(r: &mut Reader<'_>) -> Result<(), Error> {
 
 #[cfg(test)]
 thread_local! {
-    /// Frame parses on this thread, so a unit test can see one parse per datagram (issue 15).
+    /// Frame parses on this thread, so a unit test can see one parse per datagram.
     pub(crate) static PARSES: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
 }
 

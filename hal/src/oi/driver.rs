@@ -543,7 +543,7 @@ impl Create {
             // read(2) and poll(2) on a tty wait for its flip-buffer work (n_tty_poll →
             // __flush_work), which runs on a normal-priority kworker: with the CPUs busy the
             // SCHED_FIFO serial thread sat in it for up to 80 ms, and a command waited behind it
-            // (sampled from /proc/PID/task/TID/stack, docs/realtime.md). A hung-up port (the
+            // (sampled from /proc/PID/task/TID/stack, docs/concepts/realtime.md). A hung-up port (the
             // cable pulled, the pty's other end closed) answers TIOCINQ with EIO.
             match port.bytes_to_read() {
                 Ok(0) => return Ok(()),

@@ -94,7 +94,7 @@ pub(super) fn key_file(cfg: &AgentConfig) -> Check {
     };
     let mode = meta.mode() & 0o777;
     // Anyone who can read the key can forge consensus messages: owner only, the rule
-    // `spfc run` enforces when it loads the key (formation::keys, issue 17).
+    // `spfc run` enforces when it loads the key (formation::keys).
     if mode & 0o077 != 0 {
         Check::fail(
             C,

@@ -404,7 +404,7 @@ impl<W: Write> LogWriter<W> {
         let mut serializer = V2Serializer::new();
         IntervalLogWriterBuilder::new()
             .add_comment(comment)
-            .add_comment("values in nanoseconds; tags: see latency-hist docs/latency.md")
+            .add_comment("values in nanoseconds; tags: see docs/reference/latency.md")
             .with_start_time(wall_start)
             .with_base_time(wall_start)
             .begin_log_with(&mut out, &mut serializer)?;

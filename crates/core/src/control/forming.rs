@@ -1,4 +1,4 @@
-//! Forming before the start (issue 19 item 1): a robot placed by hand near its slot drives
+//! Forming before the start: a robot placed by hand near its slot drives
 //! slowly into it while the formation waits for the synchronised start.
 //!
 //! The manoeuvre is the Lyapunov pose stabiliser of Aicardi, Casalino, Bicchi and Balestrino

@@ -1,7 +1,7 @@
 //! Measured progress along the path: what the agent tells its neighbours and feeds its own
 //! consensus. From the mocap poses alone, never from the commands: a robot held by hand, slowed
-//! by a wheel bias or slipping makes the progress it makes, whatever it was told (issue 19:
-//! a held robot advertising its commanded 0.5 m/s was extrapolated forward by its neighbours).
+//! by a wheel bias or slipping makes the progress it makes, whatever it was told (a
+//! held robot advertising its commanded 0.5 m/s was extrapolated forward by its neighbours).
 //!
 //! The measured pose is projected with a tracker of its own (the control step's tracker sees
 //! the latency-compensated pose, which moves with the commands), ṡ is the finite difference of

@@ -1,4 +1,4 @@
-//! Robots have a size (issue 19 item 5): how close any two slots of a formation come along a
+//! Robots have a size: how close any two slots of a formation come along a
 //! whole path, and during a straight-line forming motion from where the robots were placed.
 //! Two robots touch when their centres come closer than `footprint + margin`
 //! ([`Formation::footprint`], [`Formation::margin`]). Pure geometry, no I/O.

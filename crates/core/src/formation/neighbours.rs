@@ -8,7 +8,7 @@
 //! longer than the timeout is dropped from the consensus and the table reports itself
 //! degraded; it rejoins with its next accepted message.
 //!
-//! Freshness (issue 17): a message is taken only if its send time (sender's wall clock) lies
+//! Freshness: a message is taken only if its send time (sender's wall clock) lies
 //! within the replay window (±`clock_tolerance`) of the receiver's wall clock, and its (boot
 //! epoch, sequence) is newer than the last taken from that sender: same epoch and a higher
 //! sequence, or a newer epoch (a restarted sender) with a later send time. The last taken
@@ -16,7 +16,7 @@
 //! authentic one with a far-future sequence or epoch, locks a sender out for longer than the
 //! window; and a recording is useless once it is older than the window, after this agent's
 //! restart (empty table) as much as before. The window assumes the agents' wall clocks agree
-//! within a few ms (chrony on the lab network, docs/security.md); it must cover that offset
+//! within a few ms (chrony on the lab network, docs/concepts/security.md); it must cover that offset
 //! plus the network delay.
 //!
 //! Times (`received_at`, `now`) are seconds on this agent's executive clock; `now_unix_ns` is
@@ -619,8 +619,8 @@ neighbours = [3]
         assert_eq!(take(&mut t, &m, 0.0), Ok(()));
     }
 
-    /// Issue 17, finding 2: one authentic message with a far-future sequence locked a
-    /// neighbour out. Now it binds only while it is inside the window (0.5 s).
+    /// One authentic message with a far-future sequence must not lock a neighbour out: it
+    /// binds only while it is inside the window (0.5 s).
     #[test]
     fn one_far_future_message_locks_nobody_out_for_longer_than_the_window() {
         let mut t = table();
@@ -685,7 +685,7 @@ neighbours = [3]
         assert_eq!(take(&mut t, &m, 1.15), Err(Rejection::Replay));
     }
 
-    /// Issue 17, finding 2: after this agent restarts (a new, empty table), a recording of an
+    /// After this agent restarts (a new, empty table), a recording of an
     /// absent peer — READY included — must not fake it.
     #[test]
     fn a_recording_replayed_to_a_restarted_receiver_is_stale() {

@@ -1,4 +1,4 @@
-//! Which of the operator's signed datagrams an agent acts on (issue 17): pure, time as an
+//! Which of the operator's signed datagrams an agent acts on: pure, time as an
 //! argument. The signature ([`spfc_wire::sign`]) says the station made a datagram; this
 //! gate says it is *new*:
 //!
@@ -141,7 +141,7 @@ mod tests {
     #[test]
     fn start_must_lie_in_the_window_ahead() {
         let mut g = Gate::new(0, 0.5);
-        // Issue 17, finding 1: a plan whose start has passed moved a parked formation.
+        // A plan whose start has passed must not move a parked formation.
         assert_eq!(g.check_plan(1, NOW - S, NOW), Err(OpRejection::StartPassed));
         assert_eq!(
             g.check_plan(1, NOW + 121 * S, NOW),

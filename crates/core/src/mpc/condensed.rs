@@ -38,7 +38,7 @@ impl Condensed {
     /// Writes the QP along the linearisation in `d` (which must hold an input).
     ///
     /// Long on purpose: the condensed Hessian, gradient and constraint rows are written in
-    /// one pass in the order of docs/mpc.md's derivation, without temporaries (no allocation).
+    /// one pass in the order of docs/concepts/mpc.md's derivation, without temporaries (no allocation).
     pub(super) fn build(&mut self, d: &Data) {
         let p = d.p;
         let (np, nc, n) = (p.np, p.nc, self.n);

@@ -20,7 +20,7 @@
 //! | `instance.rs` | recorded instances and the shipped hard set's episodes |
 //! | `hard.rs` | the hard set's reference optimum (polish, replay) and its optimality test |
 //!
-//! `docs/mpc.md` explains the choices (no wrap in the prediction, the ṡ guard, the rate-limit
+//! `docs/concepts/mpc.md` explains the choices (no wrap in the prediction, the ṡ guard, the rate-limit
 //! conservatism) and how to tune the weights with `spfc solve`.
 
 mod active_set;

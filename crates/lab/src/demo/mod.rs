@@ -41,7 +41,7 @@ pub struct DemoOptions {
     pub quiet: bool,
     /// Every process in a network namespace of its own, robots behind impaired links.
     pub netns: Option<netns::NetnsOptions>,
-    /// Also run the lab station (`spfc station`), its page served here (issue 18).
+    /// Also run the lab station (`spfc station`), its page served here.
     pub station: Option<std::net::SocketAddr>,
     /// Keep the lab running after the path (until Ctrl-C), so goals can be set from the page.
     pub hold: bool,
@@ -199,7 +199,7 @@ fn results(
     json["forged_operator_messages"] = serde_json::json!(forged.operator);
     json["start_emu_s"] = serde_json::json!(start_emu_s);
     json["planned_start_emu_s"] = serde_json::json!(planned_start_emu_s);
-    // Forming before the start (issue 19), as `spfc sim` reports it: from the path's
+    // Forming before the start, as `spfc sim` reports it: from the path's
     // arrival (the robots were placed before) to the synchronised start.
     let (forming_s, timed_out) = (
         started.then_some(start_emu_s - path_sent_emu_s),

@@ -1,5 +1,5 @@
 //! `spfc demo --record-replay`: what an outsider who only listens to the lab's network can do
-//! with what they heard (issue 17). Every datagram sent to an agent — plans, stop-all and
+//! with what they heard. Every datagram sent to an agent — plans, stop-all and
 //! resume, the neighbours' state messages — passes a recorder that keeps a copy and forwards it
 //! (the formation file lists the recorder's port; the agent binds its own port behind it).
 //! When the formation is parked at the end, the demo plays the whole recording back to every

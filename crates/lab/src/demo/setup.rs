@@ -128,9 +128,9 @@ pub fn write_agents(s: &Scenario, ports: &Ports, out: &Path) -> std::io::Result<
     let mut files = Vec::new();
     let controller: String = toml::to_string(&s.controller).unwrap_or_default();
     // The agents' real-time threads stay free, as by default (`[threads] cpu = "none"`):
-    // pinned, an agent whose own thread spins above its control loop hung (docs/realtime.md,
-    // "Default back to none"). With `SPFC_DEMO_PIN=1` they take the allowed CPUs in turn from
-    // the last one down, as measured in "One CPU for the chain".
+    // pinned, an agent whose own thread spins above its control loop hung
+    // (docs/concepts/realtime.md). With `SPFC_DEMO_PIN=1` they take the allowed CPUs in turn
+    // from the last one down.
     let mut cpus = spfc_hal::rt::allowed_cpus();
     cpus.reverse();
     if std::env::var_os("SPFC_DEMO_PIN").is_none_or(|v| v != "1")

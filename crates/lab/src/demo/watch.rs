@@ -196,7 +196,7 @@ impl Watch {
                     if !self.killed.contains(&id) && !self.died.iter().any(|(d, _)| *d == id) {
                         self.died.push((id, st));
                         if o.hold {
-                            // The lab stays up (issue 18): the operator may restart the agent.
+                            // The lab stays up: the operator may restart the agent.
                             eprintln!(
                                 "spfc demo: agent {id} exited ({st}); --hold keeps the lab: \
                                  restart it with `spfc run --config {}` in {}",

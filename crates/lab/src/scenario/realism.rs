@@ -34,10 +34,10 @@ impl SolveDelay {
 
 /// Named realism presets: TOML `[realism]` tables laid over the scenario's.
 /// - `hand`: robots placed by hand (σ 5 cm, 10° around each slot; the default is σ 2 cm, 3°).
-/// - `lab`: issue 19's "Must show" lab: hand placement, 2 % wheel bias spread, 10 % message
+/// - `lab`: a typical lab: hand placement, wheel bias σ 2 %, 10 % message
 ///   loss at 10 ± 5 ms, mocap latency 12 ± 4 ms with 5 % dropped frames, clocks ±20 ms apart
 ///   and ±50 ppm, random control phases, 0.3 ms from each step to its command (the
-///   executive's step-to-serial p99 on this machine, docs/realtime.md: 299-408 µs; any delay
+///   executive's step-to-serial p99 as measured in docs/concepts/realtime.md: 299-408 µs; any delay
 ///   under 1 ms lands on the same 5 ms physics tick, and a fixed one keeps runs reproducible,
 ///   which "measured" does not once a loaded machine makes a step take over 1 ms).
 pub const PRESETS: [(&str, &str); 2] = [

@@ -52,7 +52,7 @@ pub struct Agent {
     pub step_us: Vec<f64>,
     limits: MpcParams,
     pub last_reason: Option<Reason>,
-    /// Started while not in its slot: forming timed out (issue 19: started, flagged).
+    /// Started while not in its slot: forming timed out (started, flagged).
     pub forming_timed_out: bool,
 }
 

@@ -13,7 +13,7 @@
 //! - [`realism`]: each agent's own clock, phase, mocap delay and command delay.
 //! - [`lockstep`]: the virtual-clock loop.
 //! - [`generate`]: rows-of-three formations for scale runs.
-//! - [`thesis`]: the thesis's numbers beside ours, and the goals.
+//! - [`thesis`]: the thesis's numbers beside ours, and the scenario goals.
 
 pub mod agent;
 pub mod generate;

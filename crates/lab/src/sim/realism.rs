@@ -1,4 +1,4 @@
-//! What a lab does to one agent that a shared virtual clock hides (issue 19): its own clock
+//! What a lab does to one agent that a shared virtual clock hides: its own clock
 //! (offset and drift), its own control-period phase, mocap frames whose delay varies while
 //! their stamps report the nominal latency, and commands that reach the wheels only after the
 //! step's solve time. Every draw comes from the run's seed, on a stream of its own, so a

@@ -1,4 +1,4 @@
-//! The thesis's numbers (docs/concepts/method.md §8) beside ours, with the goals of issue 8. Shared by
+//! The thesis's numbers (docs/concepts/method.md §8) beside ours, with the scenario goals (docs/results/demo.md). Shared by
 //! `spfc sim` and anything else that prints a metrics table.
 
 use crate::metrics::Metrics;

@@ -1,4 +1,4 @@
-//! `spfc station` (issue 18): the operator's side of the lab in a browser. It reads the NatNet
+//! `spfc station`: the operator's side of the lab in a browser. It reads the NatNet
 //! stream itself, hears the agents' state messages at the formation's `station` address, and
 //! serves a live floor map with goal, Go, Stop all and Resume. The web stack lives here, on the
 //! lab PC, never in the robot's executive (`spfc run` does not link any of it in its loop).

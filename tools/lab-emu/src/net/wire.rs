@@ -34,7 +34,7 @@ pub fn spawn(
     std::thread::Builder::new()
         .name(format!("wire-{name}"))
         .spawn(move || {
-            // The network of a real lab does not stall when this machine is busy.
+            // The network of a real lab does not stall when the emulating computer is busy.
             crate::realtime_thread(crate::WIRE_PRIORITY);
             let mut up = DelayLine::new(egress, seed);
             let mut down = DelayLine::new(ingress, seed ^ 0x9e37_79b9_7f4a_7c15);
