@@ -31,7 +31,7 @@ enum Command {
     Mocap(cli::mocap::Args),
     /// Run one robot's executive: mocap in, MPC, serial Open Interface out.
     Run(cli::run::Args),
-    /// Validate agent configuration files.
+    /// Validate agent, formation and scenario files (the kind is told from the keys).
     Check(cli::check::Args),
     /// Is this computer ready to run this agent? One line per check, with the fix.
     Doctor(cli::doctor::Args),

@@ -48,7 +48,7 @@ pub struct Args {
     #[arg(long, value_name = "D,J,LOSS", default_value = "4,2,2", requires = "netns",
           value_parser = lab_emu::net::Impairment::parse)]
     pub netem: lab_emu::net::Impairment,
-    /// Each robot's incoming link with --netns, same form (default none).
+    /// Each robot's incoming link with --netns, same form.
     #[arg(long, value_name = "D,J,LOSS", default_value = "none", requires = "netns",
           value_parser = lab_emu::net::Impairment::parse)]
     pub netem_in: lab_emu::net::Impairment,
