@@ -51,7 +51,14 @@ fn documented(page: &str) -> (Vec<Row>, BTreeSet<String>) {
         if !line.starts_with("| `") {
             continue;
         }
-        let cells: Vec<&str> = line.trim_matches('|').split(" | ").map(str::trim).collect();
+        // `\|` is a pipe inside a cell (|v ± w·b/2|), not a column break.
+        let line = line.replace("\\|", "\u{1}");
+        let cells: Vec<String> = line
+            .trim()
+            .trim_matches('|')
+            .split('|')
+            .map(|c| c.trim().replace('\u{1}', "|"))
+            .collect();
         assert!(
             cells.len() >= 5,
             "{page}: a key row needs | key | unit | default | allowed | meaning |: {line}"
@@ -61,9 +68,9 @@ fn documented(page: &str) -> (Vec<Row>, BTreeSet<String>) {
             rows.push(Row {
                 section: section.clone(),
                 key,
-                unit: cells[1].into(),
-                default: cells[2].into(),
-                allowed: cells[3].into(),
+                unit: cells[1].clone(),
+                default: cells[2].clone(),
+                allowed: cells[3].clone(),
             });
         }
     }

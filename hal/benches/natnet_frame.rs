@@ -50,7 +50,7 @@ fn emulator_frame() -> Vec<u8> {
     buf
 }
 
-/// A 4.1 frame with marker sets and labeled markers, laid out per natnet.md §5–§7.
+/// A 4.1 frame with marker sets and labeled markers, laid out per PacketClient.cpp 4.1.
 fn lab_frame() -> Vec<u8> {
     let mut p: Vec<u8> = Vec::new();
     let i32s = |p: &mut Vec<u8>, v: i32| p.extend(v.to_le_bytes());

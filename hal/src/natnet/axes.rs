@@ -13,7 +13,7 @@
 //!   floor x = Motive x,   floor y = −Motive z,   floor z (up) = Motive y
 //! ```
 //!
-//! so a rotation about Motive +Y by φ is a CCW rotation θ = φ on the floor (`natnet.md` §11).
+//! so a rotation about Motive +Y by φ is a CCW rotation θ = φ on the floor.
 //!
 //! **Z-up** (the "Up Axis: Z Up" streaming option): Motive's x, y, z are the floor's x, y, z.
 //!

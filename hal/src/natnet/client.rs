@@ -1,8 +1,7 @@
 //! The NatNet UDP client: version discovery, multicast or unicast subscription, and
 //! validated poses for the executive ([`crate::pose::PoseSource`]).
 //!
-//! Transport (`shared/reference/natnet.md` §9, after PacketClient.cpp 4.1 and NatNetClient.py
-//! 4.3): a command socket on an ephemeral port of the chosen interface sends NAT_CONNECT to the
+//! Transport (after PacketClient.cpp 4.1 and NatNetClient.py 4.3): a command socket on an ephemeral port of the chosen interface sends NAT_CONNECT to the
 //! server's command port and receives NAT_SERVERINFO and other replies. In multicast, frames
 //! arrive on a second socket bound to the group and data port (SO_REUSEADDR, so `spfc mocap`
 //! can run next to the executive) and joined on the interface. In unicast, the server sends
@@ -502,7 +501,7 @@ impl Numbering {
 }
 
 /// System latency as SampleClient prints it: (transmit − camera mid-exposure) / clock
-/// frequency for ≥3.0 (natnet.md §7 arithmetic), the frame's own software latency before.
+/// frequency for ≥3.0 (the frame suffix's timestamps), the frame's own software latency before.
 pub fn latency(frame: &Frame<'_>, clock_frequency: Option<u64>) -> f64 {
     match (frame.stamps(), clock_frequency) {
         (Some(s), Some(f)) if f > 0 => {

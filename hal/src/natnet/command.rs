@@ -1,4 +1,4 @@
-//! The small command-channel messages (`shared/reference/natnet.md` §3, §9):
+//! The small command-channel messages (NatNetTypes.h message ids; PacketClient.cpp):
 //! NAT_REQUEST (a NUL-terminated command string), NAT_RESPONSE (a 4-byte value or a string),
 //! NAT_REQUEST_MODELDEF and NAT_KEEPALIVE (empty), NAT_ECHOREQUEST (u64 client stamp) and
 //! NAT_ECHORESPONSE (u64 echoed stamp, u64 server tick count).

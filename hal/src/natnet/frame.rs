@@ -1,5 +1,5 @@
 //! NAT_FRAMEOFDATA (id 7) for NatNet 2.0 … 4.x, the version given by the caller
-//! (`shared/reference/natnet.md` §5–§7; PacketClient.cpp 2.5–4.1 `Unpack*`).
+//! (PacketClient.cpp 2.5–4.1 `Unpack*`).
 //!
 //! [`Frame::parse`] walks the payload once, checks every count against the bytes that are left
 //! and that the end-of-data tag is the last field, and keeps the section slices; the accessors
@@ -1122,7 +1122,7 @@ mod tests {
 
     #[test]
     fn natnet41_emission_matches_the_layout_byte_for_byte() {
-        // No real 4.1 capture exists; these bytes are assembled by hand from natnet.md §5–§7
+        // No real 4.1 capture exists; these bytes are assembled by hand from PacketClient.cpp 4.1's layout
         // (PacketClient.cpp 4.1): every section count followed by its byte count, the asset
         // section after skeletons, the precision timestamp before the params.
         #[rustfmt::skip]

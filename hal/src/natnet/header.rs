@@ -1,6 +1,5 @@
-//! The 4-byte header every NatNet datagram starts with (`shared/reference/natnet.md` §2, §3;
-//! PacketClient.cpp 4.1 `UnpackPacketHeader`): `u16 iMessage`, `u16 nDataBytes`, then
-//! `nDataBytes` of payload.
+//! The 4-byte header every NatNet datagram starts with (PacketClient.cpp 4.1
+//! `UnpackPacketHeader`): `u16 iMessage`, `u16 nDataBytes`, then `nDataBytes` of payload.
 
 use super::Error;
 use super::reader::Writer;

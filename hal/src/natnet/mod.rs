@@ -1,8 +1,8 @@
 //! OptiTrack NatNet: wire format (views and values, zero-copy, panic-free on any input) and the
 //! UDP client the executive uses.
 //!
-//! Byte layouts follow `shared/reference/natnet.md`, which cites OptiTrack's `PacketClient.cpp`
-//! (NatNet SDK 2.5–4.3) and `NatNetTypes.h`; each file names the section it implements.
+//! Byte layouts follow OptiTrack's own `PacketClient.cpp` (NatNet SDK 2.5–4.3) and
+//! `NatNetTypes.h`; each file names the functions or versions it follows.
 //!
 //! - [`header`]: the 4-byte packet header and the message ids.
 //! - [`version`]: the NatNet version that selects every layout switch.

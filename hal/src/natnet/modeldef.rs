@@ -1,5 +1,5 @@
 //! NAT_MODELDEF (id 5): data descriptions, decoded enough to map rigid-body names to ids
-//! (`shared/reference/natnet.md` §8; PacketClient.cpp 4.1 `UnpackDescription` and friends).
+//! (PacketClient.cpp 4.1 `UnpackDescription` and friends).
 //!
 //! ```text
 //! i32 nDatasets

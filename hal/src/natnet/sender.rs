@@ -1,5 +1,5 @@
 //! `sSender` and `sSender_Server`: the payload of NAT_SERVERINFO, of the NatNetLib flavour of
-//! NAT_CONNECT and of NAT_DISCOVERY (`shared/reference/natnet.md` §4; NatNetTypes.h 4.3,
+//! NAT_CONNECT and of NAT_DISCOVERY (NatNetTypes.h 4.3,
 //! PacketClient.cpp 4.1 `main()` for the connect options).
 //!
 //! ```text

@@ -1,6 +1,5 @@
 //! The NatNet bitstream version. Every layout switch is at a major.minor boundary (2.1, 2.3,
-//! 2.6, 2.7, 2.9, 2.11, 3.0, 4.0, 4.1, 4.2; `shared/reference/natnet.md` §4.3), so build and
-//! revision are kept only for display.
+//! 2.6, 2.7, 2.9, 2.11, 3.0, 4.0, 4.1, 4.2), so build and revision are kept only for display.
 
 use std::fmt;
 

@@ -2,8 +2,7 @@
 //! and `parse` from the robot's point of view (the emulator uses it; incomplete commands
 //! report [`ParseError::Incomplete`] so the parser "waits" as the robot does, C1 p.7, C2 p.8).
 //!
-//! Opcodes and data bytes: C1 pp.7–16, C2 pp.8–22, summarised in
-//! `shared/reference/open-interface.md` §2–§4. All 16-bit values are two's complement, high
+//! Opcodes and data bytes: C1 pp.7–16, C2 pp.8–22. All 16-bit values are two's complement, high
 //! byte first. Drive Direct and Drive PWM send the **right** wheel first (C1 p.9, C2 p.14).
 
 use super::model::Model;

@@ -3,7 +3,7 @@
 //! succeeds once whoever held it is gone), writes the shutdown sequence the driver itself ends
 //! with, and closes it.
 //!
-//! Bytes (open-interface.md §2–§4): Drive Direct 145 with both wheels 0 (`91 00 00 00 00`),
+//! Bytes (C1 pp.7–16, C2 pp.8–22): Drive Direct 145 with both wheels 0 (`91 00 00 00 00`),
 //! Start 128 (any mode → Passive, motors off), and on Create 2 Stop 173 (→ Off, stream ends).
 
 use super::command::Command;

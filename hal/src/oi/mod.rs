@@ -7,6 +7,9 @@
 //! - [`driver`]: [`Create`], the serial driver implementing [`crate::base::Base`].
 //! - [`halt`]: stop a robot over its port without the driver (the guardian's last word).
 //! - [`holders`]: the processes that have a port open.
+//!
+//! Page references: **C1** = *iRobot Create Open Interface* (v2, 2006); **C2** = *iRobot
+//! Create 2 Open Interface (OI) Specification based on the iRobot Roomba 600* (August 2016).
 
 pub mod command;
 pub mod driver;

@@ -1,6 +1,6 @@
 //! The two robots the driver knows: Create 1 (2006 OI v2) and Create 2 (Roomba 600 OI, 2016).
 //!
-//! Figures from the specs as summarised in `shared/reference/open-interface.md` §1, §6:
+//! Figures from the specs (C1, C2; see the `oi` module):
 //! Create 1 57600 baud, wheel base 0.258 m (libcreate `src/types.cpp` `CREATE_1`), no encoder
 //! packets, integer-degree angle; Create 2 115200 baud, wheel base 0.235 m, 72 mm wheels,
 //! 508.8 counts/rev (C2 p.5, p.31; libcreate `include/create/util.h`).

@@ -1,7 +1,6 @@
 //! Sensor packet ids: size, signedness, group membership, per model, and the decoded value.
 //!
-//! Sizes and signedness: C1 pp.17–21, 24–25 and C2 pp.23–32, p.39 (membership table), as
-//! tabulated in `shared/reference/open-interface.md` §5. Two-byte values are big-endian.
+//! Sizes and signedness: C1 pp.17–21, 24–25 and C2 pp.23–32, p.39 (membership table). Two-byte values are big-endian.
 //! Group packets (C1 p.24, C2 p.37): 0 = 7–26, 1 = 7–16, 2 = 17–20, 3 = 21–26, 4 = 27–34,
 //! 5 = 35–42, 6 = 7–42; Create 2 also 100 = 7–58, 101 = 43–58, 106 = 46–51, 107 = 54–58.
 

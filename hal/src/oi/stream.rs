@@ -5,7 +5,7 @@
 //! the sum of **all** frame bytes, header 19 included, zero (C2 p.22, example
 //! `19 5 29 2 25 13 0 163`). C1 p.14 says the header is excluded, but drivers that work on
 //! real Create 1 robots include it (libcreate `src/serial_stream.cpp`, `Apocrathia/Roomba`
-//! PR #3), and so does this decoder for both models (`shared/reference/open-interface.md` §4).
+//! PR #3), and so does this decoder for both models.
 
 use super::command::IdList;
 use super::model::Model;

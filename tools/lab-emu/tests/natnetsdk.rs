@@ -1,6 +1,6 @@
 //! OptiTrack's own Python client (natnetsdk 4.1.1 from PyPI) runs its sample start-up against
 //! the Motive emulator: NatNet 3.1 and 4.1, multicast and unicast, and in unicast the
-//! `"Bitstream,M.m"` switch (natnet.md §4.3). The client is the best evidence we have of what
+//! `"Bitstream,M.m"` switch. The client is the best evidence we have of what
 //! Motive sends; `natnetsdk_startup.py` drives it and checks what it decoded.
 //!
 //! The venv comes from `scripts/py-venv.sh` (run by `.ci/run`): `target/py-venv`, or the

@@ -57,7 +57,7 @@ def on_body(body_id, pos, rot):
 #   delivers to the interface address too). Bind to the group instead, as our hal client does;
 # - close() does not wake a recvfrom() blocked in another thread on Linux, so shutdown() would
 #   join its unicast data thread (whose socket receives nothing: frames come to the command
-#   socket, natnet.md §9) forever. A datagram to that socket wakes it; see the end.
+#   socket) forever. A datagram to that socket wakes it; see the end.
 bind = socket.socket.bind
 
 

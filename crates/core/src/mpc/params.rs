@@ -30,7 +30,7 @@ pub struct MpcParams {
     /// Upper bound on w, rad/s (≥ 0, > w_min). Default 0.5.
     pub w_max: f64,
     /// Distance between the wheels b, metres (> 0); used only with `wheel_speed_max`.
-    /// Default 0.235 (Create 2, open-interface.md §6).
+    /// Default 0.235 (Create 2, its OI specification).
     pub wheel_base: f64,
     /// Optional limit on each wheel's speed, m/s: |v ± w·b/2| ≤ this. The Create's real limit
     /// is 0.5. Default `None` (the thesis had only the boxes).

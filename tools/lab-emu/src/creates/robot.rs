@@ -1,7 +1,7 @@
 //! The robot side of the Open Interface: modes, command parser, sensor values, stream.
 //!
-//! Behaviour per the specs (C1 pp.6–14, C2 pp.7–22, summarised in
-//! `shared/reference/open-interface.md` §2–§8): Off until Start; drive and LED commands
+//! Behaviour per the specs (C1 pp.6–14, C2 pp.7–22; C1 and C2 as in `spfc_hal::oi`): Off until
+//! Start; drive and LED commands
 //! ignored in Off and Passive; Safe → Passive (motors stopped) on a wheel drop or a cliff
 //! while moving forward; incomplete commands wait for their data bytes; Sensors (142), Query
 //! List (149) and Stream (148, every 15 ms, checksummed, header included) with Pause/Resume

@@ -1,4 +1,4 @@
-//! The command port: answers what NatNet clients ask (natnet.md §3, §4, §9).
+//! The command port: answers what NatNet clients ask (as PacketClient.cpp and NatNetClient.py do).
 
 use super::{CLOCK_HZ, Shared, Subscriber};
 use spfc_hal::natnet::command::{
@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 fn sender(shared: &Shared) -> SenderRepr<'static> {
     let v = shared.args.version;
-    // Motive 3.x speaks NatNet 4.x, Motive 2.x NatNet 3.x (natnet.md §12 and the captures).
+    // Motive 3.x speaks NatNet 4.x, Motive 2.x NatNet 3.x (the captures).
     let app = if v.major >= 4 {
         [3, 1, 0, 0]
     } else {
@@ -54,7 +54,7 @@ fn bitstream_reply(v: Version, out: &mut [u8]) -> Option<usize> {
     emit_bare_text_response(&text[..n], out).ok()
 }
 
-/// `"Bitstream,M.m[.b.r]"`: switch what `from` receives (natnet.md §4.3: unicast only, as both
+/// `"Bitstream,M.m[.b.r]"`: switch what `from` receives (unicast only, as both
 /// OptiTrack samples allow it). Returns the NAT_RESPONSE code: 0 when switched, -1 when refused
 /// (multicast, a client that never connected, or a version outside 2.6 … the server's own).
 fn switch_version(shared: &Shared, from: SocketAddr, arg: &[u8]) -> i32 {

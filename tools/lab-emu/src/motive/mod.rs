@@ -174,7 +174,7 @@ pub(crate) struct Shared {
     pub clients: Mutex<Vec<Subscriber>>,
 }
 
-/// A client that sent NAT_CONNECT: frames go to its address (natnet.md §9) in its version.
+/// A client that sent NAT_CONNECT: frames go to its address in its version.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Subscriber {
     pub addr: SocketAddr,
@@ -182,7 +182,7 @@ pub(crate) struct Subscriber {
     /// The server's version until the client asks for another with `"Bitstream,M.m"`.
     pub version: Version,
     /// Set by a version switch; the next frame to this client carries the "bitstream version
-    /// changed" params bit (natnet.md §4.3, §7), then it is cleared.
+    /// changed" params bit, then it is cleared.
     pub changed: bool,
 }
 

@@ -14,7 +14,7 @@ use std::net::{SocketAddr, SocketAddrV4, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-/// Frame params bit 3: "bitstream version changed" (NatNetTypes.h, natnet.md §7), on the
+/// Frame params bit 3: "bitstream version changed" (NatNetTypes.h), on the
 /// first frame a client receives after a `"Bitstream,M.m"` switch; PacketClient 4.1 skips
 /// frames until it sees it.
 const PARAMS_BITSTREAM_CHANGED: i16 = 0x08;
@@ -22,7 +22,7 @@ const PARAMS_BITSTREAM_CHANGED: i16 = 0x08;
 /// Unicast clients silent for longer than this are dropped (the SDK keeps alive every ≤ 2 s).
 const CLIENT_TIMEOUT: Duration = Duration::from_secs(10);
 
-/// The data socket: bound to the data port (frames come *from* it, natnet.md §9); for
+/// The data socket: bound to the data port (frames come *from* it); for
 /// multicast, sending on the bound interface with loop-back on. On loopback the TTL is 0, so
 /// nothing leaves the host; on a lab network (`spfc demo --netns`) it is 1: one subnet.
 pub(crate) fn data_socket(args: &super::Args) -> io::Result<UdpSocket> {
