@@ -123,7 +123,9 @@ fn compare(page: &str, schema: &BTreeMap<String, BTreeSet<String>>) {
     }
     for s in &sections {
         if !schema.contains_key(s) && !schema[""].contains(s) {
-            problems.push(format!("[{s}]: documented table the file format does not have"));
+            problems.push(format!(
+                "[{s}]: documented table the file format does not have"
+            ));
         }
     }
     assert!(
@@ -145,7 +147,10 @@ fn outside(lo: f64, hi: f64) -> [f64; 2] {
     if lo.fract() == 0.0 && hi.fract() == 0.0 {
         [lo - 1.0, hi + 1.0]
     } else {
-        [lo - lo.abs().max(1e-3) * 0.01, hi + hi.abs().max(1e-3) * 0.01]
+        [
+            lo - lo.abs().max(1e-3) * 0.01,
+            hi + hi.abs().max(1e-3) * 0.01,
+        ]
     }
 }
 
@@ -169,12 +174,18 @@ fn check_ranges(page: &str, load: impl Fn(&str, &str, &str) -> bool) -> usize {
         checked += 1;
         for v in [lo, hi] {
             if !load(&r.section, &r.key, &toml_number(v)) {
-                problems.push(format!("[{}] {} = {v}: documented allowed, refused", r.section, r.key));
+                problems.push(format!(
+                    "[{}] {} = {v}: documented allowed, refused",
+                    r.section, r.key
+                ));
             }
         }
         for v in outside(lo, hi) {
             if load(&r.section, &r.key, &toml_number(v)) {
-                problems.push(format!("[{}] {} = {v}: documented refused, accepted", r.section, r.key));
+                problems.push(format!(
+                    "[{}] {} = {v}: documented refused, accepted",
+                    r.section, r.key
+                ));
             }
         }
     }
@@ -258,8 +269,9 @@ fn agent_file_reference_ranges_are_the_validators() {
             // `[formation] latency` is checked where the socket is bound, against the
             // formation the file names.
             Ok(c) => c.formation.as_ref().is_none_or(|f| {
-                let formation = Formation::parse("f.toml", &format!("{FORMATION}{MEMBERS}"), group_key())
-                    .expect("test formation");
+                let formation =
+                    Formation::parse("f.toml", &format!("{FORMATION}{MEMBERS}"), group_key())
+                        .expect("test formation");
                 f.bind_addr("a.toml", &formation, 1).is_ok()
             }),
             Err(_) => false,
@@ -279,9 +291,13 @@ fn group_key() -> spfc_wire::Key {
 }
 
 fn formation_schema() -> BTreeMap<String, BTreeSet<String>> {
-    let top = Formation::parse("f.toml", &format!("{UNKNOWN} = 1\n{FORMATION}{MEMBERS}"), group_key())
-        .unwrap_err()
-        .allowed;
+    let top = Formation::parse(
+        "f.toml",
+        &format!("{UNKNOWN} = 1\n{FORMATION}{MEMBERS}"),
+        group_key(),
+    )
+    .unwrap_err()
+    .allowed;
     let agents = Formation::parse(
         "f.toml",
         &format!("{FORMATION}{MEMBERS}{UNKNOWN} = 1\n"),
@@ -302,28 +318,29 @@ fn formation_file_reference_documents_every_key_and_only_those() {
 
 #[test]
 fn formation_file_reference_ranges_are_the_validators() {
-    let n = check_ranges(
-        "docs/reference/formation-file.md",
-        |section, key, value| {
-            let text = if section.is_empty() {
-                format!("{FORMATION}{key} = {value}\n{MEMBERS}")
-            } else {
-                // The first member's key (written after its own lines: the last one wins
-                // only if it is not a duplicate, so drop the default line first).
-                let members = MEMBERS.replacen("delta_s = 0.0\n", "", 1);
-                let members = members.replacen(
-                    "[agents.1]\n",
-                    &format!(
-                        "[agents.1]\n{key} = {value}\n{}",
-                        if key == "delta_s" { "" } else { "delta_s = 0.0\n" }
-                    ),
-                    1,
-                );
-                format!("{FORMATION}{members}")
-            };
-            Formation::parse("f.toml", &text, group_key()).is_ok()
-        },
-    );
+    let n = check_ranges("docs/reference/formation-file.md", |section, key, value| {
+        let text = if section.is_empty() {
+            format!("{FORMATION}{key} = {value}\n{MEMBERS}")
+        } else {
+            // The first member's key (written after its own lines: the last one wins
+            // only if it is not a duplicate, so drop the default line first).
+            let members = MEMBERS.replacen("delta_s = 0.0\n", "", 1);
+            let members = members.replacen(
+                "[agents.1]\n",
+                &format!(
+                    "[agents.1]\n{key} = {value}\n{}",
+                    if key == "delta_s" {
+                        ""
+                    } else {
+                        "delta_s = 0.0\n"
+                    }
+                ),
+                1,
+            );
+            format!("{FORMATION}{members}")
+        };
+        Formation::parse("f.toml", &text, group_key()).is_ok()
+    });
     assert!(n >= 8, "only {n} plain ranges checked");
 }
 
@@ -367,11 +384,17 @@ fn scenario_schema() -> BTreeMap<String, BTreeSet<String>> {
         ),
         (
             "realism".to_string(),
-            unknown("realism", format!("{SCENARIO_TOP}{SCENARIO_PATH}[realism]\n{u}")),
+            unknown(
+                "realism",
+                format!("{SCENARIO_TOP}{SCENARIO_PATH}[realism]\n{u}"),
+            ),
         ),
         (
             "fault".to_string(),
-            unknown("fault", format!("{SCENARIO_TOP}{SCENARIO_PATH}[[fault]]\n{u}")),
+            unknown(
+                "fault",
+                format!("{SCENARIO_TOP}{SCENARIO_PATH}[[fault]]\n{u}"),
+            ),
         ),
         // `[controller]` takes the agent file's [controller] keys (documented there).
         ("controller".to_string(), BTreeSet::new()),

@@ -101,7 +101,10 @@ fn every_relative_link_in_the_docs_resolves() {
             ));
         }
     }
-    assert!(checked > 50, "only {checked} links found: is the parser broken?");
+    assert!(
+        checked > 50,
+        "only {checked} links found: is the parser broken?"
+    );
     assert!(dead.is_empty(), "dead links:\n{}", dead.join("\n"));
     for p in PENDING {
         assert!(
@@ -128,7 +131,8 @@ fn normalise(p: &Path) -> PathBuf {
 
 #[test]
 fn the_link_parser_finds_links_and_skips_code() {
-    let text = "see [a](x.md) and ![b](img/y.png#top)\n```\n[c](not-a-link.md)\n```\n[d](https://e)";
+    let text =
+        "see [a](x.md) and ![b](img/y.png#top)\n```\n[c](not-a-link.md)\n```\n[d](https://e)";
     let got: Vec<String> = links(text).into_iter().map(|(_, t)| t).collect();
     assert_eq!(got, ["x.md", "img/y.png#top", "https://e"]);
 }
