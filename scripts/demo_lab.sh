@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The lab-conditions check: every scenario with `spfc demo` on the emulated lab under the lab
-# preset (hand placement σ 5 cm / 10°, 2 % wheel bias spread, mocap 12 ± 4 ms with 5 % dropped
+# preset (hand placement σ 5 cm / 10°, wheel bias σ 2 %, mocap 12 ± 4 ms with 5 % dropped
 # frames) and, each robot on a host of its own (--netns, root), 10 ± 5 ms and 10 % loss on
 # every robot's outgoing link. The clock keys of the preset are the sim's only (the demo says
 # so). Writes the table (`spfc results`) into docs/results/demo.md between <!-- results:demo-lab -->.

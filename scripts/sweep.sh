@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The seed sweep: `spfc sim` (release) for every scenario × seeds under the default conditions
 # (each scenario's own [realism]) and under the lab preset (`--preset lab`: hand placement
-# σ 5 cm / 10°, 2 % wheel bias spread, 10 % loss at 10 ± 5 ms, mocap 12 ± 4 ms with 5 % drops,
+# σ 5 cm / 10°, wheel bias σ 2 %, 10 % loss at 10 ± 5 ms, mocap 12 ± 4 ms with 5 % drops,
 # clocks ±20 ms / ±50 ppm, random phases, 0.3 ms from each step to its command), then
 # one table per scenario of the goal metrics against the goals (scripts/sweep_table.py).
 # "After forming" is the scenario's formed_after (5 s) after the synchronised start.

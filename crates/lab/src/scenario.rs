@@ -32,7 +32,7 @@ pub struct Realism {
     /// Per-wheel first-order lag (s).
     #[serde(default = "d_lag")]
     pub wheel_lag: f64,
-    /// Random per-robot wheel bias spread (fraction, e.g. 0.01 = ±1 %).
+    /// Per-wheel speed bias drawn once per robot from N(0, σ = this) (fraction, e.g. 0.01 = σ 1 %).
     #[serde(default = "d_spread")]
     pub wheel_spread: f64,
     /// Mocap frame rate (Hz).
