@@ -13,8 +13,10 @@ scenarios=${SCENARIOS:-triangle failure six twelve}
 spfc=./target/release/spfc
 mkdir -p "$out"
 net=()
+network=demo-loopback
 if [ "$(id -u)" -eq 0 ] && command -v ip >/dev/null; then
   net=(--netns --netem 10,5,10)
+  network=demo-netns
 else
   echo "demo_lab: not root: on loopback, without the network impairment" >&2
 fi
@@ -26,3 +28,5 @@ done
 $spfc results $(for s in $scenarios; do echo "$out/$s"; done) >"$out/table.md" || true
 cat "$out/table.md"
 scripts/tables.py splice docs/results/demo.md results:demo-lab "$out/table.md"
+scripts/tables.py stamp "$network" $(for s in $scenarios; do echo "$out/$s"; done) >"$out/stamp.md"
+scripts/tables.py splice docs/results/demo.md results:demo-lab-stamp "$out/stamp.md"

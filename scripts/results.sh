@@ -6,7 +6,8 @@
 #   - docs/results/simulation.md "sim": the same scenarios lockstep, seed 1;
 #   - docs/results/simulation.md "sim-seeds": every scenario lockstep for seeds 1..SEEDS
 #     (default 10).
-# Update the stamp above each table (date, commit, CPUs, SCHED_FIFO) when you commit them.
+# Each table's stamp (date, commit, CPUs, SCHED_FIFO and pinning from the agents' summary.json,
+# loopback) is rewritten with it (`scripts/tables.py stamp`).
 # Usage: scripts/results.sh [OUT_DIR]   (default results/; SCENARIOS, SEEDS, SKIP_DEMO=1)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -23,6 +24,8 @@ if [ -z "${SKIP_DEMO:-}" ]; then
   done
   $spfc results $(for s in $scenarios; do echo "$out/demo/$s"; done) >"$out/demo.md"
   scripts/tables.py splice docs/results/demo.md results:demo "$out/demo.md"
+  scripts/tables.py stamp demo-loopback $(for s in $scenarios; do echo "$out/demo/$s"; done) >"$out/demo-stamp.md"
+  scripts/tables.py splice docs/results/demo.md results:demo-stamp "$out/demo-stamp.md"
 fi
 for s in $scenarios; do
   for seed in $(seq 1 "$seeds"); do
@@ -34,4 +37,7 @@ $spfc results $(for s in $scenarios; do echo "$out/sim/$s/seed1"; done) >"$out/s
 scripts/tables.py splice docs/results/simulation.md results:sim "$out/sim.md"
 scripts/tables.py sim-sweep "$out/sim" >"$out/sim-seeds.md"
 scripts/tables.py splice docs/results/simulation.md results:sim-seeds "$out/sim-seeds.md"
+scripts/tables.py stamp sim >"$out/sim-stamp.md"
+scripts/tables.py splice docs/results/simulation.md results:sim-stamp "$out/sim-stamp.md"
+scripts/tables.py splice docs/results/simulation.md results:sim-seeds-stamp "$out/sim-stamp.md"
 echo "results: docs/results/demo.md and docs/results/simulation.md rewritten from $out/" >&2

@@ -5,6 +5,9 @@
         <!-- MARKER --> and <!-- /MARKER --> in FILE by TABLE_FILE's text
     scripts/tables.py sim-sweep DIR                   docs/results/simulation.md's seed table from
         DIR/SCENARIO/seedN/metrics.json (seed 1 and the worst of every seed there)
+    scripts/tables.py stamp KIND DIR...               the stamp above a table: date, commit,
+        CPUs, and for KIND demo-loopback / demo-netns what the agents' summary.json files in
+        DIR/agent*/ say about SCHED_FIFO and CPU pinning; KIND sim for lockstep runs
 
 Called by scripts/results.sh; nothing here invents a number: every cell is read from a file.
 """
@@ -97,10 +100,51 @@ def splice(file, marker, table_file):
     p.write_text(pat.sub(lambda m: m.group(1) + table + m.group(2), text, count=1))
 
 
+def stamp(kind, dirs):
+    """One blockquote line saying when, where and how the runs in `dirs` were made."""
+    import datetime
+    import os
+    import subprocess
+
+    def git(*args):
+        r = subprocess.run(["git", *args], capture_output=True, text=True)
+        return r.stdout.strip() if r.returncode == 0 else ""
+
+    commit = git("rev-parse", "--short", "HEAD") or "unknown"
+    # The tables being rewritten do not make the tree "changed"; anything else does.
+    changed = [l for l in git("status", "--porcelain").splitlines()
+               if not l[3:].startswith(("docs/results/", "results/"))]
+    if changed:
+        commit += " with uncommitted changes"
+    cpus = len(os.sched_getaffinity(0))
+    parts = [f"Measured {datetime.date.today().isoformat()} at commit {commit}",
+             f"{cpus} CPUs"]
+    if kind == "sim":
+        parts.append("lockstep on a virtual clock (the numbers do not depend on the computer)")
+    elif kind in ("demo-loopback", "demo-netns"):
+        agents = granted = pinned = 0
+        for d in dirs:
+            for f in sorted(pathlib.Path(d).glob("agent*/summary.json")):
+                rt = json.loads(f.read_text()).get("realtime", {})
+                agents += 1
+                granted += bool(rt.get("granted"))
+                pinned += any(t.get("cpu") is not None for t in rt.get("threads", []))
+        parts.append(f"SCHED_FIFO and memory lock granted to {granted} of {agents} agents")
+        parts.append("agents free (no CPU pinning)" if pinned == 0
+                     else f"{pinned} of {agents} agents pinned to a CPU")
+        parts.append("loopback network" if kind == "demo-loopback"
+                     else "each process in a network namespace")
+    else:
+        sys.exit(f"stamp: unknown kind {kind!r} (demo-loopback, demo-netns, sim)")
+    print("> **Stamp.** " + ", ".join(parts) + ".")
+
+
 if __name__ == "__main__":
     if len(sys.argv) == 5 and sys.argv[1] == "splice":
         splice(*sys.argv[2:])
     elif len(sys.argv) == 3 and sys.argv[1] == "sim-sweep":
         sim_sweep(sys.argv[2])
+    elif len(sys.argv) >= 3 and sys.argv[1] == "stamp":
+        stamp(sys.argv[2], sys.argv[3:])
     else:
         sys.exit(__doc__)
