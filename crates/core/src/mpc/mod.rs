@@ -1,4 +1,4 @@
-//! The spatial model predictive controller (algorithm.md §4–§5), solved by SQP whose QPs go to
+//! The spatial model predictive controller (docs/concepts/method.md §4–§5), solved by SQP whose QPs go to
 //! a dense dual active set on the condensed problem (Clarabel as reference and fallback).
 //!
 //! Per control period the executive gives the curvature ahead κ_0..κ_{Np−1}, the agent's
@@ -20,7 +20,7 @@
 //! | `instance.rs` | recorded instances and the shipped hard set's episodes |
 //! | `hard.rs` | the hard set's reference optimum (polish, replay) and its optimality test |
 //!
-//! `docs/mpc.md` explains the choices (no wrap in the prediction, the ṡ guard, the rate-limit
+//! `docs/concepts/mpc.md` explains the choices (no wrap in the prediction, the ṡ guard, the rate-limit
 //! conservatism) and how to tune the weights with `spfc solve`.
 
 mod active_set;
