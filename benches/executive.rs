@@ -3,11 +3,15 @@
 //! CPU % and RSS of the `spfc run` process.
 //!
 //! Run: `cargo bench --bench executive [-- --load N] [--repeat K] [--priority P|none]
-//! [--cpu auto|N|none] [--pin]`
+//! [--cpu auto|N|none[,…]] [--pin] [--no-quiet]`
 //! (SPFC_BENCH_SECS per phase, default 30; needs `cyclictest` from Debian's rt-tests for the
 //! comparison column). `--load N` runs a second phase with N CPU hogs at normal priority and
 //! prints it beside the quiet one; cyclictest runs at the control loop's SCHED_FIFO priority in
-//! each phase. SPFC_BENCH_READ_TIMEOUT_MS sets the agent's `robot.read_timeout_ms`.
+//! each phase. `--cpu auto,none` measures each setting in turn within every repeat, so the
+//! side-by-side table compares them under the same conditions; `--no-quiet` runs the loaded
+//! phase only (a soak: `SPFC_BENCH_SECS=600 … --load 2 --no-quiet --cpu auto`). The table's
+//! max columns are the stalls: a real-time thread that stopped for a period shows there.
+//! SPFC_BENCH_READ_TIMEOUT_MS sets the agent's `robot.read_timeout_ms`.
 
 use latency_hist::log::{Log, Window, merge_stages};
 use latency_hist::report::Summary;
@@ -111,7 +115,7 @@ fn print_stages(title: &str, stages: &[(String, hdrhistogram::Histogram<u64>)]) 
 /// Command line: `--load N` (CPU hogs in a second phase), `--repeat K` (quiet + loaded
 /// phases K times, medians printed), `--priority P|none` (the agent's `[threads] priority`),
 /// `--cpu auto|N|none` (its `[threads] cpu`; cyclictest runs on that CPU too),
-/// `--pin` (the emulator on CPU 0; the hogs free).
+/// `--pin` (the emulator on CPU 0; the hogs free), `--no-quiet` (the loaded phase only).
 #[derive(Debug, Clone)]
 struct Opts {
     secs: f64,
@@ -120,7 +124,10 @@ struct Opts {
     priority: Option<String>,
     /// The agent's `[threads] cpu` as written (`None`: the default, "none").
     cpu: Option<String>,
+    /// Every `--cpu` setting to measure, in turn (`[None]` without the flag).
+    cpus: Vec<Option<String>>,
     pin: bool,
+    no_quiet: bool,
     /// The emulator drops no frames and never loses tracking (`--mocap-drop 0 --mocap-lost 0`).
     no_drops: bool,
 }
@@ -135,7 +142,9 @@ fn opts() -> Opts {
         repeat: 1,
         priority: None,
         cpu: None,
+        cpus: vec![None],
         pin: false,
+        no_quiet: false,
         no_drops: false,
     };
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -150,8 +159,14 @@ fn opts() -> Opts {
             "--load" => o.load = num("--load"),
             "--repeat" => o.repeat = num("--repeat").max(1),
             "--priority" => o.priority = it.next().cloned(),
-            "--cpu" => o.cpu = it.next().cloned(),
+            "--cpu" => {
+                let list = it
+                    .next()
+                    .expect("--cpu needs auto, N or none (comma-separated)");
+                o.cpus = list.split(',').map(|c| Some(c.to_string())).collect();
+            }
             "--pin" => o.pin = true,
+            "--no-quiet" => o.no_quiet = true,
             "--no-drops" => o.no_drops = true,
             _ => {} // cargo bench passes --bench
         }
@@ -209,6 +224,13 @@ impl Phase {
             .iter()
             .find(|(t, _)| t == spfc_logs::stages::POSE_AGE)
             .map(|(_, h)| h.count_between(8_333_000, u64::MAX) as f64)
+    }
+
+    fn max(&self, tag: &str) -> Option<f64> {
+        self.steady
+            .iter()
+            .find(|(t, _)| t == tag)
+            .map(|(_, h)| h.max() as f64 / 1e3)
     }
 
     fn p(&self, tag: &str, q: f64) -> Option<f64> {
@@ -445,49 +467,66 @@ fn median(mut v: Vec<f64>) -> Option<f64> {
 }
 
 fn main() {
-    let o = opts();
-    let mut runs: Vec<Vec<Phase>> = Vec::new();
-    for r in 0..o.repeat {
-        let mut phases = vec![run_phase(&o, 0)];
-        if o.load > 0 {
-            phases.push(run_phase(&o, o.load));
-        }
-        println!(
-            "spfc run on the emulated lab, {:.0} s per phase, 10 Hz control, 120 Hz mocap (repeat {}/{})",
-            o.secs,
-            r + 1,
-            o.repeat
-        );
-        for ph in &phases {
-            print_phase(&o, ph);
+    let base = opts();
+    let mut loads = Vec::new();
+    if !base.no_quiet {
+        loads.push(0);
+    }
+    if base.load > 0 {
+        loads.push(base.load);
+    }
+    // One column per (cpu setting, load), every setting measured in each repeat.
+    let mut runs: Vec<Vec<(String, Phase)>> = Vec::new();
+    for r in 0..base.repeat {
+        let mut phases = Vec::new();
+        for cpu in &base.cpus {
+            let o = Opts {
+                cpu: cpu.clone(),
+                ..base.clone()
+            };
+            for &load in &loads {
+                let ph = run_phase(&o, load);
+                println!(
+                    "spfc run on the emulated lab, {:.0} s, 10 Hz control, 120 Hz mocap, cpu = {} (repeat {}/{})",
+                    o.secs,
+                    cpu.as_deref().unwrap_or("default"),
+                    r + 1,
+                    o.repeat
+                );
+                print_phase(&o, &ph);
+                phases.push((cpu.clone().unwrap_or("default".into()), ph));
+            }
         }
         runs.push(phases);
     }
-    // Side by side: quiet and loaded, medians over the repeats (steady state, µs).
-    let cols = runs[0].len();
+    // Side by side: every setting and load, medians over the repeats (steady state, µs).
     println!(
         "\n== side by side, steady state, median of {} repeat(s), µs{}",
-        o.repeat,
-        if o.no_drops {
+        base.repeat,
+        if base.no_drops {
             " (emulator drops no frames)"
         } else {
             ""
         }
     );
-    println!(
-        "{:<10} {:>9} {:>9} {:>13} {:>11} {:>14} {:>15} {:>14}",
+    let heads = [
+        "cpu",
         "phase",
         "e2e p50",
         "e2e p99",
+        "e2e max",
         "pose age p99",
         "jitter p99",
+        "jitter max",
         "cyclictest p99",
-        "control step p99",
-        "missed frames"
-    );
-    for c in 0..cols {
+        "step p99",
+        "missed frames",
+    ];
+    println!("| {} |", heads.join(" | "));
+    println!("|{}", "---|".repeat(heads.len()));
+    for c in 0..runs[0].len() {
         let col = |f: &dyn Fn(&Phase) -> Option<f64>| {
-            median(runs.iter().filter_map(|r| f(&r[c])).collect())
+            median(runs.iter().filter_map(|r| f(&r[c].1)).collect())
                 .map_or("-".into(), |v| format!("{v:.0}"))
         };
         let ct = |ph: &Phase| {
@@ -496,20 +535,24 @@ fn main() {
                 .filter(|r| !r.is_empty())
                 .map(|r| quantile_us(r, 0.99) as f64)
         };
-        println!(
-            "{:<10} {:>9} {:>9} {:>13} {:>11} {:>14} {:>15} {:>14}",
-            if runs[0][c].load == 0 {
+        let (cpu, first) = &runs[0][c];
+        let cells = [
+            cpu.clone(),
+            if first.load == 0 {
                 "quiet".to_string()
             } else {
-                format!("{} hogs", runs[0][c].load)
+                format!("{} hogs", first.load)
             },
             col(&|p| p.p(spfc_logs::stages::E2E, 0.5)),
             col(&|p| p.p(spfc_logs::stages::E2E, 0.99)),
+            col(&|p| p.max(spfc_logs::stages::E2E)),
             col(&|p| p.p(spfc_logs::stages::POSE_AGE, 0.99)),
             col(&|p| p.p(spfc_logs::stages::JITTER, 0.99)),
+            col(&|p| p.max(spfc_logs::stages::JITTER)),
             col(&ct),
             col(&|p| p.p(spfc_logs::stages::CONTROL_STEP, 0.99)),
             col(&|p| p.missed_frames()),
-        );
+        ];
+        println!("| {} |", cells.join(" | "));
     }
 }

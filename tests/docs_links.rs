@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 /// Targets that another branch creates; a link to them is allowed until that branch lands.
 /// Remove an entry once the file exists (the test says so).
-const PENDING: &[&str] = &["docs/concepts/realtime.md"];
+const PENDING: &[&str] = &[];
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))

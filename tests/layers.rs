@@ -1,4 +1,4 @@
-//! The crates' layering rules (docs/architecture.md), checked on `cargo metadata`'s resolved
+//! The crates' layering rules (docs/concepts/architecture.md), checked on `cargo metadata`'s resolved
 //! graph (normal dependencies, transitively; dev-dependencies do not ship):
 //! - spfc-core uses no I/O, thread, plotting, randomness or lab crate, and no spfc crate but
 //!   spfc-wire; its sources (outside their test modules) touch no file, socket, thread or clock;
@@ -88,6 +88,7 @@ fn the_crates_keep_their_layers() {
         "spfc-config",
         "spfc-logs",
         "spfc-wire",
+        "spfc-handoff",
     ] {
         assert!(g.contains_key(c), "{c} is not in the workspace");
     }
@@ -118,6 +119,13 @@ fn the_crates_keep_their_layers() {
         &["tiny_http", "tungstenite", "latency-hist"],
     );
     assert_none_of(&g, "spfc-lab", &["spfc-agent"]);
+    // The hand-offs stand alone, and no channel crate is under them (triple_buffer takes
+    // only crossbeam-utils' CachePadded).
+    assert_none_of(
+        &g,
+        "spfc-handoff",
+        &["crossbeam-channel", "spfc-hal", "spfc-core", "spfc-logs"],
+    );
     // The rules can fail: the binary on top links everything.
     assert!(closure(&g, "spfc").contains("spfc-agent"));
     assert!(closure(&g, "spfc").contains("spfc-lab"));

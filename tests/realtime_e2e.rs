@@ -1,4 +1,4 @@
-//! Real time by default (issue 23), end to end: `spfc run` on the emulated lab asks for
+//! Real time by default, end to end: `spfc run` on the emulated lab asks for
 //! SCHED_FIFO per thread role and locks its memory; the kernel's view of its threads
 //! (/proc/PID/task) agrees with what summary.json says; without the privilege (RLIMIT_RTPRIO 0,
 //! CAP_SYS_NICE and CAP_IPC_LOCK dropped, as the doctor tests do) it still drives and says so
@@ -115,9 +115,10 @@ fn default_config_runs_each_thread_at_its_role_priority() {
     assert_eq!(fifo_of(&r.threads, "spfc-serial"), Some(80));
     assert_eq!(fifo_of(&r.threads, "spfc-mocap"), Some(79));
     assert_eq!(fifo_of(&r.threads, "spfc-control"), Some(78));
-    // Free by default ([threads] cpu = "none"): each may run on any allowed CPU.
+    // One CPU for the chain by default ([threads] cpu = "auto"); the others stay free.
+    let last = spfc_hal::rt::auto_cpu().unwrap();
     for name in RT_THREADS {
-        assert_eq!(thread(&r.threads, name).cpus, my_cpus(), "{name}");
+        assert_eq!(thread(&r.threads, name).cpus, last.to_string(), "{name}");
     }
     assert_eq!(thread(&r.threads, "spfc-log").cpus, my_cpus());
     assert_eq!(r.summary["realtime"]["granted"], true, "{}", r.summary);
@@ -196,23 +197,19 @@ fn priority_none_opts_out_without_a_warning() {
     assert!(!r.stderr.contains("warning: real time"), "{}", r.stderr);
 }
 
-/// `cpu = "auto"` (as root, where SCHED_FIFO is granted): the three chain threads share the
-/// last allowed CPU and say so; the normal-priority threads stay free.
+/// `cpu = "none"` (as root, SCHED_FIFO granted): the chain threads run free, on any allowed
+/// CPU, and the report gives no CPU.
 #[test]
-fn cpu_auto_puts_the_chain_on_the_last_cpu() {
+fn cpu_none_leaves_the_chain_free() {
     if !is_root() {
-        eprintln!("SKIPPED: not root, SCHED_FIFO (which auto waits for) may be refused here");
+        eprintln!("SKIPPED: not root, SCHED_FIFO may be refused here");
         return;
     }
-    let r = run("rt-auto", "[threads]\ncpu = \"auto\"\n", None);
+    let r = run("rt-free", "[threads]\ncpu = \"none\"\n", None);
     assert!(r.drove, "{}", r.stderr);
-    let last = spfc_hal::rt::auto_cpu().unwrap();
     for name in RT_THREADS {
-        assert_eq!(thread(&r.threads, name).cpus, last.to_string(), "{name}");
-        assert_eq!(
-            reported(&r.summary, name)["cpu"].as_u64(),
-            Some(last as u64)
-        );
+        assert_eq!(thread(&r.threads, name).cpus, my_cpus(), "{name}");
+        assert_eq!(reported(&r.summary, name)["cpu"], Value::Null, "{name}");
     }
-    assert_eq!(thread(&r.threads, "spfc-log").cpus, my_cpus());
+    assert_eq!(fifo_of(&r.threads, "spfc-control"), Some(78));
 }

@@ -315,3 +315,114 @@ fn count_taken(c: &WireCounters, op: &Operator, stored: bool) {
     };
     counter.fetch_add(1, Ordering::Relaxed);
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ringbuf::HeapRb;
+    use ringbuf::traits::Split;
+
+    #[test]
+    fn probes_are_answered_at_200_per_second_at_most() {
+        let mut l = ProbeLimiter::new();
+        // A flood of 10 000 probes in one second (0.1 ms apart): the burst of 200, then one per
+        // 5 ms: 400 in all.
+        let answered = (0..10_000).filter(|k| l.allow(*k as f64 * 1e-4)).count();
+        assert!((398..=401).contains(&answered), "{answered} answered");
+        // latency-hist ping's default 100 Hz is never limited.
+        let mut l = ProbeLimiter::new();
+        assert!((0..1000).all(|k| l.allow(k as f64 * 0.01)));
+    }
+
+    /// What `spfc-persist` forwarded, with the stored number at the moment it was forwarded.
+    fn persist_run(
+        file: std::path::PathBuf,
+        feed: &[(u64, Command)],
+    ) -> (Vec<(u64, String)>, Arc<WireCounters>) {
+        let (mut tx, rx) = HeapRb::<Taken>::new(8).split();
+        let (to_ctl, mut from) = HeapRb::<Taken>::new(8).split();
+        let wake = Arc::new(Event::new());
+        let stops = Arc::new(AtomicU64::new(0));
+        let counters = Arc::new(WireCounters::default());
+        let stop = Arc::new(AtomicBool::new(false));
+        let t = {
+            let (wake, stops, counters, stop, file) = (
+                wake.clone(),
+                stops.clone(),
+                counters.clone(),
+                stop.clone(),
+                file.clone(),
+            );
+            std::thread::spawn(move || persist(rx, wake, stops, to_ctl, file, 0, counters, stop))
+        };
+        let mut got = Vec::new();
+        for &(number, c) in feed {
+            // As the consensus thread does: the stop-all's number is raised before it is queued.
+            if c == Command::StopAll {
+                stops.fetch_max(number, Ordering::SeqCst);
+            }
+            assert!(
+                tx.try_push(Taken {
+                    number,
+                    op: Operator::Command(c)
+                })
+                .is_ok()
+            );
+            wake.notify();
+            let t0 = Instant::now();
+            // Whatever is forwarded, the file already holds its number.
+            while t0.elapsed() < Duration::from_millis(500) {
+                if let Some(t) = from.try_pop() {
+                    let stored = std::fs::read_to_string(&file).unwrap_or_default();
+                    got.push((t.number, stored.trim().to_string()));
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
+        stop.store(true, Ordering::SeqCst);
+        wake.notify();
+        t.join().unwrap();
+        (got, counters)
+    }
+
+    #[test]
+    fn the_operator_number_is_stored_before_anything_is_forwarded_and_a_stop_is_not_queued() {
+        let dir = std::env::temp_dir().join(format!("spfc-persist-{}", std::process::id()));
+        let file = dir.join("state/operator.last");
+        let _ = std::fs::remove_dir_all(&dir);
+        let (got, c) = persist_run(
+            file.clone(),
+            &[
+                (10, Command::Resume),
+                (12, Command::StopAll),
+                (13, Command::Resume),
+            ],
+        );
+        // The resumes reach the control loop after their numbers are on disk; the stop-all,
+        // acted on through the sticky number, does not wait in the queue.
+        assert_eq!(got, vec![(10, "10".into()), (13, "13".into())]);
+        assert_eq!(c.commands.load(Ordering::Relaxed), 3);
+        assert_eq!(
+            spfc_config::operator_number::load_operator_number(&file),
+            Ok(13)
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_number_that_cannot_be_stored_refuses_the_command_but_never_a_stop() {
+        // A state file under a regular file cannot be created.
+        let (got, c) = persist_run(
+            "/dev/null/operator.last".into(),
+            &[(20, Command::StopAll), (21, Command::Resume)],
+        );
+        assert!(got.is_empty(), "nothing forwarded unpersisted: {got:?}");
+        assert_eq!(c.op_unpersisted.load(Ordering::Relaxed), 1, "the resume");
+        assert_eq!(
+            c.commands.load(Ordering::Relaxed),
+            1,
+            "the stop, counted as taken"
+        );
+    }
+}

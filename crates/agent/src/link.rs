@@ -51,7 +51,7 @@ impl Link {
             .iter()
             .filter_map(|n| formation.member(*n))
             .map(|m| m.address)
-            // The lab station (issue 18) hears every agent's state too.
+            // The lab station hears every agent's state too.
             .chain(formation.station)
             .collect();
         sock.set_nonblocking(true).ok()?;

@@ -86,7 +86,7 @@ where
         grants: grants.clone(),
     };
     let wire = Arc::new(WireCounters::default());
-    // The lab station's status report (issue 18): the control loop fills the board.
+    // The lab station's status report: the control loop fills the board.
     let step_p99 = Arc::new(AtomicU64::new(0));
     let (link, consensus_thread, persist_thread, status) = match formation {
         Some(f) => {

@@ -1,4 +1,4 @@
-//! The agent's status report to the lab station (issue 18, [`spfc_wire::report`]).
+//! The agent's status report to the lab station ([`spfc_wire::report`]).
 //!
 //! The control loop publishes what it knows after each step into a [`Board`] of atomics
 //! (relaxed stores: no lock, no allocation, no I/O); the latency monitor publishes the

@@ -215,10 +215,9 @@ pub struct ThreadsSection {
     #[serde(default)]
     pub priority: PrioritySetting,
     /// CPU of the real-time threads (serial, mocap, control, consensus): `"auto"` (the last
-    /// allowed CPU, once SCHED_FIFO is granted), a CPU number, or `"none"`. Default "none":
-    /// pinned, a thread cannot leave its CPU to one that spins above it
-    /// (docs/concepts/realtime.md); "auto" keeps one agent's hand-offs on one CPU
-    /// (`spfc_hal::rt::Affinity`).
+    /// allowed CPU, once SCHED_FIFO is granted), a CPU number, or `"none"` (free). Default
+    /// "auto": one agent's hand-offs stay on one CPU (`spfc_hal::rt::Affinity`,
+    /// docs/concepts/realtime.md).
     #[serde(default)]
     pub cpu: CpuSetting,
     /// CPU for the control loop alone, overriding `cpu` for it; none = as `cpu`.
@@ -250,7 +249,7 @@ pub enum CpuSetting {
 
 impl Default for CpuSetting {
     fn default() -> Self {
-        CpuSetting::Word("none".into())
+        CpuSetting::Word("auto".into())
     }
 }
 

@@ -82,10 +82,10 @@ fn real_time_is_the_default_and_none_opts_out() {
 }
 
 #[test]
-fn real_time_threads_are_free_by_default_and_share_a_cpu_when_asked() {
+fn real_time_threads_share_a_cpu_by_default_and_are_free_when_asked() {
     use spfc_hal::rt::Affinity;
     let c = parse("a.toml", GOOD).unwrap();
-    assert_eq!(c.threads.cpu.affinity(), Affinity::Free);
+    assert_eq!(c.threads.cpu.affinity(), Affinity::Auto);
     assert_eq!(
         with_threads("cpu = \"auto\"")
             .unwrap()

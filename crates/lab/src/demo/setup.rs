@@ -127,15 +127,12 @@ pub fn write_formation(s: &Scenario, ports: &Ports, out: &Path) -> std::io::Resu
 pub fn write_agents(s: &Scenario, ports: &Ports, out: &Path) -> std::io::Result<Vec<PathBuf>> {
     let mut files = Vec::new();
     let controller: String = toml::to_string(&s.controller).unwrap_or_default();
-    // The agents' real-time threads stay free, as by default (`[threads] cpu = "none"`):
-    // pinned, an agent whose own thread spins above its control loop hung
-    // (docs/concepts/realtime.md). With `SPFC_DEMO_PIN=1` they take the allowed CPUs in turn
-    // from the last one down.
+    // Each agent's real-time chain on one CPU, as `[threads] cpu = "auto"` does for one
+    // agent: the agents take the allowed CPUs in turn from the last one down
+    // (docs/concepts/realtime.md). Without SCHED_FIFO, nothing is pinned.
     let mut cpus = spfc_hal::rt::allowed_cpus();
     cpus.reverse();
-    if std::env::var_os("SPFC_DEMO_PIN").is_none_or(|v| v != "1")
-        || spfc_hal::rt::fifo_allowed(spfc_hal::rt::DEFAULT_PRIORITY).is_err()
-    {
+    if spfc_hal::rt::fifo_allowed(spfc_hal::rt::DEFAULT_PRIORITY).is_err() {
         cpus.clear();
     }
     for (i, m) in s.formation.members().iter().enumerate() {
