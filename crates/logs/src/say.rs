@@ -7,7 +7,8 @@
 //! time), formats the line on its stack into fixed-size records and publishes them on that
 //! ring in one step ([`spfc_handoff::Ring`], wait-free); one writer thread, made by [`init`]
 //! before the executive starts its threads, collects the rings in the order the lines were
-//! said and writes them. A full ring counts the line as dropped; a line longer than
+//! said and writes them. A full ring counts the line as dropped (a thread beyond the 64 that
+//! hold rings writes its own lines to stderr); a line longer than
 //! [`MAX_LEN`] bytes is cut with "…". The writer ignores write errors, so a lost terminal costs
 //! the messages, never the control loop.
 
@@ -141,7 +142,9 @@ impl fmt::Write for Pieces {
 pub fn send_fmt(args: fmt::Arguments<'_>) {
     let s = sink();
     let Some(i) = my_ring(s) else {
-        s.dropped.fetch_add(1, Ordering::Relaxed);
+        // Every ring is held (a process with more than RINGS threads that speak; the
+        // executive has about ten): this thread writes its line itself, ignoring errors.
+        let _ = writeln!(std::io::stderr(), "{args}");
         return;
     };
     let mut p = Pieces {
