@@ -227,3 +227,57 @@ fn executive_and_simulator_command_the_same_wheels_bit_for_bit() {
     assert!(reports > 200, "only {reports} reports");
     assert!(exec.team().unwrap().started());
 }
+
+/// The executive's operator path: a stop-all arrives as a sticky number (never queued), plans
+/// and resumes through the persister's queue. A resume sent before the newest stop-all does
+/// not release it, whichever arrives first; a newer one does.
+#[test]
+fn a_resume_older_than_the_newest_stop_all_never_releases_it() {
+    use spfc_agent::consensus::{Operator, Taken};
+    use spfc_wire::command::Command;
+    use std::sync::atomic::{AtomicU64, Ordering};
+    let sc = Scenario::load(&resolve("triangle")).unwrap();
+    let f = formation();
+    let cfg = spfc_lab::sim::agent_config(&sc, 1).unwrap();
+    let mut agent = Agent::new(
+        cfg.agent_settings(Some(&f)),
+        Some(sc.path.clone()),
+        Some((&f, 0.002)),
+    )
+    .unwrap();
+    let (_ring_in, ring_out) = HeapRb::<Inbound>::new(8).split();
+    let (mut ops_tx, ops_rx) = HeapRb::<Taken>::new(8).split();
+    let stop_all = Arc::new(AtomicU64::new(0));
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let wire = Arc::new(WireCounters::default());
+    let mut link = Link::new(
+        &f,
+        1,
+        ring_out,
+        (ops_rx, stop_all.clone()),
+        sock,
+        wire,
+        "agent1".into(),
+    )
+    .unwrap();
+    let held = |a: &Agent| a.team().unwrap().operator_stopped();
+    let resume = |number| Taken {
+        number,
+        op: Operator::Command(Command::Resume),
+    };
+    // Resume 5 still queued when stop-all 6 is raised: the stop holds.
+    assert!(ops_tx.try_push(resume(5)).is_ok());
+    stop_all.store(6, Ordering::SeqCst);
+    link.operator(&mut agent, 1.0);
+    assert!(held(&agent), "stop-all 6 holds, resume 5 is older");
+    // Resume 7 releases it.
+    assert!(ops_tx.try_push(resume(7)).is_ok());
+    link.operator(&mut agent, 1.1);
+    assert!(!held(&agent), "resume 7 is newer than the stop-all");
+    // Stop-all 9 raised while resume 8 waits behind it in the queue: both are seen in one
+    // period, the stop first, and the older resume does not undo it.
+    assert!(ops_tx.try_push(resume(8)).is_ok());
+    stop_all.store(9, Ordering::SeqCst);
+    link.operator(&mut agent, 1.2);
+    assert!(held(&agent), "stop-all 9 holds, resume 8 is older");
+}

@@ -87,7 +87,14 @@ impl Link {
                 // Acted on through the sticky number, never through the queue.
                 Operator::Command(Command::StopAll) => {}
                 // A resume sent before the newest stop-all must not release it.
-                Operator::Command(Command::Resume) if number < self.stop_acted => {}
+                Operator::Command(Command::Resume) if number < self.stop_acted => {
+                    spfc_logs::say!(
+                        "{}: t={now:.2}s operator resume {number} ignored: sent before the \
+                         stop-all {} that holds",
+                        self.prefix,
+                        self.stop_acted
+                    );
+                }
                 Operator::Command(Command::Resume) => {
                     if agent.operator_resume() {
                         spfc_logs::say!("{}: t={now:.2}s operator resume", self.prefix);
