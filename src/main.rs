@@ -41,6 +41,8 @@ enum Command {
     Results(cli::results::Args),
     /// Run a formation scenario lockstep on a virtual clock (faster than real time).
     Sim(cli::sim::Args),
+    /// Compare two configurations over the same seeds on the lockstep simulator.
+    Sweep(cli::sweep::Args),
     /// Started by `spfc run`: stops the robot if the executive dies without a word.
     #[command(hide = true)]
     Guard(cli::guard::Args),
@@ -64,6 +66,7 @@ fn main() -> ExitCode {
         Command::Doctor(a) => cli::doctor::run(a),
         Command::Demo(a) => cli::demo::run(a),
         Command::Results(a) => cli::results::run(a),
+        Command::Sweep(a) => cli::sweep::run(a),
         Command::LabEmu(a) => lab_emu::run(*a),
         Command::Sim(a) => cli::sim::run(a),
         Command::Guard(a) => cli::guard::run(a),

@@ -2,7 +2,7 @@
 //! emulated lab, with the metrics table and the thesis's numbers beside ours.
 
 use spfc_lab::demo::{self, DemoOptions};
-use spfc_lab::scenario::{self, Scenario};
+use spfc_lab::scenario;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -13,7 +13,8 @@ pub struct Args {
     /// Scenario name (config/scenarios/NAME.toml) or a scenario file.
     #[arg(long, default_value = "triangle")]
     pub scenario: String,
-    /// Output folder (configs, logs, truth, metrics.json, plots).
+    /// Output folder (configs, logs, truth, metrics.json, plots); an existing one is cleared
+    /// only if spfc made it. Default: a new demo-out/SCENARIO-YYYYMMDD-HHMMSS (UTC).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Seed of the emulator's noise and start errors.
@@ -65,17 +66,22 @@ pub struct Args {
     /// Set one `[realism]` key after the preset (repeatable), e.g. --realism mocap_jitter_ms=4.
     #[arg(long = "realism", value_name = "KEY=VALUE")]
     pub realism: Vec<String>,
+    /// Change one key for this run (repeatable), as in `spfc sim`: controller.w_ey=300,
+    /// formation_file.gain=1.5, scenario.duration=60.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 pub fn run(a: Args) -> ExitCode {
-    let file = scenario::resolve(&a.scenario);
-    let mut s = match Scenario::load(&file) {
+    let s = match super::sim::load_scenario(
+        &a.scenario,
+        a.preset.as_deref(),
+        &a.set,
+        &a.realism,
+    ) {
         Ok(s) => s,
         Err(e) => return super::usage_error(e),
     };
-    if let Err(e) = scenario::realism::apply(&mut s, a.preset.as_deref(), &a.realism) {
-        return super::usage_error(e);
-    }
     for why in scenario::realism::demo_cannot_apply(&s.realism) {
         eprintln!("spfc demo: note: [realism] {why}: simulated by spfc sim only");
     }
@@ -97,9 +103,9 @@ pub fn run(a: Args) -> ExitCode {
             return super::usage_error(format!("{flag} {hz}: allowed 0 < HZ ≤ 10000"));
         }
     }
-    let out = a
-        .out
-        .unwrap_or_else(|| PathBuf::from(format!("demo-out/{}", s.name)));
+    let out = a.out.unwrap_or_else(|| {
+        spfc_lab::demo::out_dir::fresh(std::path::Path::new("demo-out"), &s.name)
+    });
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         let _ = signal_hook::flag::register(sig, stop.clone());

@@ -14,6 +14,7 @@ pub mod run;
 pub mod sim;
 pub mod solve;
 pub mod station;
+pub mod sweep;
 
 /// Print a one-line error naming what was wrong and return exit code 2 (bad usage/input).
 pub fn usage_error(msg: impl std::fmt::Display) -> std::process::ExitCode {

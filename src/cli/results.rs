@@ -1,5 +1,6 @@
 //! `spfc results DIR…`: the README's thesis-vs-spfc table from the `metrics.json` of demo or
-//! sim runs.
+//! sim runs, each row labelled by its folder and the settings that differ between the runs,
+//! then those differences key by key.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -16,24 +17,97 @@ fn cm(v: &serde_json::Value) -> String {
         .map_or("-".into(), |x| format!("{:.2} cm", x * 100.0))
 }
 
+/// The run's resolved settings (empty for a run recorded before settings were).
+fn resolved(m: &serde_json::Value) -> serde_json::Map<String, serde_json::Value> {
+    m["settings"]["resolved"]
+        .as_object()
+        .cloned()
+        .unwrap_or_default()
+}
+
+/// A setting's value as written on the command line (`300`, `true`, `"aligned"` as aligned);
+/// `-` when the run does not have it.
+fn shown(v: Option<&serde_json::Value>) -> String {
+    match v {
+        None => "-".into(),
+        Some(serde_json::Value::String(s)) => s.clone(),
+        Some(v) => v.to_string(),
+    }
+}
+
 pub fn run(a: Args) -> ExitCode {
+    let loaded: Vec<Option<serde_json::Value>> = a
+        .dirs
+        .iter()
+        .map(|d| {
+            std::fs::read_to_string(d.join("metrics.json"))
+                .ok()
+                .and_then(|t| serde_json::from_str(&t).ok())
+        })
+        .collect();
+    let settings: Vec<_> = loaded.iter().flatten().map(resolved).collect();
+    let refs: Vec<&serde_json::Map<String, serde_json::Value>> = settings.iter().collect();
+    let differ = spfc_lab::scenario::settings::differing(&refs);
+    let label = |d: &std::path::Path, m: &serde_json::Value| {
+        let folder = d
+            .file_name()
+            .map_or(d.display().to_string(), |f| f.to_string_lossy().into_owned());
+        let r = resolved(m);
+        let mut parts = vec![folder];
+        // The seed is part of the label when it differs, as any setting.
+        let seeds: Vec<_> = loaded.iter().flatten().map(|m| &m["settings"]["seed"]).collect();
+        if seeds.windows(2).any(|w| w[0] != w[1]) {
+            parts.push(format!("seed={}", m["settings"]["seed"]));
+        }
+        parts.extend(
+            differ
+                .iter()
+                .map(|k| format!("{k}={}", shown(r.get(k)))),
+        );
+        parts.join(", ")
+    };
+    let bad = table(&a.dirs, &loaded, label);
+    if !differ.is_empty() {
+        println!();
+        print!("| setting |");
+        for d in &a.dirs {
+            print!(" {} |", d.display());
+        }
+        println!();
+        println!("|---|{}", "---|".repeat(a.dirs.len()));
+        for k in &differ {
+            print!("| {k} |");
+            for m in &loaded {
+                let v = m.as_ref().map(resolved);
+                print!(" {} |", shown(v.as_ref().and_then(|r| r.get(k))));
+            }
+            println!();
+        }
+    }
+    if bad {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    }
+}
+
+/// The thesis-vs-spfc table, one row per run; true if a run could not be shown.
+fn table(
+    dirs: &[PathBuf],
+    loaded: &[Option<serde_json::Value>],
+    label: impl Fn(&std::path::Path, &serde_json::Value) -> String,
+) -> bool {
     println!(
         "| scenario | thesis | spfc: path error after forming / incl. start-up | heading | formation error (plane) after forming / incl. start-up | inputs at a bound | other |"
     );
     println!("|---|---|---|---|---|---|---|");
     let mut bad = false;
-    for d in &a.dirs {
+    for (d, m) in dirs.iter().zip(loaded) {
         let f = d.join("metrics.json");
-        let m: serde_json::Value = match std::fs::read_to_string(&f)
-            .map_err(|e| e.to_string())
-            .and_then(|t| serde_json::from_str(&t).map_err(|e| e.to_string()))
-        {
-            Ok(m) => m,
-            Err(e) => {
-                eprintln!("{}: {e}", f.display());
-                bad = true;
-                continue;
-            }
+        let Some(m) = m else {
+            eprintln!("{}: missing or not JSON", f.display());
+            bad = true;
+            continue;
         };
         if m["complete"] == serde_json::json!(false) {
             eprintln!(
@@ -75,8 +149,9 @@ pub fn run(a: Args) -> ExitCode {
             None => other,
         };
         println!(
-            "| {name} ({} agents) | {} | {} / {} | {:.1}° | {} / {} | {:.1} % | {other} |",
+            "| {name} ({} agents): {} | {} | {} / {} | {:.1}° | {} / {} | {:.1} % | {other} |",
             m["agents"],
+            label(d, m),
             spfc_lab::demo::thesis_row(name),
             cm(&wf["ey_max_m"]),
             cm(&wa["ey_max_m"]),
@@ -86,9 +161,5 @@ pub fn run(a: Args) -> ExitCode {
             m["saturated_fraction"].as_f64().unwrap_or(f64::NAN) * 100.0,
         );
     }
-    if bad {
-        ExitCode::from(1)
-    } else {
-        ExitCode::SUCCESS
-    }
+    bad
 }

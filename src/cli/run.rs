@@ -22,6 +22,11 @@ pub struct Args {
     /// Stop after this many seconds.
     #[arg(long)]
     pub duration: Option<f64>,
+    /// Change one key of the agent file (`controller.w_ey=300`) or of its formation file
+    /// (`formation_file.gain=1.5`) for this run, checked as the file is (repeatable;
+    /// docs/reference/set.md).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
 }
 
 /// The NatNet client settings an agent file asks for.
@@ -380,7 +385,19 @@ fn prepare(
     ),
     ExitCode,
 > {
-    let cfg = match config::load(&a.config) {
+    use config::set::{self, Target};
+    let sets = match set::parse_all(&a.set) {
+        Ok(s) => s,
+        Err(e) => return Err(super::usage_error(e)),
+    };
+    if let Some(s) = sets.iter().find(|s| s.target == Target::Scenario) {
+        return Err(super::usage_error(format!(
+            "--set {}: spfc run reads no scenario file; allowed: agent file keys \
+             (controller.w_ey=300) and formation file keys (formation_file.gain=1.5)",
+            s.typed
+        )));
+    }
+    let cfg = match config::load_with(&a.config, &set::of(&sets, Target::Agent)) {
         Ok(c) => c,
         Err(e) => return Err(super::usage_error(e)),
     };
@@ -388,7 +405,14 @@ fn prepare(
         Ok(p) => p,
         Err(e) => return Err(super::usage_error(e)),
     };
-    let formation = match config::load_formation(&cfg, path.as_ref()) {
+    for s in &sets {
+        eprintln!("agent{}: --set {}", cfg.agent.id, s.typed);
+    }
+    let formation = match config::load_formation_with(
+        &cfg,
+        path.as_ref(),
+        &set::of(&sets, Target::FormationFile),
+    ) {
         Ok(f) => f,
         Err(e) => return Err(super::usage_error(e)),
     };

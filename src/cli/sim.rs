@@ -23,10 +23,17 @@ pub struct Args {
     /// 10 ± 5 ms, mocap 12 ± 4 ms with 5 % drops, clocks ±20 ms / ±50 ppm, 0.3 ms solve delay).
     #[arg(long, value_name = "NAME")]
     pub preset: Option<String>,
-    /// Set one `[realism]` key after the preset (repeatable), e.g. --realism net_loss=0.2.
+    /// Set one `[realism]` key after the preset (repeatable), e.g. --realism net_loss=0.2
+    /// (the same as --set scenario.realism.net_loss=0.2).
     #[arg(long = "realism", value_name = "KEY=VALUE")]
     pub realism: Vec<String>,
-    /// Output folder (metrics.json and the PNGs). Default: sim-out/SCENARIO.
+    /// Change one key for this run (repeatable), checked as its file is: agent file keys as
+    /// they are (controller.w_ey=300), formation file keys under formation_file.
+    /// (formation_file.gain=1.5), scenario keys under scenario. (scenario.duration=60).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Output folder (metrics.json and the PNGs); an existing one is cleared only if spfc made
+    /// it. Default: a new sim-out/SCENARIO-YYYYMMDD-HHMMSS (UTC).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Scale run: one generated formation per N (comma-separated, e.g. 3,6,12,24,50);
@@ -121,16 +128,35 @@ fn soak(sc: &Scenario, n: usize, seed: u64) -> ExitCode {
     ExitCode::SUCCESS
 }
 
-fn write_run(dir: &Path, sc: &Scenario, r: &SimResult, plots_too: bool) -> Result<(), String> {
+/// `dir/metrics.json` of one run: its metrics, its forming phase and the settings it ran with.
+pub fn write_metrics(
+    dir: &Path,
+    sc: &Scenario,
+    seed: u64,
+    r: &SimResult,
+) -> Result<serde_json::Value, String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let mut json = serde_json::to_value(&r.metrics).map_err(|e| e.to_string())?;
     json["forming"] = serde_json::json!({
         "duration_s": r.start_s,
         "timed_out_agents": r.forming_timeouts,
     });
-    let json = serde_json::to_string_pretty(&json).map_err(|e| e.to_string())?;
+    json["settings"] = scenario::settings::record(sc, seed);
     let f = dir.join("metrics.json");
-    std::fs::write(&f, json + "\n").map_err(|e| format!("{}: {e}", f.display()))?;
+    std::fs::write(&f, format!("{json:#}\n")).map_err(|e| format!("{}: {e}", f.display()))?;
+    Ok(json)
+}
+
+/// One run's files in `dir`: metrics.json (with the settings it ran with), run.json, the
+/// plots (unless `plots_too` is false) and sim.mcap.
+pub fn write_run(
+    dir: &Path,
+    sc: &Scenario,
+    seed: u64,
+    r: &SimResult,
+    plots_too: bool,
+) -> Result<(), String> {
+    write_metrics(dir, sc, seed, r)?;
     // When the synchronised start came, and the lab it ran in (for sweeps).
     let run = serde_json::json!({
         "start_s": r.start_s,
@@ -176,19 +202,43 @@ fn speed_line(r: &SimResult) -> String {
     )
 }
 
+/// The scenario `name_or_path` with a preset, `--set` overrides and `--realism` overrides laid
+/// over it, every one checked; shared by `sim`, `demo` and `sweep`.
+pub fn load_scenario(
+    name_or_path: &str,
+    preset: Option<&str>,
+    sets: &[String],
+    realism: &[String],
+) -> Result<Scenario, spfc_config::ConfigError> {
+    let sets = spfc_config::set::parse_all(sets)?;
+    let mut sc = Scenario::load_with(&scenario::resolve(name_or_path), preset, &sets)?;
+    scenario::realism::apply(&mut sc, None, realism)?;
+    Ok(sc)
+}
+
+/// The output folder: `--out` (cleared only if spfc made it), else a new one under `root`.
+pub fn out_folder(out: Option<&Path>, root: &str, name: &str) -> Result<PathBuf, String> {
+    use spfc_lab::demo::out_dir;
+    match out {
+        Some(o) => out_dir::prepare(o),
+        None => out_dir::prepare(&out_dir::fresh(Path::new(root), name)),
+    }
+}
+
 pub fn run(args: Args) -> ExitCode {
-    let file = scenario::resolve(&args.scenario);
-    let mut base = match Scenario::load(&file) {
+    let base = match load_scenario(
+        &args.scenario,
+        args.preset.as_deref(),
+        &args.set,
+        &args.realism,
+    ) {
         Ok(s) => s,
         Err(e) => return crate::cli::usage_error(e),
     };
-    if let Err(e) = scenario::realism::apply(&mut base, args.preset.as_deref(), &args.realism) {
-        return crate::cli::usage_error(e);
-    }
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("sim-out").join(&base.name));
+    let out = match out_folder(args.out.as_deref(), "sim-out", &base.name) {
+        Ok(o) => o,
+        Err(e) => return crate::cli::usage_error(e),
+    };
     let opts = SimOptions { seed: args.seed };
     if !args.scale.is_empty() {
         return scale(&base, &args.scale, &out, opts, !args.no_plots);
@@ -213,7 +263,7 @@ pub fn run(args: Args) -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    if let Err(e) = write_run(&out, &sc, &r, !args.no_plots) {
+    if let Err(e) = write_run(&out, &sc, args.seed, &r, !args.no_plots) {
         eprintln!("error: {e}");
         return ExitCode::FAILURE;
     }
@@ -242,7 +292,7 @@ fn scale(base: &Scenario, ns: &[usize], out: &Path, opts: SimOptions, plots_too:
                 return ExitCode::FAILURE;
             }
         };
-        if let Err(e) = write_run(&out.join(n.to_string()), &sc, &r, plots_too) {
+        if let Err(e) = write_run(&out.join(n.to_string()), &sc, opts.seed, &r, plots_too) {
             eprintln!("error: {e}");
             return ExitCode::FAILURE;
         }

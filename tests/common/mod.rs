@@ -231,8 +231,9 @@ pub fn pid_with_args(words: &[&str]) -> Option<i32> {
 }
 
 /// The README's first set-up command as a new user types it: `spfc demo` with no arguments,
-/// from the repository root, so the default (relative) output folder `demo-out/triangle` is
-/// used. Returns its metrics.json and what it printed on stdout (the table).
+/// from the repository root, so the default (relative) output folder, a new
+/// `demo-out/triangle-YYYYMMDD-HHMMSS`, is used. Returns its metrics.json and what it printed
+/// on stdout (the table).
 pub fn readme_demo() -> (serde_json::Value, String) {
     let _one_at_a_time = DEMO_SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -251,10 +252,17 @@ pub fn readme_demo() -> (serde_json::Value, String) {
     }
     eprintln!("{table}");
     assert!(st.success(), "spfc demo from the repository root: {st:?}");
-    let m: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(root.join("demo-out/triangle/metrics.json")).unwrap(),
-    )
-    .unwrap();
+    let printed = table
+        .lines()
+        .find_map(|l| l.strip_prefix("metrics: "))
+        .expect("the demo prints where metrics.json is");
+    assert!(
+        printed.contains("demo-out/triangle-"),
+        "a new folder named for the scenario and the time: {printed}"
+    );
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(printed).unwrap()).unwrap();
+    let _ = std::fs::remove_dir_all(Path::new(printed).parent().unwrap());
     (m, table)
 }
 

@@ -8,13 +8,29 @@ use std::path::Path as FsPath;
 
 /// Read a formation file and its key file (relative to it), and validate the table.
 pub fn read_formation(file: &FsPath) -> Result<Formation, ConfigError> {
+    read_formation_with(file, &[])
+}
+
+/// [`read_formation`] with `--set formation_file.KEY=VALUE` overrides laid over the file
+/// (checked as the file is, [`crate::set::parse_with`]).
+pub fn read_formation_with(
+    file: &FsPath,
+    settings: &[crate::set::Setting],
+) -> Result<Formation, ConfigError> {
     let name = file.display().to_string();
     let text = read(&name, file)?;
-    let table = key_files(&name, &text)?;
+    crate::set::parse_with(&name, &text, settings, |name, text| {
+        parse_formation(file, name, text)
+    })
+}
+
+fn parse_formation(file: &FsPath, name: &str, text: &str) -> Result<Formation, ConfigError> {
+    let name = name.to_string();
+    let table = key_files(&name, text)?;
     let dir = file.parent().unwrap_or(FsPath::new("")).to_path_buf();
     let key_err = |k: &str, value: &str, e: crate::keys::KeyFileError| ConfigError {
         file: name.clone(),
-        line: line_of(&text, &[k]),
+        line: line_of(text, &[k]),
         key: k.into(),
         value: format!("{value:?}"),
         allowed: e.to_string(),
@@ -34,7 +50,7 @@ pub fn read_formation(file: &FsPath) -> Result<Formation, ConfigError> {
     };
     let operator = crate::keys::operator_key(&dir.join(&station), table.test_keys)
         .map_err(|e| key_err("station_key", &station, e))?;
-    let mut f = Formation::parse(&name, &text, key)?;
+    let mut f = Formation::parse(&name, text, key)?;
     f.operator = operator;
     f.station_key_file = dir.join(&station);
     f.dir = dir;

@@ -5,14 +5,15 @@
 pub mod formation_file;
 pub mod keys;
 pub mod operator_number;
+pub mod set;
 
 mod defaults;
 mod load;
 mod schema;
 mod validate;
 
-pub use formation_file::read_formation;
-pub use load::{build_path, load, load_formation, parse};
+pub use formation_file::{read_formation, read_formation_with};
+pub use load::{build_path, load, load_formation, load_formation_with, load_with, parse};
 pub use schema::*;
 
 pub use spfc_core::input::{ConfigError, from_toml, line_of};

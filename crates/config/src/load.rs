@@ -1,6 +1,7 @@
 //! Reading an agent file: parse, validate, and build what it names (its path, its formation).
 
 use crate::schema::AgentConfig;
+use crate::set::Setting;
 use crate::validate::validate;
 use spfc_core::input::{ConfigError, from_toml, line_of};
 use std::path::Path as FsPath;
@@ -54,10 +55,20 @@ pub fn load_formation(
     c: &AgentConfig,
     path: Option<&spfc_core::path::Path>,
 ) -> Result<Option<spfc_core::formation::Formation>, ConfigError> {
+    load_formation_with(c, path, &[])
+}
+
+/// [`load_formation`] with `--set formation_file.KEY=VALUE` overrides laid over the
+/// formation file.
+pub fn load_formation_with(
+    c: &AgentConfig,
+    path: Option<&spfc_core::path::Path>,
+    settings: &[Setting],
+) -> Result<Option<spfc_core::formation::Formation>, ConfigError> {
     let Some(sec) = &c.formation else {
         return Ok(None);
     };
-    let f = crate::read_formation(&c.resolve(&sec.file))?;
+    let f = crate::read_formation_with(&c.resolve(&sec.file), settings)?;
     if f.member(c.agent.id).is_none() {
         return Err(ConfigError {
             file: c.source_file.clone(),
@@ -79,6 +90,11 @@ pub fn load_formation(
 
 /// Read, parse and validate one agent file.
 pub fn load(file: &FsPath) -> Result<AgentConfig, ConfigError> {
+    load_with(file, &[])
+}
+
+/// [`load`] with `--set KEY=VALUE` overrides laid over the file (checked as the file is).
+pub fn load_with(file: &FsPath, settings: &[Setting]) -> Result<AgentConfig, ConfigError> {
     let name = file.display().to_string();
     let text = std::fs::read_to_string(file).map_err(|e| ConfigError {
         file: name.clone(),
@@ -87,7 +103,7 @@ pub fn load(file: &FsPath) -> Result<AgentConfig, ConfigError> {
         value: String::new(),
         allowed: format!("a readable TOML file ({e})"),
     })?;
-    let mut cfg = parse(&name, &text)?;
+    let mut cfg = crate::set::parse_with(&name, &text, settings, parse)?;
     cfg.source_file = name.clone();
     cfg.base_dir = file.parent().map(FsPath::to_path_buf).unwrap_or_default();
     Ok(cfg)

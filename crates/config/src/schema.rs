@@ -2,7 +2,7 @@
 //! are in [`crate::defaults`], checks in [`crate::validate`].
 
 use crate::defaults::*;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use spfc_core::mpc::MpcParams;
 use std::path::{Path as FsPath, PathBuf};
 
@@ -95,7 +95,7 @@ pub struct MocapSection {
     pub connect_timeout: f64,
 }
 
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerSection {
     /// Control period (s): 0.01 ..= 1.0.
@@ -155,7 +155,7 @@ pub struct ControllerSection {
     pub pose_wait: f64,
 }
 
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct SafetySection {
     /// A pose older than this (s) stops the robot.

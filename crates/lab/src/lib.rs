@@ -7,6 +7,7 @@
 //! - [`operator`]: the station's signing key and number; sending signed commands and plans.
 //! - [`station`]: `spfc station`, the operator's page in a browser.
 //! - [`recording`]: `lab.mcap`, every agent and the ground truth.
+//! - [`sweep`]: `spfc sweep`, two configurations over the same seeds, compared.
 
 pub mod demo;
 pub mod metrics;
@@ -16,3 +17,4 @@ pub mod recording;
 pub mod scenario;
 pub mod sim;
 pub mod station;
+pub mod sweep;

@@ -367,3 +367,72 @@ pub fn write_scale(dir: &FsPath, points: &[ScalePoint]) -> Result<PathBuf, PlotE
         Ok(())
     })
 }
+
+/// One panel of `sweep.png`: a metric's value per seed on each side.
+pub struct SweepPanel {
+    pub title: String,
+    pub unit: String,
+    /// (seed, value) per side, in the order of `labels`.
+    pub sides: Vec<Vec<(u64, f64)>>,
+}
+
+/// `dir/sweep.png`: one panel per metric, every seed's value on each side (points joined seed
+/// by seed, so a pair is read vertically).
+pub fn write_sweep(
+    dir: &FsPath,
+    labels: &[String],
+    panels: &[SweepPanel],
+) -> Result<PathBuf, PlotError> {
+    if panels.is_empty() || panels.iter().all(|p| p.sides.iter().all(Vec::is_empty)) {
+        return Err(PlotError::Empty("no finished runs"));
+    }
+    let rows = panels.len().div_ceil(2);
+    let file = dir.join("sweep.png");
+    register_font();
+    let err = |why: String| PlotError::Draw {
+        path: file.clone(),
+        why,
+    };
+    let draw = || -> Result<(), Box<dyn std::error::Error>> {
+        let root = BitMapBackend::new(&file, (SIZE.0 * 3 / 2, 300 * rows as u32)).into_drawing_area();
+        root.fill(&WHITE)?;
+        for (area, p) in root.split_evenly((rows, 2)).iter().zip(panels) {
+            let all = || p.sides.iter().flatten();
+            let (s0, s1) = bounds(all().map(|q| q.0 as f64));
+            let (y0, y1) = bounds(all().map(|q| q.1));
+            let mut c = ChartBuilder::on(area)
+                .caption(&p.title, (FAMILY, 16))
+                .margin(8)
+                .x_label_area_size(30)
+                .y_label_area_size(60)
+                .build_cartesian_2d(s0..s1, y0..y1)?;
+            c.configure_mesh()
+                .x_desc("seed")
+                .y_desc(p.unit.as_str())
+                .label_style((FAMILY, 12))
+                .draw()?;
+            for (i, (side, label)) in p.sides.iter().zip(labels).enumerate() {
+                let col = colour(i);
+                let pts: Vec<(f64, f64)> = side
+                    .iter()
+                    .map(|q| (q.0 as f64, q.1))
+                    .filter(|q| q.1.is_finite())
+                    .collect();
+                c.draw_series(LineSeries::new(pts.clone(), col.mix(0.4).stroke_width(1)))?;
+                c.draw_series(pts.iter().map(|q| Circle::new(*q, 4, col.filled())))?
+                    .label(label.as_str())
+                    .legend(move |(x, y)| Circle::new((x + 9, y), 4, col.filled()));
+            }
+            c.configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font((FAMILY, 12))
+                .position(SeriesLabelPosition::UpperRight)
+                .draw()?;
+        }
+        root.present()?;
+        Ok(())
+    };
+    draw().map_err(|e| err(e.to_string()))?;
+    Ok(file)
+}

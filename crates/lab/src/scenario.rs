@@ -10,7 +10,9 @@ use spfc_core::spatial::point_at;
 use std::path::{Path as FsPath, PathBuf};
 
 pub mod realism;
+pub mod settings;
 pub use realism::{PRESETS, SolveDelay};
+use spfc_config::set::{self, Setting, Target};
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -199,6 +201,11 @@ pub struct Scenario {
     pub realism: Realism,
     pub faults: Vec<Fault>,
     pub controller: toml::Table,
+    /// The realism preset laid over the file (`--preset`), if any.
+    pub preset: Option<String>,
+    /// Every `--set` of the run, in order (the scenario's and the formation file's are laid
+    /// already; the agent file's are laid on each generated agent file).
+    pub sets: Vec<Setting>,
 }
 
 /// Where the scenario files live: `config/scenarios/` of the source tree, so `spfc demo` works
@@ -237,8 +244,31 @@ fn err(file: &FsPath, key: &str, value: String, allowed: &str) -> ConfigError {
     }
 }
 
+/// The formation file a scenario names: a path relative to the scenario file's own folder, or
+/// the bare name of a shipped formation (`"triangle"`: `config/triangle/formation.toml`), so
+/// a copy of a scenario works from any folder.
+fn formation_path(file: &FsPath, named: &str) -> PathBuf {
+    let p = FsPath::new(named);
+    if p.components().count() == 1 && p.extension().is_none() {
+        return config_dir().join(named).join("formation.toml");
+    }
+    file.parent().unwrap_or(FsPath::new(".")).join(p)
+}
+
 impl Scenario {
     pub fn load(file: &FsPath) -> Result<Scenario, ConfigError> {
+        Scenario::load_with(file, None, &[])
+    }
+
+    /// Load `file` with a realism preset and `--set` overrides: the preset's keys, then the
+    /// `scenario.` settings, laid over the file; the `formation_file.` settings over the
+    /// formation file it names; the agent file's settings checked on every member's generated
+    /// agent file. Each is checked as its file is, before anything runs.
+    pub fn load_with(
+        file: &FsPath,
+        preset: Option<&str>,
+        sets: &[Setting],
+    ) -> Result<Scenario, ConfigError> {
         let text = std::fs::read_to_string(file).map_err(|e| {
             err(
                 file,
@@ -247,11 +277,46 @@ impl Scenario {
                 &format!("a readable scenario file ({e})"),
             )
         })?;
-        let f: File = spfc_config::from_toml(&file.display().to_string(), &text)?;
-        realism::validate(&f.realism, &file.display().to_string(), &text, &["realism"])?;
-        let dir = file.parent().unwrap_or(FsPath::new("."));
-        let formation_file = dir.join(&f.formation);
-        let formation = spfc_config::read_formation(&formation_file)?;
+        let mut layered = match preset {
+            Some(p) => realism::preset_settings(p)?,
+            None => Vec::new(),
+        };
+        layered.extend(set::of(sets, Target::Scenario));
+        let name = file.display().to_string();
+        let mut sc = set::parse_with(&name, &text, &layered, |name, text| {
+            Scenario::parse(file, name, text, &set::of(sets, Target::FormationFile))
+        })?;
+        sc.preset = preset.map(str::to_string);
+        sc.sets = sets.to_vec();
+        for m in sc.formation.members() {
+            crate::sim::agent_config(&sc, m.id)?;
+        }
+        Ok(sc)
+    }
+
+    fn parse(
+        file: &FsPath,
+        name: &str,
+        text: &str,
+        formation_sets: &[Setting],
+    ) -> Result<Scenario, ConfigError> {
+        let f: File = spfc_config::from_toml(name, text)?;
+        realism::validate(&f.realism, name, text, &["realism"])?;
+        let formation_file = formation_path(file, &f.formation);
+        if !formation_file.is_file() {
+            return Err(ConfigError {
+                file: name.into(),
+                line: spfc_config::line_of(text, &["formation"]),
+                key: "formation".into(),
+                value: format!("{:?}", f.formation),
+                allowed: format!(
+                    "a formation file relative to the scenario's folder, or a shipped \
+                     formation's name (\"triangle\"); {} does not exist",
+                    formation_file.display()
+                ),
+            });
+        }
+        let formation = spfc_config::read_formation_with(&formation_file, formation_sets)?;
         let pose = |a: [f64; 3]| Pose2::new(a[0], a[1], a[2].to_radians());
         let path = dubins::shortest(pose(f.path.from), pose(f.path.to), f.path.radius)
             .map_err(|e| err(file, "path", format!("{:?}", f.path), &e.to_string()))?
@@ -302,6 +367,8 @@ impl Scenario {
             realism: f.realism,
             faults: f.fault,
             controller: f.controller,
+            preset: None,
+            sets: Vec::new(),
         })
     }
 

@@ -44,7 +44,7 @@ pub const MAX_AGENTS: usize = 64;
 pub const LANE_MARGIN: f64 = 0.2;
 
 /// The `[formation]` section of an agent file (for `config::AgentConfig`).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct FormationSection {
     /// The formation file, relative to the agent file.

@@ -197,6 +197,7 @@ fn results(
     json["spoofed_messages"] = serde_json::json!(forged.spoofed);
     json["replayed_messages"] = serde_json::json!(forged.replayed);
     json["forged_operator_messages"] = serde_json::json!(forged.operator);
+    json["settings"] = crate::scenario::settings::record(s, o.seed);
     json["start_emu_s"] = serde_json::json!(start_emu_s);
     json["planned_start_emu_s"] = serde_json::json!(planned_start_emu_s);
     // Forming before the start, as `spfc sim` reports it: from the path's

@@ -195,6 +195,27 @@ pub fn preset(base: &Realism, name: &str) -> Result<Realism, ConfigError> {
     overlay(base, &format!("preset {name}"), text)
 }
 
+/// The preset called `name` as settings of the scenario's `realism` table, to lay over the
+/// file before the `--set` overrides (which therefore win).
+pub fn preset_settings(name: &str) -> Result<Vec<spfc_config::set::Setting>, ConfigError> {
+    // Checked (and its name) as `preset` checks it.
+    preset(&Realism::default(), name)?;
+    let text = PRESETS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map_or("", |(_, t)| t);
+    let table: toml::Table = from_toml(&format!("preset {name}"), text)?;
+    Ok(table
+        .into_iter()
+        .map(|(k, value)| spfc_config::set::Setting {
+            target: spfc_config::set::Target::Scenario,
+            typed: format!("realism.{k}={value} (--preset {name})"),
+            key: format!("realism.{k}"),
+            value,
+        })
+        .collect())
+}
+
 /// One `--realism KEY=VALUE` override (VALUE as TOML: `0.1`, `"measured"`), laid over `base`.
 pub fn set(base: &Realism, kv: &str) -> Result<Realism, ConfigError> {
     let Some((k, v)) = kv.split_once('=') else {

@@ -77,7 +77,8 @@ impl SimResult {
 }
 
 /// The agent file the demo would generate for agent `id`: the scenario's `[controller]` table
-/// over the defaults, parsed and validated by [`config::parse`].
+/// over the defaults, the scenario's agent-file `--set` overrides over that, parsed and
+/// validated by [`config::parse`].
 pub fn agent_config(sc: &Scenario, id: u32) -> Result<config::AgentConfig, ConfigError> {
     let mut t = toml::Table::new();
     let mut agent = toml::Table::new();
@@ -93,6 +94,12 @@ pub fn agent_config(sc: &Scenario, id: u32) -> Result<config::AgentConfig, Confi
         "controller".into(),
         toml::Value::Table(sc.controller.clone()),
     );
+    let mut formation = toml::Table::new();
+    formation.insert(
+        "file".into(),
+        toml::Value::String(sc.formation_file.display().to_string()),
+    );
+    t.insert("formation".into(), toml::Value::Table(formation));
     let text = toml::to_string(&t).map_err(|e| ConfigError {
         file: sc.file.display().to_string(),
         line: None,
@@ -100,7 +107,20 @@ pub fn agent_config(sc: &Scenario, id: u32) -> Result<config::AgentConfig, Confi
         value: String::new(),
         allowed: e.to_string(),
     })?;
-    config::parse(&format!("{} [controller]", sc.file.display()), &text)
+    let sets = config::set::of(&sc.sets, config::set::Target::Agent);
+    config::set::parse_with(
+        &format!("{} [controller]", sc.file.display()),
+        &text,
+        &sets,
+        |name, text| {
+            let cfg = config::parse(name, text)?;
+            // The checks the executive makes of its `[formation]` section on start.
+            if let Some(f) = &cfg.formation {
+                f.bind_addr(name, &sc.formation, id)?;
+            }
+            Ok(cfg)
+        },
+    )
 }
 
 /// Run `sc` lockstep to its end (every agent at the end of the path) or its duration.
@@ -132,11 +152,12 @@ fn run_inner(
     for (((id, _), m), (pose, robot_seed)) in sc.slots().into_iter().zip(members).zip(placed) {
         let cfg = agent_config(sc, id)?;
         period.get_or_insert(cfg.controller.period);
-        // The executive's default assumed consensus latency (`[formation] latency`).
+        // The agent file's assumed consensus latency (`[formation] latency`).
+        let latency = cfg.formation.as_ref().map_or(0.002, |f| f.latency);
         let core = spfc_core::agent::Agent::new(
             cfg.agent_settings(Some(&sc.formation)),
             Some(sc.path.clone()),
-            Some((&sc.formation, 0.002)),
+            Some((&sc.formation, latency)),
         )
         .map_err(|e| SimError::Agent {
             id,
