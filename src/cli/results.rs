@@ -49,11 +49,8 @@ pub fn run(a: Args) -> ExitCode {
     let refs: Vec<&serde_json::Map<String, serde_json::Value>> = settings.iter().collect();
     let differ = spfc_lab::scenario::settings::differing(&refs);
     let label = |d: &std::path::Path, m: &serde_json::Value| {
-        let folder = d
-            .file_name()
-            .map_or(d.display().to_string(), |f| f.to_string_lossy().into_owned());
         let r = resolved(m);
-        let mut parts = vec![folder];
+        let mut parts = vec![d.display().to_string()];
         // The seed is part of the label when it differs, as any setting.
         let seeds: Vec<_> = loaded.iter().flatten().map(|m| &m["settings"]["seed"]).collect();
         if seeds.windows(2).any(|w| w[0] != w[1]) {

@@ -8,7 +8,7 @@ use spfc_lab::sweep::{self, METRICS, stats};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -37,10 +37,13 @@ pub struct Args {
     pub jobs: Option<usize>,
 }
 
-/// One side's label: its `--vs` changes, or "A" / the base when it has none.
+/// Each side's folder under OUT, and its name in sweep.json.
+const SIDE_DIRS: [&str; 2] = ["a", "b"];
+
+/// Each side's label: A with the `--set` changes of both, B with its `--vs` changes.
 fn labels(a: &Args) -> Vec<String> {
     let mut v = vec![if a.set.is_empty() {
-        "A".to_string()
+        "A: the scenario as it is".to_string()
     } else {
         format!("A: {}", a.set.join(" "))
     }];
@@ -92,23 +95,23 @@ pub fn run(a: Args) -> ExitCode {
         out.display()
     );
     let t0 = std::time::Instant::now();
-    // (side, seed) → the run's metrics.json, or why there is none.
-    let mut runs: Vec<(usize, u64, Result<serde_json::Value, String>)> = Vec::new();
     let total = seeds.len() * sides.len();
-    sweep::run(&sides, &seeds, jobs, &stop, |d| {
-        let dir = out
-            .join(["a", "b"][d.side])
-            .join(format!("seed-{}", d.seed));
-        let json = d
-            .result
-            .map_err(|e| e.to_string())
-            .and_then(|r| super::sim::write_metrics(&dir, d.scenario, d.seed, &r));
-        if let Err(e) = &json {
-            eprintln!("spfc sweep: {} seed {}: {e}", labels[d.side], d.seed);
-        }
-        runs.push((d.side, d.seed, json));
-        eprint!("\rspfc sweep: {}/{total} runs", runs.len());
-    });
+    let finished = AtomicUsize::new(0);
+    // (side, seed) → the run's metrics.json, or why there is none.
+    let runs: Vec<(usize, u64, Result<serde_json::Value, String>)> =
+        sweep::run(&sides, &seeds, jobs, &stop, |d| {
+            let dir = out.join(SIDE_DIRS[d.side]).join(format!("seed-{}", d.seed));
+            let json = d
+                .result
+                .map_err(|e| e.to_string())
+                .and_then(|r| super::sim::write_metrics(&dir, d.scenario, d.seed, &r));
+            if let Err(e) = &json {
+                eprintln!("spfc sweep: {} seed {}: {e}", labels[d.side], d.seed);
+            }
+            let n = finished.fetch_add(1, Ordering::Relaxed) + 1;
+            eprint!("\rspfc sweep: {n}/{total} runs");
+            (d.side, d.seed, json)
+        });
     eprintln!();
     let wall_s = t0.elapsed().as_secs_f64();
     let interrupted = runs.len() < total;
@@ -152,8 +155,8 @@ fn report(
             table.push(stats::paired(m.name, m.unit, &pairs));
         }
     }
-    for (i, l) in labels.iter().enumerate() {
-        println!("{}: {l}", ["A", "B"][i]);
+    for l in labels {
+        println!("{l}");
     }
     if sides.len() == 2 {
         println!(
@@ -203,7 +206,7 @@ fn report(
         "wall_s": wall_s,
         "interrupted": interrupted,
         "runs": runs.iter().map(|(side, seed, r)| serde_json::json!({
-            "side": ["a", "b"][*side],
+            "side": SIDE_DIRS[*side],
             "seed": seed,
             "error": r.as_ref().err(),
             "metrics": METRICS.iter().map(|m| (m.name.to_string(), r.as_ref().ok().map(|j| m.of(j)).filter(|x| !x.is_nan()).into())).collect::<serde_json::Map<String, serde_json::Value>>(),
@@ -219,7 +222,7 @@ fn report(
         eprintln!("spfc sweep: plot: {e}");
     }
     println!(
-        "\n{} runs in {wall_s:.1} s wall, {jobs} at a time{}{}; wrote {}",
+        "\n{} runs in {wall_s:.2} s wall, {jobs} at a time{}{}; wrote {}",
         runs.len(),
         match failed {
             0 => String::new(),

@@ -94,23 +94,22 @@ pub struct Done<'a> {
 }
 
 /// Run every side on every seed with `jobs` threads, interleaved seed by seed so the pairs
-/// finish together; `done` is called for each run as it finishes (from the worker threads,
-/// one at a time). Once `stop` is set no run starts, and those under way finish. Returns the
-/// number of runs made.
-pub fn run(
+/// finish together; `each` is called for each run as it finishes, in its worker thread (so
+/// what it writes is written in parallel too), and what it returns is collected. Once `stop`
+/// is set no run starts, and those under way finish: the result holds the finished runs.
+pub fn run<T: Send>(
     sides: &[Scenario],
     seeds: &[u64],
     jobs: usize,
     stop: &AtomicBool,
-    done: impl FnMut(Done<'_>) + Send,
-) -> usize {
+    each: impl Fn(Done<'_>) -> T + Sync,
+) -> Vec<T> {
     let work: Vec<(usize, u64)> = seeds
         .iter()
         .flat_map(|&seed| (0..sides.len()).map(move |side| (side, seed)))
         .collect();
     let next = AtomicUsize::new(0);
-    let made = AtomicUsize::new(0);
-    let done = Mutex::new(done);
+    let done = Mutex::new(Vec::with_capacity(work.len()));
     std::thread::scope(|s| {
         for _ in 0..jobs.clamp(1, work.len().max(1)) {
             s.spawn(|| {
@@ -124,19 +123,18 @@ pub fn run(
                     };
                     let sc = &sides[side];
                     let result = sim::run(sc, &SimOptions { seed });
-                    made.fetch_add(1, Ordering::Relaxed);
-                    let mut f = done.lock().unwrap_or_else(|e| e.into_inner());
-                    f(Done {
+                    let t = each(Done {
                         side,
                         seed,
                         scenario: sc,
                         result,
                     });
+                    done.lock().unwrap_or_else(|e| e.into_inner()).push(t);
                 }
             });
         }
     });
-    made.into_inner()
+    done.into_inner().unwrap_or_else(|e| e.into_inner())
 }
 
 /// Parse `A-B` (inclusive) or a comma-separated list of seeds and ranges (`1-5,9`).
@@ -188,13 +186,12 @@ mod tests {
         sc.duration = 12.0;
         let sides = [sc.clone(), sc];
         let collect = |jobs| {
-            let mut got = Vec::new();
-            let n = run(&sides, &[1, 2], jobs, &AtomicBool::new(false), |d| {
+            let mut got = run(&sides, &[1, 2], jobs, &AtomicBool::new(false), |d| {
                 let m = d.result.unwrap().metrics;
-                got.push((d.side, d.seed, m.worst_all.ey_max_m));
+                (d.side, d.seed, m.worst_all.ey_max_m)
             });
             got.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
-            (n, got)
+            (got.len(), got)
         };
         let (n1, one) = collect(1);
         let (n2, two) = collect(2);
@@ -203,9 +200,9 @@ mod tests {
         // Both sides are the same configuration: the same seed gives the same run.
         assert_eq!(one[0].2, one[2].2);
         assert_ne!(one[0].2, one[1].2, "seeds 1 and 2 differ");
-        let n = run(&sides, &[1, 2], 2, &AtomicBool::new(true), |_| {
+        let none: Vec<()> = run(&sides, &[1, 2], 2, &AtomicBool::new(true), |_| {
             panic!("nothing runs after stop")
         });
-        assert_eq!(n, 0);
+        assert!(none.is_empty());
     }
 }
