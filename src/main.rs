@@ -43,6 +43,8 @@ enum Command {
     Sim(cli::sim::Args),
     /// Compare two configurations over the same seeds on the lockstep simulator.
     Sweep(cli::sweep::Args),
+    /// The metrics of real runs from the agents' own logs (mocap poses for the truth).
+    Metrics(cli::metrics::Args),
     /// Started by `spfc run`: stops the robot if the executive dies without a word.
     #[command(hide = true)]
     Guard(cli::guard::Args),
@@ -67,6 +69,7 @@ fn main() -> ExitCode {
         Command::Demo(a) => cli::demo::run(a),
         Command::Results(a) => cli::results::run(a),
         Command::Sweep(a) => cli::sweep::run(a),
+        Command::Metrics(a) => cli::metrics::run(a),
         Command::LabEmu(a) => lab_emu::run(*a),
         Command::Sim(a) => cli::sim::run(a),
         Command::Guard(a) => cli::guard::run(a),

@@ -61,7 +61,6 @@ pub fn rows(telemetry: &Path) -> usize {
 pub fn saturation(telemetry: &Path, p: &MpcParams) -> (u64, u64) {
     let text = std::fs::read_to_string(telemetry).unwrap_or_default();
     let (mut n, mut sat) = (0, 0);
-    let eps = 1e-4;
     for line in text.lines().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
         if f.len() < 17 || !matches!(f[15], "tracking" | "fallback") {
@@ -71,18 +70,20 @@ pub fn saturation(telemetry: &Path, p: &MpcParams) -> (u64, u64) {
             continue;
         };
         n += 1;
-        let wheel = (v.abs() + w.abs() * p.wheel_base / 2.0)
-            >= p.wheel_speed_max.map_or(f64::INFINITY, |m| m - eps);
-        if v >= p.v_max - eps
-            || v <= p.v_min + eps
-            || w >= p.w_max - eps
-            || w <= p.w_min + eps
-            || wheel
-        {
+        if at_bound(v, w, p) {
             sat += 1;
         }
     }
     (n, sat)
+}
+
+/// Whether a command (v m/s, w rad/s) is at one of the MPC's input bounds (a wheel's speed
+/// limit included), to 0.1 mm/s.
+pub fn at_bound(v: f64, w: f64, p: &MpcParams) -> bool {
+    let eps = 1e-4;
+    let wheel = (v.abs() + w.abs() * p.wheel_base / 2.0)
+        >= p.wheel_speed_max.map_or(f64::INFINITY, |m| m - eps);
+    v >= p.v_max - eps || v <= p.v_min + eps || w >= p.w_max - eps || w <= p.w_min + eps || wheel
 }
 
 /// Metrics traces for every formation member from a finished run in `out`.
