@@ -132,3 +132,47 @@ fn default_output_folders_never_clobber_an_earlier_run() {
     assert!(runs.iter().all(|r| r.starts_with("triangle-2")), "{runs:?}");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn ctrl_c_keeps_the_finished_runs_of_a_sweep() {
+    let d = scratch("ctrl-c");
+    // Twelve robots on 200 seeds: far longer than the second this test waits.
+    let mut child = Command::new(SPFC)
+        .args([
+            "sweep", "--scenario", "twelve", "--seeds", "1-200", "--jobs", "2", "--out", "sw",
+        ])
+        .current_dir(&d)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let json = d.join("sw/sweep.json");
+    // Wait for the first run to be written, then interrupt.
+    let t0 = std::time::Instant::now();
+    while !d.join("sw/a").is_dir() && t0.elapsed() < std::time::Duration::from_secs(30) {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    // SAFETY: kill(2) on our own child's pid.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let t1 = std::time::Instant::now();
+    let st = loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            break st;
+        }
+        assert!(
+            t1.elapsed() < std::time::Duration::from_secs(30),
+            "the sweep did not stop after SIGINT"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    assert_eq!(st.code(), Some(130));
+    let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(j["interrupted"], true);
+    let runs = j["runs"].as_array().unwrap().len();
+    assert!(runs >= 1 && runs < 200, "{runs} runs kept");
+    // Every run kept has its metrics.json.
+    let written = std::fs::read_dir(d.join("sw/a")).unwrap().count();
+    assert_eq!(written, runs);
+    let _ = std::fs::remove_dir_all(&d);
+}

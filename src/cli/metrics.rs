@@ -9,7 +9,7 @@ use std::process::ExitCode;
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Agent log folders (each with telemetry.csv and run.mcap), or folders holding them as
-    /// agent*/ (a demo's output; a lab session gathered as SESSION/agentN/).
+    /// agent*/ (a demo's output; a lab's logs gathered as LAB/agentN/).
     #[arg(required = true)]
     pub dirs: Vec<PathBuf>,
     /// The scenario the runs drove: its path, formation slots and formed_after (the logs do

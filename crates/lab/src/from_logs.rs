@@ -104,8 +104,8 @@ impl AgentLog {
 }
 
 /// The agent log folders among `dirs`: each folder holding `telemetry.csv` and `run.mcap`, or
-/// the `agent*/` folders inside one that does not (a demo's output, or a lab session gathered
-/// as `SESSION/agentN/`).
+/// the `agent*/` folders inside one that does not (a demo's output, or a lab's logs gathered as
+/// `LAB/agentN/`).
 pub fn agent_dirs(dirs: &[PathBuf]) -> Vec<PathBuf> {
     let is_log = |d: &Path| d.join("telemetry.csv").is_file() && d.join("run.mcap").is_file();
     let mut out = Vec::new();
