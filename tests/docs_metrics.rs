@@ -48,8 +48,14 @@ fn every_metrics_key_is_documented() {
         let r = sim::run(&sc, &SimOptions { seed: 1 }).unwrap();
         keys(&serde_json::to_value(&r.metrics).unwrap(), &mut written);
     }
-    assert!(written.contains("hold_max_speed_mps"), "the failure run has its keys");
+    assert!(
+        written.contains("hold_max_speed_mps"),
+        "the failure run has its keys"
+    );
     let doc = documented();
     let missing: Vec<&String> = written.difference(&doc).collect();
-    assert!(missing.is_empty(), "not in docs/reference/metrics.md: {missing:?}");
+    assert!(
+        missing.is_empty(),
+        "not in docs/reference/metrics.md: {missing:?}"
+    );
 }

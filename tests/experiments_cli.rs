@@ -27,8 +27,14 @@ fn a_bad_set_is_refused_naming_the_key_and_nothing_runs() {
     let d = scratch("bad-set");
     for (kv, named) in [
         ("controller.w_eyy=3", "controller.w_eyy = (unknown key)"),
-        ("controller.w_ey=abc", "controller.w_ey = \"abc\": expected a number"),
-        ("controller.w_ey=-3", "controller.w_ey = -3: allowed 0 ..= 1000000"),
+        (
+            "controller.w_ey=abc",
+            "controller.w_ey = \"abc\": expected a number",
+        ),
+        (
+            "controller.w_ey=-3",
+            "controller.w_ey = -3: allowed 0 ..= 1000000",
+        ),
         (
             "scenario.realism.net_loss=2",
             "scenario.realism.net_loss = 2: allowed 0 ..= 1",
@@ -74,7 +80,11 @@ fn a_sweep_pairs_the_seeds_and_results_labels_what_differs() {
         ],
     );
     let table = String::from_utf8_lossy(&o.stdout);
-    assert!(o.status.success(), "{table}\n{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "{table}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     // One row per metric, each with its wins adding up to the seeds.
     let rows: Vec<&str> = table
         .lines()
@@ -83,8 +93,11 @@ fn a_sweep_pairs_the_seeds_and_results_labels_what_differs() {
     assert_eq!(rows.len(), 7, "{table}");
     for r in &rows {
         let c: Vec<&str> = r.split('|').map(str::trim).collect();
-        let (a, b, t): (usize, usize, usize) =
-            (c[6].parse().unwrap(), c[7].parse().unwrap(), c[8].parse().unwrap());
+        let (a, b, t): (usize, usize, usize) = (
+            c[6].parse().unwrap(),
+            c[7].parse().unwrap(),
+            c[8].parse().unwrap(),
+        );
         assert_eq!(a + b + t, 3, "{r}");
     }
     let sw = d.join("sw");
@@ -96,25 +109,33 @@ fn a_sweep_pairs_the_seeds_and_results_labels_what_differs() {
     assert!(std::fs::metadata(sw.join("sweep.png")).unwrap().len() > 10_000);
     // Both sides ran the same seeds: the same start, so the same forming time on seed 1
     // would be a coincidence only if w_ey did nothing; the settings say which is which.
-    let m: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(sw.join("b/seed-1/metrics.json")).unwrap(),
-    )
-    .unwrap();
+    let m: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(sw.join("b/seed-1/metrics.json")).unwrap())
+            .unwrap();
     assert_eq!(m["settings"]["resolved"]["controller.w_ey"], 300.0);
     assert_eq!(m["settings"]["set"][0], "scenario.realism.net_loss=0.05");
     assert_eq!(m["settings"]["set"][1], "controller.w_ey=300");
     let o = spfc(&sw, &["results", "a/seed-1", "b/seed-2"]);
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{out}");
-    assert!(out.contains("a/seed-1, seed=1, controller.w_ey=100"), "{out}");
-    assert!(out.contains("b/seed-2, seed=2, controller.w_ey=300"), "{out}");
+    assert!(
+        out.contains("a/seed-1, seed=1, controller.w_ey=100"),
+        "{out}"
+    );
+    assert!(
+        out.contains("b/seed-2, seed=2, controller.w_ey=300"),
+        "{out}"
+    );
     assert!(out.contains("| controller.w_ey | 100.0 | 300.0 |"), "{out}");
     // An explicit --out that spfc made is cleared and reused; a user's folder is refused.
     std::fs::create_dir_all(d.join("mine")).unwrap();
     std::fs::write(d.join("mine/notes.txt"), "keep").unwrap();
     let o = spfc(&d, &["sweep", "--seeds", "1", "--out", "mine"]);
     assert_eq!(o.status.code(), Some(2));
-    assert_eq!(std::fs::read_to_string(d.join("mine/notes.txt")).unwrap(), "keep");
+    assert_eq!(
+        std::fs::read_to_string(d.join("mine/notes.txt")).unwrap(),
+        "keep"
+    );
     let _ = std::fs::remove_dir_all(&d);
 }
 
@@ -139,7 +160,15 @@ fn ctrl_c_keeps_the_finished_runs_of_a_sweep() {
     // Twelve robots on 200 seeds: far longer than the second this test waits.
     let mut child = Command::new(SPFC)
         .args([
-            "sweep", "--scenario", "twelve", "--seeds", "1-200", "--jobs", "2", "--out", "sw",
+            "sweep",
+            "--scenario",
+            "twelve",
+            "--seeds",
+            "1-200",
+            "--jobs",
+            "2",
+            "--out",
+            "sw",
         ])
         .current_dir(&d)
         .stdout(std::process::Stdio::piped())
@@ -167,10 +196,11 @@ fn ctrl_c_keeps_the_finished_runs_of_a_sweep() {
         std::thread::sleep(std::time::Duration::from_millis(50));
     };
     assert_eq!(st.code(), Some(130));
-    let j: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(j["interrupted"], true);
     let runs = j["runs"].as_array().unwrap().len();
-    assert!(runs >= 1 && runs < 200, "{runs} runs kept");
+    assert!((1..200).contains(&runs), "{runs} runs kept");
     // Every run kept has its metrics.json.
     let written = std::fs::read_dir(d.join("sw/a")).unwrap().count();
     assert_eq!(written, runs);

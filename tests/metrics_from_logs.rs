@@ -15,7 +15,13 @@ fn metrics_from_the_agents_logs_match_the_truth_metrics() {
     let demo = dir.join("demo");
     // A shorter path than the triangle's (4.3 m instead of 7.6 m) keeps the run near 30 s.
     let mut child = Command::new(common::SPFC)
-        .args(["demo", "--quiet", "--set", "scenario.path.to=[4.0, 1.5, 0.0]", "--out"])
+        .args([
+            "demo",
+            "--quiet",
+            "--set",
+            "scenario.path.to=[4.0, 1.5, 0.0]",
+            "--out",
+        ])
         .arg(&demo)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
@@ -25,7 +31,12 @@ fn metrics_from_the_agents_logs_match_the_truth_metrics() {
     assert!(st.success(), "demo: {st:?}");
     let out = dir.join("from-logs");
     let o = Command::new(common::SPFC)
-        .args(["metrics", "--set", "scenario.path.to=[4.0, 1.5, 0.0]", "--out"])
+        .args([
+            "metrics",
+            "--set",
+            "scenario.path.to=[4.0, 1.5, 0.0]",
+            "--out",
+        ])
         .arg(&out)
         .arg(&demo)
         .output()

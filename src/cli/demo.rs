@@ -73,12 +73,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> ExitCode {
-    let s = match super::sim::load_scenario(
-        &a.scenario,
-        a.preset.as_deref(),
-        &a.set,
-        &a.realism,
-    ) {
+    let s = match super::sim::load_scenario(&a.scenario, a.preset.as_deref(), &a.set, &a.realism) {
         Ok(s) => s,
         Err(e) => return super::usage_error(e),
     };

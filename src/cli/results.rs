@@ -52,15 +52,15 @@ pub fn run(a: Args) -> ExitCode {
         let r = resolved(m);
         let mut parts = vec![d.display().to_string()];
         // The seed is part of the label when it differs, as any setting.
-        let seeds: Vec<_> = loaded.iter().flatten().map(|m| &m["settings"]["seed"]).collect();
+        let seeds: Vec<_> = loaded
+            .iter()
+            .flatten()
+            .map(|m| &m["settings"]["seed"])
+            .collect();
         if seeds.windows(2).any(|w| w[0] != w[1]) {
             parts.push(format!("seed={}", m["settings"]["seed"]));
         }
-        parts.extend(
-            differ
-                .iter()
-                .map(|k| format!("{k}={}", shown(r.get(k)))),
-        );
+        parts.extend(differ.iter().map(|k| format!("{k}={}", shown(r.get(k)))));
         parts.join(", ")
     };
     let bad = table(&a.dirs, &loaded, label);

@@ -115,7 +115,17 @@ pub fn run(a: Args) -> ExitCode {
     eprintln!();
     let wall_s = t0.elapsed().as_secs_f64();
     let interrupted = runs.len() < total;
-    report(&a, &sides, &labels, &seeds, &runs, &out, jobs, wall_s, interrupted)
+    report(
+        &a,
+        &sides,
+        &labels,
+        &seeds,
+        &runs,
+        &out,
+        jobs,
+        wall_s,
+        interrupted,
+    )
 }
 
 /// The table, sweep.json and sweep.png of the finished runs.
@@ -182,7 +192,11 @@ fn report(
         println!("\n| metric (lower is better) | median | worst | seeds |");
         println!("|---|---|---|---|");
         for p in &panels {
-            let v: Vec<f64> = p.sides[0].iter().map(|q| q.1).filter(|x| !x.is_nan()).collect();
+            let v: Vec<f64> = p.sides[0]
+                .iter()
+                .map(|q| q.1)
+                .filter(|x| !x.is_nan())
+                .collect();
             println!(
                 "| {} ({}) | {:.2} | {:.2} | {} |",
                 p.title,

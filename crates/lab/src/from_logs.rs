@@ -156,7 +156,9 @@ pub fn runs(sc: &Scenario, logs: &[AgentLog]) -> Result<Vec<LogRun>, String> {
     let starts: Vec<Vec<f64>> = logs.iter().map(AgentLog::starts).collect();
     let n = starts.iter().map(Vec::len).min().unwrap_or(0);
     if n == 0 {
-        return Err("no synchronised start in the logs (no agent went from waiting to driving)".into());
+        return Err(
+            "no synchronised start in the logs (no agent went from waiting to driving)".into(),
+        );
     }
     let params = crate::sim::agent_config(sc, logs[0].id)
         .map_err(|e| e.to_string())?
@@ -178,14 +180,7 @@ pub fn runs(sc: &Scenario, logs: &[AgentLog]) -> Result<Vec<LogRun>, String> {
             .iter()
             .map(|l| trace(sc, l, &params, start, end))
             .collect();
-        let metrics = metrics::compute(
-            &sc.name,
-            &sc.path,
-            &traces,
-            0.0,
-            sc.formed_after,
-            hold,
-        );
+        let metrics = metrics::compute(&sc.name, &sc.path, &traces, 0.0, sc.formed_after, hold);
         out.push(LogRun {
             start_unix_ns: start,
             metrics,

@@ -394,7 +394,8 @@ pub fn write_sweep(
         why,
     };
     let draw = || -> Result<(), Box<dyn std::error::Error>> {
-        let root = BitMapBackend::new(&file, (SIZE.0 * 3 / 2, 300 * rows as u32)).into_drawing_area();
+        let root =
+            BitMapBackend::new(&file, (SIZE.0 * 3 / 2, 300 * rows as u32)).into_drawing_area();
         root.fill(&WHITE)?;
         for (area, p) in root.split_evenly((rows, 2)).iter().zip(panels) {
             let all = || p.sides.iter().flatten();

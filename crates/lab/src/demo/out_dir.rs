@@ -147,7 +147,11 @@ mod tests {
         assert_ne!(a, b);
         assert!(!b.exists());
         assert!(
-            a.file_name().unwrap().to_str().unwrap().starts_with("triangle-"),
+            a.file_name()
+                .unwrap()
+                .to_str()
+                .unwrap()
+                .starts_with("triangle-"),
             "{}",
             a.display()
         );

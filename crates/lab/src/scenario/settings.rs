@@ -134,7 +134,10 @@ mod tests {
         assert_eq!(sc.realism.net_loss, 0.1);
         // The preset's start error (0.05), then the --set over it.
         assert_eq!(sc.realism.start_error_pos, 0.03);
-        assert_eq!(sc.realism.start_error_rot, 10.0, "the rest of the preset stands");
+        assert_eq!(
+            sc.realism.start_error_rot, 10.0,
+            "the rest of the preset stands"
+        );
         let r = record(&sc, 7);
         assert_eq!(r["seed"], 7);
         assert_eq!(r["preset"], "hand");
@@ -158,7 +161,11 @@ mod tests {
             ("controller.w_eyy=5", "controller.w_eyy", "unknown field"),
             ("controller.np=many", "controller.np", "expected"),
             ("formation_file.gain=-1", "formation_file.gain", ""),
-            ("formation_file.gian=1", "formation_file.gian", "unknown field"),
+            (
+                "formation_file.gian=1",
+                "formation_file.gian",
+                "unknown field",
+            ),
             (
                 "scenario.realism.net_loss=2",
                 "scenario.realism.net_loss",
@@ -166,11 +173,7 @@ mod tests {
             ),
             ("scenario.duration=0", "scenario.duration", "duration"),
             ("scenario.nope=1", "scenario.nope", "unknown field"),
-            (
-                "formation.latency=3",
-                "formation.latency",
-                "",
-            ),
+            ("formation.latency=3", "formation.latency", ""),
         ] {
             let e = load(&[kv]).unwrap_err();
             assert_eq!(e.key, key, "{kv}: {e}");

@@ -117,8 +117,7 @@ pub fn run<T: Send>(
                     if stop.load(Ordering::Relaxed) {
                         return;
                     }
-                    let Some(&(side, seed)) = work.get(next.fetch_add(1, Ordering::Relaxed))
-                    else {
+                    let Some(&(side, seed)) = work.get(next.fetch_add(1, Ordering::Relaxed)) else {
                         return;
                     };
                     let sc = &sides[side];
@@ -190,7 +189,7 @@ mod tests {
                 let m = d.result.unwrap().metrics;
                 (d.side, d.seed, m.worst_all.ey_max_m)
             });
-            got.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)));
+            got.sort_by_key(|a| (a.0, a.1));
             (got.len(), got)
         };
         let (n1, one) = collect(1);

@@ -118,7 +118,13 @@ mod tests {
         let p = paired(
             "path",
             "cm",
-            &[(1.0, 2.0), (3.0, 2.0), (2.0, 2.0), (1.0, 5.0), (f64::NAN, 1.0)],
+            &[
+                (1.0, 2.0),
+                (3.0, 2.0),
+                (2.0, 2.0),
+                (1.0, 5.0),
+                (f64::NAN, 1.0),
+            ],
         );
         assert_eq!((p.seeds, p.a_wins, p.b_wins, p.ties), (4, 2, 1, 1));
         assert_eq!((p.a_worst, p.b_worst), (3.0, 5.0));
