@@ -37,6 +37,15 @@ pub struct Args {
     pub jobs: Option<usize>,
 }
 
+/// A p-value as a reader compares it: three decimals, or two significant digits below 0.001.
+fn p_value(p: f64) -> String {
+    if p < 0.001 {
+        format!("{p:.1e}")
+    } else {
+        format!("{p:.3}")
+    }
+}
+
 /// Each side's folder under OUT, and its name in sweep.json.
 const SIDE_DIRS: [&str; 2] = ["a", "b"];
 
@@ -175,7 +184,7 @@ fn report(
         println!("|---|---|---|---|---|---|---|---|---|");
         for p in &table {
             println!(
-                "| {} ({}) | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {:.3} |",
+                "| {} ({}) | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {} |",
                 p.metric,
                 p.unit,
                 p.a_median,
@@ -185,7 +194,7 @@ fn report(
                 p.a_wins,
                 p.b_wins,
                 p.ties,
-                p.p
+                p_value(p.p)
             );
         }
     } else {
