@@ -4,7 +4,7 @@ default conditions and under the lab preset, against the scenario goals.
 
     scripts/sweep_table.py OUT [--scenarios "triangle six"] [--seeds 20]
 
-Reads OUT/{default,lab}/SCENARIO/seedN/{metrics.json,run.json} (written by `spfc sim`).
+Reads OUT/{default,lab}/SCENARIO/a/seed-N/metrics.json (written by `spfc sweep`).
 Each cell: median / worst over the seeds, and how many seeds met the goal. A lab-safe variant
 (NAME-lab) is held to NAME's goals. "After forming" is formed_after (5 s) after the
 synchronised start; the start itself (forming) is reported on its own. Standard library only.
@@ -29,7 +29,7 @@ def finished(m):
 
 # (metric, unit, value(metrics, run), goal as text, met(value)); lower is better for all.
 COMMON = [
-    ("synchronised start (forming)", "s", lambda m, r: r["start_s"], "≤ 15 s",
+    ("synchronised start (forming)", "s", lambda m, r: m["forming"]["duration_s"], "≤ 15 s",
      lambda v: v <= 15.0),
     ("every agent finished, no divergence", "", lambda m, r: 0.0 if finished(m)
      and m["worst_all"]["ey_max_m"] < 0.5 else 1.0, "all", lambda v: v == 0.0),
@@ -72,16 +72,14 @@ GOALS = {
 def load(out, cond, scenario, seeds):
     runs = []
     for seed in range(1, seeds + 1):
-        d = os.path.join(out, cond, scenario, f"seed{seed}")
+        d = os.path.join(out, cond, scenario, "a", f"seed-{seed}")
         try:
             with open(os.path.join(d, "metrics.json")) as f:
                 m = json.load(f)
-            with open(os.path.join(d, "run.json")) as f:
-                r = json.load(f)
         except (OSError, ValueError):
             runs.append(None)
             continue
-        runs.append((m, r))
+        runs.append((m, None))
     return runs
 
 
