@@ -234,3 +234,95 @@ fn trace(sc: &Scenario, l: &AgentLog, p: &spfc_core::mpc::MpcParams, from: f64, 
         saturated_steps: saturated as u64,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(t: f64, x: f64, reason: Reason) -> Row {
+        Row {
+            t,
+            x,
+            y: 0.0,
+            theta: 0.0,
+            s: x,
+            ey: 0.0,
+            epsi: 0.0,
+            v: 0.2,
+            w: 0.0,
+            sdot_ref: 0.2,
+            neighbours: 2,
+            degraded: false,
+            formation_error: 0.0,
+            solve_us: 10.0,
+            pose_age_ms: 1.0,
+            reason,
+            mpc: None,
+            sdot: 0.2,
+            beta: 0.0,
+        }
+    }
+
+    #[test]
+    fn each_go_after_a_wait_is_a_start_on_the_unix_clock() {
+        use Reason::*;
+        let reasons = [
+            WaitingForPose,
+            WaitingForStart,
+            Forming,
+            Tracking,
+            Tracking,
+            Fallback,
+            Tracking,
+            EndOfPath,
+            EndOfPath,
+            WaitingForStart,
+            Aligning,
+            Tracking,
+            Isolated,
+            Tracking,
+        ];
+        let log = AgentLog {
+            id: 1,
+            dir: PathBuf::new(),
+            started_unix_ns: 1_000_000_000_000,
+            rows: reasons
+                .iter()
+                .enumerate()
+                .map(|(i, r)| row(i as f64 * 0.1, 0.0, *r))
+                .collect(),
+        };
+        // Row 3 (t = 0.3 s) after forming, row 10 (t = 1.0 s) after the second wait; a
+        // fallback or an isolated step in between is no new plan.
+        let starts = log.starts();
+        assert_eq!(starts.len(), 2, "{starts:?}");
+        assert!((starts[0] - (1e12 + 0.3e9)).abs() < 1.0);
+        assert!((starts[1] - (1e12 + 1.0e9)).abs() < 1.0);
+    }
+
+    #[test]
+    fn a_run_takes_the_poses_from_its_start_to_the_next_with_their_speed() {
+        let sc = Scenario::load(&crate::scenario::resolve("triangle")).unwrap();
+        let log = AgentLog {
+            id: 2,
+            dir: PathBuf::new(),
+            started_unix_ns: 0,
+            // 0.02 m per 0.1 s: 0.2 m/s.
+            rows: (0..50)
+                .map(|i| row(i as f64 * 0.1, i as f64 * 0.02, Reason::Tracking))
+                .collect(),
+        };
+        let p = crate::sim::agent_config(&sc, 2).unwrap().mpc_params();
+        let tr = trace(&sc, &log, &p, 1.0e9, 3.0e9);
+        // Rows from 30 s before the start up to the next start: t = 0.0 … 2.9 s, on a clock
+        // whose 0 is the start.
+        assert_eq!(tr.samples.len(), 30);
+        assert!((tr.samples[0].t + 1.0).abs() < 1e-9);
+        assert!((tr.samples[29].t - 1.9).abs() < 1e-9);
+        assert!(tr.samples[1..].iter().all(|s| (s.v - 0.2).abs() < 1e-9));
+        // Agent 2's slot in the triangle.
+        assert_eq!((tr.ds, tr.ey_ref), (-0.6, 0.25));
+        // Steps from the start on: t = 1.0 … 2.9 s.
+        assert_eq!(tr.steps, 20);
+    }
+}

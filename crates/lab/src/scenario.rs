@@ -436,6 +436,30 @@ mod tests {
     }
 
     #[test]
+    fn a_copy_elsewhere_names_its_formation_by_path_or_by_shipped_name() {
+        let d = std::env::temp_dir().join(format!("spfc-scenario-copy-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let text = std::fs::read_to_string(scenarios_dir().join("triangle.toml")).unwrap();
+        // As copied: "../triangle/formation.toml" is relative to the copy's folder, where
+        // there is none; the error names the key and the file it looked for.
+        let f = d.join("mine.toml");
+        std::fs::write(&f, &text).unwrap();
+        let e = Scenario::load(&f).unwrap_err();
+        assert_eq!((e.key.as_str(), e.line), ("formation", Some(5)), "{e}");
+        assert!(e.allowed.contains("does not exist"), "{e}");
+        // By the shipped formation's name.
+        let named = text.replace("\"../triangle/formation.toml\"", "\"triangle\"");
+        std::fs::write(&f, named).unwrap();
+        let sc = Scenario::load(&f).unwrap();
+        assert_eq!(sc.formation.members().len(), 3);
+        assert_eq!(
+            sc.formation_file,
+            config_dir().join("triangle/formation.toml")
+        );
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
     fn round_trips_chain_out_and_back_and_refuse_what_a_path_message_cannot_hold() {
         let one = triangle();
         let (len, segs) = (one.path.length(), one.path.segments().len());
