@@ -235,14 +235,7 @@ pub fn run(args: Args) -> ExitCode {
         Ok(s) => s,
         Err(e) => return crate::cli::usage_error(e),
     };
-    let out = match out_folder(args.out.as_deref(), "sim-out", &base.name) {
-        Ok(o) => o,
-        Err(e) => return crate::cli::usage_error(e),
-    };
-    let opts = SimOptions { seed: args.seed };
-    if !args.scale.is_empty() {
-        return scale(&base, &args.scale, &out, opts, !args.no_plots);
-    }
+    // The soak writes nothing: no folder for it.
     if let Some(n) = args.repeat {
         if n == 0 {
             return crate::cli::usage_error("--repeat 0: allowed N ≥ 1");
@@ -256,6 +249,14 @@ pub fn run(args: Args) -> ExitCode {
         },
         None => base,
     };
+    let out = match out_folder(args.out.as_deref(), "sim-out", &sc.name) {
+        Ok(o) => o,
+        Err(e) => return crate::cli::usage_error(e),
+    };
+    let opts = SimOptions { seed: args.seed };
+    if !args.scale.is_empty() {
+        return scale(&sc, &args.scale, &out, opts, !args.no_plots);
+    }
     let r = match sim::run(&sc, &opts) {
         Ok(r) => r,
         Err(e) => {
