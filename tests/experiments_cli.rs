@@ -94,9 +94,9 @@ fn a_sweep_pairs_the_seeds_and_results_labels_what_differs() {
     for r in &rows {
         let c: Vec<&str> = r.split('|').map(str::trim).collect();
         let (a, b, t): (usize, usize, usize) = (
-            c[6].parse().unwrap(),
             c[7].parse().unwrap(),
             c[8].parse().unwrap(),
+            c[9].parse().unwrap(),
         );
         assert_eq!(a + b + t, 3, "{r}");
     }

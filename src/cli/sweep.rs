@@ -179,18 +179,19 @@ fn report(
     }
     if sides.len() == 2 {
         println!(
-            "\n| metric (lower is better) | A median | A worst | B median | B worst | seeds A better | seeds B better | ties | sign test p |"
+            "\n| metric (lower is better) | A median | A worst | B median | B worst | median B − A | seeds A better | seeds B better | ties | sign test p |"
         );
-        println!("|---|---|---|---|---|---|---|---|---|");
+        println!("|---|---|---|---|---|---|---|---|---|---|");
         for p in &table {
             println!(
-                "| {} ({}) | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {} |",
+                "| {} ({}) | {:.2} | {:.2} | {:.2} | {:.2} | {:+.2} | {} | {} | {} | {} |",
                 p.metric,
                 p.unit,
                 p.a_median,
                 p.a_worst,
                 p.b_median,
                 p.b_worst,
+                p.median_change,
                 p.a_wins,
                 p.b_wins,
                 p.ties,

@@ -47,6 +47,8 @@ pub struct Paired {
     pub a_worst: f64,
     pub b_median: f64,
     pub b_worst: f64,
+    /// The median over the seeds of B − A: the typical change one seed sees.
+    pub median_change: f64,
     /// Seeds where A is lower than B, B lower than A, and equal.
     pub a_wins: usize,
     pub b_wins: usize,
@@ -76,6 +78,7 @@ pub fn paired(metric: &str, unit: &str, pairs: &[(f64, f64)]) -> Paired {
         a_worst: worst(&a),
         b_median: median(&b),
         b_worst: worst(&b),
+        median_change: median(&both.iter().map(|(x, y)| y - x).collect::<Vec<_>>()),
         a_wins,
         b_wins,
         ties: both.len() - a_wins - b_wins,
@@ -129,6 +132,8 @@ mod tests {
         assert_eq!((p.seeds, p.a_wins, p.b_wins, p.ties), (4, 2, 1, 1));
         assert_eq!((p.a_worst, p.b_worst), (3.0, 5.0));
         assert_eq!((p.a_median, p.b_median), (1.5, 2.0));
+        // B − A per seed: 1, −1, 0, 4; the median of the middle two (0, 1).
+        assert_eq!(p.median_change, 0.5);
         // 2 against 1: 2·(1 + 3)/8 = 1, capped.
         assert_eq!(p.p, 1.0);
     }
