@@ -19,7 +19,7 @@ pub struct Args {
     /// Change one key of the scenario, its formation or the agent file, as in `spfc sim`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    /// Output folder: OUT/metrics.json for one run, OUT/run-K/metrics.json for each of
+    /// Output folder: OUT/metrics.json and the plots for one run, OUT/run-K/ for each of
     /// several; cleared only if spfc made it.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
@@ -73,6 +73,9 @@ pub fn run(a: Args) -> ExitCode {
         {
             eprintln!("spfc metrics: {}: {e}", dir.display());
             return ExitCode::FAILURE;
+        }
+        if let Err(e) = spfc_lab::plots::write_all(&dir, &sc, &r.traces, &r.series) {
+            eprintln!("spfc metrics: plots: {e}");
         }
         println!("run {}: {}", k + 1, dir.join("metrics.json").display());
         print!("{}", spfc_lab::sim::thesis::table(&r.metrics));

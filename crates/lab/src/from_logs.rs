@@ -8,6 +8,7 @@
 //! formation's slots, the MPC limits (saturation counts) and `formed_after`.
 
 use crate::metrics::{self, Hold, Metrics, Sample, Trace};
+use crate::plots::{Point, Series};
 use crate::scenario::Scenario;
 use spfc_core::control::Reason;
 use spfc_core::telemetry::Row;
@@ -137,6 +138,10 @@ pub struct LogRun {
     /// The start (Unix ns): the earliest agent's.
     pub start_unix_ns: f64,
     pub metrics: Metrics,
+    /// Each agent's poses and control steps in the run, on a clock whose 0 is its start (for
+    /// the plots).
+    pub traces: Vec<Trace>,
+    pub series: Vec<Series>,
 }
 
 /// Split `logs` per plan and compute each run's metrics against `sc`'s path and formation.
@@ -181,26 +186,58 @@ pub fn runs(sc: &Scenario, logs: &[AgentLog]) -> Result<Vec<LogRun>, String> {
             .map(|l| trace(sc, l, &params, start, end))
             .collect();
         let metrics = metrics::compute(&sc.name, &sc.path, &traces, 0.0, sc.formed_after, hold);
+        let series = logs.iter().map(|l| steps(sc, l, start, end)).collect();
         out.push(LogRun {
             start_unix_ns: start,
             metrics,
+            traces,
+            series,
         });
     }
     Ok(out)
 }
 
+/// Agent `l`'s control steps from `from` up to `to` (Unix ns) while it drove or formed, as the
+/// plots take them.
+fn steps(sc: &Scenario, l: &AgentLog, from: f64, to: f64) -> Series {
+    let ey_ref = sc.formation.member(l.id).map_or(0.0, |m| m.ey_ref);
+    Series {
+        id: l.id,
+        points: l
+            .rows
+            .iter()
+            .filter(|r| {
+                let t = l.unix_ns(r);
+                t >= from - BEFORE_NS
+                    && t < to
+                    && !matches!(r.reason, Reason::WaitingForStart | Reason::WaitingForPose)
+                    && r.ey.is_finite()
+            })
+            .map(|r| Point {
+                t: (l.unix_ns(r) - from) / 1e9,
+                ey: r.ey - ey_ref,
+                epsi: r.epsi,
+                v: r.v,
+                w: r.w,
+                formation_error: r.formation_error,
+            })
+            .collect(),
+    }
+}
+
+/// How long before a start a run's poses begin (ns): the forming phase since the plan arrived.
+const BEFORE_NS: f64 = 30e9;
+
 /// Agent `l`'s poses from `from` up to `to` (Unix ns), on a clock whose 0 is `from`, with the
 /// speed between successive poses; its control steps and those with an input at a bound.
 fn trace(sc: &Scenario, l: &AgentLog, p: &spfc_core::mpc::MpcParams, from: f64, to: f64) -> Trace {
     let m = sc.formation.member(l.id);
-    // Poses since the plan arrived: the forming phase before the start is part of the run.
-    let before = 30e9;
     let rows: Vec<&Row> = l
         .rows
         .iter()
         .filter(|r| {
             let t = l.unix_ns(r);
-            t >= from - before && t < to && r.x.is_finite() && r.y.is_finite()
+            t >= from - BEFORE_NS && t < to && r.x.is_finite() && r.y.is_finite()
         })
         .collect();
     let mut samples: Vec<Sample> = Vec::with_capacity(rows.len());
