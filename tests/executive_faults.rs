@@ -111,6 +111,14 @@ fn cfg_with(name: &str, extra: &str) -> config::AgentConfig {
 /// Everything the scripted base was asked, with its time.
 type Log = Arc<Mutex<Vec<(Instant, String)>>>;
 
+/// One executive at a time in this test binary: the frozen-control test finds the control
+/// thread by its name, which every executive's control thread has.
+static ONE_EXECUTIVE: Mutex<()> = Mutex::new(());
+
+fn one_executive() -> std::sync::MutexGuard<'static, ()> {
+    ONE_EXECUTIVE.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// One in-process run of `c` on the scripted devices, recording into `log`, until `stop` or
 /// `secs`.
 fn run_on(
@@ -163,6 +171,7 @@ fn run(
 
 #[test]
 fn clean_run_ends_with_a_stop_then_shutdown() {
+    let _one = one_executive();
     let (r, calls, _) = run("clean", None, None);
     assert!(!r.faulted, "{r:?}");
     assert!(r.steps >= 25, "{r:?}");
@@ -182,6 +191,7 @@ fn clean_run_ends_with_a_stop_then_shutdown() {
 
 #[test]
 fn serial_thread_panic_still_shuts_the_robot_down_and_faults() {
+    let _one = one_executive();
     let (r, calls, took) = run("serial-panic", Some(8), None);
     assert!(r.faulted, "{r:?}");
     assert_eq!(
@@ -197,6 +207,7 @@ fn serial_thread_panic_still_shuts_the_robot_down_and_faults() {
 
 #[test]
 fn mocap_thread_panic_stops_the_robot_and_faults() {
+    let _one = one_executive();
     let (r, calls, took) = run("mocap-panic", None, Some(80));
     assert!(r.faulted, "{r:?}");
     assert_eq!(calls.last().map(String::as_str), Some("shutdown"));
@@ -208,6 +219,7 @@ fn mocap_thread_panic_stops_the_robot_and_faults() {
 /// thread at once, not at the control loop's next period, and only stops follow it.
 #[test]
 fn a_stop_asked_between_periods_reaches_the_wheels_at_once() {
+    let _one = one_executive();
     let c = cfg_with("stop-at-once", "[controller]\nperiod = 0.5\n");
     let log = Log::default();
     let stop = Arc::new(AtomicBool::new(false));
@@ -217,7 +229,7 @@ fn a_stop_asked_between_periods_reaches_the_wheels_at_once() {
         let (log, stop, asked) = (log.clone(), stop.clone(), asked.clone());
         std::thread::spawn(move || {
             let t0 = Instant::now();
-            while log.lock().unwrap().len() < 2 && t0.elapsed() < Duration::from_secs(10) {
+            while log.lock().unwrap().len() < 2 && t0.elapsed() < Duration::from_secs(60) {
                 std::thread::sleep(Duration::from_millis(1));
             }
             std::thread::sleep(Duration::from_millis(100));
@@ -252,6 +264,7 @@ fn a_stop_asked_between_periods_reaches_the_wheels_at_once() {
 /// command latch lives there) and writes a stop asked for within its 10 ms wait.
 #[test]
 fn a_stop_reaches_the_wheels_within_20_ms_while_the_control_thread_is_frozen() {
+    let _one = one_executive();
     let c = cfg("control-frozen");
     let log = Log::default();
     let stop = Arc::new(AtomicBool::new(false));
@@ -260,7 +273,7 @@ fn a_stop_reaches_the_wheels_within_20_ms_while_the_control_thread_is_frozen() {
         let (log, stop, result) = (log.clone(), stop.clone(), result.clone());
         std::thread::spawn(move || {
             let t0 = Instant::now();
-            while log.lock().unwrap().len() < 5 && t0.elapsed() < Duration::from_secs(10) {
+            while log.lock().unwrap().len() < 5 && t0.elapsed() < Duration::from_secs(60) {
                 std::thread::sleep(Duration::from_millis(1));
             }
             // Land somewhere in the period, not at its start.
