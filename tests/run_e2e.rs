@@ -298,3 +298,41 @@ fn ctrl_c_exits_0_within_1_s_while_waiting_in_every_phase() {
     // Nothing ever drove.
     assert!(lab.truth().iter().all(|r| r.v.abs() < 1e-3));
 }
+
+/// `spfc run --set`: the override reaches the controller (a wheel speed cap of 0.1 m/s, below
+/// the file's 0.5) and the run's summary.json records it as typed.
+#[test]
+fn a_set_on_the_command_line_is_obeyed_and_recorded_in_the_summary() {
+    let lab = Lab::start("set", &["0,0,0"], &[]);
+    let cfg = lab.agent_file(1, PATH, "[controller]\nwheel_speed_max = 0.5\n");
+    let mut child = Command::new(SPFC)
+        .args(["run", "--config", cfg.to_str().unwrap(), "--duration", "4"])
+        .args(["--set", "controller.wheel_speed_max=0.1"])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let st = wait_bounded(&mut child, Duration::from_secs(30), "spfc run");
+    assert!(st.success(), "{st:?}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(lab.dir.join("logs1/summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        summary["settings"]["set"],
+        serde_json::json!(["controller.wheel_speed_max=0.1"]),
+        "{}",
+        summary["settings"]
+    );
+    let fastest = lab
+        .truth()
+        .iter()
+        .map(|r| r.cmd[0].abs().max(r.cmd[1].abs()))
+        .fold(0.0, f64::max);
+    assert!(
+        fastest > 0.02,
+        "it drove: wheel commands up to {fastest:.3} m/s"
+    );
+    assert!(
+        fastest <= 0.1 + 1e-3,
+        "the --set cap holds: wheel commands up to {fastest:.3} m/s"
+    );
+}

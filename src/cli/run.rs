@@ -364,7 +364,7 @@ pub fn run(a: Args) -> ExitCode {
             return ExitCode::from(1);
         }
     };
-    report_done(&cfg, &report);
+    report_done(&cfg, &report, &a.set);
     spfc_logs::say::flush(Duration::from_secs(1));
     if report.faulted {
         ExitCode::from(1)
@@ -491,7 +491,7 @@ fn install_handlers(stop: &Arc<AtomicBool>) -> Result<(), ExitCode> {
 }
 
 /// The run's end in words, and `summary.json`.
-fn report_done(cfg: &AgentConfig, report: &executive::RunReport) {
+fn report_done(cfg: &AgentConfig, report: &executive::RunReport, sets: &[String]) {
     spfc_logs::say!(
         "agent{}: done: {} steps, {} overruns, {} telemetry rows, {} dropped samples, {} dropped commands, last: {}",
         cfg.agent.id,
@@ -518,7 +518,10 @@ fn report_done(cfg: &AgentConfig, report: &executive::RunReport) {
         );
     }
     let summary = cfg.resolve(&cfg.log.dir).join("summary.json");
-    if let Err(e) = std::fs::write(&summary, report.to_json().to_string()) {
+    let mut json = report.to_json();
+    // The overrides as typed, so a run's summary says how it differed from its file.
+    json["settings"] = serde_json::json!({ "set": sets, "config": cfg.source_file });
+    if let Err(e) = std::fs::write(&summary, json.to_string()) {
         spfc_logs::say!("agent{}: {}: {e}", cfg.agent.id, summary.display());
     }
     for s in &report.latency {
