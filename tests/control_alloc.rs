@@ -41,6 +41,7 @@ fn control_step_allocates_nothing_after_warm_up() {
             sdot_ref: 0.2,
             shutdown: false,
             hold: false,
+            form: false,
             isolated: false,
         };
         let (out, n) = counted(|| c.step(&input));

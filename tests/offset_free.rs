@@ -51,6 +51,7 @@ fn steady_errors(bias: [f64; 2], bias_distance: f64) -> [f64; 3] {
             sdot_ref: 0.2,
             shutdown: false,
             hold: false,
+            form: false,
             isolated: false,
         });
         let sp = truth.update(&path, pose).expect("fix");

@@ -262,6 +262,45 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
             && page_robots(&browser).len() == 3
     });
     eprintln!("held agent 3 shown stalled: page {stalled_page}, /api/state {stalled_api}");
+    // The map fits what is on the floor: the robots and the path span a good part of it,
+    // none outside.
+    let extent = browser.eval(
+        "const b = [...document.querySelectorAll('#robots circle')].map(c => [+c.getAttribute('cx'), +c.getAttribute('cy')]); \
+         const xs = b.map(p => p[0]), ys = b.map(p => p[1]); \
+         return [Math.min(...xs), Math.max(...xs), Math.min(...ys), Math.max(...ys)];",
+    );
+    let e: Vec<f64> = extent
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    eprintln!("robots on the map: x {:.0}..{:.0} px, y {:.0}..{:.0} px of 640", e[0], e[1], e[2], e[3]);
+    assert!(
+        e[0] >= 0.0 && e[1] <= 640.0 && e[2] >= 0.0 && e[3] <= 640.0,
+        "a robot off the map: {e:?}"
+    );
+    assert!(
+        (e[1] - e[0]).max(e[3] - e[2]) >= 0.15 * 640.0,
+        "the robots are a few pixels of the map: {e:?}"
+    );
+    // Zoom by the wheel about the map's centre, then fit again.
+    let spread = || {
+        let a = browser.eval("return screenOf(0, 0).concat(screenOf(1, 0));");
+        a[2].as_f64().unwrap() - a[0].as_f64().unwrap()
+    };
+    let before = spread();
+    browser.eval(
+        "const r = document.getElementById('map').getBoundingClientRect(); \
+         document.getElementById('map').dispatchEvent(new WheelEvent('wheel', {deltaY: -100, \
+         clientX: r.left + r.width / 2, clientY: r.top + r.height / 2, cancelable: true})); return 0;",
+    );
+    let zoomed = spread();
+    browser.click("#fit");
+    std::thread::sleep(Duration::from_millis(200));
+    eprintln!("1 m on the map: {before:.1} px, zoomed {zoomed:.1} px, fit again {:.1} px", spread());
+    assert!((zoomed / before - 1.2).abs() < 0.01, "{before} → {zoomed}");
+    assert!((spread() - before).abs() < 0.5, "fit: {} px, was {before}", spread());
     assert!(
         stalled_page && stalled_api,
         "the held agent was never shown stalled"
@@ -429,6 +468,35 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     );
     assert!(off < 0.03, "dragged goal {g}");
     assert!(preview["warning"].is_null(), "{preview}");
+    // Placement: every robot's start slot on the preview, and how far it stands from it.
+    let placement = preview["placement"].as_array().expect("a placement");
+    assert_eq!(placement.len(), 3, "{preview}");
+    for p in placement {
+        let id = p["id"].as_u64().unwrap();
+        let cell = browser
+            .eval(&format!(
+                "return document.querySelector('#agent-{id} [data-col=slot]').textContent;"
+            ))
+            .as_str()
+            .unwrap()
+            .to_string();
+        eprintln!(
+            "agent {id}: {} cm and {}° from its start slot ({}); page: {cell:?}",
+            p["dist"].as_f64().unwrap() * 100.0,
+            p["angle_deg"],
+            p["standing"]
+        );
+        assert!(
+            matches!(p["standing"].as_str(), Some("in_slot" | "forming")),
+            "{p}"
+        );
+        assert!(
+            cell == "in slot" || cell.ends_with("to go"),
+            "agent {id}: {cell:?}"
+        );
+    }
+    assert!(preview["refused"].is_null(), "{preview}");
+    std::fs::write(dir.join("station-placement.png"), browser.screenshot()).unwrap();
     browser.click("#go");
     let go_at = unix_s();
     wait_for(Duration::from_secs(5), "running", || {
@@ -439,6 +507,26 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
             .all(|a| a["status"] == "running")
     });
     std::thread::sleep(Duration::from_secs(1));
+    // Plan numbers as short ids, and no debug text.
+    let text = |css: &str| {
+        browser
+            .eval(&format!("return document.querySelector('{css}').textContent;"))
+            .as_str()
+            .unwrap()
+            .to_string()
+    };
+    let (plan, reply) = (text("#plan"), text("#reply"));
+    eprintln!("page: {plan:?} / {reply:?}");
+    assert!(plan.contains("plan #"), "{plan:?}");
+    for t in [&plan, &reply] {
+        let digits = t
+            .split(|c: char| !c.is_ascii_digit())
+            .map(str::len)
+            .max()
+            .unwrap_or(0);
+        assert!(digits < 6, "a raw number on the page: {t:?}");
+        assert!(!t.contains('{') && !t.contains("/api/"), "debug text: {t:?}");
+    }
     // Moving: the front robot's data-x takes ≥ 10 new values a second.
     browser.eval(
         "window.xs = new Set(); new MutationObserver(() => { \
@@ -473,9 +561,9 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     }
     let shot = browser.screenshot();
     std::fs::write(dir.join("station.png"), &shot).unwrap();
-    // Stop all halfway (the path is ~1.7 m: ~4 s in), from the page.
+    // Stop all halfway (the path is ~1.7 m: ~4 s in), by the Space key.
     let stop_at = unix_s();
-    browser.click("#stop-all");
+    browser.press(" ");
     let clicked = unix_s();
     std::thread::sleep(Duration::from_millis(1500));
     let truth = read_truth(&out.join("truth.csv"));
@@ -523,6 +611,23 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
         .filter(|a| a["stop_ack"] == true)
         .count();
     assert_eq!(acks, 3, "stop acknowledged by {acks} agents");
+    // Each agent's acknowledgement on the page, with the time it took.
+    for id in 1..=3 {
+        let ack = browser
+            .eval(&format!(
+                "return document.querySelector('#agent-{id} [data-col=stop_ack]').textContent;"
+            ))
+            .as_str()
+            .unwrap()
+            .to_string();
+        eprintln!("agent {id}: stop ack {ack:?}");
+        let ms: f64 = ack
+            .trim_start_matches("✓ ")
+            .trim_end_matches(" ms")
+            .parse()
+            .unwrap_or_else(|_| panic!("agent {id}: stop ack {ack:?}"));
+        assert!(ms >= 0.0 && ms < 1000.0, "agent {id}: {ack:?}");
+    }
     browser.click("#resume");
     wait_for(Duration::from_secs(30), "parked at the goal", || {
         let s = state(&http);
@@ -620,7 +725,29 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     eprintln!("after reconnecting: {:.0} updates in 1 s", n1 - n0);
     assert!(n1 - n0 >= 10.0, "{} updates/s after reconnecting", n1 - n0);
     assert!(shown(3) != "silent/silent", "{}", shown(3));
+    // Escape stops all too, on this page state (parked, nothing previewed to Go): agents 1
+    // and 2 acknowledge (the restarted agent 3 has no path, so it sends no state message).
+    browser.press("\u{E00C}");
+    wait_for(Duration::from_secs(3), "stop-all by Escape acknowledged", || {
+        let s = state(&http);
+        s["agents"][0]["stop_ack"] == true && s["agents"][1]["stop_ack"] == true
+    });
     drop(restarted);
+    // Without the token: view only, the controls disabled, the lab still drawn.
+    browser.goto(&format!("http://{http}/"));
+    wait_for(Duration::from_secs(5), "the view-only page", || {
+        page_robots(&browser).len() == 3
+    });
+    let controls = browser.eval(
+        "return ['go', 'set-goal', 'resume', 'stop-all'].map(id => document.getElementById(id).disabled)\
+         .concat([document.getElementById('mode').textContent]);",
+    );
+    eprintln!("view only: disabled go, preview, resume, stop all, mode: {controls}");
+    assert_eq!(
+        controls,
+        serde_json::json!([true, true, true, true, "view only"]),
+        "{controls}"
+    );
 
     // The browser goes; the station stays.
     drop(browser);

@@ -208,6 +208,14 @@ impl Browser {
         self.call("POST", "/actions", Some(actions));
     }
 
+    /// Press and release one key on whatever has the focus (W3C actions, §17.4.2): `key` is a
+    /// character, or a WebDriver key code such as `"\u{E00C}"` (Escape).
+    pub fn press(&self, key: &str) {
+        let actions = json!({"actions": [{"type": "key", "id": "keyboard",
+            "actions": [{"type": "keyDown", "value": key}, {"type": "keyUp", "value": key}]}]});
+        self.call("POST", "/actions", Some(actions));
+    }
+
     /// The page as PNG bytes.
     pub fn screenshot(&self) -> Vec<u8> {
         use base64::Engine;

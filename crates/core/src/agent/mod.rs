@@ -7,6 +7,7 @@
 //! control step ([`Controller::step`]), and say what to tell the neighbours
 //! ([`team::report`]) and what to log ([`Row`]). Never allocates in steady state.
 
+pub mod phase;
 pub mod team;
 
 use crate::control::{Controller, ControllerSettings, PoseObs, StepInput, StepOutput};
@@ -15,6 +16,7 @@ use crate::mpc::MpcError;
 use crate::path::Path;
 use crate::telemetry::Row;
 use spfc_wire::message;
+pub use phase::{Event, Motion, Phase, Phases};
 pub use team::{Decision, Events, Inbound, PlanRefused, Report, Team};
 
 /// How one agent is set up (the executive and the simulator fill it from the agent file).
@@ -149,6 +151,8 @@ impl Agent {
         team.take_plan(&path, start_at, moving)?;
         self.controller.set_path(path);
         self.have_path = true;
+        // Progress on the old path says nothing about the new one.
+        self.own = None;
         Ok(())
     }
 
@@ -184,9 +188,18 @@ impl Agent {
             sdot_ref: decision.map_or(self.sdot_ref, |d| d.sdot_ref),
             shutdown: x.shutdown,
             hold: !self.have_path || decision.is_some_and(|d| d.hold),
+            form: self
+                .team
+                .as_ref()
+                .is_some_and(|t| t.phases().motion() == Motion::Form),
             isolated: decision.is_some_and(|d| d.isolated),
         };
         let out = self.controller.step(&input);
+        if out.reason == crate::control::Reason::EndOfPath
+            && let Some(t) = self.team.as_mut()
+        {
+            t.end_of_path();
+        }
         let report = self
             .team
             .as_mut()

@@ -2,6 +2,7 @@
 //! the synchronised start, the operator's stop-all and plans, and what it tells the
 //! neighbours. Pure: messages and times in, decisions out; the executive owns the sockets.
 
+use super::phase::{Event, Phases};
 use crate::control::{Reason, StepOutput};
 use crate::formation::neighbours::Liveness;
 use crate::formation::{
@@ -53,9 +54,8 @@ pub struct Team {
     delta_s: f64,
     hash: u64,
     seq: u64,
-    /// Latched by the operator's stop-all; cleared by a resume or a new plan only.
-    operator_stop: bool,
-    started: bool,
+    /// The path's phase and the operator's stop-all ([`super::phase`]).
+    phases: Phases,
     /// The planner's start instant on the agent clock, if one was given.
     start_at: Option<f64>,
     was_degraded: bool,
@@ -88,8 +88,7 @@ impl Team {
             delta_s: member.delta_s,
             hash,
             seq: 0,
-            operator_stop: false,
-            started: false,
+            phases: Phases::new(path.is_some()),
             start_at: None,
             was_degraded: false,
             last_position: None,
@@ -100,12 +99,22 @@ impl Team {
     }
 
     pub fn started(&self) -> bool {
-        self.started
+        self.phases.started()
     }
 
     /// Holding on the operator's stop-all.
     pub fn operator_stopped(&self) -> bool {
-        self.operator_stop
+        self.phases.stopped()
+    }
+
+    /// The path's phase and the stop-all latch.
+    pub fn phases(&self) -> Phases {
+        self.phases
+    }
+
+    /// The controller reached the end of the path.
+    pub(crate) fn end_of_path(&mut self) {
+        self.phases.on(Event::EndOfPath);
     }
 
     /// The hash of the path this agent drives (0: none yet).
@@ -114,15 +123,16 @@ impl Team {
     }
 
     pub(crate) fn operator_stop(&mut self) -> bool {
-        !std::mem::replace(&mut self.operator_stop, true)
+        self.phases.on(Event::StopAll)
     }
 
     pub(crate) fn operator_resume(&mut self) -> bool {
-        std::mem::replace(&mut self.operator_stop, false)
+        self.phases.on(Event::Resume)
     }
 
     /// A plan replaces the path before the start, or while this agent is stopped and no
-    /// neighbour reports running; taking one restarts the start and releases a stop-all.
+    /// neighbour reports running; taking one releases a stop-all and forms into the new
+    /// path's slot before its start ([`Event::Plan`]).
     pub(crate) fn take_plan(
         &mut self,
         path: &Path,
@@ -136,13 +146,12 @@ impl Team {
             .table
             .active()
             .any(|n| n.status.contains(Status::RUNNING));
-        if self.started && (self_moving || others_running) {
+        if self.phases.started() && (self_moving || others_running) {
             return Err(PlanRefused::Running);
         }
         self.hash = path_hash(path);
         self.table.set_path(self.hash);
-        self.started = false;
-        self.operator_stop = false;
+        self.phases.on(Event::Plan);
         self.start_at = Some(start_at);
         Ok(())
     }
@@ -170,13 +179,15 @@ impl Team {
                 events.other_path = Some((m.msg.agent, m.msg.path_hash, self.hash));
             }
         }
-        let may_start = ready && !self.operator_stop && self.start_at.is_none_or(|t| now >= t);
+        let may_start =
+            ready && !self.phases.stopped() && self.start_at.is_none_or(|t| now >= t);
+        let mut started = self.phases.started();
         let (mut d, live, started_now) = decide(
             &mut self.table,
             &self.consensus,
             &self.cap,
             self.delta_s,
-            &mut self.started,
+            &mut started,
             may_start,
             formed.0,
             now,
@@ -188,10 +199,11 @@ impl Team {
             self.was_degraded = d.degraded;
         }
         if started_now {
+            self.phases.on(Event::Start);
             events.started = Some(live.total);
             events.forming_timed_out = formed.1;
         }
-        if self.operator_stop {
+        if self.phases.stopped() {
             d.hold = true;
             d.sdot_ref = 0.0;
         }
@@ -202,7 +214,7 @@ impl Team {
     /// What to tell the neighbours after the step (`None`: nothing to say yet).
     pub(crate) fn after_step(&mut self, out: &StepOutput, ready: bool) -> Option<Report> {
         let mut r = report(out, ready, &mut self.last_position)?;
-        if self.operator_stop {
+        if self.phases.stopped() {
             r.status = r.status | Status::OPERATOR_STOP;
         }
         r.status = r.status.with_formed_depth(self.formed_depth);

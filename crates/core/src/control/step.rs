@@ -88,8 +88,13 @@ pub struct StepInput {
     pub sdot_ref: f64,
     /// Shutdown requested: stop for good.
     pub shutdown: bool,
-    /// Not started yet (no path, or the formation's synchronised start has not come): stop.
+    /// Not started yet (no path, or the formation's synchronised start has not come), or held
+    /// by the operator: no tracking.
     pub hold: bool,
+    /// With `hold`: drive into the path's start slot (forming, [`super::forming`]) instead of
+    /// standing still. The agent's phase decides it ([`crate::agent::Phases::motion`]): only a
+    /// new path that has not started forms; a hold after the start stands still.
+    pub form: bool,
     /// Started in a formation, but no neighbour is heard (and the formation says stop): stop
     /// until one is heard again.
     pub isolated: bool,
@@ -223,10 +228,6 @@ pub struct Controller {
     forming: Forming,
     /// The last step's forming verdict (true until a hold step says otherwise).
     formed: (bool, bool),
-    /// This path's start has come (a step not held): forming is over. A hold after it (the
-    /// operator's stop-all, a held neighbour) stands still; it must never drive back to the
-    /// start slot.
-    started: bool,
 }
 
 impl Controller {
@@ -239,7 +240,6 @@ impl Controller {
             tracking: false,
             forming: Forming::default(),
             formed: (settings.forming.slot_s.is_none(), false),
-            started: false,
             tracker: Tracker::new(settings.tracker),
             settings,
             path,
@@ -266,7 +266,6 @@ impl Controller {
         self.meter.reset();
         self.forming.reset();
         self.formed = (self.settings.forming.slot_s.is_none(), false);
-        self.started = false;
         self.mpc.reset();
         self.history.clear();
         self.fallbacks = 0;
@@ -338,9 +337,9 @@ impl Controller {
         }
     }
 
-    /// Before the start: keep the fix current (the agent reports where it stands) and, with
-    /// forming, drive into the slot; otherwise stand still.
-    fn held(&mut self, now: f64, obs: &PoseObs, mut out: StepOutput) -> StepOutput {
+    /// Held: keep the fix current (the agent reports where it stands) and, told to form
+    /// (`form`), drive into the slot; otherwise stand still.
+    fn held(&mut self, now: f64, obs: &PoseObs, form: bool, mut out: StepOutput) -> StepOutput {
         let delay = self.settings.actuation_delay;
         self.stall.reset();
         // Keep the fix current so the agent can report where it stands before the start.
@@ -350,7 +349,7 @@ impl Controller {
         // No slot without the path: an agent waiting for the planner's path stands still.
         if let Some(slot_s) = self.settings.forming.slot_s
             && self.path.length() > 0.0
-            && !self.started
+            && form
         {
             let (x, y) = crate::spatial::point_at(&self.path, slot_s, self.settings.ey_ref);
             let slot = Pose2::new(x, y, self.path.pose(slot_s).theta);
@@ -482,10 +481,9 @@ impl Controller {
             return self.stop(now, Reason::BasePaused, out);
         }
         if input.hold {
-            return self.held(now, &obs, out);
+            return self.held(now, &obs, input.form, out);
         }
         self.formed = (true, false);
-        self.started = true;
         if input.isolated {
             self.stall.reset();
             let pose = obs.pose;
@@ -557,6 +555,7 @@ mod tests {
             sdot_ref: 0.2,
             shutdown: false,
             hold: false,
+            form: false,
             isolated: false,
         }
     }
@@ -702,6 +701,7 @@ mod tests {
         let mut c = Controller::new(s, Path::empty()).unwrap();
         let held = |t| StepInput {
             hold: true,
+            form: true,
             ..input(t, Pose2::new(1.0, 0.05, 0.17))
         };
         for k in 0..10 {
@@ -719,30 +719,34 @@ mod tests {
     }
 
     #[test]
-    fn a_hold_after_the_start_stands_still_and_never_forms_again() {
-        // Formed, started, driven 10 cm past the slot, then held (the operator's stop-all):
-        // it stops where it is instead of backing into the start slot.
+    fn a_hold_forms_only_when_told_and_a_new_path_forms_from_the_start() {
+        // Formed, started, driven 10 cm past the slot, then held without forming (the
+        // operator's stop-all after the start): it stops where it is instead of backing into
+        // the start slot. Told to form (a new plan's phase), it drives into the slot.
         let mut s = ControllerSettings::new(MpcParams::default());
         s.forming.slot_s = Some(1.0);
         s.ey_ref = 0.0;
-        let mut c = Controller::new(s, straight(5.0)).unwrap();
-        let hold = |t, x| StepInput {
+        let mut c = Controller::new(s, straight(2.0)).unwrap();
+        let hold = |t, x, form| StepInput {
             hold: true,
+            form,
             ..input(t, Pose2::new(x, 0.0, 0.0))
         };
-        assert_eq!(c.step(&hold(0.0, 1.0)).reason, Reason::WaitingForStart);
+        assert_eq!(c.step(&hold(0.0, 1.0, true)).reason, Reason::WaitingForStart);
         assert_eq!(
             c.step(&input(0.1, Pose2::new(1.0, 0.0, 0.0))).reason,
             Reason::Tracking
         );
-        let o = c.step(&hold(0.2, 1.1));
+        let o = c.step(&hold(0.2, 1.1, false));
         assert_eq!(
             (o.reason, o.v, o.w),
             (Reason::WaitingForStart, 0.0, 0.0),
             "{o:?}"
         );
-        // A new plan is a new start: forming again.
+        // A new plan, after the end of the path too: forming again.
+        let o = c.step(&input(0.3, Pose2::new(2.05, 0.0, 0.0)));
+        assert_eq!(o.reason, Reason::EndOfPath);
         c.set_path(straight(5.0));
-        assert_eq!(c.step(&hold(0.3, 1.1)).reason, Reason::Forming);
+        assert_eq!(c.step(&hold(0.4, 1.1, true)).reason, Reason::Forming);
     }
 }

@@ -107,6 +107,7 @@ fn triangle_formation_converges_in_closed_loop_despite_a_spoofer() {
                     sdot_ref,
                     shutdown: false,
                     hold: false,
+                    form: false,
                     isolated: false,
                 });
                 a.cmd = (out.v, out.w);

@@ -24,6 +24,10 @@ pub struct Watch {
     pub replay_report: serde_json::Value,
     pub monitor: soak::Monitor,
     pub operator: operator::Script,
+    /// `--hold`: the lab stays up until Ctrl-C.
+    pub hold: bool,
+    /// Every agent stood at the end of its path when last looked at before Ctrl-C.
+    pub parked: bool,
 }
 
 /// The telemetry statuses that mean a robot is driving.
@@ -69,10 +73,15 @@ pub fn watch(
         replay_report: serde_json::Value::Null,
         monitor: soak::Monitor::create(out, l.emu_t0).map_err(|e| format!("soak.csv: {e}"))?,
         operator: operator::Script::new(s, out)?,
+        hold: o.hold,
+        parked: false,
     };
     loop {
         // Faster until the start is known: the emulator's faults count from its announcement.
         std::thread::sleep(Duration::from_millis(if l.started() { 250 } else { 50 }));
+        // Read before the statuses: after Ctrl-C the agents write their shutdown, which says
+        // nothing about where the session ended.
+        let stopping = stop.load(Ordering::Relaxed);
         w.monitor.tick(&names);
         let t_emu = l.emu_t0.elapsed().as_secs_f64();
         // The scripted kills and commands count from the start the agents report.
@@ -112,6 +121,9 @@ pub fn watch(
             .filter(|st| is(st, &["end_of_path"]))
             .count();
         let running = statuses.iter().filter(|st| is(st, &DRIVING)).count();
+        if !stopping {
+            w.parked = done == n;
+        }
         let alive = w.check_processes(s, o, out, l);
         if (tty && last_print.elapsed() > Duration::from_millis(500))
             || (!o.quiet && last_print.elapsed() > Duration::from_secs(10))
@@ -247,7 +259,7 @@ impl Watch {
                 log_tail(emu_log, 8)
             );
         }
-        if interrupted {
+        if cut_short(interrupted, self.hold, self.parked) {
             incomplete.push("interrupted (SIGINT/SIGTERM) before the end".to_string());
         }
         for (m, drove) in s.formation.members().iter().zip(&self.ever_drove) {
@@ -266,5 +278,24 @@ impl Watch {
             }
         }
         incomplete
+    }
+}
+
+/// Whether a SIGINT/SIGTERM (`interrupted`) cut the run short. With `--hold` (`hold`) Ctrl-C is
+/// how a session ends: a whole one when every robot stood at the end of its path (`parked`:
+/// the scenario's, or the operator's last goal); mid-path it is cut short, as without `--hold`.
+fn cut_short(interrupted: bool, hold: bool, parked: bool) -> bool {
+    interrupted && !(hold && parked)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn ctrl_c_ends_a_held_session_at_the_end_of_a_path_and_cuts_anything_else_short() {
+        use super::cut_short;
+        assert!(!cut_short(true, true, true), "--hold, parked: the session's end");
+        assert!(cut_short(true, true, false), "--hold, mid-path");
+        assert!(cut_short(true, false, true), "no --hold: Ctrl-C is never the end");
+        assert!(!cut_short(false, false, false), "not interrupted");
     }
 }

@@ -14,20 +14,39 @@ use std::sync::{Arc, Mutex};
 /// Seconds between Go and the formation's common start: every agent has the plan by then.
 pub const START_IN_S: f64 = 1.0;
 
-/// Plan the path to `goal` (x, y, heading rad) from the front agent's current pose.
+/// A front agent farther than this (m) from the path the formation stands on has been moved
+/// off it: the next path is led in by a straight instead.
+const ON_PATH_M: f64 = 0.15;
+
+/// Plan the path to `goal` (x, y, heading rad) from where the formation stands: the stretch of
+/// the path it stands on behind the front agent (the newest plan sent or heard), then the Dubins
+/// path from there, so every slot of the new plan lies where its robot parked; before any plan,
+/// or with the front agent moved off the path, a straight behind the front agent's pose.
 pub fn set_goal(f: &Formation, live: &Mutex<Live>, goal: [f64; 3]) -> Result<Plan, String> {
     if !goal.iter().all(|v| v.is_finite()) {
         return Err("x, y and theta_deg must be finite numbers".into());
     }
-    let front = live.lock().map_err(|_| "state poisoned")?.front();
+    let (front, standing) = {
+        let l = live.lock().map_err(|_| "state poisoned")?;
+        (l.front(), l.front_on_path())
+    };
     let Some((id, p)) = front else {
         return Err("no mocap pose of the front agent yet: is it on the floor and tracked?".into());
     };
-    let from = Pose2::new(p[0], p[1], p[2]);
+    let front = Pose2::new(p[0], p[1], p[2]);
     let to = Pose2::new(goal[0], goal[1], goal[2]);
+    let (from, lead) = match standing.and_then(|(old, s)| continuation(f, &old, s, front)) {
+        Some(c) => c,
+        None => straight_lead_in(f, front),
+    };
     let d = dubins::shortest(from, to, f.turning_radius)
         .map_err(|e| format!("no Dubins path from agent {id}'s pose to the goal: {e}"))?;
-    let path = lead_in(f, from, &d.path)?;
+    let pieces: Vec<(f64, f64)> = lead
+        .1
+        .into_iter()
+        .chain(d.path.segments().iter().map(|g| (g.length, g.kappa)))
+        .collect();
+    let path = Path::from_pieces(lead.0, &pieces).map_err(|e| e.to_string())?;
     let warning = f
         .check_path(&path, &CapLimits::default())
         .err()
@@ -45,18 +64,48 @@ pub fn set_goal(f: &Formation, live: &Mutex<Live>, goal: [f64; 3]) -> Result<Pla
     Ok(plan)
 }
 
-/// `dubins` from the front agent's pose `front`, led in by a straight as long as the formation
-/// is deep: every slot of a parked formation then lies on the path where its robot stands, as
-/// on the demo's paths, so the agents are formed at once (forming's slots: the front agent's at
-/// the depth, each follower Δs behind it) instead of waiting out forming's timeout.
-fn lead_in(f: &Formation, front: Pose2, dubins: &Path) -> Result<Path, String> {
+/// A lead-in: where the new path starts and its first pieces (length m, curvature 1/m).
+type LeadIn = (Pose2, Vec<(f64, f64)>);
+
+/// The new path's first metres (as deep as the formation) along `old`, the path the formation
+/// stands on, ending at the front agent's arc length `s` on it: each follower's new slot is
+/// then its slot on `old`, where it stands. Returns (where the Dubins path starts, the lead-in),
+/// or `None` when the front agent stands farther than [`ON_PATH_M`] from `old` (moved by hand).
+fn continuation(f: &Formation, old: &Path, s: f64, front: Pose2) -> Option<(Pose2, LeadIn)> {
+    let s = s.clamp(0.0, old.length());
+    let on = old.pose(s);
+    if (on.x - front.x).hypot(on.y - front.y) > ON_PATH_M {
+        return None;
+    }
+    let a = s - f.front_start_s();
+    let mut pieces = Vec::new();
+    let start = if a < 0.0 {
+        // Before the old path's start: the straight it would have been led in by.
+        let p = old.start_pose();
+        pieces.push((-a, 0.0));
+        let (sn, cs) = p.theta.sin_cos();
+        Pose2::new(p.x + a * cs, p.y + a * sn, p.theta)
+    } else {
+        old.pose(a)
+    };
+    for (i, seg) in old.segments().iter().enumerate() {
+        let s0 = old.segment_start(i);
+        let (lo, hi) = (s0.max(a), (s0 + seg.length).min(s));
+        if hi > lo + 1e-9 {
+            pieces.push((hi - lo, seg.kappa));
+        }
+    }
+    Some((on, (start, pieces)))
+}
+
+/// A straight as long as the formation is deep, ending at the front agent's pose `front`: every
+/// slot of a formation parked in line lies on the path where its robot stands, as on the demo's
+/// paths (forming's slots: the front agent's at the depth, each follower Δs behind it).
+fn straight_lead_in(f: &Formation, front: Pose2) -> (Pose2, LeadIn) {
     let depth = f.front_start_s();
     let (s, c) = front.theta.sin_cos();
     let start = Pose2::new(front.x - depth * c, front.y - depth * s, front.theta);
-    let pieces: Vec<(f64, f64)> = std::iter::once((depth, 0.0))
-        .chain(dubins.segments().iter().map(|g| (g.length, g.kappa)))
-        .collect();
-    Path::from_pieces(start, &pieces).map_err(|e| e.to_string())
+    (front, (start, vec![(depth, 0.0)]))
 }
 
 /// Send the previewed path to every agent as one signed plan, starting in [`START_IN_S`].
@@ -69,6 +118,13 @@ pub fn go(f: &Formation, st: &Station, live: &Mutex<Live>) -> Result<u64, String
         .ok_or("no goal set: set one first")?;
     if let Some(w) = &plan.warning {
         return Err(format!("a lane is infeasible on this path: {w}"));
+    }
+    let placed = {
+        let l = live.lock().map_err(|_| "state poisoned")?;
+        super::placement::refusal(&super::placement::placements(&l, &plan.path))
+    };
+    if let Some(why) = placed {
+        return Err(why);
     }
     let number = st.next_number()?;
     let start = spfc_hal::clock::unix_ns() + (START_IN_S * 1e9) as u64;
@@ -90,6 +146,8 @@ pub fn go(f: &Formation, st: &Station, live: &Mutex<Live>) -> Result<u64, String
         if let Some(p) = &mut l.plan {
             p.sent = Some(number);
         }
+        l.note_number(number);
+        l.stop_over();
         l.last_command = Some(("go".into(), number));
     }
     Ok(number)
@@ -103,11 +161,21 @@ pub fn command(f: Arc<Formation>, st: Arc<Station>, live: Arc<Mutex<Live>>, cmd:
         Command::StopAll => "stop-all",
         Command::Resume => "resume",
     };
+    if let Ok(mut l) = live.lock() {
+        match cmd {
+            Command::StopAll => l.stop_asked(std::time::Instant::now()),
+            Command::Resume => l.stop_over(),
+        }
+        l.last_command = Some((name.to_string(), 0));
+    }
     std::thread::spawn(move || {
         let r = send_command(&f, &st, cmd, COMMAND_REPEAT_S);
         if let Ok(mut l) = live.lock() {
             l.last_command = Some(match r {
-                Ok((n, _)) => (name.to_string(), n),
+                Ok((n, _)) => {
+                    l.note_number(n);
+                    (name.to_string(), n)
+                }
                 Err(e) => (format!("{name} failed: {e}"), 0),
             });
         }

@@ -27,6 +27,7 @@ impl Live {
             return;
         }
         if let Ok(path) = spfc_core::formation::path_from_message(m) {
+            self.note_number(m.plan);
             self.heard = Some(HeardPlan {
                 number: m.plan,
                 path,
@@ -35,16 +36,41 @@ impl Live {
         }
     }
 
-    /// The hash of the plan the agents should drive: the newer of the station's own sent plan
-    /// and the heard one (both are numbered by the station's counter).
-    pub fn current_plan_hash(&self) -> Option<u64> {
+    /// The plan the agents should drive: the newer of the station's own sent plan and the
+    /// heard one (both are numbered by the station's counter).
+    pub fn current_path(&self) -> Option<&Path> {
         let own = self.plan.as_ref().and_then(|p| Some((p.sent?, &p.path)));
         let heard = self.heard.as_ref().map(|h| (h.number, &h.path));
         let newest = match (own, heard) {
             (Some(o), Some(h)) => Some(if h.0 > o.0 { h } else { o }),
             (o, h) => o.or(h),
         };
-        newest.map(|(_, p)| spfc_core::formation::path_hash(p))
+        newest.map(|(_, p)| p)
+    }
+
+    /// The hash of [`Live::current_path`].
+    pub fn current_plan_hash(&self) -> Option<u64> {
+        self.current_path().map(spfc_core::formation::path_hash)
+    }
+
+    /// The path the formation stands on ([`Live::current_path`]) and the front agent's arc
+    /// length on it: the one its state message reports when it drives that path, else the
+    /// projection of its mocap pose.
+    pub fn front_on_path(&self) -> Option<(Path, f64)> {
+        let path = self.current_path()?;
+        let hash = spfc_core::formation::path_hash(path);
+        let front = self
+            .agents
+            .iter()
+            .max_by(|a, b| a.delta_s.total_cmp(&b.delta_s))?;
+        let reported = front
+            .state
+            .filter(|(m, _)| m.path_hash == hash && m.s.is_finite())
+            .map(|(m, _)| m.s);
+        let projected = front.pose.map(|(p, _)| {
+            spfc_core::spatial::project(path, spfc_core::path::Pose2::new(p[0], p[1], p[2])).s
+        });
+        Some((path.clone(), reported.or(projected)?))
     }
 
     /// `"heard_path"` of `/api/state`: the last heard plan unless the station's own sent plan
@@ -68,7 +94,7 @@ impl Live {
             .map(|(_, q, _)| [q.x, q.y])
             .collect();
         serde_json::json!({
-            "plan": h.number, "length": h.path.length(), "points": pts,
+            "plan": h.number, "id": self.short_id(h.number), "length": h.path.length(), "points": pts,
             "start_unix_ns": h.start_unix_ns,
         })
     }

@@ -97,7 +97,10 @@ fn handle(mut req: Request, sh: &Arc<Shared>) {
                 Err(_) => err(500, "state poisoned"),
             }
         }
-        (Method::Post, p @ ("/api/goal" | "/api/go" | "/api/stop" | "/api/resume")) => {
+        (
+            Method::Post,
+            p @ ("/api/goal" | "/api/go" | "/api/stop" | "/api/resume" | "/api/mission"),
+        ) => {
             match authorised(&req, &sh.token) {
                 Err(401) => err(
                     401,
@@ -113,7 +116,7 @@ fn handle(mut req: Request, sh: &Arc<Shared>) {
         }
         _ => err(
             404,
-            "no such page; the station serves /, /ws and /api/{state,goal,go,stop,resume}",
+            "no such page; the station serves /, /ws and /api/{state,goal,go,stop,resume,mission}",
         ),
     };
     let _ = req.respond(resp);
@@ -143,11 +146,28 @@ fn control_call(path: &str, body: &str, sh: &Shared) -> Response<std::io::Cursor
                 Err(e) => err(409, &e),
             }
         }
+        "/api/mission" => {
+            let m = serde_json::from_str(body)
+                .map_err(|e| e.to_string())
+                .and_then(|v| super::mission::Mission::parse(&v));
+            match (m, sh.live.lock()) {
+                (Ok(m), Ok(mut l)) => {
+                    let n = m.goals.len();
+                    l.mission = (n > 0).then_some(m);
+                    json(200, &serde_json::json!({"goals": n}))
+                }
+                (Err(e), _) => err(400, &e),
+                (_, Err(_)) => err(500, "state poisoned"),
+            }
+        }
         "/api/go" => match control::go(&sh.formation, &sh.station, &sh.live) {
-            Ok(n) => json(
-                200,
-                &serde_json::json!({"plan": n, "start_in_s": control::START_IN_S}),
-            ),
+            Ok(n) => {
+                let id = sh.live.lock().map(|l| l.short_id(n)).unwrap_or_default();
+                json(
+                    200,
+                    &serde_json::json!({"plan": n, "plan_id": id, "start_in_s": control::START_IN_S}),
+                )
+            }
             Err(e) => err(409, &e),
         },
         _ => {

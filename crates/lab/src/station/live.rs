@@ -27,6 +27,8 @@ pub struct AgentView {
     pub heard: u64,
     pub lost: u64,
     pub trace: VecDeque<[f64; 2]>,
+    /// When its first state message acknowledging the last stop-all (`OPERATOR_STOP`) came.
+    pub stop_ack_at: Option<Instant>,
 }
 
 /// The goal the operator set and the path to it.
@@ -47,8 +49,15 @@ pub struct Live {
     pub plan: Option<Plan>,
     /// The last signed plan heard from elsewhere (`spfc plan --send`).
     pub heard: Option<super::heard::HeardPlan>,
-    /// Last operator command: (name, number) and the agents that acknowledged a stop.
+    /// Last operator command: (name, number); 0 before it has been sent.
     pub last_command: Option<(String, u64)>,
+    /// When the operator asked for the last stop-all (cleared by a resume or a Go).
+    pub stop_asked: Option<Instant>,
+    /// The mission the station runs ([`super::mission`]), if any.
+    pub mission: Option<super::mission::Mission>,
+    /// Operator numbers (plans and commands) in the order first seen: the page shows a number
+    /// as its place here (`#3`), not as its 19 digits.
+    pub numbers: Vec<u64>,
     pub mocap: String,
     pub t0: Instant,
 }
@@ -72,11 +81,15 @@ impl Live {
                     heard: 0,
                     lost: 0,
                     trace: VecDeque::with_capacity(TRACE_LEN),
+                    stop_ack_at: None,
                 })
                 .collect(),
             plan: None,
             heard: None,
             last_command: None,
+            stop_asked: None,
+            mission: None,
+            numbers: Vec::new(),
             mocap: "connecting".into(),
             t0: Instant::now(),
         }
@@ -105,6 +118,7 @@ impl Live {
 
     /// An authentic state message; a restarted agent (newer epoch) starts its count afresh.
     pub fn state(&mut self, m: message::Repr, at: Instant) {
+        let asked = self.stop_asked;
         if let Some(a) = self.agent_mut(m.agent) {
             if let Some((old, _)) = &a.state {
                 if old.epoch == m.epoch && m.sequence <= old.sequence {
@@ -116,6 +130,44 @@ impl Live {
             }
             a.heard += 1;
             a.state = Some((m, at));
+            if asked.is_some_and(|t| at >= t)
+                && a.stop_ack_at.is_none()
+                && m.status.contains(Status::OPERATOR_STOP)
+            {
+                a.stop_ack_at = Some(at);
+            }
+        }
+    }
+
+    /// The operator asked for a stop-all now: acknowledgements count afresh.
+    pub fn stop_asked(&mut self, at: Instant) {
+        self.stop_asked = Some(at);
+        for a in &mut self.agents {
+            a.stop_ack_at = None;
+        }
+    }
+
+    /// A resume or a new plan: the stop-all is over.
+    pub fn stop_over(&mut self) {
+        self.stop_asked = None;
+        for a in &mut self.agents {
+            a.stop_ack_at = None;
+        }
+    }
+
+    /// Note an operator number (a plan or a command), so [`Live::short_id`] knows it.
+    pub fn note_number(&mut self, n: u64) {
+        if n != 0 && !self.numbers.contains(&n) {
+            self.numbers.push(n);
+        }
+    }
+
+    /// The short id the page shows for operator number `n`: `#k`, its place among the numbers
+    /// this station has seen; the last four digits for one it has not.
+    pub fn short_id(&self, n: u64) -> String {
+        match self.numbers.iter().position(|k| *k == n) {
+            Some(i) => format!("#{}", i + 1),
+            None => format!("…{:04}", n % 10_000),
         }
     }
 
@@ -146,6 +198,9 @@ impl Live {
                     "id": a.id, "x": x, "y": y, "theta": th,
                     "status": super::report::refine(word, a, now),
                     "stop_ack": st.is_some_and(|m| m.status.contains(Status::OPERATOR_STOP)),
+                    // From the operator's stop-all to this agent's first acknowledgement (ms).
+                    "stop_ack_ms": self.stop_asked.zip(a.stop_ack_at)
+                        .map(|(t, at)| at.duration_since(t).as_secs_f64() * 1e3),
                     "s": st.map(|m| m.s), "sdot": st.map(|m| m.sdot), "e_y": st.map(|m| m.ey),
                     "pose_age": pose_age, "message_age": msg_age,
                     "heard": a.heard, "lost": a.lost,
@@ -181,10 +236,18 @@ impl Live {
                     serde_json::json!({"id": a.id, "x": q.x - sn * a.ey_ref, "y": q.y + cs * a.ey_ref})
                 })
                 .collect();
+            // Before Go: each robot against its start slot, and why Go would be refused.
+            let placement = p
+                .sent
+                .is_none()
+                .then(|| super::placement::placements(self, &p.path));
             serde_json::json!({
                 "goal": {"x": p.goal[0], "y": p.goal[1], "theta_deg": p.goal[2].to_degrees()},
                 "word": p.word, "length": len, "points": pts, "slots": slots,
                 "warning": p.warning, "sent": p.sent,
+                "sent_id": p.sent.map(|n| self.short_id(n)),
+                "placement": placement.as_deref().map(super::placement::to_json),
+                "refused": placement.as_deref().and_then(super::placement::refusal),
             })
         });
         serde_json::json!({
@@ -192,8 +255,14 @@ impl Live {
             "agents": agents,
             "path": path,
             "heard_path": self.heard_json(),
+            "mission": self.mission.as_ref().map(|m| m.to_json(self)),
             "mocap": self.mocap,
-            "last_command": self.last_command.as_ref().map(|(n, k)| serde_json::json!({"command": n, "number": k})),
+            "last_command": self.last_command.as_ref().map(|(n, k)| serde_json::json!({
+                "command": n, "number": k, "id": self.short_id(*k),
+                // A stop-all some agent has not acknowledged yet.
+                "pending": n == "stop-all" && self.stop_asked.is_some()
+                    && self.agents.iter().any(|a| a.stop_ack_at.is_none()),
+            })),
         })
     }
 }

@@ -9,6 +9,8 @@ pub mod heard;
 pub mod http;
 pub mod listen;
 pub mod live;
+pub mod mission;
+pub mod placement;
 pub mod report;
 
 use crate::operator::Station;
@@ -96,6 +98,16 @@ pub fn start(o: Options) -> Result<Running, String> {
     threads.push(spawn(
         "station-states",
         Box::new(move || listen::states(sock, key, operator, l, s)),
+    )?);
+    let (f, st, l, s) = (
+        sh.formation.clone(),
+        sh.station.clone(),
+        live.clone(),
+        stop.clone(),
+    );
+    threads.push(spawn(
+        "station-mission",
+        Box::new(move || mission::run(f, st, l, s)),
     )?);
     threads.push(spawn(
         "station-http",

@@ -1,0 +1,99 @@
+//! A lab session at the station, through its HTTP API against `spfc demo --station … --hold`:
+//! the scenario's path, then goal after goal. Every Go forms the robots into the new plan's
+//! slots and starts: the first robot moves within 2 s of Go, no agent starts out of its slot
+//! (forming timed out), and the front agent parks within 5 cm of the goal. The first goal
+//! ends on a quarter circle, so the formation parks along an arc: a next plan led in by a
+//! straight would put the followers' slots ~20 cm from where they stand. Ctrl-C then ends the
+//! session with exit 0.
+
+mod common;
+#[path = "common/station.rs"]
+mod station;
+
+use common::read_truth;
+use station::{Demo, all_are, all_at_the_end, start_lines, unix_s, wait_for};
+use std::time::Duration;
+
+/// Go to `goal` (x, y, heading in degrees) and wait until parked there; returns (seconds from
+/// Go to the first wheel command, front agent's miss in m).
+fn go_to(d: &Demo, goal: [f64; 3]) -> (f64, f64) {
+    let body = format!(
+        "{{\"x\":{},\"y\":{},\"theta_deg\":{}}}",
+        goal[0], goal[1], goal[2]
+    );
+    let (code, r) = d.control("/api/goal", &body);
+    assert_eq!(code, 200, "goal {goal:?}: {r}");
+    let (code, r) = d.control("/api/go", "");
+    let go_at = unix_s();
+    assert_eq!(code, 200, "go {goal:?}: {r}");
+    // Forming's timeout is 15 s: a start that waited for it still comes within 25 s.
+    wait_for(Duration::from_secs(25), "running after Go", || {
+        all_are(&d.state(), "running")
+    });
+    wait_for(Duration::from_secs(60), "parked at the goal", || {
+        all_at_the_end(&d.state())
+    });
+    std::thread::sleep(Duration::from_millis(500));
+    let truth = read_truth(&d.out.join("truth.csv"));
+    // The first wheel command after Go (parked robots are commanded 0): forming or the start.
+    let moved = truth
+        .iter()
+        .filter(|t| t.t + d.emu0 >= go_at && t.cmd != [0.0, 0.0])
+        .map(|t| t.t + d.emu0 - go_at)
+        .fold(f64::INFINITY, f64::min);
+    let front = truth.iter().rev().find(|t| t.robot == 1).unwrap();
+    (moved, (front.x - goal[0]).hypot(front.y - goal[1]))
+}
+
+#[test]
+fn every_go_of_a_session_forms_into_the_new_slots_and_starts_in_them() {
+    let _one = common::one_demo_at_a_time();
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/station-session");
+    let mut d = Demo::start(
+        &dir,
+        "name = \"session\"\nformation = FORMATION\nformed_after = 3.0\nduration = 30.0\n\
+         [path]\nfrom = [0.0, 0.0, 0.0]\nto = [1.0, 0.0, 0.0]\nradius = 1.0\n\
+         [controller]\nwheel_speed_max = 0.5\n",
+    );
+    wait_for(Duration::from_secs(40), "the scenario's path done", || {
+        all_at_the_end(&d.state())
+    });
+    // (2, 1.05, 90°) from (1, 0, 0°) at R = 1 m: a quarter circle and 5 cm of straight, so the
+    // followers park on the arc.
+    for (k, goal) in [[2.0, 1.05, 90.0], [2.0, 2.2, 90.0], [0.5, 3.2, 180.0]]
+        .into_iter()
+        .enumerate()
+    {
+        let (moved, miss) = go_to(&d, goal);
+        eprintln!(
+            "Go {} to {goal:?}: first motion {moved:.2} s after Go, front agent {:.1} cm from \
+             the goal",
+            k + 1,
+            miss * 100.0
+        );
+        for id in 1..=3 {
+            let starts = start_lines(&d.out, id);
+            assert_eq!(starts.len(), k + 2, "agent {id}: {starts:?}");
+            let last = starts.last().unwrap();
+            assert!(
+                !last.contains(spfc_logs::start::NOT_IN_SLOT),
+                "Go {}: agent {id} started out of its slot: {last}",
+                k + 1
+            );
+        }
+        assert!(moved <= 2.0, "Go {}: first motion {moved:.2} s", k + 1);
+        assert!(miss <= 0.05, "Go {}: front agent {miss:.3} m off", k + 1);
+    }
+    // With --hold, Ctrl-C ends the session: every goal reached, nothing failed, so exit 0 and
+    // metrics.json says complete.
+    let status = d.interrupt(Duration::from_secs(60)).expect("the demo ends on Ctrl-C");
+    let metrics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.out.join("metrics.json")).unwrap())
+            .unwrap();
+    eprintln!(
+        "Ctrl-C: {status}, complete {}, incomplete {}",
+        metrics["complete"], metrics["incomplete"]
+    );
+    assert!(status.success(), "{status}: {}", metrics["incomplete"]);
+    assert_eq!(metrics["complete"], true, "{}", metrics["incomplete"]);
+}
