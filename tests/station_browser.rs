@@ -275,7 +275,10 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
         .iter()
         .map(|v| v.as_f64().unwrap())
         .collect();
-    eprintln!("robots on the map: x {:.0}..{:.0} px, y {:.0}..{:.0} px of 640", e[0], e[1], e[2], e[3]);
+    eprintln!(
+        "robots on the map: x {:.0}..{:.0} px, y {:.0}..{:.0} px of 640",
+        e[0], e[1], e[2], e[3]
+    );
     assert!(
         e[0] >= 0.0 && e[1] <= 640.0 && e[2] >= 0.0 && e[3] <= 640.0,
         "a robot off the map: {e:?}"
@@ -298,9 +301,17 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     let zoomed = spread();
     browser.click("#fit");
     std::thread::sleep(Duration::from_millis(200));
-    eprintln!("1 m on the map: {before:.1} px, zoomed {zoomed:.1} px, fit again {:.1} px", spread());
+    eprintln!(
+        "1 m on the map: {before:.1} px, zoomed {zoomed:.1} px, fit again {:.1} px",
+        spread()
+    );
     assert!((zoomed / before - 1.2).abs() < 0.01, "{before} → {zoomed}");
-    assert!((spread() - before).abs() < 0.5, "fit: {} px, was {before}", spread());
+    // The robots may have crept a few millimetres since: the fit is the same within 2 %.
+    assert!(
+        (spread() / before - 1.0).abs() < 0.02,
+        "fit: {} px, was {before}",
+        spread()
+    );
     assert!(
         stalled_page && stalled_api,
         "the held agent was never shown stalled"
@@ -510,7 +521,9 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     // Plan numbers as short ids, and no debug text.
     let text = |css: &str| {
         browser
-            .eval(&format!("return document.querySelector('{css}').textContent;"))
+            .eval(&format!(
+                "return document.querySelector('{css}').textContent;"
+            ))
             .as_str()
             .unwrap()
             .to_string()
@@ -525,7 +538,10 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
             .max()
             .unwrap_or(0);
         assert!(digits < 6, "a raw number on the page: {t:?}");
-        assert!(!t.contains('{') && !t.contains("/api/"), "debug text: {t:?}");
+        assert!(
+            !t.contains('{') && !t.contains("/api/"),
+            "debug text: {t:?}"
+        );
     }
     // Moving: the front robot's data-x takes ≥ 10 new values a second.
     browser.eval(
@@ -728,10 +744,14 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     // Escape stops all too, on this page state (parked, nothing previewed to Go): agents 1
     // and 2 acknowledge (the restarted agent 3 has no path, so it sends no state message).
     browser.press("\u{E00C}");
-    wait_for(Duration::from_secs(3), "stop-all by Escape acknowledged", || {
-        let s = state(&http);
-        s["agents"][0]["stop_ack"] == true && s["agents"][1]["stop_ack"] == true
-    });
+    wait_for(
+        Duration::from_secs(3),
+        "stop-all by Escape acknowledged",
+        || {
+            let s = state(&http);
+            s["agents"][0]["stop_ack"] == true && s["agents"][1]["stop_ack"] == true
+        },
+    );
     drop(restarted);
     // Without the token: view only, the controls disabled, the lab still drawn.
     browser.goto(&format!("http://{http}/"));

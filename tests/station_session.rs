@@ -3,12 +3,14 @@
 //! slots and starts: the first robot moves within 2 s of Go, no agent starts out of its slot
 //! (forming timed out), and the front agent parks within 5 cm of the goal. The first goal
 //! ends on a quarter circle, so the formation parks along an arc: a next plan led in by a
-//! straight would put the followers' slots ~20 cm from where they stand. Ctrl-C then ends the
-//! session with exit 0.
+//! straight would put the followers' slots ~20 cm from where they stand. Then a three-goal
+//! mission (`POST /api/mission`) runs its goals in order, and Ctrl-C ends the session with exit 0.
 
 mod common;
 #[path = "common/station.rs"]
 mod station;
+#[path = "common/webdriver.rs"]
+mod webdriver;
 
 use common::read_truth;
 use station::{Demo, all_are, all_at_the_end, start_lines, unix_s, wait_for};
@@ -23,8 +25,8 @@ fn go_to(d: &Demo, goal: [f64; 3]) -> (f64, f64) {
     );
     let (code, r) = d.control("/api/goal", &body);
     assert_eq!(code, 200, "goal {goal:?}: {r}");
-    let (code, r) = d.control("/api/go", "");
     let go_at = unix_s();
+    let (code, r) = d.control("/api/go", "");
     assert_eq!(code, 200, "go {goal:?}: {r}");
     // Forming's timeout is 15 s: a start that waited for it still comes within 25 s.
     wait_for(Duration::from_secs(25), "running after Go", || {
@@ -84,9 +86,75 @@ fn every_go_of_a_session_forms_into_the_new_slots_and_starts_in_them() {
         assert!(moved <= 2.0, "Go {}: first motion {moved:.2} s", k + 1);
         assert!(miss <= 0.05, "Go {}: front agent {miss:.3} m off", k + 1);
     }
+    // A three-goal mission, run in order: each goal sent once the one before has parked (the
+    // formation stands at (0.5, 3.2) facing −x).
+    let goals = [[-0.3, 3.2, 180.0], [-1.1, 3.2, 180.0], [-1.9, 3.2, 180.0]];
+    let body = serde_json::json!({"goals": goals.iter().map(|g| serde_json::json!(
+        {"x": g[0], "y": g[1], "theta_deg": g[2]})).collect::<Vec<_>>()});
+    let (code, r) = d.control("/api/mission", &body.to_string());
+    assert_eq!(code, 200, "{r}");
+    // The page while the mission runs (for the station guide), when Chromium is installed.
+    let browser = webdriver::find().ok().map(|_| {
+        let b = webdriver::Browser::start(dir.join("chromium-profile"));
+        b.goto(&format!("http://{}/?token={}", d.http, d.token));
+        b
+    });
+    let mut order = Vec::new();
+    wait_for(Duration::from_secs(150), "the mission finished", || {
+        let m = d.state()["mission"].clone();
+        let driving = m["goals"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .position(|g| g["state"] == "driving");
+        if let Some(i) = driving
+            && order.last() != Some(&i)
+        {
+            order.push(i);
+            if i == 1
+                && let Some(b) = &browser
+            {
+                std::thread::sleep(Duration::from_secs(3));
+                std::fs::write(dir.join("station-mission.png"), b.screenshot()).unwrap();
+            }
+        }
+        assert!(m["failed"].is_null(), "{m}");
+        m["finished"] == true
+    });
+    wait_for(Duration::from_secs(10), "parked at the last goal", || {
+        all_at_the_end(&d.state())
+    });
+    std::thread::sleep(Duration::from_millis(500));
+    let truth = read_truth(&d.out.join("truth.csv"));
+    let front = truth.iter().rev().find(|t| t.robot == 1).unwrap();
+    let last = goals[2];
+    let miss = (front.x - last[0]).hypot(front.y - last[1]);
+    eprintln!(
+        "mission: goals driven in the order {order:?}, front agent {:.1} cm from the last",
+        miss * 100.0
+    );
+    drop(browser);
+    assert_eq!(order, [0, 1, 2]);
+    assert!(miss <= 0.05, "{miss}");
+    for id in 1..=3 {
+        let starts = start_lines(&d.out, id);
+        assert_eq!(
+            starts.len(),
+            7,
+            "agent {id}: the scenario, 3 Go's, 3 goals: {starts:?}"
+        );
+        assert!(
+            starts
+                .iter()
+                .all(|l| !l.contains(spfc_logs::start::NOT_IN_SLOT)),
+            "agent {id}: {starts:?}"
+        );
+    }
     // With --hold, Ctrl-C ends the session: every goal reached, nothing failed, so exit 0 and
     // metrics.json says complete.
-    let status = d.interrupt(Duration::from_secs(60)).expect("the demo ends on Ctrl-C");
+    let status = d
+        .interrupt(Duration::from_secs(60))
+        .expect("the demo ends on Ctrl-C");
     let metrics: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d.out.join("metrics.json")).unwrap())
             .unwrap();

@@ -41,13 +41,23 @@ impl Demo {
         let file = dir.join("scenario.toml");
         std::fs::write(
             &file,
-            scenario.replace("FORMATION", &format!("{:?}", formation.display().to_string())),
+            scenario.replace(
+                "FORMATION",
+                &format!("{:?}", formation.display().to_string()),
+            ),
         )
         .unwrap();
         let http = format!("127.0.0.1:{}", crate::common::free_port());
         let out = dir.join("out");
         let child = Command::new(SPFC)
-            .args(["demo", "--quiet", "--hold", "--station", &http, "--scenario"])
+            .args([
+                "demo",
+                "--quiet",
+                "--hold",
+                "--station",
+                &http,
+                "--scenario",
+            ])
             .arg(&file)
             .arg("--out")
             .arg(&out)
@@ -57,7 +67,9 @@ impl Demo {
             .spawn()
             .unwrap();
         let info_file = out.join("station.json");
-        wait_for(Duration::from_secs(30), "station.json", || info_file.exists());
+        wait_for(Duration::from_secs(30), "station.json", || {
+            info_file.exists()
+        });
         let info: Value =
             serde_json::from_str(&std::fs::read_to_string(&info_file).unwrap()).unwrap();
         let token = info["token"].as_str().unwrap().to_string();
@@ -152,7 +164,14 @@ pub fn request(
     let chunked = head
         .to_ascii_lowercase()
         .contains("transfer-encoding: chunked");
-    (code, if chunked { unchunk(rest) } else { rest.to_string() })
+    (
+        code,
+        if chunked {
+            unchunk(rest)
+        } else {
+            rest.to_string()
+        },
+    )
 }
 
 /// The body of a chunked HTTP/1.1 response (RFC 9112 §7.1): hex size, CRLF, data, CRLF, … 0.
@@ -195,9 +214,11 @@ pub fn all_are(s: &Value, status: &str) -> bool {
 /// Every agent stands at the end of the plan last sent or heard: parked, its last step's
 /// reason end_of_path, on that plan (a robot standing before its start is parked too).
 pub fn all_at_the_end(s: &Value) -> bool {
-    s["agents"].as_array().unwrap().iter().all(|a| {
-        a["status"] == "parked" && a["reason"] == "end_of_path" && a["on_plan"] != false
-    })
+    s["agents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|a| a["status"] == "parked" && a["reason"] == "end_of_path" && a["on_plan"] != false)
 }
 
 /// The synchronised-start lines of agent `id`'s log, oldest first.

@@ -15,8 +15,8 @@ use crate::formation::Formation;
 use crate::mpc::MpcError;
 use crate::path::Path;
 use crate::telemetry::Row;
-use spfc_wire::message;
 pub use phase::{Event, Motion, Phase, Phases};
+use spfc_wire::message;
 pub use team::{Decision, Events, Inbound, PlanRefused, Report, Team};
 
 /// How one agent is set up (the executive and the simulator fill it from the agent file).

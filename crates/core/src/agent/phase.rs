@@ -173,7 +173,11 @@ mod tests {
             (&[][..], Phase::NoPath, Motion::StandStill),
             (&[Plan][..], Phase::Forming, Motion::Form),
             (&[Plan, Start][..], Phase::Running, Motion::Drive),
-            (&[Plan, Start, EndOfPath][..], Phase::Parked, Motion::StandStill),
+            (
+                &[Plan, Start, EndOfPath][..],
+                Phase::Parked,
+                Motion::StandStill,
+            ),
         ] {
             let mut p = after(false, events);
             assert!(p.on(StopAll), "{events:?}");
@@ -189,12 +193,21 @@ mod tests {
     fn a_plan_after_a_stop_all_releases_it_and_forms_never_driving_back_first() {
         // Stopped mid-path: still Running, standing still; it never forms back to the old slot.
         let p = after(false, &[Plan, Start, StopAll]);
-        assert_eq!((p.phase(), p.motion()), (Phase::Running, Motion::StandStill));
+        assert_eq!(
+            (p.phase(), p.motion()),
+            (Phase::Running, Motion::StandStill)
+        );
         // Stopped while forming: stands still where it is.
         let p = after(false, &[Plan, StopAll]);
-        assert_eq!((p.phase(), p.motion()), (Phase::Forming, Motion::StandStill));
+        assert_eq!(
+            (p.phase(), p.motion()),
+            (Phase::Forming, Motion::StandStill)
+        );
         // A new plan: forming into the new path's slot, the stop released.
-        for events in [&[Plan, Start, StopAll, Plan][..], &[Plan, StopAll, Plan][..]] {
+        for events in [
+            &[Plan, Start, StopAll, Plan][..],
+            &[Plan, StopAll, Plan][..],
+        ] {
             let p = after(false, events);
             assert_eq!((p.phase(), p.motion()), (Phase::Forming, Motion::Form));
             assert!(!p.stopped(), "{events:?}");

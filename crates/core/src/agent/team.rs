@@ -179,8 +179,7 @@ impl Team {
                 events.other_path = Some((m.msg.agent, m.msg.path_hash, self.hash));
             }
         }
-        let may_start =
-            ready && !self.phases.stopped() && self.start_at.is_none_or(|t| now >= t);
+        let may_start = ready && !self.phases.stopped() && self.start_at.is_none_or(|t| now >= t);
         let mut started = self.phases.started();
         let (mut d, live, started_now) = decide(
             &mut self.table,

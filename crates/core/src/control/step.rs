@@ -732,7 +732,10 @@ mod tests {
             form,
             ..input(t, Pose2::new(x, 0.0, 0.0))
         };
-        assert_eq!(c.step(&hold(0.0, 1.0, true)).reason, Reason::WaitingForStart);
+        assert_eq!(
+            c.step(&hold(0.0, 1.0, true)).reason,
+            Reason::WaitingForStart
+        );
         assert_eq!(
             c.step(&input(0.1, Pose2::new(1.0, 0.0, 0.0))).reason,
             Reason::Tracking

@@ -143,6 +143,8 @@ struct FormationToml {
     margin: f64,
     #[serde(default)]
     sim_only: bool,
+    #[serde(default)]
+    floor: Option<[f64; 4]>,
     agents: BTreeMap<String, AgentToml>,
 }
 
@@ -264,6 +266,9 @@ pub struct Formation {
     pub margin: f64,
     /// The robots would touch: a thesis formation kept for simulation only (`sim_only`).
     pub sim_only: bool,
+    /// The floor area the station plans on (`floor = [x_min, y_min, x_max, y_max]`, m, in the
+    /// mocap frame): no start slot and no lane of a plan outside it. Default none (anywhere).
+    pub floor: Option<[f64; 4]>,
     /// Members sorted by id.
     members: Vec<Member>,
     text: String,
@@ -436,6 +441,7 @@ fn build(name: &str, text: String, t: FormationToml, key: Key) -> Result<Formati
         footprint: t.footprint,
         margin: t.margin,
         sim_only: t.sim_only,
+        floor: t.floor,
         members,
         text,
     })
@@ -466,6 +472,15 @@ fn validate(t: &FormationToml) -> Result<Vec<Member>, Invalid> {
     range("turning_radius", t.turning_radius, 0.05, 100.0)?;
     range("footprint", t.footprint, 0.01, 5.0)?;
     range("margin", t.margin, 0.0, 5.0)?;
+    if let Some(f) = t.floor
+        && !(f.iter().all(|v| v.is_finite() && v.abs() <= 1000.0) && f[0] < f[2] && f[1] < f[3])
+    {
+        return Err(invalid(
+            &["floor"],
+            format!("{f:?}"),
+            "[x_min, y_min, x_max, y_max] in m, |v| ≤ 1000, x_min < x_max, y_min < y_max",
+        ));
+    }
     if let Some(a) = &t.station
         && a.parse::<SocketAddr>().is_err()
     {

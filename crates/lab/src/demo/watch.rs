@@ -293,9 +293,15 @@ mod tests {
     #[test]
     fn ctrl_c_ends_a_held_session_at_the_end_of_a_path_and_cuts_anything_else_short() {
         use super::cut_short;
-        assert!(!cut_short(true, true, true), "--hold, parked: the session's end");
+        assert!(
+            !cut_short(true, true, true),
+            "--hold, parked: the session's end"
+        );
         assert!(cut_short(true, true, false), "--hold, mid-path");
-        assert!(cut_short(true, false, true), "no --hold: Ctrl-C is never the end");
+        assert!(
+            cut_short(true, false, true),
+            "no --hold: Ctrl-C is never the end"
+        );
         assert!(!cut_short(false, false, false), "not interrupted");
     }
 }

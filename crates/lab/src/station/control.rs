@@ -47,10 +47,19 @@ pub fn set_goal(f: &Formation, live: &Mutex<Live>, goal: [f64; 3]) -> Result<Pla
         .chain(d.path.segments().iter().map(|g| (g.length, g.kappa)))
         .collect();
     let path = Path::from_pieces(lead.0, &pieces).map_err(|e| e.to_string())?;
+    let off = live
+        .lock()
+        .ok()
+        .and_then(|l| super::placement::leaves_floor(&l, &path));
     let warning = f
         .check_path(&path, &CapLimits::default())
         .err()
-        .map(|e| e.to_string());
+        .map(|e| e.to_string())
+        .or(off.map(|(id, x, y)| {
+            format!(
+                "agent {id}'s lane leaves the floor area (formation `floor`) at ({x:.2}, {y:.2})"
+            )
+        }));
     let plan = Plan {
         goal,
         word: d.word.as_str().to_string(),
@@ -117,7 +126,7 @@ pub fn go(f: &Formation, st: &Station, live: &Mutex<Live>) -> Result<u64, String
         .clone()
         .ok_or("no goal set: set one first")?;
     if let Some(w) = &plan.warning {
-        return Err(format!("a lane is infeasible on this path: {w}"));
+        return Err(format!("a lane cannot be driven on this path: {w}"));
     }
     let placed = {
         let l = live.lock().map_err(|_| "state poisoned")?;
@@ -231,7 +240,7 @@ mod tests {
         let number =
             std::env::temp_dir().join(format!("spfc-station-{}.number", std::process::id()));
         let st = Station::new(spfc_config::keys::test_station(), number.clone());
-        assert!(go(&f, &st, &live).unwrap_err().contains("infeasible"));
+        assert!(go(&f, &st, &live).unwrap_err().contains("cannot be driven"));
         assert!(!number.exists(), "no number spent on a refused plan");
         // No pose of the front agent: a clear error, no path.
         let (f, _) = lab(1.0);
@@ -239,6 +248,66 @@ mod tests {
         let e = set_goal(&f, &empty, [4.0, 4.0, 0.0]).unwrap_err();
         assert!(e.contains("front agent"), "{e}");
         assert!(set_goal(&f, &live, [f64::NAN, 0.0, 0.0]).is_err());
+    }
+
+    #[test]
+    fn a_formation_parked_on_an_arc_stands_in_the_next_plans_slots() {
+        // The last plan: 0.6 m lead-in and a quarter circle of R = 1 m to (1.6, 1, 90°); each
+        // robot parked in its end slot (s = L + Δs, e_y,ref to the side): the followers on the
+        // arc. The next goal's plan runs along that arc first, so every robot is in its slot;
+        // led in by a straight behind the front agent, the followers would be ~20 cm off.
+        let (f, live) = lab(1.0);
+        let old = Path::from_pieces(
+            Pose2::default(),
+            &[(0.6, 0.0), (std::f64::consts::FRAC_PI_2, 1.0)],
+        )
+        .unwrap();
+        let t = std::time::Instant::now();
+        {
+            let mut l = live.lock().unwrap();
+            for i in 0..3 {
+                let a = l.agents[i].clone();
+                let p = super::super::placement::slot(&old, old.length(), &a);
+                l.pose(a.id, [p.x, p.y, p.theta], t);
+            }
+            l.plan = Some(Plan {
+                goal: [1.6, 1.0, std::f64::consts::FRAC_PI_2],
+                path: old.clone(),
+                word: "LSL".into(),
+                warning: None,
+                sent: Some(1),
+            });
+        }
+        let standing = |live: &Mutex<Live>, path: &Path| {
+            let l = live.lock().unwrap();
+            super::super::placement::placements(&l, path)
+                .iter()
+                .map(|p| (p.standing, p.to_go.unwrap().0))
+                .collect::<Vec<_>>()
+        };
+        let p = set_goal(&f, &live, [1.6, 2.5, std::f64::consts::FRAC_PI_2]).unwrap();
+        for (st, d) in standing(&live, &p.path) {
+            assert!(
+                st == super::super::placement::Standing::InSlot && d < 1e-9,
+                "{st:?} {d}"
+            );
+        }
+        let e = p.path.end_pose();
+        assert!((e.x - 1.6).hypot(e.y - 2.5) < 1e-9, "{e:?}");
+        // Without the last plan: a straight lead-in, the followers out of forming's reach.
+        live.lock().unwrap().plan = None;
+        let p = set_goal(&f, &live, [1.6, 2.5, std::f64::consts::FRAC_PI_2]).unwrap();
+        let off = standing(&live, &p.path);
+        assert!(off[1].1 > 0.15 && off[2].1 > 0.15, "{off:?}");
+        assert!(
+            go(
+                &f,
+                &Station::new(spfc_config::keys::test_station(), "/nonexistent".into()),
+                &live
+            )
+            .unwrap_err()
+            .contains("from its slot")
+        );
     }
 
     #[test]

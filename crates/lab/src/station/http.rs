@@ -100,20 +100,18 @@ fn handle(mut req: Request, sh: &Arc<Shared>) {
         (
             Method::Post,
             p @ ("/api/goal" | "/api/go" | "/api/stop" | "/api/resume" | "/api/mission"),
-        ) => {
-            match authorised(&req, &sh.token) {
-                Err(401) => err(
-                    401,
-                    "control needs Authorization: Bearer TOKEN (printed by the station at start)",
-                ),
-                Err(_) => err(403, "wrong operator token"),
-                Ok(()) => {
-                    let mut body = String::new();
-                    let _ = req.as_reader().take(MAX_BODY).read_to_string(&mut body);
-                    control_call(p, &body, sh)
-                }
+        ) => match authorised(&req, &sh.token) {
+            Err(401) => err(
+                401,
+                "control needs Authorization: Bearer TOKEN (printed by the station at start)",
+            ),
+            Err(_) => err(403, "wrong operator token"),
+            Ok(()) => {
+                let mut body = String::new();
+                let _ = req.as_reader().take(MAX_BODY).read_to_string(&mut body);
+                control_call(p, &body, sh)
             }
-        }
+        },
         _ => err(
             404,
             "no such page; the station serves /, /ws and /api/{state,goal,go,stop,resume,mission}",

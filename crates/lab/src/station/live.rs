@@ -53,6 +53,8 @@ pub struct Live {
     pub last_command: Option<(String, u64)>,
     /// When the operator asked for the last stop-all (cleared by a resume or a Go).
     pub stop_asked: Option<Instant>,
+    /// The floor area of the formation file (`floor`: x_min, y_min, x_max, y_max, m).
+    pub floor: Option<[f64; 4]>,
     /// The mission the station runs ([`super::mission`]), if any.
     pub mission: Option<super::mission::Mission>,
     /// Operator numbers (plans and commands) in the order first seen: the page shows a number
@@ -89,6 +91,7 @@ impl Live {
             last_command: None,
             stop_asked: None,
             mission: None,
+            floor: f.floor,
             numbers: Vec::new(),
             mocap: "connecting".into(),
             t0: Instant::now(),
@@ -255,6 +258,7 @@ impl Live {
             "agents": agents,
             "path": path,
             "heard_path": self.heard_json(),
+            "floor": self.floor,
             "mission": self.mission.as_ref().map(|m| m.to_json(self)),
             "mocap": self.mocap,
             "last_command": self.last_command.as_ref().map(|(n, k)| serde_json::json!({

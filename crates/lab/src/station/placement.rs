@@ -17,6 +17,8 @@ pub enum Standing {
     Forming,
     /// Outside the capture region: forming will not move it; the operator must.
     OutOfReach,
+    /// The slot lies outside the formation file's floor area.
+    OffFloor,
     /// No mocap pose.
     Untracked,
 }
@@ -27,6 +29,7 @@ impl Standing {
             Standing::InSlot => "in_slot",
             Standing::Forming => "forming",
             Standing::OutOfReach => "out_of_reach",
+            Standing::OffFloor => "off_floor",
             Standing::Untracked => "untracked",
         }
     }
@@ -53,11 +56,7 @@ pub fn slot(path: &Path, depth: f64, a: &AgentView) -> Pose2 {
 /// Every robot against its start slot on `path`, judged with forming's default tolerances.
 pub fn placements(live: &Live, path: &Path) -> Vec<Placement> {
     let s = FormingSettings::default();
-    let depth = live
-        .agents
-        .iter()
-        .map(|a| -a.delta_s)
-        .fold(0.0, f64::max);
+    let depth = live.agents.iter().map(|a| -a.delta_s).fold(0.0, f64::max);
     live.agents
         .iter()
         .map(|a| {
@@ -67,11 +66,10 @@ pub fn placements(live: &Live, path: &Path) -> Vec<Placement> {
                 (x.hypot(y), th.abs())
             });
             let standing = match to_go {
+                _ if !on_floor(live.floor, slot.x, slot.y) => Standing::OffFloor,
                 None => Standing::Untracked,
                 Some((d, th)) if d <= s.done_dist && th <= s.done_angle => Standing::InSlot,
-                Some((d, th)) if d <= s.capture_dist && th <= s.capture_angle => {
-                    Standing::Forming
-                }
+                Some((d, th)) if d <= s.capture_dist && th <= s.capture_angle => Standing::Forming,
                 Some(_) => Standing::OutOfReach,
             };
             Placement {
@@ -100,6 +98,16 @@ pub fn refusal(ps: &[Placement]) -> Option<String> {
                     th.to_degrees()
                 );
             }
+            (Standing::OffFloor, _) => {
+                let _ = write!(
+                    why,
+                    "{}agent {}'s slot ({:.2}, {:.2}) is off the floor area",
+                    if why.is_empty() { "" } else { "; " },
+                    p.id,
+                    p.slot.x,
+                    p.slot.y
+                );
+            }
             (Standing::Untracked, _) => {
                 let _ = write!(
                     why,
@@ -118,6 +126,33 @@ pub fn refusal(ps: &[Placement]) -> Option<String> {
             s.capture_angle.to_degrees()
         )
     })
+}
+
+/// Whether (x, y) lies on the floor area `floor` (x_min, y_min, x_max, y_max; `None`: anywhere).
+pub fn on_floor(floor: Option<[f64; 4]>, x: f64, y: f64) -> bool {
+    floor.is_none_or(|f| x >= f[0] && x <= f[2] && y >= f[1] && y <= f[3])
+}
+
+/// Where the first lane of `path` leaves the floor area: (agent, x, y), sampled every 5 cm
+/// of each agent's stretch of the path (from its start slot to its end slot).
+pub fn leaves_floor(live: &Live, path: &Path) -> Option<(u32, f64, f64)> {
+    let floor = live.floor?;
+    let depth = live.agents.iter().map(|a| -a.delta_s).fold(0.0, f64::max);
+    for a in &live.agents {
+        let (s0, s1) = (
+            (depth + a.delta_s).max(0.0),
+            (path.length() + a.delta_s).max(0.0),
+        );
+        let n = ((s1 - s0) / 0.05).ceil().max(1.0) as usize;
+        for k in 0..=n {
+            let s = s0 + (s1 - s0) * k as f64 / n as f64;
+            let (x, y) = spfc_core::spatial::point_at(path, s, a.ey_ref);
+            if !on_floor(Some(floor), x, y) {
+                return Some((a.id, x, y));
+            }
+        }
+    }
+    None
 }
 
 /// `"placement"` of a previewed plan in `/api/state`.
@@ -176,8 +211,25 @@ mod tests {
         let ps = placements(&l, &path);
         assert_eq!(ps[2].standing, Standing::OutOfReach);
         let why = refusal(&ps).unwrap();
-        assert!(why.contains("agent 3 is 30 cm and 0° from its slot"), "{why}");
+        assert!(
+            why.contains("agent 3 is 30 cm and 0° from its slot"),
+            "{why}"
+        );
         l.pose(3, [0.0, -0.25, 0.0], t);
         assert_eq!(refusal(&placements(&l, &path)), None);
+        // A floor area from x = 0.1: agents 2 and 3's slots (x = 0) are off it, and so are
+        // their lanes; the path to x = 2 leaves a floor that ends at x = 1.5.
+        assert_eq!(leaves_floor(&l, &path), None, "no floor area: anywhere");
+        l.floor = Some([0.1, -1.0, 3.0, 1.0]);
+        let why = refusal(&placements(&l, &path)).unwrap();
+        assert!(
+            why.contains("agent 2's slot (0.00, 0.25) is off the floor area"),
+            "{why}"
+        );
+        assert_eq!(leaves_floor(&l, &path).map(|(id, _, _)| id), Some(2));
+        l.floor = Some([-1.0, -1.0, 1.5, 1.0]);
+        assert_eq!(refusal(&placements(&l, &path)), None);
+        let (id, x, _) = leaves_floor(&l, &path).unwrap();
+        assert!(id == 1 && (1.5..1.56).contains(&x), "{id} {x}");
     }
 }
