@@ -10,22 +10,24 @@
 //! browser that leaves and comes back gets updates again; the station outlives the browser.
 
 mod common;
+#[path = "common/station.rs"]
+mod station;
 #[path = "common/webdriver.rs"]
 mod webdriver;
 
 use common::{SPFC, Truth, read_truth};
 use serde_json::Value;
-use std::io::{Read, Write};
+use station::{request, signal, state, unix_s, wait_for};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 struct Demo(Child);
 
 impl Drop for Demo {
     fn drop(&mut self) {
-        // SAFETY: kill(2) on our own child: SIGINT ends the demo and its processes cleanly.
-        unsafe { libc_kill(self.0.id() as i32, 2) };
+        // SIGINT ends the demo and its processes cleanly.
+        signal(self.0.id() as i32, 2);
         let t0 = Instant::now();
         while self.0.try_wait().ok().flatten().is_none() && t0.elapsed() < Duration::from_secs(5) {
             std::thread::sleep(Duration::from_millis(50));
@@ -33,46 +35,6 @@ impl Drop for Demo {
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
-}
-
-unsafe extern "C" {
-    #[link_name = "kill"]
-    fn libc_kill(pid: i32, sig: i32) -> i32;
-}
-
-fn unix_s() -> f64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .unwrap()
-        .as_secs_f64()
-}
-
-/// A raw HTTP request to the station: (status, body).
-fn request(addr: &str, method: &str, path: &str, auth: Option<&str>, body: &str) -> (u16, String) {
-    let mut s = std::net::TcpStream::connect(addr).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    let auth = auth.map_or(String::new(), |a| format!("Authorization: {a}\r\n"));
-    write!(
-        s,
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\n{auth}Content-Length: {}\r\nConnection: close\r\n\r\n{body}",
-        body.len()
-    )
-    .unwrap();
-    let mut raw = String::new();
-    let _ = s.read_to_string(&mut raw);
-    let (head, rest) = raw.split_once("\r\n\r\n").unwrap_or((&raw, ""));
-    let code = head
-        .split_whitespace()
-        .nth(1)
-        .and_then(|c| c.parse().ok())
-        .unwrap_or(0);
-    (code, rest.to_string())
-}
-
-fn state(addr: &str) -> Value {
-    let (code, body) = request(addr, "GET", "/api/state", None, "");
-    assert_eq!(code, 200, "{body}");
-    serde_json::from_str(&body).unwrap()
 }
 
 /// Every robot in `seen` ((id, x, y)) within 3 cm of a ground-truth pose of the interval
@@ -133,14 +95,6 @@ fn child_pid(parent: u32, arg: &str) -> Option<i32> {
         let cmd = std::fs::read(e.path().join("cmdline")).ok()?;
         (ppid == parent && String::from_utf8_lossy(&cmd).contains(arg)).then_some(pid)
     })
-}
-
-fn wait_for(limit: Duration, what: &str, mut ok: impl FnMut() -> bool) {
-    let t0 = Instant::now();
-    while !ok() {
-        assert!(t0.elapsed() < limit, "not within {limit:?}: {what}");
-        std::thread::sleep(Duration::from_millis(100));
-    }
 }
 
 #[test]
@@ -642,7 +596,7 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
             .trim_end_matches(" ms")
             .parse()
             .unwrap_or_else(|_| panic!("agent {id}: stop ack {ack:?}"));
-        assert!(ms >= 0.0 && ms < 1000.0, "agent {id}: {ack:?}");
+        assert!((0.0..1000.0).contains(&ms), "agent {id}: {ack:?}");
     }
     browser.click("#resume");
     wait_for(Duration::from_secs(30), "parked at the goal", || {
@@ -666,8 +620,7 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     // An agent dies without a word (SIGKILL) and comes back: on the page it turns silent and
     // its neighbours degraded, then it is live again (reporting, waiting for a path).
     let agent3 = child_pid(demo.0.id(), "agent3.toml").expect("agent 3's process");
-    // SAFETY: kill(2) on a process of our own demo.
-    unsafe { libc_kill(agent3, 9) };
+    signal(agent3, 9);
     let killed = Instant::now();
     wait_for(Duration::from_secs(5), "agent 3 silent on the page", || {
         shown(3) == "silent/silent"

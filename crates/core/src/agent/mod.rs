@@ -231,3 +231,128 @@ pub enum AgentError {
     #[error("controller: {0}")]
     Mpc(MpcError),
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::predict::arc;
+    use crate::control::{ControllerSettings, PoseObs, Reason};
+    use crate::mpc::MpcParams;
+    use crate::path::Pose2;
+
+    /// One agent alone in its formation, taking the operator's plans: every plan forms
+    /// (drives into its slot) before its start, the first and one after the end of a path
+    /// alike. A unicycle at 10 Hz; returns the reasons of each step until the end of the path,
+    /// and the pose it ends in.
+    fn drive(agent: &mut Agent, t: &mut f64, mut p: Pose2) -> (Vec<Reason>, bool, Pose2) {
+        let mut reasons = Vec::new();
+        let mut timed_out = false;
+        for _ in 0..600 {
+            let obs = PoseObs {
+                pose: p,
+                measured_at: *t,
+                received_at: *t,
+            };
+            let tick = agent.tick(
+                &Inputs {
+                    now: *t,
+                    pose: Some(obs),
+                    base_ready: true,
+                    shutdown: false,
+                },
+                &mut std::iter::empty(),
+            );
+            timed_out |= tick.events.forming_timed_out;
+            reasons.push(tick.out.reason);
+            p = arc(p, tick.out.v, tick.out.w, 0.1);
+            *t += 0.1;
+            if tick.out.reason == Reason::EndOfPath {
+                break;
+            }
+        }
+        (reasons, timed_out, p)
+    }
+
+    #[test]
+    fn a_plan_after_the_end_of_a_path_forms_into_its_slot_before_it_starts() {
+        let text = "name = \"solo\"\nkey_file = \"k\"\n[agents.1]\ndelta_s = 0.0\n\
+                    address = \"127.0.0.1:7101\"\nneighbours = []\n";
+        let f = Formation::parse("solo.toml", text, spfc_wire::Key::new(&[1; 32])).unwrap();
+        let mut controller = ControllerSettings::new(MpcParams::default());
+        controller.forming.slot_s = Some(0.0);
+        let settings = AgentSettings {
+            id: 1,
+            controller,
+            sdot_ref: 0.2,
+            resume_when_cleared: true,
+        };
+        let mut a = Agent::new(settings, None, Some((&f, 0.002))).unwrap();
+        let straight = |from: Pose2| Path::from_pieces(from, &[(1.0, 0.0)]).unwrap();
+        let mut t = 0.0;
+        // Placed 6 cm beside and 10° off the first plan's start; then, parked at its end, a
+        // second plan starting 6 cm beside and 10° off where it stands.
+        let mut p = Pose2::new(0.0, 0.06, 10f64.to_radians());
+        for k in 0..2 {
+            let from = Pose2::new(p.x, p.y - 0.06, p.theta - 10f64.to_radians());
+            a.offer_plan(straight(from), t + 1.0).unwrap();
+            assert_eq!(a.team().unwrap().phases().phase(), Phase::Forming);
+            let (reasons, timed_out, end) = drive(&mut a, &mut t, p);
+            let formed_at = reasons.iter().position(|r| *r == Reason::Tracking);
+            assert!(
+                reasons.first() == Some(&Reason::Forming) && formed_at.is_some(),
+                "plan {k}: {reasons:?}"
+            );
+            assert!(!timed_out, "plan {k}: started out of its slot");
+            assert!(
+                reasons[..formed_at.unwrap()]
+                    .iter()
+                    .all(|r| matches!(r, Reason::Forming | Reason::WaitingForStart)),
+                "plan {k}: {reasons:?}"
+            );
+            assert_eq!(
+                a.team().unwrap().phases().phase(),
+                Phase::Parked,
+                "plan {k}"
+            );
+            p = end;
+        }
+        // A third plan, stopped by the operator mid-path: it stands where it is (never forms
+        // back to the start slot); a fourth plan releases the stop and forms.
+        a.offer_plan(straight(p), t + 0.5).unwrap();
+        let step = |a: &mut Agent, t: &mut f64, p: &mut Pose2| {
+            let obs = PoseObs {
+                pose: *p,
+                measured_at: *t,
+                received_at: *t,
+            };
+            let x = Inputs {
+                now: *t,
+                pose: Some(obs),
+                base_ready: true,
+                shutdown: false,
+            };
+            let out = a.tick(&x, &mut std::iter::empty()).out;
+            *p = arc(*p, out.v, out.w, 0.1);
+            *t += 0.1;
+            out
+        };
+        let mut out = step(&mut a, &mut t, &mut p);
+        while out.reason != Reason::Tracking || p.x < 0.3 + a.controller().path().start_pose().x {
+            out = step(&mut a, &mut t, &mut p);
+            assert!(t < 200.0, "never drove: {out:?}");
+        }
+        assert!(a.operator_stop());
+        for _ in 0..10 {
+            let out = step(&mut a, &mut t, &mut p);
+            assert_eq!(
+                (out.reason, out.v, out.w),
+                (Reason::WaitingForStart, 0.0, 0.0)
+            );
+        }
+        assert_eq!(a.team().unwrap().phases().phase(), Phase::Running);
+        let from = Pose2::new(p.x - 0.05, p.y + 0.05, p.theta);
+        a.offer_plan(straight(from), t + 1.0).unwrap();
+        assert!(!a.team().unwrap().operator_stopped());
+        assert_eq!(step(&mut a, &mut t, &mut p).reason, Reason::Forming);
+    }
+}
