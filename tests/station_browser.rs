@@ -2,12 +2,15 @@
 //! `chromium-driver`, installed by .ci/run) driven over WebDriver against
 //! `spfc demo --station … --hold` on a short straight path. From the page and from
 //! `/api/state`: the robots where the emulator's ground truth had them within the last 0.15 s
-//! (±3 cm), ≥ 10 updates a second; a goal typed into the page plus Go drives the front agent
-//! within 5 cm of it; Stop all halfway zeroes every robot's wheel commands within 0.3 s of the
-//! click (ground truth); Resume finishes; control without the token is refused (401/403); the
-//! agents' status reports fill the table (battery, OI mode, step p99, neighbours, loss); an
-//! agent killed and restarted shows silent (its neighbours degraded), then live again; a
-//! browser that leaves and comes back gets updates again; the station outlives the browser.
+//! (±3 cm), ≥ 10 updates a second; the map fits the robots and zooms by the wheel; a previewed
+//! goal shows each robot against its start slot; a goal typed into the page plus Go drives the
+//! front agent within 5 cm of it, the plan shown by a short id and no debug text; Stop all by
+//! the Space key halfway zeroes every robot's wheel commands within 0.3 s (ground truth) and
+//! each agent's acknowledgement time is shown; Resume finishes; control without the token is
+//! refused (401/403); the agents' status reports fill the table (battery, OI mode, step p99,
+//! neighbours, loss); an agent killed and restarted shows silent (its neighbours degraded),
+//! then live again; a browser that leaves and comes back gets updates again; Escape stops all
+//! while parked; without the token the page is view-only; the station outlives the browser.
 
 mod common;
 #[path = "common/station.rs"]
@@ -22,11 +25,12 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-struct Demo(Child);
+/// A process of the test's own (the restarted agent), interrupted and reaped on drop.
+struct Own(Child);
 
-impl Drop for Demo {
+impl Drop for Own {
     fn drop(&mut self) {
-        // SIGINT ends the demo and its processes cleanly.
+        // SIGINT ends it cleanly.
         signal(self.0.id() as i32, 2);
         let t0 = Instant::now();
         while self.0.try_wait().ok().flatten().is_none() && t0.elapsed() < Duration::from_secs(5) {
@@ -104,57 +108,20 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
         return;
     }
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/station-test");
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let formation = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/triangle/formation.toml");
-    let scenario = dir.join("scenario.toml");
     // A 1 m straight first path, so the formation is parked ~10 s after the start; agent 3's
     // wheels are held from 0.3 s to 3 s after the start (it stalls, the page must say so).
-    std::fs::write(
-        &scenario,
-        format!(
-            "name = \"station\"\nformation = {:?}\nformed_after = 3.0\nduration = 30.0\n\
-             [path]\nfrom = [0.0, 0.0, 0.0]\nto = [1.0, 0.0, 0.0]\nradius = 1.0\n\
-             [controller]\nwheel_speed_max = 0.5\n\
-             [[fault]]\nagent = 3\nkind = \"hold\"\nfrom = 0.3\nto = 3.0\n",
-            formation.display().to_string()
-        ),
-    )
-    .unwrap();
-    let http = format!("127.0.0.1:{}", common::free_port());
-    let out = dir.join("out");
-    let demo = Demo(
-        Command::new(SPFC)
-            .args([
-                "demo",
-                "--quiet",
-                "--hold",
-                "--station",
-                &http,
-                "--scenario",
-            ])
-            .arg(&scenario)
-            .arg("--out")
-            .arg(&out)
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(dir.join("demo.stderr")).unwrap())
-            .spawn()
-            .unwrap(),
+    let demo = station::Demo::start(
+        &dir,
+        "name = \"station\"\nformation = FORMATION\nformed_after = 3.0\nduration = 30.0\n\
+         [path]\nfrom = [0.0, 0.0, 0.0]\nto = [1.0, 0.0, 0.0]\nradius = 1.0\n\
+         [controller]\nwheel_speed_max = 0.5\n\
+         [[fault]]\nagent = 3\nkind = \"hold\"\nfrom = 0.3\nto = 3.0\n",
     );
-    let info_file = out.join("station.json");
-    wait_for(Duration::from_secs(20), "station.json", || {
-        info_file.exists()
-    });
-    let info: Value = serde_json::from_str(&std::fs::read_to_string(&info_file).unwrap()).unwrap();
-    let token = info["token"].as_str().unwrap().to_string();
+    let (http, token, out) = (demo.http.clone(), demo.token.clone(), demo.out.clone());
     // The truth's time 0 as the emulator states it (UNIX ns), not the demo's estimate.
-    let emu_log = std::fs::read_to_string(out.join("lab-emu.log")).unwrap();
-    let emu0 = emu_log
-        .lines()
-        .find_map(|l| l.strip_prefix(lab_emu::CLOCK_LINE))
-        .and_then(|v| v.trim().parse::<u64>().ok())
-        .unwrap_or_else(|| panic!("no clock line in lab-emu.log: {emu_log}")) as f64
-        / 1e9;
+    let emu0 = demo.emu0;
+    let info: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("station.json")).unwrap()).unwrap();
     let estimate = info["emu_t0_unix_ns"].as_u64().unwrap() as f64 / 1e9;
     eprintln!(
         "emulator clock: {:.1} ms after the demo's estimate",
@@ -534,7 +501,7 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     // Stop all halfway (the path is ~1.7 m: ~4 s in), by the Space key.
     let stop_at = unix_s();
     browser.press(" ");
-    let clicked = unix_s();
+    let pressed = unix_s();
     std::thread::sleep(Duration::from_millis(1500));
     let truth = read_truth(&out.join("truth.csv"));
     for (a, b, page, api) in &checks {
@@ -554,9 +521,9 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
             .map(|t| t.t + emu0 - stop_at)
             .unwrap_or_else(|| panic!("robot {robot}: wheels never at 0 after Stop all"));
         eprintln!(
-            "robot {robot}: wheel commands 0 {zero:.3} s after the click was sent \
-             (WebDriver's click took {:.3} s)",
-            clicked - stop_at
+            "robot {robot}: wheel commands 0 {zero:.3} s after the Space key was sent \
+             (WebDriver's key action took {:.3} s)",
+            pressed - stop_at
         );
         assert!(zero <= 0.3, "robot {robot}: {zero:.3} s");
         let moved = rows
@@ -619,7 +586,7 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     assert!((t.x - goal_x).hypot(t.y - goal_y) <= 0.05, "truth {t:?}");
     // An agent dies without a word (SIGKILL) and comes back: on the page it turns silent and
     // its neighbours degraded, then it is live again (reporting, waiting for a path).
-    let agent3 = child_pid(demo.0.id(), "agent3.toml").expect("agent 3's process");
+    let agent3 = child_pid(demo.child.id(), "agent3.toml").expect("agent 3's process");
     signal(agent3, 9);
     let killed = Instant::now();
     wait_for(Duration::from_secs(5), "agent 3 silent on the page", || {
@@ -635,16 +602,14 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
         || shown(1) == "degraded/degraded" && shown(2) == "degraded/degraded",
     );
     std::fs::write(dir.join("station-agent-lost.png"), browser.screenshot()).unwrap();
-    let restarted = Demo(
-        Command::new(SPFC)
-            .args(["run", "--config"])
-            .arg(out.join("agent3.toml"))
-            .current_dir(&out)
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(dir.join("agent3.restart.log")).unwrap())
-            .spawn()
-            .unwrap(),
-    );
+    let restarted = Own(Command::new(SPFC)
+        .args(["run", "--config"])
+        .arg(out.join("agent3.toml"))
+        .current_dir(&out)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(dir.join("agent3.restart.log")).unwrap())
+        .spawn()
+        .unwrap());
     let back = Instant::now();
     wait_for(
         Duration::from_secs(15),
