@@ -240,32 +240,35 @@ mod tests {
     use crate::mpc::MpcParams;
     use crate::path::Pose2;
 
-    /// One agent alone in its formation, taking the operator's plans: every plan forms
-    /// (drives into its slot) before its start, the first and one after the end of a path
-    /// alike. A unicycle at 10 Hz; returns the reasons of each step until the end of the path,
-    /// and the pose it ends in.
+    /// One period of `agent` on a unicycle at `p` (10 Hz, a fresh pose every period): the
+    /// tick, the unicycle moved by its command and the clock advanced.
+    fn step(agent: &mut Agent, t: &mut f64, p: &mut Pose2) -> Tick {
+        let obs = PoseObs {
+            pose: *p,
+            measured_at: *t,
+            received_at: *t,
+        };
+        let x = Inputs {
+            now: *t,
+            pose: Some(obs),
+            base_ready: true,
+            shutdown: false,
+        };
+        let tick = agent.tick(&x, &mut std::iter::empty());
+        *p = arc(*p, tick.out.v, tick.out.w, 0.1);
+        *t += 0.1;
+        tick
+    }
+
+    /// Steps until the end of the path (at most 60 s): each step's reason, whether the start
+    /// was flagged out of the slot (forming timed out), and the pose it ends in.
     fn drive(agent: &mut Agent, t: &mut f64, mut p: Pose2) -> (Vec<Reason>, bool, Pose2) {
         let mut reasons = Vec::new();
         let mut timed_out = false;
         for _ in 0..600 {
-            let obs = PoseObs {
-                pose: p,
-                measured_at: *t,
-                received_at: *t,
-            };
-            let tick = agent.tick(
-                &Inputs {
-                    now: *t,
-                    pose: Some(obs),
-                    base_ready: true,
-                    shutdown: false,
-                },
-                &mut std::iter::empty(),
-            );
+            let tick = step(agent, t, &mut p);
             timed_out |= tick.events.forming_timed_out;
             reasons.push(tick.out.reason);
-            p = arc(p, tick.out.v, tick.out.w, 0.1);
-            *t += 0.1;
             if tick.out.reason == Reason::EndOfPath {
                 break;
             }
@@ -273,6 +276,9 @@ mod tests {
         (reasons, timed_out, p)
     }
 
+    /// One agent alone in its formation, taking the operator's plans: every plan forms
+    /// (drives into its slot) before its start, the first and one after the end of a path
+    /// alike; one stopped mid-path stands still until the next plan, which forms.
     #[test]
     fn a_plan_after_the_end_of_a_path_forms_into_its_slot_before_it_starts() {
         let text = "name = \"solo\"\nkey_file = \"k\"\n[agents.1]\ndelta_s = 0.0\n\
@@ -319,31 +325,14 @@ mod tests {
         // A third plan, stopped by the operator mid-path: it stands where it is (never forms
         // back to the start slot); a fourth plan releases the stop and forms.
         a.offer_plan(straight(p), t + 0.5).unwrap();
-        let step = |a: &mut Agent, t: &mut f64, p: &mut Pose2| {
-            let obs = PoseObs {
-                pose: *p,
-                measured_at: *t,
-                received_at: *t,
-            };
-            let x = Inputs {
-                now: *t,
-                pose: Some(obs),
-                base_ready: true,
-                shutdown: false,
-            };
-            let out = a.tick(&x, &mut std::iter::empty()).out;
-            *p = arc(*p, out.v, out.w, 0.1);
-            *t += 0.1;
-            out
-        };
-        let mut out = step(&mut a, &mut t, &mut p);
+        let mut out = step(&mut a, &mut t, &mut p).out;
         while out.reason != Reason::Tracking || p.x < 0.3 + a.controller().path().start_pose().x {
-            out = step(&mut a, &mut t, &mut p);
+            out = step(&mut a, &mut t, &mut p).out;
             assert!(t < 200.0, "never drove: {out:?}");
         }
         assert!(a.operator_stop());
         for _ in 0..10 {
-            let out = step(&mut a, &mut t, &mut p);
+            let out = step(&mut a, &mut t, &mut p).out;
             assert_eq!(
                 (out.reason, out.v, out.w),
                 (Reason::WaitingForStart, 0.0, 0.0)
@@ -353,6 +342,6 @@ mod tests {
         let from = Pose2::new(p.x - 0.05, p.y + 0.05, p.theta);
         a.offer_plan(straight(from), t + 1.0).unwrap();
         assert!(!a.team().unwrap().operator_stopped());
-        assert_eq!(step(&mut a, &mut t, &mut p).reason, Reason::Forming);
+        assert_eq!(step(&mut a, &mut t, &mut p).out.reason, Reason::Forming);
     }
 }
