@@ -2,30 +2,36 @@
 //! `chromium-driver`, installed by .ci/run) driven over WebDriver against
 //! `spfc demo --station … --hold` on a short straight path. From the page and from
 //! `/api/state`: the robots where the emulator's ground truth had them within the last 0.15 s
-//! (±3 cm), ≥ 10 updates a second; a goal typed into the page plus Go drives the front agent
-//! within 5 cm of it; Stop all halfway zeroes every robot's wheel commands within 0.3 s of the
-//! click (ground truth); Resume finishes; control without the token is refused (401/403); the
-//! agents' status reports fill the table (battery, OI mode, step p99, neighbours, loss); an
-//! agent killed and restarted shows silent (its neighbours degraded), then live again; a
-//! browser that leaves and comes back gets updates again; the station outlives the browser.
+//! (±3 cm), ≥ 10 updates a second; the map fits the robots and zooms by the wheel; a previewed
+//! goal shows each robot against its start slot; a goal typed into the page plus Go drives the
+//! front agent within 5 cm of it, the plan shown by a short id and no debug text; Stop all by
+//! the Space key halfway zeroes every robot's wheel commands within 0.3 s (ground truth) and
+//! each agent's acknowledgement time is shown; Resume finishes; control without the token is
+//! refused (401/403); the agents' status reports fill the table (battery, OI mode, step p99,
+//! neighbours, loss); an agent killed and restarted shows silent (its neighbours degraded),
+//! then live again; a browser that leaves and comes back gets updates again; Escape stops all
+//! while parked; without the token the page is view-only; the station outlives the browser.
 
 mod common;
+#[path = "common/station.rs"]
+mod station;
 #[path = "common/webdriver.rs"]
 mod webdriver;
 
 use common::{SPFC, Truth, read_truth};
 use serde_json::Value;
-use std::io::{Read, Write};
+use station::{request, signal, state, unix_s, wait_for};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
-struct Demo(Child);
+/// A process of the test's own (the restarted agent), interrupted and reaped on drop.
+struct Own(Child);
 
-impl Drop for Demo {
+impl Drop for Own {
     fn drop(&mut self) {
-        // SAFETY: kill(2) on our own child: SIGINT ends the demo and its processes cleanly.
-        unsafe { libc_kill(self.0.id() as i32, 2) };
+        // SIGINT ends it cleanly.
+        signal(self.0.id() as i32, 2);
         let t0 = Instant::now();
         while self.0.try_wait().ok().flatten().is_none() && t0.elapsed() < Duration::from_secs(5) {
             std::thread::sleep(Duration::from_millis(50));
@@ -33,46 +39,6 @@ impl Drop for Demo {
         let _ = self.0.kill();
         let _ = self.0.wait();
     }
-}
-
-unsafe extern "C" {
-    #[link_name = "kill"]
-    fn libc_kill(pid: i32, sig: i32) -> i32;
-}
-
-fn unix_s() -> f64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .unwrap()
-        .as_secs_f64()
-}
-
-/// A raw HTTP request to the station: (status, body).
-fn request(addr: &str, method: &str, path: &str, auth: Option<&str>, body: &str) -> (u16, String) {
-    let mut s = std::net::TcpStream::connect(addr).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    let auth = auth.map_or(String::new(), |a| format!("Authorization: {a}\r\n"));
-    write!(
-        s,
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\n{auth}Content-Length: {}\r\nConnection: close\r\n\r\n{body}",
-        body.len()
-    )
-    .unwrap();
-    let mut raw = String::new();
-    let _ = s.read_to_string(&mut raw);
-    let (head, rest) = raw.split_once("\r\n\r\n").unwrap_or((&raw, ""));
-    let code = head
-        .split_whitespace()
-        .nth(1)
-        .and_then(|c| c.parse().ok())
-        .unwrap_or(0);
-    (code, rest.to_string())
-}
-
-fn state(addr: &str) -> Value {
-    let (code, body) = request(addr, "GET", "/api/state", None, "");
-    assert_eq!(code, 200, "{body}");
-    serde_json::from_str(&body).unwrap()
 }
 
 /// Every robot in `seen` ((id, x, y)) within 3 cm of a ground-truth pose of the interval
@@ -135,14 +101,6 @@ fn child_pid(parent: u32, arg: &str) -> Option<i32> {
     })
 }
 
-fn wait_for(limit: Duration, what: &str, mut ok: impl FnMut() -> bool) {
-    let t0 = Instant::now();
-    while !ok() {
-        assert!(t0.elapsed() < limit, "not within {limit:?}: {what}");
-        std::thread::sleep(Duration::from_millis(100));
-    }
-}
-
 #[test]
 fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume() {
     if let Err(why) = webdriver::find() {
@@ -150,57 +108,20 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
         return;
     }
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/station-test");
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let formation = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/triangle/formation.toml");
-    let scenario = dir.join("scenario.toml");
     // A 1 m straight first path, so the formation is parked ~10 s after the start; agent 3's
     // wheels are held from 0.3 s to 3 s after the start (it stalls, the page must say so).
-    std::fs::write(
-        &scenario,
-        format!(
-            "name = \"station\"\nformation = {:?}\nformed_after = 3.0\nduration = 30.0\n\
-             [path]\nfrom = [0.0, 0.0, 0.0]\nto = [1.0, 0.0, 0.0]\nradius = 1.0\n\
-             [controller]\nwheel_speed_max = 0.5\n\
-             [[fault]]\nagent = 3\nkind = \"hold\"\nfrom = 0.3\nto = 3.0\n",
-            formation.display().to_string()
-        ),
-    )
-    .unwrap();
-    let http = format!("127.0.0.1:{}", common::free_port());
-    let out = dir.join("out");
-    let demo = Demo(
-        Command::new(SPFC)
-            .args([
-                "demo",
-                "--quiet",
-                "--hold",
-                "--station",
-                &http,
-                "--scenario",
-            ])
-            .arg(&scenario)
-            .arg("--out")
-            .arg(&out)
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(dir.join("demo.stderr")).unwrap())
-            .spawn()
-            .unwrap(),
+    let demo = station::Demo::start(
+        &dir,
+        "name = \"station\"\nformation = FORMATION\nformed_after = 3.0\nduration = 30.0\n\
+         [path]\nfrom = [0.0, 0.0, 0.0]\nto = [1.0, 0.0, 0.0]\nradius = 1.0\n\
+         [controller]\nwheel_speed_max = 0.5\n\
+         [[fault]]\nagent = 3\nkind = \"hold\"\nfrom = 0.3\nto = 3.0\n",
     );
-    let info_file = out.join("station.json");
-    wait_for(Duration::from_secs(20), "station.json", || {
-        info_file.exists()
-    });
-    let info: Value = serde_json::from_str(&std::fs::read_to_string(&info_file).unwrap()).unwrap();
-    let token = info["token"].as_str().unwrap().to_string();
+    let (http, token, out) = (demo.http.clone(), demo.token.clone(), demo.out.clone());
     // The truth's time 0 as the emulator states it (UNIX ns), not the demo's estimate.
-    let emu_log = std::fs::read_to_string(out.join("lab-emu.log")).unwrap();
-    let emu0 = emu_log
-        .lines()
-        .find_map(|l| l.strip_prefix(lab_emu::CLOCK_LINE))
-        .and_then(|v| v.trim().parse::<u64>().ok())
-        .unwrap_or_else(|| panic!("no clock line in lab-emu.log: {emu_log}")) as f64
-        / 1e9;
+    let emu0 = demo.emu0;
+    let info: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("station.json")).unwrap()).unwrap();
     let estimate = info["emu_t0_unix_ns"].as_u64().unwrap() as f64 / 1e9;
     eprintln!(
         "emulator clock: {:.1} ms after the demo's estimate",
@@ -262,6 +183,56 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
             && page_robots(&browser).len() == 3
     });
     eprintln!("held agent 3 shown stalled: page {stalled_page}, /api/state {stalled_api}");
+    // The map fits what is on the floor: the robots and the path span a good part of it,
+    // none outside.
+    let extent = browser.eval(
+        "const b = [...document.querySelectorAll('#robots circle')].map(c => [+c.getAttribute('cx'), +c.getAttribute('cy')]); \
+         const xs = b.map(p => p[0]), ys = b.map(p => p[1]); \
+         return [Math.min(...xs), Math.max(...xs), Math.min(...ys), Math.max(...ys)];",
+    );
+    let e: Vec<f64> = extent
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    eprintln!(
+        "robots on the map: x {:.0}..{:.0} px, y {:.0}..{:.0} px of 640",
+        e[0], e[1], e[2], e[3]
+    );
+    assert!(
+        e[0] >= 0.0 && e[1] <= 640.0 && e[2] >= 0.0 && e[3] <= 640.0,
+        "a robot off the map: {e:?}"
+    );
+    assert!(
+        (e[1] - e[0]).max(e[3] - e[2]) >= 0.15 * 640.0,
+        "the robots are a few pixels of the map: {e:?}"
+    );
+    // Zoom by the wheel about the map's centre, then fit again.
+    let spread = || {
+        let a = browser.eval("return screenOf(0, 0).concat(screenOf(1, 0));");
+        a[2].as_f64().unwrap() - a[0].as_f64().unwrap()
+    };
+    let before = spread();
+    browser.eval(
+        "const r = document.getElementById('map').getBoundingClientRect(); \
+         document.getElementById('map').dispatchEvent(new WheelEvent('wheel', {deltaY: -100, \
+         clientX: r.left + r.width / 2, clientY: r.top + r.height / 2, cancelable: true})); return 0;",
+    );
+    let zoomed = spread();
+    browser.click("#fit");
+    std::thread::sleep(Duration::from_millis(200));
+    eprintln!(
+        "1 m on the map: {before:.1} px, zoomed {zoomed:.1} px, fit again {:.1} px",
+        spread()
+    );
+    assert!((zoomed / before - 1.2).abs() < 0.01, "{before} → {zoomed}");
+    // The robots may have crept a few millimetres since: the fit is the same within 2 %.
+    assert!(
+        (spread() / before - 1.0).abs() < 0.02,
+        "fit: {} px, was {before}",
+        spread()
+    );
     assert!(
         stalled_page && stalled_api,
         "the held agent was never shown stalled"
@@ -429,6 +400,35 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     );
     assert!(off < 0.03, "dragged goal {g}");
     assert!(preview["warning"].is_null(), "{preview}");
+    // Placement: every robot's start slot on the preview, and how far it stands from it.
+    let placement = preview["placement"].as_array().expect("a placement");
+    assert_eq!(placement.len(), 3, "{preview}");
+    for p in placement {
+        let id = p["id"].as_u64().unwrap();
+        let cell = browser
+            .eval(&format!(
+                "return document.querySelector('#agent-{id} [data-col=slot]').textContent;"
+            ))
+            .as_str()
+            .unwrap()
+            .to_string();
+        eprintln!(
+            "agent {id}: {} cm and {}° from its start slot ({}); page: {cell:?}",
+            p["dist"].as_f64().unwrap() * 100.0,
+            p["angle_deg"],
+            p["standing"]
+        );
+        assert!(
+            matches!(p["standing"].as_str(), Some("in_slot" | "forming")),
+            "{p}"
+        );
+        assert!(
+            cell == "in slot" || cell.ends_with("to go"),
+            "agent {id}: {cell:?}"
+        );
+    }
+    assert!(preview["refused"].is_null(), "{preview}");
+    std::fs::write(dir.join("station-placement.png"), browser.screenshot()).unwrap();
     browser.click("#go");
     let go_at = unix_s();
     wait_for(Duration::from_secs(5), "running", || {
@@ -439,6 +439,31 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
             .all(|a| a["status"] == "running")
     });
     std::thread::sleep(Duration::from_secs(1));
+    // Plan numbers as short ids, and no debug text.
+    let text = |css: &str| {
+        browser
+            .eval(&format!(
+                "return document.querySelector('{css}').textContent;"
+            ))
+            .as_str()
+            .unwrap()
+            .to_string()
+    };
+    let (plan, reply) = (text("#plan"), text("#reply"));
+    eprintln!("page: {plan:?} / {reply:?}");
+    assert!(plan.contains("plan #"), "{plan:?}");
+    for t in [&plan, &reply] {
+        let digits = t
+            .split(|c: char| !c.is_ascii_digit())
+            .map(str::len)
+            .max()
+            .unwrap_or(0);
+        assert!(digits < 6, "a raw number on the page: {t:?}");
+        assert!(
+            !t.contains('{') && !t.contains("/api/"),
+            "debug text: {t:?}"
+        );
+    }
     // Moving: the front robot's data-x takes ≥ 10 new values a second.
     browser.eval(
         "window.xs = new Set(); new MutationObserver(() => { \
@@ -473,10 +498,10 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     }
     let shot = browser.screenshot();
     std::fs::write(dir.join("station.png"), &shot).unwrap();
-    // Stop all halfway (the path is ~1.7 m: ~4 s in), from the page.
+    // Stop all halfway (the path is ~1.7 m: ~4 s in), by the Space key.
     let stop_at = unix_s();
-    browser.click("#stop-all");
-    let clicked = unix_s();
+    browser.press(" ");
+    let pressed = unix_s();
     std::thread::sleep(Duration::from_millis(1500));
     let truth = read_truth(&out.join("truth.csv"));
     for (a, b, page, api) in &checks {
@@ -496,9 +521,9 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
             .map(|t| t.t + emu0 - stop_at)
             .unwrap_or_else(|| panic!("robot {robot}: wheels never at 0 after Stop all"));
         eprintln!(
-            "robot {robot}: wheel commands 0 {zero:.3} s after the click was sent \
-             (WebDriver's click took {:.3} s)",
-            clicked - stop_at
+            "robot {robot}: wheel commands 0 {zero:.3} s after the Space key was sent \
+             (WebDriver's key action took {:.3} s)",
+            pressed - stop_at
         );
         assert!(zero <= 0.3, "robot {robot}: {zero:.3} s");
         let moved = rows
@@ -523,6 +548,23 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
         .filter(|a| a["stop_ack"] == true)
         .count();
     assert_eq!(acks, 3, "stop acknowledged by {acks} agents");
+    // Each agent's acknowledgement on the page, with the time it took.
+    for id in 1..=3 {
+        let ack = browser
+            .eval(&format!(
+                "return document.querySelector('#agent-{id} [data-col=stop_ack]').textContent;"
+            ))
+            .as_str()
+            .unwrap()
+            .to_string();
+        eprintln!("agent {id}: stop ack {ack:?}");
+        let ms: f64 = ack
+            .trim_start_matches("✓ ")
+            .trim_end_matches(" ms")
+            .parse()
+            .unwrap_or_else(|_| panic!("agent {id}: stop ack {ack:?}"));
+        assert!((0.0..1000.0).contains(&ms), "agent {id}: {ack:?}");
+    }
     browser.click("#resume");
     wait_for(Duration::from_secs(30), "parked at the goal", || {
         let s = state(&http);
@@ -544,9 +586,8 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     assert!((t.x - goal_x).hypot(t.y - goal_y) <= 0.05, "truth {t:?}");
     // An agent dies without a word (SIGKILL) and comes back: on the page it turns silent and
     // its neighbours degraded, then it is live again (reporting, waiting for a path).
-    let agent3 = child_pid(demo.0.id(), "agent3.toml").expect("agent 3's process");
-    // SAFETY: kill(2) on a process of our own demo.
-    unsafe { libc_kill(agent3, 9) };
+    let agent3 = child_pid(demo.child.id(), "agent3.toml").expect("agent 3's process");
+    signal(agent3, 9);
     let killed = Instant::now();
     wait_for(Duration::from_secs(5), "agent 3 silent on the page", || {
         shown(3) == "silent/silent"
@@ -561,16 +602,14 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
         || shown(1) == "degraded/degraded" && shown(2) == "degraded/degraded",
     );
     std::fs::write(dir.join("station-agent-lost.png"), browser.screenshot()).unwrap();
-    let restarted = Demo(
-        Command::new(SPFC)
-            .args(["run", "--config"])
-            .arg(out.join("agent3.toml"))
-            .current_dir(&out)
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(dir.join("agent3.restart.log")).unwrap())
-            .spawn()
-            .unwrap(),
-    );
+    let restarted = Own(Command::new(SPFC)
+        .args(["run", "--config"])
+        .arg(out.join("agent3.toml"))
+        .current_dir(&out)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(dir.join("agent3.restart.log")).unwrap())
+        .spawn()
+        .unwrap());
     let back = Instant::now();
     wait_for(
         Duration::from_secs(15),
@@ -620,7 +659,33 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     eprintln!("after reconnecting: {:.0} updates in 1 s", n1 - n0);
     assert!(n1 - n0 >= 10.0, "{} updates/s after reconnecting", n1 - n0);
     assert!(shown(3) != "silent/silent", "{}", shown(3));
+    // Escape stops all too, on this page state (parked, nothing previewed to Go): agents 1
+    // and 2 acknowledge (the restarted agent 3 has no path, so it sends no state message).
+    browser.press("\u{E00C}");
+    wait_for(
+        Duration::from_secs(3),
+        "stop-all by Escape acknowledged",
+        || {
+            let s = state(&http);
+            s["agents"][0]["stop_ack"] == true && s["agents"][1]["stop_ack"] == true
+        },
+    );
     drop(restarted);
+    // Without the token: view only, the controls disabled, the lab still drawn.
+    browser.goto(&format!("http://{http}/"));
+    wait_for(Duration::from_secs(5), "the view-only page", || {
+        page_robots(&browser).len() == 3
+    });
+    let controls = browser.eval(
+        "return ['go', 'set-goal', 'resume', 'stop-all'].map(id => document.getElementById(id).disabled)\
+         .concat([document.getElementById('mode').textContent]);",
+    );
+    eprintln!("view only: disabled go, preview, resume, stop all, mode: {controls}");
+    assert_eq!(
+        controls,
+        serde_json::json!([true, true, true, true, "view only"]),
+        "{controls}"
+    );
 
     // The browser goes; the station stays.
     drop(browser);

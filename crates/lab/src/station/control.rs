@@ -14,24 +14,52 @@ use std::sync::{Arc, Mutex};
 /// Seconds between Go and the formation's common start: every agent has the plan by then.
 pub const START_IN_S: f64 = 1.0;
 
-/// Plan the path to `goal` (x, y, heading rad) from the front agent's current pose.
+/// A front agent farther than this (m) from the path the formation stands on has been moved
+/// off it: the next path is led in by a straight instead.
+const ON_PATH_M: f64 = 0.15;
+
+/// Plan the path to `goal` (x, y, heading rad) from where the formation stands: the stretch of
+/// the path it stands on behind the front agent (the newest plan sent or heard), then the Dubins
+/// path from there, so every slot of the new plan lies where its robot parked; before any plan,
+/// or with the front agent moved off the path, a straight behind the front agent's pose.
 pub fn set_goal(f: &Formation, live: &Mutex<Live>, goal: [f64; 3]) -> Result<Plan, String> {
     if !goal.iter().all(|v| v.is_finite()) {
         return Err("x, y and theta_deg must be finite numbers".into());
     }
-    let front = live.lock().map_err(|_| "state poisoned")?.front();
+    let (front, standing) = {
+        let l = live.lock().map_err(|_| "state poisoned")?;
+        (l.front(), l.front_on_path())
+    };
     let Some((id, p)) = front else {
         return Err("no mocap pose of the front agent yet: is it on the floor and tracked?".into());
     };
-    let from = Pose2::new(p[0], p[1], p[2]);
+    let front = Pose2::new(p[0], p[1], p[2]);
     let to = Pose2::new(goal[0], goal[1], goal[2]);
+    let (from, lead) = match standing.and_then(|(old, s)| continuation(f, &old, s, front)) {
+        Some(c) => c,
+        None => straight_lead_in(f, front),
+    };
     let d = dubins::shortest(from, to, f.turning_radius)
         .map_err(|e| format!("no Dubins path from agent {id}'s pose to the goal: {e}"))?;
-    let path = lead_in(f, from, &d.path)?;
+    let pieces: Vec<(f64, f64)> = lead
+        .1
+        .into_iter()
+        .chain(d.path.segments().iter().map(|g| (g.length, g.kappa)))
+        .collect();
+    let path = Path::from_pieces(lead.0, &pieces).map_err(|e| e.to_string())?;
+    let off = live
+        .lock()
+        .ok()
+        .and_then(|l| super::placement::leaves_floor(&l, &path));
     let warning = f
         .check_path(&path, &CapLimits::default())
         .err()
-        .map(|e| e.to_string());
+        .map(|e| e.to_string())
+        .or(off.map(|(id, x, y)| {
+            format!(
+                "agent {id}'s lane leaves the floor area (formation `floor`) at ({x:.2}, {y:.2})"
+            )
+        }));
     let plan = Plan {
         goal,
         word: d.word.as_str().to_string(),
@@ -45,18 +73,48 @@ pub fn set_goal(f: &Formation, live: &Mutex<Live>, goal: [f64; 3]) -> Result<Pla
     Ok(plan)
 }
 
-/// `dubins` from the front agent's pose `front`, led in by a straight as long as the formation
-/// is deep: every slot of a parked formation then lies on the path where its robot stands, as
-/// on the demo's paths, so the agents are formed at once (forming's slots: the front agent's at
-/// the depth, each follower Δs behind it) instead of waiting out forming's timeout.
-fn lead_in(f: &Formation, front: Pose2, dubins: &Path) -> Result<Path, String> {
+/// A lead-in: where the new path starts and its first pieces (length m, curvature 1/m).
+type LeadIn = (Pose2, Vec<(f64, f64)>);
+
+/// The new path's first metres (as deep as the formation) along `old`, the path the formation
+/// stands on, ending at the front agent's arc length `s` on it: each follower's new slot is
+/// then its slot on `old`, where it stands. Returns (where the Dubins path starts, the lead-in),
+/// or `None` when the front agent stands farther than [`ON_PATH_M`] from `old` (moved by hand).
+fn continuation(f: &Formation, old: &Path, s: f64, front: Pose2) -> Option<(Pose2, LeadIn)> {
+    let s = s.clamp(0.0, old.length());
+    let on = old.pose(s);
+    if (on.x - front.x).hypot(on.y - front.y) > ON_PATH_M {
+        return None;
+    }
+    let a = s - f.front_start_s();
+    let mut pieces = Vec::new();
+    let start = if a < 0.0 {
+        // Before the old path's start: the straight it would have been led in by.
+        let p = old.start_pose();
+        pieces.push((-a, 0.0));
+        let (sn, cs) = p.theta.sin_cos();
+        Pose2::new(p.x + a * cs, p.y + a * sn, p.theta)
+    } else {
+        old.pose(a)
+    };
+    for (i, seg) in old.segments().iter().enumerate() {
+        let s0 = old.segment_start(i);
+        let (lo, hi) = (s0.max(a), (s0 + seg.length).min(s));
+        if hi > lo + 1e-9 {
+            pieces.push((hi - lo, seg.kappa));
+        }
+    }
+    Some((on, (start, pieces)))
+}
+
+/// A straight as long as the formation is deep, ending at the front agent's pose `front`: every
+/// slot of a formation parked in line lies on the path where its robot stands, as on the demo's
+/// paths (forming's slots: the front agent's at the depth, each follower Δs behind it).
+fn straight_lead_in(f: &Formation, front: Pose2) -> (Pose2, LeadIn) {
     let depth = f.front_start_s();
     let (s, c) = front.theta.sin_cos();
     let start = Pose2::new(front.x - depth * c, front.y - depth * s, front.theta);
-    let pieces: Vec<(f64, f64)> = std::iter::once((depth, 0.0))
-        .chain(dubins.segments().iter().map(|g| (g.length, g.kappa)))
-        .collect();
-    Path::from_pieces(start, &pieces).map_err(|e| e.to_string())
+    (front, (start, vec![(depth, 0.0)]))
 }
 
 /// Send the previewed path to every agent as one signed plan, starting in [`START_IN_S`].
@@ -68,7 +126,14 @@ pub fn go(f: &Formation, st: &Station, live: &Mutex<Live>) -> Result<u64, String
         .clone()
         .ok_or("no goal set: set one first")?;
     if let Some(w) = &plan.warning {
-        return Err(format!("a lane is infeasible on this path: {w}"));
+        return Err(format!("a lane cannot be driven on this path: {w}"));
+    }
+    let placed = {
+        let l = live.lock().map_err(|_| "state poisoned")?;
+        super::placement::refusal(&super::placement::placements(&l, &plan.path))
+    };
+    if let Some(why) = placed {
+        return Err(why);
     }
     let number = st.next_number()?;
     let start = spfc_hal::clock::unix_ns() + (START_IN_S * 1e9) as u64;
@@ -90,6 +155,8 @@ pub fn go(f: &Formation, st: &Station, live: &Mutex<Live>) -> Result<u64, String
         if let Some(p) = &mut l.plan {
             p.sent = Some(number);
         }
+        l.note_number(number);
+        l.stop_over();
         l.last_command = Some(("go".into(), number));
     }
     Ok(number)
@@ -103,11 +170,21 @@ pub fn command(f: Arc<Formation>, st: Arc<Station>, live: Arc<Mutex<Live>>, cmd:
         Command::StopAll => "stop-all",
         Command::Resume => "resume",
     };
+    if let Ok(mut l) = live.lock() {
+        match cmd {
+            Command::StopAll => l.stop_asked(std::time::Instant::now()),
+            Command::Resume => l.stop_over(),
+        }
+        l.last_command = Some((name.to_string(), 0));
+    }
     std::thread::spawn(move || {
         let r = send_command(&f, &st, cmd, COMMAND_REPEAT_S);
         if let Ok(mut l) = live.lock() {
             l.last_command = Some(match r {
-                Ok((n, _)) => (name.to_string(), n),
+                Ok((n, _)) => {
+                    l.note_number(n);
+                    (name.to_string(), n)
+                }
                 Err(e) => (format!("{name} failed: {e}"), 0),
             });
         }
@@ -163,7 +240,7 @@ mod tests {
         let number =
             std::env::temp_dir().join(format!("spfc-station-{}.number", std::process::id()));
         let st = Station::new(spfc_config::keys::test_station(), number.clone());
-        assert!(go(&f, &st, &live).unwrap_err().contains("infeasible"));
+        assert!(go(&f, &st, &live).unwrap_err().contains("cannot be driven"));
         assert!(!number.exists(), "no number spent on a refused plan");
         // No pose of the front agent: a clear error, no path.
         let (f, _) = lab(1.0);
@@ -171,6 +248,66 @@ mod tests {
         let e = set_goal(&f, &empty, [4.0, 4.0, 0.0]).unwrap_err();
         assert!(e.contains("front agent"), "{e}");
         assert!(set_goal(&f, &live, [f64::NAN, 0.0, 0.0]).is_err());
+    }
+
+    #[test]
+    fn a_formation_parked_on_an_arc_stands_in_the_next_plans_slots() {
+        // The last plan: 0.6 m lead-in and a quarter circle of R = 1 m to (1.6, 1, 90°); each
+        // robot parked in its end slot (s = L + Δs, e_y,ref to the side): the followers on the
+        // arc. The next goal's plan runs along that arc first, so every robot is in its slot;
+        // led in by a straight behind the front agent, the followers would be ~20 cm off.
+        let (f, live) = lab(1.0);
+        let old = Path::from_pieces(
+            Pose2::default(),
+            &[(0.6, 0.0), (std::f64::consts::FRAC_PI_2, 1.0)],
+        )
+        .unwrap();
+        let t = std::time::Instant::now();
+        {
+            let mut l = live.lock().unwrap();
+            for i in 0..3 {
+                let a = l.agents[i].clone();
+                let p = super::super::placement::slot(&old, old.length(), &a);
+                l.pose(a.id, [p.x, p.y, p.theta], t);
+            }
+            l.plan = Some(Plan {
+                goal: [1.6, 1.0, std::f64::consts::FRAC_PI_2],
+                path: old.clone(),
+                word: "LSL".into(),
+                warning: None,
+                sent: Some(1),
+            });
+        }
+        let standing = |live: &Mutex<Live>, path: &Path| {
+            let l = live.lock().unwrap();
+            super::super::placement::placements(&l, path)
+                .iter()
+                .map(|p| (p.standing, p.to_go.unwrap().0))
+                .collect::<Vec<_>>()
+        };
+        let p = set_goal(&f, &live, [1.6, 2.5, std::f64::consts::FRAC_PI_2]).unwrap();
+        for (st, d) in standing(&live, &p.path) {
+            assert!(
+                st == super::super::placement::Standing::InSlot && d < 1e-9,
+                "{st:?} {d}"
+            );
+        }
+        let e = p.path.end_pose();
+        assert!((e.x - 1.6).hypot(e.y - 2.5) < 1e-9, "{e:?}");
+        // Without the last plan: a straight lead-in, the followers out of forming's reach.
+        live.lock().unwrap().plan = None;
+        let p = set_goal(&f, &live, [1.6, 2.5, std::f64::consts::FRAC_PI_2]).unwrap();
+        let off = standing(&live, &p.path);
+        assert!(off[1].1 > 0.15 && off[2].1 > 0.15, "{off:?}");
+        assert!(
+            go(
+                &f,
+                &Station::new(spfc_config::keys::test_station(), "/nonexistent".into()),
+                &live
+            )
+            .unwrap_err()
+            .contains("from its slot")
+        );
     }
 
     #[test]

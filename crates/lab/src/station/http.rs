@@ -97,23 +97,24 @@ fn handle(mut req: Request, sh: &Arc<Shared>) {
                 Err(_) => err(500, "state poisoned"),
             }
         }
-        (Method::Post, p @ ("/api/goal" | "/api/go" | "/api/stop" | "/api/resume")) => {
-            match authorised(&req, &sh.token) {
-                Err(401) => err(
-                    401,
-                    "control needs Authorization: Bearer TOKEN (printed by the station at start)",
-                ),
-                Err(_) => err(403, "wrong operator token"),
-                Ok(()) => {
-                    let mut body = String::new();
-                    let _ = req.as_reader().take(MAX_BODY).read_to_string(&mut body);
-                    control_call(p, &body, sh)
-                }
+        (
+            Method::Post,
+            p @ ("/api/goal" | "/api/go" | "/api/stop" | "/api/resume" | "/api/mission"),
+        ) => match authorised(&req, &sh.token) {
+            Err(401) => err(
+                401,
+                "control needs Authorization: Bearer TOKEN (printed by the station at start)",
+            ),
+            Err(_) => err(403, "wrong operator token"),
+            Ok(()) => {
+                let mut body = String::new();
+                let _ = req.as_reader().take(MAX_BODY).read_to_string(&mut body);
+                control_call(p, &body, sh)
             }
-        }
+        },
         _ => err(
             404,
-            "no such page; the station serves /, /ws and /api/{state,goal,go,stop,resume}",
+            "no such page; the station serves /, /ws and /api/{state,goal,go,stop,resume,mission}",
         ),
     };
     let _ = req.respond(resp);
@@ -143,11 +144,28 @@ fn control_call(path: &str, body: &str, sh: &Shared) -> Response<std::io::Cursor
                 Err(e) => err(409, &e),
             }
         }
+        "/api/mission" => {
+            let m = serde_json::from_str(body)
+                .map_err(|e| e.to_string())
+                .and_then(|v| super::mission::Mission::parse(&v));
+            match (m, sh.live.lock()) {
+                (Ok(m), Ok(mut l)) => {
+                    let n = m.goals.len();
+                    l.mission = (n > 0).then_some(m);
+                    json(200, &serde_json::json!({"goals": n}))
+                }
+                (Err(e), _) => err(400, &e),
+                (_, Err(_)) => err(500, "state poisoned"),
+            }
+        }
         "/api/go" => match control::go(&sh.formation, &sh.station, &sh.live) {
-            Ok(n) => json(
-                200,
-                &serde_json::json!({"plan": n, "start_in_s": control::START_IN_S}),
-            ),
+            Ok(n) => {
+                let id = sh.live.lock().map(|l| l.short_id(n)).unwrap_or_default();
+                json(
+                    200,
+                    &serde_json::json!({"plan": n, "plan_id": id, "start_in_s": control::START_IN_S}),
+                )
+            }
             Err(e) => err(409, &e),
         },
         _ => {
