@@ -24,7 +24,7 @@
 //!   control loop must never see a torn pose.
 //! - robot state (serial → control): latest-value triple buffer, for the same reason.
 //! - commands (control → serial): a latest-value slot with a wake-up
-//!   ([`spfc_handoff::latest`]), closed when the control thread ends. The serial thread wakes
+//!   ([`mod@spfc_handoff::latest`]), closed when the control thread ends. The serial thread wakes
 //!   the instant a command exists (it is the end-to-end latency) and takes the newest: a
 //!   command superseded before it was written is stale, and the last one, a stop, is never
 //!   superseded. A stop asked for reaches the wheels from the serial thread itself.

@@ -6,7 +6,7 @@
 //! period (up to a period later); from then on every command it writes is a stop.
 //!
 //! It never waits on the control loop (which runs below it): the commands arrive in a
-//! latest-value slot ([`spfc_handoff::latest`]) whose every operation is wait-free, so a
+//! latest-value slot ([`mod@spfc_handoff::latest`]) whose every operation is wait-free, so a
 //! control thread preempted or frozen anywhere, even in the middle of a send, cannot keep this
 //! thread from its stop path or from the driver's command latch.
 

@@ -9,7 +9,7 @@
 //!
 //! - [`Event`]: "something new" with a timed wait, for a thread that sleeps until the next
 //!   frame or command.
-//! - [`latest`]: a latest-value slot (a triple buffer) with an [`Event`], closed when its
+//! - [`mod@latest`]: a latest-value slot (a triple buffer) with an [`Event`], closed when its
 //!   sender is dropped: the control loop's commands to the serial thread.
 //! - [`Ring`]: a bounded single-producer single-consumer ring of `Copy` records.
 //!
