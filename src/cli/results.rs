@@ -1,6 +1,6 @@
 //! `spfc results DIR…`: the README's thesis-vs-spfc table from the `metrics.json` of demo or
-//! sim runs, each row labelled by its folder and the settings that differ between the runs,
-//! then those differences key by key.
+//! sim runs. Runs of one scenario are labelled by their folder and the settings that differ
+//! between them, then those differences key by key; runs of different scenarios by scenario.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -47,8 +47,26 @@ pub fn run(a: Args) -> ExitCode {
         .collect();
     let settings: Vec<_> = loaded.iter().flatten().map(resolved).collect();
     let refs: Vec<&serde_json::Map<String, serde_json::Value>> = settings.iter().collect();
-    let differ = spfc_lab::scenario::settings::differing(&refs);
+    // Runs of different scenarios (the results page: one row each) are told apart by their
+    // scenario; only runs that share one need their folder and the settings that differ.
+    let names: Vec<&str> = loaded
+        .iter()
+        .flatten()
+        .map(|m| m["scenario"].as_str().unwrap_or("?"))
+        .collect();
+    let shared = names
+        .iter()
+        .enumerate()
+        .any(|(i, n)| names[..i].contains(n));
+    let differ = if shared {
+        spfc_lab::scenario::settings::differing(&refs)
+    } else {
+        Vec::new()
+    };
     let label = |d: &std::path::Path, m: &serde_json::Value| {
+        if !shared {
+            return String::new();
+        }
         let r = resolved(m);
         let mut parts = vec![d.display().to_string()];
         // The seed is part of the label when it differs, as any setting.
@@ -145,10 +163,11 @@ fn table(
             }
             None => other,
         };
+        let label = label(d, m);
+        let sep = if label.is_empty() { "" } else { ": " };
         println!(
-            "| {name} ({} agents): {} | {} | {} / {} | {:.1}° | {} / {} | {:.1} % | {other} |",
+            "| {name} ({} agents){sep}{label} | {} | {} / {} | {:.1}° | {} / {} | {:.1} % | {other} |",
             m["agents"],
-            label(d, m),
             spfc_lab::demo::thesis_row(name),
             cm(&wf["ey_max_m"]),
             cm(&wa["ey_max_m"]),
