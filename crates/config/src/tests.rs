@@ -174,3 +174,17 @@ fn missing_file_is_an_error_not_a_panic() {
     let e = load(FsPath::new("/nonexistent/agent.toml")).unwrap_err();
     assert!(e.to_string().contains("/nonexistent/agent.toml"));
 }
+
+/// A serial read timeout that would make the port's Duration panic (negative, nan, inf) or
+/// stall the serial thread is refused at load, naming the key.
+#[test]
+fn a_read_timeout_out_of_range_is_refused_at_load() {
+    for bad in ["-1.0", "nan", "inf", "21.0", "0.0"] {
+        let text = GOOD.replace("[robot]", &format!("[robot]\nread_timeout_ms = {bad}"));
+        let e = parse("a.toml", &text).unwrap_err();
+        assert_eq!(e.key, "robot.read_timeout_ms", "{bad}: {e}");
+        assert!(e.to_string().contains("0.001 ..= 20"), "{e}");
+    }
+    let ok = GOOD.replace("[robot]", "[robot]\nread_timeout_ms = 2.5");
+    assert_eq!(parse("a.toml", &ok).unwrap().robot.read_timeout_ms, 2.5);
+}

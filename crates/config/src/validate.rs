@@ -36,6 +36,14 @@ pub(crate) fn validate(c: &AgentConfig) -> Result<(), Invalid> {
     if let Some(b) = c.robot.wheel_base {
         range("robot", "wheel_base", b, 0.05, 1.0)?;
     }
+    // A negative or non-finite timeout would make the port's Duration panic at start.
+    range(
+        "robot",
+        "read_timeout_ms",
+        c.robot.read_timeout_ms,
+        0.001,
+        20.0,
+    )?;
     let k = &c.controller;
     range("controller", "period", k.period, 0.01, 1.0)?;
     range("controller", "np", k.np as f64, 1.0, 200.0)?;
