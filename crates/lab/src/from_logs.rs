@@ -32,8 +32,12 @@ fn run_metadata(file: &Path) -> Result<(u32, u64), String> {
     )
     .map_err(|e| format!("{}: {e}", file.display()))?;
     for rec in reader {
-        let Ok(mcap::records::Record::Metadata(m)) = rec else {
-            continue;
+        // The reader repeats its error for ever: a damaged or torn recording ends the search
+        // (what came before the damage was read).
+        let m = match rec {
+            Ok(mcap::records::Record::Metadata(m)) => m,
+            Ok(_) => continue,
+            Err(_) => break,
         };
         if m.name == "spfc.run" {
             let get = |k: &str| m.metadata.get(k).and_then(|v| v.parse::<u64>().ok());
@@ -275,6 +279,31 @@ fn trace(sc: &Scenario, l: &AgentLog, p: &spfc_core::mpc::MpcParams, from: f64, 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A damaged recording (bytes from outside the process) is an error, not a hang.
+    #[test]
+    fn a_damaged_recording_is_refused_promptly() {
+        let dir = std::env::temp_dir().join(format!("spfc-damaged-mcap-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let f = dir.join("run.mcap");
+        let mut junk = b"\x89MCAP0\r\n".to_vec();
+        junk.extend((0..200u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8));
+        for bytes in [junk.clone(), junk[..8].to_vec(), b"not an mcap".to_vec()] {
+            std::fs::write(&f, &bytes).unwrap();
+            // On a thread of its own, so a reader that loops fails the test instead of hanging it.
+            let (tx, rx) = std::sync::mpsc::channel();
+            let g = f.clone();
+            std::thread::spawn(move || tx.send(run_metadata(&g).is_err()));
+            let refused = rx.recv_timeout(std::time::Duration::from_secs(5));
+            assert_eq!(
+                refused,
+                Ok(true),
+                "{} bytes: refused within 5 s",
+                bytes.len()
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     fn row(t: f64, x: f64, reason: Reason) -> Row {
         Row {
