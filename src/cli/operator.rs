@@ -50,6 +50,7 @@ pub fn run_command(a: CommandArgs, cmd: Command) -> ExitCode {
                 match cmd {
                     Command::StopAll => "stop-all",
                     Command::Resume => "resume",
+                    Command::Heartbeat => "heartbeat",
                 },
                 f.members().len(),
                 f.name

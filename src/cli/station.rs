@@ -29,6 +29,11 @@ pub struct Args {
     /// The station's secret key. Default: the formation's station_key file with `.key`.
     #[arg(long, value_name = "FILE")]
     pub station_key: Option<PathBuf>,
+    /// Keep the operator token in FILE (made, mode 0600, with a fresh token when missing), so
+    /// a restarted station keeps its token and the operator's open page keeps working.
+    /// Default: a fresh token at every start.
+    #[arg(long, value_name = "FILE")]
+    pub token_file: Option<PathBuf>,
 }
 
 pub fn run(a: Args) -> ExitCode {
@@ -37,6 +42,11 @@ pub fn run(a: Args) -> ExitCode {
             Ok(v) => v,
             Err(code) => return code,
         };
+    let token = match a.token_file.as_deref().map(spfc_lab::station::token::load_or_create) {
+        None => None,
+        Some(Ok(t)) => Some(t),
+        Some(Err(e)) => return super::usage_error(format!("--token-file {e}")),
+    };
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         let _ = signal_hook::flag::register(sig, stop.clone());
@@ -46,7 +56,7 @@ pub fn run(a: Args) -> ExitCode {
         station,
         mocap: mocap_settings(a.mocap, a.mocap_interface, a.mocap_group, a.mocap_data_port),
         http: a.http,
-        token: None,
+        token,
     }) {
         Ok(r) => r,
         Err(e) => return super::usage_error(e),

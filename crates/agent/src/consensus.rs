@@ -18,7 +18,7 @@ use super::latency::{Sample, Stage};
 use ringbuf::traits::{Consumer, Observer, Producer};
 use ringbuf::{HeapCons, HeapProd};
 use spfc_config::operator_number::store_operator_number;
-use spfc_core::formation::operator::{Gate, OpRejection};
+use spfc_core::formation::operator::{Gate, HeartbeatGate, OpRejection};
 use spfc_hal::clock::unix_ns;
 use spfc_handoff::Event;
 use spfc_wire::command::{self, Command};
@@ -55,6 +55,9 @@ pub struct OperatorOut {
     /// The newest stop-all's number (0: none): raised before anything is queued, so a full
     /// queue or a slow disk never drops or delays a stop.
     pub stop_all: Arc<AtomicU64>,
+    /// When the station's newest heartbeat was taken (UNIX ns; 0: none yet), for
+    /// [`crate::link::Link`]'s watch (formation `station_heartbeat`).
+    pub heartbeat_at: Arc<AtomicU64>,
 }
 
 /// Counters of the receiver thread (datagrams that never reach the neighbour table).
@@ -83,6 +86,8 @@ pub struct WireCounters {
     /// Operator plans or resumes dropped because `spfc-persist` had eight waiting (a stop-all
     /// is never dropped: it does not wait in that queue).
     pub op_queue_full: AtomicU64,
+    /// The station's heartbeats taken (signed, fresh, newer than the last).
+    pub heartbeats: AtomicU64,
 }
 
 impl WireCounters {
@@ -97,6 +102,7 @@ impl WireCounters {
             "op_duplicate": l(&self.op_duplicate), "op_stale": l(&self.op_stale),
             "op_unpersisted": l(&self.op_unpersisted),
             "op_queue_full": l(&self.op_queue_full),
+            "heartbeats": l(&self.heartbeats),
         })
     }
 }
@@ -148,6 +154,7 @@ impl Default for ProbeLimiter {
 pub struct OperatorIn {
     pub key: OperatorKey,
     pub gate: Gate,
+    pub heartbeat: HeartbeatGate,
 }
 
 /// Body of the `spfc-consensus` thread.
@@ -197,7 +204,20 @@ pub fn receive(
                     (r, Operator::Plan(p))
                 })
             } else {
-                command::Repr::parse_bytes(d, &op.key).map(|c| {
+                let c = command::Repr::parse_bytes(d, &op.key);
+                // A heartbeat is judged by its instant alone: it is outside the numbers.
+                if let Ok(c) = c
+                    && c.command == Command::Heartbeat
+                {
+                    if op.heartbeat.check(c.issued_unix_ns, now_unix) {
+                        ops.heartbeat_at.store(now_unix, Ordering::Relaxed);
+                        count(&counters.heartbeats);
+                    } else {
+                        count(&counters.op_stale);
+                    }
+                    continue;
+                }
+                c.map(|c| {
                     let r = op.gate.check_command(c.number, c.issued_unix_ns, now_unix);
                     (r, Operator::Command(c.command))
                 })

@@ -32,6 +32,9 @@ pub struct Link {
     pub send_errors: u64,
     pub wire: Arc<WireCounters>,
     prefix: String,
+    /// The station's heartbeat: when the newest was taken (UNIX ns, 0: none) and the limit
+    /// (s, formation `station_heartbeat`); silence is counted from this link's start.
+    station: Option<(Arc<AtomicU64>, f64)>,
 }
 
 impl Link {
@@ -68,7 +71,16 @@ impl Link {
             send_errors: 0,
             wire,
             prefix,
+            station: None,
         })
+    }
+
+    /// Hold this agent while it drives and the station has been silent for `limit` s
+    /// (`None`: never); `heard` is where the consensus thread puts the newest heartbeat's
+    /// arrival (UNIX ns).
+    pub fn watch_station(mut self, heard: Arc<AtomicU64>, limit: Option<f64>) -> Link {
+        self.station = limit.map(|l| (heard, l));
+        self
     }
 
     /// The state messages received since the last call, oldest first.
@@ -80,12 +92,24 @@ impl Link {
     /// resume releases it, and a plan replaces the path if the agent may take it now.
     pub fn operator(&mut self, agent: &mut Agent, now: f64) {
         self.take_stop(agent, now);
+        if let Some((heard, limit)) = &self.station {
+            let since = heard.load(Ordering::Relaxed).max(self.epoch);
+            let silent = unix_ns().saturating_sub(since) as f64 / 1e9;
+            if agent.station_silent(silent, *limit) {
+                spfc_logs::say!(
+                    "{}: t={now:.2}s the station silent for {silent:.1} s (station_heartbeat = \
+                     {limit} s): holding until the operator resumes",
+                    self.prefix
+                );
+            }
+        }
         while let Some(Taken { number, op }) = self.ops.try_pop() {
             // A stop-all raised before this entry was queued is acted on before it.
             self.take_stop(agent, now);
             match op {
-                // Acted on through the sticky number, never through the queue.
-                Operator::Command(Command::StopAll) => {}
+                // Acted on through the sticky number, never through the queue; heartbeats
+                // are never queued (the consensus thread takes them).
+                Operator::Command(Command::StopAll | Command::Heartbeat) => {}
                 // A resume sent before the newest stop-all must not release it.
                 Operator::Command(Command::Resume) if number < self.stop_acted => {
                     spfc_logs::say!(

@@ -422,6 +422,7 @@ fn formation_link(
         .ip();
     let tx_sock = std::net::UdpSocket::bind((local_ip, 0))
         .map_err(|e| format!("consensus send socket {local_ip}:0: {e}"))?;
+    let heartbeat_at = Arc::new(AtomicU64::new(0));
     let link = Link::new(
         &f.formation,
         me,
@@ -431,12 +432,16 @@ fn formation_link(
         wire.clone(),
         prefix.to_string(),
     )
-    .ok_or_else(|| format!("agent {me} is not in formation {:?}", f.formation.name))?;
+    .ok_or_else(|| format!("agent {me} is not in formation {:?}", f.formation.name))?
+    .watch_station(heartbeat_at.clone(), f.formation.station_heartbeat);
     let key = f.formation.key.clone();
     let operator = OperatorIn {
         key: f.formation.operator.clone(),
         gate: spfc_core::formation::operator::Gate::new(
             f.operator_last,
+            f.formation.clock_tolerance,
+        ),
+        heartbeat: spfc_core::formation::operator::HeartbeatGate::new(
             f.formation.clock_tolerance,
         ),
     };
@@ -450,6 +455,7 @@ fn formation_link(
         queue: taken_tx,
         wake,
         stop_all,
+        heartbeat_at,
     };
     let (stop, wire) = (stop.clone(), wire.clone());
     let body = move |lat: ringbuf::HeapProd<Sample>| {

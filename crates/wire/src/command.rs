@@ -11,10 +11,12 @@
 //! +------+---+---+-----+----+----------+-------------+---------+
 //! ```
 //!
-//! - `cmd`: 1 stop-all, 2 resume ([`Command`]).
+//! - `cmd`: 1 stop-all, 2 resume, 3 heartbeat ([`Command`]).
 //! - `number`: the operator's command number, one counter shared with the plans
 //!   ([`super::path_msg`]); the station repeats one stop (same number, same bytes) for about a
-//!   second against loss, and an agent acts on a number once.
+//!   second against loss, and an agent acts on a number once. A heartbeat's number is the
+//!   station's count of heartbeats since it started: it is outside the command sequence (an
+//!   agent judges a heartbeat by its `issued` instant alone, newer than the last one taken).
 //! - `issued`: the station's wall clock when it signed; agents refuse a command issued outside
 //!   their command window (`spfc::formation::operator`).
 
@@ -41,6 +43,9 @@ pub enum Command {
     StopAll,
     /// Agents stopped by a stop-all drive on along their plan.
     Resume,
+    /// The station is there (formation `station_heartbeat`): agents that drive hold when it
+    /// has been silent too long.
+    Heartbeat,
 }
 
 impl Command {
@@ -48,6 +53,7 @@ impl Command {
         match self {
             Command::StopAll => 1,
             Command::Resume => 2,
+            Command::Heartbeat => 3,
         }
     }
 
@@ -55,6 +61,7 @@ impl Command {
         match c {
             1 => Some(Command::StopAll),
             2 => Some(Command::Resume),
+            3 => Some(Command::Heartbeat),
             _ => None,
         }
     }
@@ -199,6 +206,31 @@ mod tests {
         assert_eq!(p.issued_unix_ns(), 1_700_000_000_500_000_000);
         assert_eq!(p.signature(), &GOLDEN[24..]);
         assert_eq!(Repr::parse(&p, &station().public()), Ok(golden_repr()));
+    }
+
+    #[test]
+    fn a_heartbeat_has_golden_bytes_too() {
+        // Heartbeat 7, issued at 1 700 000 000.5 s; signature from Python's `cryptography`, as
+        // above, over the 24 bytes before it.
+        let sig: [u8; 64] = [
+            0x1e, 0x23, 0x47, 0x67, 0x9a, 0xc7, 0xcf, 0x6f, 0x97, 0xf1, 0x6f, 0x2e, 0xba, 0x5e,
+            0xf7, 0xda, 0xee, 0x76, 0xec, 0xdb, 0xed, 0x14, 0x3d, 0xde, 0xfd, 0x25, 0x34, 0x90,
+            0xa6, 0x47, 0x42, 0xbd, 0x75, 0x4e, 0x0e, 0x32, 0x90, 0x13, 0x63, 0x82, 0x42, 0x30,
+            0x07, 0xfa, 0x46, 0xbd, 0xb1, 0x93, 0xa0, 0xaf, 0x56, 0x8f, 0xf7, 0x34, 0xf0, 0x16,
+            0xc7, 0xa9, 0x54, 0xeb, 0xb4, 0x6a, 0x1d, 0x06,
+        ];
+        let repr = Repr {
+            command: Command::Heartbeat,
+            number: 7,
+            issued_unix_ns: 1_700_000_000_500_000_000,
+        };
+        let mut buf = [0xa5u8; LEN];
+        assert_eq!(repr.emit(&mut buf, &station()), Ok(LEN));
+        assert_eq!(&buf[..8], &[b'S', b'P', b'F', b'C', 2, 3, 3, 0]);
+        assert_eq!(&buf[8..16], &7u64.to_le_bytes());
+        assert_eq!(&buf[16..24], &GOLDEN[16..24]);
+        assert_eq!(&buf[24..], &sig[..]);
+        assert_eq!(Repr::parse_bytes(&buf, &station().public()), Ok(repr));
     }
 
     #[test]

@@ -138,6 +138,16 @@ impl Agent {
         self.team.as_mut().is_some_and(Team::operator_stop)
     }
 
+    /// The station has been silent for `silent_s` s, its heartbeat limit is `limit_s`
+    /// (formation `station_heartbeat`): an agent that would move holds as on a stop-all, until
+    /// a resume or a new plan. True if this held it now.
+    pub fn station_silent(&mut self, silent_s: f64, limit_s: f64) -> bool {
+        let Some(team) = self.team.as_mut() else {
+            return false;
+        };
+        silent_s > limit_s && team.phases().motion() != Motion::StandStill && team.operator_stop()
+    }
+
     /// The operator's resume; true if a stop-all was released.
     pub fn operator_resume(&mut self) -> bool {
         self.team.as_mut().is_some_and(Team::operator_resume)
@@ -343,5 +353,40 @@ mod tests {
         a.offer_plan(straight(from), t + 1.0).unwrap();
         assert!(!a.team().unwrap().operator_stopped());
         assert_eq!(step(&mut a, &mut t, &mut p).out.reason, Reason::Forming);
+    }
+
+    /// The station's silence holds an agent that drives (forming or on its path), never one
+    /// that stands still anyway, and a resume releases it.
+    #[test]
+    fn a_silent_station_holds_an_agent_that_drives_and_only_then() {
+        let text = "name = \"solo\"\nkey_file = \"k\"\n[agents.1]\ndelta_s = 0.0\n\
+                    address = \"127.0.0.1:7101\"\nneighbours = []\n";
+        let f = Formation::parse("solo.toml", text, spfc_wire::Key::new(&[1; 32])).unwrap();
+        let settings = AgentSettings {
+            id: 1,
+            controller: ControllerSettings::new(MpcParams::default()),
+            sdot_ref: 0.2,
+            resume_when_cleared: true,
+        };
+        let mut a = Agent::new(settings, None, Some((&f, 0.002))).unwrap();
+        // No path: nothing to hold, however long the silence.
+        assert!(!a.station_silent(100.0, 2.0));
+        let (mut t, mut p) = (0.0, Pose2::new(0.0, 0.0, 0.0));
+        a.offer_plan(Path::from_pieces(p, &[(2.0, 0.0)]).unwrap(), 0.5)
+            .unwrap();
+        while step(&mut a, &mut t, &mut p).out.reason != Reason::Tracking {
+            assert!(t < 10.0, "never started");
+        }
+        // Within the limit, or no age at all: driving on.
+        assert!(!a.station_silent(1.9, 2.0));
+        assert!(!a.station_silent(f64::NAN, 2.0));
+        assert!(a.station_silent(2.1, 2.0));
+        assert!(a.team().unwrap().operator_stopped());
+        // Held already: not held again (logged once).
+        assert!(!a.station_silent(3.0, 2.0));
+        let out = step(&mut a, &mut t, &mut p).out;
+        assert_eq!((out.v, out.w), (0.0, 0.0));
+        assert!(a.operator_resume());
+        assert!(step(&mut a, &mut t, &mut p).out.v > 0.0);
     }
 }

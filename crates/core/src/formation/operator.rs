@@ -104,6 +104,37 @@ impl Gate {
     }
 }
 
+/// The station's heartbeats (formation `station_heartbeat`). One is taken when it is signed,
+/// issued within `clock_tolerance` of the receiver's clock, and issued after the last one taken:
+/// a replayed heartbeat repeats an old instant, so a recording of the station cannot keep a
+/// formation driving once the station is gone.
+#[derive(Debug, Clone)]
+pub struct HeartbeatGate {
+    last_issued: u64,
+    tolerance_ns: u64,
+}
+
+impl HeartbeatGate {
+    pub fn new(clock_tolerance: f64) -> HeartbeatGate {
+        HeartbeatGate {
+            last_issued: 0,
+            tolerance_ns: (clock_tolerance.max(0.0) * 1e9) as u64,
+        }
+    }
+
+    /// May the heartbeat issued at `issued_unix_ns` count as the station heard at `now_unix_ns`?
+    pub fn check(&mut self, issued_unix_ns: u64, now_unix_ns: u64) -> bool {
+        let fresh = issued_unix_ns.saturating_add(self.tolerance_ns) >= now_unix_ns
+            && issued_unix_ns <= now_unix_ns.saturating_add(self.tolerance_ns);
+        if fresh && issued_unix_ns > self.last_issued {
+            self.last_issued = issued_unix_ns;
+            true
+        } else {
+            false
+        }
+    }
+}
+
 /// The station's next command number after `last`: above it, and at least the wall clock
 /// (UNIX ns), so a station that lost its counter file still moves forward while its clock is
 /// right (MAVLink 2 signing does the same with its timestamp).
@@ -117,6 +148,19 @@ mod tests {
 
     const S: u64 = 1_000_000_000;
     const NOW: u64 = 1_700_000_000 * S;
+
+    #[test]
+    fn a_heartbeat_counts_once_fresh_and_never_replayed() {
+        let mut h = HeartbeatGate::new(0.5);
+        assert!(h.check(NOW, NOW + S / 10));
+        // The same one again (a replay), or an older one: not the station heard now.
+        assert!(!h.check(NOW, NOW + S / 5));
+        assert!(!h.check(NOW - S / 10, NOW + S / 5));
+        // Older than the clock tolerance, or from the future beyond it.
+        assert!(!h.check(NOW + S / 10, NOW + S));
+        assert!(!h.check(NOW + 2 * S, NOW + S));
+        assert!(h.check(NOW + S, NOW + S + S / 5));
+    }
 
     #[test]
     fn a_plan_is_taken_once_and_older_numbers_never() {

@@ -13,6 +13,7 @@
 //! neighbour_timeout = 0.5      # s
 //! on_isolated = "stop"         # no neighbour heard for neighbour_timeout: "stop" or "continue"
 //! station = "127.0.0.1:7200"   # optional: the lab station (`spfc station`) hears every agent's state here
+//! station_heartbeat = 2.0      # optional, s: robots that drive hold when the station has been silent this long
 //! turning_radius = 0.5         # m: the station plans its Dubins paths with this radius
 //! footprint = 0.34             # m: robot diameter (iRobot Create); `spfc check` keeps them apart
 //! margin = 0.05                # m: clearance kept between two footprints
@@ -135,6 +136,8 @@ struct FormationToml {
     #[serde(default = "d_on_isolated")]
     on_isolated: String,
     station: Option<String>,
+    #[serde(default)]
+    station_heartbeat: Option<f64>,
     #[serde(default = "d_turning_radius")]
     turning_radius: f64,
     #[serde(default = "d_footprint")]
@@ -257,6 +260,10 @@ pub struct Formation {
     pub stop_when_isolated: bool,
     /// The lab station's address (`station`): every agent sends its state messages there too.
     pub station: Option<SocketAddr>,
+    /// Robots that drive hold when no station heartbeat has been heard for this long (s,
+    /// `station_heartbeat`, 0.2 ..= 60; needs `station`). Default none: the station's silence
+    /// changes nothing.
+    pub station_heartbeat: Option<f64>,
     /// The station's Dubins turning radius (m, 0.05 ..= 100). Default 0.5.
     pub turning_radius: f64,
     /// Robot diameter (m, 0.01 ..= 5; default 0.34, a Create) and the clearance kept between
@@ -437,6 +444,7 @@ fn build(name: &str, text: String, t: FormationToml, key: Key) -> Result<Formati
         cap_lookahead: t.cap_lookahead,
         stop_when_isolated: t.on_isolated == "stop",
         station: t.station.as_deref().and_then(|a| a.parse().ok()),
+        station_heartbeat: t.station_heartbeat,
         turning_radius: t.turning_radius,
         footprint: t.footprint,
         margin: t.margin,
@@ -489,6 +497,17 @@ fn validate(t: &FormationToml) -> Result<Vec<Member>, Invalid> {
             format!("{a:?}"),
             "an IP:port, e.g. \"192.168.1.5:7200\"",
         ));
+    }
+    if let Some(h) = t.station_heartbeat {
+        range("station_heartbeat", h, 0.2, 60.0)?;
+        if t.station.is_none() {
+            return Err(invalid(
+                &["station_heartbeat"],
+                h.to_string(),
+                "a heartbeat needs the station's address: add station = \"IP:PORT\" or remove \
+                 station_heartbeat",
+            ));
+        }
     }
     if !matches!(t.on_isolated.as_str(), "stop" | "continue") {
         return Err(invalid(

@@ -380,13 +380,21 @@ fn replay_phase(
 /// Add the station's address (a free loopback port) and the scenario's turning radius to
 /// `out/formation.toml`, before the agents read it.
 fn station_in_formation(s: &Scenario, out: &Path) -> Result<(), String> {
-    let port = setup::free_port().map_err(|e| format!("station port: {e}"))?;
     let file = out.join("formation.toml");
     let text = std::fs::read_to_string(&file).map_err(|e| e.to_string())?;
+    // The scenario's formation may name the station's address already (kept by
+    // `write_formation`).
+    let station = match s.formation.station {
+        Some(_) => String::new(),
+        None => {
+            let port = setup::free_port().map_err(|e| format!("station port: {e}"))?;
+            format!("\nstation = \"127.0.0.1:{port}\"")
+        }
+    };
     let text = text.replacen(
         "\nkey_file = ",
         &format!(
-            "\nstation = \"127.0.0.1:{port}\"\nturning_radius = {}\nkey_file = ",
+            "{station}\nturning_radius = {}\nkey_file = ",
             s.path_spec.radius
         ),
         1,

@@ -67,6 +67,7 @@ impl Script {
             let name = match cmd {
                 Command::StopAll => "stop_all",
                 Command::Resume => "resume",
+                Command::Heartbeat => "heartbeat",
             };
             let r = sent.take().map(|h| h.join());
             v.push(match r {

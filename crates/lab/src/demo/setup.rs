@@ -82,6 +82,17 @@ pub fn write_formation(s: &Scenario, ports: &Ports, out: &Path) -> std::io::Resu
         "neighbour_timeout = {}\ncap_lookahead = {}",
         f.neighbour_timeout, f.cap_lookahead
     );
+    // What the lab station reads: kept from the scenario's formation, so a station of its own
+    // (`spfc station` on the generated file) hears the agents and they watch its heartbeat.
+    if let Some(a) = f.station {
+        let _ = writeln!(t, "station = \"{a}\"");
+    }
+    if let Some(h) = f.station_heartbeat {
+        let _ = writeln!(t, "station_heartbeat = {h}");
+    }
+    if let Some(fl) = f.floor {
+        let _ = writeln!(t, "floor = {fl:?}");
+    }
     let listed = if ports.relays.is_empty() {
         &ports.agents
     } else {

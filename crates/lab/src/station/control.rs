@@ -169,11 +169,13 @@ pub fn command(f: Arc<Formation>, st: Arc<Station>, live: Arc<Mutex<Live>>, cmd:
     let name = match cmd {
         Command::StopAll => "stop-all",
         Command::Resume => "resume",
+        Command::Heartbeat => "heartbeat",
     };
     if let Ok(mut l) = live.lock() {
         match cmd {
             Command::StopAll => l.stop_asked(std::time::Instant::now()),
             Command::Resume => l.stop_over(),
+            Command::Heartbeat => {}
         }
         l.last_command = Some((name.to_string(), 0));
     }

@@ -27,16 +27,21 @@ pub fn mocap(
                 continue;
             }
         };
-        // Rigid body → agent, names looked up in this server's model list.
-        let names = if bodies::needs_names(&members) {
-            client
-                .rigid_body_names(Duration::from_secs(2))
-                .map_err(|e| format!("model definitions: {e}"))
-        } else {
-            Ok(Vec::new())
+        // Rigid body → agent, names looked up in this server's model list. The names are
+        // shown on the page; a server that does not answer is an error only when a member
+        // is named by its rigid body's name.
+        let names = match client.rigid_body_names(Duration::from_secs(2)) {
+            Ok(n) => Ok(n),
+            Err(e) if bodies::needs_names(&members) => Err(format!("model definitions: {e}")),
+            Err(_) => Ok(Vec::new()),
         };
-        let map = match names.and_then(|n| bodies::resolve(&members, &n)) {
-            Ok(m) => m,
+        let map = match names.and_then(|n| bodies::resolve(&members, &n).map(|m| (m, n))) {
+            Ok((m, n)) => {
+                if let Ok(mut l) = live.lock() {
+                    l.bodies(&m, &n);
+                }
+                m
+            }
             Err(e) => {
                 set_mocap(&live, e);
                 std::thread::sleep(Duration::from_secs(1));

@@ -29,6 +29,9 @@ pub struct AgentView {
     pub trace: VecDeque<[f64; 2]>,
     /// When its first state message acknowledging the last stop-all (`OPERATOR_STOP`) came.
     pub stop_ack_at: Option<Instant>,
+    /// Its rigid body as the formation names it, then as Motive's model list does once the
+    /// stream is connected ([`Live::bodies`]): `"#3"` or `"create3 (#12)"`.
+    pub body: String,
 }
 
 /// The goal the operator set and the path to it.
@@ -61,6 +64,9 @@ pub struct Live {
     /// as its place here (`#3`), not as its 19 digits.
     pub numbers: Vec<u64>,
     pub mocap: String,
+    /// The formation's `station_heartbeat` (s) and the heartbeats sent so far.
+    pub heartbeat: Option<f64>,
+    pub heartbeats: u64,
     pub t0: Instant,
 }
 
@@ -84,6 +90,11 @@ impl Live {
                     lost: 0,
                     trace: VecDeque::with_capacity(TRACE_LEN),
                     stop_ack_at: None,
+                    body: match &m.rigid_body {
+                        None => format!("#{}", m.id),
+                        Some(spfc_core::formation::BodyRef::Id(b)) => format!("#{b}"),
+                        Some(spfc_core::formation::BodyRef::Name(n)) => n.clone(),
+                    },
                 })
                 .collect(),
             plan: None,
@@ -94,7 +105,23 @@ impl Live {
             floor: f.floor,
             numbers: Vec::new(),
             mocap: "connecting".into(),
+            heartbeat: f.station_heartbeat,
+            heartbeats: 0,
             t0: Instant::now(),
+        }
+    }
+
+    /// The rigid bodies the stream resolved: `map` (body id, agent id), `names` (body id,
+    /// Motive's name) when the model list was asked for.
+    pub fn bodies(&mut self, map: &[(i32, u32)], names: &[(i32, String)]) {
+        for (body, agent) in map {
+            let name = names.iter().find(|(b, _)| b == body).map(|(_, n)| n);
+            if let Some(a) = self.agent_mut(*agent) {
+                a.body = match name {
+                    Some(n) => format!("{n} (#{body})"),
+                    None => format!("#{body}"),
+                };
+            }
         }
     }
 
@@ -210,7 +237,7 @@ impl Live {
                     // Driving the path Go sent (true), another one (false), or not known.
                     "on_plan": plan_hash.zip(st).map(|(h, m)| m.path_hash == h),
                     "loss": if a.heard + a.lost > 0 { a.lost as f64 / (a.heard + a.lost) as f64 } else { 0.0 },
-                    "delta_s": a.delta_s, "ey_ref": a.ey_ref,
+                    "delta_s": a.delta_s, "ey_ref": a.ey_ref, "body": a.body,
                     "trace": a.trace.iter().collect::<Vec<_>>(),
                 });
                 if let (Some(j), serde_json::Value::Object(r)) =
@@ -261,6 +288,11 @@ impl Live {
             "floor": self.floor,
             "mission": self.mission.as_ref().map(|m| m.to_json(self)),
             "mocap": self.mocap,
+            "heartbeat": self.heartbeat.map(|limit| serde_json::json!({
+                "limit_s": limit,
+                "every_s": super::heartbeat::interval(limit).as_secs_f64(),
+                "sent": self.heartbeats,
+            })),
             "last_command": self.last_command.as_ref().map(|(n, k)| serde_json::json!({
                 "command": n, "number": k, "id": self.short_id(*k),
                 // A stop-all some agent has not acknowledged yet.

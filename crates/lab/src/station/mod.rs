@@ -6,12 +6,14 @@
 pub mod bodies;
 pub mod control;
 pub mod heard;
+pub mod heartbeat;
 pub mod http;
 pub mod listen;
 pub mod live;
 pub mod mission;
 pub mod placement;
 pub mod report;
+pub mod token;
 
 use crate::operator::Station;
 use spfc_core::formation::Formation;
@@ -109,6 +111,19 @@ pub fn start(o: Options) -> Result<Running, String> {
         "station-mission",
         Box::new(move || mission::run(f, st, l, s)),
     )?);
+    if sh.formation.station_heartbeat.is_some() {
+        let sock = UdpSocket::bind("0.0.0.0:0").map_err(|e| format!("heartbeat socket: {e}"))?;
+        let (f, st, l, s) = (
+            sh.formation.clone(),
+            sh.station.clone(),
+            live.clone(),
+            stop.clone(),
+        );
+        threads.push(spawn(
+            "station-heartbeat",
+            Box::new(move || heartbeat::run(f, st, l, s, sock)),
+        )?);
+    }
     threads.push(spawn(
         "station-http",
         Box::new(move || http::serve(server, sh)),
