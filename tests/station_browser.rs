@@ -323,7 +323,10 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
         assert_eq!(c["on_plan"], "this", "agent {id}: page {c}");
         // The rigid body by Motive's name (lab-emu's createN, body N), not assumed.
         let body = format!("create{id} (#{id})");
-        assert_eq!((a["body"].as_str(), c["body"].as_str()), (Some(&*body), Some(&*body)));
+        assert_eq!(
+            (a["body"].as_str(), c["body"].as_str()),
+            (Some(&*body), Some(&*body))
+        );
     }
 
     // The demo's first path went out with `spfc plan --send`'s code: the station heard the

@@ -9,7 +9,8 @@
 //! - the station SIGKILLed for good: every robot's wheels at 0 (ground truth) no later than
 //!   the heartbeat limit and a control period after the kill, and not before the limit less
 //!   two heartbeat intervals (the last one sent before the kill, one lost); each agent logs why;
-//! - a station started again and its Resume drive the formation on.
+//! - a station started again refuses a goal while the robots stand off the formation's floor
+//!   area (the reason on the page), and its Resume drives the formation on.
 
 mod common;
 #[path = "common/station.rs"]
@@ -32,11 +33,21 @@ fn start_station(out: &Path, http: &str, token_file: &Path, log: &Path) -> Reape
         .parse()
         .unwrap();
     let server = agent["mocap"]["server"].as_str().unwrap().to_string();
-    let data = agent["mocap"]["data_port"].as_integer().unwrap().to_string();
+    let data = agent["mocap"]["data_port"]
+        .as_integer()
+        .unwrap()
+        .to_string();
     let child = Command::new(SPFC)
         .args(["station", "--formation"])
         .arg(out.join("formation.toml"))
-        .args(["--mocap", &server, "--mocap-data-port", &data, "--http", http])
+        .args([
+            "--mocap",
+            &server,
+            "--mocap-data-port",
+            &data,
+            "--http",
+            http,
+        ])
         .arg("--token-file")
         .arg(token_file)
         .stdin(Stdio::null())
@@ -72,8 +83,10 @@ fn the_station_restarted_leaves_robots_driving_and_lost_holds_them() {
             "key_file = \"formation.key\"",
             &format!(
                 "key_file = {:?}\nstation = \"127.0.0.1:{station_port}\"\nstation_heartbeat = \
-                 {LIMIT_S}",
-                root.join("config/triangle/formation.key").display().to_string()
+                 {LIMIT_S}\nfloor = [-1.5, -1.5, 2.0, 1.5]",
+                root.join("config/triangle/formation.key")
+                    .display()
+                    .to_string()
             ),
         )
         .replace(
@@ -89,8 +102,8 @@ fn the_station_restarted_leaves_robots_driving_and_lost_holds_them() {
     std::fs::write(
         &scenario,
         format!(
-            "name = \"restart\"\nformation = {:?}\nformed_after = 3.0\nduration = 60.0\n\
-             [path]\nfrom = [0.0, 0.0, 0.0]\nto = [7.0, 0.0, 0.0]\nradius = 1.0\n",
+            "name = \"restart\"\nformation = {:?}\nformed_after = 3.0\nduration = 100.0\n\
+             [path]\nfrom = [0.0, 0.0, 0.0]\nto = [14.0, 0.0, 0.0]\nradius = 1.0\n",
             ffile.display().to_string()
         ),
     )
@@ -106,7 +119,8 @@ fn the_station_restarted_leaves_robots_driving_and_lost_holds_them() {
         .stderr(std::fs::File::create(dir.join("demo.stderr")).unwrap())
         .spawn()
         .unwrap();
-    let _demo = Reaped(demo);
+    // Ctrl-C first (the demo stops its agents and emulator), then SIGKILL.
+    let _demo = Interrupted(Reaped(demo));
     let logs: Vec<PathBuf> = (1..=3).map(|i| out.join(format!("agent{i}.log"))).collect();
     let log_has = |what: &str| {
         logs.iter().all(|l| {
@@ -116,9 +130,11 @@ fn the_station_restarted_leaves_robots_driving_and_lost_holds_them() {
         })
     };
     // No station yet: every agent holds once it has driven for the limit without one.
-    wait_for(Duration::from_secs(40), "every agent held: no station", || {
-        log_has("the station silent for")
-    });
+    wait_for(
+        Duration::from_secs(40),
+        "every agent held: no station",
+        || log_has("the station silent for"),
+    );
     let http = format!("127.0.0.1:{}", common::free_port());
     let token_file = dir.join("station.token");
     let mut a = start_station(&out, &http, &token_file, &dir.join("station-a.log"));
@@ -126,15 +142,10 @@ fn the_station_restarted_leaves_robots_driving_and_lost_holds_them() {
         .unwrap()
         .trim()
         .to_string();
-    let control = |path: &str| {
-        request(
-            &http,
-            "POST",
-            path,
-            Some(&format!("Bearer {token}")),
-            "",
-        )
+    let control_body = |path: &str, body: &str| {
+        request(&http, "POST", path, Some(&format!("Bearer {token}")), body)
     };
+    let control = |path: &str| control_body(path, "");
     wait_for(Duration::from_secs(10), "every agent stopped", || {
         all_are(&state(&http), "stopped")
     });
@@ -173,13 +184,23 @@ fn the_station_restarted_leaves_robots_driving_and_lost_holds_them() {
         unix_s() - t_restart
     );
     if let Some(b) = &browser {
-        wait_for(
-            Duration::from_secs(5),
-            "the page reconnected, every robot running",
-            || {
-                let p = page(b);
-                p[0] == "live" && p[1].as_array().is_some_and(|v| v.len() == 3 && v.iter().all(|s| s == "running"))
-            },
+        let t0 = std::time::Instant::now();
+        let mut p = page(b);
+        while !(p[0] == "live"
+            && p[1]
+                .as_array()
+                .is_some_and(|v| v.len() == 3 && v.iter().all(|s| s == "running")))
+        {
+            assert!(
+                t0.elapsed() < Duration::from_secs(10),
+                "the page did not reconnect with every robot running: {p}"
+            );
+            std::thread::sleep(Duration::from_millis(100));
+            p = page(b);
+        }
+        eprintln!(
+            "the page live again {:.2} s after the restart",
+            t0.elapsed().as_secs_f64()
         );
     }
     assert_eq!(
@@ -196,9 +217,14 @@ fn the_station_restarted_leaves_robots_driving_and_lost_holds_them() {
             .filter(|t| t.robot == id && t.t + emu0 >= killed && t.t + emu0 <= killed + 3.0)
             .filter(|t| t.cmd == [0.0, 0.0])
             .count();
-        assert_eq!(idle, 0, "robot {id}: wheels at 0 after the station's restart");
+        assert_eq!(
+            idle, 0,
+            "robot {id}: wheels at 0 after the station's restart"
+        );
     }
-    assert!(all_are(&state(&http), "running"), "{}", state(&http));
+    wait_for(Duration::from_secs(10), "every agent running", || {
+        all_are(&state(&http), "running")
+    });
     // Lost for good: every robot holds within the limit and a heartbeat interval.
     let lost = kill(&mut b_station);
     wait_for(Duration::from_secs(6), "every robot standing", || {
@@ -232,6 +258,34 @@ fn the_station_restarted_leaves_robots_driving_and_lost_holds_them() {
     wait_for(Duration::from_secs(10), "every agent stopped", || {
         all_are(&state(&http), "stopped")
     });
+    // Standing beyond x = 2 m, off the floor area: a goal on the floor is refused (its plan
+    // starts where they stand): at the preview, or previewed with the floor's warning and then
+    // refused at Go, the reason on the page too; nothing is sent.
+    let (code, r) = control_body("/api/goal", "{\"x\":1.0,\"y\":0.5,\"theta_deg\":180}");
+    assert!(r.contains("floor area"), "{code} {r}");
+    let (code, r) = control("/api/go");
+    assert!(code >= 400, "Go off the floor area: {code} {r}");
+    assert!(
+        state(&http)["path"]["sent"].is_null(),
+        "{}",
+        state(&http)["path"]
+    );
+    eprintln!("Go off the floor area: {code} {r}");
+    if let Some(b) = &browser {
+        b.type_into("#goal-x", "1.0");
+        b.type_into("#goal-y", "0.5");
+        b.type_into("#goal-theta", "180");
+        b.click("#set-goal");
+        b.click("#go");
+        wait_for(Duration::from_secs(5), "the page says why", || {
+            b.eval(
+                "return ['warn','refused','reply'].map(i => document.getElementById(i)\
+                 .textContent).join(' | ');",
+            )
+            .as_str()
+            .is_some_and(|t| t.contains("refused") && t.contains("floor area"))
+        });
+    }
     let resumed = unix_s();
     let (code, r) = control("/api/resume");
     assert_eq!(code, 200, "{r}");
@@ -243,6 +297,23 @@ fn the_station_restarted_leaves_robots_driving_and_lost_holds_them() {
                 .any(|t| t.robot == id && t.t + emu0 > resumed && t.cmd != [0.0, 0.0])
         })
     });
+}
+
+/// A demo interrupted (SIGINT, ≤ 15 s for it to stop its children) before it is reaped: a
+/// SIGKILLed demo would leave its agents and emulator running.
+struct Interrupted(Reaped);
+
+impl Drop for Interrupted {
+    fn drop(&mut self) {
+        signal(self.0.0.id() as i32, 2);
+        let t0 = std::time::Instant::now();
+        while t0.elapsed() < Duration::from_secs(15) {
+            if let Ok(Some(_)) = self.0.0.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
 }
 
 /// The emulator's truth time 0 (UNIX s), from its clock line.

@@ -4,7 +4,8 @@
 //! (forming timed out), and the front agent parks within 5 cm of the goal. The first goal
 //! ends on a quarter circle, so the formation parks along an arc: a next plan led in by a
 //! straight would put the followers' slots ~20 cm from where they stand. Then a three-goal
-//! mission (`POST /api/mission`) runs its goals in order, and Ctrl-C ends the session with exit 0.
+//! mission, drafted on the page in headless Chromium (added, one deleted, reordered; `POST
+//! /api/mission` without Chromium), runs its goals in order, and Ctrl-C ends the session with exit 0.
 
 mod common;
 #[path = "common/station.rs"]
@@ -89,16 +90,52 @@ fn every_go_of_a_session_forms_into_the_new_slots_and_starts_in_them() {
     // A three-goal mission, run in order: each goal sent once the one before has parked (the
     // formation stands at (0.5, 3.2) facing −x).
     let goals = [[-0.3, 3.2, 180.0], [-1.1, 3.2, 180.0], [-1.9, 3.2, 180.0]];
-    let body = serde_json::json!({"goals": goals.iter().map(|g| serde_json::json!(
-        {"x": g[0], "y": g[1], "theta_deg": g[2]})).collect::<Vec<_>>()});
-    let (code, r) = d.control("/api/mission", &body.to_string());
-    assert_eq!(code, 200, "{r}");
-    // The page while the mission runs (for the station guide), when Chromium is installed.
+    // Drafted on the page when Chromium is installed (added out of order with a stray goal,
+    // which is deleted, then reordered: what an operator does), else sent to the API.
     let browser = webdriver::find().ok().map(|_| {
         let b = webdriver::Browser::start(dir.join("chromium-profile"));
         b.goto(&format!("http://{}/?token={}", d.http, d.token));
         b
     });
+    match &browser {
+        Some(b) => {
+            for g in [goals[2], goals[0], [5.0, 5.0, 0.0], goals[1]] {
+                b.type_into("#goal-x", &g[0].to_string());
+                b.type_into("#goal-y", &g[1].to_string());
+                b.type_into("#goal-theta", &g[2].to_string());
+                b.click("#mission-add");
+            }
+            // [C, A, stray, B]: delete the stray, then A up and B up: [A, B, C].
+            b.click("#mission-list li:nth-child(3) button[title=delete]");
+            b.click("#mission-list li:nth-child(2) button[title=earlier]");
+            b.click("#mission-list li:nth-child(3) button[title=earlier]");
+            let drafted = b.eval(
+                "return [...document.querySelectorAll('#mission-list li')].map(li => li.textContent);",
+            );
+            eprintln!("mission drafted on the page: {drafted}");
+            b.click("#mission-run");
+        }
+        None => {
+            let body = serde_json::json!({"goals": goals.iter().map(|g| serde_json::json!(
+                {"x": g[0], "y": g[1], "theta_deg": g[2]})).collect::<Vec<_>>()});
+            let (code, r) = d.control("/api/mission", &body.to_string());
+            assert_eq!(code, 200, "{r}");
+        }
+    }
+    wait_for(Duration::from_secs(5), "the mission taken", || {
+        !d.state()["mission"].is_null()
+    });
+    let sent: Vec<[f64; 2]> = d.state()["mission"]["goals"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|g| [g["x"].as_f64().unwrap(), g["y"].as_f64().unwrap()])
+        .collect();
+    assert_eq!(
+        sent,
+        goals.iter().map(|g| [g[0], g[1]]).collect::<Vec<_>>(),
+        "the mission's goals, in order"
+    );
     let mut order = Vec::new();
     wait_for(Duration::from_secs(150), "the mission finished", || {
         let m = d.state()["mission"].clone();

@@ -42,7 +42,11 @@ pub fn run(a: Args) -> ExitCode {
             Ok(v) => v,
             Err(code) => return code,
         };
-    let token = match a.token_file.as_deref().map(spfc_lab::station::token::load_or_create) {
+    let token = match a
+        .token_file
+        .as_deref()
+        .map(spfc_lab::station::token::load_or_create)
+    {
         None => None,
         Some(Ok(t)) => Some(t),
         Some(Err(e)) => return super::usage_error(format!("--token-file {e}")),

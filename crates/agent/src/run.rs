@@ -441,9 +441,7 @@ fn formation_link(
             f.operator_last,
             f.formation.clock_tolerance,
         ),
-        heartbeat: spfc_core::formation::operator::HeartbeatGate::new(
-            f.formation.clock_tolerance,
-        ),
+        heartbeat: spfc_core::formation::operator::HeartbeatGate::new(f.formation.clock_tolerance),
     };
     let persister = {
         let (wake, stop_all, wire, stop) =

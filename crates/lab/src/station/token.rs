@@ -68,7 +68,11 @@ mod tests {
         assert!(e.contains("chmod 600"), "{e}");
         std::fs::set_permissions(&f, std::fs::Permissions::from_mode(0o600)).unwrap();
         std::fs::write(&f, "short\n").unwrap();
-        assert!(load_or_create(&f).unwrap_err().contains("not an operator token"));
+        assert!(
+            load_or_create(&f)
+                .unwrap_err()
+                .contains("not an operator token")
+        );
         let e = load_or_create(&dir.join("no/such/dir/t")).unwrap_err();
         assert!(e.contains("no/such/dir"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
