@@ -598,9 +598,11 @@ fn the_station_page_shows_the_lab_and_drives_it_to_a_goal_with_stop_and_resume()
     wait_for(Duration::from_secs(5), "agent 3 silent on the page", || {
         shown(3) == "silent/silent"
     });
-    eprintln!(
-        "agent 3 silent on the page {:.2} s after SIGKILL",
-        killed.elapsed().as_secs_f64()
+    let silent_after = killed.elapsed().as_secs_f64();
+    eprintln!("agent 3 silent on the page {silent_after:.2} s after SIGKILL");
+    assert!(
+        silent_after <= 1.0,
+        "silent only {silent_after:.2} s after SIGKILL"
     );
     wait_for(
         Duration::from_secs(5),

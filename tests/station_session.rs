@@ -1,5 +1,6 @@
-//! A lab session at the station, through its HTTP API against `spfc demo --station … --hold`:
-//! the scenario's path, then goal after goal. Every Go forms the robots into the new plan's
+//! A lab session at the station, from its page in headless Chromium (through its HTTP API
+//! when Chromium is not installed) against `spfc demo --station … --hold`: the scenario's path,
+//! then goal after goal, each typed, previewed and sent with Go on the page. Every Go forms the robots into the new plan's
 //! slots and starts: the first robot moves within 2 s of Go, no agent starts out of its slot
 //! (forming timed out), and the front agent parks within 5 cm of the goal. The first goal
 //! ends on a quarter circle, so the formation parks along an arc: a next plan led in by a
@@ -19,16 +20,46 @@ use std::time::Duration;
 
 /// Go to `goal` (x, y, heading in degrees) and wait until parked there; returns (seconds from
 /// Go to the first wheel command, front agent's miss in m).
-fn go_to(d: &Demo, goal: [f64; 3]) -> (f64, f64) {
-    let body = format!(
-        "{{\"x\":{},\"y\":{},\"theta_deg\":{}}}",
-        goal[0], goal[1], goal[2]
-    );
-    let (code, r) = d.control("/api/goal", &body);
-    assert_eq!(code, 200, "goal {goal:?}: {r}");
-    let go_at = unix_s();
-    let (code, r) = d.control("/api/go", "");
-    assert_eq!(code, 200, "go {goal:?}: {r}");
+fn go_to(d: &Demo, browser: Option<&webdriver::Browser>, goal: [f64; 3]) -> (f64, f64) {
+    let go_at = match browser {
+        // From the page, as the operator does: the goal typed, Preview, Go.
+        Some(b) => {
+            b.type_into("#goal-x", &goal[0].to_string());
+            b.type_into("#goal-y", &goal[1].to_string());
+            b.type_into("#goal-theta", &goal[2].to_string());
+            b.click("#set-goal");
+            wait_for(Duration::from_secs(5), "the goal previewed", || {
+                let p = &d.state()["path"];
+                p["sent"].is_null()
+                    && p["goal"]["x"].as_f64() == Some(goal[0])
+                    && p["goal"]["y"].as_f64() == Some(goal[1])
+            });
+            let go_at = unix_s();
+            b.click("#go");
+            let reply = || {
+                b.eval("return document.getElementById('reply').textContent;")
+                    .as_str()
+                    .unwrap_or("")
+                    .to_string()
+            };
+            wait_for(Duration::from_secs(5), "Go sent, on the page", || {
+                reply().starts_with("Go sent")
+            });
+            go_at
+        }
+        None => {
+            let body = format!(
+                "{{\"x\":{},\"y\":{},\"theta_deg\":{}}}",
+                goal[0], goal[1], goal[2]
+            );
+            let (code, r) = d.control("/api/goal", &body);
+            assert_eq!(code, 200, "goal {goal:?}: {r}");
+            let go_at = unix_s();
+            let (code, r) = d.control("/api/go", "");
+            assert_eq!(code, 200, "go {goal:?}: {r}");
+            go_at
+        }
+    };
     // Forming's timeout is 15 s: a start that waited for it still comes within 25 s.
     wait_for(Duration::from_secs(25), "running after Go", || {
         all_are(&d.state(), "running")
@@ -58,6 +89,12 @@ fn every_go_of_a_session_forms_into_the_new_slots_and_starts_in_them() {
          [path]\nfrom = [0.0, 0.0, 0.0]\nto = [1.0, 0.0, 0.0]\nradius = 1.0\n\
          [controller]\nwheel_speed_max = 0.5\n",
     );
+    // The session from the page when Chromium is installed (through the API otherwise).
+    let browser = webdriver::find().ok().map(|_| {
+        let b = webdriver::Browser::start(dir.join("chromium-profile"));
+        b.goto(&format!("http://{}/?token={}", d.http, d.token));
+        b
+    });
     wait_for(Duration::from_secs(40), "the scenario's path done", || {
         all_at_the_end(&d.state())
     });
@@ -67,7 +104,7 @@ fn every_go_of_a_session_forms_into_the_new_slots_and_starts_in_them() {
         .into_iter()
         .enumerate()
     {
-        let (moved, miss) = go_to(&d, goal);
+        let (moved, miss) = go_to(&d, browser.as_ref(), goal);
         eprintln!(
             "Go {} to {goal:?}: first motion {moved:.2} s after Go, front agent {:.1} cm from \
              the goal",
@@ -92,11 +129,6 @@ fn every_go_of_a_session_forms_into_the_new_slots_and_starts_in_them() {
     let goals = [[-0.3, 3.2, 180.0], [-1.1, 3.2, 180.0], [-1.9, 3.2, 180.0]];
     // Drafted on the page when Chromium is installed (added out of order with a stray goal,
     // which is deleted, then reordered: what an operator does), else sent to the API.
-    let browser = webdriver::find().ok().map(|_| {
-        let b = webdriver::Browser::start(dir.join("chromium-profile"));
-        b.goto(&format!("http://{}/?token={}", d.http, d.token));
-        b
-    });
     match &browser {
         Some(b) => {
             for g in [goals[2], goals[0], [5.0, 5.0, 0.0], goals[1]] {

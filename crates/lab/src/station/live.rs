@@ -70,8 +70,10 @@ pub struct Live {
     pub t0: Instant,
 }
 
-/// A state message older than this (s) makes the agent "silent" on the page.
-pub const SILENT_AFTER_S: f64 = 1.0;
+/// A state message older than this (s) makes the agent "silent" on the page: six of its
+/// 10 Hz messages missing, just after its neighbours count it lost (the default
+/// `neighbour_timeout`, 0.5 s), so the operator sees a dead agent within a second.
+pub const SILENT_AFTER_S: f64 = 0.6;
 
 impl Live {
     pub fn new(f: &Formation) -> Live {
