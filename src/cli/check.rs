@@ -64,7 +64,14 @@ fn check_agent(f: &Path) -> Result<(String, Vec<String>), String> {
     // The mocap addresses, exactly as `spfc run` reads them.
     let mocap = super::run::mocap_settings(&c)?;
     let mut warnings = Vec::new();
-    if let Err(e) = std::net::UdpSocket::bind((mocap.iface, 0)) {
+    if mocap.iface.is_unspecified() {
+        if let Err(e) = spfc_hal::natnet::route_to(mocap.server) {
+            warnings.push(format!(
+                "{}: mocap.interface = \"auto\": no route to mocap.server {} now ({e})",
+                c.source_file, mocap.server
+            ));
+        }
+    } else if let Err(e) = std::net::UdpSocket::bind((mocap.iface, 0)) {
         warnings.push(format!(
             "{}: mocap.interface = \"{}\": not usable on this machine now ({e})",
             c.source_file, mocap.iface

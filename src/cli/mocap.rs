@@ -12,8 +12,7 @@ use spfc_hal::natnet::client::{Client, ClientSettings, Transport, latency};
 use spfc_hal::natnet::modeldef::ModelDef;
 use spfc_hal::natnet::sender::ServerInfoRepr;
 use spfc_hal::natnet::{
-    DEFAULT_COMMAND_PORT, DEFAULT_DATA_PORT, DEFAULT_MULTICAST_GROUP, Frame, MessageId, Packet,
-    UpAxis, Version,
+    DEFAULT_COMMAND_PORT, DEFAULT_DATA_PORT, Frame, MessageId, Packet, UpAxis, Version,
 };
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -24,19 +23,21 @@ use std::time::Duration;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// NatNet server command address, ADDR or ADDR:PORT (port 1510 if omitted).
-    #[arg(long, default_value = "127.0.0.1:1510", value_parser = parse_server)]
+    /// Motive's (the NatNet server's) command address, ADDR or ADDR:PORT (port 1510 if
+    /// omitted). Nothing else is needed: the stream is received as Motive announces it.
+    #[arg(long, value_name = "IP[:PORT]", default_value = "127.0.0.1:1510", value_parser = parse_server)]
     pub server: SocketAddrV4,
-    /// Multicast group to join (ignored with --unicast).
-    #[arg(long, default_value_t = DEFAULT_MULTICAST_GROUP)]
-    pub multicast: Ipv4Addr,
-    /// Data port of the multicast stream.
-    #[arg(long, default_value_t = DEFAULT_DATA_PORT)]
-    pub data_port: u16,
-    /// Local interface address to bind and join the group on.
-    #[arg(long, default_value = "127.0.0.1")]
-    pub iface: Ipv4Addr,
-    /// Receive frames by unicast (connect + keep-alive) instead of multicast.
+    /// Join this multicast group instead of the one Motive announces.
+    #[arg(long, value_name = "GROUP", conflicts_with = "unicast")]
+    pub multicast: Option<Ipv4Addr>,
+    /// Receive on this data port instead of the one Motive announces.
+    #[arg(long, value_name = "PORT")]
+    pub data_port: Option<u16>,
+    /// This computer's address on Motive's network (bound, and the group joined on it).
+    /// Default: the address of the route to --server (`ip route get MOTIVE_IP`).
+    #[arg(long, value_name = "IP")]
+    pub iface: Option<Ipv4Addr>,
+    /// Receive frames by unicast (connect + keep-alive), whatever Motive announces.
     #[arg(long)]
     pub unicast: bool,
     /// Decode with this NatNet version (M.m) instead of asking the server.
@@ -59,7 +60,20 @@ pub struct Args {
     pub timeout: f64,
 }
 
-fn parse_server(s: &str) -> Result<SocketAddrV4, String> {
+/// The transport the flags ask for: unicast, a given group (data port 1511 unless given), or
+/// as Motive announces (with the data port replaced if given). Shared with `spfc station`.
+pub fn transport(unicast: bool, group: Option<Ipv4Addr>, data_port: Option<u16>) -> Transport {
+    match (unicast, group) {
+        (true, _) => Transport::Unicast,
+        (false, Some(group)) => Transport::Multicast {
+            group,
+            data_port: data_port.unwrap_or(DEFAULT_DATA_PORT),
+        },
+        (false, None) => Transport::AsServer { data_port },
+    }
+}
+
+pub fn parse_server(s: &str) -> Result<SocketAddrV4, String> {
     if let Ok(a) = s.parse::<SocketAddrV4>() {
         return Ok(a);
     }
@@ -179,15 +193,8 @@ pub fn run(args: Args) -> ExitCode {
 fn live(args: &Args, mut printer: Printer) -> ExitCode {
     let settings = ClientSettings {
         server: args.server,
-        iface: args.iface,
-        transport: if args.unicast {
-            Transport::Unicast
-        } else {
-            Transport::Multicast {
-                group: args.multicast,
-                data_port: args.data_port,
-            }
-        },
+        iface: args.iface.unwrap_or(Ipv4Addr::UNSPECIFIED),
+        transport: transport(args.unicast, args.multicast, args.data_port),
         version: args.natnet_version,
         up_axis: args.up,
         // A person at a terminal asking "is tracking working?" wants the answer in 2 s, not the
@@ -207,22 +214,61 @@ fn live(args: &Args, mut printer: Printer) -> ExitCode {
     };
     match client.server_info() {
         Some(s) => eprintln!(
-            "mocap: {} {}.{} at {}, NatNet {}",
-            s.app_name, s.app_version[0], s.app_version[1], args.server, s.natnet_version
+            "mocap: {} {}.{} at {}, NatNet {}{}",
+            s.app_name,
+            s.app_version[0],
+            s.app_version[1],
+            args.server,
+            s.natnet_version,
+            if args.natnet_version.is_some() {
+                format!(" (decoding as {}, configured)", client.version())
+            } else {
+                String::new()
+            }
         ),
         None => eprintln!(
             "mocap: decoding as NatNet {} (configured)",
             client.version()
         ),
     }
+    let s = client.settings();
+    eprintln!(
+        "mocap: receiving {} on {}{}",
+        s.transport,
+        s.iface,
+        match (
+            args.unicast || args.multicast.is_some(),
+            client.server_info()
+        ) {
+            (true, _) => " (as configured)",
+            (false, Some(i)) if i.announced.is_some() => " (as Motive announces)",
+            (false, _) => " (Motive announces nothing: NatNet's default)",
+        }
+    );
     match client.rigid_body_names(Duration::from_secs(1)) {
-        Ok(names) => printer.names.extend(names),
+        Ok(names) => {
+            eprintln!(
+                "mocap: Motive defines {} rigid bodies:{}",
+                names.len(),
+                list(&names)
+            );
+            printer.names.extend(names);
+        }
         Err(e) => eprintln!("mocap: no model definitions ({e}); names left empty"),
     }
     let timeout = Duration::from_secs_f64(args.timeout);
     let mut n = 0u64;
+    // Every body seen: id → (frames streamed, frames tracked).
+    let mut seen: BTreeMap<i32, (u64, u64)> = BTreeMap::new();
     while args.count.is_none_or(|c| n < c) {
-        let printed = match client.next_frame(timeout, |r| printer.frame(&r.frame, r.latency_s)) {
+        let printed = match client.next_frame(timeout, |r| {
+            for b in r.frame.rigid_bodies() {
+                let e = seen.entry(b.id).or_default();
+                e.0 += 1;
+                e.1 += u64::from(b.tracking_valid());
+            }
+            printer.frame(&r.frame, r.latency_s)
+        }) {
             Ok(printed) => printed,
             Err(e) => {
                 eprintln!("error: {e} ({n} frames decoded)");
@@ -239,7 +285,29 @@ fn live(args: &Args, mut printer: Printer) -> ExitCode {
         "mocap: {} frames, {} malformed, {} out of order, {} other messages",
         k.frames, k.malformed, k.backwards, k.other_messages
     );
+    eprintln!("mocap: rigid bodies seen: {}", seen.len());
+    for (id, (streamed, tracked)) in &seen {
+        eprintln!(
+            "  id {id:>4}  {:<20} tracked in {tracked} of {streamed} frames",
+            printer
+                .names
+                .get(id)
+                .map_or("(not in the model list)".to_string(), |n| format!("{n:?}"))
+        );
+    }
     ExitCode::SUCCESS
+}
+
+/// ` 1 "create1", 2 "create2"` (or ` none`).
+fn list(names: &[(i32, String)]) -> String {
+    if names.is_empty() {
+        return " none".into();
+    }
+    names
+        .iter()
+        .map(|(id, n)| format!(" {id} {n:?}"))
+        .collect::<Vec<_>>()
+        .join(",")
 }
 
 /// One UDP datagram of a capture.

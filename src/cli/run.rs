@@ -39,25 +39,28 @@ pub fn mocap_settings(cfg: &AgentConfig) -> Result<ClientSettings, String> {
             m.server
         )
     })?;
-    let iface: Ipv4Addr = m.interface.parse().map_err(|_| {
-        format!(
-            "{file}: mocap.interface = {:?}: expected an IPv4 address",
-            m.interface
-        )
-    })?;
-    let transport = if m.multicast.is_empty() {
-        Transport::Unicast
-    } else {
-        let group: Ipv4Addr = m.multicast.parse().map_err(|_| {
+    // "auto" is 0.0.0.0 to the client: the address of the route to the server.
+    let iface: Ipv4Addr = match m.interface.as_str() {
+        "auto" => Ipv4Addr::UNSPECIFIED,
+        s => s.parse().map_err(|_| {
             format!(
-                "{file}: mocap.multicast = {:?}: expected an IPv4 multicast group or \"\"",
-                m.multicast
+                "{file}: mocap.interface = {s:?}: expected \"auto\" or an IPv4 address of this computer"
             )
-        })?;
-        Transport::Multicast {
-            group,
+        })?,
+    };
+    let transport = match m.multicast.as_str() {
+        "" => Transport::Unicast,
+        "auto" => Transport::AsServer {
             data_port: m.data_port,
-        }
+        },
+        s => Transport::Multicast {
+            group: s.parse().map_err(|_| {
+                format!(
+                    "{file}: mocap.multicast = {s:?}: expected \"auto\", an IPv4 multicast group or \"\""
+                )
+            })?,
+            data_port: m.data_port.unwrap_or(natnet::DEFAULT_DATA_PORT),
+        },
     };
     let version = match &m.natnet_version {
         None => None,
@@ -145,15 +148,18 @@ pub fn connect_mocap(cfg: &AgentConfig) -> Result<Client, String> {
     let mut settings = mocap_settings(cfg)?;
     // Socket errors say which addresses were asked for (os error 99 alone names none).
     let place = format!(
-        "mocap (server {}, interface {}{})",
+        "mocap (server {}, interface {}, {})",
         settings.server,
-        settings.iface,
-        match settings.transport {
-            Transport::Multicast { group, data_port } => format!(", group {group}:{data_port}"),
-            Transport::Unicast => ", unicast".into(),
-        }
+        if settings.iface.is_unspecified() {
+            "from the route".to_string()
+        } else {
+            settings.iface.to_string()
+        },
+        settings.transport
     );
     let mut client = Client::connect(settings).map_err(|e| format!("{place}: {e}"))?;
+    // Reconnect with what was resolved (interface, transport), only the body changed.
+    settings = *client.settings();
     if let Some(BodyRef::Name(name)) = &cfg.agent.rigid_body {
         let names = client
             .rigid_body_names(Duration::from_secs(2))
@@ -169,6 +175,20 @@ pub fn connect_mocap(cfg: &AgentConfig) -> Result<Client, String> {
         client = Client::connect(settings).map_err(|e| format!("{place}: {e}"))?;
     }
     Ok(client)
+}
+
+/// What the executive tracks and how: `body 2 (agent.rigid_body = "create2"), multicast
+/// 239.255.42.99:1511 on 10.0.0.11 from 10.0.0.2:1510`.
+pub fn describe_mocap(cfg: &AgentConfig, s: &ClientSettings) -> String {
+    let why = match &cfg.agent.rigid_body {
+        Some(BodyRef::Name(n)) => format!("agent.rigid_body = {n:?}"),
+        Some(BodyRef::Id(_)) => "agent.rigid_body".to_string(),
+        None => "the agent id".to_string(),
+    };
+    format!(
+        "body {} ({why}), {} on {} from {}",
+        s.body_id, s.transport, s.iface, s.server
+    )
 }
 
 /// Write `LOG_DIR/summary.json` (every exit path has one, so a tool never mistakes a failed
@@ -329,7 +349,7 @@ pub fn run(a: Args) -> ExitCode {
         duration: a.duration,
     };
     spfc_logs::say!(
-        "agent{}: running: path {}, period {} s, robot {}, mocap body {}",
+        "agent{}: running: path {}, period {} s, robot {}, mocap {}",
         cfg.agent.id,
         path.as_ref()
             .map_or("from the planner".to_string(), |p| format!(
@@ -338,7 +358,7 @@ pub fn run(a: Args) -> ExitCode {
             )),
         cfg.controller.period,
         bs.port.display(),
-        client.settings().body_id
+        describe_mocap(&cfg, client.settings())
     );
     let report = executive::run(
         &cfg,

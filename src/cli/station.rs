@@ -10,18 +10,23 @@ pub struct Args {
     /// The formation file: agents, keys, the `station` address the agents report to.
     #[arg(long, value_name = "FILE")]
     pub formation: PathBuf,
-    /// Motive's command address (NatNet server).
-    #[arg(long, value_name = "IP:PORT", default_value = "127.0.0.1:1510")]
+    /// Motive's command address (NatNet server), ADDR or ADDR:PORT (port 1510 if omitted). The
+    /// stream is received as Motive announces it (multicast group and data port, or unicast).
+    #[arg(long, value_name = "IP[:PORT]", default_value = "127.0.0.1:1510", value_parser = super::mocap::parse_server)]
     pub mocap: SocketAddrV4,
-    /// Local interface for the NatNet stream.
-    #[arg(long, default_value = "127.0.0.1")]
-    pub mocap_interface: Ipv4Addr,
-    /// NatNet multicast group.
-    #[arg(long, default_value = "239.255.42.99")]
-    pub mocap_group: Ipv4Addr,
-    /// NatNet data port.
-    #[arg(long, default_value_t = 1511)]
-    pub mocap_data_port: u16,
+    /// This computer's address on Motive's network, to receive the stream on. Default: the
+    /// address of the route to --mocap (`ip route get MOTIVE_IP`).
+    #[arg(long, value_name = "IP")]
+    pub mocap_interface: Option<Ipv4Addr>,
+    /// NatNet multicast group, instead of the one Motive announces.
+    #[arg(long, value_name = "GROUP", conflicts_with = "mocap_unicast")]
+    pub mocap_group: Option<Ipv4Addr>,
+    /// NatNet data port, instead of the one Motive announces.
+    #[arg(long, value_name = "PORT")]
+    pub mocap_data_port: Option<u16>,
+    /// Receive the stream by unicast, whatever Motive announces.
+    #[arg(long)]
+    pub mocap_unicast: bool,
     /// Where the page is served. Default loopback only; give a lab address to open it to the
     /// lab network.
     #[arg(long, value_name = "IP:PORT", default_value = "127.0.0.1:8018")]
@@ -44,7 +49,11 @@ pub fn run(a: Args) -> ExitCode {
     let r = match spfc_lab::station::start(spfc_lab::station::Options {
         formation: f,
         station,
-        mocap: mocap_settings(a.mocap, a.mocap_interface, a.mocap_group, a.mocap_data_port),
+        mocap: mocap_settings(
+            a.mocap,
+            a.mocap_interface.unwrap_or(Ipv4Addr::UNSPECIFIED),
+            super::mocap::transport(a.mocap_unicast, a.mocap_group, a.mocap_data_port),
+        ),
         http: a.http,
         token: None,
     }) {

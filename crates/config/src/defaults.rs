@@ -21,13 +21,10 @@ pub(crate) fn d_server() -> String {
     "127.0.0.1:1510".into()
 }
 pub(crate) fn d_group() -> String {
-    "239.255.42.99".into()
+    "auto".into()
 }
 pub(crate) fn d_iface() -> String {
-    "127.0.0.1".into()
-}
-pub(crate) fn d_data_port() -> u16 {
-    1511
+    "auto".into()
 }
 pub(crate) fn d_up() -> UpAxis {
     UpAxis::Y

@@ -68,15 +68,16 @@ pub struct MocapSection {
     /// Motive's command address (host:port), for version discovery and unicast.
     #[serde(default = "d_server")]
     pub server: String,
-    /// Multicast group of the data stream; empty string = unicast.
+    /// Multicast group of the data stream; empty string = unicast; `"auto"` (the default) =
+    /// as Motive announces in NAT_SERVERINFO.
     #[serde(default = "d_group")]
     pub multicast: String,
-    /// Local interface address to join the group on.
+    /// Local interface address to join the group on; `"auto"` (the default) = the address of
+    /// the route to `server`.
     #[serde(default = "d_iface")]
     pub interface: String,
-    /// Data port (UDP).
-    #[serde(default = "d_data_port")]
-    pub data_port: u16,
+    /// Data port (UDP); default: the one Motive announces (1511 if it does not say).
+    pub data_port: Option<u16>,
     /// NatNet version override "M.m" (default: discovered from the server).
     pub natnet_version: Option<String>,
     /// Motive's up axis.

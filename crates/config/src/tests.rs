@@ -24,7 +24,9 @@ fn minimal_file_takes_thesis_defaults() {
     assert_eq!(c.controller.w_ey, 100.0);
     assert_eq!(c.robot.model, Model::Create2);
     assert_eq!(c.wheel_base(), 0.235);
-    assert_eq!(c.mocap.multicast, "239.255.42.99");
+    assert_eq!(c.mocap.multicast, "auto");
+    assert_eq!(c.mocap.interface, "auto");
+    assert_eq!(c.mocap.data_port, None);
     assert_eq!(c.safety.pose_timeout, 0.3);
 }
 

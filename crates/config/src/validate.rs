@@ -105,6 +105,34 @@ pub(crate) fn validate(c: &AgentConfig) -> Result<(), Invalid> {
         0.1,
         600.0,
     )?;
+    let m = &c.mocap;
+    let group_ok = m.multicast.is_empty()
+        || m.multicast == "auto"
+        || m.multicast
+            .parse::<std::net::Ipv4Addr>()
+            .is_ok_and(|g| g.is_multicast());
+    if !group_ok {
+        return Err((
+            vec!["mocap", "multicast"],
+            format!("{:?}", m.multicast),
+            "\"auto\" (as Motive streams), an IPv4 group in 224.0.0.0/4, or \"\" (unicast)".into(),
+        ));
+    }
+    if m.interface != "auto" && m.interface.parse::<std::net::Ipv4Addr>().is_err() {
+        return Err((
+            vec!["mocap", "interface"],
+            format!("{:?}", m.interface),
+            "\"auto\" (the address of the route to mocap.server) or an IPv4 address of this computer"
+                .into(),
+        ));
+    }
+    if m.data_port == Some(0) {
+        return Err((
+            vec!["mocap", "data_port"],
+            "0".into(),
+            "allowed 1 ..= 65535".into(),
+        ));
+    }
     if let Some(v) = &c.mocap.natnet_version {
         let ok = v
             .split_once('.')

@@ -2,7 +2,9 @@
 //! validated poses for the executive ([`crate::pose::PoseSource`]).
 //!
 //! Transport (after PacketClient.cpp 4.1 and NatNetClient.py 4.3): a command socket on an ephemeral port of the chosen interface sends NAT_CONNECT to the
-//! server's command port and receives NAT_SERVERINFO and other replies. In multicast, frames
+//! server's command port and receives NAT_SERVERINFO and other replies. The interface, unless
+//! configured, is the one the route to the server leaves by; the transport, unless configured,
+//! is the one NAT_SERVERINFO announces ([`Transport::AsServer`]). In multicast, frames
 //! arrive on a second socket bound to the group and data port (SO_REUSEADDR, so `spfc mocap`
 //! can run next to the executive) and joined on the interface. In unicast, the server sends
 //! frames to the socket that sent NAT_CONNECT, which therefore keeps sending NAT_KEEPALIVE.
@@ -32,6 +34,65 @@ pub enum Transport {
     Multicast { group: Ipv4Addr, data_port: u16 },
     /// Frames are sent to our command socket; we send NAT_KEEPALIVE.
     Unicast,
+    /// As the server's NAT_SERVERINFO says: NatNet ≥ 3.0 servers send `sSender_Server`
+    /// (NatNetTypes.h 4.3; natnet.md §4.1) with the data port, whether they multicast, and the
+    /// group. A server that says nothing (NatNet 2.x) is taken to multicast on Motive's
+    /// default 239.255.42.99:1511. `data_port`, when given, replaces the announced port.
+    /// [`Client::connect`] replaces this with what it resolved to.
+    AsServer { data_port: Option<u16> },
+}
+
+impl std::fmt::Display for Transport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Transport::Multicast { group, data_port } => write!(f, "multicast {group}:{data_port}"),
+            Transport::Unicast => f.write_str("unicast"),
+            Transport::AsServer { data_port: None } => f.write_str("as the server streams"),
+            Transport::AsServer { data_port: Some(p) } => {
+                write!(f, "as the server streams, data port {p}")
+            }
+        }
+    }
+}
+
+impl Transport {
+    /// What `AsServer` becomes given the server's announcement (`None`: it announced nothing).
+    /// Other transports are kept as configured.
+    pub fn resolve(self, announced: Option<&Announced>) -> Transport {
+        let Transport::AsServer { data_port } = self else {
+            return self;
+        };
+        match announced {
+            Some(a) if !a.multicast => Transport::Unicast,
+            Some(a) => Transport::Multicast {
+                group: a.group,
+                data_port: data_port.unwrap_or(a.data_port),
+            },
+            None => Transport::Multicast {
+                group: DEFAULT_MULTICAST_GROUP,
+                data_port: data_port.unwrap_or(DEFAULT_DATA_PORT),
+            },
+        }
+    }
+}
+
+/// How a NatNet ≥ 3.0 server says it streams (the tail of its NAT_SERVERINFO).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Announced {
+    pub data_port: u16,
+    pub multicast: bool,
+    pub group: Ipv4Addr,
+}
+
+/// The address this host sends from to reach `server`: a UDP socket connected to it (no
+/// datagram is sent; the kernel picks the route and its source address, as `ip route get`).
+pub fn route_to(server: SocketAddrV4) -> io::Result<Ipv4Addr> {
+    let s = UdpSocket::bind((Ipv4Addr::UNSPECIFIED, 0))?;
+    s.connect(server)?;
+    match s.local_addr()? {
+        SocketAddr::V4(a) => Ok(*a.ip()),
+        SocketAddr::V6(a) => Err(io::Error::other(format!("IPv6 source address {a}"))),
+    }
 }
 
 /// Client settings; checked once by [`ClientSettings::validate`] (called by `connect`).
@@ -40,9 +101,9 @@ pub struct ClientSettings {
     /// Server command address. Default 127.0.0.1:1510.
     pub server: SocketAddrV4,
     /// Local interface address: the command socket binds it and the multicast group is joined
-    /// on it. Default 127.0.0.1.
+    /// on it. Default (and 0.0.0.0) = the address of the route to `server` ([`route_to`]).
     pub iface: Ipv4Addr,
-    /// Default multicast on 239.255.42.99:1511.
+    /// Default: as the server announces ([`Transport::AsServer`]).
     pub transport: Transport,
     /// Parse frames with this version instead of asking the server. Default `None`.
     pub version: Option<Version>,
@@ -66,11 +127,8 @@ impl Default for ClientSettings {
     fn default() -> Self {
         ClientSettings {
             server: SocketAddrV4::new(Ipv4Addr::LOCALHOST, DEFAULT_COMMAND_PORT),
-            iface: Ipv4Addr::LOCALHOST,
-            transport: Transport::Multicast {
-                group: DEFAULT_MULTICAST_GROUP,
-                data_port: DEFAULT_DATA_PORT,
-            },
+            iface: Ipv4Addr::UNSPECIFIED,
+            transport: Transport::AsServer { data_port: None },
             version: None,
             body_id: 1,
             up_axis: UpAxis::Y,
@@ -100,6 +158,9 @@ impl ClientSettings {
             if data_port == 0 {
                 return bad("data port", "0".into(), "must be 1..=65535");
             }
+        }
+        if let Transport::AsServer { data_port: Some(0) } = self.transport {
+            return bad("data port", "0".into(), "must be 1..=65535");
         }
         if self.server.port() == 0 {
             return bad("server", self.server.to_string(), "needs a port");
@@ -137,6 +198,13 @@ pub enum ClientError {
     Config(String),
     #[error("socket: {0}")]
     Io(#[from] io::Error),
+    #[error(
+        "no route to the mocap server {0} ({1}): is this computer on Motive's network? (`ip route get {ip}`)",
+        ip = .0.ip()
+    )]
+    NoRoute(SocketAddrV4, io::Error),
+    #[error("the server announces {0}, which cannot be received: {1}")]
+    BadAnnouncement(Transport, String),
     #[error(
         "no NAT_SERVERINFO from {0} (is Motive streaming? pass a NatNet version to skip discovery)"
     )]
@@ -194,6 +262,8 @@ pub struct ServerInfo {
     pub app_version: [u8; 4],
     pub natnet_version: Version,
     pub clock_frequency: Option<u64>,
+    /// How it says it streams (NatNet ≥ 3.0 servers only).
+    pub announced: Option<Announced>,
 }
 
 /// A decoded frame and the monotonic time its datagram arrived.
@@ -224,6 +294,14 @@ pub struct Client {
     last_keepalive: Instant,
 }
 
+/// The multicast data socket: bound to the group address (so only this group's datagrams
+/// arrive) with SO_REUSEADDR, and joined on `iface`.
+fn data_socket(group: Ipv4Addr, data_port: u16, iface: Ipv4Addr) -> io::Result<UdpSocket> {
+    let s = udp(SocketAddrV4::new(group, data_port), true)?;
+    s.join_multicast_v4(&group, &iface)?;
+    Ok(s.into())
+}
+
 fn udp(bind: SocketAddrV4, reuse: bool) -> io::Result<Socket> {
     let s = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP))?;
     if reuse {
@@ -236,18 +314,22 @@ fn udp(bind: SocketAddrV4, reuse: bool) -> io::Result<Socket> {
 }
 
 impl Client {
-    /// Open the sockets, learn the server's version (unless configured), and subscribe.
-    pub fn connect(settings: ClientSettings) -> Result<Client, ClientError> {
+    /// Open the sockets, learn the server's version (unless configured) and how it streams
+    /// (unless configured), and subscribe. [`Client::settings`] then holds the interface and
+    /// transport resolved.
+    pub fn connect(mut settings: ClientSettings) -> Result<Client, ClientError> {
         settings.validate()?;
+        if settings.iface.is_unspecified() {
+            settings.iface =
+                route_to(settings.server).map_err(|e| ClientError::NoRoute(settings.server, e))?;
+        }
         let command: UdpSocket = udp(SocketAddrV4::new(settings.iface, 0), false)?.into();
+        // A configured group is joined before the connect, so no frame after it is missed.
         let data = match settings.transport {
             Transport::Multicast { group, data_port } => {
-                // Bound to the group address so only this group's datagrams arrive.
-                let s = udp(SocketAddrV4::new(group, data_port), true)?;
-                s.join_multicast_v4(&group, &settings.iface)?;
-                Some(s.into())
+                Some(data_socket(group, data_port, settings.iface)?)
             }
-            Transport::Unicast => None,
+            Transport::Unicast | Transport::AsServer { .. } => None,
         };
         let mut c = Client {
             version: settings.version.unwrap_or(Version::V3_0),
@@ -262,6 +344,17 @@ impl Client {
             last_keepalive: Instant::now(),
         };
         c.discover()?;
+        if let Transport::AsServer { .. } = c.settings.transport {
+            let announced = c.server.as_ref().and_then(|s| s.announced);
+            let t = c.settings.transport.resolve(announced.as_ref());
+            c.settings.transport = t;
+            c.settings
+                .validate()
+                .map_err(|e| ClientError::BadAnnouncement(t, e.to_string()))?;
+            if let Transport::Multicast { group, data_port } = t {
+                c.data = Some(data_socket(group, data_port, c.settings.iface)?);
+            }
+        }
         Ok(c)
     }
 
@@ -309,14 +402,16 @@ impl Client {
         }
     }
 
-    /// NAT_CONNECT → NAT_SERVERINFO (resent every 250 ms). With a configured version, the
-    /// connect still goes out (a unicast server needs it) but the reply is not awaited.
+    /// NAT_CONNECT → NAT_SERVERINFO (resent every 250 ms). With a configured version and
+    /// transport, the connect still goes out (a unicast server needs it) but the reply is not
+    /// awaited; a configured version is kept whatever the server says.
     fn discover(&mut self) -> Result<(), ClientError> {
         let mut out = [0u8; 8];
         let n = ConnectRepr::BARE
             .emit(MessageId::Connect, &mut out)
             .map_err(|e| ClientError::Config(e.to_string()))?;
-        if self.settings.version.is_some() {
+        let transport_known = !matches!(self.settings.transport, Transport::AsServer { .. });
+        if self.settings.version.is_some() && transport_known {
             self.send(&out[..n])?;
             return Ok(());
         }
@@ -332,9 +427,14 @@ impl Client {
                 app_version: info.sender.app_version,
                 natnet_version: v,
                 clock_frequency: info.server.map(|s| s.clock_frequency),
+                announced: info.server.map(|s| Announced {
+                    data_port: s.data_port,
+                    multicast: s.multicast,
+                    group: s.multicast_group,
+                }),
             }))
         })?;
-        self.version = info.natnet_version;
+        self.version = self.settings.version.unwrap_or(info.natnet_version);
         self.server = Some(info);
         Ok(())
     }
@@ -830,6 +930,96 @@ mod tests {
         assert_eq!(got, [100_000, 100_001, 100_002, 100_003, 6, 7]);
         let k = c.counters();
         assert_eq!((k.backwards, k.resyncs), (2, 1));
+    }
+
+    #[test]
+    fn the_transport_is_the_one_the_server_announces() {
+        let auto = Transport::AsServer { data_port: None };
+        let multicast = Announced {
+            data_port: 1600,
+            multicast: true,
+            group: Ipv4Addr::new(239, 1, 2, 3),
+        };
+        assert_eq!(
+            auto.resolve(Some(&multicast)),
+            Transport::Multicast {
+                group: Ipv4Addr::new(239, 1, 2, 3),
+                data_port: 1600
+            }
+        );
+        let unicast = Announced {
+            multicast: false,
+            ..multicast
+        };
+        assert_eq!(auto.resolve(Some(&unicast)), Transport::Unicast);
+        // NatNet 2.x says nothing: Motive's defaults.
+        assert_eq!(
+            auto.resolve(None),
+            Transport::Multicast {
+                group: DEFAULT_MULTICAST_GROUP,
+                data_port: DEFAULT_DATA_PORT
+            }
+        );
+        // A configured port replaces the announced one; a configured transport is kept.
+        let port = Transport::AsServer {
+            data_port: Some(1700),
+        };
+        assert!(matches!(
+            port.resolve(Some(&multicast)),
+            Transport::Multicast {
+                data_port: 1700,
+                ..
+            }
+        ));
+        assert_eq!(
+            Transport::Unicast.resolve(Some(&multicast)),
+            Transport::Unicast
+        );
+    }
+
+    #[test]
+    fn with_nothing_configured_the_route_and_the_announcement_decide() {
+        use crate::natnet::sender::{SenderRepr, ServerFields, ServerInfoRepr};
+        assert_eq!(
+            route_to(SocketAddrV4::new(Ipv4Addr::new(127, 0, 0, 7), 1510)).unwrap(),
+            Ipv4Addr::LOCALHOST
+        );
+        let server = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let SocketAddr::V4(addr) = server.local_addr().unwrap() else {
+            unreachable!()
+        };
+        let answer = std::thread::spawn(move || {
+            let mut buf = [0u8; 512];
+            let (_, from) = server.recv_from(&mut buf).unwrap();
+            let n = ServerInfoRepr {
+                sender: SenderRepr {
+                    name: b"Motive",
+                    app_version: [3, 1, 0, 0],
+                    natnet_version: [4, 1, 0, 0],
+                },
+                server: Some(ServerFields {
+                    clock_frequency: 10_000_000,
+                    data_port: 1511,
+                    multicast: false,
+                    multicast_group: DEFAULT_MULTICAST_GROUP,
+                }),
+            }
+            .emit(&mut buf)
+            .unwrap();
+            server.send_to(&buf[..n], from).unwrap();
+            (server, from)
+        });
+        let c = Client::connect(ClientSettings {
+            server: addr,
+            connect_timeout: Duration::from_secs(2),
+            ..ClientSettings::default()
+        })
+        .unwrap();
+        let (_server, from) = answer.join().unwrap();
+        assert_eq!(c.settings().iface, Ipv4Addr::LOCALHOST);
+        assert_eq!(c.settings().transport, Transport::Unicast);
+        assert_eq!(c.version(), Version::new(4, 1));
+        assert_eq!(from.ip(), std::net::IpAddr::V4(Ipv4Addr::LOCALHOST));
     }
 
     #[test]

@@ -24,7 +24,7 @@ pub mod sender;
 pub mod version;
 
 pub use axes::{FloorPose, UpAxis};
-pub use client::{Client, ClientError, ClientSettings, Counters, Transport};
+pub use client::{Announced, Client, ClientError, ClientSettings, Counters, Transport, route_to};
 pub use frame::{Frame, FrameRepr, RigidBody};
 pub use header::{MessageId, Packet};
 pub use modeldef::ModelDef;

@@ -34,8 +34,29 @@ pub(super) fn interfaces() -> Vec<(String, Ipv4Addr)> {
     out
 }
 
+/// The interface address the client will use: `mocap.interface`, or with `"auto"` the address
+/// of the route to `mocap.server`.
+fn effective_interface(cfg: &AgentConfig) -> Result<Ipv4Addr, String> {
+    if cfg.mocap.interface != "auto" {
+        return cfg.mocap.interface.parse().map_err(|_| {
+            format!(
+                "mocap.interface = {:?} is not an IPv4 address",
+                cfg.mocap.interface
+            )
+        });
+    }
+    let server: std::net::SocketAddrV4 = cfg.mocap.server.parse().map_err(|_| {
+        format!(
+            "mocap.server = {:?} is not IPv4 host:port",
+            cfg.mocap.server
+        )
+    })?;
+    spfc_hal::natnet::route_to(server)
+        .map_err(|e| format!("mocap.interface = \"auto\": no route to mocap.server {server} ({e})"))
+}
+
 pub(super) fn iface_name_of(cfg: &AgentConfig) -> Option<String> {
-    let ip: Ipv4Addr = cfg.mocap.interface.parse().ok()?;
+    let ip = effective_interface(cfg).ok()?;
     interfaces()
         .into_iter()
         .find(|(_, a)| *a == ip)
@@ -51,15 +72,26 @@ pub(super) fn mocap_interface(cfg: &AgentConfig) -> Check {
         .map(|(n, a)| format!("{n} {a}"))
         .collect::<Vec<_>>()
         .join(", ");
-    let Ok(ip) = want.parse::<Ipv4Addr>() else {
-        return Check::fail(
-            C,
-            format!("mocap.interface = {want:?} is not an IPv4 address"),
-            format!("set mocap.interface to this computer's address on the mocap network ({list})"),
-        );
+    let ip = match effective_interface(cfg) {
+        Ok(ip) => ip,
+        Err(e) => {
+            return Check::fail(
+                C,
+                e,
+                format!(
+                    "connect this computer to Motive's network, or set mocap.interface to its \
+                     address there ({list})"
+                ),
+            );
+        }
+    };
+    let how = if want == "auto" {
+        format!(" (auto: the route to {})", cfg.mocap.server)
+    } else {
+        String::new()
     };
     match have.iter().find(|(_, a)| *a == ip) {
-        Some((name, _)) => Check::ok(C, format!("{ip} is {name}")),
+        Some((name, _)) => Check::ok(C, format!("{ip} is {name}{how}")),
         None => Check::fail(
             C,
             format!("no interface of this computer has {ip} (it has {list})"),
@@ -80,10 +112,21 @@ pub(super) fn mocap_stream(cfg: &AgentConfig, wait: Duration) -> Check {
                 C,
                 e,
                 format!(
-                    "check Motive is streaming to {} (Streaming pane: Broadcast Frame Data on, \
-                     the same multicast group {:?}, Local Interface on the lab network) and \
-                     that no firewall drops UDP from {} or to port {}",
-                    cfg.mocap.server, cfg.mocap.multicast, cfg.mocap.server, cfg.mocap.data_port
+                    "check Motive is streaming at {} (Streaming pane: Broadcast Frame Data on, \
+                     Local Interface on the lab network{}) and that no firewall drops UDP from \
+                     {} or to {}",
+                    cfg.mocap.server,
+                    match cfg.mocap.multicast.as_str() {
+                        "auto" => String::new(),
+                        "" => ", Transmission Type unicast".to_string(),
+                        g => format!(", multicast group {g}"),
+                    },
+                    cfg.mocap.server,
+                    cfg.mocap
+                        .data_port
+                        .map_or("the data port Motive announces".to_string(), |p| format!(
+                            "port {p}"
+                        ))
                 ),
             );
         }
@@ -103,9 +146,10 @@ pub(super) fn mocap_stream(cfg: &AgentConfig, wait: Duration) -> Check {
         return Check::ok(
             C,
             format!(
-                "rigid body {body} tracked ({poses} poses, {} frames, NatNet {})",
+                "rigid body {body} tracked ({poses} poses, {} frames, NatNet {}; {})",
                 k.frames,
-                client.version()
+                client.version(),
+                crate::cli::run::describe_mocap(cfg, client.settings()),
             ),
         );
     }
@@ -113,8 +157,10 @@ pub(super) fn mocap_stream(cfg: &AgentConfig, wait: Duration) -> Check {
         Check::fail(
             C,
             format!(
-                "no NatNet frame on {} within {secs:.1} s ({} datagrams)",
-                cfg.mocap.interface, k.datagrams
+                "no NatNet frame ({}) on {} within {secs:.1} s ({} datagrams)",
+                client.settings().transport,
+                client.settings().iface,
+                k.datagrams
             ),
             "Motive answers but its frames do not reach this interface: check Motive's \
              Streaming pane (multicast group, Local Interface) and that mocap.interface is the \

@@ -407,8 +407,10 @@ fn start_station(
     let mocap = crate::station::mocap_settings(
         std::net::SocketAddrV4::new(ports.hosts.emu, ports.mocap_command),
         std::net::Ipv4Addr::LOCALHOST,
-        std::net::Ipv4Addr::new(239, 255, 42, 99),
-        ports.mocap_data,
+        spfc_hal::natnet::Transport::Multicast {
+            group: spfc_hal::natnet::DEFAULT_MULTICAST_GROUP,
+            data_port: ports.mocap_data,
+        },
     );
     let r = crate::station::start(crate::station::Options {
         formation: f,

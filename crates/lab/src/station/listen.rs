@@ -43,7 +43,11 @@ pub fn mocap(
                 continue;
             }
         };
-        set_mocap(&live, format!("connected to {}", settings.server));
+        let s = client.settings();
+        set_mocap(
+            &live,
+            format!("connected to {}: {} on {}", s.server, s.transport, s.iface),
+        );
         while !stop.load(Ordering::Relaxed) {
             let r = client.next_frame(Duration::from_millis(500), |r| {
                 let mut poses = Vec::new();

@@ -123,19 +123,17 @@ pub fn start(o: Options) -> Result<Running, String> {
 }
 
 /// The mocap settings of a station: every body (the client's body filter is not used).
+/// `iface` 0.0.0.0 is the address of the route to `server`; [`Transport::AsServer`] takes the
+/// stream Motive announces.
 pub fn mocap_settings(
     server: SocketAddrV4,
     iface: Ipv4Addr,
-    group: Ipv4Addr,
-    port: u16,
+    transport: Transport,
 ) -> ClientSettings {
     ClientSettings {
         server,
         iface,
-        transport: Transport::Multicast {
-            group,
-            data_port: port,
-        },
+        transport,
         connect_timeout: std::time::Duration::from_secs(2),
         ..ClientSettings::default()
     }
