@@ -71,6 +71,11 @@ pub struct Args {
     /// (create_robot#64); the driver's mode workaround (`spfc base --mode-workaround`) undoes it.
     #[arg(long = "mode-plus-one")]
     pub mode_plus_one: bool,
+    /// Robot ROBOT (from 1) has its wheels swapped: the right wheel command drives its left
+    /// wheel and the other way round (a set-up mistake for `spfc doctor --drive-check`).
+    /// Repeatable.
+    #[arg(long = "wheels-swapped", value_name = "ROBOT", value_parser = clap::value_parser!(u32).range(1..))]
+    pub wheels_swapped: Vec<u32>,
     /// Seed of the garbage bytes and the wheel spread.
     #[arg(long = "creates-seed", default_value_t = 1)]
     pub creates_seed: u64,
@@ -185,6 +190,7 @@ pub fn spawn(
             .collect();
         let mut robot = Robot::new(args.model);
         robot.mode_report_offset = args.mode_plus_one as u8;
+        robot.wheels_swapped = args.wheels_swapped.contains(&(i as u32 + 1));
         let emu = Emulated {
             i,
             world: world.clone(),

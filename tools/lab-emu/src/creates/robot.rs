@@ -57,6 +57,9 @@ pub struct Robot {
     frames: u64,
     /// Added to the reported OI mode (1 emulates the 600-series "+1" quirk).
     pub mode_report_offset: u8,
+    /// The wheels swapped (a set-up mistake): the right command drives the left wheel and the
+    /// left command the right one. Odometry follows the wheels, requested speeds the commands.
+    pub wheels_swapped: bool,
 }
 
 impl Robot {
@@ -82,13 +85,24 @@ impl Robot {
             bump: false,
             frames: 0,
             mode_report_offset: 0,
+            wheels_swapped: false,
         }
     }
 
-    /// Commanded wheel speeds `[right, left]` in m/s (0 unless in Safe/Full).
+    /// What drives the physical wheels `[right, left]`: the commands in mm/s, exchanged when
+    /// the wheels are swapped.
+    fn wheel_cmd(&self) -> (i16, i16) {
+        match self.wheels_swapped {
+            true => (self.cmd.1, self.cmd.0),
+            false => self.cmd,
+        }
+    }
+
+    /// Speeds the physical wheels `[right, left]` are driven at, m/s (0 unless in Safe/Full).
     pub fn commanded_mps(&self) -> [f64; 2] {
+        let (r, l) = self.wheel_cmd();
         match self.mode {
-            Mode::Safe | Mode::Full => [self.cmd.0 as f64 / 1000.0, self.cmd.1 as f64 / 1000.0],
+            Mode::Safe | Mode::Full => [r as f64 / 1000.0, l as f64 / 1000.0],
             _ => [0.0; 2],
         }
     }
@@ -335,8 +349,9 @@ impl Robot {
             let per_mm = 1.0 / (self.model.metres_per_count() * 1000.0);
             // Square-wave encoders: the direction is the commanded one, zero counts up.
             let dir = |c: i16| if c < 0 { -1.0 } else { 1.0 };
-            self.enc[0] += l.abs() * per_mm * dir(self.cmd.1);
-            self.enc[1] += r.abs() * per_mm * dir(self.cmd.0);
+            let (cr, cl) = self.wheel_cmd();
+            self.enc[0] += l.abs() * per_mm * dir(cl);
+            self.enc[1] += r.abs() * per_mm * dir(cr);
         }
         self.current_ma = -(180.0 + 1.0 * (wheel[0].abs() + wheel[1].abs()) * 1000.0);
         self.charge_mah = (self.charge_mah + self.current_ma * dt / 3600.0).max(0.0);
@@ -382,6 +397,28 @@ mod tests {
         assert_eq!((r.mode, r.cmd), (Mode::Passive, (0, 0)));
         feed(&mut r, &[131, 145, 0, 100, 0, 50]);
         assert_eq!((r.mode, r.cmd), (Mode::Safe, (100, 50)));
+    }
+
+    #[test]
+    fn swapped_wheels_turn_the_other_way_and_odometry_follows_the_wheels() {
+        for swapped in [false, true] {
+            let mut r = Robot::new(Model::Create2);
+            r.wheels_swapped = swapped;
+            // Drive Direct right +100, left −100 mm/s: counter-clockwise when right.
+            feed(&mut r, &[128, 131, 145, 0, 100, 255, 156]);
+            assert_eq!(r.cmd, (100, -100), "the request is kept as asked");
+            let w = r.commanded_mps();
+            assert_eq!(w, if swapped { [-0.1, 0.1] } else { [0.1, -0.1] });
+            let (l0, r0) = r.encoders();
+            r.on_motion(w, 0.5);
+            let (l1, r1) = r.encoders();
+            let turned_ccw = r.angle_deg > 0.0;
+            assert_eq!(turned_ccw, !swapped, "swapped {swapped}: {}", r.angle_deg);
+            // The right encoder counts forward exactly when the right wheel drives forward.
+            let right_forward = r1.wrapping_sub(r0) < 32_768 && r1 != r0;
+            let left_forward = l1.wrapping_sub(l0) < 32_768 && l1 != l0;
+            assert_eq!((right_forward, left_forward), (!swapped, swapped));
+        }
     }
 
     #[test]

@@ -13,6 +13,7 @@
 //! the inverse of the mapping the client uses; nothing about axes is re-derived here.
 
 mod command;
+pub mod mistake;
 mod realism;
 mod stream;
 
@@ -85,6 +86,11 @@ pub struct Args {
     /// Hide a body for an interval: BODY:T0:T1 (name or id; seconds since start). Repeatable.
     #[arg(long = "mocap-hide", value_parser = realism::parse_hide)]
     pub hide: Vec<Hide>,
+    /// Stream a set-up mistake for a body: BODY:rotated:DEG (its +x DEG from the robot's
+    /// front), BODY:mirrored (ground plane upside down), BODY:swap:OTHER (streaming ids
+    /// exchanged). BODY is a name or id. Repeatable.
+    #[arg(long = "mocap-body", value_name = "SPEC", value_parser = mistake::parse)]
+    pub mistakes: Vec<mistake::Mistake>,
     /// Random seed of the noise and faults.
     #[arg(long = "mocap-seed", default_value_t = 1)]
     pub seed: u64,
@@ -213,6 +219,7 @@ pub fn spawn(
         return Ok(Vec::new());
     }
     args.validate()?;
+    mistake::Mistakes::resolve(&args.mistakes, &world).map_err(invalid)?;
     for h in &args.hide {
         if h.resolve(&world).is_none() {
             return Err(invalid(format!("--mocap-hide {}: no such body", h.body)));

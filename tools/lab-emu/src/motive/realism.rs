@@ -2,6 +2,7 @@
 //! scripted hidden intervals. Seeded, so a run is reproducible.
 
 use super::Args;
+use super::mistake::Mistakes;
 use crate::world::{Truth, World};
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
@@ -59,6 +60,8 @@ pub(crate) struct Realism {
     hides: Vec<(usize, f64, f64)>,
     /// Last pose each body was seen at (streamed while untracked, as Motive does).
     last_seen: Vec<Option<([f32; 3], [f32; 4])>>,
+    /// `--mocap-body` set-up mistakes (validated by `spawn`).
+    pub mistakes: Mistakes,
 }
 
 impl Realism {
@@ -79,6 +82,9 @@ impl Realism {
                 .filter_map(|h| Some((h.resolve(world)?, h.from_s, h.to_s)))
                 .collect(),
             last_seen: vec![None; world.robots.len()],
+            mistakes: Mistakes::resolve(&args.mistakes, world)
+                .or_else(|_| Mistakes::resolve(&[], world))
+                .expect("no mistakes always resolve"),
         }
     }
 
@@ -118,9 +124,12 @@ impl Realism {
         let floor = FloorPose {
             x: t.x,
             y: t.y,
-            theta: t.theta,
+            theta: t.theta + self.mistakes.yaw_offset[i],
         };
-        let (p, q) = args.up.from_floor(floor, args.height_m);
+        let (mut p, mut q) = args.up.from_floor(floor, args.height_m);
+        if self.mistakes.mirrored[i] {
+            (p, q) = Mistakes::mirror(p, q);
+        }
         let position = p.map(|c| (c + self.pos.sample(&mut self.rng)) as f32);
         // Small-angle noise: q ⊗ (δ/2, 1), renormalised.
         let d = [

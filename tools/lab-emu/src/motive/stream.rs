@@ -77,9 +77,10 @@ pub(crate) fn run(sock: UdpSocket, shared: &Shared, stop: &AtomicBool) {
         };
         bodies.clear();
         let age = latency.as_secs_f64() + realism.latency_error();
-        for (i, robot) in world.robots.iter().enumerate() {
+        for i in 0..world.robots.len() {
             let t = back_propagate(world.truth(i), age);
-            bodies.push(realism.observe(args, i, robot.id, t, fault_s));
+            let id = realism.mistakes.id[i];
+            bodies.push(realism.observe(args, i, id, t, fault_s));
         }
         let transmit = shared.ticks(now);
         let frame = FrameRepr {
