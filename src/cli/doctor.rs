@@ -8,6 +8,7 @@
 //! stream for this agent's rigid body. Run it as the user the service runs as (`sudo -u spfc`):
 //! the serial permissions and real-time limits it reports are this process's.
 
+mod drive;
 mod files;
 mod limits;
 mod mocap;
@@ -30,6 +31,12 @@ pub struct Args {
     /// How long to wait for the robot and for the rigid body in the mocap stream (s).
     #[arg(long, default_value_t = 3.0, value_parser = parse_wait)]
     pub wait: f64,
+    /// After the checks pass, drive the robot about 8 cm forward and turn it about 30° on the
+    /// spot (0.1 m/s, 0.5 rad/s) and compare with what Motive saw: names another robot's body,
+    /// a wrong or mirrored up axis, swapped wheels or a rotated rigid body. Wheels on the
+    /// floor, one robot, 0.3 m of free floor; Ctrl-C stops it.
+    #[arg(long)]
+    pub drive_check: bool,
 }
 
 fn parse_wait(s: &str) -> Result<f64, String> {
@@ -105,7 +112,10 @@ impl Check {
 }
 
 pub fn run(a: Args) -> ExitCode {
-    let checks = diagnose(&a.config, Duration::from_secs_f64(a.wait));
+    let mut checks = diagnose(&a.config, Duration::from_secs_f64(a.wait));
+    if a.drive_check {
+        checks.push(drive::after(&a.config, &checks));
+    }
     let ok = checks
         .iter()
         .all(|c| !c.required || c.status != Status::Fail);
