@@ -234,8 +234,19 @@ fn interrupted(
     extra: &[&str],
     interrupt: impl FnOnce(&mut Emu, u32),
 ) -> ((String, String, String, i32), f64, Vec<Truth>) {
+    interrupted_after(name, extra, |_| {}, interrupt)
+}
+
+/// [`interrupted`], with `prepare` run on the emulator's folder before the check starts.
+fn interrupted_after(
+    name: &str,
+    extra: &[&str],
+    prepare: impl FnOnce(&std::path::Path),
+    interrupt: impl FnOnce(&mut Emu, u32),
+) -> ((String, String, String, i32), f64, Vec<Truth>) {
     let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
     let mut emu = Emu::start(name, extra);
+    prepare(&emu.dir);
     let mut child = emu.doctor().spawn().unwrap();
     let t0 = Instant::now();
     loop {
@@ -308,6 +319,61 @@ fn a_bump_in_the_drive_stops_the_wheels() {
     assert_eq!(status, "fail");
     assert!(
         detail.contains("stopped: the robot reported a bump"),
+        "{detail}"
+    );
+    stopped_within(&truth, at, 0.15);
+}
+
+#[test]
+fn the_stations_stop_all_in_the_drive_stops_the_wheels() {
+    // A formation of the lab's own keys with this agent at a free address: `spfc stop` sends
+    // the stop-all there, as to a running agent.
+    let prepare = |dir: &std::path::Path| {
+        let out = Command::new(SPFC)
+            .args(["keygen", "--formation"])
+            .arg(dir)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        std::fs::write(
+            dir.join("formation.toml"),
+            format!(
+                "name = \"pair\"\nkey_file = \"formation.key\"\nstation_key = \"station.pub\"\n\
+                 [agents.1]\ndelta_s = 0.0\naddress = \"127.0.0.1:{}\"\nneighbours = [2]\n\
+                 [agents.2]\ndelta_s = -0.6\naddress = \"127.0.0.1:{}\"\nneighbours = [1]\n",
+                free_port(),
+                free_port()
+            ),
+        )
+        .unwrap();
+        let agent = dir.join("agent1.toml");
+        let text = std::fs::read_to_string(&agent).unwrap();
+        std::fs::write(
+            &agent,
+            format!("{text}\n[formation]\nfile = \"formation.toml\"\n"),
+        )
+        .unwrap();
+    };
+    let ((status, detail, _, _), at, truth) =
+        interrupted_after("stopall", &[], prepare, |emu, _| {
+            // It repeats the stop for a second; reaped on a thread of its own.
+            let formation = emu.dir.join("formation.toml");
+            std::thread::spawn(move || {
+                Command::new(SPFC)
+                    .args(["stop", "--formation"])
+                    .arg(formation)
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::null())
+                    .status()
+            });
+        });
+    assert_eq!(status, "fail");
+    assert!(
+        detail.contains("stopped: the station's stop-all"),
         "{detail}"
     );
     stopped_within(&truth, at, 0.15);

@@ -12,9 +12,10 @@
 //!   odometry agrees with Motive;
 //! - the rigid body rotated on the robot: the robot drove forward, but not along the body's +x.
 //!
-//! Every leg is stoppable like every drive: SIGINT/SIGTERM, a bump, a wheel drop, a cliff, the
-//! robot leaving Safe/Full, Motive going quiet for 0.5 s or the body moving farther than
-//! 0.3 m all stop the wheels at once; the robot is left stopped in Passive/Off in every case
+//! Every leg is stoppable like every drive: SIGINT/SIGTERM, the station's stop-all (`spfc stop
+//! --formation FILE` or the page's Stop all, heard on this agent's formation address), a bump,
+//! a wheel drop, a cliff, the robot leaving Safe/Full, Motive going quiet for 0.5 s or the
+//! body moving farther than 0.3 m all stop the wheels at once; the robot is left stopped in Passive/Off in every case
 //! (and by the driver's drop if anything panics).
 
 use super::Check;
@@ -423,10 +424,54 @@ impl Drop for Mocap {
 /// Why a leg was cut short (the wheels are stopped by the caller).
 type Abort = String;
 
+/// The station's stop-all, heard on this agent's formation address: a datagram signed with
+/// the formation's station key (`spfc_wire::command`), issued within the command window
+/// (`spfc_core::formation::operator`). Its number is not checked: a stop is always safe.
+struct StopAll {
+    sock: std::net::UdpSocket,
+    key: spfc_wire::OperatorKey,
+    window_ns: u64,
+    buf: [u8; 256],
+}
+
+impl StopAll {
+    /// Bound to `agent`'s address in `f`; `Err` says why it cannot be heard.
+    fn listen(f: &spfc_core::formation::Formation, agent: u32) -> Result<StopAll, String> {
+        let m = f
+            .member(agent)
+            .ok_or_else(|| format!("agent {agent} is not in the formation"))?;
+        let sock = std::net::UdpSocket::bind(m.address)
+            .and_then(|s| s.set_nonblocking(true).map(|()| s))
+            .map_err(|e| format!("{}: {e}", m.address))?;
+        let window = spfc_core::formation::operator::COMMAND_REPEAT_S + f.clock_tolerance;
+        Ok(StopAll {
+            sock,
+            key: f.operator.clone(),
+            window_ns: (window * 1e9) as u64,
+            buf: [0; 256],
+        })
+    }
+
+    /// Whether a fresh, authentic stop-all arrived since the last call.
+    fn heard(&mut self) -> bool {
+        let now = spfc_hal::clock::unix_ns();
+        while let Ok(n) = self.sock.recv(&mut self.buf) {
+            if let Ok(c) = spfc_wire::command::Repr::parse_bytes(&self.buf[..n], &self.key)
+                && c.command == spfc_wire::command::Command::StopAll
+                && c.issued_unix_ns.abs_diff(now) <= self.window_ns
+            {
+                return true;
+            }
+        }
+        false
+    }
+}
+
 struct Drive<'a, B: Base> {
     robot: &'a mut B,
     mocap: &'a Mocap,
     stop: &'a AtomicBool,
+    stop_all: Option<&'a mut StopAll>,
     body: i32,
     origin: [f64; 3],
     last: BaseState,
@@ -437,6 +482,9 @@ impl<B: Base> Drive<'_, B> {
     fn step(&mut self, v: f64, w: f64) -> Result<(), Abort> {
         if self.stop.load(Ordering::Relaxed) {
             return Err("interrupted (Ctrl-C or SIGTERM)".into());
+        }
+        if self.stop_all.as_mut().is_some_and(|s| s.heard()) {
+            return Err("the station's stop-all (spfc stop)".into());
         }
         match self.robot.poll() {
             Ok(s) => self.last = s,
@@ -619,7 +667,18 @@ pub(super) fn drive_check(cfg: &AgentConfig, stop: &AtomicBool) -> Check {
         Ok(r) => r,
         Err(e) => return Check::fail(C, format!("robot: {e}"), "see the robot check"),
     };
-    let result = run_legs(&mut robot, &mocap, stop, body);
+    // The station's stop-all is heard where the agent would hear it, when it has a formation.
+    let formation = spfc_config::build_path(cfg)
+        .and_then(|p| spfc_config::load_formation(cfg, p.as_ref()))
+        .ok()
+        .flatten();
+    let mut stop_all = formation.as_ref().map(|f| StopAll::listen(f, cfg.agent.id));
+    let not_heard = match &stop_all {
+        Some(Err(e)) => format!("; the station's stop-all is not heard ({e})"),
+        _ => String::new(),
+    };
+    let listener = stop_all.as_mut().and_then(|s| s.as_mut().ok());
+    let result = run_legs(&mut robot, &mocap, stop, listener, body);
     // Whatever happened: wheels 0, out of Safe/Full.
     let shutdown = robot.shutdown();
     drop(mocap);
@@ -652,7 +711,7 @@ pub(super) fn drive_check(cfg: &AgentConfig, stop: &AtomicBool) -> Check {
             C,
             format!(
                 "{}: body {body}{why} is this robot, its +x the robot's front, the up axis and \
-                 the wheels right ({described})",
+                 the wheels right ({described}){not_heard}",
                 v.figures
             ),
         )
@@ -672,6 +731,7 @@ fn run_legs<B: Base>(
     robot: &mut B,
     mocap: &Mocap,
     stop: &AtomicBool,
+    stop_all: Option<&mut StopAll>,
     body: i32,
 ) -> Result<Observation, Abort> {
     // Wait (≤ 2 s) for Motive to track the body before anything moves.
@@ -690,6 +750,7 @@ fn run_legs<B: Base>(
         robot,
         mocap,
         stop,
+        stop_all,
         body,
         origin,
         last,
