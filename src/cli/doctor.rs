@@ -31,7 +31,7 @@ pub struct Args {
     /// How long to wait for the robot and for the rigid body in the mocap stream (s).
     #[arg(long, default_value_t = 3.0, value_parser = parse_wait)]
     pub wait: f64,
-    /// After the checks pass, drive the robot about 8 cm forward and turn it about 30° on the
+    /// After the checks pass, drive the robot about 8 cm forward and turn it about 29° on the
     /// spot (0.1 m/s, 0.5 rad/s) and compare with what Motive saw: names another robot's body,
     /// a wrong or mirrored up axis, swapped wheels or a rotated rigid body. Wheels on the
     /// floor, one robot, 0.3 m of free floor; Ctrl-C stops it.
