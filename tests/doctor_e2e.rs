@@ -97,6 +97,12 @@ fn good_config_passes_and_leaves_the_robot_stopped() {
             .unwrap()
             .contains("rigid body 1 tracked")
     );
+    // The agent file names no interface: the route to Motive gives it, and the check says so.
+    let iface = check(&r, "mocap interface")["detail"].as_str().unwrap();
+    assert!(
+        iface.starts_with("127.0.0.1 is lo (auto: the route to 127.0.0.1:"),
+        "{iface}"
+    );
     // The robot check started the robot and must have left it as `spfc base` does.
     std::thread::sleep(Duration::from_millis(300));
     let end = *lab.truth().last().unwrap();

@@ -231,3 +231,31 @@ fn spfc_run_on_a_netbook_takes_the_stream_from_motives_address() {
     );
     assert!(err.contains(&line), "expected {line:?} in {err}");
 }
+
+#[test]
+fn a_host_with_no_route_to_motive_is_told_so() {
+    if !root() {
+        return;
+    }
+    // A host of its own with loopback only (named as the emulated labs are, so a killed run's
+    // is swept by the next).
+    let name = format!("spfc{}x900-noroute", std::process::id());
+    ns::ip(&["netns", "add", &name]).unwrap();
+    let host = lab_emu::net::Host {
+        ns: name.clone(),
+        addr: std::net::Ipv4Addr::LOCALHOST,
+    };
+    ns::ip(&["-n", &name, "link", "set", "lo", "up"]).unwrap();
+    let out = spfc_in(&host)
+        .args(["mocap", "--server", "10.77.0.2", "--count", "1"])
+        .output();
+    ns::ip(&["netns", "del", &name]).unwrap();
+    let out = out.unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("no route to the mocap server 10.77.0.2:1510")
+            && err.contains("ip route get 10.77.0.2"),
+        "{err}"
+    );
+}
