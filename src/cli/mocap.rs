@@ -248,8 +248,9 @@ fn live(args: &Args, mut printer: Printer) -> ExitCode {
     match client.rigid_body_names(Duration::from_secs(1)) {
         Ok(names) => {
             eprintln!(
-                "mocap: Motive defines {} rigid bodies:{}",
+                "mocap: Motive defines {} rigid bod{}:{}",
                 names.len(),
+                if names.len() == 1 { "y" } else { "ies" },
                 list(&names)
             );
             printer.names.extend(names);
