@@ -378,3 +378,23 @@ fn the_stations_stop_all_in_the_drive_stops_the_wheels() {
     );
     stopped_within(&truth, at, 0.15);
 }
+
+#[test]
+fn motive_losing_the_body_in_the_drive_stops_the_wheels() {
+    // Body 1 hidden from the moment the test announces the fault clock's zero.
+    let extra = ["--faults-after-start", "--mocap-hide", "create1:0:100"];
+    let ((status, detail, _, _), at, truth) = interrupted("hidden", &extra, |emu, _| {
+        let mut s = emu.stdin.take().unwrap();
+        writeln!(s, "start {}", unix_ns()).unwrap();
+        s.flush().unwrap();
+        std::mem::forget(s);
+    });
+    assert_eq!(status, "fail");
+    assert!(
+        detail.contains("stopped: Motive did not track body 1 for 500 ms"),
+        "{detail}"
+    );
+    // 0.5 s of silence, plus the 5 ms of frame latency, one 10 ms step, one 5 ms truth tick
+    // and scheduling on a shared machine (the forward leg would have ended at 0.7 s).
+    stopped_within(&truth, at, 0.6);
+}
