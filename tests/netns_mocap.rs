@@ -259,3 +259,48 @@ fn a_host_with_no_route_to_motive_is_told_so() {
         "{err}"
     );
 }
+
+#[test]
+fn the_drive_check_on_a_netbook_passes_with_motive_on_its_own_host() {
+    if !root() {
+        return;
+    }
+    let lab = lab(1);
+    let netbook = &lab.agents[0];
+    let dir = scratch("drive");
+    let ptys = dir.join("ptys");
+    let _motive = motive_on(&lab.emu, &["0,0,60", "1,0.5,0"], &ptys, &[]);
+    let cfg = dir.join("agent1.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[agent]\nid = 1\nrigid_body = \"create1\"\n\n[robot]\nport = \"{}\"\n\n\
+             [mocap]\nserver = \"{}:1510\"\n\n[log]\ndir = \"{}\"\n\n\
+             [path]\nfrom = [0.0, 0.0, 0.0]\nto = [4.0, 3.0, 90.0]\nradius = 0.5\n",
+            ptys.join("create1").display(),
+            lab.emu.addr,
+            dir.join("logs").display()
+        ),
+    )
+    .unwrap();
+    let mut c = spfc_in(netbook);
+    c.args(["doctor", "--json", "--drive-check", "--config"])
+        .arg(&cfg);
+    let out = c.output().unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let check = v["checks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["check"] == "drive check")
+        .unwrap()
+        .clone();
+    eprintln!("{check}");
+    assert_eq!(check["status"], "ok", "{check}");
+    let detail = check["detail"].as_str().unwrap();
+    let how = format!(
+        r#"body 1 (agent.rigid_body = "create1"), multicast 239.255.42.99:1511 on {} from {}:1510"#,
+        netbook.addr, lab.emu.addr
+    );
+    assert!(detail.contains(&how), "{detail}");
+}

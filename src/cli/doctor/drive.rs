@@ -19,7 +19,7 @@
 //! (and by the driver's drop if anything panics).
 
 use super::Check;
-use spfc_config::{AgentConfig, BodyRef};
+use spfc_config::AgentConfig;
 use spfc_hal::base::{Base, BaseError as _, BaseErrorKind, BaseState, OiMode};
 use spfc_hal::natnet::{Client, ClientError, UpAxis};
 use std::collections::BTreeMap;
@@ -222,7 +222,16 @@ pub fn judge(
         o.forward.get(&body),
         o.turned.get(&body),
     ) else {
-        unreachable!("d_me is Some only when both are tracked; turned is checked by the caller")
+        findings.push(Finding {
+            what: format!("Motive lost body {me} in the turn"),
+            fix: "keep the robot inside the capture volume with its markers seen, and run the \
+                  drive check again"
+                .into(),
+        });
+        return Verdict {
+            findings,
+            figures: String::new(),
+        };
     };
     let up_v = up_vector(up);
     let step = sub(s1.p, s0.p);
@@ -319,7 +328,8 @@ pub fn judge(
     let offset = wrap(heading - (b.y - a.y).atan2(b.x - a.x));
     figures.push_str(&format!(
         "; the robot drove {:.1}° from the body's +x",
-        -offset.to_degrees()
+        // Rounded first so a tiny offset prints 0.0, not -0.0.
+        (-offset.to_degrees() * 10.0).round() / 10.0 + 0.0
     ));
     if offset.abs() > 10f64.to_radians() {
         let deg = offset.to_degrees();
@@ -702,16 +712,12 @@ pub(super) fn drive_check(cfg: &AgentConfig, stop: &AtomicBool) -> Check {
     };
     let up_key = "mocap.up_axis";
     let v = judge(&o, body, &names, up, up_key);
-    let why = match &cfg.agent.rigid_body {
-        Some(BodyRef::Name(n)) => format!(" (agent.rigid_body = {n:?})"),
-        _ => String::new(),
-    };
     if v.findings.is_empty() {
         Check::ok(
             C,
             format!(
-                "{}: body {body}{why} is this robot, its +x the robot's front, the up axis and \
-                 the wheels right ({described}){not_heard}",
+                "{}: body {body} is this robot, its +x the robot's front, the up axis and the \
+                 wheels right ({described}){not_heard}",
                 v.figures
             ),
         )
@@ -762,9 +768,6 @@ fn run_legs<B: Base>(
     let forward = d.still()?;
     let o2 = d.leg(TURN)?;
     let turned = d.still()?;
-    if !turned.contains_key(&body) && forward.contains_key(&body) {
-        return Err(format!("Motive lost body {body} in the turn"));
-    }
     Ok(Observation {
         start,
         forward,
@@ -962,6 +965,13 @@ mod tests {
         let v = judge(&o, 1, &names, UpAxis::Y, "mocap.up_axis");
         assert!(
             v.findings[0].what.starts_with("no rigid body moved"),
+            "{v:?}"
+        );
+        let mut o = observe(&RIGHT);
+        o.turned.remove(&1);
+        let v = judge(&o, 1, &names, UpAxis::Y, "mocap.up_axis");
+        assert!(
+            v.findings[0].what.contains("lost body 1 in the turn"),
             "{v:?}"
         );
     }
