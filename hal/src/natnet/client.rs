@@ -206,7 +206,7 @@ pub enum ClientError {
     #[error("the server announces {0}, which cannot be received: {1}")]
     BadAnnouncement(Transport, String),
     #[error(
-        "no NAT_SERVERINFO from {0} (is Motive streaming? pass a NatNet version to skip discovery)"
+        "no NAT_SERVERINFO from {0} (is Motive streaming, and is this its address? a NatNet version and a transport given together skip the wait)"
     )]
     NoServer(SocketAddrV4),
     #[error("server speaks NatNet {0}, this client decodes 2.x to 4.x")]
