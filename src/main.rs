@@ -31,6 +31,9 @@ enum Command {
     Mocap(cli::mocap::Args),
     /// Run one robot's executive: mocap in, MPC, serial Open Interface out.
     Run(cli::run::Args),
+    /// A lab's files from its facts: `spfc lab init DIR` (formation, keys, agent files,
+    /// station command, placement sheet).
+    Lab(cli::lab::Args),
     /// Validate agent, formation and scenario files (the kind is told from the keys).
     Check(cli::check::Args),
     /// Is this computer ready to run this agent? One line per check, with the fix.
@@ -64,6 +67,7 @@ fn main() -> ExitCode {
         Command::Base(a) => cli::base::run(a),
         Command::Mocap(a) => cli::mocap::run(a),
         Command::Run(a) => cli::run::run(a),
+        Command::Lab(a) => cli::lab::run(a),
         Command::Check(a) => cli::check::run(a),
         Command::Doctor(a) => cli::doctor::run(a),
         Command::Demo(a) => cli::demo::run(a),

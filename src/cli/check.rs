@@ -1,6 +1,9 @@
 //! `spfc check FILE…`: validate agent, formation and scenario files (the kind is detected from
 //! the file's top-level keys); one line per file, non-zero exit on any error. Formations and
-//! scenarios are also checked for robots that would touch ([`super::footprint`]).
+//! scenarios are also checked for robots that would touch ([`super::footprint`]). A folder is
+//! checked as a lab folder, all its files together ([`folder`]).
+
+mod folder;
 
 use spfc_config::{self as config, ConfigError};
 use spfc_lab::scenario::Scenario;
@@ -9,7 +12,8 @@ use std::process::ExitCode;
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Agent, formation or scenario files to validate.
+    /// Agent, formation or scenario files to validate, or lab folders (checked as a whole: the
+    /// formation, every agent file, the keys).
     #[arg(required = true)]
     pub files: Vec<PathBuf>,
     /// Check formation files along this scenario's path (name or file) and forming from its
@@ -140,6 +144,21 @@ fn check(f: &Path, a: &Args) -> Result<(String, Vec<String>), String> {
 pub fn run(a: Args) -> ExitCode {
     let mut bad = 0;
     for f in &a.files {
+        if f.is_dir() {
+            let r = folder::check(f);
+            for w in &r.warnings {
+                eprintln!("warning: {w}");
+            }
+            for e in &r.errors {
+                eprintln!("{e}");
+            }
+            if r.errors.is_empty() {
+                println!("{}: {}", f.display(), r.summary);
+            } else {
+                bad += 1;
+            }
+            continue;
+        }
         match check(f, &a) {
             Ok((line, warnings)) => {
                 for w in warnings {

@@ -437,3 +437,80 @@ pub fn write_sweep(
     draw().map_err(|e| err(e.to_string()))?;
     Ok(file)
 }
+
+/// One robot's start slot on the placement sheet: floor frame (m, m, rad).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SlotMark {
+    pub id: u32,
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+}
+
+/// `placement.png` of a lab folder: each robot's start slot as a ring of the robot's
+/// `footprint` (m) with its heading and id, on the floor frame with Motive's axes named
+/// (`axes`, e.g. "x = Motive x, y = −Motive z").
+pub fn write_placement(
+    file: &FsPath,
+    title: &str,
+    axes: &str,
+    slots: &[SlotMark],
+    footprint: f64,
+) -> Result<PathBuf, PlotError> {
+    if slots.is_empty() {
+        return Err(PlotError::Empty("no slot to place"));
+    }
+    let r = footprint / 2.0;
+    draw_file(file, |root| {
+        let pad = footprint + 0.3;
+        let (mut x0, mut x1) = bounds(slots.iter().map(|s| s.x).chain([0.0]));
+        let (mut y0, mut y1) = bounds(slots.iter().map(|s| s.y).chain([0.0]));
+        (x0, x1, y0, y1) = (x0 - pad, x1 + pad, y0 - pad, y1 + pad);
+        // Equal scales on both axes, so a ring is round and a heading true.
+        let (w, h) = root.dim_in_pixel();
+        let (sx, sy) = ((x1 - x0) / f64::from(w - 90), (y1 - y0) / f64::from(h - 80));
+        if sx > sy {
+            let (c, half) = ((y0 + y1) / 2.0, sx * f64::from(h - 80) / 2.0);
+            (y0, y1) = (c - half, c + half);
+        } else {
+            let (c, half) = ((x0 + x1) / 2.0, sy * f64::from(w - 90) / 2.0);
+            (x0, x1) = (c - half, c + half);
+        }
+        let mut c = ChartBuilder::on(root)
+            .caption(title, (FAMILY, 20))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(55)
+            .build_cartesian_2d(x0..x1, y0..y1)?;
+        c.configure_mesh()
+            .x_desc(format!("floor x (m)   [{axes}]"))
+            .y_desc("floor y (m)")
+            .label_style((FAMILY, 13))
+            .draw()?;
+        // The origin and the floor's axes, 0.5 m long.
+        c.draw_series([
+            PathElement::new(vec![(0.0, 0.0), (0.5, 0.0)], RED.stroke_width(2)),
+            PathElement::new(vec![(0.0, 0.0), (0.0, 0.5)], GREEN.stroke_width(2)),
+        ])?;
+        for (i, s) in slots.iter().enumerate() {
+            let col = colour(i);
+            let ring: Vec<(f64, f64)> = (0..=48)
+                .map(|k| {
+                    let a = std::f64::consts::TAU * f64::from(k) / 48.0;
+                    (s.x + r * a.cos(), s.y + r * a.sin())
+                })
+                .collect();
+            c.draw_series([PathElement::new(ring, col.stroke_width(2))])?;
+            let tip = (s.x + r * s.theta.cos(), s.y + r * s.theta.sin());
+            c.draw_series([PathElement::new(vec![(s.x, s.y), tip], col.stroke_width(3))])?;
+            // The id beside the ring, behind the heading; coordinates are in the table.
+            let back = s.theta + std::f64::consts::PI;
+            c.draw_series([Text::new(
+                s.id.to_string(),
+                (s.x + 1.3 * r * back.cos(), s.y + 1.3 * r * back.sin()),
+                (FAMILY, 16),
+            )])?;
+        }
+        Ok(())
+    })
+}
