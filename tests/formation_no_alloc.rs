@@ -76,3 +76,28 @@ fn consensus_period_does_not_allocate() {
     assert_eq!((c.accepted, c.replay, c.bad_mac), (180, 180, 180));
     assert_eq!((c.timeouts, c.rejoins), (1, 1));
 }
+
+#[test]
+fn answering_a_clock_probe_does_not_allocate() {
+    // What the consensus thread does with a clock probe: authenticate, stamp, re-seal in place.
+    use spfc_wire::clock;
+    let key = Key::new(&[5; 32]);
+    let mut d = [0u8; clock::LEN];
+    count_on(true);
+    let before = allocs();
+    let mut answered = 0;
+    for k in 0..100u64 {
+        clock::Repr::request(k, k * 1000)
+            .emit(&mut d, &key)
+            .unwrap();
+        if clock::Repr::answer_in_place(&mut d, &key, 2, k * 1000 + 5, || k * 1000 + 6) {
+            answered += 1;
+        }
+        // A forged one is refused, also without allocating.
+        let _ = clock::Repr::answer_in_place(&mut d, &Key::new(&[6; 32]), 2, 0, || 0);
+    }
+    let after = allocs();
+    count_on(false);
+    assert_eq!(answered, 100);
+    assert_eq!(after - before, 0, "allocated answering clock probes");
+}

@@ -1,13 +1,16 @@
 //! `spfc doctor --config FILE`: is this computer ready to run this agent? One line per check,
 //! ✓ / ✗ / ⚠ and, for each ✗ or ⚠, the fix. Exit 0 only when every check the executive needs
 //! passes (✗ is such a check failing; ⚠ is advice: Wi-Fi power saving, CPU governor, clock,
-//! neighbour latency, which degrade a run but do not stop it). `--json` prints one object.
+//! neighbour latency, which degrade a run but do not stop it; the clock offsets to the
+//! neighbours and the station fail only when beyond the formation's `clock_tolerance`, and
+//! warn when a peer does not answer). `--json` prints one object.
 //!
 //! It tests rather than guesses where it can: it starts the robot (and stops it again, as
 //! `spfc base` does), asks the kernel for SCHED_FIFO on a scratch thread, and reads the mocap
 //! stream for this agent's rigid body. Run it as the user the service runs as (`sudo -u spfc`):
 //! the serial permissions and real-time limits it reports are this process's.
 
+mod clock;
 mod files;
 mod limits;
 mod mocap;
@@ -184,6 +187,7 @@ pub fn diagnose(file: &Path, wait: Duration) -> Vec<Check> {
     out.push(files::log_disk(&cfg));
     out.push(files::key_file(&cfg));
     out.push(peers::neighbours(&cfg).advisory());
+    out.push(clock::offsets(&cfg));
     out.push(peers::clock().advisory());
     out.push(mocap::wifi_power_save(iface_name.as_deref()).advisory());
     out.push(limits::cpu_governor().advisory());

@@ -1,8 +1,8 @@
 //! The formation side of the executive.
 //!
 //! - `spfc-consensus` thread: blocks on the agent's UDP socket; authenticates and decodes
-//!   datagrams off the real-time path, answers latency probes (`hal::probe`) in place (rate
-//!   limited, [`ProbeLimiter`]), and forwards valid state messages over a lossless SPSC ring.
+//!   datagrams off the real-time path, answers latency probes (`hal::probe`) and clock probes
+//!   (`spfc_wire::clock`) in place (rate limited, [`ProbeLimiter`]), and forwards valid state messages over a lossless SPSC ring.
 //!   The operator's signed plans and commands pass its [`Gate`] (new numbers only, start and
 //!   issue windows). A stop-all is raised at once on a sticky atomic the control loop reads
 //!   every period; everything taken goes to `spfc-persist` ([`persist`]), a normal-priority
@@ -65,6 +65,8 @@ pub struct WireCounters {
     pub probes: AtomicU64,
     /// Probes not answered: over the rate limit.
     pub probes_limited: AtomicU64,
+    /// Clock probes answered (`spfc doctor`, [`spfc_wire::clock`]).
+    pub clock_probes: AtomicU64,
     /// Plans taken (signature and gate passed).
     pub paths: AtomicU64,
     /// Stop-all and resume commands taken.
@@ -91,7 +93,8 @@ impl WireCounters {
         let l = |a: &AtomicU64| a.load(Ordering::Relaxed);
         serde_json::json!({
             "bad_mac": l(&self.bad_mac), "malformed": l(&self.malformed), "probes": l(&self.probes),
-            "probes_limited": l(&self.probes_limited), "paths": l(&self.paths),
+            "probes_limited": l(&self.probes_limited), "clock_probes": l(&self.clock_probes),
+            "paths": l(&self.paths),
             "commands": l(&self.commands), "ring_full": l(&self.ring_full),
             "bad_signature": l(&self.bad_signature), "op_replay": l(&self.op_replay),
             "op_duplicate": l(&self.op_duplicate), "op_stale": l(&self.op_stale),
@@ -155,6 +158,7 @@ pub struct OperatorIn {
 pub fn receive(
     sock: UdpSocket,
     key: Key,
+    me: u32,
     mut op: OperatorIn,
     mut to_ctl: HeapProd<Inbound>,
     mut ops: OperatorOut,
@@ -190,6 +194,19 @@ pub fn receive(
             continue;
         }
         let kind = d.get(5).copied().unwrap_or(0);
+        if kind == peer::KIND_CLOCK {
+            // A clock probe from `spfc doctor`: answered in place with this clock's receive
+            // and send times, under the same rate limit as the latency probes.
+            if !probes.allow(received_at) {
+                count(&counters.probes_limited);
+            } else if peer::clock::Repr::answer_in_place(d, &key, me, now_unix, unix_ns) {
+                let _ = sock.send_to(d, from);
+                count(&counters.clock_probes);
+            } else {
+                count(&counters.bad_mac);
+            }
+            continue;
+        }
         if kind == peer::KIND_PATH || kind == peer::KIND_COMMAND {
             let judged = if kind == peer::KIND_PATH {
                 path_msg::Repr::parse_bytes(d, &op.key).map(|p| {

@@ -454,7 +454,7 @@ fn formation_link(
     let (stop, wire) = (stop.clone(), wire.clone());
     let body = move |lat: ringbuf::HeapProd<Sample>| {
         consensus::receive(
-            rx_sock, key, operator, inbox_tx, out, lat, wire, stop, epoch,
+            rx_sock, key, me, operator, inbox_tx, out, lat, wire, stop, epoch,
         )
     };
     Ok((link, body, persister))

@@ -1,6 +1,6 @@
 //! Agent-to-agent and operator-to-agent datagrams of a formation.
 //!
-//! This is spfc's own format (no public protocol defines it). Four kinds share one header;
+//! This is spfc's own format (no public protocol defines it). Five kinds share one header;
 //! the trailer says who may have sent the datagram:
 //!
 //! - [`message`]: an agent's consensus state (progress s, ṡ, e_y, status), sent to every
@@ -12,12 +12,14 @@
 //! - [`command`]: the operator's stop-all and resume. Trailer: Ed25519 signature, as a plan.
 //! - [`report`]: an agent's status for the lab station (battery, OI mode, step p99, neighbours
 //!   heard, loss), sent to the station only. Trailer: HMAC-SHA256 with the group key.
+//! - [`clock`]: a timestamped clock probe and its answer (NTP's t1, t2, t3), from `spfc
+//!   doctor` to an agent or the station. Trailer: HMAC-SHA256 with the group key.
 //!
 //! ```text
 //!  0        4    5    6 ...                                   len−32/64     len
 //! +--------+----+----+------------ - - - ------------------+----------------+
 //! | magic  |ver |kind| kind-specific body (little-endian)  | HMAC-SHA256 32 |
-//! | "SPFC" | 2  |1..4|                                     | or Ed25519 64  |
+//! | "SPFC" | 2  |1..5|                                     | or Ed25519 64  |
 //! +--------+----+----+------------ - - - ------------------+----------------+
 //! ```
 //!
@@ -38,6 +40,7 @@
 //! [`Error::BadSignature`] whatever it claims to be. Nothing here panics on any input or
 //! allocates.
 
+pub mod clock;
 pub mod command;
 pub mod message;
 pub mod path_msg;
@@ -64,6 +67,8 @@ pub const KIND_PATH: u8 = 2;
 pub const KIND_COMMAND: u8 = 3;
 /// Kind byte of an agent status report (for the lab station only).
 pub const KIND_REPORT: u8 = 4;
+/// Kind byte of a clock probe (request or answer).
+pub const KIND_CLOCK: u8 = 5;
 /// Length of a formation key in bytes.
 pub const KEY_LEN: usize = 32;
 

@@ -88,7 +88,7 @@ fn set_mocap(live: &Mutex<Live>, s: String) {
 }
 
 /// Take the agents' authentic state messages and status reports, and signed plans sent by
-/// others, from `sock` until `stop`.
+/// others, from `sock` until `stop`; answer clock probes ([`spfc_wire::clock`]).
 pub fn states(
     sock: UdpSocket,
     key: Key,
@@ -99,9 +99,23 @@ pub fn states(
     let _ = sock.set_read_timeout(Some(Duration::from_millis(200)));
     let mut buf = [0u8; 2048];
     while !stop.load(Ordering::Relaxed) {
-        let Ok((n, _)) = sock.recv_from(&mut buf) else {
+        let Ok((n, from)) = sock.recv_from(&mut buf) else {
             continue;
         };
+        let t2 = spfc_hal::clock::unix_ns();
+        if buf[..n].get(5) == Some(&peer::KIND_CLOCK) {
+            // `spfc doctor`'s clock probe: answered in place as the station (id 0).
+            if peer::clock::Repr::answer_in_place(
+                &mut buf[..n],
+                &key,
+                0,
+                t2,
+                spfc_hal::clock::unix_ns,
+            ) {
+                let _ = sock.send_to(&buf[..n], from);
+            }
+            continue;
+        }
         // Forged or foreign datagrams fail the tag and are dropped.
         let b = &buf[..n];
         if b.get(5) == Some(&peer::KIND_PATH) {
