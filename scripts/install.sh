@@ -47,6 +47,20 @@ if [ -z "$root" ] && [ "$(id -u)" -ne 0 ]; then
   exit 2
 fi
 pk="$here/packaging"
+# What to do next, with the commands: the agent file and the formation's files from the lab
+# folder (`spfc lab init`), each readable by the service's user, then the doctor and the unit.
+next_steps() {
+  cat <<NEXT
+next, with robot N's files from the lab folder (spfc lab init LAB on the station's computer;
+or edit /etc/spfc/robot.toml.example into /etc/spfc/robotN.toml):
+  sudo install -m 640 -g spfc LAB/robotN.toml /etc/spfc/robotN.toml
+  sudo install -m 640 -g spfc LAB/formation.toml LAB/station.pub /etc/spfc/
+  sudo install -m 600 -o spfc -g spfc LAB/formation.key /etc/spfc/
+  sudo -u spfc spfc doctor --config /etc/spfc/robotN.toml
+  sudo systemctl enable --now spfc@robotN
+(files in /etc/spfc must be readable by the spfc user: install -g spfc, not cp)
+NEXT
+}
 install -d -m 0755 "$root/usr/local/bin" "$root/etc/systemd/system" "$root/etc/udev/rules.d" \
   "$root/etc/security/limits.d" "$root/usr/local/share/doc/spfc"
 install -m 0755 "$bin" "$root/usr/local/bin/spfc"
@@ -88,7 +102,9 @@ if [ -z "$root" ]; then
   else
     echo "install.sh: udevd is not running: the rule applies from the next boot" >&2
   fi
-  echo "installed $(/usr/local/bin/spfc --version); next: /etc/spfc/NAME.toml, spfc doctor, systemctl enable --now spfc@NAME"
+  echo "installed $(/usr/local/bin/spfc --version)"
+  next_steps
 else
   echo "installed into $root (files only: no user, no systemctl, no udevadm)"
+  next_steps
 fi

@@ -4,6 +4,8 @@
 //! (`spfc base --stop`) halting a robot whose executive hangs holding the port.
 
 mod common;
+#[path = "common/guide.rs"]
+mod guide;
 
 use common::*;
 use std::os::unix::fs::PermissionsExt;
@@ -334,6 +336,49 @@ fn real_install_in_a_private_namespace_lets_the_spfc_user_pass_the_doctor() {
     .unwrap();
     let pts = std::fs::canonicalize(lab.dir.join("create1")).unwrap();
     let scratch = scratch("real");
+    // The lab folder as `spfc lab init` writes it, installed with the guide's own commands
+    // (its netbook block, the doctor aside: this formation's neighbours are not running).
+    let lab_dir = scratch.join("lab");
+    let init = Command::new(SPFC)
+        .args(["lab", "init"])
+        .arg(&lab_dir)
+        .args([
+            "--motive",
+            "127.0.0.1",
+            "--station",
+            "127.0.0.2",
+            "--formation",
+            "triangle",
+        ])
+        .args(["--robot", &format!("1,127.0.0.11,{}", pts.display())])
+        .args([
+            "--robot",
+            "2,127.0.0.12,/dev/create",
+            "--robot",
+            "3,127.0.0.13,/dev/create",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        init.status.success(),
+        "{}",
+        String::from_utf8_lossy(&init.stderr)
+    );
+    let install_block = guide::blocks("install")
+        .into_iter()
+        .find(|b| b.contains("/etc/spfc/robotN.toml"))
+        .expect("the guide's netbook install block");
+    let install_lab: String = guide::as_root(&guide::substitute(
+        &install_block,
+        &[
+            ("LAB", lab_dir.display().to_string()),
+            ("robotN", "robot1".into()),
+        ],
+    ))
+    .lines()
+    .filter(|l| !l.contains("spfc doctor"))
+    .map(|l| format!("{l}\n"))
+    .collect();
     let script = format!(
         r#"set -e
 cp -a /etc {s}/etc && mount --bind {s}/etc /etc
@@ -342,6 +387,12 @@ bash {repo}/scripts/install.sh --bin {spfc} --cable-serial DN02ABCD
 echo "groups: $(id -nG spfc)"
 echo "etc: $(stat -c '%U:%G %a' /etc/spfc)"
 echo "logs: $(stat -c '%U:%G %a' /var/log/spfc)"
+{install_lab}
+for f in /etc/spfc/robot1.toml /etc/spfc/formation.toml /etc/spfc/station.pub /etc/spfc/formation.key; do
+  if setpriv --reuid=spfc --regid=spfc --init-groups cat "$f" >/dev/null; then echo "spfc reads $f"; fi
+done
+echo "key: $(stat -c '%U:%G %a' /etc/spfc/formation.key)"
+setpriv --reuid=spfc --regid=spfc --init-groups /usr/local/bin/spfc check /etc/spfc/formation.toml
 chgrp dialout {pts} && chmod 660 {pts}
 install -m 640 -g spfc {cfg} /etc/spfc/robot1.toml
 setpriv --reuid=spfc --regid=spfc --init-groups /usr/local/bin/spfc doctor --json --wait 1.5 --config /etc/spfc/robot1.toml
@@ -379,6 +430,24 @@ setpriv --reuid=spfc --regid=spfc --init-groups /usr/local/bin/spfc doctor --jso
     assert!(out.contains("groups: spfc dialout"), "{out}");
     assert!(out.contains("etc: root:spfc 750"), "{out}");
     assert!(out.contains("logs: spfc:spfc 755"), "{out}");
+    // install.sh says what to install next, with the commands that keep files readable.
+    assert!(
+        out.contains("sudo install -m 640 -g spfc LAB/robotN.toml"),
+        "{out}"
+    );
+    for f in [
+        "robot1.toml",
+        "formation.toml",
+        "station.pub",
+        "formation.key",
+    ] {
+        assert!(
+            out.contains(&format!("spfc reads /etc/spfc/{f}")),
+            "{f}: {out}\n{err}"
+        );
+    }
+    assert!(out.contains("key: spfc:spfc 600"), "{out}");
+    assert!(out.contains("/etc/spfc/formation.toml: ok"), "{out}\n{err}");
     let json = out.lines().last().unwrap();
     let r: serde_json::Value = serde_json::from_str(json).unwrap();
     assert_eq!(r["ok"], true, "{r}");

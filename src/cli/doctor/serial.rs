@@ -41,7 +41,7 @@ pub(super) fn serial_port(port: &Path) -> Check {
                 format!("{shown}: {e}"),
                 "plug in the Create's cable and power the robot; `ls -l /dev/ttyUSB* /dev/create` \
                  shows the device; for /dev/create install the udev rule with the cable's serial \
-                 (scripts/install.sh --cable-serial, docs/guide/real-lab.md) or set robot.port",
+                 (scripts/install.sh --cable-serial, docs/guide/lab-bring-up.md) or set robot.port",
             );
         }
     };
