@@ -144,6 +144,25 @@ fn panel(
     Ok(())
 }
 
+/// Widen the x or the y range so that a metre is as long on both axes of `area`'s plot (its
+/// label areas taken off, as [`xy`] and [`write_placement`] lay them out).
+fn equal_scales(
+    area: &Area,
+    (x0, x1): (f64, f64),
+    (y0, y1): (f64, f64),
+) -> ((f64, f64), (f64, f64)) {
+    let (w, h) = area.dim_in_pixel();
+    let (pw, ph) = (f64::from(w - 90), f64::from(h - 80));
+    let (sx, sy) = ((x1 - x0) / pw, (y1 - y0) / ph);
+    if sx > sy {
+        let (c, half) = ((y0 + y1) / 2.0, sx * ph / 2.0);
+        ((x0, x1), (c - half, c + half))
+    } else {
+        let (c, half) = ((x0 + x1) / 2.0, sy * pw / 2.0);
+        ((c - half, c + half), (y0, y1))
+    }
+}
+
 /// The x–y plane: path (grey), each robot's trace, and formation snapshots (black rings with
 /// the robots joined) at a few instants.
 fn xy(
@@ -166,20 +185,8 @@ fn xy(
                 .flat_map(|t| t.samples.iter().map(|s| (s.x, s.y))),
         )
     };
-    let (mut x0, mut x1) = bounds(all().map(|p| p.0));
-    let (mut y0, mut y1) = bounds(all().map(|p| p.1));
-    // Equal scales on both axes.
-    let (w, h) = area.dim_in_pixel();
-    let (sx, sy) = ((x1 - x0) / f64::from(w - 90), (y1 - y0) / f64::from(h - 80));
-    if sx > sy {
-        let c = (y0 + y1) / 2.0;
-        let half = sx * f64::from(h - 80) / 2.0;
-        (y0, y1) = (c - half, c + half);
-    } else {
-        let c = (x0 + x1) / 2.0;
-        let half = sy * f64::from(w - 90) / 2.0;
-        (x0, x1) = (c - half, c + half);
-    }
+    let ((x0, x1), (y0, y1)) =
+        equal_scales(area, bounds(all().map(|p| p.0)), bounds(all().map(|p| p.1)));
     let mut c = ChartBuilder::on(area)
         .caption(
             format!("{}: path, traces and formation snapshots", scenario.name),
@@ -463,19 +470,10 @@ pub fn write_placement(
     let r = footprint / 2.0;
     draw_file(file, |root| {
         let pad = footprint + 0.3;
-        let (mut x0, mut x1) = bounds(slots.iter().map(|s| s.x).chain([0.0]));
-        let (mut y0, mut y1) = bounds(slots.iter().map(|s| s.y).chain([0.0]));
-        (x0, x1, y0, y1) = (x0 - pad, x1 + pad, y0 - pad, y1 + pad);
-        // Equal scales on both axes, so a ring is round and a heading true.
-        let (w, h) = root.dim_in_pixel();
-        let (sx, sy) = ((x1 - x0) / f64::from(w - 90), (y1 - y0) / f64::from(h - 80));
-        if sx > sy {
-            let (c, half) = ((y0 + y1) / 2.0, sx * f64::from(h - 80) / 2.0);
-            (y0, y1) = (c - half, c + half);
-        } else {
-            let (c, half) = ((x0 + x1) / 2.0, sy * f64::from(w - 90) / 2.0);
-            (x0, x1) = (c - half, c + half);
-        }
+        let (x0, x1) = bounds(slots.iter().map(|s| s.x).chain([0.0]));
+        let (y0, y1) = bounds(slots.iter().map(|s| s.y).chain([0.0]));
+        // Equal scales, so a ring is round and a heading true.
+        let ((x0, x1), (y0, y1)) = equal_scales(root, (x0 - pad, x1 + pad), (y0 - pad, y1 + pad));
         let mut c = ChartBuilder::on(root)
             .caption(title, (FAMILY, 20))
             .margin(10)
