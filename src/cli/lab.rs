@@ -52,7 +52,7 @@ pub struct InitArgs {
     /// Motive's up axis (y, Motive's default, or z).
     #[arg(long, value_name = "AXIS")]
     pub up_axis: Option<String>,
-    /// Motive's multicast group, or "" for unicast. Default 239.255.42.99.
+    /// Motive's multicast group, or "" for unicast. Default: as Motive announces it.
     #[arg(long, value_name = "IP")]
     pub multicast: Option<String>,
     /// The robots' model (create1 or create2). Default create2.

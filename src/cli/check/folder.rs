@@ -267,7 +267,7 @@ fn check_mocap(cs: &[AgentConfig], r: &mut Report) {
         [
             ("mocap.server", format!("{:?}", c.mocap.server)),
             ("mocap.multicast", format!("{:?}", c.mocap.multicast)),
-            ("mocap.data_port", c.mocap.data_port.to_string()),
+            ("mocap.data_port", format!("{:?}", c.mocap.data_port)),
             (
                 "mocap.up_axis",
                 format!("{:?}", c.mocap.up_axis).to_lowercase(),

@@ -337,15 +337,16 @@ pub fn read(g: &Given) -> Result<Facts, ConfigError> {
         "create2",
         &["create1", "create2"],
     )?;
-    let (multicast, at) = pick_or(&g.multicast, &t.multicast, "multicast", f, "239.255.42.99");
-    if !multicast.is_empty()
+    let (multicast, at) = pick_or(&g.multicast, &t.multicast, "multicast", f, "auto");
+    if !["auto", ""].contains(&multicast.as_str())
         && !multicast
             .parse::<Ipv4Addr>()
             .is_ok_and(|a| a.is_multicast())
     {
         return Err(at.bad(
             &multicast,
-            "Motive's multicast group (224.0.0.0/4, default 239.255.42.99), or \"\" for unicast",
+            "\"auto\" (the default: as Motive announces it), a multicast group (224.0.0.0/4), \
+             or \"\" for unicast",
         ));
     }
     let (log_dir, at) = pick_or(&g.log_dir, &t.log_dir, "log_dir", f, "/var/log/spfc");

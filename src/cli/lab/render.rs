@@ -90,7 +90,7 @@ pub fn agent(f: &Facts, m: &Member) -> String {
          # /etc/spfc/{name}.toml (service spfc@{name}); every key: docs/reference/agent-file.md.\n\
          [agent]\nid = {id}\nrigid_body = {body}\n\n\
          [robot]\nport = {port:?}\nmodel = {model:?}\n\n\
-         [mocap]\nserver = \"{motive}\"\ninterface = \"{addr}\"\nmulticast = {group:?}\nup_axis = {up:?}\n\n\
+         [mocap]\nserver = \"{motive}\"\ninterface = \"{addr}\"\n{group}up_axis = {up:?}\n\n\
          [controller]\n{controller}\n\
          [path]\nsource = \"planner\"\n\n\
          [formation]\nfile = \"formation.toml\"\n\n\
@@ -101,7 +101,12 @@ pub fn agent(f: &Facts, m: &Member) -> String {
         port = r.serial,
         model = f.model,
         motive = f.motive,
-        group = f.multicast,
+        // Left out, the group and the data port are the ones Motive announces.
+        group = if f.multicast == "auto" {
+            String::new()
+        } else {
+            format!("multicast = {:?}\n", f.multicast)
+        },
         up = f.up_axis,
         log = f.log_dir.trim_end_matches('/'),
     )
@@ -109,10 +114,10 @@ pub fn agent(f: &Facts, m: &Member) -> String {
 
 /// The station's command, as a script to run on the station's computer from the lab folder.
 pub fn station(f: &Facts) -> String {
-    let group = if f.multicast.is_empty() {
-        String::new()
-    } else {
-        format!(" --mocap-group {}", f.multicast)
+    let group = match f.multicast.as_str() {
+        "auto" => String::new(),
+        "" => " --mocap-unicast".to_string(),
+        g => format!(" --mocap-group {g}"),
     };
     format!(
         "#!/bin/sh\n# Written by `spfc lab init`: the station of this lab. Run it on the station's computer\n\
@@ -204,8 +209,7 @@ pub fn placement(f: &Facts, slots: &[Slot]) -> String {
     let _ = writeln!(
         t,
         "\nMotive's up axis: {} (`[mocap] up_axis`). Check a robot once placed: \
-         `spfc mocap --server {} --iface NETBOOK_IP --count 10` on its netbook prints its pose in \
-         the floor frame.",
+         `spfc mocap --server {} --count 10` on its netbook prints its pose in the floor frame.",
         f.up_axis.to_uppercase(),
         f.motive.ip()
     );
