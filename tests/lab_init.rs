@@ -182,6 +182,7 @@ fn refused(name: &str, args: &[&str], says: &[&str]) {
         .map(|e| e.file_name())
         .collect();
     assert!(left.is_empty(), "{name}: left {left:?}");
+    let _ = std::fs::remove_dir_all(&base);
 }
 
 #[test]
@@ -324,6 +325,7 @@ fn broken(name: &str, edit: impl FnOnce(&Path), says: &[&str]) {
     for s in says {
         assert!(t.contains(s), "{name}: {s:?} not in: {t}");
     }
+    let _ = std::fs::remove_dir_all(d.parent().unwrap());
 }
 
 fn replace_in(f: &Path, from: &str, to: &str) {
