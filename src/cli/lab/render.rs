@@ -165,7 +165,8 @@ pub fn in_motive(up_axis: &str, x: f64, y: f64) -> (f64, f64, f64) {
     if up_axis == "z" {
         (x, y, 0.0)
     } else {
-        (x, 0.0, -y)
+        // + 0.0: floor y 0 is Motive z 0, not −0.
+        (x, 0.0, -y + 0.0)
     }
 }
 
