@@ -293,6 +293,37 @@ fn the_guide_brings_up_a_lab_on_five_hosts() {
     );
     eprintln!("all three robots at the station after {seen_after:?}");
 
+    // The doctor on netbook 1 measures the clock offsets across the network to its two
+    // neighbours and to the station (one kernel clock here: within a few ms).
+    let out = sh_in(
+        &books[0].ns,
+        &format!(
+            "exec spfc doctor --json --wait 1 --config {}",
+            lab.join("robot1.toml").display()
+        ),
+    )
+    .output()
+    .unwrap();
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&out.stdout)));
+    let clock = j["checks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["check"] == "clock offsets")
+        .cloned()
+        .unwrap_or_else(|| panic!("no clock offsets: {j}"));
+    eprintln!("doctor on netbook 1: {clock}");
+    assert_eq!(clock["status"], "ok", "{clock}");
+    let detail = clock["detail"].as_str().unwrap();
+    for who in [
+        format!("agent 2 {}:7101", books[1].addr),
+        format!("agent 3 {}:7101", books[2].addr),
+        format!("station {}:7200", st.addr),
+    ] {
+        assert!(detail.contains(&who), "{who} not in {detail}");
+    }
+
     // Go through the station's API, with the guide's own calls.
     let mut s = subs.clone();
     s.push(("TOKEN", token.clone()));
