@@ -75,6 +75,7 @@ fn record(np: usize, ey_ref: f64, ey0: f64, epsi0: f64) -> Vec<Sample> {
             v_prev: prev.0,
             w_prev: prev.1,
             sdot_ref: SDOT_REF,
+            sdot_ref_profile: &[],
             ey_ref,
         });
         let (v, w) = (sol.v, sol.w);
@@ -134,6 +135,7 @@ fn run(np: usize, runs: &[Vec<Sample>], cold: bool, qp_solver: QpSolver) -> Figu
                     v_prev: x.prev.0,
                     w_prev: x.prev.1,
                     sdot_ref: SDOT_REF,
+                    sdot_ref_profile: &[],
                     ey_ref: x.ey_ref,
                 };
                 if cold {

@@ -39,6 +39,7 @@ fn control_step_allocates_nothing_after_warm_up() {
             }),
             base_ready: true,
             sdot_ref: 0.2,
+            profile: None,
             shutdown: false,
             hold: false,
             form: false,

@@ -44,6 +44,7 @@ fn drive(mpc: &mut Mpc, kappa: &mut [f64], periods: usize, counting: bool) -> (u
             v_prev: prev.0,
             w_prev: prev.1,
             sdot_ref: 0.2,
+            sdot_ref_profile: &[],
             ey_ref: 0.1,
         };
         count_on(counting);

@@ -49,6 +49,7 @@ fn steady_errors(bias: [f64; 2], bias_distance: f64) -> [f64; 3] {
             }),
             base_ready: true,
             sdot_ref: 0.2,
+            profile: None,
             shutdown: false,
             hold: false,
             form: false,

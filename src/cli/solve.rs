@@ -168,6 +168,7 @@ fn handle(line: &[u8], solver: &mut Option<Mpc>, warm: bool) -> Result<OutLine, 
         v_prev: inst.v_prev,
         w_prev: inst.w_prev,
         sdot_ref: inst.sdot_ref,
+        sdot_ref_profile: &[],
         ey_ref: inst.ey_ref,
     };
     let t = Instant::now();
@@ -385,6 +386,7 @@ mod tests {
             v_prev: 0.2,
             w_prev: 0.0,
             sdot_ref: 0.2,
+            sdot_ref_profile: &[],
             ey_ref: 0.0,
         };
         let j = spfc_core::mpc::thesis_cost(&MpcParams::default(), &input, &u);

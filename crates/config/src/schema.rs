@@ -396,6 +396,10 @@ impl AgentConfig {
         settings.max_fallback_steps = self.safety.max_fallback_steps;
         settings.v_cap = self.safety.v_cap;
         settings.w_cap = self.safety.w_cap;
+        settings.predict_neighbours = self
+            .formation
+            .as_ref()
+            .is_some_and(|f| f.predict_neighbours);
         settings.stall.after = match self.safety.stall_after {
             a if a > 0.0 => a,
             _ => f64::INFINITY,

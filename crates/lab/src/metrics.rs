@@ -92,6 +92,60 @@ pub struct Metrics {
     pub per_agent: Vec<AgentMetrics>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub failure: Option<FailureMetrics>,
+    /// How much the commands chatter, from the control steps (the simulator fills it; a run
+    /// made from traces alone has none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub chatter: Option<Chatter>,
+}
+
+/// Chatter: the RMS of the change from one control period to the next of the ṡ_ref the MPC
+/// tracked on its first step, and of the commanded v, per agent over its consecutive MPC steps
+/// after the start; the worst agent's.
+#[derive(Debug, Clone, Copy, Default, Serialize, PartialEq)]
+pub struct Chatter {
+    pub sdot_ref_rms_mps: f64,
+    pub v_rms_mps: f64,
+}
+
+/// One agent's chatter, accumulated step by step.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ChatterSum {
+    prev: Option<(f64, f64)>,
+    sq: (f64, f64),
+    n: usize,
+}
+
+impl ChatterSum {
+    /// One control step: `Some((ṡ_ref, v))` when the MPC ran, `None` breaks the chain.
+    pub fn step(&mut self, x: Option<(f64, f64)>) {
+        let x = x.filter(|(r, v)| r.is_finite() && v.is_finite());
+        if let (Some(p), Some(x)) = (self.prev, x) {
+            self.sq.0 += (x.0 - p.0).powi(2);
+            self.sq.1 += (x.1 - p.1).powi(2);
+            self.n += 1;
+        }
+        self.prev = x;
+    }
+
+    /// (RMS Δṡ_ref, RMS Δv), 0 with fewer than two consecutive steps.
+    pub fn rms(&self) -> (f64, f64) {
+        if self.n == 0 {
+            return (0.0, 0.0);
+        }
+        let n = self.n as f64;
+        ((self.sq.0 / n).sqrt(), (self.sq.1 / n).sqrt())
+    }
+
+    /// The worst agent's chatter.
+    pub fn worst<'a>(sums: impl IntoIterator<Item = &'a ChatterSum>) -> Chatter {
+        sums.into_iter().fold(Chatter::default(), |c, s| {
+            let (r, v) = s.rms();
+            Chatter {
+                sdot_ref_rms_mps: c.sdot_ref_rms_mps.max(r),
+                v_rms_mps: c.v_rms_mps.max(v),
+            }
+        })
+    }
 }
 
 /// Spatial state of one sample: (t, s, e_y, e_ψ, x, y, v).
@@ -272,6 +326,7 @@ pub fn compute(
         time_to_finish_s: finish,
         per_agent,
         failure,
+        chatter: None,
     }
 }
 
@@ -325,6 +380,27 @@ mod tests {
         assert!((a2.formed.formation_plane_max_m - 0.05f64.hypot(0.03)).abs() < 1e-9);
         assert!((m.saturated_fraction - 0.05).abs() < 1e-12);
         assert_eq!(m.worst_formed, a2.formed);
+    }
+
+    #[test]
+    fn chatter_is_the_rms_of_consecutive_changes_and_gaps_break_the_chain() {
+        // Agent A: ṡ_ref 0.2, 0.21, 0.19 and v 0.2, 0.2, 0.23: Δ = (0.01, −0.02), (0, 0.03).
+        let mut a = ChatterSum::default();
+        for x in [(0.2, 0.2), (0.21, 0.2), (0.19, 0.23)] {
+            a.step(Some(x));
+        }
+        let (r, v) = a.rms();
+        assert!((r - (0.0005f64 / 2.0).sqrt()).abs() < 1e-12, "{r}");
+        assert!((v - (0.0009f64 / 2.0).sqrt()).abs() < 1e-12, "{v}");
+        // Agent B: a step without the MPC between two equal ones: no change counted.
+        let mut b = ChatterSum::default();
+        b.step(Some((0.2, 0.2)));
+        b.step(None);
+        b.step(Some((0.5, 0.5)));
+        b.step(Some((0.5, 0.5)));
+        assert_eq!(b.rms(), (0.0, 0.0));
+        let w = ChatterSum::worst([&a, &b]);
+        assert_eq!((w.sdot_ref_rms_mps, w.v_rms_mps), a.rms());
     }
 
     #[test]

@@ -186,6 +186,7 @@ impl Agent {
             pose: x.pose,
             base_ready: ready,
             sdot_ref: decision.map_or(self.sdot_ref, |d| d.sdot_ref),
+            profile: decision.and_then(|d| d.profile),
             shutdown: x.shutdown,
             hold: !self.have_path || decision.is_some_and(|d| d.hold),
             form: self

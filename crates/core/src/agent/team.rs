@@ -258,6 +258,9 @@ pub fn own_progress(
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Decision {
     pub sdot_ref: f64,
+    /// The same law ahead of now, capped like `sdot_ref` (`None` while it is 0 by rule:
+    /// no progress yet, or isolated).
+    pub profile: Option<crate::formation::ReferenceBasis>,
     /// Not started yet: the step must hold the robot.
     pub hold: bool,
     pub active_neighbours: usize,
@@ -307,6 +310,7 @@ pub fn decide(
         return (
             Decision {
                 sdot_ref: 0.0,
+                profile: None,
                 hold: true,
                 active_neighbours: live.active,
                 degraded,
@@ -325,6 +329,7 @@ pub fn decide(
     (
         Decision {
             sdot_ref: if isolated { 0.0 } else { r.sdot_ref.min(c) },
+            profile: (!isolated).then(|| r.basis.capped(c)),
             hold: !*started,
             active_neighbours: live.active,
             degraded,

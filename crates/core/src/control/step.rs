@@ -5,6 +5,7 @@ use super::forming::{Forming, FormingSettings};
 use super::predict::CommandHistory;
 use super::progress::{ProgressMeter, ProgressSettings};
 use super::stall::{StallSettings, StallWatch};
+use crate::formation::ReferenceBasis;
 use crate::mpc::{Mpc, MpcError, MpcInput, MpcParams, MpcStatus, Plan};
 use crate::path::{Path, Pose2};
 use crate::spatial::{Spatial, Tracker, TrackerSettings};
@@ -41,6 +42,10 @@ pub struct ControllerSettings {
     pub progress: ProgressSettings,
     /// Driving into the slot before the start (`forming.rs`).
     pub forming: FormingSettings,
+    /// Give the MPC a ṡ_ref per horizon step from the consensus law evaluated along the
+    /// previous plan's timing ([`StepInput::profile`]; docs/concepts/formation.md); false holds
+    /// ṡ_ref constant over the horizon (the thesis).
+    pub predict_neighbours: bool,
 }
 
 impl ControllerSettings {
@@ -61,6 +66,7 @@ impl ControllerSettings {
             bias: BiasSettings::default(),
             progress: ProgressSettings::default(),
             forming: FormingSettings::default(),
+            predict_neighbours: false,
         }
     }
 }
@@ -86,6 +92,9 @@ pub struct StepInput {
     pub base_ready: bool,
     /// Reference path speed ṡ_ref (m/s); the formation layer sets it from consensus.
     pub sdot_ref: f64,
+    /// The same consensus law ahead of `now` (curvature cap included), for a per-step reference
+    /// when `predict_neighbours` is set; `None` holds `sdot_ref` over the horizon.
+    pub profile: Option<ReferenceBasis>,
     /// Shutdown requested: stop for good.
     pub shutdown: bool,
     /// Not started yet (no path, or the formation's synchronised start has not come), or held
@@ -203,6 +212,8 @@ pub struct StepOutput {
     pub formed: bool,
     /// Formed only because forming timed out: the start goes ahead flagged.
     pub forming_timed_out: bool,
+    /// The ṡ_ref the MPC tracked on its first step (m/s), NaN when it did not run.
+    pub sdot_ref_used: f64,
 }
 
 /// One agent's controller: tracker, MPC and the command history, built once.
@@ -212,6 +223,8 @@ pub struct Controller {
     tracker: Tracker,
     mpc: Mpc,
     kappa: Vec<f64>,
+    /// ṡ_ref per horizon step, when `predict_neighbours` (length Np).
+    profile: Vec<f64>,
     history: CommandHistory,
     /// The motion the last command is expected to make (the planned one): the MPC's
     /// previous input.
@@ -234,7 +247,9 @@ impl Controller {
     pub fn new(settings: ControllerSettings, path: Path) -> Result<Self, MpcError> {
         let mpc = Mpc::new(settings.mpc.clone())?;
         let kappa = vec![0.0; settings.mpc.np];
+        let profile = vec![0.0; settings.mpc.np];
         Ok(Controller {
+            profile,
             meter: ProgressMeter::new(settings.tracker),
             bias: BiasEstimator::default(),
             tracking: false,
@@ -386,19 +401,28 @@ impl Controller {
         self.path
             .curvature_profile(sp.s, self.settings.mpc.ds, &mut self.kappa);
         let (v_prev, w_prev) = self.last;
+        let decel = self.settings.end_decel;
+        let sdot_ref = input.sdot_ref.min((2.0 * decel * to_go).sqrt());
+        let steps = match input.profile {
+            Some(basis) if self.settings.predict_neighbours => {
+                self.fill_profile(&basis, to_go);
+                self.profile.len()
+            }
+            _ => 0,
+        };
         let sol = self.mpc.solve(&MpcInput {
             kappa: &self.kappa,
             ey: sp.ey,
             epsi: sp.epsi,
             v_prev,
             w_prev,
-            sdot_ref: input
-                .sdot_ref
-                .min((2.0 * self.settings.end_decel * to_go).sqrt()),
+            sdot_ref,
+            sdot_ref_profile: &self.profile[..steps],
             ey_ref: self.settings.ey_ref,
         });
         let (v, w, plan, status, iters, cost) =
             (sol.v, sol.w, sol.plan, sol.status, sol.iterations, sol.cost);
+        out.sdot_ref_used = if steps > 0 { self.profile[0] } else { sdot_ref };
         out.mpc_status = Some(status);
         out.iterations = iters;
         out.cost = cost;
@@ -423,6 +447,31 @@ impl Controller {
         }
     }
 
+    /// ṡ_ref per horizon step from the consensus law ahead (`basis`), along the progress the
+    /// law itself predicts: the agent driving at its reference, its neighbours at theirs. Step i
+    /// covers [i·Δs, (i+1)·Δs] of path; its reference is the law at its middle, at the time
+    /// the agent gets there at the law's own speed (a midpoint step in space). The timing does
+    /// not come from the previous plan: a reference that depended on the plan it produces
+    /// would feed back on itself period after period. The end-of-path deceleration applies per
+    /// step, from the step's start. Allocation-free.
+    fn fill_profile(&mut self, basis: &ReferenceBasis, to_go: f64) {
+        let p = &self.settings.mpc;
+        let ds = p.ds;
+        // A step at a crawl would push the law's horizon out by minutes; the ṡ guard's floor
+        // bounds it as it bounds the MPC's own prediction.
+        let floor = p.sdot_min.max(1e-3);
+        let decel = self.settings.end_decel;
+        let mut t = 0.0;
+        for (i, o) in self.profile.iter_mut().enumerate() {
+            let d = i as f64 * ds;
+            let start = basis.at(t, d);
+            let mid = basis.at(t + 0.5 * ds / start.max(floor), d + 0.5 * ds);
+            t += ds / mid.max(floor);
+            let left = (to_go - d).max(0.0);
+            *o = mid.min((2.0 * decel * left).sqrt());
+        }
+    }
+
     /// Decide this period's command.
     pub fn step(&mut self, input: &StepInput) -> StepOutput {
         let now = input.now;
@@ -441,6 +490,7 @@ impl Controller {
             beta: self.bias.beta(),
             formed: true,
             forming_timed_out: false,
+            sdot_ref_used: f64::NAN,
         };
         if input.shutdown {
             self.latched = Some(Reason::Shutdown);
@@ -553,6 +603,7 @@ mod tests {
             }),
             base_ready: true,
             sdot_ref: 0.2,
+            profile: None,
             shutdown: false,
             hold: false,
             form: false,
@@ -664,6 +715,63 @@ mod tests {
         assert!(o.v > 0.15, "still commanded: {o:?}");
         let (s, sdot) = o.progress.unwrap();
         assert!(sdot.abs() < 0.02 && (s - x).abs() < 0.002, "{o:?}");
+    }
+
+    #[test]
+    fn the_reference_profile_is_used_only_when_asked_and_flat_in_formation() {
+        use crate::formation::ReferenceBasis;
+        let on_path = |now| input(now, Pose2::new(1.0, 0.0, 0.0));
+        let with = |basis: ReferenceBasis, now: f64| StepInput {
+            sdot_ref: basis.at(0.0, 0.0),
+            profile: Some(basis),
+            ..on_path(now)
+        };
+        let mut settings = ControllerSettings::new(MpcParams::default());
+        let mut off = Controller::new(settings.clone(), straight(10.0)).unwrap();
+        let mut plain = Controller::new(settings.clone(), straight(10.0)).unwrap();
+        settings.predict_neighbours = true;
+        let mut on = Controller::new(settings, straight(10.0)).unwrap();
+        // 0.2 m behind the slot (g = 0.3: raw 0.26), neighbours at 0.2 m/s: the law falls
+        // along the horizon as the plan closes the gap.
+        let behind = ReferenceBasis {
+            raw: 0.26,
+            rate: 0.3 * 0.2,
+            gain: 0.3,
+            max: 0.5,
+        };
+        for k in 0..5 {
+            let now = k as f64 * 0.1;
+            let a = off.step(&with(behind, now));
+            let b = plain.step(&StepInput {
+                sdot_ref: 0.26,
+                ..on_path(now)
+            });
+            let c = on.step(&with(behind, now));
+            // Off: the profile is ignored, bit for bit.
+            assert_eq!(
+                (a.v.to_bits(), a.w.to_bits()),
+                (b.v.to_bits(), b.w.to_bits())
+            );
+            assert_eq!(a.sdot_ref_used, 0.26);
+            // On: the first step's reference is the law half a step ahead, below 0.26.
+            assert!(c.sdot_ref_used < 0.26 - 1e-4, "{c:?}");
+            if k > 0 {
+                assert!(c.v < a.v - 1e-4, "k {k}: on {} off {}", c.v, a.v);
+            }
+        }
+        // In formation (everyone at 0.2 m/s, no gap) the profile is flat: the same commands
+        // up to rounding.
+        let level = ReferenceBasis { raw: 0.2, ..behind };
+        let mut settings = ControllerSettings::new(MpcParams::default());
+        let mut off = Controller::new(settings.clone(), straight(10.0)).unwrap();
+        settings.predict_neighbours = true;
+        let mut on = Controller::new(settings, straight(10.0)).unwrap();
+        let a = off.step(&with(level, 0.0));
+        let c = on.step(&with(level, 0.0));
+        assert!(
+            (a.v - c.v).abs() < 1e-9 && (a.w - c.w).abs() < 1e-9,
+            "{a:?} {c:?}"
+        );
     }
 
     #[test]

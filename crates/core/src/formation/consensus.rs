@@ -57,6 +57,53 @@ pub struct Reference {
     pub formation_error: f64,
     /// Active neighbours used.
     pub neighbours: usize,
+    /// The same law along the MPC horizon ([`ReferenceBasis::at`]).
+    pub basis: ReferenceBasis,
+}
+
+/// The consensus law evaluated ahead of `now`, in closed form. With every running neighbour
+/// predicted at its last reported ṡ_j (one not running stays put) and this agent advanced by
+/// `d` metres in `τ` seconds, the bracket of neighbour j changes by (d − ṡ_j τ), so
+///
+/// ```text
+///     ṡ_ref(τ, d) = clip( raw_now + g·mean_j(ṡ_j)·τ − g·d, 0, max )
+/// ```
+///
+/// where raw_now is the unclipped law at `now` (with no neighbour: ṡ_form, and g counts as 0).
+/// Equal to [`reference_profile`] up to rounding; small and `Copy`, so a decision can carry it
+/// to the controller, which knows its own plan's timing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReferenceBasis {
+    /// The unclipped law at `now` (m/s).
+    pub raw: f64,
+    /// g · mean over the active neighbours of their predicted ṡ_j (m/s²).
+    pub rate: f64,
+    /// g with neighbours, 0 without (1/s).
+    pub gain: f64,
+    /// Upper clip (m/s): ṡ_max, lowered by whatever cap the caller applies ([`Self::capped`]).
+    pub max: f64,
+}
+
+impl ReferenceBasis {
+    /// ṡ_ref `tau` s after `now`, this agent having advanced `d` m meanwhile; NaN gives 0.
+    #[inline]
+    pub fn at(&self, tau: f64, d: f64) -> f64 {
+        let raw = self.raw + self.rate * tau - self.gain * d;
+        if raw.is_nan() {
+            0.0
+        } else {
+            // not clamp(): a negative cap must not panic
+            raw.min(self.max).max(0.0)
+        }
+    }
+
+    /// The same basis with its upper clip lowered to `cap` (a curvature cap).
+    pub fn capped(self, cap: f64) -> ReferenceBasis {
+        ReferenceBasis {
+            max: self.max.min(cap),
+            ..self
+        }
+    }
 }
 
 /// Longest age (s) a neighbour's s is extrapolated over: three control periods. A message
@@ -94,6 +141,16 @@ pub fn reference_speed<'a>(
     reference_ahead(settings, delta_s, s, now, 0.0, neighbours)
 }
 
+/// The speed neighbour `n` is predicted to keep: its last reported ṡ while running, 0 when it
+/// is not ([`extrapolate_ahead`] holds such a neighbour where it is).
+fn predicted_speed(n: &NeighbourState) -> f64 {
+    if !n.status.contains(Status::RUNNING) || n.status.contains(Status::STOPPED) {
+        0.0
+    } else {
+        n.sdot
+    }
+}
+
 /// [`reference_speed`] with the neighbours predicted `ahead` seconds past `now`.
 fn reference_ahead<'a>(
     settings: &ConsensusSettings,
@@ -104,19 +161,22 @@ fn reference_ahead<'a>(
     neighbours: impl IntoIterator<Item = &'a NeighbourState>,
 ) -> Reference {
     let mut sum = 0.0;
+    let mut sdot_sum = 0.0;
     let mut count = 0usize;
     let mut worst: f64 = 0.0;
     for n in neighbours {
         let sj = extrapolate_ahead(n, now, settings.latency, ahead);
         let e = (n.delta_s - delta_s) - (sj - s);
         sum += e;
+        sdot_sum += predicted_speed(n);
         worst = worst.max(e.abs());
         count += 1;
     }
-    let raw = if count == 0 {
-        settings.sdot_form
+    let (raw, rate, gain) = if count == 0 {
+        (settings.sdot_form, 0.0, 0.0)
     } else {
-        settings.sdot_form - settings.gain / count as f64 * sum
+        let k = settings.gain / count as f64;
+        (settings.sdot_form - k * sum, k * sdot_sum, settings.gain)
     };
     Reference {
         sdot_ref: if raw.is_nan() {
@@ -126,6 +186,12 @@ fn reference_ahead<'a>(
         },
         formation_error: worst,
         neighbours: count,
+        basis: ReferenceBasis {
+            raw,
+            rate,
+            gain,
+            max: settings.sdot_max,
+        },
     }
 }
 
@@ -228,6 +294,37 @@ mod tests {
         assert!((out[1] - 0.215).abs() < 1e-12, "{out:?}");
         assert!((out[2] - 0.2).abs() < 1e-12, "{out:?}");
         assert!(out[3].is_nan(), "only as many as points");
+    }
+
+    #[test]
+    fn the_closed_form_basis_is_the_profile() {
+        // Two neighbours, one running at 0.25 m/s, one stopped (held where it is), heard
+        // 50 ms ago: the basis evaluated at (τ, d) equals the law evaluated point by point.
+        let stopped = NeighbourState {
+            status: Status::RUNNING | Status::STOPPED,
+            ..n(3, -0.6, 1.2, 0.3, 4.95)
+        };
+        let ns = [n(1, 0.0, 2.0, 0.25, 4.95), stopped];
+        let s = ConsensusSettings {
+            latency: 0.004,
+            ..settings()
+        };
+        let points = [(0.0, 1.3), (0.4, 1.35), (1.3, 1.5), (4.0, 1.9), (2.0, 3.0)];
+        let mut out = [0.0; 5];
+        reference_profile(&s, -0.6, 5.0, &points, &ns, &mut out);
+        let b = reference_speed(&s, -0.6, 1.3, 5.0, &ns).basis;
+        for (&(tau, sk), o) in points.iter().zip(out) {
+            let at = b.at(tau, sk - 1.3);
+            assert!((at - o).abs() < 1e-12, "τ {tau}: basis {at} law {o}");
+        }
+        // the clip is exercised: 1.7 m ahead in 2 s the law is negative, so 0
+        assert_eq!(out[4], 0.0, "{out:?}");
+        // Alone: ṡ_form whatever τ and d.
+        let b = reference_speed(&s, 0.0, 1.0, 0.0, &[]).basis;
+        assert_eq!((b.at(0.0, 0.0), b.at(3.0, 1.0)), (0.2, 0.2));
+        // A cap lowers the clip; a negative one gives 0, not a panic.
+        assert_eq!(b.capped(0.1).at(0.0, 0.0), 0.1);
+        assert_eq!(b.capped(-1.0).at(0.0, 0.0), 0.0);
     }
 
     #[test]

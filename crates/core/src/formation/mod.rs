@@ -22,7 +22,9 @@ pub mod operator;
 pub mod table;
 
 pub use cap::{CapLimits, SpeedCap};
-pub use consensus::{ConsensusSettings, Reference, reference_profile, reference_speed};
+pub use consensus::{
+    ConsensusSettings, Reference, ReferenceBasis, reference_profile, reference_speed,
+};
 pub use neighbours::{Counters, NeighbourState, NeighbourTable, Rejection};
 pub use table::{BodyRef, Formation, FormationSection, Member};
 

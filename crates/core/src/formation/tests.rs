@@ -105,6 +105,7 @@ fn triangle_formation_converges_in_closed_loop_despite_a_spoofer() {
                     }),
                     base_ready: true,
                     sdot_ref,
+                    profile: None,
                     shutdown: false,
                     hold: false,
                     form: false,

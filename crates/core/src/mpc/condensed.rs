@@ -102,7 +102,7 @@ impl Condensed {
                 *v *= ss;
             }
             self.qp
-                .add_residual(ss * (l.sdot - input.sdot_ref), &self.row);
+                .add_residual(ss * (l.sdot - input.sdot_ref_at(i)), &self.row);
         }
         let qp = &mut self.qp;
         // -- input changes: residuals su·(u_k − u_{k−1}) on the two inputs they join

@@ -13,7 +13,8 @@ pub use crate::path::wrap_angle;
 /// The thesis's discrete cost of an input sequence, transcribed from docs/concepts/method.md §5:
 ///
 /// ```text
-/// for i in 0..Np, with (v_i, w_i) = inputs[min(i, Nc−1)] and κ_i = kappa[i]:
+/// for i in 0..Np, with (v_i, w_i) = inputs[min(i, Nc−1)], κ_i = kappa[i] and ṡ_ref the
+/// reference of step i (constant in the thesis, [`MpcInput::sdot_ref_at`]):
 ///     ṡ_i  = v_i cos(e_ψ) / (1 − κ_i e_y)
 ///     e_y ← e_y + Δs · v_i sin(e_ψ) / ṡ_i
 ///     e_ψ ← wrap(e_ψ + Δs · (w_i / ṡ_i − κ_i))
@@ -38,7 +39,7 @@ pub fn thesis_cost(params: &MpcParams, input: &MpcInput, inputs: &[(f64, f64)]) 
         epsi = wrap_angle(epsi + params.ds * (w / sdot - kappa));
         j += params.w_ey * (input.ey_ref - ey).powi(2)
             + params.w_epsi * epsi * epsi
-            + params.w_sdot * (sdot - input.sdot_ref).powi(2);
+            + params.w_sdot * (sdot - input.sdot_ref_at(i)).powi(2);
     }
     let (mut pv, mut pw) = (input.v_prev, input.w_prev);
     for &(v, w) in inputs {
@@ -79,7 +80,7 @@ pub(crate) fn rollout(
         each(i, s.sdot, &x);
         j += params.w_ey * (input.ey_ref - x[0]).powi(2)
             + params.w_epsi * x[1] * x[1]
-            + params.w_sdot * (s.sdot - input.sdot_ref).powi(2);
+            + params.w_sdot * (s.sdot - input.sdot_ref_at(i)).powi(2);
     }
     let (mut pv, mut pw) = (input.v_prev, input.w_prev);
     for &(v, w) in inputs {
@@ -108,6 +109,7 @@ mod tests {
             v_prev: prev.0,
             w_prev: prev.1,
             sdot_ref,
+            sdot_ref_profile: &[],
             ey_ref,
         }
     }

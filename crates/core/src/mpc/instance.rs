@@ -18,12 +18,15 @@ pub struct Instance {
     pub v_prev: f64,
     pub w_prev: f64,
     pub sdot_ref: f64,
+    /// ṡ_ref per step ([`MpcInput::sdot_ref_profile`]); absent for a constant reference.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sdot_ref_profile: Vec<f64>,
     pub ey_ref: f64,
 }
 
 impl Instance {
     /// Overwrites `self` with `input` without allocating (κ copied into the existing buffer,
-    /// as much as fits).
+    /// as much as fits; the profile up to the capacity it was made with).
     pub fn copy_from(&mut self, input: &MpcInput) {
         for (k, &v) in self.kappa.iter_mut().zip(input.kappa) {
             *k = v;
@@ -33,6 +36,11 @@ impl Instance {
         self.v_prev = input.v_prev;
         self.w_prev = input.w_prev;
         self.sdot_ref = input.sdot_ref;
+        self.sdot_ref_profile.clear();
+        let room = self.sdot_ref_profile.capacity();
+        let n = input.sdot_ref_profile.len().min(room);
+        self.sdot_ref_profile
+            .extend_from_slice(&input.sdot_ref_profile[..n]);
         self.ey_ref = input.ey_ref;
     }
 
@@ -44,6 +52,7 @@ impl Instance {
             v_prev: self.v_prev,
             w_prev: self.w_prev,
             sdot_ref: self.sdot_ref,
+            sdot_ref_profile: &self.sdot_ref_profile,
             ey_ref: self.ey_ref,
         }
     }

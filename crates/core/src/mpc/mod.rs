@@ -55,10 +55,25 @@ pub struct MpcInput<'a> {
     pub v_prev: f64,
     /// Angular speed applied last period, rad/s.
     pub w_prev: f64,
-    /// Reference path speed ṡ_ref, m/s.
+    /// Reference path speed ṡ_ref, m/s: held over the horizon (the thesis), or the value of
+    /// every step `sdot_ref_profile` leaves out.
     pub sdot_ref: f64,
+    /// ṡ_ref per prediction step (m/s): step i tracks `sdot_ref_profile[i]` where given,
+    /// `sdot_ref` beyond. Empty (the thesis's constant reference) makes no difference at all.
+    pub sdot_ref_profile: &'a [f64],
     /// Reference lateral offset e_y,ref (the agent's lane in the formation), metres.
     pub ey_ref: f64,
+}
+
+impl MpcInput<'_> {
+    /// ṡ_ref of prediction step `i`.
+    #[inline]
+    pub fn sdot_ref_at(&self, i: usize) -> f64 {
+        self.sdot_ref_profile
+            .get(i)
+            .copied()
+            .unwrap_or(self.sdot_ref)
+    }
 }
 
 /// The prediction at the end of one spatial step.
@@ -207,6 +222,7 @@ impl Mpc {
             v_prev: 0.0,
             w_prev: 0.0,
             sdot_ref: 0.0,
+            sdot_ref_profile: Vec::with_capacity(params.np),
             ey_ref: 0.0,
         };
         Ok(Mpc {

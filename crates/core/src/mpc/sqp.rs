@@ -644,6 +644,7 @@ fn input_is_valid(p: &MpcParams, input: &MpcInput) -> bool {
         ]
         .iter()
         .all(|x| x.is_finite())
+        && input.sdot_ref_profile.iter().all(|x| x.is_finite())
 }
 
 /// The state sequence `xs` read at fractional step `t`, held at its end.
@@ -694,10 +695,10 @@ fn cold_guess(
     anchor: (f64, f64),
     out: &mut [(f64, f64)],
 ) {
-    let cruise = input.sdot_ref.max(p.sdot_min);
     let mut x = State::new(input.ey, input.epsi);
     let mut prev = anchor;
     for k in 0..out.len() {
+        let cruise = input.sdot_ref_at(k).max(p.sdot_min);
         let kappa = input.kappa[k];
         let w_room = if kappa > 0.0 { p.w_max } else { -p.w_min };
         let target = if kappa != 0.0 {
@@ -754,10 +755,11 @@ fn residual<S: QpSink>(s: &mut S, r: f64, e: &[(usize, f64)]) {
 fn assemble<S: QpSink>(d: &Data, s: &mut S) -> usize {
     let p = d.p;
     let (np, nc) = (p.np, p.nc);
-    let (sdot_ref, ey_ref, prev) = match d.input {
-        Some(i) => (i.sdot_ref, i.ey_ref, (i.v_prev, i.w_prev)),
-        None => (0.0, 0.0, (0.0, 0.0)),
+    let (ey_ref, prev) = match d.input {
+        Some(i) => (i.ey_ref, (i.v_prev, i.w_prev)),
+        None => (0.0, (0.0, 0.0)),
     };
+    let sdot_ref = |i: usize| d.input.map_or(0.0, |inp| inp.sdot_ref_at(i));
     // -- linearised dynamics: rows 2k (e_y,k+1) and 2k+1 (e_ψ,k+1)
     for k in 0..np {
         let l = &d.lin[k];
@@ -836,7 +838,7 @@ fn assemble<S: QpSink>(d: &Data, s: &mut S) -> usize {
     }
     for i in 0..np {
         let l = &d.lin[i];
-        let r = ss * (l.sdot - sdot_ref);
+        let r = ss * (l.sdot - sdot_ref(i));
         let v = (iv(i.min(nc - 1)), ss * l.dsdot_dv);
         if i == 0 {
             residual(s, r, &[v]);
@@ -930,6 +932,7 @@ mod tests {
                 v_prev: self.prev.0,
                 w_prev: self.prev.1,
                 sdot_ref: self.sdot_ref,
+                sdot_ref_profile: &[],
                 ey_ref: self.ey_ref,
             }
         }
@@ -943,6 +946,7 @@ mod tests {
             v_prev: sdot_ref,
             w_prev: 0.0,
             sdot_ref,
+            sdot_ref_profile: &[],
             ey_ref: 0.0,
         }
     }
@@ -1207,7 +1211,7 @@ mod tests {
             e += p.ds * (w / sdot - k);
             j += p.w_ey * (inp.ey_ref - y).powi(2)
                 + p.w_epsi * e * e
-                + p.w_sdot * (sdot - inp.sdot_ref).powi(2);
+                + p.w_sdot * (sdot - inp.sdot_ref_at(i)).powi(2);
         }
         let mut prev = (inp.v_prev, inp.w_prev);
         for &x in u {

@@ -4,7 +4,7 @@
 //! time series.
 
 use super::robot::{Observation, Robot};
-use crate::metrics::{Sample, Trace};
+use crate::metrics::{ChatterSum, Sample, Trace};
 use crate::plots::{Point, Series};
 use spfc_core::agent::{self as core_agent, Decision, Inbound, Inputs};
 use spfc_core::control::{PoseObs, Reason, StepOutput};
@@ -48,6 +48,8 @@ pub struct Agent {
     pending: Vec<Observation>,
     pub trace: Trace,
     pub series: Series,
+    /// The commands' chatter after the start.
+    pub chatter: ChatterSum,
     /// Wall-clock durations of the control steps (µs): solve time.
     pub step_us: Vec<f64>,
     limits: MpcParams,
@@ -84,6 +86,7 @@ impl Agent {
                 id,
                 points: Vec::new(),
             },
+            chatter: ChatterSum::default(),
             step_us: Vec::new(),
             limits,
             last_reason: None,
@@ -181,6 +184,10 @@ impl Agent {
             if self.at_bound(out.v, out.w) {
                 self.trace.saturated_steps += 1;
             }
+        }
+        if self.started {
+            let mpc = matches!(out.reason, Reason::Tracking | Reason::Fallback);
+            self.chatter.step(mpc.then_some((out.sdot_ref_used, out.v)));
         }
         if let Some(sp) = out.spatial
             && self.started

@@ -206,13 +206,15 @@ fn run_inner(
     let mut step_us = Vec::new();
     let mut log = Vec::new();
     let forming_timeouts = agents.iter().filter(|a| a.forming_timed_out).count();
+    let chatter = metrics::ChatterSum::worst(agents.iter().map(|a| &a.chatter));
     for a in agents {
         log.extend(a.mpc_log.unwrap_or_default());
         traces.push(a.trace);
         series.push(a.series);
         step_us.extend(a.step_us);
     }
-    let metrics = metrics::compute(&sc.name, &sc.path, &traces, start_s, sc.formed_after, hold);
+    let mut metrics = metrics::compute(&sc.name, &sc.path, &traces, start_s, sc.formed_after, hold);
+    metrics.chatter = Some(chatter);
     let result = SimResult {
         metrics,
         traces,

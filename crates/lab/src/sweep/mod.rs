@@ -28,7 +28,7 @@ pub struct Metric {
 }
 
 /// The metrics a sweep compares: the thesis's table's, after forming, then incl. start-up.
-pub const METRICS: [Metric; 7] = [
+pub const METRICS: [Metric; 9] = [
     Metric {
         name: "path error max, formed",
         path: &["worst_formed", "ey_max_m"],
@@ -70,6 +70,18 @@ pub const METRICS: [Metric; 7] = [
         path: &["time_to_finish_s"],
         unit: "s",
         scale: 1.0,
+    },
+    Metric {
+        name: "ṡ_ref chatter (rms change per period)",
+        path: &["chatter", "sdot_ref_rms_mps"],
+        unit: "mm/s",
+        scale: 1000.0,
+    },
+    Metric {
+        name: "v chatter (rms change per period)",
+        path: &["chatter", "v_rms_mps"],
+        unit: "mm/s",
+        scale: 1000.0,
     },
 ];
 
