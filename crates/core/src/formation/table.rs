@@ -57,9 +57,9 @@ pub struct FormationSection {
     /// thesis measured ~4 ms per Wi-Fi hop).
     #[serde(default = "d_latency")]
     pub latency: f64,
-    /// Evaluate the consensus along the MPC horizon (`consensus::reference_profile`,
-    /// docs/concepts/method.md §9.3) instead of holding ṡ_ref constant over it. Default false (the
-    /// thesis's behaviour); only meaningful once the MPC takes a ṡ_ref profile.
+    /// Give the MPC the consensus law evaluated along its horizon (`consensus::ReferenceBasis`,
+    /// docs/concepts/formation.md) instead of holding ṡ_ref constant over it. Default false (the
+    /// thesis's behaviour, and the better one on formation error: docs/results/simulation.md).
     #[serde(default)]
     pub predict_neighbours: bool,
     /// Folder where the agent keeps what must survive its restarts (the operator number it
