@@ -12,6 +12,7 @@
 
 pub mod demo;
 pub mod from_logs;
+pub mod identify;
 pub mod metrics;
 pub mod operator;
 pub mod plots;
