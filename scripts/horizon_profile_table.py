@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
-"""The table of scripts/horizon_profile.sh: per preset and scenario, A (constant ṡ_ref over the
-horizon) against B (the consensus law along the horizon), from each OUT/PRESET/SCENARIO/sweep.json
+"""The table of scripts/horizon_profile.sh (and scripts/identified_model.sh, PRESETS=lab): per
+preset and scenario, side A against side B (there: the constant ṡ_ref over the horizon against
+the consensus law along it; here: the nominal model against the identified one), from each OUT/PRESET/SCENARIO/sweep.json
 that `spfc sweep` wrote (its paired table: medians over the seeds, the median of B − A per seed,
 seeds won). The verdict: B is better or equal on a row when its median is <= A's on every
 metric shown; it becomes the default only if that holds on every row.
@@ -14,7 +15,7 @@ import json
 import os
 import sys
 
-PRESETS = ["hand", "lab"]
+PRESETS = os.environ.get("PRESETS", "hand lab").split()
 SCENARIOS = ["triangle", "failure", "six", "twelve"]
 # (column, the sweep's metric name)
 METRICS = [
@@ -48,11 +49,13 @@ def main():
             every &= ok
             print(f"| {preset} | {sc} | " + " | ".join(cells) + f" | {'yes' if ok else 'no'} |")
     print()
+    verdict = os.environ.get("VERDICT", "1") == "1"
     print(
         "Each cell: A median → B median over the seeds (median of B − A per seed; seeds B / A "
-        "better). Verdict: "
-        + ("B is better or equal everywhere: it becomes the default." if every
-           else "B is not better or equal everywhere: the default stays the constant reference.")
+        "better)."
+        + ((" Verdict: " + ("B is better or equal everywhere: it becomes the default." if every
+            else "B is not better or equal everywhere: the default stays the constant reference."))
+           if verdict else "")
     )
 
 

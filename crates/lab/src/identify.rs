@@ -350,55 +350,73 @@ pub fn excitation(wheel_max: f64) -> Vec<(f64, [f64; 2])> {
     ]
 }
 
+/// Drive the emulator's wheel model (`p`, 5 ms steps) through [`excitation`] with commands
+/// every 0.1 s in whole mm/s, and sample mocap at `rate` Hz with N(0, `noise_pos` m) per axis and
+/// N(0, `noise_rot` °) noise (its own random stream from `seed`). Returns the commands, the
+/// poses and the farthest the robot got from its start along x or y (m).
+pub fn record_emulated(
+    p: &lab_emu::creates::motion::Params,
+    rate: f64,
+    noise_pos: f64,
+    noise_rot: f64,
+    seed: u64,
+) -> (Vec<Command>, Vec<PoseSample>, f64) {
+    use lab_emu::creates::motion::{self, Wheels};
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let pos = Normal::new(0.0, noise_pos.max(0.0)).unwrap_or(Normal::new(0.0, 0.0).expect("σ 0"));
+    let rot = Normal::new(0.0, noise_rot.max(0.0).to_radians())
+        .unwrap_or(Normal::new(0.0, 0.0).expect("σ 0"));
+    let mm = |x: f64| (x * 1000.0).round() / 1000.0;
+    let mut cmds = Vec::new();
+    let mut t0 = 0.0;
+    for (d, w) in excitation(0.5) {
+        let n = (d / 0.1f64).round() as usize;
+        for k in 0..n {
+            cmds.push(Command {
+                t: t0 + k as f64 * 0.1,
+                wheels: w.map(mm),
+            });
+        }
+        t0 += d;
+    }
+    let tick = 0.005;
+    // one frame every `every` ticks (a whole number: 200 Hz physics)
+    let every = ((1.0 / rate.clamp(1.0, 200.0)) / tick).round().max(1.0) as usize;
+    let mut wheels = Wheels::default();
+    let mut pose = (0.0, 0.0, 0.0);
+    let mut poses = Vec::new();
+    let mut far: f64 = 0.0;
+    let mut ci = 0;
+    for k in 0..(t0 / tick).round() as usize {
+        let t = k as f64 * tick;
+        while ci + 1 < cmds.len() && cmds[ci + 1].t <= t + 1e-9 {
+            ci += 1;
+        }
+        if k % every == 0 {
+            poses.push(PoseSample {
+                t,
+                x: pose.0 + pos.sample(&mut rng),
+                y: pose.1 + pos.sample(&mut rng),
+                theta: pose.2 + rot.sample(&mut rng),
+            });
+        }
+        let s = wheels.step(cmds[ci].wheels, tick, p, false);
+        let (v, w) = motion::body_velocity(s, p);
+        pose = motion::integrate(pose, v, w, tick);
+        far = far.max(pose.0.abs()).max(pose.1.abs());
+    }
+    (cmds, poses, far)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use lab_emu::creates::motion::{self, Params, Wheels};
-    use rand::SeedableRng;
-    use rand_distr::{Distribution, Normal};
+    use lab_emu::creates::motion::Params;
 
-    /// Drive the emulator's wheel model (5 ms steps, 1 mm/s quantum) through the excitation
-    /// with commands every 0.1 s, and sample mocap at 100 Hz with 0.5 mm / 0.2° noise.
     fn record(p: &Params, seed: u64) -> (Vec<Command>, Vec<PoseSample>, f64) {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
-        let pos = Normal::new(0.0, 0.0005).unwrap();
-        let rot = Normal::new(0.0, 0.2f64.to_radians()).unwrap();
-        let mut cmds = Vec::new();
-        let mut t0 = 0.0;
-        for (d, w) in excitation(0.5) {
-            let n = (d / 0.1f64).round() as usize;
-            for k in 0..n {
-                cmds.push(Command {
-                    t: t0 + k as f64 * 0.1,
-                    wheels: w,
-                });
-            }
-            t0 += d;
-        }
-        let mut wheels = Wheels::default();
-        let mut pose = (0.0, 0.0, 0.0);
-        let mut poses = Vec::new();
-        let mut far: f64 = 0.0;
-        let mut ci = 0;
-        for k in 0..(t0 / 0.005).round() as usize {
-            let t = k as f64 * 0.005;
-            while ci + 1 < cmds.len() && cmds[ci + 1].t <= t + 1e-9 {
-                ci += 1;
-            }
-            if k % 2 == 0 {
-                poses.push(PoseSample {
-                    t,
-                    x: pose.0 + pos.sample(&mut rng),
-                    y: pose.1 + pos.sample(&mut rng),
-                    theta: pose.2 + rot.sample(&mut rng),
-                });
-            }
-            let s = wheels.step(cmds[ci].wheels, 0.005, p, false);
-            let (v, w) = motion::body_velocity(s, p);
-            pose = motion::integrate(pose, v, w, 0.005);
-            far = far.max(pose.0.abs()).max(pose.1.abs());
-        }
-        (cmds, poses, far)
+        record_emulated(p, 100.0, 0.0005, 0.2, seed)
     }
 
     #[test]

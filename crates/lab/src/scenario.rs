@@ -84,6 +84,11 @@ pub struct Realism {
     /// (ms) or "measured" (the step's own wall-clock time).
     #[serde(default)]
     pub solve_delay_ms: SolveDelay,
+    /// Identify each robot before the run (`identify::excitation` on its own wheels, fitted to
+    /// its mocap poses with this realism's noise) and divide its wheel commands by the
+    /// identified gains. Default false: every robot driven as the nominal one.
+    #[serde(default)]
+    pub identified_model: bool,
 }
 
 fn d_phase() -> String {

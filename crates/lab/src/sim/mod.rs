@@ -163,7 +163,27 @@ fn run_inner(
             id,
             why: e.to_string(),
         })?;
-        let robot = robot::Robot::new(pose, cfg.wheel_base(), r, robot_seed);
+        let mut robot = robot::Robot::new(pose, cfg.wheel_base(), r, robot_seed);
+        if r.identified_model {
+            // The robot's own wheels through the identification run, with this lab's mocap
+            // noise on a stream of its own (the run's other draws stay put).
+            let (cmds, poses, _) = crate::identify::record_emulated(
+                &robot.params,
+                r.mocap_rate,
+                r.mocap_noise_pos,
+                r.mocap_noise_rot,
+                robot_seed ^ 0x1d3e_7f00,
+            );
+            let nominal = crate::identify::WheelModel {
+                wheel_base: cfg.wheel_base(),
+                ..crate::identify::WheelModel::nominal()
+            };
+            let fit = crate::identify::fit(&cmds, &poses, nominal).map_err(|e| SimError::Agent {
+                id,
+                why: format!("identification: {e}"),
+            })?;
+            robot.gain = fit.model.gain;
+        }
         let mut a = Agent::new(id, m.delta_s, m.ey_ref, core, robot);
         if record {
             a.mpc_log = Some(Vec::new());

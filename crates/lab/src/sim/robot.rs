@@ -23,6 +23,8 @@ pub struct Observation {
 
 pub struct Robot {
     pub params: Params,
+    /// The per-wheel gains the commands are divided by (an identified model); 1 = nominal.
+    pub gain: [f64; 2],
     wheels: Wheels,
     /// Commanded wheel speeds `[right, left]` (m/s), as the Open Interface receives them.
     cmd: [f64; 2],
@@ -61,6 +63,7 @@ impl Robot {
         let spread = normal(r.wheel_spread);
         params.bias = [spread.sample(&mut rng), spread.sample(&mut rng)];
         Robot {
+            gain: [1.0; 2],
             params,
             wheels: Wheels::default(),
             cmd: [0.0; 2],
@@ -81,7 +84,8 @@ impl Robot {
     pub fn drive(&mut self, v: f64, w: f64) {
         let half = w * self.params.wheel_base / 2.0;
         let mm = |x: f64| (x * 1000.0).round().clamp(-500.0, 500.0) / 1000.0;
-        self.cmd = [mm(v + half), mm(v - half)];
+        // x / 1.0 is x exactly: the nominal model's commands are unchanged, bit for bit
+        self.cmd = [mm((v + half) / self.gain[0]), mm((v - half) / self.gain[1])];
     }
 
     /// Advance one physics tick; `blocked` holds the wheels still (a "hold" fault).
