@@ -178,10 +178,11 @@ fn run_inner(
                 wheel_base: cfg.wheel_base(),
                 ..crate::identify::WheelModel::nominal()
             };
-            let fit = crate::identify::fit(&cmds, &poses, nominal).map_err(|e| SimError::Agent {
-                id,
-                why: format!("identification: {e}"),
-            })?;
+            let fit =
+                crate::identify::fit(&cmds, &poses, nominal).map_err(|e| SimError::Agent {
+                    id,
+                    why: format!("identification: {e}"),
+                })?;
             robot.gain = fit.model.gain;
         }
         let mut a = Agent::new(id, m.delta_s, m.ey_ref, core, robot);
