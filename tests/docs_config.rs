@@ -264,6 +264,20 @@ fn agent_file_reference_ranges_are_the_validators() {
             // `[formation]` needs its file; the ranges checked here need no formation.
             lines.push("file = \"formation.toml\"".into());
         }
+        if section == "model" {
+            // `[model]` needs all its keys; the others at the nominal robot's values.
+            for (k, v) in [
+                ("gain_right", "1.0"),
+                ("gain_left", "1.0"),
+                ("lag", "0.05"),
+                ("accel", "0.5"),
+                ("wheel_base", "0.235"),
+            ] {
+                if k != key {
+                    lines.push(format!("{k} = {v}"));
+                }
+            }
+        }
         let text = agent_text(&t, &[]);
         match spfc_config::parse("a.toml", &text) {
             // `[formation] latency` is checked where the socket is bound, against the

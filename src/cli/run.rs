@@ -101,6 +101,7 @@ pub fn base_settings(cfg: &AgentConfig) -> oi::Settings {
     s.latch = Duration::from_secs_f64(cfg.safety.command_latch);
     // The wheel base the MPC plans with is the one the wheels are driven with.
     s.wheel_base = Some(cfg.wheel_base());
+    s.wheel_gain = cfg.wheel_gain();
     // The serial thread polls between commands; a short read keeps a new command's wait
     // short: a command that arrives while it reads waits at most this (ppoll: ns precision).
     s.read_timeout = Duration::from_secs_f64(cfg.robot.read_timeout_ms / 1000.0);

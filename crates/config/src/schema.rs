@@ -55,6 +55,29 @@ pub struct RobotSection {
     pub read_timeout_ms: f64,
 }
 
+/// `[model]`: the robot's wheel model as identified (`spfc_lab::identify`), replacing the
+/// nominal one: the wheel commands are divided by the gains, the wheel base is this one, the
+/// latency prediction adds the lag to `actuation_delay`, and the MPC's acceleration limit is at
+/// most this one.
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelSection {
+    /// What the right wheel does per unit commanded (1 + its bias).
+    pub gain_right: f64,
+    /// The same for the left wheel.
+    pub gain_left: f64,
+    /// First-order lag of the wheels (s).
+    pub lag: f64,
+    /// Wheel acceleration limit (m/s²).
+    pub accel: f64,
+    /// Distance between the wheels (m).
+    pub wheel_base: f64,
+    /// RMS of the fit's position residuals (m), for the record.
+    pub residual_position_m: Option<f64>,
+    /// RMS of the fit's heading residuals (rad), for the record.
+    pub residual_heading_rad: Option<f64>,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum UpAxis {
@@ -322,6 +345,9 @@ pub struct AgentConfig {
     /// Membership of a formation (consensus with neighbours); none = drive alone.
     #[serde(default)]
     pub formation: Option<spfc_core::formation::FormationSection>,
+    /// This robot's identified wheel model; none = the nominal robot.
+    #[serde(default)]
+    pub model: Option<ModelSection>,
     /// Folder of the config file (for relative paths); not a TOML key.
     #[serde(skip)]
     pub base_dir: PathBuf,
@@ -331,8 +357,18 @@ pub struct AgentConfig {
 }
 
 impl AgentConfig {
-    /// Wheel base (m): configured, else the model's.
+    /// Per-wheel gains `[right, left]` the wheel commands are divided by: the `[model]`'s, else 1.
+    pub fn wheel_gain(&self) -> [f64; 2] {
+        self.model
+            .as_ref()
+            .map_or([1.0; 2], |m| [m.gain_right, m.gain_left])
+    }
+
+    /// Wheel base (m): the identified `[model]`'s, else configured, else the robot model's.
     pub fn wheel_base(&self) -> f64 {
+        if let Some(m) = &self.model {
+            return m.wheel_base;
+        }
         self.robot.wheel_base.unwrap_or(match self.robot.model {
             Model::Create1 => 0.258,
             Model::Create2 => 0.235,
@@ -356,7 +392,12 @@ impl AgentConfig {
             w_max: c.w_max,
             wheel_base: self.wheel_base(),
             wheel_speed_max: c.wheel_speed_max,
-            accel_max: c.accel_max,
+            // an identified wheel acceleration limit bounds the MPC's
+            accel_max: match (c.accel_max, &self.model) {
+                (a, None) => a,
+                (None, Some(m)) => Some(m.accel),
+                (Some(a), Some(m)) => Some(a.min(m.accel)),
+            },
             period: c.period,
             ..MpcParams::default()
         }
@@ -384,7 +425,10 @@ impl AgentConfig {
         settings.ey_ref = member.map_or(self.controller.ey_ref, |m| m.ey_ref);
         // A follower stops in its slot when the front agent stops at the end of the path.
         settings.end_offset = member.map_or(0.0, |m| m.delta_s.min(0.0));
-        settings.actuation_delay = self.controller.actuation_delay;
+        // a first-order lag delays a ramp by its time constant: the prediction carries the
+        // pose that much further
+        settings.actuation_delay =
+            self.controller.actuation_delay + self.model.as_ref().map_or(0.0, |m| m.lag);
         settings.bias.distance = self.controller.bias_distance;
         // The slot it forms into before the start: the front agent's slot at the arc length
         // that puts every follower on the path (as `Scenario::slots`).

@@ -188,3 +188,34 @@ fn a_read_timeout_out_of_range_is_refused_at_load() {
     let ok = GOOD.replace("[robot]", "[robot]\nread_timeout_ms = 2.5");
     assert_eq!(parse("a.toml", &ok).unwrap().robot.read_timeout_ms, 2.5);
 }
+
+#[test]
+fn a_model_section_replaces_the_nominal_robot_and_is_range_checked() {
+    let with = format!(
+        "{GOOD}\n[model]\ngain_right = 1.02\ngain_left = 0.97\nlag = 0.08\naccel = 0.4\nwheel_base = 0.24\n"
+    );
+    let c = parse("a.toml", &with).unwrap();
+    assert_eq!(c.wheel_gain(), [1.02, 0.97]);
+    assert_eq!(c.wheel_base(), 0.24);
+    assert_eq!(c.mpc_params().accel_max, Some(0.4));
+    assert_eq!(c.mpc_params().wheel_base, 0.24);
+    let s = c.controller_settings(None);
+    assert_eq!(s.actuation_delay, c.controller.actuation_delay + 0.08);
+    // Without it: the nominal robot, every setting as before.
+    let n = parse("a.toml", GOOD).unwrap();
+    assert_eq!(n.wheel_gain(), [1.0, 1.0]);
+    assert_eq!(n.mpc_params().accel_max, None);
+    assert_eq!(
+        n.controller_settings(None).actuation_delay,
+        n.controller.actuation_delay
+    );
+    // A gain outside 0.5 ..= 1.5 is refused naming the key, value and range; so is a
+    // missing key.
+    let bad = with.replace("gain_left = 0.97", "gain_left = 3");
+    let e = parse("a.toml", &bad).unwrap_err();
+    assert_eq!((e.key.as_str(), e.value.as_str()), ("model.gain_left", "3"));
+    assert!(e.allowed.contains("0.5 ..= 1.5"), "{e}");
+    let missing = with.replace("lag = 0.08\n", "");
+    let e = parse("a.toml", &missing).unwrap_err();
+    assert!(e.to_string().contains("lag"), "{e}");
+}

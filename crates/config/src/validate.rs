@@ -44,6 +44,21 @@ pub(crate) fn validate(c: &AgentConfig) -> Result<(), Invalid> {
         0.001,
         20.0,
     )?;
+    if let Some(m) = &c.model {
+        range("model", "gain_right", m.gain_right, 0.5, 1.5)?;
+        range("model", "gain_left", m.gain_left, 0.5, 1.5)?;
+        range("model", "lag", m.lag, 0.0, 0.5)?;
+        range("model", "accel", m.accel, 0.05, 10.0)?;
+        range("model", "wheel_base", m.wheel_base, 0.05, 1.0)?;
+        for (key, r) in [
+            ("residual_position_m", m.residual_position_m),
+            ("residual_heading_rad", m.residual_heading_rad),
+        ] {
+            if let Some(r) = r {
+                range("model", key, r, 0.0, 1.0)?;
+            }
+        }
+    }
     let k = &c.controller;
     range("controller", "period", k.period, 0.01, 1.0)?;
     range("controller", "np", k.np as f64, 1.0, 200.0)?;

@@ -10,8 +10,9 @@
 //! Levenberg–Marquardt on the five parameters, forward-difference Jacobian. Pure: records in,
 //! parameters out.
 //!
-//! What it does not do yet: drive the excitation on a robot (`spfc identify`), write the
-//! agent file's `[model]`, or give the model to the predictor and the MPC.
+//! [`Fit::model_toml`] writes the agent file's `[model]` section, which the executive's wheel
+//! mapping, latency prediction and MPC take (docs/reference/agent-file.md). Not here yet:
+//! driving the excitation on a real robot (`spfc identify`).
 
 /// The wheel model of one robot.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -292,6 +293,30 @@ pub fn fit(
     })
 }
 
+impl Fit {
+    /// The agent file's `[model]` section for this fit (docs/reference/agent-file.md).
+    pub fn model_toml(&self) -> String {
+        let m = &self.model;
+        format!(
+            "[model]\n\
+             gain_right = {}\n\
+             gain_left = {}\n\
+             lag = {}\n\
+             accel = {}\n\
+             wheel_base = {}\n\
+             residual_position_m = {}\n\
+             residual_heading_rad = {}\n",
+            m.gain[0],
+            m.gain[1],
+            m.lag,
+            m.accel,
+            m.wheel_base,
+            self.rms_position_m,
+            self.rms_heading_rad
+        )
+    }
+}
+
 /// Solve the 5×5 system `a x = b` by Gaussian elimination with partial pivoting.
 fn solve5(mut a: [[f64; 5]; 5], mut b: [f64; 5]) -> Option<[f64; 5]> {
     for c in 0..5 {
@@ -455,6 +480,22 @@ mod tests {
         assert!((m.accel - p.accel).abs() / p.accel < 0.10, "a {}", m.accel);
         // the residuals are the mocap noise, not model error
         assert!(f.rms_position_m < 0.002, "{f:?}");
+        // The fit as an agent file's [model]: read back by the agent-file parser, validated,
+        // the same numbers; the wheel mapping and the MPC take them.
+        let text = format!(
+            "[agent]\nid = 1\n[robot]\nport = \"/dev/null\"\n[path]\nsource = \"planner\"\n{}",
+            f.model_toml()
+        );
+        let cfg = spfc_config::parse("agent.toml", &text).unwrap();
+        let sec = cfg.model.as_ref().unwrap();
+        assert_eq!((sec.gain_right, sec.gain_left), (m.gain[0], m.gain[1]));
+        assert_eq!(
+            (sec.lag, sec.accel, sec.wheel_base),
+            (m.lag, m.accel, m.wheel_base)
+        );
+        assert_eq!(cfg.wheel_gain(), m.gain);
+        assert_eq!(cfg.wheel_base(), m.wheel_base);
+        assert_eq!(cfg.mpc_params().accel_max, Some(m.accel));
     }
 
     #[test]

@@ -58,6 +58,9 @@ pub struct Settings {
     /// Wheel base (m) for Drive Direct and odometry; `None` = the model's (0.258 / 0.235).
     /// The agent file's `robot.wheel_base` comes here, so the MPC and the wheels agree.
     pub wheel_base: Option<f64>,
+    /// Per-wheel gains `[right, left]` (an identified model): each wheel is commanded its
+    /// speed divided by its gain. Default 1 (x / 1 is x: the nominal commands exactly).
+    pub wheel_gain: [f64; 2],
     /// Stop the wheels when no `drive` came for this long. Default 0.2 s.
     pub latch: Duration,
     /// Longest a read in `poll` waits for bytes. Default 2 ms.
@@ -86,6 +89,7 @@ impl Settings {
             mode_report_offset: 0,
             baud: None,
             wheel_base: None,
+            wheel_gain: [1.0; 2],
             latch: Duration::from_millis(200),
             read_timeout: Duration::from_millis(2),
             start_settle: Duration::from_millis(150),
@@ -625,7 +629,7 @@ impl Base for Create {
             .settings
             .wheel_base
             .unwrap_or(self.settings.model.wheel_base_m());
-        let (r, l) = super::model::wheel_speeds_mm_s(b, v, w);
+        let (r, l) = super::model::wheel_speeds_with_gain(b, self.settings.wheel_gain, v, w);
         self.send_wheels(r, l)
     }
 

@@ -73,6 +73,12 @@ impl Model {
 
 /// [`Model::wheel_speeds_mm_s`] for a measured wheel base `b` (m) instead of the model's.
 pub fn wheel_speeds_mm_s(b: f64, v: f64, w: f64) -> (i16, i16) {
+    wheel_speeds_with_gain(b, [1.0; 2], v, w)
+}
+
+/// [`wheel_speeds_mm_s`] for wheels that do `gain` `[right, left]` per unit commanded (an
+/// identified model): each wheel's speed is divided by its gain before rounding.
+pub fn wheel_speeds_with_gain(b: f64, gain: [f64; 2], v: f64, w: f64) -> (i16, i16) {
     let half = b / 2.0;
     let to_mm = |mps: f64| -> i16 {
         if !mps.is_finite() {
@@ -80,7 +86,10 @@ pub fn wheel_speeds_mm_s(b: f64, v: f64, w: f64) -> (i16, i16) {
         }
         (mps * 1000.0).round().clamp(-500.0, 500.0) as i16
     };
-    (to_mm(v + w * half), to_mm(v - w * half))
+    (
+        to_mm((v + w * half) / gain[0]),
+        to_mm((v - w * half) / gain[1]),
+    )
 }
 
 impl std::str::FromStr for Model {
@@ -123,6 +132,17 @@ mod tests {
         assert_eq!(Model::Create2.wheel_speeds_mm_s(f64::NAN, 0.0), (0, 0));
         // A measured wheel base: 1 rad/s · 0.30 m / 2 = 150 mm/s per wheel.
         assert_eq!(wheel_speeds_mm_s(0.30, 0.0, 1.0), (150, -150));
+        // Identified gains: a right wheel 2 % fast is asked 2 % less, a left one 4 % slow
+        // 4 % more: 0.2 m/s → 200/1.02 = 196.08 → 196, 200/0.96 = 208.3 → 208.
+        assert_eq!(
+            wheel_speeds_with_gain(0.235, [1.02, 0.96], 0.2, 0.0),
+            (196, 208)
+        );
+        // a zero gain gives a non-finite speed: 0 on the wire, not garbage
+        assert_eq!(
+            wheel_speeds_with_gain(0.235, [0.0, 1.0], 0.2, 0.0),
+            (0, 200)
+        );
     }
 
     #[test]
