@@ -163,7 +163,28 @@ fn run_inner(
             id,
             why: e.to_string(),
         })?;
-        let robot = robot::Robot::new(pose, cfg.wheel_base(), r, robot_seed);
+        let mut robot = robot::Robot::new(pose, cfg.wheel_base(), r, robot_seed);
+        if r.identified_model {
+            // The robot's own wheels through the identification run, with this lab's mocap
+            // noise on a stream of its own (the run's other draws stay put).
+            let (cmds, poses, _) = crate::identify::record_emulated(
+                &robot.params,
+                r.mocap_rate,
+                r.mocap_noise_pos,
+                r.mocap_noise_rot,
+                robot_seed ^ 0x1d3e_7f00,
+            );
+            let nominal = crate::identify::WheelModel {
+                wheel_base: cfg.wheel_base(),
+                ..crate::identify::WheelModel::nominal()
+            };
+            let fit =
+                crate::identify::fit(&cmds, &poses, nominal).map_err(|e| SimError::Agent {
+                    id,
+                    why: format!("identification: {e}"),
+                })?;
+            robot.gain = fit.model.gain;
+        }
         let mut a = Agent::new(id, m.delta_s, m.ey_ref, core, robot);
         if record {
             a.mpc_log = Some(Vec::new());
@@ -206,13 +227,15 @@ fn run_inner(
     let mut step_us = Vec::new();
     let mut log = Vec::new();
     let forming_timeouts = agents.iter().filter(|a| a.forming_timed_out).count();
+    let chatter = metrics::ChatterSum::worst(agents.iter().map(|a| &a.chatter));
     for a in agents {
         log.extend(a.mpc_log.unwrap_or_default());
         traces.push(a.trace);
         series.push(a.series);
         step_us.extend(a.step_us);
     }
-    let metrics = metrics::compute(&sc.name, &sc.path, &traces, start_s, sc.formed_after, hold);
+    let mut metrics = metrics::compute(&sc.name, &sc.path, &traces, start_s, sc.formed_after, hold);
+    metrics.chatter = Some(chatter);
     let result = SimResult {
         metrics,
         traces,
