@@ -4,6 +4,7 @@
 //!   spfc-wire; its sources (outside their test modules) touch no file, socket, thread or clock;
 //! - spfc-agent links nothing of the lab (spfc-lab, lab-emu, plotters, rand, the web stack);
 //! - spfc-lab does not use spfc-agent;
+//! - nothing but spfc-bridge links Zenoh or tokio (the robot's executive never does);
 //! - the code that runs on the executive's real-time threads uses no lock, Condvar or
 //!   crossbeam channel (a real-time thread must never wait for another to finish).
 
@@ -126,6 +127,13 @@ fn the_crates_keep_their_layers() {
         "spfc-handoff",
         &["crossbeam-channel", "spfc-hal", "spfc-core", "spfc-logs"],
     );
+    // The robot's executive never links Zenoh or an async runtime: the ROS 2 bridge is a
+    // binary of its own on the lab PC (tools/bridge), and nothing else depends on it.
+    let zenoh = ["spfc-bridge", "zenoh", "zenoh-ext", "tokio", "async-std"];
+    for c in ["spfc", "spfc-agent", "spfc-lab", "spfc-hal", "spfc-logs", "lab-emu"] {
+        assert_none_of(&g, c, &zenoh);
+    }
+    assert!(closure(&g, "spfc-bridge").contains("zenoh"));
     // The rules can fail: the binary on top links everything.
     assert!(closure(&g, "spfc").contains("spfc-agent"));
     assert!(closure(&g, "spfc").contains("spfc-lab"));

@@ -56,6 +56,14 @@ pub struct Args {
     /// Also run the lab station and serve its page at IP:PORT (prints the URL and token).
     #[arg(long, value_name = "IP:PORT")]
     pub station: Option<std::net::SocketAddr>,
+    /// Also run spfc-bridge in the station's place, its Zenoh session connected to ENDPOINT
+    /// (a ROS 2 lab's router, e.g. tcp/127.0.0.1:7447): ROS 2 sees the formation, sends goals
+    /// and stops it (docs/guide/ros2.md).
+    #[arg(long, value_name = "ENDPOINT", conflicts_with = "station")]
+    pub bridge: Option<String>,
+    /// With --bridge: also serve Foxglove live at IP:PORT (ws://IP:PORT).
+    #[arg(long, value_name = "IP:PORT", requires = "bridge")]
+    pub foxglove: Option<std::net::SocketAddr>,
     /// Keep the lab running after the path until Ctrl-C (set goals from the station's page).
     #[arg(long)]
     pub hold: bool,
@@ -134,6 +142,10 @@ pub fn run(a: Args) -> ExitCode {
             }),
             station: a.station,
             hold: a.hold,
+            bridge: a.bridge.map(|connect| demo::BridgeOptions {
+                connect,
+                foxglove: a.foxglove,
+            }),
         },
         stop,
     ) {

@@ -23,6 +23,8 @@ pub struct Launched {
     pub net: Option<lab_emu::net::NetLab>,
     pub recorder: Option<record::Recorder>,
     pub station: Option<crate::station::Running>,
+    /// `spfc-bridge`, when asked for (`out/bridge.log`, `out/bridge.json`).
+    pub bridge: Option<std::process::Child>,
     pub agent_files: Vec<PathBuf>,
     /// Every agent's consensus address, in formation order.
     pub addrs: Vec<SocketAddr>,
@@ -94,7 +96,15 @@ pub fn launch(s: &Scenario, o: &DemoOptions, out: &Path) -> Result<Launched, Str
         false => None,
     };
     setup::write_formation(s, &ports, out).map_err(|e| format!("formation: {e}"))?;
-    if o.station.is_some() {
+    if o.station.is_some() && o.bridge.is_some() {
+        return Err("--station and --bridge: the bridge takes the station's place (the agents' \
+                    state address); run one of them"
+            .into());
+    }
+    if o.bridge.is_some() && o.netns.is_some() {
+        return Err("--bridge runs on loopback only (not with --netns)".into());
+    }
+    if o.station.is_some() || o.bridge.is_some() {
         super::station_in_formation(s, out)?;
     }
     let agent_files =
@@ -111,6 +121,10 @@ pub fn launch(s: &Scenario, o: &DemoOptions, out: &Path) -> Result<Launched, Str
     // of the run: dropping it would not stop its threads, `shutdown` does.
     let station = match o.station {
         Some(http) => Some(super::start_station(out, &ports, http, emu_t0_unix_ns)?),
+        None => None,
+    };
+    let bridge = match &o.bridge {
+        Some(b) => Some(start_bridge(b, out, &ports)?),
         None => None,
     };
     let remaining = (START_IN_S - emu_t0.elapsed().as_secs_f64()).max(1.0);
@@ -141,6 +155,7 @@ pub fn launch(s: &Scenario, o: &DemoOptions, out: &Path) -> Result<Launched, Str
         net,
         recorder,
         station,
+        bridge,
         agent_files,
         addrs,
         emu_t0,
@@ -295,4 +310,67 @@ impl Forgers {
             operator: join(self.operator),
         }
     }
+}
+
+/// `spfc-bridge` (beside this executable) on the run's formation and mocap stream, up before
+/// the plan goes out so it hears it: it says so by writing `out/bridge.json`.
+fn start_bridge(
+    b: &super::BridgeOptions,
+    out: &Path,
+    ports: &setup::Ports,
+) -> Result<std::process::Child, String> {
+    let exe = spfc_exe().with_file_name("spfc-bridge");
+    let info = out.join("bridge.json");
+    let log = std::fs::File::create(out.join("bridge.log")).map_err(|e| e.to_string())?;
+    let mut cmd = Command::new(&exe);
+    cmd.arg("--formation")
+        .arg(out.join("formation.toml"))
+        .args(["--connect", &b.connect])
+        .arg("--mocap")
+        .arg(format!("{}:{}", ports.hosts.emu, ports.mocap_command))
+        .args(["--mocap-data-port", &ports.mocap_data.to_string()])
+        .arg("--info")
+        .arg(&info)
+        .current_dir(out)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(log);
+    if let Some(f) = b.foxglove {
+        cmd.arg("--foxglove").arg(f.to_string());
+    }
+    let mut child = cmd.spawn().map_err(|e| {
+        format!(
+            "{}: {e} (build it: cargo build --release -p spfc-bridge)",
+            exe.display()
+        )
+    })?;
+    let t0 = Instant::now();
+    while !info.exists() {
+        if let Ok(Some(st)) = child.try_wait() {
+            return Err(format!(
+                "spfc-bridge exited ({st}):\n{}",
+                super::log_tail(&out.join("bridge.log"), 10)
+            ));
+        }
+        if t0.elapsed() > Duration::from_secs(20) {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err("spfc-bridge did not come up within 20 s (out/bridge.log)".into());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    eprintln!("spfc demo: spfc-bridge up (out/bridge.log)");
+    Ok(child)
+}
+
+/// SIGTERM the bridge (it withdraws its ROS 2 node) and reap it; killed after 5 s.
+pub fn stop_bridge(mut b: std::process::Child) {
+    // SAFETY: kill(2) on our own child's pid.
+    unsafe { libc::kill(b.id() as i32, libc::SIGTERM) };
+    let t0 = Instant::now();
+    while b.try_wait().ok().flatten().is_none() && t0.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = b.kill();
+    let _ = b.wait();
 }

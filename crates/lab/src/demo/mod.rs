@@ -124,6 +124,9 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
     if let Some(r) = lab.station.take() {
         r.shutdown();
     }
+    if let Some(b) = lab.bridge.take() {
+        launch::stop_bridge(b);
+    }
     // A run that did not happen as planned says so, with the evidence, before anything else.
     let interrupted = stop.load(Ordering::Relaxed);
     let incomplete = watched.incomplete(s, out, &lab.emu_log, interrupted);

@@ -18,6 +18,18 @@ pub fn mocap(
     live: Arc<Mutex<Live>>,
     stop: Arc<AtomicBool>,
 ) {
+    mocap_with(settings, members, live, stop, |_, _| {});
+}
+
+/// [`mocap`], and `frame` called with each frame's (arrival, (agent, floor pose) of every
+/// tracked member) after `live` has it (the ROS 2 bridge publishes from here).
+pub fn mocap_with(
+    settings: ClientSettings,
+    members: Vec<Member>,
+    live: Arc<Mutex<Live>>,
+    stop: Arc<AtomicBool>,
+    mut frame: impl FnMut(Instant, &[(u32, [f64; 3])]),
+) {
     while !stop.load(Ordering::Relaxed) {
         let mut client = match natnet::Client::connect(settings) {
             Ok(c) => c,
@@ -73,10 +85,11 @@ pub fn mocap(
                 }
             };
             if let Ok(mut l) = live.lock() {
-                for (id, p) in poses {
-                    l.pose(id, p, at);
+                for (id, p) in &poses {
+                    l.pose(*id, *p, at);
                 }
             }
+            frame(at, &poses);
         }
     }
 }
