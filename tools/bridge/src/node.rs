@@ -148,6 +148,7 @@ struct Robot {
 }
 
 /// A goal that passed the checks, for the goal worker.
+#[derive(Debug)]
 struct Goal {
     x: f64,
     y: f64,

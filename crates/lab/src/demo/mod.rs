@@ -45,6 +45,16 @@ pub struct DemoOptions {
     pub station: Option<std::net::SocketAddr>,
     /// Keep the lab running after the path (until Ctrl-C), so goals can be set from the page.
     pub hold: bool,
+    /// Also run `spfc-bridge` (the lab's ROS 2 face) in the station's place.
+    pub bridge: Option<BridgeOptions>,
+}
+
+/// `spfc demo --bridge`: the Zenoh endpoint of the ROS 2 lab's router, and where Foxglove
+/// live is served (if anywhere).
+#[derive(Debug, Clone)]
+pub struct BridgeOptions {
+    pub connect: String,
+    pub foxglove: Option<std::net::SocketAddr>,
 }
 
 struct Procs(Vec<Child>);

@@ -54,13 +54,21 @@ pub fn python() -> Option<Py> {
         return None;
     }
     let here = workspace().join("tools/bridge/tests/py");
-    let cache = std::env::temp_dir().join(format!("spfc-sdk-cache-{}", std::process::id()));
-    let st = Command::new(&p)
-        .arg(here.join("msgdefs.py"))
-        .arg(&cache)
-        .status()
-        .unwrap();
-    assert!(st.success(), "msgdefs.py");
+    // Once per test process (its tests run in parallel and share the cache).
+    static CACHE: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    let cache = CACHE
+        .get_or_init(|| {
+            let cache =
+                std::env::temp_dir().join(format!("spfc-sdk-cache-{}", std::process::id()));
+            let st = Command::new(&p)
+                .arg(here.join("msgdefs.py"))
+                .arg(&cache)
+                .status()
+                .unwrap();
+            assert!(st.success(), "msgdefs.py");
+            cache
+        })
+        .clone();
     Some(Py {
         python: p,
         script: here.join("ros2_client.py"),
