@@ -130,7 +130,14 @@ fn the_crates_keep_their_layers() {
     // The robot's executive never links Zenoh or an async runtime: the ROS 2 bridge is a
     // binary of its own on the lab PC (tools/bridge), and nothing else depends on it.
     let zenoh = ["spfc-bridge", "zenoh", "zenoh-ext", "tokio", "async-std"];
-    for c in ["spfc", "spfc-agent", "spfc-lab", "spfc-hal", "spfc-logs", "lab-emu"] {
+    for c in [
+        "spfc",
+        "spfc-agent",
+        "spfc-lab",
+        "spfc-hal",
+        "spfc-logs",
+        "lab-emu",
+    ] {
         assert_none_of(&g, c, &zenoh);
     }
     assert!(closure(&g, "spfc-bridge").contains("zenoh"));

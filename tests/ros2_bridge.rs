@@ -13,9 +13,9 @@
 //!
 //! Without the venv (scripts/py-venv.sh) or npm's packages (target/js): SKIPPED, except under CI.
 
-mod common;
 #[path = "../tools/bridge/tests/common/mod.rs"]
 mod bridge_common;
+mod common;
 #[path = "common/station.rs"]
 mod station;
 
@@ -57,7 +57,13 @@ fn node_modules() -> Option<PathBuf> {
 
 fn listen(py: &Py, port: &str, secs: f64, out: &Path) -> Value {
     py.run(
-        &["listen", port, &secs.to_string(), "1,2,3", out.to_str().unwrap()],
+        &[
+            "listen",
+            port,
+            &secs.to_string(),
+            "1,2,3",
+            out.to_str().unwrap(),
+        ],
         Duration::from_secs_f64(secs + 60.0),
     );
     serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap()
@@ -102,7 +108,10 @@ fn wait_status(py: &Py, port: &str, dir: &Path, word: &str, limit: Duration) {
         if w.iter().all(|s| s == word) {
             return;
         }
-        assert!(t0.elapsed() < limit, "not all {word} within {limit:?}: {w:?}");
+        assert!(
+            t0.elapsed() < limit,
+            "not all {word} within {limit:?}: {w:?}"
+        );
     }
 }
 
@@ -131,7 +140,7 @@ fn a_ros2_lab_sees_drives_stops_and_resumes_the_formation() {
         &scenario,
         format!(
             "name = \"ros2\"\nformation = {:?}\nformed_after = 3.0\nduration = 30.0\n\
-             [path]\nfrom = [0.0, 0.0, 0.0]\nto = [1.5, 0.0, 0.0]\nradius = 1.0\n\
+             [path]\nfrom = [0.0, 0.0, 0.0]\nto = [2.5, 0.0, 0.0]\nradius = 1.0\n\
              [controller]\nwheel_speed_max = 0.5\n",
             formation.display().to_string()
         ),
@@ -169,6 +178,8 @@ fn a_ros2_lab_sees_drives_stops_and_resumes_the_formation() {
 
     // 1. While the demo drives: every topic, and Foxglove live beside it.
     let ws = format!("ws://{fox}");
+    let fx_file = dir.join("foxglove.json");
+    let fx_read = fx_file.clone();
     let node = std::thread::spawn(move || {
         Command::new("node")
             .arg(
@@ -176,6 +187,7 @@ fn a_ros2_lab_sees_drives_stops_and_resumes_the_formation() {
                     .join("tools/bridge/tests/js/foxglove_client.cjs"),
             )
             .args([&ws, "4"])
+            .arg(&fx_file)
             .env("NODE_PATH", modules)
             .output()
             .unwrap()
@@ -183,8 +195,12 @@ fn a_ros2_lab_sees_drives_stops_and_resumes_the_formation() {
     std::thread::sleep(Duration::from_secs(3));
     let l = listen(&py, &p, 4.0, &dir.join("driving.json"));
     let fx = node.join().unwrap();
-    assert!(fx.status.success(), "{}", String::from_utf8_lossy(&fx.stderr));
-    let fx: Value = serde_json::from_slice(&fx.stdout).unwrap();
+    assert!(
+        fx.status.success(),
+        "{}",
+        String::from_utf8_lossy(&fx.stderr)
+    );
+    let fx: Value = serde_json::from_str(&std::fs::read_to_string(&fx_read).unwrap()).unwrap();
     std::thread::sleep(Duration::from_millis(300));
     let truth = read_truth(&out.join("truth.csv"));
     let (mut worst, mut moving, mut lat) = (0.0f64, 0, Vec::new());
@@ -206,8 +222,14 @@ fn a_ros2_lab_sees_drives_stops_and_resumes_the_formation() {
         assert!(!odom.is_empty());
         let o = &odom[odom.len() / 2];
         assert_eq!(o["child"], format!("robot{id}/base_link"));
-        let same = poses.iter().find(|s| s["stamp"] == o["stamp"]).expect("odom pose's stamp");
-        assert_eq!((&same["x"], &same["y"], &same["q"]), (&o["x"], &o["y"], &o["q"]));
+        let same = poses
+            .iter()
+            .find(|s| s["stamp"] == o["stamp"])
+            .expect("odom pose's stamp");
+        assert_eq!(
+            (&same["x"], &same["y"], &same["q"]),
+            (&o["x"], &o["y"], &o["q"])
+        );
     }
     eprintln!(
         "ROS poses vs ground truth: worst {:.2} cm over {} samples ({moving} while moving)",
@@ -215,7 +237,10 @@ fn a_ros2_lab_sees_drives_stops_and_resumes_the_formation() {
         lat.len()
     );
     assert!(worst <= 0.01, "worst {worst} m");
-    assert!(moving > 100, "{moving} samples while moving: the demo was not driving");
+    assert!(
+        moving > 100,
+        "{moving} samples while moving: the demo was not driving"
+    );
     let (p50, p99) = (pct(&mut lat, 0.5), pct(&mut lat, 0.99));
     eprintln!(
         "bridge latency, mocap frame at the bridge -> ROS sample at the subscriber: p50 {p50:.2} ms, p99 {p99:.2} ms ({} samples)",
@@ -223,41 +248,78 @@ fn a_ros2_lab_sees_drives_stops_and_resumes_the_formation() {
     );
     let tf = l["/tf"].as_array().unwrap();
     let t = &tf[tf.len() / 2]["transforms"];
-    let kids: Vec<&str> = t.as_array().unwrap().iter().map(|t| t["child"].as_str().unwrap()).collect();
-    assert_eq!(kids, ["robot1/base_link", "robot2/base_link", "robot3/base_link"]);
+    let kids: Vec<&str> = t
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["child"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        kids,
+        ["robot1/base_link", "robot2/base_link", "robot3/base_link"]
+    );
     assert!(t.as_array().unwrap().iter().all(|t| t["parent"] == "map"));
     let st = l["/formation/status"].as_array().unwrap();
     assert!(st.len() >= 6, "{} status messages in 4 s", st.len());
-    let words: Vec<&str> = st.last().unwrap()["status"].as_array().unwrap()[..3]
-        .iter()
-        .map(|s| s["message"].as_str().unwrap())
-        .collect();
-    assert!(words.iter().all(|w| *w == "running"), "{words:?}");
-    // The scenario's plan, heard by the bridge as by the station: its path from (0,0) to (1.5,0).
+    // Some status while driving says every robot runs, with its numbers.
+    let running = st.iter().find(|m| {
+        m["status"].as_array().unwrap()[..3]
+            .iter()
+            .all(|s| s["message"] == "running" && s["level"] == 0)
+    });
+    let running = running.unwrap_or_else(|| panic!("no status with all running: {st:?}"));
+    assert!(
+        running["status"][0]["values"]["sdot"].is_string(),
+        "{running}"
+    );
+    // The scenario's plan, heard by the bridge as by the station: its path from (0,0) to (2.5,0).
     let path = l["/formation/path"].as_array().unwrap();
     let pts = path.last().expect("a path")["poses"].as_array().unwrap();
     let end = pts.last().unwrap();
-    assert!((end[0].as_f64().unwrap() - 1.5).abs() < 0.03, "{end}");
+    assert!((end[0].as_f64().unwrap() - 2.5).abs() < 0.03, "{end}");
     // Foxglove: the channels of the recordings, decoded, the same poses as the truth.
     assert_eq!(fx["protocol"], "foxglove.websocket.v1");
-    let topics: Vec<&str> = fx["channels"].as_array().unwrap().iter().map(|c| c["topic"].as_str().unwrap()).collect();
-    assert_eq!(topics, ["/tf", "/lab/scene", "/agent1/pose", "/agent2/pose", "/agent3/pose"]);
-    let fposes = fx["messages"]["/agent1/pose"].as_array().expect("/agent1/pose messages");
+    let topics: Vec<&str> = fx["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["topic"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        topics,
+        [
+            "/tf",
+            "/lab/scene",
+            "/agent1/pose",
+            "/agent2/pose",
+            "/agent3/pose"
+        ]
+    );
+    let fposes = fx["messages"]["/agent1/pose"]
+        .as_array()
+        .expect("/agent1/pose messages");
     assert!(fposes.len() > 50, "{}", fposes.len());
     let mut fworst = 0.0f64;
     for m in fposes {
         let d = &m["data"];
         assert_eq!(d["frame_id"], "world");
-        let t = d["timestamp"]["sec"].as_f64().unwrap() + d["timestamp"]["nsec"].as_f64().unwrap() * 1e-9;
+        let t = d["timestamp"]["sec"].as_f64().unwrap()
+            + d["timestamp"]["nsec"].as_f64().unwrap() * 1e-9;
         if let Some(g) = truth_at(&truth, 1, t - emu0) {
             let p = &d["pose"]["position"];
-            fworst = fworst.max((p["x"].as_f64().unwrap() - g[0]).hypot(p["y"].as_f64().unwrap() - g[1]));
+            fworst = fworst
+                .max((p["x"].as_f64().unwrap() - g[0]).hypot(p["y"].as_f64().unwrap() - g[1]));
         }
     }
     assert!(fworst <= 0.01, "Foxglove /agent1/pose worst {fworst} m");
     let ftf = fx["messages"]["/tf"].as_array().expect("/tf messages");
     assert!(ftf.iter().any(|m| m["data"]["child_frame_id"] == "agent3"));
-    assert!(fx["messages"]["/lab/scene"].as_array().is_some_and(|s| !s.is_empty()), "no scene");
+    assert!(
+        fx["messages"]["/lab/scene"]
+            .as_array()
+            .is_some_and(|s| !s.is_empty()),
+        "no scene"
+    );
 
     // 2. The scenario's path done: bad goals are refused, counted, and nothing moves.
     wait_status(&py, &p, &dir, "parked", Duration::from_secs(60));
@@ -273,28 +335,38 @@ fn a_ros2_lab_sees_drives_stops_and_resumes_the_formation() {
     assert_eq!(c["goals_taken"], "0", "{c}");
     let truth = read_truth(&out.join("truth.csv"));
     assert!(
-        truth.iter().filter(|r| r.t + emu0 > bad_at).all(|r| r.cmd == [0.0, 0.0]),
+        truth
+            .iter()
+            .filter(|r| r.t + emu0 > bad_at)
+            .all(|r| r.cmd == [0.0, 0.0]),
         "a wheel moved after the bad goals"
     );
 
     // 3. A goal from the SDK's publisher, as RViz's 2D Goal Pose sends it.
-    let goal = [2.0, 1.05, 90.0];
-    py.run(&["goal", &p, "2.0", "1.05", "90"], Duration::from_secs(30));
+    let goal = [3.5, 1.05, 90.0];
+    py.run(&["goal", &p, "3.5", "1.05", "90"], Duration::from_secs(30));
     wait_status(&py, &p, &dir, "running", Duration::from_secs(30));
     wait_status(&py, &p, &dir, "parked", Duration::from_secs(60));
     std::thread::sleep(Duration::from_millis(500));
     let truth = read_truth(&out.join("truth.csv"));
     let front = truth.iter().rev().find(|t| t.robot == 1).unwrap();
     let miss = (front.x - goal[0]).hypot(front.y - goal[1]);
-    eprintln!("/goal_pose {goal:?}: front agent {:.1} cm from it", miss * 100.0);
+    eprintln!(
+        "/goal_pose {goal:?}: front agent {:.1} cm from it",
+        miss * 100.0
+    );
     assert!(miss <= 0.05, "{miss} m");
     let l = listen(&py, &p, 1.2, &dir.join("path.json"));
     let pts = l["/formation/path"].as_array().unwrap().last().unwrap()["poses"].clone();
     let end = pts.as_array().unwrap().last().unwrap().clone();
-    assert!((end[0].as_f64().unwrap() - 2.0).abs() < 0.03 && (end[1].as_f64().unwrap() - 1.05).abs() < 0.03, "{end}");
+    assert!(
+        (end[0].as_f64().unwrap() - 3.5).abs() < 0.03
+            && (end[1].as_f64().unwrap() - 1.05).abs() < 0.03,
+        "{end}"
+    );
 
     // 4. Stop while it drives to the next goal: every wheel command 0 within 0.3 s; resume.
-    py.run(&["goal", &p, "2.0", "2.4", "90"], Duration::from_secs(30));
+    py.run(&["goal", &p, "3.5", "2.4", "90"], Duration::from_secs(30));
     wait_status(&py, &p, &dir, "running", Duration::from_secs(30));
     std::thread::sleep(Duration::from_secs(1));
     let r = py.run(&["call", &p, "/formation/stop"], Duration::from_secs(30));
@@ -309,20 +381,30 @@ fn a_ros2_lab_sees_drives_stops_and_resumes_the_formation() {
         .map(|r| r.t + emu0)
         .fold(f64::NEG_INFINITY, f64::max);
     let stopped_in = last_moving - asked;
-    eprintln!("/formation/stop: wheels 0 {:.0} ms after the call", stopped_in * 1e3);
+    eprintln!(
+        "/formation/stop: wheels 0 {:.0} ms after the call",
+        stopped_in * 1e3
+    );
     assert!(stopped_in <= 0.3, "{stopped_in} s");
-    assert!(stopped_in > -0.5, "it was not moving when stopped ({stopped_in} s)");
+    assert!(
+        stopped_in > -0.5,
+        "it was not moving when stopped ({stopped_in} s)"
+    );
     let r = py.run(&["call", &p, "/formation/resume"], Duration::from_secs(30));
     assert_eq!(r["success"], true, "{r}");
     wait_status(&py, &p, &dir, "running", Duration::from_secs(30));
     wait_status(&py, &p, &dir, "parked", Duration::from_secs(60));
     let truth = read_truth(&out.join("truth.csv"));
     let front = truth.iter().rev().find(|t| t.robot == 1).unwrap();
-    let miss = (front.x - 2.0).hypot(front.y - 2.4);
+    let miss = (front.x - 3.5).hypot(front.y - 2.4);
     eprintln!("resumed: front agent {:.1} cm from the goal", miss * 100.0);
     assert!(miss <= 0.05, "{miss} m");
     let (_, c) = status(&py, &p, &dir);
-    assert_eq!((&c["goals_taken"], &c["stops"], &c["resumes"]), (&"2".into(), &"1".into(), &"1".into()), "{c}");
+    assert_eq!(
+        (&c["goals_taken"], &c["stops"], &c["resumes"]),
+        (&"2".into(), &"1".into(), &"1".into()),
+        "{c}"
+    );
 
     // 5. Every token seen, and withdrawn when the demo ends (Ctrl-C).
     let want = expected_tokens(&zid, &[1, 2, 3]);
@@ -331,9 +413,18 @@ fn a_ros2_lab_sees_drives_stops_and_resumes_the_formation() {
         assert!(ev.contains(&("put".into(), t.clone())), "{t} not declared");
     }
     station::signal(demo.0.id() as i32, 2);
-    wait_for(Duration::from_secs(60), "tokens withdrawn after Ctrl-C", || {
-        let ev = token_events(&tokens_file);
-        want.iter().all(|t| ev.contains(&("delete".into(), t.clone())))
-    });
-    let _ = common::wait_bounded(&mut demo.0, Duration::from_secs(60), "the demo after Ctrl-C");
+    wait_for(
+        Duration::from_secs(60),
+        "tokens withdrawn after Ctrl-C",
+        || {
+            let ev = token_events(&tokens_file);
+            want.iter()
+                .all(|t| ev.contains(&("delete".into(), t.clone())))
+        },
+    );
+    let _ = common::wait_bounded(
+        &mut demo.0,
+        Duration::from_secs(60),
+        "the demo after Ctrl-C",
+    );
 }

@@ -55,7 +55,8 @@ pub fn session_config(a: &SessionArgs, env: &Env) -> Result<zenoh::Config, Strin
                 ("listen/endpoints", "[\"tcp/localhost:0\"]"),
                 ("scouting/multicast/enabled", "false"),
             ] {
-                c.insert_json5(k, v).map_err(|e| format!("zenoh config {k}: {e}"))?;
+                c.insert_json5(k, v)
+                    .map_err(|e| format!("zenoh config {k}: {e}"))?;
             }
             c
         }
@@ -125,7 +126,9 @@ mod tests {
         assert_eq!(get(&c, "mode"), "\"client\"");
         assert!(get(&c, "connect/endpoints").contains("tcp/127.0.0.1:7500"));
         let env = Env {
-            config_override: Some("mode=\"peer\"; connect/endpoints=[\"tcp/10.0.0.2:7447\"]".into()),
+            config_override: Some(
+                "mode=\"peer\"; connect/endpoints=[\"tcp/10.0.0.2:7447\"]".into(),
+            ),
             ..Default::default()
         };
         let c = session_config(&a, &env).unwrap();

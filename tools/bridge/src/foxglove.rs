@@ -166,7 +166,9 @@ pub struct Server {
 impl Server {
     pub fn start(addr: SocketAddr, f: &Formation, stop: Arc<AtomicBool>) -> Result<Server, String> {
         let l = TcpListener::bind(addr).map_err(|e| format!("--foxglove {addr}: {e}"))?;
-        let addr = l.local_addr().map_err(|e| format!("--foxglove {addr}: {e}"))?;
+        let addr = l
+            .local_addr()
+            .map_err(|e| format!("--foxglove {addr}: {e}"))?;
         l.set_nonblocking(true)
             .map_err(|e| format!("--foxglove {addr}: {e}"))?;
         let hub = Arc::new(Hub::new(f));
@@ -193,7 +195,10 @@ impl Server {
 
 /// The handshake: accept only a client that offers `foxglove.websocket.v1`, and say so.
 #[allow(clippy::result_large_err)]
-fn choose(req: &Request, mut resp: Response) -> Result<Response, tungstenite::handshake::server::ErrorResponse> {
+fn choose(
+    req: &Request,
+    mut resp: Response,
+) -> Result<Response, tungstenite::handshake::server::ErrorResponse> {
     let offered = req
         .headers()
         .get_all("Sec-WebSocket-Protocol")
@@ -248,7 +253,9 @@ fn serve(s: TcpStream, hub: Arc<Hub>, stop: Arc<AtomicBool>) {
     let Ok(mut ws) = tungstenite::accept_hdr(s, choose) else {
         return;
     };
-    let _ = ws.get_ref().set_read_timeout(Some(Duration::from_millis(20)));
+    let _ = ws
+        .get_ref()
+        .set_read_timeout(Some(Duration::from_millis(20)));
     let info = serde_json::json!({
         "op": "serverInfo", "name": "spfc-bridge", "capabilities": [],
         "supportedEncodings": [], "metadata": {},

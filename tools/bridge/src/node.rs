@@ -96,7 +96,13 @@ impl Pub {
             source_timestamp_ns: spfc_hal::clock::unix_ns() as i64,
             gid: self.gid,
         };
-        if self.p.put(payload).attachment(a.encode().to_vec()).wait().is_ok() {
+        if self
+            .p
+            .put(payload)
+            .attachment(a.encode().to_vec())
+            .wait()
+            .is_ok()
+        {
             counters.published.fetch_add(1, Ordering::Relaxed);
         }
     }
@@ -111,7 +117,13 @@ struct Graph {
 }
 
 impl Graph {
-    fn endpoint(&mut self, kind: Kind, topic: &str, t: &RosType, qos: &Qos) -> Result<(String, [u8; 16]), String> {
+    fn endpoint(
+        &mut self,
+        kind: Kind,
+        topic: &str,
+        t: &RosType,
+        qos: &Qos,
+    ) -> Result<(String, [u8; 16]), String> {
         self.next_id += 1;
         let token = self.node.endpoint_token(self.next_id, kind, topic, t, qos);
         let tok = self
@@ -219,7 +231,10 @@ impl Running {
     }
 }
 
-fn spawn(name: &str, f: impl FnOnce() + Send + 'static) -> Result<std::thread::JoinHandle<()>, String> {
+fn spawn(
+    name: &str,
+    f: impl FnOnce() + Send + 'static,
+) -> Result<std::thread::JoinHandle<()>, String> {
     std::thread::Builder::new()
         .name(name.into())
         .spawn(f)
@@ -294,7 +309,15 @@ pub fn start(o: Options) -> Result<Running, String> {
 
     // Goals: checked in Zenoh's callback, planned and sent by the worker.
     let (goal_tx, goal_rx) = mpsc::sync_channel::<Goal>(4);
-    let (goal_key, _) = g.endpoint(Kind::Subscription, "/goal_pose", &rmw::POSE_STAMPED, &Qos { best_effort: false, depth: 5 })?;
+    let (goal_key, _) = g.endpoint(
+        Kind::Subscription,
+        "/goal_pose",
+        &rmw::POSE_STAMPED,
+        &Qos {
+            best_effort: false,
+            depth: 5,
+        },
+    )?;
     let c = counters.clone();
     let goal_sub = session
         .declare_subscriber(goal_key.clone())
@@ -313,9 +336,17 @@ pub fn start(o: Options) -> Result<Running, String> {
         .map_err(|e| format!("subscriber {goal_key}: {e}"))?;
 
     let mut keep: Vec<Box<dyn std::any::Any + Send>> = vec![Box::new(goal_sub)];
-    for (name, cmd) in [("/formation/stop", Command::StopAll), ("/formation/resume", Command::Resume)] {
+    for (name, cmd) in [
+        ("/formation/stop", Command::StopAll),
+        ("/formation/resume", Command::Resume),
+    ] {
         let (key, gid) = g.endpoint(Kind::ServiceServer, name, &rmw::TRIGGER, &Qos::SERVICE)?;
-        let (f, st, l, c) = (formation.clone(), station.clone(), live.clone(), counters.clone());
+        let (f, st, l, c) = (
+            formation.clone(),
+            station.clone(),
+            live.clone(),
+            counters.clone(),
+        );
         let q = session
             .declare_queryable(key.clone())
             .complete(true)
@@ -383,7 +414,14 @@ pub fn start(o: Options) -> Result<Running, String> {
                 };
                 let pose = Pose::planar(p[0], p[1], p[2]);
                 let header = Header::at(ns, MAP);
-                r.pose.put(PoseStamped { header: header.clone(), pose }.encode(), &c);
+                r.pose.put(
+                    PoseStamped {
+                        header: header.clone(),
+                        pose,
+                    }
+                    .encode(),
+                    &c,
+                );
                 let (linear, angular) = match r.last {
                     Some((q, t0)) if at > t0 => {
                         let dt = (at - t0).as_secs_f64();
@@ -393,7 +431,10 @@ pub fn start(o: Options) -> Result<Running, String> {
                             .rem_euclid(std::f64::consts::TAU)
                             - std::f64::consts::PI;
                         // The twist in the child frame (REP 105 / nav_msgs/Odometry).
-                        ([cs * dx + sn * dy, -sn * dx + cs * dy, 0.0], [0.0, 0.0, dth / dt])
+                        (
+                            [cs * dx + sn * dy, -sn * dx + cs * dy, 0.0],
+                            [0.0, 0.0, dth / dt],
+                        )
                     }
                     _ => ([0.0; 3], [0.0; 3]),
                 };
@@ -465,7 +506,13 @@ pub fn start(o: Options) -> Result<Running, String> {
         }
     })?);
 
-    let (f, st, l, s, c) = (formation.clone(), station.clone(), live.clone(), stop.clone(), counters.clone());
+    let (f, st, l, s, c) = (
+        formation.clone(),
+        station.clone(),
+        live.clone(),
+        stop.clone(),
+        counters.clone(),
+    );
     threads.push(spawn("bridge-goals", move || {
         while !s.load(Ordering::Relaxed) {
             let Ok(goal) = goal_rx.recv_timeout(Duration::from_millis(200)) else {

@@ -266,7 +266,13 @@ mod tests {
             "@ros2_lv/0/1f97aa00000000000000000000005667/0/0/NN/%/%robot1/sdk_talker"
         );
         assert_eq!(
-            node().endpoint_token(0, Kind::Publisher, "/robot1/pose", &POSE_STAMPED, &Qos::DEFAULT),
+            node().endpoint_token(
+                0,
+                Kind::Publisher,
+                "/robot1/pose",
+                &POSE_STAMPED,
+                &Qos::DEFAULT
+            ),
             "@ros2_lv/0/1f97aa00000000000000000000005667/0/0/MP/%/%robot1/sdk_talker/\
              %robot1%pose/geometry_msgs::msg::dds_::PoseStamped_/\
              RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8/::,10:,:,:,,"
@@ -276,10 +282,21 @@ mod tests {
             name: "formation_bridge".into(),
             ..node()
         };
-        assert!(root.token().ends_with("/NN/%/%/formation_bridge"), "{}", root.token());
+        assert!(
+            root.token().ends_with("/NN/%/%/formation_bridge"),
+            "{}",
+            root.token()
+        );
         // design.md's QoS examples.
         assert_eq!(Qos::SENSOR.keyexpr(), "2::,5:,:,:,,");
-        assert_eq!(Qos { best_effort: false, depth: 42 }.keyexpr(), "::,:,:,:,,");
+        assert_eq!(
+            Qos {
+                best_effort: false,
+                depth: 42
+            }
+            .keyexpr(),
+            "::,:,:,:,,"
+        );
     }
 
     #[test]

@@ -30,8 +30,19 @@ fn text(v: &Value) -> String {
 /// The agents of the station's JSON view (`Live::to_json`), one status each.
 pub fn agents(j: &Value) -> Vec<Status> {
     const KEYS: [&str; 13] = [
-        "x", "y", "theta", "s", "sdot", "e_y", "heard", "lost", "pose_age", "message_age",
-        "on_plan", "stop_ack", "battery_v",
+        "x",
+        "y",
+        "theta",
+        "s",
+        "sdot",
+        "e_y",
+        "heard",
+        "lost",
+        "pose_age",
+        "message_age",
+        "on_plan",
+        "stop_ack",
+        "battery_v",
     ];
     j["agents"]
         .as_array()

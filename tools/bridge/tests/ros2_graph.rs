@@ -15,7 +15,12 @@ use std::time::Duration;
 
 const BRIDGE: &str = env!("CARGO_BIN_EXE_spfc-bridge");
 
-fn start_bridge(dir: &Path, formation: &Path, router: u16, key: bool) -> (Reaped, serde_json::Value) {
+fn start_bridge(
+    dir: &Path,
+    formation: &Path,
+    router: u16,
+    key: bool,
+) -> (Reaped, serde_json::Value) {
     let info = dir.join("bridge.json");
     let _ = std::fs::remove_file(&info);
     let mut cmd = Command::new(BRIDGE);
@@ -99,39 +104,75 @@ fn a_ros_graph_sees_the_node_its_samples_its_services_and_its_exit() {
     assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "{seqs:?}");
 
     // 3. The SDK decodes the status; a Trigger without the station key is answered "refused".
-    let got = py.run(&["listen", &p, "2.0", "1", &dir.join("l.json").display().to_string()],
-        Duration::from_secs(40));
+    let got = py.run(
+        &[
+            "listen",
+            &p,
+            "2.0",
+            "1",
+            &dir.join("l.json").display().to_string(),
+        ],
+        Duration::from_secs(40),
+    );
     assert!(got["/formation/status"].as_u64().unwrap_or(0) >= 2, "{got}");
     let l: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("l.json")).unwrap()).unwrap();
     let st = &l["/formation/status"][0]["status"];
-    let names: Vec<&str> = st.as_array().unwrap().iter().map(|s| s["name"].as_str().unwrap()).collect();
+    let names: Vec<&str> = st
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["name"].as_str().unwrap())
+        .collect();
     assert_eq!(
         names,
-        ["formation: robot1", "formation: robot2", "formation: robot3", "formation_bridge: bridge"]
+        [
+            "formation: robot1",
+            "formation: robot2",
+            "formation: robot3",
+            "formation_bridge: bridge"
+        ]
     );
     // No state message heard yet: STALE (3), "unknown".
     assert_eq!(st[0]["level"], 3);
     assert_eq!(st[0]["message"], "unknown");
     let r = py.run(&["call", &p, "/formation/stop"], Duration::from_secs(30));
     assert_eq!(r["success"], false, "{r}");
-    assert!(r["message"].as_str().unwrap().contains("no station key"), "{r}");
+    assert!(
+        r["message"].as_str().unwrap().contains("no station key"),
+        "{r}"
+    );
 
     // 4. Bad goals: refused and counted, each by its reason.
     py.run(&["bad", &p], Duration::from_secs(30));
     std::thread::sleep(Duration::from_millis(700));
-    py.run(&["listen", &p, "1.2", "1", &dir.join("l.json").display().to_string()],
-        Duration::from_secs(40));
+    py.run(
+        &[
+            "listen",
+            &p,
+            "1.2",
+            "1",
+            &dir.join("l.json").display().to_string(),
+        ],
+        Duration::from_secs(40),
+    );
     let l: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("l.json")).unwrap()).unwrap();
-    let counters = &l["/formation/status"].as_array().unwrap().last().unwrap()["status"][3]["values"];
+    let counters =
+        &l["/formation/status"].as_array().unwrap().last().unwrap()["status"][3]["values"];
     eprintln!("bridge counters after the bad goals: {counters}");
-    assert_eq!(counters["refused_cdr"], "2", "truncated, big-endian: {counters}");
+    assert_eq!(
+        counters["refused_cdr"], "2",
+        "truncated, big-endian: {counters}"
+    );
     assert_eq!(counters["refused_value"], "1", "NaN: {counters}");
     assert_eq!(counters["refused_frame"], "1", "odom: {counters}");
     assert_eq!(counters["refused_attachment"], "1", "{counters}");
     assert_eq!(counters["goals_taken"], "0", "{counters}");
-    assert_eq!(counters["refused_requests"], "1", "the stop without a key: {counters}");
+    assert_eq!(
+        counters["refused_requests"], "1",
+        "the stop without a key: {counters}"
+    );
 
     // 5. SIGINT: every token withdrawn.
     signal(bridge.0.id(), 2);
@@ -139,7 +180,8 @@ fn a_ros_graph_sees_the_node_its_samples_its_services_and_its_exit() {
     assert!(st.success(), "{st}");
     wait_for(Duration::from_secs(5), "tokens withdrawn on exit", || {
         let ev = token_events(&tokens_file);
-        want.iter().all(|t| ev.contains(&("delete".into(), t.clone())))
+        want.iter()
+            .all(|t| ev.contains(&("delete".into(), t.clone())))
     });
 
     // 6. With the station key; SIGKILL: the router sees the session go, the tokens with it.
@@ -153,10 +195,15 @@ fn a_ros_graph_sees_the_node_its_samples_its_services_and_its_exit() {
     let r = py.run(&["call", &p, "/formation/stop"], Duration::from_secs(30));
     assert_eq!(r["success"], true, "{r}");
     signal(bridge.0.id(), 9);
-    wait_for(Duration::from_secs(10), "tokens withdrawn on SIGKILL", || {
-        let ev = token_events(&tokens_file);
-        want.iter().all(|t| ev.contains(&("delete".into(), t.clone())))
-    });
+    wait_for(
+        Duration::from_secs(10),
+        "tokens withdrawn on SIGKILL",
+        || {
+            let ev = token_events(&tokens_file);
+            want.iter()
+                .all(|t| ev.contains(&("delete".into(), t.clone())))
+        },
+    );
     drop(bridge);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -167,7 +214,10 @@ fn common_wait(b: &mut Reaped) -> std::process::ExitStatus {
         if let Some(st) = b.0.try_wait().unwrap() {
             return st;
         }
-        assert!(t0.elapsed() < Duration::from_secs(10), "the bridge did not exit on SIGINT");
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "the bridge did not exit on SIGINT"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
 }

@@ -97,9 +97,11 @@ pub fn launch(s: &Scenario, o: &DemoOptions, out: &Path) -> Result<Launched, Str
     };
     setup::write_formation(s, &ports, out).map_err(|e| format!("formation: {e}"))?;
     if o.station.is_some() && o.bridge.is_some() {
-        return Err("--station and --bridge: the bridge takes the station's place (the agents' \
+        return Err(
+            "--station and --bridge: the bridge takes the station's place (the agents' \
                     state address); run one of them"
-            .into());
+                .into(),
+        );
     }
     if o.bridge.is_some() && o.netns.is_some() {
         return Err("--bridge runs on loopback only (not with --netns)".into());

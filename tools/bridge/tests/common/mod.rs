@@ -58,8 +58,7 @@ pub fn python() -> Option<Py> {
     static CACHE: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
     let cache = CACHE
         .get_or_init(|| {
-            let cache =
-                std::env::temp_dir().join(format!("spfc-sdk-cache-{}", std::process::id()));
+            let cache = std::env::temp_dir().join(format!("spfc-sdk-cache-{}", std::process::id()));
             let st = Command::new(&p)
                 .arg(here.join("msgdefs.py"))
                 .arg(&cache)
@@ -101,16 +100,34 @@ impl Py {
             if let Some(st) = child.0.try_wait().unwrap() {
                 break st;
             }
-            assert!(t0.elapsed() < limit, "ros2_client {args:?}: no end within {limit:?}");
+            assert!(
+                t0.elapsed() < limit,
+                "ros2_client {args:?}: no end within {limit:?}"
+            );
             std::thread::sleep(Duration::from_millis(20));
         };
         let mut out = String::new();
         let mut err = String::new();
         use std::io::Read;
-        child.0.stdout.take().unwrap().read_to_string(&mut out).unwrap();
-        child.0.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+        child
+            .0
+            .stdout
+            .take()
+            .unwrap()
+            .read_to_string(&mut out)
+            .unwrap();
+        child
+            .0
+            .stderr
+            .take()
+            .unwrap()
+            .read_to_string(&mut err)
+            .unwrap();
         assert!(st.success(), "ros2_client {args:?}: {st}\n{err}");
-        let last = out.lines().last().unwrap_or_else(|| panic!("{args:?}: no output\n{err}"));
+        let last = out
+            .lines()
+            .last()
+            .unwrap_or_else(|| panic!("{args:?}: no output\n{err}"));
         serde_json::from_str(last).unwrap_or_else(|e| panic!("{args:?}: {e}: {last}"))
     }
 

@@ -1,12 +1,14 @@
 // Foxglove live, read by Foxglove's own client library (npm @foxglove/ws-protocol, over the
 // `ws` WebSocket): connect, take serverInfo and advertise, subscribe to every channel, decode
-// each message as the JSON its channel says, and print one JSON line when SECONDS are up:
+// each message as the JSON its channel says, and write one JSON object when SECONDS are up:
 // {"serverInfo": …, "channels": [...], "messages": {topic: [{"t": ns, "recv": ns, "data": …}]}}.
-// Usage: node foxglove_client.cjs ws://HOST:PORT SECONDS
+// Usage: node foxglove_client.cjs ws://HOST:PORT SECONDS OUT (the JSON goes to the file OUT:
+// process.exit would cut a large write to a pipe).
 const { FoxgloveClient } = require("@foxglove/ws-protocol");
 const WebSocket = require("ws");
 
-const [url, seconds] = [process.argv[2], Number(process.argv[3])];
+const fs = require("fs");
+const [url, seconds, file] = [process.argv[2], Number(process.argv[3]), process.argv[4]];
 const ws = new WebSocket(url, [FoxgloveClient.SUPPORTED_SUBPROTOCOL]);
 const client = new FoxgloveClient({ ws });
 const out = { serverInfo: null, protocol: null, channels: [], messages: {} };
@@ -31,6 +33,6 @@ client.on("message", ({ subscriptionId, timestamp, data }) => {
 });
 client.on("error", (e) => { console.error(`foxglove client: ${e}`); });
 setTimeout(() => {
-  console.log(JSON.stringify(out));
+  fs.writeFileSync(file, JSON.stringify(out));
   process.exit(0);
 }, seconds * 1000);
