@@ -56,7 +56,7 @@ pub struct Args {
     /// Also run the lab station and serve its page at IP:PORT (prints the URL and token).
     #[arg(long, value_name = "IP:PORT")]
     pub station: Option<std::net::SocketAddr>,
-    /// Also run spfc-bridge in the station's place, its Zenoh session connected to ENDPOINT
+    /// Also run spfc-bridge in the station's place, connected over Zenoh to ENDPOINT
     /// (a ROS 2 lab's router, e.g. tcp/127.0.0.1:7447): ROS 2 sees the formation, sends goals
     /// and stops it (docs/guide/ros2.md).
     #[arg(long, value_name = "ENDPOINT", conflicts_with = "station")]
