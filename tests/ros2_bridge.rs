@@ -365,8 +365,10 @@ fn a_ros2_lab_sees_drives_stops_and_resumes_the_formation() {
         "{end}"
     );
 
-    // 4. Stop while it drives to the next goal: every wheel command 0 within 0.3 s; resume.
-    py.run(&["goal", &p, "3.5", "2.4", "90"], Duration::from_secs(30));
+    // 4. Stop while it drives to the next goal (3.35 m on: ~17 s of driving, so the stop
+    // comes mid-way however slowly the clients start): every wheel command 0 within 0.3 s;
+    // resume, and it drives on to the goal.
+    py.run(&["goal", &p, "3.5", "4.4", "90"], Duration::from_secs(30));
     wait_status(&py, &p, &dir, "running", Duration::from_secs(30));
     std::thread::sleep(Duration::from_secs(1));
     let r = py.run(&["call", &p, "/formation/stop"], Duration::from_secs(30));
@@ -392,11 +394,16 @@ fn a_ros2_lab_sees_drives_stops_and_resumes_the_formation() {
     );
     let r = py.run(&["call", &p, "/formation/resume"], Duration::from_secs(30));
     assert_eq!(r["success"], true, "{r}");
-    wait_status(&py, &p, &dir, "running", Duration::from_secs(30));
+    let resumed = r["t_sent"].as_f64().unwrap();
     wait_status(&py, &p, &dir, "parked", Duration::from_secs(60));
     let truth = read_truth(&out.join("truth.csv"));
+    let drove = truth
+        .iter()
+        .filter(|r| r.t + emu0 > resumed && r.cmd != [0.0, 0.0])
+        .count();
+    assert!(drove > 100, "{drove} truth rows driving after the resume");
     let front = truth.iter().rev().find(|t| t.robot == 1).unwrap();
-    let miss = (front.x - 3.5).hypot(front.y - 2.4);
+    let miss = (front.x - 3.5).hypot(front.y - 4.4);
     eprintln!("resumed: front agent {:.1} cm from the goal", miss * 100.0);
     assert!(miss <= 0.05, "{miss} m");
     let (_, c) = status(&py, &p, &dir);
