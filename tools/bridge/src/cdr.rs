@@ -269,7 +269,7 @@ impl PoseStamped {
     }
 }
 
-/// `nav_msgs/msg/Odometry`: header, child_frame_id, pose with covariance (float64[36]), twist
+/// `nav_msgs/msg/Odometry`: header, child_frame_id, pose with covariance (`float64[36]`), twist
 /// (linear xyz, angular xyz) with covariance.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Odometry {
