@@ -45,6 +45,16 @@ pub struct DemoOptions {
     pub station: Option<std::net::SocketAddr>,
     /// Keep the lab running after the path (until Ctrl-C), so goals can be set from the page.
     pub hold: bool,
+    /// Also run `spfc-bridge` (the lab's ROS 2 face) in the station's place.
+    pub bridge: Option<BridgeOptions>,
+}
+
+/// `spfc demo --bridge`: the Zenoh endpoint of the ROS 2 lab's router, and where Foxglove
+/// live is served (if anywhere).
+#[derive(Debug, Clone)]
+pub struct BridgeOptions {
+    pub connect: String,
+    pub foxglove: Option<std::net::SocketAddr>,
 }
 
 struct Procs(Vec<Child>);
@@ -123,6 +133,9 @@ pub fn run(s: &Scenario, o: &DemoOptions, stop: Arc<AtomicBool>) -> Result<Outco
     let watched = watch::watch(s, o, out, &mut lab, &stop)?;
     if let Some(r) = lab.station.take() {
         r.shutdown();
+    }
+    if let Some(b) = lab.bridge.take() {
+        launch::stop_bridge(b);
     }
     // A run that did not happen as planned says so, with the evidence, before anything else.
     let interrupted = stop.load(Ordering::Relaxed);
