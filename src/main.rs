@@ -38,6 +38,9 @@ enum Command {
     Check(cli::check::Args),
     /// Is this computer ready to run this agent? One line per check, with the fix.
     Doctor(cli::doctor::Args),
+    /// Fit one robot's wheel model (gains, lag, acceleration, wheel base) from a short drive
+    /// seen by Motive: the agent file's `[model]` section.
+    Identify(cli::identify::Args),
     /// Run a formation scenario in real time on the emulated lab (default: the triangle).
     Demo(cli::demo::Args),
     /// The thesis-vs-spfc table from demo/sim output folders.
@@ -70,6 +73,7 @@ fn main() -> ExitCode {
         Command::Lab(a) => cli::lab::run(a),
         Command::Check(a) => cli::check::run(a),
         Command::Doctor(a) => cli::doctor::run(a),
+        Command::Identify(a) => cli::identify::run(a),
         Command::Demo(a) => cli::demo::run(a),
         Command::Results(a) => cli::results::run(a),
         Command::Sweep(a) => cli::sweep::run(a),

@@ -11,7 +11,7 @@
 //! the serial permissions and real-time limits it reports are this process's.
 
 mod clock;
-mod drive;
+pub(crate) mod drive;
 mod files;
 mod limits;
 mod mocap;
@@ -205,7 +205,7 @@ pub fn diagnose(file: &Path, wait: Duration) -> Vec<Check> {
 }
 
 /// The agent file, its path and its formation, validated as `spfc run` does.
-fn load(file: &Path) -> Result<AgentConfig, String> {
+pub(crate) fn load(file: &Path) -> Result<AgentConfig, String> {
     let cfg = config::load(file).map_err(|e| e.to_string())?;
     let path = config::build_path(&cfg).map_err(|e| e.to_string())?;
     let formation = config::load_formation(&cfg, path.as_ref()).map_err(|e| e.to_string())?;

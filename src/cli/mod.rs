@@ -6,6 +6,7 @@ pub mod demo;
 pub mod doctor;
 pub mod footprint;
 pub mod guard;
+pub mod identify;
 pub mod lab;
 pub mod metrics;
 pub mod mocap;

@@ -11,8 +11,8 @@
 //! parameters out.
 //!
 //! [`Fit::model_toml`] writes the agent file's `[model]` section, which the executive's wheel
-//! mapping, latency prediction and MPC take (docs/reference/agent-file.md). Not here yet:
-//! driving the excitation on a real robot (`spfc identify`).
+//! mapping, latency prediction and MPC take (docs/reference/agent-file.md). `spfc identify`
+//! drives [`excitation`] on a robot and fits its records here.
 
 /// The wheel model of one robot.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -354,25 +354,30 @@ pub fn judge(
     Verdict { findings, figures }
 }
 
+/// One pose of the agent's body as it arrived: (arrival, position, orientation).
+pub(crate) type Tracked = (Instant, [f64; 3], [f64; 4]);
+
 /// The latest frame's tracked bodies, shared by the mocap thread.
 #[derive(Default)]
-struct Latest {
+pub(crate) struct Latest {
     /// Tracked bodies of the latest frame: id → (position, orientation).
     bodies: Vec<(i32, [f64; 3], [f64; 4])>,
     frames: u64,
     /// When this agent's body was last tracked.
     body_seen: Option<Instant>,
     error: Option<String>,
+    /// Every pose of this agent's body with its arrival, kept while `Some` (`spfc identify`).
+    pub(crate) track: Option<Vec<Tracked>>,
 }
 
-struct Mocap {
+pub(crate) struct Mocap {
     latest: Arc<Mutex<Latest>>,
     quit: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
 impl Mocap {
-    fn start(mut client: Client) -> Mocap {
+    pub(crate) fn start(mut client: Client) -> Mocap {
         let latest = Arc::new(Mutex::new(Latest::default()));
         let quit = Arc::new(AtomicBool::new(false));
         let body = client.settings().body_id;
@@ -396,8 +401,12 @@ impl Mocap {
                 let mut g = l.lock().unwrap_or_else(|e| e.into_inner());
                 match r {
                     Ok(bodies) => {
-                        if bodies.iter().any(|b| b.0 == body) {
-                            g.body_seen = Some(Instant::now());
+                        if let Some((_, p, q)) = bodies.iter().find(|b| b.0 == body) {
+                            let now = Instant::now();
+                            g.body_seen = Some(now);
+                            if let Some(t) = g.track.as_mut() {
+                                t.push((now, *p, *q));
+                            }
                         }
                         g.bodies = bodies;
                         g.frames += 1;
@@ -417,7 +426,7 @@ impl Mocap {
         }
     }
 
-    fn lock(&self) -> std::sync::MutexGuard<'_, Latest> {
+    pub(crate) fn lock(&self) -> std::sync::MutexGuard<'_, Latest> {
         self.latest.lock().unwrap_or_else(|e| e.into_inner())
     }
 }
@@ -432,12 +441,12 @@ impl Drop for Mocap {
 }
 
 /// Why a leg was cut short (the wheels are stopped by the caller).
-type Abort = String;
+pub(crate) type Abort = String;
 
 /// The station's stop-all, heard on this agent's formation address: a datagram signed with
 /// the formation's station key (`spfc_wire::command`), issued within the command window
 /// (`spfc_core::formation::operator`). Its number is not checked: a stop is always safe.
-struct StopAll {
+pub(crate) struct StopAll {
     sock: std::net::UdpSocket,
     key: spfc_wire::OperatorKey,
     window_ns: u64,
@@ -446,7 +455,10 @@ struct StopAll {
 
 impl StopAll {
     /// Bound to `agent`'s address in `f`; `Err` says why it cannot be heard.
-    fn listen(f: &spfc_core::formation::Formation, agent: u32) -> Result<StopAll, String> {
+    pub(crate) fn listen(
+        f: &spfc_core::formation::Formation,
+        agent: u32,
+    ) -> Result<StopAll, String> {
         let m = f
             .member(agent)
             .ok_or_else(|| format!("agent {agent} is not in the formation"))?;
@@ -477,19 +489,21 @@ impl StopAll {
     }
 }
 
-struct Drive<'a, B: Base> {
-    robot: &'a mut B,
-    mocap: &'a Mocap,
-    stop: &'a AtomicBool,
-    stop_all: Option<&'a mut StopAll>,
-    body: i32,
-    origin: [f64; 3],
-    last: BaseState,
+pub(crate) struct Drive<'a, B: Base> {
+    pub(crate) robot: &'a mut B,
+    pub(crate) mocap: &'a Mocap,
+    pub(crate) stop: &'a AtomicBool,
+    pub(crate) stop_all: Option<&'a mut StopAll>,
+    pub(crate) body: i32,
+    pub(crate) origin: [f64; 3],
+    pub(crate) last: BaseState,
+    /// Farthest the body may go from `origin` (m) before the drive stops.
+    pub(crate) limit_m: f64,
 }
 
 impl<B: Base> Drive<'_, B> {
     /// One 10 ms step at (v, w): poll, the stop conditions, the command.
-    fn step(&mut self, v: f64, w: f64) -> Result<(), Abort> {
+    pub(crate) fn step(&mut self, v: f64, w: f64) -> Result<(), Abort> {
         if self.stop.load(Ordering::Relaxed) {
             return Err("interrupted (Ctrl-C or SIGTERM)".into());
         }
@@ -533,11 +547,11 @@ impl<B: Base> Drive<'_, B> {
                 ));
             }
             if let Some((_, p, _)) = m.bodies.iter().find(|b| b.0 == self.body)
-                && norm(sub(*p, self.origin)) > MAX_EXCURSION_M
+                && norm(sub(*p, self.origin)) > self.limit_m
             {
                 return Err(format!(
-                    "body {} moved more than {MAX_EXCURSION_M} m",
-                    self.body
+                    "body {} moved more than {} m from its start",
+                    self.body, self.limit_m
                 ));
             }
         }
@@ -733,6 +747,46 @@ pub(super) fn drive_check(cfg: &AgentConfig, stop: &AtomicBool) -> Check {
     }
 }
 
+impl<'a, B: Base> Drive<'a, B> {
+    /// A drive of `robot` as Motive tracks `body`, once it does (≤ 2 s), stopped when the body
+    /// gets farther than `limit_m` from where it is now.
+    pub(crate) fn new(
+        robot: &'a mut B,
+        mocap: &'a Mocap,
+        stop: &'a AtomicBool,
+        stop_all: Option<&'a mut StopAll>,
+        body: i32,
+        limit_m: f64,
+    ) -> Result<Drive<'a, B>, Abort> {
+        let origin = wait_tracked(mocap, stop, body)?;
+        let last = robot.poll().map_err(|e| format!("robot: {e}"))?;
+        Ok(Drive {
+            robot,
+            mocap,
+            stop,
+            stop_all,
+            body,
+            origin,
+            last,
+            limit_m,
+        })
+    }
+}
+
+/// Wait (≤ 2 s) for Motive to track `body` before anything moves; its position.
+fn wait_tracked(mocap: &Mocap, stop: &AtomicBool, body: i32) -> Result<[f64; 3], Abort> {
+    let t0 = Instant::now();
+    loop {
+        if let Some((_, p, _)) = mocap.lock().bodies.iter().find(|b| b.0 == body) {
+            return Ok(*p);
+        }
+        if t0.elapsed() > Duration::from_secs(2) || stop.load(Ordering::Relaxed) {
+            return Err(format!("Motive does not track body {body}"));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
 fn run_legs<B: Base>(
     robot: &mut B,
     mocap: &Mocap,
@@ -740,27 +794,7 @@ fn run_legs<B: Base>(
     stop_all: Option<&mut StopAll>,
     body: i32,
 ) -> Result<Observation, Abort> {
-    // Wait (≤ 2 s) for Motive to track the body before anything moves.
-    let t0 = Instant::now();
-    let origin = loop {
-        if let Some((_, p, _)) = mocap.lock().bodies.iter().find(|b| b.0 == body) {
-            break *p;
-        }
-        if t0.elapsed() > Duration::from_secs(2) || stop.load(Ordering::Relaxed) {
-            return Err(format!("Motive does not track body {body}"));
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    };
-    let last = robot.poll().map_err(|e| format!("robot: {e}"))?;
-    let mut d = Drive {
-        robot,
-        mocap,
-        stop,
-        stop_all,
-        body,
-        origin,
-        last,
-    };
+    let mut d = Drive::new(robot, mocap, stop, stop_all, body, MAX_EXCURSION_M)?;
     d.hold(Duration::from_millis(100))?;
     let start = d.still()?;
     let o0 = d.last;
