@@ -45,15 +45,16 @@ struct Args {
     /// Motive's command address (NatNet server).
     #[arg(long, value_name = "IP:PORT", default_value = "127.0.0.1:1510")]
     mocap: SocketAddrV4,
-    /// Local interface for the NatNet stream.
-    #[arg(long, default_value = "127.0.0.1")]
-    mocap_interface: Ipv4Addr,
-    /// NatNet multicast group.
-    #[arg(long, default_value = "239.255.42.99")]
-    mocap_group: Ipv4Addr,
-    /// NatNet data port.
-    #[arg(long, default_value_t = 1511)]
-    mocap_data_port: u16,
+    /// Local interface for the NatNet stream. Default: the address of the route to Motive.
+    #[arg(long)]
+    mocap_interface: Option<Ipv4Addr>,
+    /// NatNet multicast group. Default: multicast or unicast, group and port as Motive
+    /// announces them (NatNet ≥ 3).
+    #[arg(long)]
+    mocap_group: Option<Ipv4Addr>,
+    /// NatNet data port. Default: as Motive announces it (1511 with --mocap-group).
+    #[arg(long)]
+    mocap_data_port: Option<u16>,
     /// Also serve Foxglove's WebSocket protocol here (open ws://IP:PORT in Foxglove).
     #[arg(long, value_name = "IP:PORT")]
     foxglove: Option<SocketAddr>,
@@ -112,9 +113,16 @@ fn main() -> ExitCode {
         station,
         mocap: spfc_lab::station::mocap_settings(
             a.mocap,
-            a.mocap_interface,
-            a.mocap_group,
-            a.mocap_data_port,
+            a.mocap_interface.unwrap_or(Ipv4Addr::UNSPECIFIED),
+            match a.mocap_group {
+                Some(group) => spfc_hal::natnet::Transport::Multicast {
+                    group,
+                    data_port: a.mocap_data_port.unwrap_or(1511),
+                },
+                None => spfc_hal::natnet::Transport::AsServer {
+                    data_port: a.mocap_data_port,
+                },
+            },
         ),
         zenoh,
         domain,

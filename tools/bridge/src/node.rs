@@ -365,10 +365,13 @@ pub fn start(o: Options) -> Result<Running, String> {
                         match cmd {
                             Command::StopAll => c.stops.fetch_add(1, Ordering::Relaxed),
                             Command::Resume => c.resumes.fetch_add(1, Ordering::Relaxed),
+                            // Not a service of this node: the station's own heartbeat.
+                            Command::Heartbeat => 0,
                         };
                         (true, match cmd {
                             Command::StopAll => "stop-all signed and sent to every agent".to_string(),
                             Command::Resume => "resume signed and sent to every agent".to_string(),
+                            Command::Heartbeat => "heartbeat signed and sent to every agent".to_string(),
                         })
                     }
                 };
