@@ -82,6 +82,15 @@ fn identify_recovers_a_worn_robot_inside_its_square() {
     assert!(out.status.success(), "{err}");
     assert!(took < 60.0, "identify took {took:.1} s");
     let text = std::fs::read_to_string(emu.dir.join("model.toml")).unwrap();
+    let png = std::fs::read(emu.dir.join("model.png")).unwrap();
+    assert!(
+        png.starts_with(b"\x89PNG") && png.len() > 10_000,
+        "{} bytes",
+        png.len()
+    );
+    if std::env::var_os("SPFC_IDENTIFY_PLOT").is_some() {
+        std::fs::copy(emu.dir.join("model.png"), "target/identify.png").unwrap();
+    }
     let t: toml::Table = text.parse().unwrap();
     let m = t["model"].as_table().unwrap();
     let f = |k: &str| m[k].as_float().unwrap();

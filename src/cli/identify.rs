@@ -27,7 +27,8 @@ pub struct Args {
     /// farther than half of it from where it started. The excitation needs 0.8 m at least.
     #[arg(long, value_name = "M", default_value_t = 1.5)]
     pub area: f64,
-    /// Write the `[model]` section to FILE (default: print it).
+    /// Write the `[model]` section to FILE (default: print it), and beside it FILE.png: the
+    /// measured path and the identified model's.
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
 }
@@ -166,6 +167,23 @@ fn identify_robot(
         fit.rms_position_m * 1e3,
         fit.rms_heading_rad.to_degrees()
     );
+    if let Some(out) = &a.out {
+        let png = out.with_extension("png");
+        let measured: Vec<(f64, f64)> = poses.iter().map(|p| (p.x, p.y)).collect();
+        let predicted: Vec<(f64, f64)> = identify::rollout(&m, &cmds, &poses)
+            .iter()
+            .map(|p| (p.x, p.y))
+            .collect();
+        let title = format!(
+            "spfc identify: body {body}, residuals {:.1} mm, {:.2}°",
+            fit.rms_position_m * 1e3,
+            fit.rms_heading_rad.to_degrees()
+        );
+        match spfc_lab::plots::write_identify(&png, &title, &measured, &predicted) {
+            Ok(f) => eprintln!("spfc identify: plot {}", f.display()),
+            Err(e) => eprintln!("spfc identify: no plot: {e}"),
+        }
+    }
     Ok(format!(
         "# spfc identify on {} (body {body}, {} poses, {} iterations)\n{}",
         a.config.display(),

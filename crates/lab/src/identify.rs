@@ -104,8 +104,8 @@ pub enum IdentifyError {
 
 /// The poses the model predicts at the pose samples' times: driven by the commands from the
 /// start, integrated every DT from the first pose, re-anchored on the measured pose every
-/// [`WINDOW_S`].
-fn rollout(m: &WheelModel, cmds: &[Command], poses: &[PoseSample]) -> Vec<PoseSample> {
+/// [`WINDOW_S`] (what the fit compares; `spfc identify` plots it beside the measured poses).
+pub fn rollout(m: &WheelModel, cmds: &[Command], poses: &[PoseSample]) -> Vec<PoseSample> {
     let alpha = if m.lag > 0.0 {
         1.0 - (-DT / m.lag).exp()
     } else {

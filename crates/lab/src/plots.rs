@@ -512,3 +512,45 @@ pub fn write_placement(
         Ok(())
     })
 }
+
+/// `spfc identify`'s plot: the robot's measured floor path (black) and the identified model's
+/// (red, re-anchored on the measured pose every second, as the fit compares them).
+pub fn write_identify(
+    file: &FsPath,
+    title: &str,
+    measured: &[(f64, f64)],
+    predicted: &[(f64, f64)],
+) -> Result<PathBuf, PlotError> {
+    if measured.is_empty() {
+        return Err(PlotError::Empty("no pose to plot"));
+    }
+    draw_file(file, |root| {
+        let pad = 0.1;
+        let (x0, x1) = bounds(measured.iter().chain(predicted).map(|p| p.0));
+        let (y0, y1) = bounds(measured.iter().chain(predicted).map(|p| p.1));
+        let ((x0, x1), (y0, y1)) = equal_scales(root, (x0 - pad, x1 + pad), (y0 - pad, y1 + pad));
+        let mut c = ChartBuilder::on(root)
+            .caption(title, (FAMILY, 20))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(55)
+            .build_cartesian_2d(x0..x1, y0..y1)?;
+        c.configure_mesh()
+            .x_desc("floor x (m)")
+            .y_desc("floor y (m)")
+            .label_style((FAMILY, 13))
+            .draw()?;
+        c.draw_series([PathElement::new(measured.to_vec(), BLACK.stroke_width(2))])?
+            .label("Motive")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(2)));
+        c.draw_series(predicted.iter().map(|p| Circle::new(*p, 1, RED.filled())))?
+            .label("identified model")
+            .legend(|(x, y)| Circle::new((x + 8, y), 3, RED.filled()));
+        c.configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font((FAMILY, 13))
+            .draw()?;
+        Ok(())
+    })
+}
