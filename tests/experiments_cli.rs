@@ -90,7 +90,7 @@ fn a_sweep_pairs_the_seeds_and_results_labels_what_differs() {
         .lines()
         .filter(|l| l.starts_with("| ") && l.contains(" | ") && !l.starts_with("| metric"))
         .collect();
-    assert_eq!(rows.len(), 7, "{table}");
+    assert_eq!(rows.len(), 9, "{table}");
     for r in &rows {
         let c: Vec<&str> = r.split('|').map(str::trim).collect();
         let (a, b, t): (usize, usize, usize) = (
@@ -105,7 +105,7 @@ fn a_sweep_pairs_the_seeds_and_results_labels_what_differs() {
         serde_json::from_str(&std::fs::read_to_string(sw.join("sweep.json")).unwrap()).unwrap();
     assert_eq!(j["runs"].as_array().unwrap().len(), 6);
     assert_eq!(j["interrupted"], false);
-    assert_eq!(j["table"].as_array().unwrap().len(), 7);
+    assert_eq!(j["table"].as_array().unwrap().len(), 9);
     assert!(std::fs::metadata(sw.join("sweep.png")).unwrap().len() > 10_000);
     // Both sides ran the same seeds: the same start, so the same forming time on seed 1
     // would be a coincidence only if w_ey did nothing; the settings say which is which.
