@@ -1,7 +1,7 @@
 //! `spfc check FILE…`: validate agent, formation and scenario files (the kind is detected from
 //! the file's top-level keys); one line per file, non-zero exit on any error. Formations and
 //! scenarios are also checked for robots that would touch ([`super::footprint`]). A folder is
-//! checked as a lab folder, all its files together ([`folder`]).
+//! checked as a lab folder, all its files together (`folder`).
 
 mod folder;
 

@@ -4,7 +4,7 @@
 //! base: [`spfc_lab::identify`]). The result is the agent file's `[model]` section, printed or
 //! written to FILE.
 //!
-//! Every step goes through the drive check's guarded step ([`super::doctor::drive::Drive`]):
+//! Every step goes through the drive check's guarded step (`doctor::drive::Drive`):
 //! Ctrl-C or SIGTERM, the station's stop-all, a bump, wheel drop or cliff, the robot leaving
 //! Safe mode, Motive silent for 0.5 s, or the robot leaving the area stop the wheels at once;
 //! the robot is left in Passive on every path.

@@ -28,7 +28,7 @@ pub struct InitArgs {
     /// The lab folder to write (created; an existing non-empty one needs --force).
     pub dir: PathBuf,
     /// A facts file (TOML: motive, station, formation, start, up_axis, multicast, model,
-    /// log_dir, keys, and one [[robot]] table per robot with id, address, serial). Flags
+    /// log_dir, keys, and one `[[robot]]` table per robot with id, address, serial). Flags
     /// override its keys; --robot flags replace its robots.
     #[arg(long, value_name = "FILE")]
     pub facts: Option<PathBuf>,
