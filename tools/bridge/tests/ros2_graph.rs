@@ -73,7 +73,11 @@ fn a_ros_graph_sees_the_node_its_samples_its_services_and_its_exit() {
     // 1. Exact token strings, put on declare.
     let (mut bridge, info) = start_bridge(&dir, &formation, port, false);
     let zid = info["zid"].as_str().unwrap().to_string();
-    assert_eq!(zid.len(), 32, "{zid}");
+    // Zenoh prints a session id as hex without its leading zeros (1 in 16 ids is 31 digits).
+    assert!(
+        (1..=32).contains(&zid.len()) && zid.bytes().all(|b| b.is_ascii_hexdigit()),
+        "{zid}"
+    );
     let want = expected_tokens(&zid, &[1, 2, 3]);
     wait_for(Duration::from_secs(10), "every token seen", || {
         let ev = token_events(&tokens_file);
