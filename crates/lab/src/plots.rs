@@ -146,6 +146,38 @@ fn panel(
 
 /// Widen the x or the y range so that a metre is as long on both axes of `area`'s plot (its
 /// label areas taken off, as [`xy`] and [`write_placement`] lay them out).
+/// A chart of the floor at equal scales (a ring is round, a heading true) over the x and y
+/// ranges widened by `pad` (m), with its title and axis names.
+fn floor_chart<'a, 'b>(
+    root: &'a Area<'b>,
+    title: &str,
+    x_desc: &str,
+    (x0, x1): (f64, f64),
+    (y0, y1): (f64, f64),
+    pad: f64,
+) -> Result<
+    ChartContext<
+        'a,
+        BitMapBackend<'b>,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    Box<dyn std::error::Error>,
+> {
+    let ((x0, x1), (y0, y1)) = equal_scales(root, (x0 - pad, x1 + pad), (y0 - pad, y1 + pad));
+    let mut c = ChartBuilder::on(root)
+        .caption(title, (FAMILY, 20))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(55)
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    c.configure_mesh()
+        .x_desc(x_desc)
+        .y_desc("floor y (m)")
+        .label_style((FAMILY, 13))
+        .draw()?;
+    Ok(c)
+}
+
 fn equal_scales(
     area: &Area,
     (x0, x1): (f64, f64),
@@ -472,19 +504,8 @@ pub fn write_placement(
         let pad = footprint + 0.3;
         let (x0, x1) = bounds(slots.iter().map(|s| s.x).chain([0.0]));
         let (y0, y1) = bounds(slots.iter().map(|s| s.y).chain([0.0]));
-        // Equal scales, so a ring is round and a heading true.
-        let ((x0, x1), (y0, y1)) = equal_scales(root, (x0 - pad, x1 + pad), (y0 - pad, y1 + pad));
-        let mut c = ChartBuilder::on(root)
-            .caption(title, (FAMILY, 20))
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(55)
-            .build_cartesian_2d(x0..x1, y0..y1)?;
-        c.configure_mesh()
-            .x_desc(format!("floor x (m)   [{axes}]"))
-            .y_desc("floor y (m)")
-            .label_style((FAMILY, 13))
-            .draw()?;
+        let x_desc = format!("floor x (m)   [{axes}]");
+        let mut c = floor_chart(root, title, &x_desc, (x0, x1), (y0, y1), pad)?;
         // The origin and the floor's axes, 0.5 m long.
         c.draw_series([
             PathElement::new(vec![(0.0, 0.0), (0.5, 0.0)], RED.stroke_width(2)),
@@ -528,18 +549,7 @@ pub fn write_identify(
         let pad = 0.1;
         let (x0, x1) = bounds(measured.iter().chain(predicted).map(|p| p.0));
         let (y0, y1) = bounds(measured.iter().chain(predicted).map(|p| p.1));
-        let ((x0, x1), (y0, y1)) = equal_scales(root, (x0 - pad, x1 + pad), (y0 - pad, y1 + pad));
-        let mut c = ChartBuilder::on(root)
-            .caption(title, (FAMILY, 20))
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(55)
-            .build_cartesian_2d(x0..x1, y0..y1)?;
-        c.configure_mesh()
-            .x_desc("floor x (m)")
-            .y_desc("floor y (m)")
-            .label_style((FAMILY, 13))
-            .draw()?;
+        let mut c = floor_chart(root, title, "floor x (m)", (x0, x1), (y0, y1), pad)?;
         c.draw_series([PathElement::new(measured.to_vec(), BLACK.stroke_width(2))])?
             .label("Motive")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(2)));
