@@ -73,6 +73,11 @@ pub struct KeygenArgs {
     /// Replace keys that are already there.
     #[arg(long)]
     pub force: bool,
+    /// Write only a stop key pair, NAME.key (secret) and NAME.pub, for a tool that may stop
+    /// the formation and nothing else (`spfc-bridge --stop-key`); list NAME.pub in the
+    /// formation's stop_keys.
+    #[arg(long, value_name = "NAME")]
+    pub stop_key: Option<String>,
 }
 
 fn write_key(file: &Path, bytes: &[u8; KEY_LEN], mode: u32, force: bool) -> Result<(), String> {
@@ -120,7 +125,51 @@ pub fn keygen(dir: &Path, force: bool) -> Result<[PathBuf; 3], String> {
     Ok(files)
 }
 
+/// Write a stop key pair `NAME.key` (0600) and `NAME.pub` into `dir`; returns their paths.
+pub fn stop_keygen(dir: &Path, name: &str, force: bool) -> Result<[PathBuf; 2], String> {
+    if name.is_empty()
+        || !name
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b"-_".contains(&b))
+    {
+        return Err(format!(
+            "--stop-key {name:?}: a file name of letters, digits, '-' and '_' (e.g. bridge-stop)"
+        ));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let seed = random_key()?;
+    let public = StationKey::from_seed(&seed).public().to_bytes();
+    let files = [
+        dir.join(format!("{name}.key")),
+        dir.join(format!("{name}.pub")),
+    ];
+    if !force && let Some(f) = files.iter().find(|f| f.exists()) {
+        return Err(format!(
+            "{} exists; pass --force to replace it",
+            f.display()
+        ));
+    }
+    write_key(&files[0], &seed, 0o600, force)?;
+    write_key(&files[1], &public, 0o644, force)?;
+    Ok(files)
+}
+
 pub fn run_keygen(a: KeygenArgs) -> ExitCode {
+    if let Some(name) = &a.stop_key {
+        return match stop_keygen(&a.formation, name, a.force) {
+            Ok([s, p]) => {
+                eprintln!(
+                    "wrote {} (stop key secret: the tool that may stop, e.g. spfc-bridge \
+                     --stop-key) and {} (public); add stop_keys = [\"{name}.pub\"] to the \
+                     formation file and give it to every agent",
+                    s.display(),
+                    p.display()
+                );
+                ExitCode::SUCCESS
+            }
+            Err(e) => super::usage_error(e),
+        };
+    }
     match keygen(&a.formation, a.force) {
         Ok([g, s, p]) => {
             eprintln!(
@@ -164,6 +213,25 @@ mod tests {
         assert_eq!(std::fs::read_to_string(&s).unwrap(), before);
         keygen(&d, true).unwrap();
         assert_ne!(std::fs::read_to_string(&s).unwrap(), before);
+        // A stop key pair beside them: its own key, the same modes, never overwritten.
+        let [ss, sp] = stop_keygen(&d, "bridge-stop", false).unwrap();
+        assert_eq!((mode(&ss), mode(&sp)), (0o600, 0o644));
+        let stop = keys::station_key(&ss, false).unwrap();
+        assert_eq!(keys::operator_key(&sp, false).unwrap(), stop.public());
+        assert_ne!(
+            stop.public(),
+            keys::station_key(&s, false).unwrap().public()
+        );
+        assert!(
+            stop_keygen(&d, "bridge-stop", false)
+                .unwrap_err()
+                .contains("exists")
+        );
+        assert!(
+            stop_keygen(&d, "../x", false)
+                .unwrap_err()
+                .contains("letters, digits")
+        );
         let _ = std::fs::remove_dir_all(&d);
     }
 }

@@ -18,7 +18,7 @@ use super::latency::{Sample, Stage};
 use ringbuf::traits::{Consumer, Observer, Producer};
 use ringbuf::{HeapCons, HeapProd};
 use spfc_config::operator_number::store_operator_number;
-use spfc_core::formation::operator::{Gate, HeartbeatGate, OpRejection};
+use spfc_core::formation::operator::{Gate, HeartbeatGate, OpRejection, stop_key_number};
 use spfc_hal::clock::unix_ns;
 use spfc_handoff::Event;
 use spfc_wire::command::{self, Command};
@@ -90,6 +90,12 @@ pub struct WireCounters {
     pub op_queue_full: AtomicU64,
     /// The station's heartbeats taken (signed, fresh, newer than the last).
     pub heartbeats: AtomicU64,
+    /// Stop-alls signed by one of the formation's `stop_keys` and taken (fresh, newer than the
+    /// last such stop).
+    pub stop_key_stops: AtomicU64,
+    /// Commands signed by a stop key that were not a fresh stop-all (a resume, a heartbeat, a
+    /// repeat or a stale stop): a stop key may stop, nothing else.
+    pub stop_key_refused: AtomicU64,
 }
 
 impl WireCounters {
@@ -106,6 +112,8 @@ impl WireCounters {
             "op_unpersisted": l(&self.op_unpersisted),
             "op_queue_full": l(&self.op_queue_full),
             "heartbeats": l(&self.heartbeats),
+            "stop_key_stops": l(&self.stop_key_stops),
+            "stop_key_refused": l(&self.stop_key_refused),
         })
     }
 }
@@ -158,6 +166,28 @@ pub struct OperatorIn {
     pub key: OperatorKey,
     pub gate: Gate,
     pub heartbeat: HeartbeatGate,
+    /// The formation's `stop_keys`: each may sign a stop-all, nothing else.
+    pub stop_keys: Vec<OperatorKey>,
+    /// Their stops, judged by instant (outside the station's numbers).
+    pub stop_gate: HeartbeatGate,
+}
+
+impl OperatorIn {
+    /// A datagram the station's key did not sign, tried against the stop keys: `Some(issued)`
+    /// for a fresh stop-all one of them signed, `None` for anything else they signed (counted
+    /// as refused), and `Err` when none of them signed it either.
+    fn by_stop_key(&mut self, d: &[u8], now_unix: u64) -> Result<Option<u64>, ()> {
+        let Some(c) = self
+            .stop_keys
+            .iter()
+            .find_map(|k| command::Repr::parse_bytes(d, k).ok())
+        else {
+            return Err(());
+        };
+        let fresh =
+            c.command == Command::StopAll && self.stop_gate.check(c.issued_unix_ns, now_unix);
+        Ok(fresh.then_some(c.issued_unix_ns))
+    }
 }
 
 /// Body of the `spfc-consensus` thread.
@@ -259,6 +289,18 @@ pub fn receive(
                         &counters.op_stale
                     }
                 }),
+                Err(peer::Error::BadSignature) if kind == peer::KIND_COMMAND => {
+                    match op.by_stop_key(d, now_unix) {
+                        Ok(Some(issued)) => {
+                            let number = stop_key_number(op.gate.last(), issued);
+                            ops.stop_all.fetch_max(number, Ordering::SeqCst);
+                            ops.wake.notify();
+                            count(&counters.stop_key_stops);
+                        }
+                        Ok(None) => count(&counters.stop_key_refused),
+                        Err(()) => count(&counters.bad_signature),
+                    }
+                }
                 Err(peer::Error::BadSignature) => count(&counters.bad_signature),
                 Err(_) => count(&counters.malformed),
             }
@@ -369,6 +411,112 @@ mod tests {
         // latency-hist ping's default 100 Hz is never limited.
         let mut l = ProbeLimiter::new();
         assert!((0..1000).all(|k| l.allow(k as f64 * 0.01)));
+    }
+
+    #[test]
+    fn a_stop_key_stops_once_per_instant_and_can_do_nothing_else() {
+        use spfc_wire::StationKey;
+        let station = StationKey::from_seed(&[0x33; 32]);
+        let bridge = StationKey::from_seed(&[0x44; 32]);
+        let stranger = StationKey::from_seed(&[0x55; 32]);
+        let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let to = sock.local_addr().unwrap();
+        let (inbox, _inbox_rx) = HeapRb::<Inbound>::new(8).split();
+        let (queue, mut taken) = HeapRb::<Taken>::new(8).split();
+        let (lat, _lat_rx) = HeapRb::<Sample>::new(8).split();
+        let stop_all = Arc::new(AtomicU64::new(0));
+        let counters = Arc::new(WireCounters::default());
+        let stop = Arc::new(AtomicBool::new(false));
+        let op = OperatorIn {
+            key: station.public(),
+            gate: Gate::new(0, 0.5),
+            heartbeat: HeartbeatGate::new(0.5),
+            stop_keys: vec![bridge.public()],
+            stop_gate: HeartbeatGate::new(0.5),
+        };
+        let out = OperatorOut {
+            queue,
+            wake: Arc::new(Event::new()),
+            stop_all: stop_all.clone(),
+            heartbeat_at: Arc::new(AtomicU64::new(0)),
+        };
+        let t = {
+            let (c, s) = (counters.clone(), stop.clone());
+            std::thread::spawn(move || {
+                receive(
+                    sock,
+                    Key::new(&[7; 32]),
+                    1,
+                    op,
+                    inbox,
+                    out,
+                    lat,
+                    c,
+                    s,
+                    Instant::now(),
+                )
+            })
+        };
+        let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let send = |command: Command, issued: u64, key: &StationKey| {
+            let mut b = [0u8; command::LEN];
+            let r = command::Repr {
+                command,
+                number: issued,
+                issued_unix_ns: issued,
+            };
+            r.emit(&mut b, key).unwrap();
+            tx.send_to(&b, to).unwrap();
+            b
+        };
+        let settle = |what: &dyn Fn() -> bool| {
+            let t0 = Instant::now();
+            while !what() && t0.elapsed() < Duration::from_secs(5) {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            assert!(what(), "{}", counters.to_json());
+        };
+        let n = |c: &AtomicU64| c.load(Ordering::Relaxed);
+        let now = unix_ns();
+        let first = send(Command::StopAll, now, &bridge);
+        settle(&|| n(&counters.stop_key_stops) == 1);
+        assert_eq!(
+            stop_all.load(Ordering::SeqCst),
+            now,
+            "the stop's own instant"
+        );
+        // Its repeat, its resume, its heartbeat, a stale stop of it: refused, nothing moves.
+        tx.send_to(&first, to).unwrap();
+        send(Command::Resume, now + 1, &bridge);
+        send(Command::Heartbeat, now + 2, &bridge);
+        send(Command::StopAll, now - 2_000_000_000, &bridge);
+        settle(&|| n(&counters.stop_key_refused) == 4);
+        // A key the formation does not list: a bad signature.
+        send(Command::StopAll, now + 3, &stranger);
+        settle(&|| n(&counters.bad_signature) == 1);
+        assert!(taken.try_pop().is_none(), "a stop key queued something");
+        assert_eq!(stop_all.load(Ordering::SeqCst), now);
+        // A newer stop of it raises the sticky stop again; the station's resume is queued.
+        send(Command::StopAll, now + 4, &bridge);
+        settle(&|| n(&counters.stop_key_stops) == 2);
+        assert_eq!(stop_all.load(Ordering::SeqCst), now + 4);
+        send(Command::Resume, now + 5, &station);
+        let t0 = Instant::now();
+        let r = loop {
+            match taken.try_pop() {
+                Some(r) => break r,
+                None if t0.elapsed() < Duration::from_secs(5) => {
+                    std::thread::sleep(Duration::from_millis(5))
+                }
+                None => panic!(
+                    "the station's resume was not queued: {}",
+                    counters.to_json()
+                ),
+            }
+        };
+        assert!(matches!(r.op, Operator::Command(Command::Resume)) && r.number == now + 5);
+        stop.store(true, Ordering::Relaxed);
+        t.join().unwrap();
     }
 
     /// What `spfc-persist` forwarded, with the stored number at the moment it was forwarded.

@@ -442,6 +442,8 @@ fn formation_link(
             f.formation.clock_tolerance,
         ),
         heartbeat: spfc_core::formation::operator::HeartbeatGate::new(f.formation.clock_tolerance),
+        stop_keys: f.formation.stop_keys.clone(),
+        stop_gate: spfc_core::formation::operator::HeartbeatGate::new(f.formation.clock_tolerance),
     };
     let persister = {
         let (wake, stop_all, wire, stop) =

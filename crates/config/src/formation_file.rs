@@ -50,8 +50,26 @@ fn parse_formation(file: &FsPath, name: &str, text: &str) -> Result<Formation, C
     };
     let operator = crate::keys::operator_key(&dir.join(&station), table.test_keys)
         .map_err(|e| key_err("station_key", &station, e))?;
+    let mut stop_keys = Vec::with_capacity(table.stop_keys.len());
+    for file in &table.stop_keys {
+        let k = crate::keys::operator_key(&dir.join(file), table.test_keys)
+            .map_err(|e| key_err("stop_keys", file, e))?;
+        if k == operator {
+            return Err(ConfigError {
+                file: name.clone(),
+                line: line_of(text, &["stop_keys"]),
+                key: "stop_keys".into(),
+                value: format!("{file:?}"),
+                allowed: "a key of its own (`spfc keygen --formation DIR --stop-key NAME`): this \
+                          is the station's public key, which may already do everything"
+                    .into(),
+            });
+        }
+        stop_keys.push(k);
+    }
     let mut f = Formation::parse(&name, text, key)?;
     f.operator = operator;
+    f.stop_keys = stop_keys;
     f.station_key_file = dir.join(&station);
     f.dir = dir;
     Ok(f)

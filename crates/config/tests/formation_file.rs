@@ -63,3 +63,47 @@ fn missing_key_file_names_the_key() {
     assert!(spfc_config::read_formation(&f).unwrap().test_keys);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn stop_keys_are_read_beside_the_file_and_each_problem_is_named() {
+    let dir = std::env::temp_dir().join(format!("spfc-stop-keys-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    let key = dir.join("formation.key");
+    std::fs::write(&key, format!("{}\n", "ab".repeat(32))).unwrap();
+    std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o600)).unwrap();
+    let public = |seed: u8| spfc_wire::StationKey::from_seed(&[seed; 32]).public();
+    for (file, seed) in [
+        ("station.pub", 0x33),
+        ("bridge.pub", 0x44),
+        ("button.pub", 0x55),
+    ] {
+        std::fs::write(
+            dir.join(file),
+            spfc_wire::to_hex32(&public(seed).to_bytes()),
+        )
+        .unwrap();
+    }
+    let f = dir.join("f.toml");
+    let with = |keys: &str| {
+        std::fs::write(
+            &f,
+            format!("station_key = \"station.pub\"\nstop_keys = {keys}\n{TRIANGLE}"),
+        )
+        .unwrap();
+        spfc_config::read_formation(&f)
+    };
+    let ok = with(r#"["bridge.pub", "button.pub"]"#).unwrap();
+    assert_eq!(ok.stop_keys, [public(0x44), public(0x55)]);
+    assert!(with("[]").unwrap().stop_keys.is_empty());
+    let e = with(r#"["missing.pub"]"#).unwrap_err();
+    assert_eq!((e.key.as_str(), e.line), ("stop_keys", Some(2)), "{e}");
+    assert!(e.allowed.contains("cannot read"), "{e}");
+    // The station's own key as a stop key: refused, it says why.
+    let e = with(r#"["station.pub"]"#).unwrap_err();
+    assert!(e.allowed.contains("a key of its own"), "{e}");
+    std::fs::write(dir.join("bad.pub"), "00".repeat(31)).unwrap();
+    let e = with(r#"["bad.pub"]"#).unwrap_err();
+    assert_eq!(e.key, "stop_keys", "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -72,14 +72,36 @@ pub fn send_command(
     repeat_s: f64,
 ) -> Result<(u64, Instant), String> {
     let number = station.next_number()?;
+    let first = send_signed(formation, cmd, Some(number), &station.key, repeat_s)?;
+    Ok((number, first))
+}
+
+/// Sign a stop-all with a stop key (one of the formation's `stop_keys`, not the station's)
+/// and send it as [`send_command`] does. Agents judge such a stop by its instant alone, so its
+/// number is that instant and no number file is kept. Returns the instant of the first copy.
+pub fn send_stop_with(
+    formation: &Formation,
+    stop_key: &StationKey,
+    repeat_s: f64,
+) -> Result<Instant, String> {
+    send_signed(formation, Command::StopAll, None, stop_key, repeat_s)
+}
+
+fn send_signed(
+    formation: &Formation,
+    cmd: Command,
+    number: Option<u64>,
+    key: &StationKey,
+    repeat_s: f64,
+) -> Result<Instant, String> {
+    let issued_unix_ns = spfc_hal::clock::unix_ns();
     let repr = command::Repr {
         command: cmd,
-        number,
-        issued_unix_ns: spfc_hal::clock::unix_ns(),
+        number: number.unwrap_or(issued_unix_ns),
+        issued_unix_ns,
     };
     let mut buf = [0u8; command::LEN];
-    repr.emit(&mut buf, &station.key)
-        .map_err(|e| e.to_string())?;
+    repr.emit(&mut buf, key).map_err(|e| e.to_string())?;
     let to: Vec<SocketAddr> = formation.members().iter().map(|m| m.address).collect();
     let sock = UdpSocket::bind("0.0.0.0:0").map_err(|e| format!("socket: {e}"))?;
     let first = Instant::now();
@@ -93,7 +115,23 @@ pub fn send_command(
             let _ = sock.send_to(&buf, a);
         }
     }
-    Ok((number, first))
+    Ok(first)
+}
+
+/// A stop key's secret half (`spfc keygen --stop-key NAME` writes NAME.key), checked against
+/// the formation: its public half must be one of `stop_keys`.
+pub fn stop_key_for(formation: &Formation, file: &Path) -> Result<StationKey, String> {
+    let key = keys::station_key(file, formation.test_keys).map_err(|e| e.to_string())?;
+    if !formation.stop_keys.contains(&key.public()) {
+        return Err(format!(
+            "{} is not a stop key of formation {:?}: its public half is not among {}'s \
+             stop_keys",
+            file.display(),
+            formation.name,
+            formation.file
+        ));
+    }
+    Ok(key)
 }
 
 pub fn random_key() -> Result<[u8; KEY_LEN], String> {

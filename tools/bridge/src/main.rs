@@ -35,13 +35,18 @@ struct Args {
     /// ROS domain id. Default: $ROS_DOMAIN_ID, else 0.
     #[arg(long, value_name = "N")]
     domain: Option<u32>,
-    /// The station's secret key. Default: the formation's station_key file with `.key`.
-    /// Without it the bridge still publishes, but refuses goals, stop and resume.
+    /// The station's secret key. Default: the formation's station_key file with `.key`
+    /// (not looked for with --stop-key). Without it the bridge still publishes, but refuses
+    /// goals and resume, and stop unless it has --stop-key.
     #[arg(long, value_name = "FILE")]
     station_key: Option<PathBuf>,
     /// Publish only: do not load the station key.
     #[arg(long)]
     no_station_key: bool,
+    /// The secret half of one of the formation's stop_keys (`spfc keygen --formation DIR
+    /// --stop-key NAME`): /formation/stop works without the station's key.
+    #[arg(long, value_name = "FILE")]
+    stop_key: Option<PathBuf>,
     /// Motive's command address (NatNet server).
     #[arg(long, value_name = "IP:PORT", default_value = "127.0.0.1:1510")]
     mocap: SocketAddrV4,
@@ -74,7 +79,14 @@ fn main() -> ExitCode {
         Ok(f) => f,
         Err(e) => return fail(e),
     };
-    let station = if a.no_station_key {
+    let stop_key = match &a.stop_key {
+        None => None,
+        Some(file) => match spfc_lab::operator::stop_key_for(&f, file) {
+            Ok(k) => Some(k),
+            Err(e) => return fail(e),
+        },
+    };
+    let station = if a.no_station_key || (stop_key.is_some() && a.station_key.is_none()) {
         None
     } else {
         match spfc_lab::operator::Station::for_formation(&f, a.station_key.as_deref()) {
@@ -111,6 +123,7 @@ fn main() -> ExitCode {
     let r = match node::start(node::Options {
         formation: f,
         station,
+        stop_key,
         mocap: spfc_lab::station::mocap_settings(
             a.mocap,
             a.mocap_interface.unwrap_or(Ipv4Addr::UNSPECIFIED),

@@ -32,8 +32,12 @@ pub const STATUS_HZ: f64 = 2.0;
 /// What `run` needs.
 pub struct Options {
     pub formation: Formation,
-    /// The station's signing key; `None`: goals, stop and resume are refused (said in the reply).
+    /// The station's signing key; `None`: goals and resume are refused (said in the reply),
+    /// and stop too unless there is a `stop_key`.
     pub station: Option<Station>,
+    /// A key of the formation's `stop_keys`: without the station's key the bridge can still
+    /// stop the formation (and do nothing else).
+    pub stop_key: Option<spfc_wire::StationKey>,
     pub mocap: ClientSettings,
     pub zenoh: zenoh::Config,
     pub domain: u32,
@@ -285,6 +289,7 @@ pub fn start(o: Options) -> Result<Running, String> {
     let stop = Arc::new(AtomicBool::new(false));
     let formation = Arc::new(o.formation);
     let station = o.station.map(Arc::new);
+    let stop_key = o.stop_key.map(Arc::new);
 
     let mut robots = Vec::new();
     for m in formation.members() {
@@ -341,9 +346,10 @@ pub fn start(o: Options) -> Result<Running, String> {
         ("/formation/resume", Command::Resume),
     ] {
         let (key, gid) = g.endpoint(Kind::ServiceServer, name, &rmw::TRIGGER, &Qos::SERVICE)?;
-        let (f, st, l, c) = (
+        let (f, st, sk, l, c) = (
             formation.clone(),
             station.clone(),
+            stop_key.clone(),
             live.clone(),
             counters.clone(),
         );
@@ -356,6 +362,17 @@ pub fn start(o: Options) -> Result<Running, String> {
                 let (ok, msg) = match (req, cdr::decode_trigger_request(&body), &st) {
                     (None, _, _) => (false, "refused: no rmw_zenoh attachment".to_string()),
                     (_, Err(e), _) => (false, format!("refused: request CDR: {e}")),
+                    (Some(_), Ok(()), None) if cmd == Command::StopAll && sk.is_some() => {
+                        if let Some(k) = &sk {
+                            control::stop_with(f.clone(), k.clone(), l.clone());
+                        }
+                        c.stops.fetch_add(1, Ordering::Relaxed);
+                        (true, "stop-all signed with the stop key and sent to every agent".to_string())
+                    }
+                    (_, _, None) if sk.is_some() => (
+                        false,
+                        "refused: this bridge holds a stop key only (--stop-key): it can stop the formation, not resume it; resume from the station".to_string(),
+                    ),
                     (_, _, None) => (
                         false,
                         "refused: this bridge has no station key (--station-key): it cannot sign commands".to_string(),

@@ -21,6 +21,23 @@ fn start_bridge(
     router: u16,
     key: bool,
 ) -> (Reaped, serde_json::Value) {
+    let auth = if key {
+        vec![
+            "--station-key".to_string(),
+            dir.join("station.key").display().to_string(),
+        ]
+    } else {
+        vec!["--no-station-key".to_string()]
+    };
+    start_bridge_with(dir, formation, router, &auth)
+}
+
+fn start_bridge_with(
+    dir: &Path,
+    formation: &Path,
+    router: u16,
+    auth: &[String],
+) -> (Reaped, serde_json::Value) {
     let info = dir.join("bridge.json");
     let _ = std::fs::remove_file(&info);
     let mut cmd = Command::new(BRIDGE);
@@ -33,11 +50,7 @@ fn start_bridge(
         .arg(&info)
         .stdin(Stdio::null())
         .stderr(std::fs::File::create(dir.join("bridge.log")).unwrap());
-    if key {
-        cmd.arg("--station-key").arg(dir.join("station.key"));
-    } else {
-        cmd.arg("--no-station-key");
-    }
+    cmd.args(auth);
     let child = Reaped(cmd.spawn().unwrap());
     wait_for(Duration::from_secs(20), "bridge.json", || info.exists());
     let v = serde_json::from_str(&std::fs::read_to_string(&info).unwrap()).unwrap();
@@ -207,6 +220,81 @@ fn a_ros_graph_sees_the_node_its_samples_its_services_and_its_exit() {
             want.iter()
                 .all(|t| ev.contains(&("delete".into(), t.clone())))
         },
+    );
+    drop(bridge);
+
+    // 7. With a stop key only (formation `stop_keys`): the stop is signed with it and reaches
+    // every agent's address; resume is refused. A key the formation does not list: exit 2.
+    let agents: Vec<std::net::UdpSocket> = (0..3)
+        .map(|_| std::net::UdpSocket::bind("127.0.0.1:0").unwrap())
+        .collect();
+    let mut text = std::fs::read_to_string(&formation).unwrap();
+    for (i, a) in agents.iter().enumerate() {
+        let port = a.local_addr().unwrap().port();
+        text = text.replace(
+            &format!("127.0.0.1:710{}", i + 1),
+            &format!("127.0.0.1:{port}"),
+        );
+        a.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    }
+    let stop_key = spfc_wire::StationKey::from_seed(&[0x44; 32]);
+    std::fs::write(dir.join("stop.key"), spfc_wire::to_hex32(&[0x44; 32])).unwrap();
+    std::fs::write(
+        dir.join("stop.pub"),
+        spfc_wire::to_hex32(&stop_key.public().to_bytes()),
+    )
+    .unwrap();
+    let stop_formation = dir.join("stop-formation.toml");
+    std::fs::write(
+        &stop_formation,
+        text.replacen("key_file", "stop_keys = [\"stop.pub\"]\nkey_file", 1),
+    )
+    .unwrap();
+    let wrong = Command::new(BRIDGE)
+        .arg("--formation")
+        .arg(&stop_formation)
+        .arg("--stop-key")
+        .arg(dir.join("station.key"))
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&wrong.stderr);
+    assert_eq!(wrong.status.code(), Some(2), "{said}");
+    assert!(said.contains("is not a stop key of formation"), "{said}");
+    let auth = [
+        "--stop-key".to_string(),
+        dir.join("stop.key").display().to_string(),
+    ];
+    let (bridge, info) = start_bridge_with(&dir, &stop_formation, port, &auth);
+    let zid = info["zid"].as_str().unwrap().to_string();
+    let want = expected_tokens(&zid, &[1, 2, 3]);
+    wait_for(
+        Duration::from_secs(10),
+        "the stop-key bridge's tokens",
+        || {
+            let ev = token_events(&tokens_file);
+            want.iter().all(|t| ev.contains(&("put".into(), t.clone())))
+        },
+    );
+    let r = py.run(&["call", &p, "/formation/stop"], Duration::from_secs(30));
+    assert_eq!(r["success"], true, "{r}");
+    assert!(r["message"].as_str().unwrap().contains("stop key"), "{r}");
+    let station_pub = spfc_wire::StationKey::from_seed(
+        &spfc_wire::parse_hex32(&std::fs::read_to_string(dir.join("station.key")).unwrap())
+            .unwrap(),
+    )
+    .public();
+    for a in &agents {
+        let mut b = [0u8; 256];
+        let (n, _) = a.recv_from(&mut b).expect("the stop at an agent's address");
+        let c = spfc_wire::command::Repr::parse_bytes(&b[..n], &stop_key.public()).unwrap();
+        assert_eq!(c.command, spfc_wire::command::Command::StopAll);
+        assert!(spfc_wire::command::Repr::parse_bytes(&b[..n], &station_pub).is_err());
+    }
+    let r = py.run(&["call", &p, "/formation/resume"], Duration::from_secs(30));
+    assert_eq!(r["success"], false, "{r}");
+    assert!(
+        r["message"].as_str().unwrap().contains("stop key only"),
+        "{r}"
     );
     drop(bridge);
     let _ = std::fs::remove_dir_all(&dir);

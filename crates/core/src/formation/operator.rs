@@ -135,6 +135,15 @@ impl HeartbeatGate {
     }
 }
 
+/// The sticky stop number of a stop-all signed by one of the formation's `stop_keys`: above
+/// every number the station has had taken, and at least the stop's own instant, so a resume
+/// the station signed before the stop (its numbers follow its clock, [`next_number`]) does not
+/// release it. A stop key's stops are outside the station's numbers and judged by their instant
+/// (a [`HeartbeatGate`] of their own): fresh, and newer than the last one taken.
+pub fn stop_key_number(last_taken: u64, issued_unix_ns: u64) -> u64 {
+    last_taken.saturating_add(1).max(issued_unix_ns)
+}
+
 /// The station's next command number after `last`: above it, and at least the wall clock
 /// (UNIX ns), so a station that lost its counter file still moves forward while its clock is
 /// right (MAVLink 2 signing does the same with its timestamp).
@@ -160,6 +169,17 @@ mod tests {
         assert!(!h.check(NOW + S / 10, NOW + S));
         assert!(!h.check(NOW + 2 * S, NOW + S));
         assert!(h.check(NOW + S, NOW + S + S / 5));
+    }
+
+    #[test]
+    fn a_stop_keys_stop_holds_above_the_station_numbers_taken_and_its_own_instant() {
+        // The station's numbers run ahead of the clock (a counter raised faster than it).
+        assert_eq!(stop_key_number(NOW + 5, NOW), NOW + 6);
+        // Behind it: the stop's instant, so a resume numbered earlier cannot release it.
+        assert_eq!(stop_key_number(NOW - S, NOW), NOW);
+        assert!(next_number(NOW - S, NOW - S / 10) < stop_key_number(NOW - S, NOW));
+        assert!(next_number(NOW - S, NOW + S / 10) >= stop_key_number(NOW - S, NOW));
+        assert_eq!(stop_key_number(u64::MAX, 0), u64::MAX);
     }
 
     #[test]

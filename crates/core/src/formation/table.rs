@@ -5,6 +5,7 @@
 //! name = "triangle"
 //! key_file = "formation.key"   # group key: 64 hex digits (32 bytes), relative to this file, mode 0600
 //! station_key = "station.pub"  # the operator station's Ed25519 public key (64 hex digits)
+//! stop_keys = ["bridge-stop.pub"] # optional: public keys that may sign a stop-all and nothing else
 //! test_keys = false            # true only for emulated-lab formations using shipped test keys
 //! clock_tolerance = 0.5        # s: replay window of the state messages (clock offset + delay)
 //! gain = 0.3                   # consensus gain g
@@ -119,6 +120,8 @@ struct FormationToml {
     name: String,
     key_file: String,
     station_key: Option<String>,
+    #[serde(default)]
+    stop_keys: Vec<String>,
     #[serde(default)]
     test_keys: bool,
     #[serde(default = "d_clock_tolerance")]
@@ -237,6 +240,9 @@ pub struct Formation {
     /// Its file (`station_key`, resolved). The station's secret key is by default the same
     /// path with the extension `.key` (`station.pub` → `station.key`).
     pub station_key_file: std::path::PathBuf,
+    /// Keys that may sign a stop-all and nothing else (`stop_keys`: a ROS 2 bridge's, a
+    /// stop button's), so a tool without the station's authority can still stop every robot.
+    pub stop_keys: Vec<OperatorKey>,
     /// The formation uses test keys (emulated lab only): zero or shipped keys and any file
     /// mode are accepted. Default false.
     pub test_keys: bool,
@@ -376,6 +382,7 @@ fn parse_table(name: &str, text: &str) -> Result<FormationToml, ConfigError> {
 pub struct KeyFiles {
     pub key_file: String,
     pub station_key: Option<String>,
+    pub stop_keys: Vec<String>,
     pub test_keys: bool,
 }
 
@@ -385,6 +392,7 @@ pub fn key_files(name: &str, text: &str) -> Result<KeyFiles, ConfigError> {
     Ok(KeyFiles {
         key_file: t.key_file,
         station_key: t.station_key,
+        stop_keys: t.stop_keys,
         test_keys: t.test_keys,
     })
 }
@@ -433,6 +441,7 @@ fn build(name: &str, text: String, t: FormationToml, key: Key) -> Result<Formati
         file: name.into(),
         dir: std::path::PathBuf::new(),
         station_key_file: std::path::PathBuf::new(),
+        stop_keys: Vec::new(),
         key,
         operator: test_operator(),
         test_keys: t.test_keys,

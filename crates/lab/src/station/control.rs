@@ -4,10 +4,11 @@
 //! common start), Stop all and Resume (signed commands, as `spfc stop` / `spfc resume`).
 
 use super::live::{Live, Plan};
-use crate::operator::{Station, send_command};
+use crate::operator::{Station, send_command, send_stop_with};
 use spfc_core::formation::operator::COMMAND_REPEAT_S;
 use spfc_core::formation::{CapLimits, Formation};
 use spfc_core::path::{Path, Pose2, dubins};
+use spfc_wire::StationKey;
 use spfc_wire::command::Command;
 use std::sync::{Arc, Mutex};
 
@@ -189,6 +190,22 @@ pub fn command(f: Arc<Formation>, st: Arc<Station>, live: Arc<Mutex<Live>>, cmd:
                 }
                 Err(e) => (format!("{name} failed: {e}"), 0),
             });
+        }
+    });
+}
+
+/// A stop-all signed with a stop key (formation `stop_keys`), sent off the caller's thread:
+/// what a tool without the station's key (`spfc-bridge --stop-key`) can do.
+pub fn stop_with(f: Arc<Formation>, key: Arc<StationKey>, live: Arc<Mutex<Live>>) {
+    if let Ok(mut l) = live.lock() {
+        l.stop_asked(std::time::Instant::now());
+        l.last_command = Some(("stop-all (stop key)".to_string(), 0));
+    }
+    std::thread::spawn(move || {
+        if let Err(e) = send_stop_with(&f, &key, COMMAND_REPEAT_S)
+            && let Ok(mut l) = live.lock()
+        {
+            l.last_command = Some((format!("stop-all (stop key) failed: {e}"), 0));
         }
     });
 }
