@@ -107,22 +107,7 @@ fn assert_stopped_and_resumed(out: &Path, m: &serde_json::Value, robots: usize) 
             v > 0.05,
             "robot {robot} was not driving before the stop: {v:.3} m/s"
         );
-        let zero_at = rows
-            .iter()
-            .find(|t| t.t >= t_stop && t.cmd == [0.0, 0.0])
-            .map(|t| t.t)
-            .unwrap_or_else(|| panic!("robot {robot} never stopped"));
-        assert!(
-            zero_at - t_stop <= 0.3,
-            "robot {robot}: wheel commands at 0 {:.3} s after the stop-all",
-            zero_at - t_stop
-        );
-        // Held until the resume (not a single non-zero command).
-        let moving = rows
-            .iter()
-            .filter(|t| t.t >= zero_at && t.t < t_resume && t.cmd != [0.0, 0.0])
-            .count();
-        assert_eq!(moving, 0, "robot {robot} moved while stopped");
+        let held = common::assert_held(&truth, robot, t_stop, t_resume);
         // Driving again after the resume.
         let after: Vec<_> = rows
             .iter()
@@ -130,10 +115,7 @@ fn assert_stopped_and_resumed(out: &Path, m: &serde_json::Value, robots: usize) 
             .collect();
         let v = after.iter().map(|t| t.v.abs()).sum::<f64>() / after.len().max(1) as f64;
         assert!(v > 0.05, "robot {robot} did not resume: {v:.3} m/s");
-        eprintln!(
-            "robot {robot}: wheels at 0 {:.3} s after the stop-all",
-            zero_at - t_stop
-        );
+        eprintln!("robot {robot}: wheels at 0 {held:.3} s after the stop-all");
     }
 }
 

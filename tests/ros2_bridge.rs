@@ -292,9 +292,65 @@ fn a_ros2_lab_sees_drives_stops_and_resumes_the_formation() {
             "/lab/scene",
             "/agent1/pose",
             "/agent2/pose",
-            "/agent3/pose"
+            "/agent3/pose",
+            "/agent1/telemetry",
+            "/agent1/status",
+            "/agent1/consensus",
+            "/agent2/telemetry",
+            "/agent2/status",
+            "/agent2/consensus",
+            "/agent3/telemetry",
+            "/agent3/status",
+            "/agent3/consensus"
         ]
     );
+    // The agents' series: what the state messages and reports say, while it drives.
+    for id in 1..=3 {
+        let tel = fx["messages"][format!("/agent{id}/telemetry")]
+            .as_array()
+            .unwrap_or_else(|| panic!("no /agent{id}/telemetry"));
+        assert!(
+            tel.len() >= 20,
+            "agent {id}: {} telemetry messages",
+            tel.len()
+        );
+        // The path runs along +x from the origin: an agent's s (its state message) is its x
+        // (the mocap pose), up to the message's age at ≤ 0.5 m/s.
+        let mut worst = 0.0f64;
+        for m in tel {
+            let d = &m["data"];
+            let (s, x) = (d["s"].as_f64().unwrap(), d["x"].as_f64().unwrap());
+            worst = worst.max((s - x).abs());
+            assert!(
+                d["status"].is_string() && d["e_y"].as_f64().unwrap().abs() < 0.5,
+                "{d}"
+            );
+            assert!(d.get("v").is_none() && d.get("t").is_none(), "guessed: {d}");
+        }
+        eprintln!(
+            "Foxglove /agent{id}/telemetry: {} messages, |s - x| at most {:.1} cm, statuses {:?}",
+            tel.len(),
+            worst * 100.0,
+            tel.iter()
+                .filter_map(|m| m["data"]["status"].as_str())
+                .collect::<std::collections::BTreeSet<_>>()
+        );
+        assert!(worst < 0.08, "agent {id}: |s - x| {worst} m");
+        let st = fx["messages"][format!("/agent{id}/status")]
+            .as_array()
+            .unwrap_or_else(|| panic!("no /agent{id}/status"));
+        assert_eq!(st[0]["data"]["agent"], id);
+        let c = fx["messages"][format!("/agent{id}/consensus")]
+            .as_array()
+            .unwrap_or_else(|| panic!("no /agent{id}/consensus"));
+        assert!(
+            c.iter()
+                .all(|m| m["data"]["neighbours"].as_u64().is_some_and(|n| n <= 2)
+                    && m["data"]["degraded"].is_boolean()),
+            "{c:?}"
+        );
+        assert!(c.iter().any(|m| m["data"]["neighbours"] == 2), "{c:?}");
+    }
     let fposes = fx["messages"]["/agent1/pose"]
         .as_array()
         .expect("/agent1/pose messages");

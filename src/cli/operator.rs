@@ -35,23 +35,20 @@ pub struct CommandArgs {
     /// The station's secret key. Default: the formation's station_key file with `.key`.
     #[arg(long, value_name = "FILE")]
     pub station_key: Option<PathBuf>,
+    /// `spfc stop` only: sign with this stop key (the secret half of one of the formation's
+    /// stop_keys) instead of the station's key.
+    #[arg(long, value_name = "FILE", conflicts_with = "station_key")]
+    pub stop_key: Option<PathBuf>,
 }
 
-/// `spfc stop` / `spfc resume`.
-pub fn run_command(a: CommandArgs, cmd: Command) -> ExitCode {
-    let (f, station) = match load_with_station(&a.formation, a.station_key.as_deref()) {
-        Ok(v) => v,
-        Err(code) => return code,
-    };
-    match send_command(&f, &station, cmd, COMMAND_REPEAT_S) {
-        Ok((n, _)) => {
+/// What `spfc stop` / `spfc resume` say once the command is sent (`what`: "stop-all 17"…), or
+/// the error (exit 1).
+fn said(f: &Formation, sent: Result<String, String>, tail: &str) -> ExitCode {
+    match sent {
+        Ok(what) => {
             eprintln!(
-                "{} {n} sent to the {} agents of formation {:?}, repeated for {COMMAND_REPEAT_S} s",
-                match cmd {
-                    Command::StopAll => "stop-all",
-                    Command::Resume => "resume",
-                    Command::Heartbeat => "heartbeat",
-                },
+                "{what} sent to the {} agents of formation {:?}, repeated for \
+                 {COMMAND_REPEAT_S} s{tail}",
                 f.members().len(),
                 f.name
             );
@@ -62,6 +59,47 @@ pub fn run_command(a: CommandArgs, cmd: Command) -> ExitCode {
             ExitCode::from(1)
         }
     }
+}
+
+/// `spfc stop --stop-key FILE`: a stop-all signed with a stop key.
+fn stop_with_key(formation: &Path, file: &Path) -> ExitCode {
+    let f = match spfc_config::read_formation(formation) {
+        Ok(f) => f,
+        Err(e) => return super::usage_error(e),
+    };
+    let key = match spfc_lab::operator::stop_key_for(&f, file) {
+        Ok(k) => k,
+        Err(e) => return super::usage_error(e),
+    };
+    let sent = spfc_lab::operator::send_stop_with(&f, &key, COMMAND_REPEAT_S)
+        .map(|_| format!("stop-all signed with the stop key {}", file.display()));
+    said(&f, sent, "; the station resumes")
+}
+
+/// `spfc stop` / `spfc resume`.
+pub fn run_command(a: CommandArgs, cmd: Command) -> ExitCode {
+    if let Some(file) = &a.stop_key {
+        if cmd != Command::StopAll {
+            return super::usage_error(format!(
+                "--stop-key {}: a stop key can only stop; resume with the station's key \
+                 (--station-key, or the formation's station_key file with .key)",
+                file.display()
+            ));
+        }
+        return stop_with_key(&a.formation, file);
+    }
+    let (f, station) = match load_with_station(&a.formation, a.station_key.as_deref()) {
+        Ok(v) => v,
+        Err(code) => return code,
+    };
+    let name = match cmd {
+        Command::StopAll => "stop-all",
+        Command::Resume => "resume",
+        Command::Heartbeat => "heartbeat",
+    };
+    let sent =
+        send_command(&f, &station, cmd, COMMAND_REPEAT_S).map(|(n, _)| format!("{name} {n}"));
+    said(&f, sent, "")
 }
 
 #[derive(clap::Args, Debug)]

@@ -138,6 +138,26 @@ pub fn read_truth(file: &Path) -> Vec<Truth> {
     lab_emu::truth::read(file)
 }
 
+/// From the emulator's truth: robot `robot`'s wheel commands were 0 within 0.3 s of `t_stop`
+/// and not one was non-zero until `t_resume` (truth times). Returns how long after `t_stop`.
+pub fn assert_held(truth: &[Truth], robot: usize, t_stop: f64, t_resume: f64) -> f64 {
+    let rows = || truth.iter().filter(move |t| t.robot == robot);
+    let zero_at = rows()
+        .find(|t| t.t >= t_stop && t.cmd == [0.0, 0.0])
+        .map(|t| t.t)
+        .unwrap_or_else(|| panic!("robot {robot} never stopped"));
+    assert!(
+        zero_at - t_stop <= 0.3,
+        "robot {robot}: wheel commands at 0 {:.3} s after the stop-all",
+        zero_at - t_stop
+    );
+    let moving = rows()
+        .filter(|t| t.t >= zero_at && t.t < t_resume && t.cmd != [0.0, 0.0])
+        .count();
+    assert_eq!(moving, 0, "robot {robot} moved while stopped");
+    zero_at - t_stop
+}
+
 /// A child killed and reaped when dropped: a failed assertion never leaves an executive
 /// running (it would drive on, and hold the test's output open after the test).
 pub struct Reaped(pub Child);

@@ -2,8 +2,10 @@
 //! github.com/foxglove/ws-protocol `docs/spec.md`), so Foxglove or Lichtblick opens
 //! `ws://HOST:PORT` and sees the formation as it drives, on the channels and schemas of the
 //! MCAP recordings (JSON encoding, `jsonschema` schemas): `/tf` (`foxglove.FrameTransform`,
-//! `world` → `agentK`), `/agentK/pose` (`foxglove.PoseInFrame`) and `/lab/scene`
-//! (`foxglove.SceneUpdate`: the current plan's path).
+//! `world` → `agentK`), `/agentK/pose` (`foxglove.PoseInFrame`), `/lab/scene`
+//! (`foxglove.SceneUpdate`: the current plan's path), and per agent `/agentK/telemetry`,
+//! `/agentK/status` and `/agentK/consensus` (spfc's schemas) with what the bridge hears of it
+//! ([`series`]).
 //!
 //! On connect the server sends `serverInfo` and `advertise` (text); a client's `subscribe`
 //! and `unsubscribe` (text) choose channels; each message goes out as a binary frame:
@@ -11,9 +13,11 @@
 //! One thread accepts, one thread per client; a slow client loses messages (its queue is
 //! bounded), it never holds the publisher back.
 
+use serde_json::{Value, json};
 use spfc_core::formation::Formation;
 use spfc_logs::recording::WORLD;
 use spfc_logs::recording::foxglove::{self as fx, FrameTransform, PoseInFrame, SceneUpdate, Time};
+use spfc_logs::recording::spfc_schemas;
 use std::collections::BTreeMap;
 use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -45,6 +49,8 @@ pub struct Hub {
     channels: Vec<Channel>,
     /// agent id → (its `/tf` child frame, its `/agentK/pose` channel id).
     agents: BTreeMap<u32, (String, u32)>,
+    /// agent id → its telemetry, status and consensus channel ids.
+    series: BTreeMap<u32, [u32; 3]>,
     clients: Mutex<Vec<Arc<Mutex<Client>>>>,
 }
 
@@ -75,9 +81,26 @@ impl Hub {
             });
             agents.insert(m.id, (format!("agent{}", m.id), id));
         }
+        let mut series = BTreeMap::new();
+        for (i, m) in f.members().iter().enumerate() {
+            let ids = [100, 200, 300].map(|base| base + i as u32);
+            for (id, (name, schema)) in ids.iter().zip([
+                ("telemetry", "spfc.Telemetry"),
+                ("status", "spfc.Status"),
+                ("consensus", "spfc.Consensus"),
+            ]) {
+                channels.push(Channel {
+                    id: *id,
+                    topic: format!("/agent{}/{name}", m.id),
+                    schema_name: schema,
+                });
+            }
+            series.insert(m.id, ids);
+        }
         Hub {
             channels,
             agents,
+            series,
             clients: Mutex::new(Vec::new()),
         }
     }
@@ -91,7 +114,10 @@ impl Hub {
                 serde_json::json!({
                     "id": c.id, "topic": c.topic, "encoding": "json",
                     "schemaName": c.schema_name,
-                    "schema": fx::schema(c.schema_name).map(|s| s.to_string()).unwrap_or_default(),
+                    "schema": fx::schema(c.schema_name)
+                        .or_else(|| spfc_schemas::schema(c.schema_name))
+                        .map(|s| s.to_string())
+                        .unwrap_or_default(),
                     "schemaEncoding": "jsonschema",
                 })
             })
@@ -155,6 +181,95 @@ impl Hub {
             self.send(SCENE, ns, &b);
         }
     }
+}
+
+impl Hub {
+    /// The agents' live series, from the station's view (`Live::to_json`'s `agents`), received
+    /// at `ns`; `seen` keeps what status and consensus last said, so those go out on change,
+    /// and again when `repeat` (for a client that connected since).
+    pub fn agents_live(&self, ns: u64, agents: &[Value], seen: &mut Seen, repeat: bool) {
+        for a in agents {
+            let Some(ids) = a["id"]
+                .as_u64()
+                .and_then(|id| self.series.get(&(id as u32)))
+            else {
+                continue;
+            };
+            for (kind, msg) in series(a, seen, repeat) {
+                if let Ok(b) = serde_json::to_vec(&msg) {
+                    self.send(ids[kind as usize], ns, &b);
+                }
+            }
+        }
+    }
+}
+
+/// What `/agentK/status` and `/agentK/consensus` last said, per agent.
+#[derive(Debug, Default)]
+pub struct Seen {
+    status: BTreeMap<u64, (String, Value)>,
+    consensus: BTreeMap<u64, ((u64, bool), Value)>,
+}
+
+/// Which of an agent's channels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Series {
+    Telemetry = 0,
+    Status = 1,
+    Consensus = 2,
+}
+
+/// One agent's messages on the recordings' schemas, from what the bridge hears of it: its
+/// state message (s, ṡ, e_y, status), its report (neighbours heard, degraded) and its mocap
+/// pose. What only the agent knows (its clock `t`, e_ψ, the commanded v and ω, ṡ_ref, solve
+/// times) is left out, not guessed: the schemas require no field. Status and consensus come on
+/// change, and their last message again when `repeat`.
+pub fn series(a: &Value, seen: &mut Seen, repeat: bool) -> Vec<(Series, Value)> {
+    let mut out = Vec::new();
+    let Some(id) = a["id"].as_u64() else {
+        return out;
+    };
+    if a["s"].is_number() {
+        let mut t = serde_json::Map::new();
+        t.insert("agent".into(), json!(id));
+        for (from, to) in [
+            ("x", "x"),
+            ("y", "y"),
+            ("theta", "theta"),
+            ("s", "s"),
+            ("e_y", "e_y"),
+            ("sdot", "sdot"),
+            ("status", "status"),
+            ("neighbours_heard", "neighbours"),
+            ("degraded", "degraded"),
+        ] {
+            if !a[from].is_null() {
+                t.insert(to.into(), a[from].clone());
+            }
+        }
+        out.push((Series::Telemetry, Value::Object(t)));
+    }
+    if let Some(word) = a["status"].as_str() {
+        let last = seen.status.get(&id);
+        if last.map(|(w, _)| w.as_str()) != Some(word) {
+            let msg = json!({"agent": id, "from": last.map(|(w, _)| w.clone()), "to": word});
+            seen.status.insert(id, (word.to_string(), msg.clone()));
+            out.push((Series::Status, msg));
+        } else if let (true, Some((_, msg))) = (repeat, last) {
+            out.push((Series::Status, msg.clone()));
+        }
+    }
+    if let (Some(n), Some(d)) = (a["neighbours_heard"].as_u64(), a["degraded"].as_bool()) {
+        let last = seen.consensus.get(&id);
+        if last.map(|(k, _)| *k) != Some((n, d)) {
+            let msg = json!({"agent": id, "neighbours": n, "degraded": d});
+            seen.consensus.insert(id, ((n, d), msg.clone()));
+            out.push((Series::Consensus, msg));
+        } else if let (true, Some((_, msg))) = (repeat, last) {
+            out.push((Series::Consensus, msg.clone()));
+        }
+    }
+    out
 }
 
 /// A running server.
@@ -301,4 +416,79 @@ fn serve(s: TcpStream, hub: Arc<Hub>, stop: Arc<AtomicBool>) {
         c.retain(|c| !Arc::ptr_eq(c, &me));
     }
     let _ = ws.close(None);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_agents_series_has_what_the_bridge_heard_and_status_and_consensus_on_change() {
+        let mut seen = Seen::default();
+        let heard = json!({"id": 2, "x": 1.0, "y": 0.5, "theta": 0.1, "s": 3.2, "sdot": 0.2,
+            "e_y": -0.01, "status": "running", "neighbours_heard": 2, "degraded": false});
+        let got = series(&heard, &mut seen, false);
+        let kinds: Vec<Series> = got.iter().map(|(k, _)| *k).collect();
+        assert_eq!(
+            kinds,
+            [Series::Telemetry, Series::Status, Series::Consensus]
+        );
+        assert_eq!(
+            got[0].1,
+            json!({"agent": 2, "x": 1.0, "y": 0.5, "theta": 0.1, "s": 3.2, "e_y": -0.01,
+                   "sdot": 0.2, "status": "running", "neighbours": 2, "degraded": false})
+        );
+        assert_eq!(got[1].1, json!({"agent": 2, "from": null, "to": "running"}));
+        // Nothing changed: telemetry only; on a repeat, the last status and consensus again.
+        assert_eq!(series(&heard, &mut seen, false).len(), 1);
+        let again = series(&heard, &mut seen, true);
+        assert_eq!(
+            (again[1].1.clone(), again[2].1.clone()),
+            (got[1].1.clone(), got[2].1.clone())
+        );
+        // Degraded and held: both said, status from its last word.
+        let mut held = heard.clone();
+        held["status"] = json!("held");
+        held["degraded"] = json!(true);
+        let got = series(&held, &mut seen, false);
+        assert_eq!(
+            got[1].1,
+            json!({"agent": 2, "from": "running", "to": "held"})
+        );
+        assert_eq!(
+            got[2].1,
+            json!({"agent": 2, "neighbours": 2, "degraded": true})
+        );
+        // No state message yet, no report: no telemetry, nothing guessed.
+        let silent = json!({"id": 3, "x": null, "s": null, "status": "unknown",
+                            "neighbours_heard": null, "degraded": null});
+        let got = series(&silent, &mut seen, true);
+        assert_eq!(got.len(), 1);
+        assert_eq!(got[0].0, Series::Status);
+    }
+
+    #[test]
+    fn every_live_channel_has_the_recordings_schema() {
+        let f = spfc_core::formation::Formation::parse(
+            "f.toml",
+            include_str!("../../../config/triangle/formation.toml"),
+            spfc_wire::Key::new(&[1; 32]),
+        )
+        .unwrap();
+        let hub = Hub::new(&f);
+        let adv: Value = serde_json::from_str(&hub.advertise()).unwrap();
+        let ch = adv["channels"].as_array().unwrap();
+        assert_eq!(ch.len(), 2 + 3 * 4);
+        for c in ch {
+            let name = c["schemaName"].as_str().unwrap();
+            let want = fx::schema(name).or_else(|| spfc_schemas::schema(name));
+            assert_eq!(
+                c["schema"].as_str().unwrap(),
+                want.unwrap().to_string(),
+                "{}",
+                c["topic"]
+            );
+        }
+        assert!(ch.iter().any(|c| c["topic"] == "/agent3/telemetry"));
+    }
 }

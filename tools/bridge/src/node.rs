@@ -487,6 +487,30 @@ pub fn start(o: Options) -> Result<Running, String> {
         })
     })?);
 
+    if let Some(hub) = fox.as_ref().map(|f| f.hub.clone()) {
+        let (l, s) = (live.clone(), stop.clone());
+        threads.push(spawn("bridge-foxglove-live", move || {
+            // The agents' state messages come at 10 Hz: so do their live series.
+            let mut seen = foxglove::Seen::default();
+            let mut tick = 0u64;
+            while !s.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(100));
+                tick += 1;
+                let j = match l.lock() {
+                    Ok(l) => l.to_json(Instant::now()),
+                    Err(_) => return,
+                };
+                let agents = j["agents"].as_array().map_or(&[][..], Vec::as_slice);
+                hub.agents_live(
+                    spfc_hal::clock::unix_ns(),
+                    agents,
+                    &mut seen,
+                    tick.is_multiple_of(10),
+                );
+            }
+        })?);
+    }
+
     let (l, s, c) = (live.clone(), stop.clone(), counters.clone());
     let fx = fox.as_ref().map(|f| f.hub.clone());
     threads.push(spawn("bridge-status", move || {

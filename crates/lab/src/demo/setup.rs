@@ -93,6 +93,17 @@ pub fn write_formation(s: &Scenario, ports: &Ports, out: &Path) -> std::io::Resu
     if let Some(fl) = f.floor {
         let _ = writeln!(t, "floor = {fl:?}");
     }
+    // The stop keys too (public: written from the keys themselves), so `spfc stop --stop-key`
+    // and `spfc-bridge --stop-key` stop the demo's agents.
+    let stop_files: Vec<String> = (1..=f.stop_keys.len())
+        .map(|i| format!("stop-key-{i}.pub"))
+        .collect();
+    if !stop_files.is_empty() {
+        let _ = writeln!(t, "stop_keys = {stop_files:?}");
+    }
+    for (k, name) in f.stop_keys.iter().zip(&stop_files) {
+        std::fs::write(out.join(name), spfc_wire::to_hex32(&k.to_bytes()) + "\n")?;
+    }
     let listed = if ports.relays.is_empty() {
         &ports.agents
     } else {
