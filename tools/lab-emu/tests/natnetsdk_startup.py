@@ -12,6 +12,7 @@ Called by tests/natnetsdk.rs with a JSON description of the expected stream as a
 import io
 import json
 import socket
+import struct
 import sys
 import threading
 import time
@@ -92,6 +93,28 @@ def keep_descriptions(*args):
 
 client._NatNetClient__unpack_data_descriptions = keep_descriptions
 
+# A bitstream switch races with the frames already on their way: the client parses with the
+# new version as soon as it has sent "Bitstream,M.m" (NatNetClient.set_nat_net_version), so a
+# frame the server encoded before it heard the command, still queued in the client's socket,
+# is parsed with the wrong layout and raises in the client's receive thread, which then dies.
+# Real Motive races the same way. Such frames, within a second of the switch, are counted and
+# reported; any other exception still fails the run.
+process_message = client._NatNetClient__process_message
+switch_window = {"until": 0.0, "misparsed": 0}
+
+
+def process_message_at_switch(data, *args, **kwargs):
+    try:
+        return process_message(data, *args, **kwargs)
+    except (struct.error, IndexError, ValueError):
+        if time.monotonic() < switch_window["until"]:
+            switch_window["misparsed"] += 1
+            return None
+        raise
+
+
+client._NatNetClient__process_message = process_message_at_switch
+
 # The client prints every frame; keep that for a failure report, and print only the summary.
 log = io.StringIO()
 out = sys.stdout
@@ -158,11 +181,16 @@ if client.can_change_bitstream_version() != expected_switch:
 check_window(spec["version"], "start-up")
 for v in spec.get("switch", []):
     # What the sample's '3' / '4' keys do, then 'c' (print_configuration asks "Bitstream").
+    switch_window["until"] = time.monotonic() + 1.0
     code = client.set_nat_net_version(v[0], v[1])
     client.refresh_configuration()
     if code < 0:
         fail("set_nat_net_version(%d, %d) returned %d" % (v[0], v[1], code))
     check_window(v, "after switch to %d.%d" % tuple(v))
+    if switch_window["misparsed"]:
+        print("switch to %d.%d: %d frame(s) encoded before it, parsed after it (dropped)"
+              % (v[0], v[1], switch_window["misparsed"]), file=out)
+        switch_window["misparsed"] = 0
 client.stop_threads = True
 with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as wake:
     # NAT_KEEPALIVE: a message the client ignores.
