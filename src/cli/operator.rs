@@ -140,9 +140,27 @@ fn write_key(file: &Path, bytes: &[u8; KEY_LEN], mode: u32, force: bool) -> Resu
     writeln!(f, "{}", peer::to_hex32(bytes)).map_err(|e| format!("{}: {e}", file.display()))
 }
 
+/// Write `keys` (file, bytes, mode) into `dir`, none of them if any exists without `force`.
+fn write_keys(
+    dir: &Path,
+    keys: &[(&PathBuf, &[u8; KEY_LEN], u32)],
+    force: bool,
+) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    if !force && let Some((f, _, _)) = keys.iter().find(|(f, _, _)| f.exists()) {
+        return Err(format!(
+            "{} exists; pass --force to replace it",
+            f.display()
+        ));
+    }
+    for (f, bytes, mode) in keys {
+        write_key(f, bytes, *mode, force)?;
+    }
+    Ok(())
+}
+
 /// Write the three key files into `dir`; returns their paths.
 pub fn keygen(dir: &Path, force: bool) -> Result<[PathBuf; 3], String> {
-    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let group = random_key()?;
     let seed = random_key()?;
     let public = StationKey::from_seed(&seed).public().to_bytes();
@@ -151,15 +169,12 @@ pub fn keygen(dir: &Path, force: bool) -> Result<[PathBuf; 3], String> {
         dir.join("station.key"),
         dir.join("station.pub"),
     ];
-    if !force && let Some(f) = files.iter().find(|f| f.exists()) {
-        return Err(format!(
-            "{} exists; pass --force to replace it",
-            f.display()
-        ));
-    }
-    write_key(&files[0], &group, 0o600, force)?;
-    write_key(&files[1], &seed, 0o600, force)?;
-    write_key(&files[2], &public, 0o644, force)?;
+    let keys = [
+        (&files[0], &group, 0o600),
+        (&files[1], &seed, 0o600),
+        (&files[2], &public, 0o644),
+    ];
+    write_keys(dir, &keys, force)?;
     Ok(files)
 }
 
@@ -174,21 +189,17 @@ pub fn stop_keygen(dir: &Path, name: &str, force: bool) -> Result<[PathBuf; 2], 
             "--stop-key {name:?}: a file name of letters, digits, '-' and '_' (e.g. bridge-stop)"
         ));
     }
-    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let seed = random_key()?;
     let public = StationKey::from_seed(&seed).public().to_bytes();
     let files = [
         dir.join(format!("{name}.key")),
         dir.join(format!("{name}.pub")),
     ];
-    if !force && let Some(f) = files.iter().find(|f| f.exists()) {
-        return Err(format!(
-            "{} exists; pass --force to replace it",
-            f.display()
-        ));
-    }
-    write_key(&files[0], &seed, 0o600, force)?;
-    write_key(&files[1], &public, 0o644, force)?;
+    write_keys(
+        dir,
+        &[(&files[0], &seed, 0o600), (&files[1], &public, 0o644)],
+        force,
+    )?;
     Ok(files)
 }
 

@@ -359,25 +359,23 @@ pub fn start(o: Options) -> Result<Running, String> {
             .callback(move |q| {
                 let req = q.attachment().and_then(|a| Attachment::decode(&a.to_bytes()));
                 let body = q.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
-                let (ok, msg) = match (req, cdr::decode_trigger_request(&body), &st) {
-                    (None, _, _) => (false, "refused: no rmw_zenoh attachment".to_string()),
-                    (_, Err(e), _) => (false, format!("refused: request CDR: {e}")),
-                    (Some(_), Ok(()), None) if cmd == Command::StopAll && sk.is_some() => {
-                        if let Some(k) = &sk {
-                            control::stop_with(f.clone(), k.clone(), l.clone());
-                        }
+                let (ok, msg) = match (req, cdr::decode_trigger_request(&body), &st, &sk) {
+                    (None, _, _, _) => (false, "refused: no rmw_zenoh attachment".to_string()),
+                    (_, Err(e), _, _) => (false, format!("refused: request CDR: {e}")),
+                    (Some(_), Ok(()), None, Some(k)) if cmd == Command::StopAll => {
+                        control::stop_with(f.clone(), k.clone(), l.clone());
                         c.stops.fetch_add(1, Ordering::Relaxed);
                         (true, "stop-all signed with the stop key and sent to every agent".to_string())
                     }
-                    (_, _, None) if sk.is_some() => (
+                    (_, _, None, Some(_)) => (
                         false,
                         "refused: this bridge holds a stop key only (--stop-key): it can stop the formation, not resume it; resume from the station".to_string(),
                     ),
-                    (_, _, None) => (
+                    (_, _, None, None) => (
                         false,
                         "refused: this bridge has no station key (--station-key): it cannot sign commands".to_string(),
                     ),
-                    (Some(_), Ok(()), Some(st)) => {
+                    (Some(_), Ok(()), Some(st), _) => {
                         control::command(f.clone(), st.clone(), l.clone(), cmd);
                         match cmd {
                             Command::StopAll => c.stops.fetch_add(1, Ordering::Relaxed),
